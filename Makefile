@@ -1,0 +1,36 @@
+# One-command setup: every target creates the venv and installs what it needs on first use.
+PYTHON ?= python3.11
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+# torch 2.13.0: on our dev machines a CPU build of it lies on disk. Users may preinstall any
+# torch>=2.3 (CUDA builds included); an importable torch is kept as it is.
+TORCH_SPEC ?= torch==2.13.0
+PIP_QUIET  := -q --disable-pip-version-check
+
+.PHONY: setup weights test demo bench clean
+setup: $(STAMP)
+
+$(STAMP): requirements.txt setup.py
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
+	@$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install $(PIP_QUIET) "$(TORCH_SPEC)" 2>&1 | grep -v "is ignored: it is neither" || true
+	@$(PY) -m pip install $(PIP_QUIET) -r requirements.txt 2>&1 | grep -v "is ignored: it is neither" || true
+	@$(PY) -m pip install $(PIP_QUIET) --no-deps -e . 2>&1 | grep -v "is ignored: it is neither" || true
+	@$(PY) -c "import torch, cv2, rclpy, rosbags, mcap, scipy, yaml, tqdm, light3dpose_ros" \
+		|| (echo "environment setup failed (see pip output above)"; exit 1)
+	@touch $(STAMP)
+
+weights: $(STAMP)
+	@$(VENV)/bin/light3dpose setup-weights
+
+test: weights
+	$(PY) -m pytest -q test
+
+demo: weights
+	$(VENV)/bin/light3dpose replay sample/panoptic_demo -o out/demo.mcap --png out/demo.png
+
+bench: weights
+	$(PY) -m light3dpose_ros.bench
+
+clean:
+	rm -rf $(VENV) build install log out

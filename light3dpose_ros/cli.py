@@ -1,0 +1,77 @@
+"""`light3dpose`: one command line with a subcommand for every job.
+
+Each subcommand lives in the module that does the work; that module provides
+`add_arguments(parser)` and `run(args) -> int`. Modules are imported only when their command
+runs, so `light3dpose --help` stays fast and needs neither torch nor rclpy.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from typing import Sequence
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "node": ("light3dpose_ros.ros.node", "run the ROS 2 node (all cameras in one process)"),
+    "view_node": ("light3dpose_ros.ros.view_node", "ROS 2 node: one camera's 2D stage -> compact maps"),
+    "fusion_node": ("light3dpose_ros.ros.fusion_node", "ROS 2 node: view maps of N cameras -> 3D skeletons"),
+    "replay": ("light3dpose_ros.bags.replay", "run a recorded bag offline, write results to MCAP + PNG"),
+    "play": ("light3dpose_ros.bags.play", "publish a bag into the live ROS graph with its timing"),
+    "make-bag": ("light3dpose_ros.bags.make_bag", "build a bag from per-camera image folders"),
+    "detect2d": ("light3dpose_ros.views2d", "2D heatmap/PAF overlay of images, for a quick look"),
+    "lift": ("light3dpose_ros.lift", "3D skeletons from any 2D detector's keypoints (JSONL)"),
+    "train": ("light3dpose_ros.train", "train the volumetric network on synthetic scenes"),
+    "eval": ("light3dpose_ros.eval", "evaluate the model: synthetic benchmark, Panoptic GT, tracking"),
+    "bench": ("light3dpose_ros.bench", "speed benchmarks (prints tables)"),
+    "setup-weights": ("light3dpose_ros.model.tfpose_weights", "fetch + convert the pretrained 2D weights"),
+    "convert-calib": ("light3dpose_ros.calib_tool", "convert a calibration file to our YAML"),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="light3dpose",
+        description="Multi-person 3D pose estimation from calibrated multi-camera rigs.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_, help_text) in COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] not in COMMANDS:
+        parser = build_parser()
+        if not argv or argv[0] in ("-h", "--help"):
+            parser.print_help()
+            return 0 if argv else 2
+        parser.error(f"unknown command {argv[0]!r}; choose from {', '.join(COMMANDS)}")
+    name, rest = argv[0], argv[1:]
+    module_name, help_text = COMMANDS[name]
+    module = importlib.import_module(module_name)
+    parser = argparse.ArgumentParser(prog=f"light3dpose {name}", description=help_text)
+    module.add_arguments(parser)
+    if getattr(module, "ACCEPTS_ROS_ARGS", False):  # ROS nodes take --ros-args ... verbatim
+        args, ros_args = parser.parse_known_args(rest)
+        args.ros_args = ros_args
+    else:
+        args = parser.parse_args(rest)
+    return int(module.run(args) or 0)
+
+
+def node_main() -> int:
+    """Entry point `lib/light3dpose/node` (what `ros2 run light3dpose node` starts)."""
+    return main(["node", *sys.argv[1:]])
+
+
+def view_node_main() -> int:
+    return main(["view_node", *sys.argv[1:]])
+
+
+def fusion_node_main() -> int:
+    return main(["fusion_node", *sys.argv[1:]])
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,424 @@
+"""Cameras and calibration files: one exact pinhole + OpenCV plumb_bob model, no ROS import.
+
+World frame everywhere in light3dpose: metres, z up (REP-103). A camera maps a world point X to
+camera coordinates x_cam = R @ X + t, then to pixels with K and the OpenCV distortion
+(k1, k2, p1, p2, k3), exactly as `cv2.projectPoints` does.
+
+Calibration formats read here (all converted to that world frame):
+- ours (YAML, see README "Calibration files"),
+- CMU Panoptic JSON (`calibration_*.json`, `camera_parameters.json`): centimetres, y down,
+  converted by X_ours = A @ X_pan / 100 with A = [[1,0,0],[0,0,1],[0,-1,0]] (x stays, the
+  Panoptic z becomes our y, the Panoptic "down" becomes our "up"); so R_ours = R @ A.T, t_ours = t/100,
+- VoxelPose-style JSON (Shelf/Campus in mmpose / Faster-VoxelPose): per camera R, T (camera
+  centre in mm, x_cam = R @ (X - T)), fx fy cx cy, k = [k1 k2 k3], p = [p1 p2].
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import yaml
+
+try:  # torch is optional for the numpy half of this module
+    import torch
+except ImportError:  # pragma: no cover
+    torch = None  # type: ignore[assignment]
+
+PANOPTIC_TO_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+"""Axis change from the Panoptic world (y down) to ours (z up); units change separately (cm->m)."""
+
+SUPPORTED_DISTORTION_MODELS = ("plumb_bob", "none", "")
+
+
+class CameraError(ValueError):
+    """Invalid camera parameters."""
+
+
+class CalibrationError(ValueError):
+    """A calibration file that cannot be read; the message names the file, camera and key."""
+
+
+def _as_matrix(value: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise CameraError(f"{what}: expected numbers of shape {shape}, got {value!r}") from exc
+    if arr.size != int(np.prod(shape)):
+        raise CameraError(f"{what}: expected {int(np.prod(shape))} numbers (shape {shape}), "
+                          f"got shape {arr.shape}")
+    arr = arr.reshape(shape)
+    if not np.all(np.isfinite(arr)):
+        raise CameraError(f"{what}: non-finite value in {arr.tolist()}")
+    return arr
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A calibrated camera: intrinsics K, plumb_bob distortion, world->camera R, t, image size."""
+
+    name: str
+    K: np.ndarray          # (3, 3) pixels
+    dist: np.ndarray       # (5,) k1 k2 p1 p2 k3
+    R: np.ndarray          # (3, 3) world -> camera rotation
+    t: np.ndarray          # (3,) metres: x_cam = R @ X + t
+    width: int
+    height: int
+
+    def __post_init__(self) -> None:
+        K = _as_matrix(self.K, (3, 3), f"camera {self.name!r}: K")
+        if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0, 0, 1]) or K[1, 0] != 0:
+            raise CameraError(f"camera {self.name!r}: K must be [[fx, s, cx], [0, fy, cy], "
+                              f"[0, 0, 1]] with fx, fy > 0, got {K.tolist()}")
+        dist = np.asarray(self.dist, dtype=np.float64).ravel()
+        if dist.size == 0:
+            dist = np.zeros(5)
+        elif dist.size == 4:
+            dist = np.concatenate([dist, [0.0]])
+        dist = _as_matrix(dist, (5,), f"camera {self.name!r}: dist (k1 k2 p1 p2 k3)")
+        R = _as_matrix(self.R, (3, 3), f"camera {self.name!r}: R")
+        err = float(np.abs(R @ R.T - np.eye(3)).max())
+        if err > 1e-5 or np.linalg.det(R) < 0:
+            raise CameraError(f"camera {self.name!r}: R is not a rotation "
+                              f"(max |R R^T - I| = {err:.3g}, det = {np.linalg.det(R):.3g})")
+        t = _as_matrix(self.t, (3,), f"camera {self.name!r}: t")
+        for key in ("width", "height"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not float(value).is_integer() or int(value) <= 0:
+                raise CameraError(f"camera {self.name!r}: {key} must be a positive integer, "
+                                  f"got {value!r}")
+        object.__setattr__(self, "K", K)
+        object.__setattr__(self, "dist", dist)
+        object.__setattr__(self, "R", R)
+        object.__setattr__(self, "t", t)
+        object.__setattr__(self, "width", int(self.width))
+        object.__setattr__(self, "height", int(self.height))
+
+    # --- construction -------------------------------------------------------------------------
+    @classmethod
+    def from_camera_info(cls, name: str, *, k: Sequence[float], d: Sequence[float],
+                         distortion_model: str, width: int, height: int,
+                         R: np.ndarray, t: np.ndarray) -> "Camera":
+        """Intrinsics as in sensor_msgs/CameraInfo (k, d, distortion_model) + an extrinsic."""
+        model = distortion_model.strip().lower()
+        d = list(d)
+        if model not in SUPPORTED_DISTORTION_MODELS:
+            raise CameraError(f"camera {name!r}: distortion model {distortion_model!r} is not "
+                              f"supported (supported: plumb_bob, none)")
+        if model in ("none", "") and any(abs(x) > 0 for x in d):
+            raise CameraError(f"camera {name!r}: distortion model {distortion_model!r} with "
+                              f"non-zero coefficients {d}")
+        if model == "plumb_bob" and len(d) not in (0, 4, 5):
+            raise CameraError(f"camera {name!r}: plumb_bob needs 5 coefficients, got {len(d)}")
+        return cls(name=name, K=np.asarray(k, dtype=np.float64).reshape(-1), dist=np.asarray(d),
+                   R=R, t=t, width=width, height=height)
+
+    def with_intrinsics(self, K: np.ndarray, dist: np.ndarray, width: int, height: int) -> "Camera":
+        return Camera(self.name, K, dist, self.R, self.t, width, height)
+
+    # --- derived ------------------------------------------------------------------------------
+    @property
+    def center(self) -> np.ndarray:
+        """Camera centre in world coordinates (3,)."""
+        return -self.R.T @ self.t
+
+    @property
+    def has_distortion(self) -> bool:
+        return bool(np.any(self.dist != 0))
+
+    @property
+    def r2_limit(self) -> float:
+        """Largest normalized radius^2 for which the distortion model is trusted.
+
+        The plumb_bob polynomial can fold back far outside the image; points beyond 1.5x the
+        image corners' radius are treated as not visible.
+        """
+        corners = np.array([[0, 0, 1], [self.width, 0, 1], [0, self.height, 1],
+                            [self.width, self.height, 1]], dtype=np.float64)
+        norm = (np.linalg.inv(self.K) @ corners.T).T
+        return float(1.5 ** 2 * np.max(norm[:, 0] ** 2 + norm[:, 1] ** 2))
+
+    # --- projection ---------------------------------------------------------------------------
+    def to_camera(self, points: np.ndarray) -> np.ndarray:
+        """World points (N, 3) -> camera coordinates (N, 3)."""
+        return np.asarray(points, dtype=np.float64) @ self.R.T + self.t
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Project world points (N, 3) to pixels (N, 2); also returns `in_front` (N,) bool.
+
+        Matches cv2.projectPoints (with distortion) for points in front of the camera. Points
+        behind it (z <= 0) get NaN pixels and in_front = False.
+        """
+        pc = self.to_camera(points)
+        z = pc[:, 2]
+        in_front = z > 1e-9
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = distort_and_apply_k(pc[:, :2] / z[:, None], self.K, self.dist)
+        uv[~in_front] = np.nan
+        return uv, in_front
+
+    def in_image(self, uv: np.ndarray) -> np.ndarray:
+        """True for pixels (N, 2) inside the image (pixel centres at integers, OpenCV style)."""
+        return ((uv[:, 0] >= -0.5) & (uv[:, 0] <= self.width - 0.5)
+                & (uv[:, 1] >= -0.5) & (uv[:, 1] <= self.height - 0.5))
+
+    def tensors(self, device: Any = "cpu", dtype: Any = None) -> dict[str, "torch.Tensor"]:
+        """K, dist, R, t as torch tensors (float32 unless dtype given), for project_torch."""
+        dtype = dtype or torch.float32
+        return {k: torch.as_tensor(getattr(self, k), dtype=dtype, device=device)
+                for k in ("K", "dist", "R", "t")}
+
+
+def distort_and_apply_k(xy: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Normalized image points (N, 2) -> pixels (N, 2), OpenCV plumb_bob model."""
+    k1, k2, p1, p2, k3 = dist
+    x, y = xy[:, 0], xy[:, 1]
+    r2 = x * x + y * y
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    u = K[0, 0] * xd + K[0, 1] * yd + K[0, 2]
+    v = K[1, 1] * yd + K[1, 2]
+    return np.stack([u, v], axis=1)
+
+
+def project_torch(points: "torch.Tensor", K: "torch.Tensor", dist: "torch.Tensor",
+                  R: "torch.Tensor", t: "torch.Tensor") -> tuple["torch.Tensor", "torch.Tensor"]:
+    """Batched, differentiable projection.
+
+    points (..., P, 3) world; K (..., 3, 3); dist (..., 5); R (..., 3, 3); t (..., 3); leading
+    dims broadcast (e.g. points (1, 1, P, 3) with cameras (B, V, ...)). Returns pixels
+    (..., P, 2) and camera depth z (..., P). Points with z <= 0 get non-finite pixels: mask them.
+    """
+    pc = torch.einsum("...ij,...pj->...pi", R, points) + t.unsqueeze(-2)  # (..., P, 3)
+    z = pc[..., 2]
+    x = pc[..., 0] / z
+    y = pc[..., 1] / z
+    k1, k2, p1, p2, k3 = (dist[..., i, None] for i in range(5))
+    r2 = x * x + y * y
+    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    u = K[..., 0, 0, None] * xd + K[..., 0, 1, None] * yd + K[..., 0, 2, None]
+    v = K[..., 1, 1, None] * yd + K[..., 1, 2, None]
+    return torch.stack([u, v], dim=-1), z
+
+
+# ------------------------------------------------------------------------------------------------
+# Calibration files
+# ------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Space:
+    """The detection space S: an axis-aligned box in world metres."""
+
+    center: tuple[float, float, float]
+    size: tuple[float, float, float]
+
+
+@dataclass
+class Calibration:
+    """Cameras by name, optional detection space and optional ROS topics per camera."""
+
+    cameras: dict[str, Camera]
+    space: Space | None = None
+    image_topics: dict[str, str] = field(default_factory=dict)
+    camera_info_topics: dict[str, str] = field(default_factory=dict)
+    source: str = ""
+
+    def subset(self, names: Sequence[str]) -> "Calibration":
+        missing = [n for n in names if n not in self.cameras]
+        if missing:
+            raise CalibrationError(f"{self.source}: cameras {missing} not in the calibration "
+                                   f"(it has {sorted(self.cameras)})")
+        return Calibration({n: self.cameras[n] for n in names}, self.space,
+                           {n: v for n, v in self.image_topics.items() if n in names},
+                           {n: v for n, v in self.camera_info_topics.items() if n in names},
+                           self.source)
+
+
+_YAML_CAMERA_KEYS = {"width", "height", "K", "dist", "R", "t", "image_topic", "camera_info_topic"}
+_YAML_REQUIRED = ("width", "height", "K", "R", "t")
+
+
+def load_calibration(path: str | Path) -> Calibration:
+    """Read a calibration file (our YAML, Panoptic JSON or VoxelPose JSON) into world metres, z up."""
+    path = Path(path)
+    if not path.is_file():
+        raise CalibrationError(f"{path}: calibration file not found")
+    text = path.read_text()
+    if path.suffix.lower() in (".yaml", ".yml"):
+        try:
+            data = yaml.safe_load(text)
+        except yaml.YAMLError as exc:
+            raise CalibrationError(f"{path}: not valid YAML: {exc}") from exc
+        return _calibration_from_ours(data, path)
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CalibrationError(f"{path}: not valid JSON: {exc}") from exc
+    if isinstance(data, dict) and isinstance(data.get("cameras"), list):
+        return _calibration_from_panoptic(data, path)
+    if isinstance(data, dict) and isinstance(data.get("cameras"), dict):
+        return _calibration_from_ours(data, path)
+    if isinstance(data, dict) and data and all(isinstance(v, dict) and "fx" in v
+                                               for v in data.values()):
+        return _calibration_from_voxelpose(data, path)
+    raise CalibrationError(f"{path}: unknown calibration format: expected our schema "
+                           "(top-level 'cameras' mapping), Panoptic ('cameras' list) or "
+                           "VoxelPose (camera id -> {R, T, fx, fy, cx, cy, k, p})")
+
+
+def _camera(path: Path, name: str, build: Any) -> Camera:
+    try:
+        return build()
+    except CameraError as exc:
+        raise CalibrationError(f"{path}: {exc}") from exc
+    except KeyError as exc:
+        raise CalibrationError(f"{path}: camera {name!r}: missing key {exc.args[0]!r}") from exc
+    except (TypeError, ValueError) as exc:
+        raise CalibrationError(f"{path}: camera {name!r}: {exc}") from exc
+
+
+def _calibration_from_ours(data: Any, path: Path) -> Calibration:
+    if not isinstance(data, dict) or not isinstance(data.get("cameras"), dict):
+        raise CalibrationError(f"{path}: missing key 'cameras' (a mapping of camera name -> "
+                               "parameters)")
+    unknown_top = set(data) - {"cameras", "space"}
+    if unknown_top:
+        raise CalibrationError(f"{path}: unknown top-level key(s) {sorted(unknown_top)}; "
+                               "expected 'cameras' and optional 'space'")
+    cams: dict[str, Camera] = {}
+    image_topics: dict[str, str] = {}
+    info_topics: dict[str, str] = {}
+    for name, entry in data["cameras"].items():
+        name = str(name)
+        if not isinstance(entry, dict):
+            raise CalibrationError(f"{path}: camera {name!r}: expected a mapping, got {entry!r}")
+        unknown = set(entry) - _YAML_CAMERA_KEYS
+        if unknown:
+            raise CalibrationError(f"{path}: camera {name!r}: unknown key(s) {sorted(unknown)}; "
+                                   f"expected {sorted(_YAML_CAMERA_KEYS)}")
+        for key in _YAML_REQUIRED:
+            if key not in entry:
+                raise CalibrationError(f"{path}: camera {name!r}: missing key {key!r}")
+        for key, n in (("K", 9), ("R", 9), ("t", 3), ("dist", 5)):
+            if key in entry and (not isinstance(entry[key], list) or len(entry[key]) != n):
+                raise CalibrationError(f"{path}: camera {name!r}: key {key!r}: expected a list "
+                                       f"of {n} numbers, got {entry[key]!r}")
+        cams[name] = _camera(path, name, lambda e=entry, n=name: Camera(
+            n, np.asarray(e["K"], dtype=float), np.asarray(e.get("dist", [0] * 5), dtype=float),
+            np.asarray(e["R"], dtype=float), np.asarray(e["t"], dtype=float),
+            e["width"], e["height"]))
+        for key, table in (("image_topic", image_topics), ("camera_info_topic", info_topics)):
+            if key in entry:
+                if not isinstance(entry[key], str):
+                    raise CalibrationError(f"{path}: camera {name!r}: key {key!r}: expected a "
+                                           f"string, got {entry[key]!r}")
+                table[name] = entry[key]
+    return Calibration(cams, _space(data.get("space"), path), image_topics, info_topics, str(path))
+
+
+def _space(entry: Any, path: Path) -> Space | None:
+    if entry is None:
+        return None
+    if not isinstance(entry, dict) or set(entry) != {"center", "size"}:
+        raise CalibrationError(f"{path}: key 'space': expected a mapping with 'center' and "
+                               f"'size' (3 numbers each, metres), got {entry!r}")
+    vals = {}
+    for key in ("center", "size"):
+        v = entry[key]
+        if (not isinstance(v, list) or len(v) != 3
+                or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v)):
+            raise CalibrationError(f"{path}: key 'space.{key}': expected 3 finite numbers, "
+                                   f"got {v!r}")
+        vals[key] = tuple(float(x) for x in v)
+    if min(vals["size"]) <= 0:
+        raise CalibrationError(f"{path}: key 'space.size': sizes must be > 0, got {vals['size']}")
+    return Space(vals["center"], vals["size"])  # type: ignore[arg-type]
+
+
+def _calibration_from_panoptic(data: dict, path: Path) -> Calibration:
+    cams: dict[str, Camera] = {}
+    for i, entry in enumerate(data["cameras"]):
+        name = str(entry.get("name", i)) if isinstance(entry, dict) else str(i)
+
+        def build(e: dict = entry, n: str = name) -> Camera:
+            R_pan = _as_matrix(e["R"], (3, 3), f"camera {n!r}: R")
+            t_pan = _as_matrix(e["t"], (3,), f"camera {n!r}: t")
+            width, height = e["resolution"]
+            return Camera(n, e["K"], e["distCoef"], R_pan @ PANOPTIC_TO_WORLD.T, t_pan / 100.0,
+                          width, height)
+        cams[name] = _camera(path, name, build)
+    return Calibration(cams, None, source=str(path))
+
+
+def _calibration_from_voxelpose(data: dict, path: Path) -> Calibration:
+    cams: dict[str, Camera] = {}
+    for name, e in data.items():
+        name = str(name)
+
+        def build(e: dict = e, n: str = name) -> Camera:
+            R = _as_matrix(e["R"], (3, 3), f"camera {n!r}: R")
+            T = _as_matrix(e["T"], (3,), f"camera {n!r}: T") / 1000.0
+            k = np.asarray(e["k"], dtype=float).ravel()
+            p = np.asarray(e["p"], dtype=float).ravel()
+            if k.size != 3 or p.size != 2:
+                raise CameraError(f"camera {n!r}: expected k = [k1, k2, k3] and p = [p1, p2]")
+            K = [[e["fx"], 0, e["cx"]], [0, e["fy"], e["cy"]], [0, 0, 1]]
+            # The format carries no image size; without width/height keys use 2 * (cx, cy).
+            width = e.get("width", int(round(2 * e["cx"])))
+            height = e.get("height", int(round(2 * e["cy"])))
+            return Camera(n, K, [k[0], k[1], p[0], p[1], k[2]], R, -R @ T, width, height)
+        cams[name] = _camera(path, name, build)
+    return Calibration(cams, None, source=str(path))
+
+
+def calibration_to_dict(calib: Calibration) -> dict:
+    """Our YAML schema as plain Python data."""
+    cams: dict[str, dict] = {}
+    for name, c in calib.cameras.items():
+        entry: dict[str, Any] = {
+            "width": c.width, "height": c.height,
+            "K": [float(x) for x in c.K.ravel()], "dist": [float(x) for x in c.dist],
+            "R": [float(x) for x in c.R.ravel()], "t": [float(x) for x in c.t],
+        }
+        if name in calib.image_topics:
+            entry["image_topic"] = calib.image_topics[name]
+        if name in calib.camera_info_topics:
+            entry["camera_info_topic"] = calib.camera_info_topics[name]
+        cams[name] = entry
+    out: dict[str, Any] = {"cameras": cams}
+    if calib.space is not None:
+        out["space"] = {"center": list(calib.space.center), "size": list(calib.space.size)}
+    return out
+
+
+def save_calibration(calib: Calibration, path: str | Path) -> None:
+    """Write our YAML schema (full float precision)."""
+    Path(path).write_text(yaml.safe_dump(calibration_to_dict(calib), sort_keys=False))
+
+
+def camera_from_mapping(name: str, entry: Mapping[str, Any]) -> Camera:
+    """A Camera from one entry of our schema (used by tests and tools that build rigs in code)."""
+    return Camera(name, np.asarray(entry["K"], float), np.asarray(entry.get("dist", [0] * 5), float),
+                  np.asarray(entry["R"], float), np.asarray(entry["t"], float),
+                  entry["width"], entry["height"])
+
+
+def look_at(eye: Sequence[float], target: Sequence[float],
+            up: Sequence[float] = (0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+    """World->camera R, t for a camera at `eye` looking at `target` (OpenCV axes: x right,
+    y down, z forward)."""
+    eye_a = np.asarray(eye, dtype=np.float64)
+    fwd = np.asarray(target, dtype=np.float64) - eye_a
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, np.asarray(up, dtype=np.float64))
+    if np.linalg.norm(right) < 1e-9:  # looking straight along `up`
+        right = np.cross(fwd, [0.0, 1.0, 0.0])
+    right /= np.linalg.norm(right)
+    down = np.cross(fwd, right)
+    R = np.stack([right, down, fwd])
+    return R, -R @ eye_a
