@@ -1,0 +1,15 @@
+# light3dpose default configuration (every key optional; see light3dpose_ros/config.py).
+estimator:
+  device: cpu
+  precision: auto
+  model: ''
+  grid:
+    shape: [32, 32, 16]
+    voxel_size: 0.15
+    center: [0.0, 0.0, 1.2]
+  views2d: {backbone: mobilenet_thin, input_height: 368, input_width: 656, weights: ''}
+  decode: {peak_threshold: 0.3, nms_kernel: 3, window: 5, paf_threshold: 0.2, paf_samples: 10,
+    min_joints: 8, max_limb_length: 1.0}
+  tracker: {enabled: true, gate: 0.5, birth_frames: 2, max_missed_frames: 5, max_missed_seconds: 1.0,
+    smoothing: true, min_cutoff: 1.0, beta: 0.5, d_cutoff: 1.0, joint_hold_frames: 2}
+sync: {queue_size: 10, slop: 0.05, min_cameras: 0}

@@ -1,0 +1,158 @@
+"""Camera model and calibration files: exactness against OpenCV and clear errors."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from light3dpose_ros.geometry import (PANOPTIC_TO_WORLD, Calibration, Camera, CalibrationError,
+                                      CameraError, load_calibration, look_at, project_torch,
+                                      save_calibration)
+
+from conftest import DEMO_CAMERAS
+
+
+def _raw_panoptic(demo_dir: Path) -> dict:
+    data = json.loads((demo_dir / "camera_parameters.json").read_text())
+    return {c["name"]: c for c in data["cameras"]}
+
+
+def _world_points(n: int = 400, seed: int = 0) -> np.ndarray:
+    """Points in our world (metres, z up) around the Panoptic stage, people height."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform([-2.5, -2.5, 0.0], [2.5, 2.5, 2.2], size=(n, 3))
+
+
+def test_panoptic_to_yaml_and_back_matches_cv2_on_raw_parameters(demo_dir, tmp_path):
+    calib = load_calibration(demo_dir / "camera_parameters.json").subset(DEMO_CAMERAS)
+    out = tmp_path / "cams.yaml"
+    save_calibration(calib, out)
+    back = load_calibration(out)
+    assert sorted(back.cameras) == sorted(DEMO_CAMERAS)
+    raw = _raw_panoptic(demo_dir)
+    pts = _world_points()
+    pts_pan_cm = (pts @ PANOPTIC_TO_WORLD) * 100.0  # ours -> Panoptic: X_pan = A^T X_ours * 100
+    checked = 0
+    for name in DEMO_CAMERAS:
+        c = raw[name]
+        R = np.asarray(c["R"], float)
+        t = np.asarray(c["t"], float).reshape(3)
+        in_front = (pts_pan_cm @ R.T + t)[:, 2] > 0
+        ref, _ = cv2.projectPoints(pts_pan_cm[in_front], cv2.Rodrigues(R)[0], t,
+                                   np.asarray(c["K"], float), np.asarray(c["distCoef"], float))
+        ref = ref.reshape(-1, 2)
+        pc = (pts_pan_cm @ R.T + t)[in_front]
+        r2 = (pc[:, 0] ** 2 + pc[:, 1] ** 2) / pc[:, 2] ** 2
+        for cam in (calib.cameras[name], back.cameras[name]):
+            uv, front = cam.project(pts)
+            np.testing.assert_array_equal(front, in_front)
+            # where the distortion model is trusted (far outside the view, at r^2 of hundreds,
+            # pixels reach 1e6 and float round-off alone exceeds 1e-6 px)
+            trusted = r2 < cam.r2_limit
+            assert np.abs(uv[in_front][trusted] - ref[trusted]).max() < 1e-6
+            checked += int(trusted.sum())
+    assert checked > 1000
+
+
+def test_torch_projection_matches_numpy_batched(demo_dir):
+    calib = load_calibration(demo_dir / "camera_parameters.json").subset(DEMO_CAMERAS)
+    pts = _world_points(200)
+    cams = list(calib.cameras.values())
+    params = {k: torch.stack([c.tensors(dtype=torch.float64)[k] for c in cams]) for k in
+              ("K", "dist", "R", "t")}
+    uv, z = project_torch(torch.as_tensor(pts)[None], **params)  # (V, P, 2)
+    assert uv.shape == (len(cams), 200, 2)
+    for i, cam in enumerate(cams):
+        ref, front = cam.project(pts)
+        np.testing.assert_array_equal((z[i] > 0).numpy(), front)
+        assert np.abs(uv[i].numpy()[front] - ref[front]).max() < 1e-6
+
+
+def test_points_behind_camera_are_flagged():
+    R, t = look_at([0, -3, 1.5], [0, 0, 1.0])
+    cam = Camera("c", np.array([[500, 0, 320], [0, 500, 240], [0, 0, 1.0]]), np.zeros(5), R, t,
+                 640, 480)
+    uv, front = cam.project(np.array([[0, 0, 1.0], [0, -6, 1.5]]))
+    assert front.tolist() == [True, False]
+    assert np.all(np.isfinite(uv[0])) and np.all(np.isnan(uv[1]))
+    # the camera looks at its target: the target projects near the principal point
+    assert np.abs(uv[0] - [320, 240]).max() < 60
+    np.testing.assert_allclose(cam.center, [0, -3, 1.5], atol=1e-12)
+
+
+def test_from_camera_info_and_unsupported_model():
+    R, t = look_at([2, 0, 2], [0, 0, 1])
+    k = [600, 0, 320, 0, 600, 240, 0, 0, 1]
+    cam = Camera.from_camera_info("cam", k=k, d=[0.1, -0.05, 0.001, 0.002, 0.0],
+                                  distortion_model="plumb_bob", width=640, height=480, R=R, t=t)
+    assert cam.has_distortion and cam.width == 640
+    with pytest.raises(CameraError, match="distortion model 'equidistant' is not supported"):
+        Camera.from_camera_info("cam", k=k, d=[0, 0, 0, 0], distortion_model="equidistant",
+                                width=640, height=480, R=R, t=t)
+    with pytest.raises(CameraError, match="non-finite"):
+        Camera.from_camera_info("cam", k=[float("nan")] + k[1:], d=[], distortion_model="none",
+                                width=640, height=480, R=R, t=t)
+
+
+def _good_yaml() -> dict:
+    R, t = look_at([3, 0, 2], [0, 0, 1])
+    return {"cameras": {"cam0": {"width": 640, "height": 480,
+                                 "K": [500.0, 0, 320, 0, 500, 240, 0, 0, 1],
+                                 "dist": [0.0] * 5, "R": R.ravel().tolist(), "t": t.tolist()}},
+            "space": {"center": [0, 0, 1], "size": [4, 4, 2]}}
+
+
+def _write(tmp_path: Path, data: dict) -> Path:
+    p = tmp_path / "calib.yaml"
+    p.write_text(yaml.safe_dump(data))
+    return p
+
+
+def test_good_yaml_roundtrip(tmp_path):
+    calib = load_calibration(_write(tmp_path, _good_yaml()))
+    assert isinstance(calib, Calibration) and calib.space is not None
+    assert calib.space.size == (4.0, 4.0, 2.0)
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda c: c["cameras"]["cam0"].pop("K"), r"camera 'cam0': missing key 'K'"),
+    (lambda c: c["cameras"]["cam0"].__setitem__("K", [500, 0, 0, 500]),
+     r"camera 'cam0': key 'K': expected a list of 9 numbers"),
+    (lambda c: c["cameras"]["cam0"]["t"].__setitem__(1, float("nan")),
+     r"camera 'cam0': t: non-finite value"),
+    (lambda c: c["cameras"]["cam0"].__setitem__("R", [1, 0, 0, 0, 2, 0, 0, 0, 1]),
+     r"camera 'cam0': R is not a rotation"),
+    (lambda c: c["cameras"]["cam0"].__setitem__("focal", 3),
+     r"camera 'cam0': unknown key\(s\) \['focal'\]"),
+    (lambda c: c["cameras"]["cam0"].__setitem__("width", 0),
+     r"camera 'cam0': width must be a positive integer"),
+])
+def test_bad_calibration_files_name_the_problem(tmp_path, mutate, message):
+    data = _good_yaml()
+    mutate(data)
+    path = _write(tmp_path, data)
+    with pytest.raises(CalibrationError, match=message) as info:
+        load_calibration(path)
+    assert str(path) in str(info.value)
+
+
+def test_voxelpose_json(tmp_path):
+    R, t = look_at([3, 1, 2], [0, 0, 1])
+    centre_mm = (-R.T @ t) * 1000
+    entry = {"R": R.tolist(), "T": centre_mm.reshape(3, 1).tolist(), "fx": 1000.0, "fy": 1001.0,
+             "cx": 516.0, "cy": 388.0, "k": [[0.01], [-0.002], [0.0]], "p": [[0.0001], [0.0002]]}
+    p = tmp_path / "calibration_shelf.json"
+    p.write_text(json.dumps({"0": entry}))
+    cam = load_calibration(p).cameras["0"]
+    np.testing.assert_allclose(cam.t, t, atol=1e-9)
+    assert (cam.width, cam.height) == (1032, 776)
+    pts = _world_points(50)
+    uv, front = cam.project(pts)
+    ref, _ = cv2.projectPoints(pts[front], cv2.Rodrigues(R)[0], t, cam.K,
+                               np.array([0.01, -0.002, 0.0001, 0.0002, 0.0]))
+    assert np.abs(uv[front] - ref.reshape(-1, 2)).max() < 1e-6
