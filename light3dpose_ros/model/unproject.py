@@ -1,0 +1,104 @@
+"""Unprojection: 2D maps of all views -> one 3D feature volume (the paper's section 3.2).
+
+U(voxel) = mean, over the views that see the voxel, of R_i(P_i(voxel)). A view sees a voxel when
+the voxel is in front of the camera, its undistorted normalized radius^2 is within the camera's
+distortion trust limit (`Camera.r2_limit`: 1.5^2 x the image corners' radius^2) and its pixel lies
+inside the image ([-0.5, W - 0.5] x [-0.5, H - 0.5], pixel centres at integers). A voxel that no
+view sees is zero.
+
+Sampling convention: map pixel (u, v) has its centre at integer coordinates (the map contract);
+`grid_sample(align_corners=False)` puts the centre of pixel u at normalized (2u + 1) / w - 1, so
+x is normalized by the map width and y by the map height (correct for non-square maps).
+Samples beyond the map's outer pixel centres take the border value (`padding_mode="border"`): the
+visibility test above already decides which views count.
+
+Everything is batched over samples and views (one grid_sample call), differentiable w.r.t. the
+maps, and runs on any device.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from ..geometry import project_torch
+
+R2_LIMIT_FACTOR = 1.5 ** 2  # same rule as Camera.r2_limit
+
+
+def r2_limit_torch(K: torch.Tensor, image_size: torch.Tensor) -> torch.Tensor:
+    """Camera.r2_limit for batched K (..., 3, 3) and image_size (..., 2) [width, height] -> (...)."""
+    w, h = image_size[..., 0], image_size[..., 1]
+    zeros, ones = torch.zeros_like(w), torch.ones_like(w)
+    corners = torch.stack([torch.stack([zeros, zeros, ones], -1), torch.stack([w, zeros, ones], -1),
+                           torch.stack([zeros, h, ones], -1), torch.stack([w, h, ones], -1)], -2)
+    norm = torch.einsum("...ij,...cj->...ci", torch.linalg.inv(K), corners)  # (..., 4, 3)
+    return R2_LIMIT_FACTOR * (norm[..., 0] ** 2 + norm[..., 1] ** 2).amax(-1)
+
+
+def image_to_map(uv: torch.Tensor, map_to_image: torch.Tensor) -> torch.Tensor:
+    """Image pixels (..., N, 2) -> map pixels (..., N, 2) by inverting A (..., 2, 3)."""
+    A = map_to_image[..., :2]
+    b = map_to_image[..., 2]
+    return torch.einsum("...ij,...nj->...ni", torch.linalg.inv(A), uv - b.unsqueeze(-2))
+
+
+def visibility(points: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.Tensor,
+               t: torch.Tensor, image_size: torch.Tensor
+               ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Project world points (B or 1, 1, N, 3) with cameras (B, V, ...).
+
+    Returns image pixels (B, V, N, 2) and a (B, V, N) bool mask of the points each view sees.
+    """
+    uv, z = project_torch(points, K, dist, R, t)                      # (B, V, N, 2), (B, V, N)
+    pc = torch.einsum("...ij,...pj->...pi", R, points) + t.unsqueeze(-2)
+    with torch.no_grad():
+        front = z > 1e-6
+        zs = torch.where(front, z, torch.ones_like(z))
+        r2 = (pc[..., 0] / zs) ** 2 + (pc[..., 1] / zs) ** 2
+        trusted = r2 <= r2_limit_torch(K, image_size).unsqueeze(-1)
+        w = image_size[..., 0].unsqueeze(-1)
+        h = image_size[..., 1].unsqueeze(-1)
+        u, v = uv[..., 0], uv[..., 1]
+        inside = (u >= -0.5) & (u <= w - 0.5) & (v >= -0.5) & (v <= h - 0.5)
+        seen = front & trusted & inside
+    return uv, seen
+
+
+def unproject(maps: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.Tensor,
+              t: torch.Tensor, map_to_image: torch.Tensor, image_size: torch.Tensor,
+              view_mask: torch.Tensor | None, points: torch.Tensor) -> torch.Tensor:
+    """Mean over the seeing views of the maps sampled at each voxel's projection.
+
+    maps (B, V, C, h, w); K (B, V, 3, 3); dist (B, V, 5); R (B, V, 3, 3); t (B, V, 3) world ->
+    camera; map_to_image (B, V, 2, 3); image_size (B, V, 2) [width, height] in image pixels;
+    view_mask (B, V) bool (False = view absent in that sample; None = all present);
+    points (B or 1, Qx, Qy, Qz, 3) world voxel centres. Returns (B, C, Qx, Qy, Qz).
+    """
+    B, V, C, h, w = maps.shape
+    grid_shape = points.shape[1:-1]
+    dtype = maps.dtype
+    pts = points.reshape(points.shape[0], 1, -1, 3).to(dtype)           # (B|1, 1, N, 3)
+    cams = [x.to(dtype) for x in (K, dist, R, t, map_to_image, image_size)]
+    K_, dist_, R_, t_, A_, size_ = cams
+    uv, seen = visibility(pts, K_, dist_, R_, t_, size_)                # (B, V, N, 2), (B, V, N)
+    if view_mask is not None:
+        seen = seen & view_mask.to(torch.bool).unsqueeze(-1)
+    uv = torch.where(seen.unsqueeze(-1), uv, torch.zeros_like(uv))      # no inf/NaN into sampling
+    m = image_to_map(uv, A_)                                            # (B, V, N, 2) map pixels
+    scale = torch.tensor([w, h], dtype=dtype, device=maps.device)
+    grid = (2.0 * m + 1.0) / scale - 1.0                                # align_corners=False
+    sampled = F.grid_sample(maps.reshape(B * V, C, h, w), grid.reshape(B * V, 1, -1, 2),
+                            mode="bilinear", padding_mode="border", align_corners=False)
+    sampled = sampled.reshape(B, V, C, -1)                              # (B, V, C, N)
+    weight = seen.to(dtype).unsqueeze(2)                                # (B, V, 1, N)
+    total = (sampled * weight).sum(1)                                   # (B, C, N)
+    count = weight.sum(1).clamp_min(1.0)                                # (B, 1, N)
+    return (total / count).reshape(B, C, *grid_shape)
+
+
+def unproject_views(maps: torch.Tensor, cameras: dict[str, torch.Tensor],
+                    points: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
+    """`unproject` with the camera tensors in a dict (keys K, dist, R, t, map_to_image,
+    image_size), as a data loader or the estimator batches them."""
+    return unproject(maps, cameras["K"], cameras["dist"], cameras["R"], cameras["t"],
+                     cameras["map_to_image"], cameras["image_size"], view_mask, points)

@@ -1,0 +1,122 @@
+"""Unprojection equals a naive per-view, per-voxel reference built on the numpy Camera model."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from light3dpose_ros.geometry import Camera, look_at
+from light3dpose_ros.model.unproject import unproject
+from light3dpose_ros.model.voxels import CPU_GRID, PAPER_GRID, VoxelGrid
+
+
+def make_rig(n: int, rng: np.random.Generator) -> list[Camera]:
+    cams = []
+    for i in range(n):
+        ang = 2 * np.pi * i / n + rng.uniform(-0.3, 0.3)
+        radius = rng.uniform(1.2, 4.0)  # some cameras stand inside the grid: voxels behind them
+        eye = [radius * np.cos(ang), radius * np.sin(ang), rng.uniform(1.0, 3.0)]
+        R, t = look_at(eye, [rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), 1.0])
+        w, h = int(rng.choice([640, 720])), int(rng.choice([480, 400]))
+        f = rng.uniform(350, 600)
+        K = [[f, 0.0, w / 2 + rng.uniform(-9, 9)], [0, f * rng.uniform(0.98, 1.02), h / 2], [0, 0, 1]]
+        dist = rng.normal(0, 0.02, 5) if i % 2 else np.zeros(5)
+        cams.append(Camera(f"c{i}", np.array(K), dist, R, t, w, h))
+    return cams
+
+
+def naive(maps: np.ndarray, cams: list[Camera], A: np.ndarray, present: np.ndarray,
+          points: np.ndarray) -> np.ndarray:
+    """Loop over views and voxels: bilinear sampling with border clamp, mean over seeing views."""
+    C, h, w = maps.shape[1:]
+    flat = points.reshape(-1, 3)
+    total = np.zeros((C, len(flat)))
+    count = np.zeros(len(flat))
+    for v, cam in enumerate(cams):
+        if not present[v]:
+            continue
+        uv, front = cam.project(flat)
+        pc = cam.to_camera(flat)
+        for n in range(len(flat)):
+            if not front[n] or not cam.in_image(uv[n:n + 1])[0]:
+                continue
+            if (pc[n, 0] / pc[n, 2]) ** 2 + (pc[n, 1] / pc[n, 2]) ** 2 > cam.r2_limit:
+                continue
+            u, vv = np.linalg.solve(A[v][:, :2], uv[n] - A[v][:, 2])
+            u, vv = np.clip(u, 0, w - 1), np.clip(vv, 0, h - 1)
+            u0, v0 = int(np.floor(u)), int(np.floor(vv))
+            u1, v1 = min(u0 + 1, w - 1), min(v0 + 1, h - 1)
+            a, b = u - u0, vv - v0
+            val = ((1 - a) * (1 - b) * maps[v, :, v0, u0] + a * (1 - b) * maps[v, :, v0, u1]
+                   + (1 - a) * b * maps[v, :, v1, u0] + a * b * maps[v, :, v1, u1])
+            total[:, n] += val
+            count[n] += 1
+    out = total / np.maximum(count, 1)
+    return out.reshape(C, *points.shape[:-1])
+
+
+def batch_tensors(cams: list[Camera], A: np.ndarray, dtype: torch.dtype) -> dict[str, torch.Tensor]:
+    def stack(key: str) -> torch.Tensor:
+        return torch.tensor(np.stack([getattr(c, key) for c in cams]), dtype=dtype)[None]
+    return {"K": stack("K"), "dist": stack("dist"), "R": stack("R"), "t": stack("t"),
+            "map_to_image": torch.tensor(A, dtype=dtype)[None],
+            "image_size": torch.tensor([[c.width, c.height] for c in cams], dtype=dtype)[None]}
+
+
+@pytest.mark.parametrize("n_views", [1, 3, 10])
+def test_unproject_matches_naive_loop(n_views: int) -> None:
+    rng = np.random.default_rng(n_views)
+    cams = make_rig(n_views, rng)
+    h, w = 47, 83  # non-square maps, neither matching the image aspect
+    maps = rng.uniform(0, 1, (n_views, 3, h, w))
+    # map -> image affine: stride ~8 with a padding offset, anisotropic
+    A = np.stack([[[c.width / w, 0, 1.5], [0, c.height / h, -2.0]] for c in cams])
+    present = np.ones(n_views, bool)
+    if n_views > 2:
+        present[1] = False
+    grid = VoxelGrid((9, 7, 5), 0.55, (0.2, -0.1, 1.1))
+    points = grid.centers(dtype=torch.float64)
+    ref = naive(maps, cams, A, present, points.numpy())
+    cam_t = batch_tensors(cams, A, torch.float64)
+    out = unproject(torch.tensor(maps)[None], cam_t["K"], cam_t["dist"], cam_t["R"], cam_t["t"],
+                    cam_t["map_to_image"], cam_t["image_size"], torch.tensor(present)[None],
+                    points[None])
+    assert out.shape == (1, 3, 9, 7, 5)
+    np.testing.assert_allclose(out[0].numpy(), ref, atol=1e-5)
+    assert (ref == 0).all(axis=0).any() or n_views > 1  # one camera leaves voxels unseen
+    assert np.abs(ref).sum() > 0
+
+
+def test_unproject_batch_mask_float32_and_grad() -> None:
+    """Two samples with different view subsets in one call equal two separate calls."""
+    rng = np.random.default_rng(7)
+    cams = make_rig(4, rng)
+    h, w = 30, 40
+    maps = torch.rand(2, 4, 2, h, w, requires_grad=True)
+    A = np.stack([[[c.width / w, 0, 0], [0, c.height / h, 0]] for c in cams])
+    t1 = batch_tensors(cams, A, torch.float32)
+    cam = {k: v.expand(2, *v.shape[1:]) for k, v in t1.items()}
+    mask = torch.tensor([[True, True, False, True], [False, True, True, False]])
+    pts = CPU_GRID.centers()[::4, ::4, ::4][None]
+    out = unproject(maps, cam["K"], cam["dist"], cam["R"], cam["t"], cam["map_to_image"],
+                    cam["image_size"], mask, pts)
+    for b in range(2):
+        keep = mask[b]
+        one = unproject(maps[b:b + 1, keep], *(cam[k][b:b + 1, keep] for k in
+                        ("K", "dist", "R", "t", "map_to_image", "image_size")), None, pts)
+        torch.testing.assert_close(out[b:b + 1], one, atol=1e-6, rtol=1e-5)
+    out.sum().backward()
+    assert maps.grad is not None and maps.grad[:, 2].abs().sum() > 0
+    assert maps.grad[0, 2].abs().sum() == 0  # masked-out view gets no gradient
+
+
+def test_named_grids() -> None:
+    assert CPU_GRID.shape == (32, 32, 16) and CPU_GRID.voxel_size == 0.15
+    assert PAPER_GRID.shape == (64, 64, 32) and PAPER_GRID.voxel_size == 0.075
+    c = CPU_GRID.centers()
+    assert c.shape == (32, 32, 16, 3)
+    np.testing.assert_allclose(c.mean((0, 1, 2)).numpy(), CPU_GRID.center, atol=1e-5)
+    np.testing.assert_allclose(c[0, 0, 0].numpy(), CPU_GRID.origin, atol=1e-6)
+    idx = np.array([[1.5, 2.25, 3.0]])
+    np.testing.assert_allclose(CPU_GRID.world_to_index(CPU_GRID.index_to_world(idx)), idx)
+    assert c[1, 0, 0, 0] > c[0, 0, 0, 0] and c[0, 0, 1, 2] > c[0, 0, 0, 2]  # x then z up
