@@ -1,0 +1,237 @@
+"""Compact wire form of one view's 2D maps (`ViewMaps`), for the split view node -> fusion node.
+
+No ROS import: `ros/mapmsg.py` puts the result into sensor_msgs messages.
+
+Layout ("mosaic"): the 40 map channels (14 heatmaps, then the 13 PAFs as x, y pairs in
+CMU14_LIMBS order) stacked vertically into one single-channel image of (40 * h, w) pixels, row
+block c = channel c. A mono image keeps the payload a standard image (viewable in any image tool)
+and lets PNG's row filters see each channel as a continuous picture.
+
+Quantization: affine with an exactly representable zero, per group (heatmaps, PAFs):
+    q = clip(round(v / scale) + zero, 0, 2**bits - 1),   v' = (q - zero) * scale
+from a fixed value range per group. Fixed ranges keep the metadata constant over a stream, so a
+receiver never depends on pairing a per-frame scale with the right frame. Values outside the
+range are clipped and counted.
+
+Payload: "png" (lossless PNG of the mosaic, 8 or 16 bit) or "raw" (the mosaic's bytes; 16 bit
+little-endian unless told otherwise). See docs/split.md for the measured bytes and errors.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .geometry import Camera
+from .layout import NUM_JOINTS, NUM_LIMBS
+from .maps import ViewMaps
+
+CODEC_VERSION = 1
+NUM_CHANNELS = NUM_JOINTS + 2 * NUM_LIMBS   # 40
+COMPRESSIONS = ("png", "raw")
+BITS = (8, 16)
+DEFAULT_HEAT_RANGE = (0.0, 1.0)
+DEFAULT_PAF_RANGE = (-1.0, 1.0)
+PNG_LEVEL = 1   # zlib level: 1 is ~3x faster than the default 3 for a few % more bytes here
+
+
+class MapCodecError(ValueError):
+    """Maps or metadata that cannot be encoded or decoded; the message says which field."""
+
+
+@dataclass(frozen=True)
+class Quantizer:
+    """One group's affine quantization: v' = (q - zero) * scale."""
+
+    scale: float
+    zero: int
+    bits: int
+
+    @classmethod
+    def for_range(cls, lo: float, hi: float, bits: int) -> "Quantizer":
+        if bits not in BITS:
+            raise MapCodecError(f"bits: expected one of {BITS}, got {bits!r}")
+        if not (np.isfinite(lo) and np.isfinite(hi) and lo <= 0.0 <= hi and hi > lo):
+            raise MapCodecError(f"value range: expected finite lo <= 0 <= hi with hi > lo, "
+                                f"got ({lo}, {hi})")
+        qmax = (1 << bits) - 1
+        scale = (hi - lo) / qmax
+        return cls(float(scale), int(min(qmax, max(0, round(-lo / scale)))), bits)
+
+    @property
+    def qmax(self) -> int:
+        return (1 << self.bits) - 1
+
+    @property
+    def dtype(self) -> type:
+        return np.uint8 if self.bits == 8 else np.uint16
+
+    def quantize(self, values: np.ndarray, out: np.ndarray) -> int:
+        """Write q into `out` (an integer view); return how many were clipped (NaN counts, -> 0)."""
+        finite = np.isfinite(values)
+        q = np.rint(np.where(finite, values, 0.0) / self.scale) + self.zero
+        clipped = int(np.count_nonzero((q < 0) | (q > self.qmax) | ~finite))
+        np.clip(q, 0, self.qmax, out=q)
+        out[...] = q
+        return clipped
+
+    def dequantize(self, q: np.ndarray) -> np.ndarray:
+        return ((q.astype(np.float32) - np.float32(self.zero)) * np.float32(self.scale))
+
+
+@dataclass(frozen=True)
+class MapMeta:
+    """Everything besides the payload and the camera needed to rebuild a `ViewMaps`."""
+
+    height: int                  # map rows h (the mosaic has NUM_CHANNELS * h rows)
+    width: int                   # map columns w
+    map_to_image: np.ndarray     # (2, 3) float64
+    heat: Quantizer
+    paf: Quantizer
+    version: int = CODEC_VERSION
+
+    @property
+    def bits(self) -> int:
+        return self.heat.bits
+
+    # The packing into sensor_msgs/CameraInfo's fixed arrays (docs/split.md, "Packing"):
+    #   r (9)  = map_to_image row-major (6), map h, map w, codec version
+    #   p (12) = bits, heat scale, heat zero, paf scale, paf zero, 14, 13, 0, 0, 0, 0, 0
+    def to_fields(self) -> tuple[list[float], list[float]]:
+        """(r, p): 9 and 12 float64 values for CameraInfo.r / CameraInfo.p."""
+        r = [float(x) for x in self.map_to_image.ravel()] + [
+            float(self.height), float(self.width), float(self.version)]
+        p = [float(self.bits), self.heat.scale, float(self.heat.zero), self.paf.scale,
+             float(self.paf.zero), float(NUM_JOINTS), float(NUM_LIMBS)] + [0.0] * 5
+        return r, p
+
+    @classmethod
+    def from_fields(cls, r: "np.ndarray | list[float]", p: "np.ndarray | list[float]",
+                    where: str = "map metadata") -> "MapMeta":
+        """Inverse of `to_fields`; every inconsistency is a MapCodecError naming the field."""
+        r_a = np.asarray(r, dtype=np.float64).ravel()
+        p_a = np.asarray(p, dtype=np.float64).ravel()
+        if r_a.size != 9 or p_a.size != 12:
+            raise MapCodecError(f"{where}: expected r of 9 and p of 12 values, got "
+                                f"{r_a.size} and {p_a.size}")
+        if not (np.all(np.isfinite(r_a)) and np.all(np.isfinite(p_a))):
+            raise MapCodecError(f"{where}: non-finite value in r {r_a.tolist()} or p "
+                                f"{p_a.tolist()}")
+        version = int(r_a[8])
+        if version != CODEC_VERSION:
+            raise MapCodecError(f"{where}: codec version r[8] = {r_a[8]:g}, this build reads "
+                                f"version {CODEC_VERSION}")
+        if (int(p_a[5]), int(p_a[6])) != (NUM_JOINTS, NUM_LIMBS):
+            raise MapCodecError(f"{where}: p[5:7] = ({p_a[5]:g}, {p_a[6]:g}) joints, limbs; "
+                                f"expected ({NUM_JOINTS}, {NUM_LIMBS}) (CMU14)")
+        bits = int(p_a[0])
+        if bits not in BITS:
+            raise MapCodecError(f"{where}: p[0] (bits) = {p_a[0]:g}, expected one of {BITS}")
+        h, w = int(r_a[6]), int(r_a[7])
+        if h <= 0 or w <= 0 or h != r_a[6] or w != r_a[7]:
+            raise MapCodecError(f"{where}: r[6:8] (map h, w) = ({r_a[6]:g}, {r_a[7]:g}), "
+                                f"expected positive integers")
+        quant = []
+        for name, i in (("heat", 1), ("paf", 3)):
+            scale, zero = float(p_a[i]), int(p_a[i + 1])
+            if scale <= 0 or not 0 <= zero <= (1 << bits) - 1 or zero != p_a[i + 1]:
+                raise MapCodecError(f"{where}: {name} scale p[{i}] = {scale:g} must be > 0 and "
+                                    f"zero p[{i + 1}] = {p_a[i + 1]:g} an integer in "
+                                    f"[0, {(1 << bits) - 1}]")
+            quant.append(Quantizer(scale, zero, bits))
+        return cls(h, w, r_a[:6].reshape(2, 3).copy(), quant[0], quant[1], version)
+
+
+@dataclass(frozen=True)
+class MapCodec:
+    """Encoder/decoder settings; both ends agree through the metadata, not through config."""
+
+    bits: int = 8
+    compression: str = "png"
+    heat_range: tuple[float, float] = DEFAULT_HEAT_RANGE
+    paf_range: tuple[float, float] = DEFAULT_PAF_RANGE
+
+    def __post_init__(self) -> None:
+        if self.compression not in COMPRESSIONS:
+            raise MapCodecError(f"compression: expected one of {COMPRESSIONS}, got "
+                                f"{self.compression!r}")
+        Quantizer.for_range(*self.heat_range, self.bits)
+        Quantizer.for_range(*self.paf_range, self.bits)
+
+    def quantize(self, maps: ViewMaps) -> tuple[np.ndarray, MapMeta, int]:
+        """ViewMaps -> (mosaic (40 h, w) uint8/uint16, metadata, number of clipped values)."""
+        h, w = maps.shape
+        heat = Quantizer.for_range(*self.heat_range, self.bits)
+        paf = Quantizer.for_range(*self.paf_range, self.bits)
+        mosaic = np.empty((NUM_CHANNELS, h, w), dtype=heat.dtype)
+        clipped = heat.quantize(maps.heatmaps, mosaic[:NUM_JOINTS])
+        clipped += paf.quantize(maps.pafs.reshape(2 * NUM_LIMBS, h, w), mosaic[NUM_JOINTS:])
+        meta = MapMeta(h, w, np.asarray(maps.map_to_image, dtype=np.float64), heat, paf)
+        return mosaic.reshape(NUM_CHANNELS * h, w), meta, clipped
+
+    def encode(self, maps: ViewMaps) -> tuple[bytes, MapMeta, int]:
+        """ViewMaps -> (payload bytes, metadata, number of clipped values)."""
+        mosaic, meta, clipped = self.quantize(maps)
+        return payload_from_mosaic(mosaic, self.compression), meta, clipped
+
+
+def payload_from_mosaic(mosaic: np.ndarray, compression: str) -> bytes:
+    """The mosaic as PNG bytes or as its raw (little-endian) bytes."""
+    if compression == "png":
+        ok, buf = cv2.imencode(".png", mosaic, [cv2.IMWRITE_PNG_COMPRESSION, PNG_LEVEL])
+        if not ok:
+            raise MapCodecError(f"PNG encoding of a {mosaic.shape} {mosaic.dtype} mosaic failed")
+        return buf.tobytes()
+    if compression == "raw":
+        return mosaic.astype(mosaic.dtype.newbyteorder("<"), copy=False).tobytes()
+    raise MapCodecError(f"compression: expected one of {COMPRESSIONS}, got {compression!r}")
+
+
+def mosaic_from_payload(data: bytes | bytearray | memoryview | np.ndarray, compression: str,
+                        meta: MapMeta, big_endian: bool = False) -> np.ndarray:
+    """Payload bytes -> mosaic (40 h, w), checked against the metadata's size and bit depth."""
+    rows, cols = NUM_CHANNELS * meta.height, meta.width
+    dtype = np.dtype(np.uint8 if meta.bits == 8 else np.uint16)
+    buf = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else \
+        data.view(np.uint8).ravel()
+    if compression == "png":
+        mosaic = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
+        if mosaic is None:
+            raise MapCodecError(f"payload: not a decodable PNG ({buf.size} bytes)")
+    elif compression == "raw":
+        need = rows * cols * dtype.itemsize
+        if buf.size != need:
+            raise MapCodecError(f"payload: {buf.size} bytes, expected {need} "
+                                f"({rows} x {cols} x {dtype.itemsize})")
+        mosaic = buf.view(dtype.newbyteorder(">" if big_endian else "<")).reshape(rows, cols)
+    else:
+        raise MapCodecError(f"compression: expected one of {COMPRESSIONS}, got {compression!r}")
+    if mosaic.shape != (rows, cols) or mosaic.dtype.itemsize != dtype.itemsize:
+        raise MapCodecError(f"payload: a {mosaic.shape} {mosaic.dtype} image, expected "
+                            f"({rows}, {cols}) {dtype} for {NUM_CHANNELS} channels of "
+                            f"{meta.height} x {meta.width} at {meta.bits} bit")
+    return mosaic
+
+
+def dequantize(mosaic: np.ndarray, meta: MapMeta, camera: Camera, stamp_ns: int = 0) -> ViewMaps:
+    """Mosaic + metadata + camera -> ViewMaps (float32 maps)."""
+    h, w = meta.height, meta.width
+    if mosaic.shape != (NUM_CHANNELS * h, w):
+        raise MapCodecError(f"mosaic: shape {mosaic.shape}, expected ({NUM_CHANNELS * h}, {w})")
+    chans = mosaic.reshape(NUM_CHANNELS, h, w)
+    heat = meta.heat.dequantize(chans[:NUM_JOINTS])
+    pafs = meta.paf.dequantize(chans[NUM_JOINTS:]).reshape(NUM_LIMBS, 2, h, w)
+    return ViewMaps(camera, heat, pafs, meta.map_to_image.copy(), int(stamp_ns))
+
+
+def decode(data: bytes | bytearray | memoryview | np.ndarray, compression: str, meta: MapMeta,
+           camera: Camera, stamp_ns: int = 0, big_endian: bool = False) -> ViewMaps:
+    """Payload bytes + metadata + camera -> ViewMaps."""
+    return dequantize(mosaic_from_payload(data, compression, meta, big_endian), meta, camera,
+                      stamp_ns)
+
+
+def max_abs_error(a: ViewMaps, b: ViewMaps) -> tuple[float, float]:
+    """(heatmaps, PAFs) max absolute difference between two ViewMaps of the same shape."""
+    return (float(np.abs(a.heatmaps - b.heatmaps).max()), float(np.abs(a.pafs - b.pafs).max()))
