@@ -68,6 +68,7 @@ class TrackerConfig:
     beta: float = 0.5                # One Euro filter: speed coefficient
     d_cutoff: float = 1.0            # One Euro filter: Hz for the derivative
     joint_hold_frames: int = 2       # a missing joint is filled from its filter this many frames
+    predict: bool = True             # One Euro with a constant-velocity step: no lag on steady motion
 
 
 @dataclass

@@ -1,0 +1,238 @@
+"""Tracker: stable ids, birth/death by stamps, gap filling, smoothing, determinism."""
+from __future__ import annotations
+
+import ast
+import logging
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from light3dpose_ros.config import TrackerConfig
+from light3dpose_ros.layout import NUM_JOINTS
+from light3dpose_ros.skeleton import Skeleton3D
+from light3dpose_ros.tracker import Tracker
+
+FPS = 10
+STEP_NS = 1_000_000_000 // FPS
+# A rough standing person (CMU14 order), feet at z=0, facing +x; the offsets are all we need.
+TEMPLATE = np.array([
+    [0, 0, 1.50], [0.05, 0, 1.65], [0, -0.18, 1.45], [0, -0.22, 1.18], [0, -0.24, 0.92],
+    [0, 0.18, 1.45], [0, 0.22, 1.18], [0, 0.24, 0.92], [0, -0.10, 0.95], [0, -0.11, 0.50],
+    [0, -0.12, 0.08], [0, 0.10, 0.95], [0, 0.11, 0.50], [0, 0.12, 0.08]])
+
+
+def person(x: float, y: float, noise: float = 0.0, rng: np.random.Generator | None = None,
+           drop: tuple[int, ...] = ()) -> Skeleton3D:
+    joints = TEMPLATE + np.array([x, y, 0.0])
+    if noise:
+        joints = joints + (rng or np.random.default_rng(0)).normal(0, noise, joints.shape)
+    scores = np.full(NUM_JOINTS, 0.8)
+    for j in drop:
+        joints[j] = np.nan
+        scores[j] = 0.0
+    return Skeleton3D(joints=joints, joint_scores=scores, score=0.9)
+
+
+def walk_sequence(frames: int = 40, seed: int = 0) -> list[list[Skeleton3D]]:
+    """Two people walking in opposite directions 1.5 m apart, noisy, in shuffled order."""
+    rng = np.random.default_rng(seed)
+    seq = []
+    for k in range(frames):
+        t = k / FPS
+        people = [person(-2 + 1.2 * t, 0.75, 0.01, rng), person(2 - 1.0 * t, -0.75, 0.01, rng)]
+        if rng.random() < 0.5:
+            people.reverse()
+        seq.append(people)
+    return seq
+
+
+def run(tracker: Tracker, seq: list[list[Skeleton3D]], start_ns: int = 0) -> list[list[Skeleton3D]]:
+    return [tracker.update(frame, start_ns + k * STEP_NS) for k, frame in enumerate(seq)]
+
+
+def ids_by_side(outputs: list[list[Skeleton3D]]) -> dict[str, set[int]]:
+    sides: dict[str, set[int]] = {"north": set(), "south": set()}
+    for frame in outputs:
+        for s in frame:
+            sides["north" if s.joints[0, 1] > 0 else "south"].add(s.id)
+    return sides
+
+
+def test_two_walkers_keep_their_ids_through_shuffled_order():
+    out = run(Tracker(TrackerConfig()), walk_sequence())
+    sides = ids_by_side(out)
+    assert len(sides["north"]) == 1 and len(sides["south"]) == 1
+    assert sides["north"] != sides["south"]
+    assert all(len(frame) == 2 for frame in out[1:])      # birth after 2 frames, then always 2
+    assert out[0] == []
+
+
+def test_birth_needs_consecutive_frames_and_false_positive_never_gets_an_id():
+    tracker = Tracker(TrackerConfig(birth_frames=3))
+    out = []
+    for k in range(6):
+        frame = [person(0, 0)]
+        if k % 2 == 0:      # a ghost far away, every other frame: never 3 in a row
+            frame.append(person(3.0, 3.0))
+        out.append(tracker.update(frame, k * STEP_NS))
+    assert [len(f) for f in out] == [0, 0, 1, 1, 1, 1]
+    assert {s.id for f in out for s in f} == {0}
+
+
+def test_short_occlusion_keeps_id_long_one_gives_new_id_never_reused():
+    cfg = TrackerConfig(max_missed_frames=5, max_missed_seconds=10.0)
+    tracker = Tracker(cfg)
+    ids = []
+    for k in range(30):
+        t = k / FPS
+        visible = not (5 <= k < 9) and not (15 <= k < 22)   # gap of 4 frames, then of 7
+        frame = [person(-1 + 0.5 * t, 0)] if visible else []
+        ids.append([s.id for s in tracker.update(frame, k * STEP_NS)])
+    assert ids[4] == [0] and ids[9] == [0]           # 4 missed frames <= 5: same id
+    assert ids[22] == [] and ids[23] == [1]          # 7 missed: died, re-born with a new id
+    assert all(i in (0, 1) for f in ids for i in f)
+
+
+def test_death_by_stamp_time_even_with_few_frames():
+    tracker = Tracker(TrackerConfig(max_missed_frames=100, max_missed_seconds=0.5))
+    for k in range(3):
+        tracker.update([person(0, 0)], k * STEP_NS)
+    late = 2 * STEP_NS + 600_000_000                  # 0.6 s later, one frame later
+    assert tracker.update([person(0, 0)], late) == []  # the old track is dead: a new tentative one
+    assert [s.id for s in tracker.update([person(0, 0)], late + STEP_NS)] == [1]
+
+
+def test_gate_rejects_far_detections():
+    tracker = Tracker(TrackerConfig(gate=0.5))
+    for k in range(3):
+        tracker.update([person(0, 0)], k * STEP_NS)
+    out = tracker.update([person(1.0, 0)], 3 * STEP_NS)   # 1 m jump: not the same person
+    assert out == []
+    out = tracker.update([person(1.0, 0)], 4 * STEP_NS)
+    assert [s.id for s in out] == [1]
+
+
+def test_crossing_with_constant_velocity_keeps_ids():
+    """Two people pass 0.1 m apart at 1.5 m/s each: only the prediction tells them apart."""
+    tracker = Tracker(TrackerConfig(gate=0.5))
+    rng = np.random.default_rng(1)
+    east, west = set(), set()
+    for k in range(40):
+        t = k / FPS
+        a = person(-2.925 + 1.5 * t, 0.05, 0.005, rng)
+        b = person(2.925 - 1.5 * t, -0.05, 0.005, rng)
+        for s in tracker.update([b, a], k * STEP_NS):
+            (east if (s.joints[0, 1] > 0) else west).add(s.id)
+    assert len(east) == 1 and len(west) == 1 and east != west
+
+
+def test_missing_joint_filled_briefly_then_never_invented():
+    cfg = TrackerConfig(joint_hold_frames=2)
+    tracker = Tracker(cfg)
+    for k in range(5):
+        tracker.update([person(0.1 * k, 0)], k * STEP_NS)
+    held = [tracker.update([person(0.1 * k, 0, drop=(4,))], k * STEP_NS)[0] for k in range(5, 9)]
+    assert np.all(np.isfinite(held[0].joints[4])) and np.all(np.isfinite(held[1].joints[4]))
+    assert 4 in held[0].extra["filled_joints"]
+    assert 0 < held[1].joint_scores[4] < held[0].joint_scores[4] <= 0.8
+    assert np.all(np.isnan(held[2].joints[4])) and held[2].joint_scores[4] == 0.0
+    assert np.all(np.isnan(held[3].joints[4]))
+    # the filled wrist follows the walk (constant velocity), not the last position
+    assert abs(held[1].joints[4, 0] - (0.6 + TEMPLATE[4, 0])) < 0.05
+    # a joint never seen by a track is never reported
+    t2 = Tracker(cfg)
+    outs = [t2.update([person(0, 0, drop=(1,))], k * STEP_NS) for k in range(4)]
+    assert all(np.all(np.isnan(s.joints[1])) for f in outs for s in f)
+
+
+def test_smoothing_reduces_noise_and_does_not_lag_a_steady_walk():
+    rng = np.random.default_rng(3)
+    speed, frames = 1.2, 60
+    raw_t, smooth_t = Tracker(TrackerConfig(smoothing=False)), Tracker(TrackerConfig())
+    raw, smooth, truth = [], [], []
+    for k in range(frames):
+        x = -3 + speed * k / FPS
+        det = person(x, 0, 0.02, rng)
+        r, s = raw_t.update([det], k * STEP_NS), smooth_t.update([det], k * STEP_NS)
+        if k >= 10:
+            raw.append(r[0].joints)
+            smooth.append(s[0].joints)
+            truth.append(TEMPLATE + np.array([x, 0, 0]))
+    raw, smooth, truth = map(np.array, (raw, smooth, truth))
+    acc = lambda a: np.linalg.norm(a[2:] - 2 * a[1:-1] + a[:-2], axis=-1).mean()
+    assert acc(smooth) < 0.5 * acc(raw)
+    bias = (smooth - truth)[..., 0].mean()           # along the walking direction
+    assert abs(bias) < 0.25 * speed / FPS             # well under one frame of lag
+    assert np.linalg.norm(smooth - truth, axis=-1).mean() < np.linalg.norm(raw - truth,
+                                                                           axis=-1).mean()
+
+
+def test_smoothing_off_passes_joints_through():
+    tracker = Tracker(TrackerConfig(smoothing=False, birth_frames=1))
+    det = person(0.3, 0.2, 0.02)
+    out = tracker.update([det], 0)
+    np.testing.assert_array_equal(out[0].joints, det.joints)
+    out = tracker.update([person(0.35, 0.2, 0.02, np.random.default_rng(5))], STEP_NS)
+    assert out[0].id == 0
+
+
+def test_same_input_twice_gives_identical_ids_and_joints():
+    seq = walk_sequence(frames=30, seed=7)
+    a = run(Tracker(TrackerConfig()), seq)
+    tracker = Tracker(TrackerConfig())
+    run(tracker, walk_sequence(frames=12, seed=9))      # some other run first...
+    tracker.reset()                                    # ...then a fresh run on the same object
+    for b in (run(Tracker(TrackerConfig()), seq), run(tracker, seq)):
+        assert [[s.id for s in f] for f in a] == [[s.id for s in f] for f in b]
+        for fa, fb in zip(a, b):
+            for sa, sb in zip(fa, fb):
+                np.testing.assert_array_equal(sa.joints, sb.joints)
+
+
+def test_stamp_going_back_resets_with_warning_and_ids_are_not_reused(caplog):
+    seq = walk_sequence(frames=10)
+    tracker = Tracker(TrackerConfig())
+    first = run(tracker, seq)
+    with caplog.at_level(logging.WARNING, logger="light3dpose_ros.tracker"):
+        second = run(tracker, seq)                      # the bag loops: stamps start over
+    assert any("went back" in r.message for r in caplog.records)
+    assert tracker.stamp_resets == 1
+    old = {s.id for f in first for s in f}
+    new = {s.id for f in second for s in f}
+    assert len(old) == 2 and len(new) == 2 and not old & new
+
+
+def test_repeated_stamp_returns_previous_output():
+    tracker = Tracker(TrackerConfig(birth_frames=1))
+    out = tracker.update([person(0, 0)], 5)
+    again = tracker.update([person(2, 2)], 5)
+    assert [s.id for s in again] == [s.id for s in out]
+    np.testing.assert_array_equal(again[0].joints, out[0].joints)
+
+
+def test_input_skeletons_are_not_modified_and_empty_ones_ignored():
+    det = person(0, 0)
+    before = det.joints.copy()
+    empty = Skeleton3D(joints=np.full((14, 3), np.nan), joint_scores=np.zeros(14), score=0.1)
+    tracker = Tracker(TrackerConfig(birth_frames=1))
+    out = tracker.update([det, empty], 0)
+    assert len(out) == 1 and det.id == -1
+    np.testing.assert_array_equal(det.joints, before)
+
+
+def test_bad_config_is_rejected():
+    with pytest.raises(ValueError, match="gate"):
+        Tracker(TrackerConfig(gate=0.0))
+    with pytest.raises(ValueError, match="birth_frames"):
+        Tracker(TrackerConfig(birth_frames=0))
+
+
+def test_tracker_imports_no_ros():
+    src = Path(__file__).resolve().parents[1] / "light3dpose_ros" / "tracker.py"
+    tree = ast.parse(src.read_text())
+    names = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import)
+             for a in n.names}
+    names |= {n.module.split(".")[0] for n in ast.walk(tree)
+              if isinstance(n, ast.ImportFrom) and n.module}
+    assert not names & {"rclpy", "sensor_msgs", "geometry_msgs", "visualization_msgs"}
