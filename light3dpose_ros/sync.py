@@ -1,0 +1,241 @@
+"""Approximate-time synchronizer for N camera streams (no ROS import: testable anywhere).
+
+Semantics follow message_filters' ApproximateTimeSynchronizer: one queue of `queue_size`
+messages per stream (a full queue drops its oldest), stamps in integer nanoseconds, and a set is
+emitted as soon as the message that completes it arrives: one message per stream whose stamps
+spread less than `slop` seconds, all within `slop` of that new message. Emitted messages leave
+their queues; sets may come out of stamp order if messages arrive out of order, as there.
+
+What differs, on purpose:
+- The callback runs after the lock is released, so heavy work in it never blocks `add` on other
+  threads (hand it to a worker anyway: `add` waits for the callback to return).
+- The search is a sliding window over the stamps within `slop` of the new message, merged from
+  all queues: O(N x queue) per message (times a log for the sort), not message_filters'
+  product over queue^(N-1) combinations. Among the sets it finds the tightest (smallest spread),
+  each stream contributing its message closest to the new one.
+- `min_cameras` < N allows partial sets, so one dead camera does not stop the rig. A partial set
+  is emitted when it can no longer be completed: every stream missing from it has already sent a
+  later message (stamp >= window start + slop) or has been silent for `dead_after` seconds, or
+  stream time has moved `slop + wait` past its oldest message (stamps, not wall time, so a
+  replay behaves like the live run). Partial sets assume each stream arrives roughly in order.
+- Every dropped message is counted by reason (`stats()`).
+"""
+from __future__ import annotations
+
+import bisect
+import threading
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+DROP_REASONS = ("queue_overflow", "unmatched", "duplicate", "unknown_camera")
+"""queue_overflow: pushed out of a full queue; unmatched: expired (partial mode) or flushed without
+enough cameras; duplicate: a second message with the same stamp on one stream replaced the first;
+unknown_camera: `add` with a name not given to the constructor."""
+
+
+@dataclass(frozen=True)
+class SyncSet:
+    """One synchronized set: the item of each present stream, with its stamp."""
+
+    stamp_ns: int                 # the set's stamp: its newest message's stamp
+    stamps: dict[str, int]        # stream name -> stamp (ns), present streams only
+    items: dict[str, Any]         # stream name -> the item given to `add`
+    missing: tuple[str, ...] = field(default=())  # streams absent from a partial set
+
+    @property
+    def complete(self) -> bool:
+        return not self.missing
+
+    @property
+    def spread_ns(self) -> int:
+        return max(self.stamps.values()) - min(self.stamps.values())
+
+
+class ApproximateTimeSynchronizer:
+    """Match messages of `names` by stamp; call `callback(SyncSet)` for each set, outside the lock.
+
+    queue_size: messages kept per stream; slop: seconds (max spread within a set, exclusive, as
+    in message_filters); min_cameras: 0 or len(names) = only complete sets, else the fewest
+    streams a partial set may have; wait: seconds of stream time a partial set waits beyond its
+    window for the missing streams (default: slop); dead_after: seconds of silence after which a
+    stream is not waited for at all (a dead camera costs no latency).
+    """
+
+    def __init__(self, names: Sequence[str], queue_size: int, slop: float, min_cameras: int,
+                 callback: Callable[[SyncSet], Any], wait: float | None = None,
+                 dead_after: float = 1.0) -> None:
+        names = [str(n) for n in names]
+        if not names or len(set(names)) != len(names):
+            raise ValueError(f"synchronizer: expected distinct stream names, got {names}")
+        if queue_size < 1:
+            raise ValueError(f"synchronizer: queue_size must be >= 1, got {queue_size}")
+        if not slop > 0:
+            raise ValueError(f"synchronizer: slop must be > 0 seconds, got {slop}")
+        if min_cameras < 0 or min_cameras > len(names):
+            raise ValueError(f"synchronizer: min_cameras must be 0..{len(names)} "
+                             f"(0 = all), got {min_cameras}")
+        wait = slop if wait is None else wait
+        if wait < 0:
+            raise ValueError(f"synchronizer: wait must be >= 0 seconds, got {wait}")
+        self.names = tuple(names)
+        self.queue_size = int(queue_size)
+        self.slop_ns = int(round(slop * 1e9))
+        self.wait_ns = int(round(wait * 1e9))
+        self.dead_ns = int(round(dead_after * 1e9))
+        self.min_cameras = len(names) if min_cameras == 0 else int(min_cameras)
+        self.callback = callback
+        self._index = {n: i for i, n in enumerate(names)}
+        self._lock = threading.Lock()
+        self._stats = {"received": 0, "sets": 0, "partial_sets": 0,
+                       **{f"drop_{r}": 0 for r in DROP_REASONS}}
+        self.reset()
+
+    # --- public -------------------------------------------------------------------------------
+    def add(self, name: str, stamp_ns: int, item: Any) -> None:
+        """Queue one message; emit every set it completes or that expired."""
+        with self._lock:
+            self._stats["received"] += 1
+            q = self._index.get(name)
+            if q is None:
+                self._stats["drop_unknown_camera"] += 1
+                return
+            stamp_ns = int(stamp_ns)
+            if not self._started:  # streams not heard from yet count as heard now (for dead_after)
+                self._newest = [stamp_ns] * len(self.names)
+                self._started = True
+            self._insert(q, stamp_ns, item)
+            self._newest[q] = max(self._newest[q], stamp_ns)
+            ready = self._expire(force=False)
+            if stamp_ns in self._stamps[q]:  # not taken by an expired partial set
+                full = self._search(q, stamp_ns, len(self.names))
+                if full is not None:
+                    ready.append(self._take(full, stamp_ns))
+        for sync_set in ready:
+            self.callback(sync_set)
+
+    def flush(self) -> None:
+        """Emit every pending partial set now and drop the rest (end of a bag)."""
+        with self._lock:
+            ready = self._expire(force=True)
+        for sync_set in ready:
+            self.callback(sync_set)
+
+    def reset(self) -> None:
+        """Forget all queued messages (stats are kept)."""
+        with getattr(self, "_lock", threading.Lock()):
+            self._stamps: list[list[int]] = [[] for _ in self.names]
+            self._items: list[list[Any]] = [[] for _ in self.names]
+            self._newest = [0] * len(self.names)
+            self._started = False
+
+    def stats(self) -> dict[str, int]:
+        """Counters: received, sets, partial_sets, drop_<reason> (see DROP_REASONS), queued."""
+        with self._lock:
+            out = dict(self._stats)
+            out["queued"] = sum(len(s) for s in self._stamps)
+        return out
+
+    # --- internals (lock held) ------------------------------------------------------------------
+    def _insert(self, q: int, stamp: int, item: Any) -> None:
+        stamps, items = self._stamps[q], self._items[q]
+        i = bisect.bisect_left(stamps, stamp)
+        if i < len(stamps) and stamps[i] == stamp:
+            items[i] = item
+            self._stats["drop_duplicate"] += 1
+            return
+        stamps.insert(i, stamp)
+        items.insert(i, item)
+        if len(stamps) > self.queue_size:
+            del stamps[0], items[0]
+            self._stats["drop_queue_overflow"] += 1
+
+    def _search(self, q: int, stamp: int, need: int) -> dict[int, int] | None:
+        """The tightest set containing (q, stamp) with >= `need` streams: {stream: stamp}.
+
+        Sliding window over the stamps within slop of the pivot, merged and sorted (the
+        "smallest range covering k lists" sweep): for each right end the window is cut to a
+        spread < slop, then shrunk from the left while its left stream has another stamp inside.
+        Best = most streams, then smallest spread; each stream then gives its stamp closest to
+        the pivot inside that window.
+        """
+        slop = self.slop_ns
+        cand: list[tuple[int, int]] = []
+        for other, stamps in enumerate(self._stamps):
+            if other != q:
+                lo = bisect.bisect_right(stamps, stamp - slop)
+                cand.extend((s, other) for s in stamps[lo:bisect.bisect_left(stamps, stamp + slop)])
+        if 1 + len({o for _, o in cand}) < need:
+            return None
+        cand.append((stamp, q))
+        cand.sort()
+        pivot = cand.index((stamp, q))
+        counts = [0] * len(self.names)
+        distinct, left = 0, 0
+        best: tuple[int, int, int, int] | None = None  # (-streams, spread, left, right)
+        for right in range(len(cand)):
+            s_r, o_r = cand[right]
+            counts[o_r] += 1
+            distinct += counts[o_r] == 1
+            while s_r - cand[left][0] >= slop:           # spread must stay < slop
+                counts[cand[left][1]] -= 1
+                distinct -= counts[cand[left][1]] == 0
+                left += 1
+            while counts[cand[left][1]] > 1:              # same streams, tighter window
+                counts[cand[left][1]] -= 1
+                left += 1
+            if left > pivot:
+                break                                     # the pivot fell out: no later window has it
+            if right < pivot or distinct < need:
+                continue
+            key = (-distinct, s_r - cand[left][0], left, right)
+            if best is None or key < best:
+                best = key
+        if best is None:
+            return None
+        chosen: dict[int, int] = {q: stamp}
+        for s, o in cand[best[2]:best[3] + 1]:
+            if o not in chosen or abs(s - stamp) < abs(chosen[o] - stamp):
+                chosen[o] = s
+        return chosen
+
+    def pending(self) -> dict[str, list[int]]:
+        """Queued stamps per stream (a snapshot, for tests and diagnostics)."""
+        with self._lock:
+            return {n: list(s) for n, s in zip(self.names, self._stamps)}
+
+    def _take(self, chosen: dict[int, int], pivot_stamp: int) -> SyncSet:
+        stamps: dict[str, int] = {}
+        items: dict[str, Any] = {}
+        for o in sorted(chosen):
+            i = bisect.bisect_left(self._stamps[o], chosen[o])
+            stamps[self.names[o]] = self._stamps[o].pop(i)
+            items[self.names[o]] = self._items[o].pop(i)
+        missing = tuple(n for i, n in enumerate(self.names) if i not in chosen)
+        self._stats["partial_sets" if missing else "sets"] += 1
+        return SyncSet(max(stamps.values()), stamps, items, missing)
+
+    def _expire(self, force: bool) -> list[SyncSet]:
+        """Partial sets (or drops) for the oldest queued messages that can no longer complete."""
+        ready: list[SyncSet] = []
+        if self.min_cameras == len(self.names) and not force:
+            return ready  # message_filters semantics: messages leave only by matching/overflow
+        newest = max(self._newest)
+        while True:
+            heads = [(s[0], q) for q, s in enumerate(self._stamps) if s]
+            if not heads:
+                return ready
+            stamp, q = min(heads)
+            chosen = self._search(q, stamp, self.min_cameras)
+            expired = force or newest - stamp >= self.slop_ns + self.wait_ns
+            if chosen is not None and not expired:
+                start = min(chosen.values())
+                expired = all(self._newest[o] >= start + self.slop_ns
+                              or self._newest[o] < start - self.dead_ns
+                              for o in range(len(self.names)) if o not in chosen)
+            if not expired:
+                return ready
+            if chosen is None:
+                del self._stamps[q][0], self._items[q][0]
+                self._stats["drop_unmatched"] += 1
+            else:
+                ready.append(self._take(chosen, stamp))
