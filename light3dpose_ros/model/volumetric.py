@@ -1,0 +1,127 @@
+"""The volumetric network: unprojected features (B, C, X, Y, Z) -> heatmaps + 3D PAFs, and its
+checkpoint file (the config travels inside, so a file alone rebuilds its model).
+
+Output channels: 14 joint heatmaps, then 13 limbs x (x, y, z) PAF components, limb-major:
+channel 14 + 3 * limb + k.
+
+With `residual` (default) and as many input as output channels (the "paf3d" features), the net
+is out = skip(x) + v2v(x) with skip a 1x1x1 conv initialised to the identity and the V2V head
+zero-initialised: the untrained model returns its input, the mean-over-views "vote" of the 2D
+maps, and training only refines it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from ..config import ConfigError, GridConfig, from_dict, to_dict
+from ..layout import NUM_JOINTS, NUM_LIMBS
+from .features import num_features
+from .v2v import V2V
+
+CHECKPOINT_FORMAT = "light3dpose-volumetric-1"
+
+
+class CheckpointError(ValueError):
+    """A volumetric checkpoint that cannot be loaded; the message names the file and keys."""
+
+
+@dataclass
+class VolumetricConfig:
+    """Everything that fixes the volumetric model's shape."""
+
+    feature_mode: str = "paf3d"     # "paf3d" | "pafmag" | "heat" | "raw2d" | "learned"
+    in_channels: int = 0            # 0 = num_features(feature_mode); required for "learned"
+    v2v_width: int = 32             # 32 (V2V32), 64 (the paper's V2V64), 96
+    v2v_depth: int = 2              # encoder poolings: grid dims divisible by 2 ** depth
+    n_joints: int = NUM_JOINTS
+    n_limbs: int = NUM_LIMBS
+    residual: bool = True           # identity skip when in == out channels (see module doc)
+    grid: GridConfig = field(default_factory=GridConfig)
+
+    def __post_init__(self) -> None:
+        if self.in_channels == 0:
+            if self.feature_mode == "learned":
+                raise ValueError("VolumetricConfig: feature_mode 'learned' needs in_channels")
+            self.in_channels = num_features(self.feature_mode)
+
+    @property
+    def out_channels(self) -> int:
+        return self.n_joints + 3 * self.n_limbs
+
+    @property
+    def has_skip(self) -> bool:
+        return self.residual and self.in_channels == self.out_channels
+
+
+class VolumetricNet(nn.Module):
+    """(B, in_channels, X, Y, Z) -> (B, n_joints + 3 n_limbs, X, Y, Z)."""
+
+    def __init__(self, cfg: VolumetricConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.v2v = V2V(cfg.in_channels, cfg.out_channels, cfg.v2v_width, cfg.v2v_depth)
+        self.skip: nn.Conv3d | None = None
+        if cfg.has_skip:
+            self.skip = nn.Conv3d(cfg.in_channels, cfg.out_channels, 1)
+            with torch.no_grad():
+                self.skip.weight.zero_()
+                self.skip.weight[:, :, 0, 0, 0].copy_(torch.eye(cfg.out_channels))
+                self.skip.bias.zero_()
+                self.v2v.head.weight.zero_()
+                self.v2v.head.bias.zero_()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        out = self.v2v(x)
+        return out + self.skip(x) if self.skip is not None else out
+
+    def split(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, 14 + 39, ...) -> heatmaps (B, 14, ...), PAFs (B, 13, 3, ...)."""
+        J, L = self.cfg.n_joints, self.cfg.n_limbs
+        return out[:, :J], out[:, J:].reshape(out.shape[0], L, 3, *out.shape[2:])
+
+
+def save_checkpoint(path: str | Path, net: VolumetricNet, cfg: VolumetricConfig | None = None,
+                    extra: dict[str, Any] | None = None) -> None:
+    """Write weights + config (+ plain-data `extra`: step, metrics, ...) to one file."""
+    cfg = cfg or net.cfg
+    state = {k: v.detach().cpu() for k, v in net.state_dict().items()}
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"format": CHECKPOINT_FORMAT, "config": to_dict(cfg), "state_dict": state,
+                "extra": dict(extra or {})}, str(path))
+
+
+def load_checkpoint(path: str | Path, device: Any = "cpu"
+                    ) -> tuple[VolumetricNet, VolumetricConfig, dict[str, Any]]:
+    """Rebuild the model from a file written by `save_checkpoint`; strict, with a clear error."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: checkpoint file not found")
+    try:
+        blob = torch.load(str(path), map_location="cpu", weights_only=True)
+    except Exception as exc:  # unpickling errors come in many types
+        raise CheckpointError(f"{path}: not a readable torch checkpoint: {exc}") from exc
+    if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
+        got = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
+        raise CheckpointError(f"{path}: expected format {CHECKPOINT_FORMAT!r}, got {got!r}")
+    try:
+        cfg = from_dict(VolumetricConfig, blob["config"], f"{path} [config]")
+    except (ConfigError, KeyError, ValueError) as exc:
+        raise CheckpointError(f"{path}: bad config: {exc}") from exc
+    net = VolumetricNet(cfg)
+    state = blob.get("state_dict", {})
+    own = net.state_dict()
+    missing = sorted(set(own) - set(state))
+    unexpected = sorted(set(state) - set(own))
+    wrong = sorted(k for k in set(own) & set(state) if own[k].shape != state[k].shape)
+    if missing or unexpected or wrong:
+        raise CheckpointError(
+            f"{path}: weights do not match the config's model: {len(missing)} missing "
+            f"{missing[:5]}, {len(unexpected)} unexpected {unexpected[:5]}, {len(wrong)} of "
+            f"wrong shape {[(k, tuple(state[k].shape), tuple(own[k].shape)) for k in wrong[:5]]}")
+    net.load_state_dict(state, strict=True)
+    return net.to(device), cfg, dict(blob.get("extra", {}))
