@@ -1,0 +1,220 @@
+"""Image / CompressedImage / CameraInfo <-> numpy and cameras, by hand (no cv_bridge).
+
+The readers take any object with the message's fields (rclpy messages, rosbags-deserialized
+messages), so live and offline code share them; the builders make rclpy messages. Every rejection is a `ConvertError` whose
+message is the reason (encoding, size, step, truncated data, bad K ...), for the caller's
+throttled warning that names the topic.
+"""
+from __future__ import annotations
+
+import array
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..geometry import Camera, CameraError
+
+# encoding -> (channels, the cv2 conversion to BGR or None)
+ENCODINGS: dict[str, tuple[int, int | None]] = {
+    "bgr8": (3, None), "8UC3": (3, None),
+    "rgb8": (3, cv2.COLOR_RGB2BGR),
+    "mono8": (1, cv2.COLOR_GRAY2BGR), "8UC1": (1, cv2.COLOR_GRAY2BGR),
+    "bgra8": (4, cv2.COLOR_BGRA2BGR), "8UC4": (4, cv2.COLOR_BGRA2BGR),
+    "rgba8": (4, cv2.COLOR_RGBA2BGR),
+}
+COMPRESSED_FORMATS = ("jpeg", "jpg", "png")
+MAX_SIDE = 16384  # pixels: larger claims are treated as corrupt headers
+
+
+class ConvertError(ValueError):
+    """A message that cannot be converted; the text is the reason."""
+
+
+def stamp_to_ns(stamp: Any) -> int:
+    """builtin_interfaces/Time (sec, nanosec) -> integer nanoseconds."""
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def ns_to_stamp(ns: int, cls: Any = None) -> Any:
+    """Integer nanoseconds -> builtin_interfaces/Time (or `cls(sec=, nanosec=)`)."""
+    if cls is None:
+        from builtin_interfaces.msg import Time as cls  # noqa: N813
+    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    return cls(sec=sec, nanosec=nanosec)
+
+
+def _buffer(data: Any) -> np.ndarray:
+    if isinstance(data, np.ndarray):
+        return data.reshape(-1).view(np.uint8)
+    return np.frombuffer(memoryview(data).cast("B"), dtype=np.uint8)
+
+
+def image_to_bgr(msg: Any) -> np.ndarray:
+    """sensor_msgs/Image -> BGR uint8 (H, W, 3), honouring `step` row padding."""
+    encoding = str(msg.encoding)
+    if encoding not in ENCODINGS:
+        raise ConvertError(f"unsupported encoding {encoding!r} (supported: "
+                           f"{', '.join(sorted(ENCODINGS))})")
+    channels, code = ENCODINGS[encoding]
+    height, width, step = int(msg.height), int(msg.width), int(msg.step)
+    if not (0 < height <= MAX_SIDE and 0 < width <= MAX_SIDE):
+        raise ConvertError(f"bad image size {width}x{height}")
+    row = width * channels
+    if step < row:
+        raise ConvertError(f"step {step} too small for {width} px of {encoding} ({row} bytes)")
+    data = _buffer(msg.data)
+    needed = step * (height - 1) + row
+    if data.size < needed:
+        raise ConvertError(f"truncated data: {data.size} bytes, {width}x{height} {encoding} "
+                           f"with step {step} needs {needed}")
+    rows = np.lib.stride_tricks.as_strided(data, shape=(height, row), strides=(step, 1))
+    img = rows.reshape(height, width, channels)
+    if code is None:
+        return np.ascontiguousarray(img)
+    return cv2.cvtColor(img if channels > 1 else img[:, :, 0], code)
+
+
+def compressed_to_bgr(msg: Any) -> np.ndarray:
+    """sensor_msgs/CompressedImage (JPEG or PNG) -> BGR uint8 (H, W, 3)."""
+    fmt = str(msg.format).lower()
+    if not any(f in fmt for f in COMPRESSED_FORMATS):
+        raise ConvertError(f"unsupported compressed format {msg.format!r} (supported: jpeg, png)")
+    data = _buffer(msg.data)
+    if data.size == 0:
+        raise ConvertError("empty compressed image")
+    img = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    if img is None:
+        raise ConvertError(f"cannot decode {data.size} bytes as {msg.format!r}")
+    return img
+
+
+def bgr_to_image(img: np.ndarray, stamp_ns: int, frame_id: str, encoding: str = "bgr8") -> Any:
+    """BGR uint8 (H, W, 3) -> rclpy sensor_msgs/Image of `encoding` (bgr8, rgb8, mono8, ...)."""
+    from sensor_msgs.msg import Image
+    if encoding not in ENCODINGS:
+        raise ConvertError(f"unsupported encoding {encoding!r}")
+    channels, code = ENCODINGS[encoding]
+    inverse = {None: None, cv2.COLOR_RGB2BGR: cv2.COLOR_BGR2RGB,
+               cv2.COLOR_GRAY2BGR: cv2.COLOR_BGR2GRAY, cv2.COLOR_BGRA2BGR: cv2.COLOR_BGR2BGRA,
+               cv2.COLOR_RGBA2BGR: cv2.COLOR_BGR2RGBA}[code]
+    out = img if inverse is None else cv2.cvtColor(img, inverse)
+    out = np.ascontiguousarray(out)
+    msg = Image()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.height, msg.width = int(out.shape[0]), int(out.shape[1])
+    msg.encoding = encoding
+    msg.is_bigendian = 0
+    msg.step = int(out.shape[1] * channels)
+    _set_bytes(msg, out.tobytes())
+    return msg
+
+
+def bgr_to_compressed(img: np.ndarray, stamp_ns: int, frame_id: str, fmt: str = "jpeg",
+                      quality: int = 90) -> Any:
+    """BGR uint8 -> rclpy sensor_msgs/CompressedImage (jpeg or png)."""
+    from sensor_msgs.msg import CompressedImage
+    ext = {"jpeg": ".jpg", "jpg": ".jpg", "png": ".png"}.get(fmt)
+    if ext is None:
+        raise ConvertError(f"unsupported compressed format {fmt!r} (supported: jpeg, png)")
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext == ".jpg" else []
+    ok, buf = cv2.imencode(ext, img, params)
+    if not ok:
+        raise ConvertError(f"OpenCV could not encode a {img.shape} image as {fmt}")
+    msg = CompressedImage()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.format = "jpeg" if ext == ".jpg" else "png"
+    _set_bytes(msg, buf.tobytes())
+    return msg
+
+
+def _set_bytes(msg: Any, data: bytes) -> None:
+    # array.array('B', bytes) is one memcpy; a list would be checked element by element
+    msg.data = array.array("B", data)
+
+
+def camera_info_intrinsics(msg: Any) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """sensor_msgs/CameraInfo -> (K (3, 3), dist (5,), width, height), validated."""
+    width, height = int(msg.width), int(msg.height)
+    if not (0 < width <= MAX_SIDE and 0 < height <= MAX_SIDE):
+        raise ConvertError(f"CameraInfo: bad image size {width}x{height}")
+    K = np.asarray(msg.k, dtype=np.float64).reshape(-1)
+    if K.size != 9 or not np.all(np.isfinite(K)):
+        raise ConvertError(f"CameraInfo: K must be 9 finite numbers, got {K.tolist()}")
+    d = np.asarray(msg.d, dtype=np.float64).reshape(-1)
+    if not np.all(np.isfinite(d)):
+        raise ConvertError(f"CameraInfo: non-finite distortion {d.tolist()}")
+    model = str(msg.distortion_model).strip().lower()
+    if model in ("", "none") and d.size and np.any(d != 0):
+        raise ConvertError(f"CameraInfo: distortion model {msg.distortion_model!r} with "
+                           f"coefficients {d.tolist()}")
+    if model not in ("", "none", "plumb_bob", "rational_polynomial"):
+        raise ConvertError(f"CameraInfo: distortion model {msg.distortion_model!r} is not "
+                           "supported (plumb_bob, none)")
+    if model == "rational_polynomial":
+        if d.size >= 8 and np.any(d[5:8] != 0):
+            raise ConvertError("CameraInfo: rational_polynomial with k4..k6 != 0 is not supported")
+        d = d[:5]
+    if d.size == 0:
+        d = np.zeros(5)
+    elif d.size == 4:
+        d = np.concatenate([d, [0.0]])
+    elif d.size != 5:
+        raise ConvertError(f"CameraInfo: expected 5 plumb_bob coefficients, got {d.size}")
+    return K.reshape(3, 3), d, width, height
+
+
+def camera_from_info(msg: Any, extrinsic: Camera) -> Camera:
+    """CameraInfo intrinsics with the calibration file's R, t (the camera's pose in the world)."""
+    K, dist, width, height = camera_info_intrinsics(msg)
+    try:
+        return extrinsic.with_intrinsics(K, dist, width, height)
+    except CameraError as exc:
+        raise ConvertError(f"CameraInfo: {exc}") from exc
+
+
+def intrinsics_disagreement(file_cam: Camera, info_cam: Camera, rel_tol: float = 0.02,
+                            px_tol: float = 2.0) -> str | None:
+    """Why CameraInfo's intrinsics differ from the calibration file's, or None if they agree.
+
+    Image sizes must match; fx, fy within `rel_tol`; cx, cy within `px_tol` pixels (after scaling
+    the file's K to the CameraInfo size when only the resolution differs, which is reported too).
+    """
+    reasons: list[str] = []
+    Kf = file_cam.K.copy()
+    if (file_cam.width, file_cam.height) != (info_cam.width, info_cam.height):
+        reasons.append(f"image size {info_cam.width}x{info_cam.height} vs file "
+                       f"{file_cam.width}x{file_cam.height}")
+        sx, sy = info_cam.width / file_cam.width, info_cam.height / file_cam.height
+        Kf[0] *= sx
+        Kf[1] *= sy
+    Ki = info_cam.K
+    for label, i, j in (("fx", 0, 0), ("fy", 1, 1)):
+        if abs(Ki[i, j] - Kf[i, j]) > rel_tol * Kf[i, j]:
+            reasons.append(f"{label} {Ki[i, j]:.1f} vs file {Kf[i, j]:.1f}")
+    for label, i in (("cx", 0), ("cy", 1)):
+        if abs(Ki[i, 2] - Kf[i, 2]) > px_tol:
+            reasons.append(f"{label} {Ki[i, 2]:.1f} vs file {Kf[i, 2]:.1f}")
+    if np.abs(info_cam.dist - file_cam.dist).max() > 0.05:
+        reasons.append(f"distortion {np.round(info_cam.dist, 3).tolist()} vs file "
+                       f"{np.round(file_cam.dist, 3).tolist()}")
+    return "; ".join(reasons) or None
+
+
+def camera_to_info(camera: Camera, stamp_ns: int, frame_id: str) -> Any:
+    """A Camera's intrinsics as rclpy sensor_msgs/CameraInfo (plumb_bob, P = K [I | 0])."""
+    from sensor_msgs.msg import CameraInfo
+    msg = CameraInfo()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame_id
+    msg.width, msg.height = camera.width, camera.height
+    msg.distortion_model = "plumb_bob"
+    msg.d = [float(x) for x in camera.dist]
+    msg.k = [float(x) for x in camera.K.ravel()]
+    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+    P = np.zeros((3, 4))
+    P[:, :3] = camera.K
+    msg.p = [float(x) for x in P.ravel()]
+    return msg

@@ -1,0 +1,164 @@
+"""Image / CompressedImage / CameraInfo conversions by hand, on real Panoptic frames."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+
+from light3dpose_ros.geometry import load_calibration
+from light3dpose_ros.ros.convert import (
+    ENCODINGS, ConvertError, bgr_to_compressed, bgr_to_image, camera_from_info,
+    camera_info_intrinsics, camera_to_info, compressed_to_bgr, image_to_bgr,
+    intrinsics_disagreement, ns_to_stamp, stamp_to_ns)
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
+
+
+@pytest.fixture(scope="module")
+def frame() -> np.ndarray:
+    img = cv2.imread(str(DATA / "00_03" / "00_03_00004500.jpg"))
+    assert img is not None
+    return cv2.resize(img, (96, 54), interpolation=cv2.INTER_AREA)
+
+
+@pytest.fixture(scope="module")
+def calib():
+    return load_calibration(DATA / "camera_parameters.json")
+
+
+def padded(msg: Image, pad: int) -> Image:
+    """The same image with `pad` junk bytes at the end of every row (step > width * channels)."""
+    rows = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)
+    junk = np.full((msg.height, pad), 7, np.uint8)
+    out = Image(header=msg.header, height=msg.height, width=msg.width, encoding=msg.encoding,
+                is_bigendian=0, step=msg.step + pad)
+    out.data = np.concatenate([rows, junk], axis=1).tobytes()
+    return out
+
+
+@pytest.mark.parametrize("encoding", ["bgr8", "rgb8", "bgra8", "rgba8", "8UC3"])
+def test_colour_round_trip_with_row_padding(frame: np.ndarray, encoding: str) -> None:
+    msg = bgr_to_image(frame, 1_234_567_890_123, "cam", encoding)
+    assert msg.step == 96 * ENCODINGS[encoding][0]
+    assert np.array_equal(image_to_bgr(msg), frame)
+    assert np.array_equal(image_to_bgr(padded(msg, 5)), frame)
+    assert stamp_to_ns(msg.header.stamp) == 1_234_567_890_123
+
+
+def test_rgb8_really_swaps_channels(frame: np.ndarray) -> None:
+    msg = bgr_to_image(frame, 0, "cam", "rgb8")
+    raw = np.frombuffer(bytes(msg.data), np.uint8).reshape(54, 96, 3)
+    assert np.array_equal(raw[..., ::-1], frame)
+    msg.encoding = "bgr8"  # same bytes read as bgr8: channels come out swapped
+    assert np.array_equal(image_to_bgr(msg), frame[..., ::-1])
+
+
+def test_mono8(frame: np.ndarray) -> None:
+    gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+    msg = padded(bgr_to_image(frame, 0, "cam", "mono8"), 3)
+    out = image_to_bgr(msg)
+    assert out.shape == (54, 96, 3) and np.array_equal(out[..., 1], gray)
+
+
+def test_compressed_jpeg_and_png(frame: np.ndarray) -> None:
+    png = bgr_to_compressed(frame, 5, "cam", "png")
+    assert png.format == "png" and np.array_equal(compressed_to_bgr(png), frame)
+    jpg = bgr_to_compressed(frame, 5, "cam", "jpeg", quality=95)
+    err = np.abs(compressed_to_bgr(jpg).astype(int) - frame).mean()
+    assert jpg.format == "jpeg" and err < 6
+    # a "format" string as image_transport writes it
+    jpg.format = "bgr8; jpeg compressed bgr8"
+    assert compressed_to_bgr(jpg).shape == frame.shape
+
+
+@pytest.mark.parametrize("mutate, reason", [
+    (lambda m: setattr(m, "encoding", "yuv422"), "unsupported encoding 'yuv422'"),
+    (lambda m: setattr(m, "encoding", "16UC1"), "unsupported encoding"),
+    (lambda m: setattr(m, "step", 100), "step 100 too small"),
+    (lambda m: setattr(m, "width", 0), "bad image size 0x54"),
+    (lambda m: setattr(m, "height", 100000), "bad image size"),
+    (lambda m: setattr(m, "data", bytes(m.data)[:-1]), "truncated data"),
+])
+def test_bad_images_are_rejected_with_the_reason(frame: np.ndarray, mutate, reason: str) -> None:
+    msg = bgr_to_image(frame, 0, "cam", "bgr8")
+    mutate(msg)
+    with pytest.raises(ConvertError, match=reason):
+        image_to_bgr(msg)
+
+
+def test_bad_compressed_images_are_rejected() -> None:
+    msg = CompressedImage(format="jpeg")
+    with pytest.raises(ConvertError, match="empty"):
+        compressed_to_bgr(msg)
+    msg.data = b"\xff\xd8 not really a jpeg"
+    with pytest.raises(ConvertError, match="cannot decode"):
+        compressed_to_bgr(msg)
+    msg.format = "tiff"
+    with pytest.raises(ConvertError, match="unsupported compressed format"):
+        compressed_to_bgr(msg)
+
+
+def test_camera_info_round_trip_keeps_file_extrinsics(calib) -> None:
+    cam = calib.cameras["00_03"]
+    info = camera_to_info(cam, 42, "00_03")
+    assert isinstance(info, CameraInfo) and stamp_to_ns(info.header.stamp) == 42
+    back = camera_from_info(info, cam)
+    assert np.allclose(back.K, cam.K) and np.allclose(back.dist, cam.dist)
+    assert np.array_equal(back.R, cam.R) and np.array_equal(back.t, cam.t)
+    assert intrinsics_disagreement(cam, back) is None
+
+
+def test_camera_info_disagreement_is_described(calib) -> None:
+    cam = calib.cameras["00_03"]
+    info = camera_to_info(cam, 0, "00_03")
+    info.k = [cam.K[0, 0] * 1.1, 0, cam.K[0, 2] + 10, 0, cam.K[1, 1], cam.K[1, 2], 0, 0, 1]
+    why = intrinsics_disagreement(cam, camera_from_info(info, cam))
+    assert "fx" in why and "cx" in why and "fy" not in why
+    # Half resolution with the K scaled to match: only the size is reported.
+    half = cam.with_intrinsics(np.diag([0.5, 0.5, 1.0]) @ cam.K, cam.dist,
+                               cam.width // 2, cam.height // 2)
+    why = intrinsics_disagreement(cam, half)
+    assert why.startswith("image size 960x540") and "fx" not in why
+
+
+@pytest.mark.parametrize("mutate, reason", [
+    (lambda m: m.k.__setitem__(0, float("nan")), "K must be 9 finite numbers"),
+    (lambda m: setattr(m, "width", 0), "bad image size"),
+    (lambda m: setattr(m, "distortion_model", "equidistant"), "not supported"),
+    (lambda m: setattr(m, "d", [0.1, 0.0]), "expected 5"),
+    (lambda m: m.k.__setitem__(0, -5.0), "fx, fy > 0"),
+])
+def test_bad_camera_info_is_rejected(calib, mutate, reason: str) -> None:
+    cam = calib.cameras["00_06"]
+    info = camera_to_info(cam, 0, "00_06")
+    mutate(info)
+    with pytest.raises(ConvertError, match=reason):
+        camera_from_info(info, cam)
+
+
+def test_readers_take_rosbags_messages(frame: np.ndarray) -> None:
+    """The bag tools deserialize with rosbags (numpy data): the same readers work on those."""
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    Img = store.types["sensor_msgs/msg/Image"]
+    Header = store.types["std_msgs/msg/Header"]
+    Time = store.types["builtin_interfaces/msg/Time"]
+    live = bgr_to_image(frame, 0, "cam", "rgb8")
+    msg = Img(header=Header(stamp=Time(sec=1, nanosec=2), frame_id="cam"), height=54, width=96,
+              encoding="rgb8", is_bigendian=0, step=live.step,
+              data=np.frombuffer(bytes(live.data), np.uint8))
+    raw = store.serialize_cdr(msg, Img.__msgtype__)
+    decoded = store.deserialize_cdr(raw, Img.__msgtype__)
+    assert np.array_equal(image_to_bgr(decoded), frame)
+    assert stamp_to_ns(decoded.header.stamp) == 1_000_000_002
+    assert ns_to_stamp(1_000_000_002, Time) == Time(sec=1, nanosec=2)
+    Info = store.types["sensor_msgs/msg/CameraInfo"]
+    info = Info(header=msg.header, height=54, width=96, distortion_model="plumb_bob",
+                d=np.zeros(5), k=np.array([50.0, 0, 48, 0, 50, 27, 0, 0, 1]), r=np.eye(3).ravel(),
+                p=np.zeros(12), binning_x=0, binning_y=0,
+                roi=store.types["sensor_msgs/msg/RegionOfInterest"](0, 0, 0, 0, False))
+    K, dist, width, height = camera_info_intrinsics(info)
+    assert (width, height) == (96, 54) and K[0, 2] == 48 and dist.shape == (5,)
