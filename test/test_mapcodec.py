@@ -154,3 +154,54 @@ def test_raw_16_bit_big_endian_payload_decodes():
     b = decode(swapped, "raw", meta, maps.camera, big_endian=True)
     np.testing.assert_array_equal(a.heatmaps, b.heatmaps)
     np.testing.assert_array_equal(a.pafs, b.pafs)
+
+
+@pytest.mark.parametrize("bits,compression", [(8, "png"), (16, "png"), (8, "raw"), (16, "raw")])
+def test_ros_messages_round_trip(bits, compression):
+    from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+
+    from light3dpose_ros.ros.mapmsg import msgs_to_view_maps, view_maps_to_msgs
+    maps = _render()
+    codec = MapCodec(bits=bits, compression=compression)
+    msg, info, clipped = view_maps_to_msgs(maps, codec, 1_700_000_000_123_456_789, "cam0_optical")
+    assert isinstance(msg, CompressedImage if compression == "png" else Image)
+    assert isinstance(info, CameraInfo) and clipped == 0
+    assert msg.header == info.header and info.header.frame_id == "cam0_optical"
+    assert (info.width, info.height) == (328, 184)
+    np.testing.assert_allclose(np.reshape(info.k, (3, 3)), maps.camera.K)
+    # Through serialization, as DDS carries them.
+    from rclpy.serialization import deserialize_message, serialize_message
+    msg = deserialize_message(serialize_message(msg), type(msg))
+    info = deserialize_message(serialize_message(info), CameraInfo)
+    back = msgs_to_view_maps(msg, info, maps.camera)
+    assert back.stamp_ns == 1_700_000_000_123_456_789
+    _, meta, _ = codec.encode(maps)
+    err_heat, err_paf = max_abs_error(maps, back)
+    assert err_heat <= meta.heat.scale / 2 + 1e-7 and err_paf <= meta.paf.scale / 2 + 1e-7
+    np.testing.assert_allclose(back.camera.K, maps.camera.K)
+    np.testing.assert_array_equal(back.camera.R, maps.camera.R)
+
+
+def test_ros_messages_padded_step_and_bad_fields_are_reported():
+    from light3dpose_ros.ros.convert import ConvertError
+    from light3dpose_ros.ros.mapmsg import msgs_to_view_maps, view_maps_to_msgs
+    maps = _render()
+    msg, info, _ = view_maps_to_msgs(maps, MapCodec(bits=8, compression="raw"), 5, "c")
+    rows = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.width)
+    padded = np.zeros((msg.height, msg.width + 3), np.uint8)
+    padded[:, :msg.width] = rows
+    msg.step = msg.width + 3
+    msg.data = padded.tobytes()
+    back = msgs_to_view_maps(msg, info, maps.camera)
+    assert max_abs_error(maps, back)[0] < 0.002
+    msg.encoding = "mono16"
+    with pytest.raises(ConvertError, match="encoding 'mono16', expected 'mono8'"):
+        msgs_to_view_maps(msg, info, maps.camera)
+    msg.encoding = "mono8"
+    info.r = list(info.r[:8]) + [9.0]
+    with pytest.raises(ConvertError, match="maps CameraInfo: codec version"):
+        msgs_to_view_maps(msg, info, maps.camera)
+    png, info, _ = view_maps_to_msgs(maps, MapCodec(bits=8), 5, "c")
+    png.format = "jpeg"
+    with pytest.raises(ConvertError, match="format 'jpeg'"):
+        msgs_to_view_maps(png, info, maps.camera)

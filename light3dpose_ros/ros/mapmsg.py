@@ -1,0 +1,97 @@
+"""`ViewMaps` <-> ROS messages: the view node's output, the fusion node's input.
+
+Two messages per view and frame, with the same header (stamp of the source image, its frame id),
+like a camera's image + camera_info pair:
+- the maps: sensor_msgs/CompressedImage (PNG of the 8/16-bit mosaic, `mapcodec`), format
+  "mono8; png compressed mono8" / "mono16; png compressed mono16" as image_transport writes it,
+  or sensor_msgs/Image "mono8"/"mono16" (raw mosaic, height 40 h);
+- the metadata: sensor_msgs/CameraInfo: width, height, k, d, distortion_model = the camera's
+  intrinsics the view node used; r and p carry the map affine and the quantization
+  (`MapMeta.to_fields`, documented in docs/split.md); binning and roi stay 0.
+Only pip-wheel message types are used: custom .msg types cannot be generated at runtime.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..geometry import Camera
+from ..mapcodec import NUM_CHANNELS, MapCodec, MapCodecError, MapMeta, decode
+from ..maps import ViewMaps
+from .convert import (ConvertError, _set_bytes, camera_from_info, camera_to_info, ns_to_stamp,
+                      stamp_to_ns)
+
+PNG_FORMATS = {8: "mono8; png compressed mono8", 16: "mono16; png compressed mono16"}
+RAW_ENCODINGS = {8: "mono8", 16: "mono16"}
+
+
+def maps_message_type(compression: str) -> type:
+    """The message class carrying the payload for a codec's compression."""
+    if compression == "png":
+        from sensor_msgs.msg import CompressedImage
+        return CompressedImage
+    from sensor_msgs.msg import Image
+    return Image
+
+
+def view_maps_to_msgs(maps: ViewMaps, codec: MapCodec, stamp_ns: int,
+                      frame_id: str) -> tuple[Any, Any, int]:
+    """ViewMaps -> (maps message, CameraInfo, number of clipped values)."""
+    data, meta, clipped = codec.encode(maps)
+    info = camera_to_info(maps.camera, stamp_ns, frame_id)
+    info.r, info.p = meta.to_fields()
+    msg = maps_message_type(codec.compression)()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame_id
+    if codec.compression == "png":
+        msg.format = PNG_FORMATS[codec.bits]
+    else:
+        msg.height, msg.width = NUM_CHANNELS * meta.height, meta.width
+        msg.encoding = RAW_ENCODINGS[codec.bits]
+        msg.is_bigendian = 0
+        msg.step = meta.width * codec.bits // 8
+    _set_bytes(msg, data)
+    return msg, info, clipped
+
+
+def _raw_payload(msg: Any, meta: MapMeta) -> np.ndarray:
+    """An Image's mosaic bytes without row padding, checked against the metadata."""
+    want = RAW_ENCODINGS[meta.bits]
+    if str(msg.encoding) != want:
+        raise ConvertError(f"maps Image encoding {msg.encoding!r}, expected {want!r} "
+                           f"(CameraInfo p[0] says {meta.bits} bit)")
+    rows, row = NUM_CHANNELS * meta.height, meta.width * meta.bits // 8
+    if (int(msg.height), int(msg.width)) != (rows, meta.width):
+        raise ConvertError(f"maps Image {msg.width}x{msg.height}, expected {meta.width}x{rows} "
+                           f"({NUM_CHANNELS} channels of {meta.width}x{meta.height})")
+    step = int(msg.step)
+    data = np.frombuffer(memoryview(msg.data).cast("B"), dtype=np.uint8)
+    if step < row or data.size < step * (rows - 1) + row:
+        raise ConvertError(f"maps Image: step {step} and {data.size} bytes do not hold "
+                           f"{rows} rows of {row} bytes")
+    if step == row:
+        return data[:rows * row]
+    return np.ascontiguousarray(
+        np.lib.stride_tricks.as_strided(data, shape=(rows, row), strides=(step, 1)))
+
+
+def msgs_to_view_maps(maps_msg: Any, info_msg: Any, extrinsic: Camera) -> ViewMaps:
+    """(maps message, CameraInfo) + the calibration file's camera (for R, t) -> ViewMaps.
+
+    Raises ConvertError with the reason (metadata, payload, intrinsics) for a throttled warning.
+    """
+    try:
+        meta = MapMeta.from_fields(info_msg.r, info_msg.p, where="maps CameraInfo")
+        camera = camera_from_info(info_msg, extrinsic)
+        stamp = stamp_to_ns(maps_msg.header.stamp)
+        if hasattr(maps_msg, "format"):
+            fmt = str(maps_msg.format)
+            if "png" not in fmt.lower():
+                raise ConvertError(f"maps CompressedImage format {fmt!r}, expected "
+                                   f"{PNG_FORMATS[meta.bits]!r}")
+            return decode(memoryview(maps_msg.data).cast("B"), "png", meta, camera, stamp)
+        return decode(_raw_payload(maps_msg, meta), "raw", meta, camera, stamp,
+                      big_endian=bool(maps_msg.is_bigendian))
+    except MapCodecError as exc:
+        raise ConvertError(str(exc)) from exc
