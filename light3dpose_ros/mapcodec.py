@@ -31,8 +31,11 @@ CODEC_VERSION = 1
 NUM_CHANNELS = NUM_JOINTS + 2 * NUM_LIMBS   # 40
 COMPRESSIONS = ("png", "raw")
 BITS = (8, 16)
-DEFAULT_HEAT_RANGE = (0.0, 1.0)
-DEFAULT_PAF_RANGE = (-1.0, 1.0)
+# The real 2D network's maps (docs/2d-maps.md): heatmaps dip to -0.10 and peak below 1; PAF
+# components reach about +-1.17. These ranges cover them with room; 8 bit steps are then
+# 0.0059 (heat) and 0.0098 (PAF).
+DEFAULT_HEAT_RANGE = (-0.25, 1.25)
+DEFAULT_PAF_RANGE = (-1.25, 1.25)
 PNG_LEVEL = 1   # zlib level: 1 is ~3x faster than the default 3 for a few % more bytes here
 
 

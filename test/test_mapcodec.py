@@ -77,25 +77,28 @@ def test_16_bit_is_much_finer_than_8_bit_and_png_is_lossless():
 def test_out_of_range_and_nan_values_are_clipped_and_counted():
     maps = _render()
     maps.heatmaps[0, 0, 0] = 1.5
-    maps.heatmaps[1, 0, 0] = -0.2
+    maps.heatmaps[1, 0, 0] = -0.2        # inside the default range: kept
+    maps.heatmaps[2, 0, 0] = -0.4
     maps.pafs[0, 0, 0, 0] = np.nan
     codec = MapCodec(bits=8)
     data, meta, clipped = codec.encode(maps)
     assert clipped == 3
     back = decode(data, "png", meta, maps.camera)
-    assert back.heatmaps[0, 0, 0] == pytest.approx(1.0)
-    assert back.heatmaps[1, 0, 0] == 0.0
+    assert back.heatmaps[0, 0, 0] == pytest.approx(1.25, abs=meta.heat.scale)
+    assert back.heatmaps[1, 0, 0] == pytest.approx(-0.2, abs=meta.heat.scale)
+    assert back.heatmaps[2, 0, 0] == pytest.approx(-0.25, abs=meta.heat.scale)
     assert back.pafs[0, 0, 0, 0] == 0.0
 
 
 def test_custom_ranges_keep_negative_heat_values():
     maps = _render()
-    maps.heatmaps[2, 1, 1] = -0.1
-    codec = MapCodec(bits=16, heat_range=(-0.25, 1.25))
+    maps.heatmaps[2, 1, 1] = -0.4
+    assert MapCodec(bits=16).encode(maps)[2] == 1
+    codec = MapCodec(bits=16, heat_range=(-0.5, 1.5))
     data, meta, clipped = codec.encode(maps)
     assert clipped == 0
     back = decode(data, "png", meta, maps.camera)
-    assert back.heatmaps[2, 1, 1] == pytest.approx(-0.1, abs=meta.heat.scale)
+    assert back.heatmaps[2, 1, 1] == pytest.approx(-0.4, abs=meta.heat.scale)
 
 
 def test_metadata_fields_round_trip_and_reject_bad_values():
@@ -193,7 +196,7 @@ def test_ros_messages_padded_step_and_bad_fields_are_reported():
     msg.step = msg.width + 3
     msg.data = padded.tobytes()
     back = msgs_to_view_maps(msg, info, maps.camera)
-    assert max_abs_error(maps, back)[0] < 0.002
+    assert max_abs_error(maps, back)[0] < 0.003  # half a step of the default heat range
     msg.encoding = "mono16"
     with pytest.raises(ConvertError, match="encoding 'mono16', expected 'mono8'"):
         msgs_to_view_maps(msg, info, maps.camera)
