@@ -1,0 +1,233 @@
+"""`light3dpose make-bag`: a rosbag2 bag from per-camera image folders.
+
+Input: `DIR/<cam>/<cam>_<frame>.<jpg|png>` (the Panoptic demo layout) and a calibration file
+(ours, Panoptic or VoxelPose). Per camera the bag gets an Image (bgr8) or CompressedImage (JPEG)
+topic and a CameraInfo topic, frame id = the camera's namespace; frame k of every camera is
+stamped `start + k / rate` (+ an optional deterministic per-camera jitter, to exercise the
+synchronizer). Images may be downscaled; the intrinsics are scaled with them, and
+`--calib-out` writes the matching calibration YAML with the topics.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import re
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from ..geometry import Calibration, CalibrationError, Camera, load_calibration, save_calibration
+from .types import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, header, typestore
+from .writer import STORAGES, BagWriteError, BagWriter
+
+LOG = logging.getLogger(__name__)
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+DEFAULT_START_NS = 1_700_000_000 * 1_000_000_000
+
+
+def camera_namespace(name: str) -> str:
+    """A valid ROS name token for a camera: other characters -> '_', 'cam_' before a digit."""
+    token = re.sub(r"[^A-Za-z0-9_]", "_", name)
+    return f"cam_{token}" if not token or token[0].isdigit() or token[0] == "_" else token
+
+
+def camera_topics(name: str, compressed: bool) -> tuple[str, str]:
+    """(image topic, camera_info topic) as make-bag names them."""
+    ns = camera_namespace(name)
+    image = f"/{ns}/image_raw/compressed" if compressed else f"/{ns}/image_raw"
+    return image, f"/{ns}/camera_info"
+
+
+def scale_camera(cam: Camera, width: int, height: int) -> Camera:
+    """The camera for its images resized to width x height (pixel centres at integers)."""
+    sx, sy = width / cam.width, height / cam.height
+    K = cam.K.copy()
+    K[0, 0] *= sx
+    K[0, 1] *= sx
+    K[1, 1] *= sy
+    K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
+    K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
+    return cam.with_intrinsics(K, cam.dist, width, height)
+
+
+def camera_info_msg(cam: Camera, stamp_ns: int, frame_id: str):
+    """sensor_msgs/CameraInfo (rosbags type) for a calibrated camera."""
+    t = typestore().types
+    P = np.hstack([cam.K, np.zeros((3, 1))])
+    return t[CAMERA_INFO](
+        header=header(stamp_ns, frame_id), height=cam.height, width=cam.width,
+        distortion_model="plumb_bob", d=np.asarray(cam.dist, dtype=np.float64),
+        k=cam.K.ravel().astype(np.float64), r=np.eye(3).ravel(), p=P.ravel(),
+        binning_x=0, binning_y=0,
+        roi=t["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
+                                                  do_rectify=False))
+
+
+def image_msg(bgr: np.ndarray, stamp_ns: int, frame_id: str, compressed: bool,
+              jpeg_quality: int = 90):
+    """sensor_msgs/CompressedImage (JPEG) or sensor_msgs/Image (bgr8) of a BGR uint8 image."""
+    t = typestore().types
+    if compressed:
+        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+        if not ok:
+            raise RuntimeError("JPEG encoding failed")
+        return t[COMPRESSED_IMAGE](header=header(stamp_ns, frame_id), format="jpeg",
+                                   data=buf.reshape(-1))
+    h, w = bgr.shape[:2]
+    return t[IMAGE](header=header(stamp_ns, frame_id), height=h, width=w, encoding="bgr8",
+                    is_bigendian=0, step=w * 3, data=np.ascontiguousarray(bgr).reshape(-1))
+
+
+@dataclass
+class Frames:
+    """Image files per camera and frame key."""
+
+    cameras: list[str]
+    frames: list[str]
+    files: dict[tuple[str, str], Path]
+
+
+def scan_folders(images: Path, cameras: Sequence[str] | None) -> Frames:
+    """Find `<cam>/<cam>_<frame>.<ext>` files; frames = sorted keys present for every camera."""
+    if not images.is_dir():
+        raise SystemExit(f"make-bag: {images}: not a directory of per-camera image folders")
+    names = list(cameras) if cameras else sorted(
+        p.name for p in images.iterdir() if p.is_dir()
+        and any(f.suffix.lower() in IMAGE_SUFFIXES for f in p.iterdir()))
+    if not names:
+        raise SystemExit(f"make-bag: {images}: no camera folders with images "
+                         f"({', '.join(IMAGE_SUFFIXES)}) inside")
+    files: dict[tuple[str, str], Path] = {}
+    per_cam: dict[str, set[str]] = {}
+    for cam in names:
+        folder = images / cam
+        if not folder.is_dir():
+            raise SystemExit(f"make-bag: camera {cam!r}: no folder {folder}")
+        keys = set()
+        for f in folder.iterdir():
+            if f.suffix.lower() in IMAGE_SUFFIXES:
+                key = f.stem[len(cam) + 1:] if f.stem.startswith(cam + "_") else f.stem
+                files[(cam, key)] = f
+                keys.add(key)
+        if not keys:
+            raise SystemExit(f"make-bag: camera {cam!r}: no images in {folder}")
+        per_cam[cam] = keys
+    common = set.intersection(*per_cam.values())
+    for cam, keys in per_cam.items():
+        if keys - common:
+            LOG.warning("camera %s: %d frame(s) not seen by every camera are left out: %s",
+                        cam, len(keys - common), sorted(keys - common)[:5])
+    if not common:
+        raise SystemExit(f"make-bag: {images}: no frame is present for every camera {names}")
+    return Frames(names, sorted(common), files)
+
+
+def make_bag(images: Path, out: Path, calibration: Calibration, cameras: Sequence[str] | None = None,
+             *, compressed: bool = True, scale: float = 1.0, rate: float = 5.0,
+             start_ns: int = DEFAULT_START_NS, jitter_ms: float = 0.0, max_frames: int = 0,
+             storage: str = "mcap", jpeg_quality: int = 90, overwrite: bool = False,
+             chunk_size: int = 1 << 20, seed: int = 0) -> tuple[Calibration, list[int]]:
+    """Write the bag; returns the calibration of the written images (with topics) and the
+    frames' nominal stamps (ns)."""
+    frames = scan_folders(images, cameras)
+    missing = [c for c in frames.cameras if c not in calibration.cameras]
+    if missing:
+        raise SystemExit(f"make-bag: cameras {missing} are not in the calibration "
+                         f"{calibration.source} (it has {sorted(calibration.cameras)})")
+    if rate <= 0 or scale <= 0:
+        raise SystemExit("make-bag: --rate and --scale must be > 0")
+    keys = frames.frames[:max_frames] if max_frames > 0 else frames.frames
+    period = int(round(1e9 / rate))
+    rng = np.random.default_rng(seed)
+    offsets = {c: int(round(o * 1e6)) for c, o in
+               zip(frames.cameras, rng.uniform(-jitter_ms, jitter_ms, len(frames.cameras)))}
+    out_cams: dict[str, Camera] = {}
+    image_topics: dict[str, str] = {}
+    info_topics: dict[str, str] = {}
+    stamps = [start_ns + k * period for k in range(len(keys))]
+    with BagWriter(out, storage=storage, overwrite=overwrite, chunk_size=chunk_size) as bag:
+        for cam in frames.cameras:
+            image_topics[cam], info_topics[cam] = camera_topics(cam, compressed)
+            bag.add_topic(image_topics[cam], COMPRESSED_IMAGE if compressed else IMAGE)
+            bag.add_topic(info_topics[cam], CAMERA_INFO)
+        for k, key in enumerate(keys):
+            for cam in frames.cameras:
+                path = frames.files[(cam, key)]
+                bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+                if bgr is None:
+                    raise SystemExit(f"make-bag: {path}: not a readable image")
+                src = calibration.cameras[cam]
+                if (bgr.shape[1], bgr.shape[0]) != (src.width, src.height):
+                    raise SystemExit(f"make-bag: {path}: image is {bgr.shape[1]}x{bgr.shape[0]} "
+                                     f"but the calibration says {src.width}x{src.height}")
+                if scale != 1.0:
+                    size = (max(1, round(src.width * scale)), max(1, round(src.height * scale)))
+                    bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
+                camera = scale_camera(src, bgr.shape[1], bgr.shape[0])
+                out_cams[cam] = camera
+                stamp = stamps[k] + offsets[cam]
+                frame_id = camera_namespace(cam)
+                bag.write_msg(info_topics[cam], stamp, camera_info_msg(camera, stamp, frame_id))
+                bag.write_msg(image_topics[cam], stamp,
+                              image_msg(bgr, stamp, frame_id, compressed, jpeg_quality))
+    calib = Calibration(out_cams, calibration.space, image_topics, info_topics, str(out))
+    return calib, stamps
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--images", required=True, type=Path,
+                        help="folder with one sub-folder of images per camera "
+                             "(<cam>/<cam>_<frame>.jpg)")
+    parser.add_argument("--cameras", default="",
+                        help="comma-separated camera names (default: every sub-folder)")
+    parser.add_argument("--calibration", type=Path, default=None,
+                        help="calibration file (default: IMAGES/camera_parameters.json)")
+    parser.add_argument("-o", "--output", required=True, type=Path,
+                        help="output bag: a directory (rosbag2) or a file ending in .mcap")
+    parser.add_argument("--storage", choices=STORAGES, default="mcap",
+                        help="storage of a bag directory (default mcap)")
+    parser.add_argument("--raw", action="store_true",
+                        help="sensor_msgs/Image bgr8 instead of JPEG CompressedImage")
+    parser.add_argument("--scale", type=float, default=1.0, help="resize factor (e.g. 0.5)")
+    parser.add_argument("--jpeg-quality", type=int, default=90)
+    parser.add_argument("--rate", type=float, default=5.0, help="frames per second of the stamps")
+    parser.add_argument("--start", type=float, default=DEFAULT_START_NS / 1e9,
+                        help="stamp of the first frame, seconds")
+    parser.add_argument("--jitter-ms", type=float, default=0.0,
+                        help="per-camera constant stamp offset, uniform in +-J ms (seeded)")
+    parser.add_argument("--frames", type=int, default=0, help="at most this many frames (0 = all)")
+    parser.add_argument("--calib-out", type=Path, default=None,
+                        help="write the calibration of the bag's images (our YAML, with topics)")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing output")
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    calib_path = args.calibration or args.images / "camera_parameters.json"
+    try:
+        calibration = load_calibration(calib_path)
+    except CalibrationError as exc:
+        print(f"make-bag: {exc}", file=sys.stderr)
+        return 2
+    cameras = [c.strip() for c in args.cameras.split(",") if c.strip()] or None
+    try:
+        calib, stamps = make_bag(
+            args.images, args.output, calibration, cameras, compressed=not args.raw,
+            scale=args.scale, rate=args.rate, start_ns=int(round(args.start * 1e9)),
+            jitter_ms=args.jitter_ms, max_frames=args.frames, storage=args.storage,
+            jpeg_quality=args.jpeg_quality, overwrite=args.overwrite)
+    except BagWriteError as exc:
+        print(f"make-bag: {exc}", file=sys.stderr)
+        return 2
+    if args.calib_out:
+        args.calib_out.parent.mkdir(parents=True, exist_ok=True)
+        save_calibration(calib, args.calib_out)
+    size = sum(p.stat().st_size for p in ([args.output] if args.output.is_file()
+                                           else args.output.rglob("*")) if p.is_file())
+    print(f"wrote {args.output}: {len(calib.cameras)} cameras x {len(stamps)} frames, "
+          f"{size / 1e6:.1f} MB" + (f"; calibration {args.calib_out}" if args.calib_out else ""))
+    return 0

@@ -1,0 +1,298 @@
+"""`light3dpose replay IN -o OUT.mcap [--png SHEET.png]`: a recorded bag through the node's
+pipeline, offline.
+
+The same `ApproximateTimeSynchronizer` and `Estimator` as the node, but deterministic: messages
+are read in log order, every synchronized set is processed (no worker thread, nothing dropped
+for being stale) and the end of the bag flushes the synchronizer. Results go to an MCAP
+(MarkerArray, PoseArray, Skeleton3DArray, stamped with each set's stamp; `--include-inputs`
+adds the camera topics and a /tf_static of the camera poses so Foxglove overlays skeletons on
+the images). A damaged bag stops at the damage with an error that says where; the MCAP is
+finalized in every case and holds every result before it.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from ..config import Config, ConfigError, load_config
+from ..geometry import Calibration, CalibrationError, Camera, load_calibration
+from ..skeleton import Skeleton3D
+from .reader import BagDamage, BagError, BagReader, RawMessage
+from .topics import CameraTopics, find_camera_topics
+from .types import CAMERA_INFO, COMPRESSED_IMAGE, deserialize, stamp_ns
+from .writer import BagWriter
+
+LOG = logging.getLogger(__name__)
+DEFAULT_FRAME = "world"
+
+
+@dataclass
+class ReplayResult:
+    output: Path
+    stamps: list[int] = field(default_factory=list)     # one per processed set, in order
+    people: list[int] = field(default_factory=list)     # people per set
+    skipped: int = 0                                    # sets with no decodable image
+    damage: BagDamage | None = None
+    png: Path | None = None
+    sync_stats: dict[str, int] = field(default_factory=dict)
+    seconds: float = 0.0
+
+
+def find_calibration(bag: Path) -> Path:
+    """The calibration beside a bag: IN/calibration.yaml, IN.yaml, IN.calibration.yaml."""
+    candidates = [bag / "calibration.yaml", bag.with_suffix(".yaml"),
+                  bag.parent / f"{bag.name}.yaml", bag.parent / f"{bag.stem}.calibration.yaml"]
+    for c in candidates:
+        if c.is_file() and c.resolve() != (bag / "metadata.yaml").resolve():
+            return c
+    raise CalibrationError(f"{bag}: no calibration file given (--calibration) and none beside "
+                           f"the bag (looked for {', '.join(str(c) for c in candidates)})")
+
+
+def _intrinsics(reader: BagReader, topics: dict[str, CameraTopics],
+                calib: Calibration) -> tuple[dict[str, Camera], dict[str, str]]:
+    """Per camera: the first CameraInfo's intrinsics with the file's extrinsics (warned when
+    they disagree), or the file's camera when the bag has no usable CameraInfo."""
+    from ..ros.convert import ConvertError, camera_from_info, intrinsics_disagreement
+
+    cams = {name: calib.cameras[name] for name in topics}
+    frame_ids = {name: name for name in topics}
+    by_topic = {t.info: name for name, t in topics.items() if t.info}
+    todo = set(by_topic)
+    if not todo:
+        return cams, frame_ids
+    for raw in reader.messages(todo):
+        name = by_topic.get(raw.topic)
+        if name is None or raw.topic not in todo:
+            continue
+        todo.discard(raw.topic)
+        try:
+            info = deserialize(raw.data, CAMERA_INFO)
+            frame_ids[name] = str(info.header.frame_id) or name
+            cam = camera_from_info(info, calib.cameras[name])
+        except Exception as exc:  # undecodable or invalid: keep the file's intrinsics
+            LOG.warning("camera %s: CameraInfo on %s unusable (%s); using the calibration file's "
+                        "intrinsics", name, raw.topic, exc)
+        else:
+            why = intrinsics_disagreement(calib.cameras[name], cam)
+            if why:
+                LOG.warning("camera %s: CameraInfo on %s disagrees with %s: %s; using CameraInfo",
+                            name, raw.topic, calib.source, why)
+            cams[name] = cam
+        if not todo:
+            break
+    reader.damage = None  # the pre-pass may stop at damage; the main pass reports it
+    return cams, frame_ids
+
+
+def decode_image(msg: Any, msgtype: str) -> np.ndarray:
+    from ..ros.convert import compressed_to_bgr, image_to_bgr
+    return compressed_to_bgr(msg) if msgtype == COMPRESSED_IMAGE else image_to_bgr(msg)
+
+
+class _Throttle:
+    """At most one warning per key and interval (seconds of wall time)."""
+
+    def __init__(self, interval: float = 5.0) -> None:
+        self.interval, self.last = interval, {}
+
+    def warn(self, key: str, text: str, *args: Any) -> None:
+        now = time.monotonic()
+        if now - self.last.get(key, -1e9) >= self.interval:
+            self.last[key] = now
+            LOG.warning(text, *args)
+
+
+def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: Config, *,
+           cameras: Sequence[str] | None = None, png: str | Path | None = None,
+           png_index: int | None = None, include_inputs: bool = False,
+           frame_id: str = DEFAULT_FRAME, topic_prefix: str = "/light3dpose",
+           progress: bool = True, estimator: Any = None,
+           on_set: Callable[[int, list[Skeleton3D]], None] | None = None) -> ReplayResult:
+    """Run the bag through synchronizer + Estimator into `output` (.mcap); see the module doc."""
+    from tqdm import tqdm
+
+    from ..estimator import Estimator
+    from ..sync import ApproximateTimeSynchronizer, SyncSet
+    from .outputs import ResultTopics
+
+    t0 = time.monotonic()
+    output = Path(output)
+    if output.suffix != ".mcap":
+        raise BagError(f"{output}: the replay output must be a .mcap file")
+    result = ResultTopics(topic_prefix, frame_id)
+    with BagReader(bag) as reader:
+        names = list(cameras) if cameras else _cameras_in_bag(reader, calibration)
+        topics = find_camera_topics(reader.topics, names, calibration.subset(names),
+                                    str(reader.path))
+        cams, frame_ids = _intrinsics(reader, topics, calibration)
+        est = estimator if estimator is not None else Estimator(cfg.estimator, cams)
+        image_topic = {t.image: name for name, t in topics.items()}
+        msgtypes = {t.image: t.image_type for t in topics.values()}
+        wanted = list(image_topic) + [t.info for t in topics.values() if t.info]
+        if include_inputs:
+            wanted += [t for t in ("/tf", "/tf_static") if t in reader.topics]
+
+        out = ReplayResult(output=output)
+        pending: list[SyncSet] = []
+        sync = ApproximateTimeSynchronizer(names, cfg.sync.queue_size, cfg.sync.slop,
+                                           cfg.sync.min_cameras, pending.append)
+        sheet: tuple[int, dict[str, np.ndarray], list[Skeleton3D], int] | None = None
+        throttle = _Throttle()
+
+        with BagWriter(output, overwrite=True) as writer:
+            result.declare(writer)
+            if include_inputs:
+                for t in wanted:
+                    writer.add_topic(t, reader.topics[t])
+                result.write_camera_tf(writer, cams, frame_ids, reader.start_time)
+
+            def process(s: SyncSet) -> None:
+                nonlocal sheet
+                images: dict[str, np.ndarray] = {}
+                for name, (msgtype, msg) in s.items.items():
+                    try:
+                        images[name] = decode_image(msg, msgtype)
+                    except ValueError as exc:
+                        throttle.warn(name, "camera %s: image on %s rejected: %s", name,
+                                      topics[name].image, exc)
+                if not images:
+                    out.skipped += 1
+                    return
+                skeletons = list(est.estimate(images, s.stamp_ns))
+                result.write(writer, s.stamp_ns, skeletons)
+                index = len(out.stamps)
+                out.stamps.append(s.stamp_ns)
+                out.people.append(len(skeletons))
+                if on_set is not None:
+                    on_set(s.stamp_ns, skeletons)
+                if png is not None and (
+                        (png_index is None and (sheet is None or len(skeletons) > len(sheet[2])))
+                        or png_index == index):
+                    sheet = (s.stamp_ns, images, skeletons, index)
+
+            def drain() -> None:
+                while pending:
+                    process(pending.pop(0))
+
+            try:
+                bar = tqdm(reader.messages(wanted), total=reader.count(wanted), unit="msg",
+                           desc="replay", disable=not progress, file=sys.stderr)
+                for raw in bar:
+                    if include_inputs:
+                        writer.write(raw.topic, raw.log_time_ns, raw.data)
+                    name = image_topic.get(raw.topic)
+                    if name is None:
+                        continue
+                    try:
+                        msg = deserialize(raw.data, msgtypes[raw.topic])
+                    except Exception as exc:  # a corrupt message: skip it, the stream goes on
+                        throttle.warn(raw.topic, "%s: undecodable message at t = %.6f s: %s",
+                                      raw.topic, raw.log_time_ns / 1e9, exc)
+                        continue
+                    sync.add(name, stamp_ns(msg.header.stamp), (msgtypes[raw.topic], msg))
+                    drain()
+                    bar.set_postfix(sets=len(out.stamps), people=out.people[-1] if out.people
+                                    else 0, refresh=False)
+                sync.flush()
+                drain()
+            finally:
+                out.damage = reader.damage
+                out.sync_stats = sync.stats()
+        if png is not None and sheet is not None:
+            from .contact_sheet import contact_sheet, save_contact_sheet
+            stamp, images, skeletons, index = sheet
+            img = contact_sheet(images, {n: cams[n] for n in images}, skeletons,
+                                caption=f"{Path(bag).name}  set {index}  t = {stamp / 1e9:.3f} s  "
+                                        f"{len(skeletons)} people")
+            out.png = save_contact_sheet(png, img)
+    out.seconds = time.monotonic() - t0
+    return out
+
+
+def _cameras_in_bag(reader: BagReader, calibration: Calibration) -> list[str]:
+    """The calibration's cameras that have an image topic in the bag (all if topics are set)."""
+    found = []
+    for name in calibration.cameras:
+        try:
+            find_camera_topics(reader.topics, [name], calibration.subset([name]), str(reader.path))
+            found.append(name)
+        except BagError:
+            continue
+    if not found:
+        # report with the first camera's specific error, which lists the bag's topics
+        find_camera_topics(reader.topics, list(calibration.cameras)[:1],
+                           calibration.subset(list(calibration.cameras)[:1]), str(reader.path))
+    missing = sorted(set(calibration.cameras) - set(found))
+    if missing and len(missing) < 10:
+        LOG.info("%s: calibration cameras without images in the bag: %s", reader.path, missing)
+    return found
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("bag", type=Path, help="rosbag2 directory, .mcap or .db3 file")
+    parser.add_argument("-o", "--output", type=Path, required=True, help="output .mcap file")
+    parser.add_argument("--png", type=Path, default=None,
+                        help="write a contact sheet of one synchronized set to this PNG")
+    parser.add_argument("--png-set", type=int, default=None,
+                        help="which set goes on the sheet (index; default: the one with most "
+                             "people)")
+    parser.add_argument("--calibration", type=Path, default=None,
+                        help="calibration file (default: IN/calibration.yaml or IN.yaml)")
+    parser.add_argument("--config", type=Path, default=None, help="config YAML (estimator, sync)")
+    parser.add_argument("--cameras", default="", help="comma-separated cameras (default: all "
+                                                      "calibration cameras found in the bag)")
+    parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (overrides the config)")
+    parser.add_argument("--model", default=None, help="volumetric checkpoint (overrides config)")
+    parser.add_argument("--no-track", action="store_true",
+                        help="no tracking: every set on its own (for bags of unrelated frames)")
+    parser.add_argument("--min-cameras", type=int, default=None,
+                        help="emit sets with at least this many cameras (0 = all)")
+    parser.add_argument("--include-inputs", action="store_true",
+                        help="copy the camera topics into the output (+ /tf_static of the rig)")
+    parser.add_argument("--frame-id", default=DEFAULT_FRAME, help="world frame id of the results")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        cfg = load_config(args.config)
+        calib = load_calibration(args.calibration or find_calibration(args.bag))
+    except (ConfigError, CalibrationError) as exc:
+        print(f"replay: {exc}", file=sys.stderr)
+        return 2
+    if args.device:
+        cfg.estimator.device = args.device
+    if args.model:
+        cfg.estimator.model = args.model
+    if args.no_track:
+        cfg.estimator.tracker.enabled = False
+    if args.min_cameras is not None:
+        cfg.sync.min_cameras = args.min_cameras
+    cameras = [c.strip() for c in args.cameras.split(",") if c.strip()] or None
+    try:
+        res = replay(args.bag, args.output, calib, cfg, cameras=cameras, png=args.png,
+                     png_index=args.png_set, include_inputs=args.include_inputs,
+                     frame_id=args.frame_id, progress=not args.no_progress)
+    except (BagError, CalibrationError) as exc:
+        print(f"replay: {exc}", file=sys.stderr)
+        return 2
+    people = ", ".join(str(p) for p in res.people[:20]) + (" ..." if len(res.people) > 20 else "")
+    print(f"replay: {len(res.stamps)} synchronized sets in {res.seconds:.1f} s; people per set: "
+          f"[{people}]; sync {res.sync_stats}")
+    print(f"MCAP: {res.output.resolve()}")
+    if res.png:
+        print(f"PNG:  {res.png.resolve()}")
+    if res.damage is not None:
+        print(f"replay: error: {res.damage}; the MCAP holds the {len(res.stamps)} sets before it",
+              file=sys.stderr)
+        return 1
+    return 0
