@@ -1,0 +1,205 @@
+"""Result messages: MarkerArray (rviz / Foxglove), PoseArray, Skeleton3DArray.
+
+The builders never import a message package themselves: they take a `make(msgtype, **fields)`
+factory, so the live node builds rclpy messages (`rclpy_factory()`) and the bag tools build
+rosbags messages (`rosbags_factory(typestore)`) with the same code, and the two serialize to the
+same CDR bytes. Live, the node publishes MarkerArray + PoseArray; Skeleton3DArray
+(msg_defs/Skeleton3DArray.msg) goes to bags until an interface package is built for it.
+"""
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from ..layout import CMU14_LIMBS, person_color
+from ..skeleton import Skeleton3D
+
+Make = Callable[..., Any]
+"""make(msgtype: str, **fields) -> message; msgtype like "geometry_msgs/msg/Point"."""
+
+MSG_PACKAGE = "light3dpose_msgs"   # the package name our msg_defs are registered under in bags
+JOINTS, LIMBS, LABEL = 0, 1, 2      # marker ids within a person's namespace
+SPHERE_LIST, LINE_LIST, TEXT_VIEW_FACING, DELETEALL = 7, 5, 9, 3
+ADD = 0
+
+
+# --- factories ----------------------------------------------------------------------------------
+def rclpy_factory() -> Make:
+    """Messages of the installed ROS 2 Python packages (numpy arrays become lists)."""
+    cache: dict[str, Any] = {}
+
+    def make(msgtype: str, **fields: Any) -> Any:
+        cls = cache.get(msgtype)
+        if cls is None:
+            pkg, _, name = msgtype.split("/")
+            cls = cache[msgtype] = getattr(importlib.import_module(f"{pkg}.msg"), name)
+        return cls(**{k: v.tolist() if isinstance(v, np.ndarray) else v
+                      for k, v in fields.items()})
+    return make
+
+
+_NUMPY = {"bool": np.bool_, "byte": np.uint8, "char": np.uint8, "uint8": np.uint8,
+          "int8": np.int8, "int16": np.int16, "uint16": np.uint16, "int32": np.int32,
+          "uint32": np.uint32, "int64": np.int64, "uint64": np.uint64,
+          "float32": np.float32, "float64": np.float64}
+
+
+def rosbags_factory(store: Any) -> Make:
+    """Messages of a rosbags Typestore; fields not given get their zero values."""
+
+    def default(node: tuple) -> Any:
+        kind, detail = int(node[0]), node[1]
+        if kind == 1:  # BASE
+            base = detail[0]
+            return "" if base in ("string", "wstring") else False if base == "bool" else (
+                0.0 if base.startswith("float") else 0)
+        if kind == 2:  # NAME
+            return make(detail)
+        sub, length = detail
+        if int(sub[0]) == 1 and sub[1][0] in _NUMPY:
+            return np.zeros(length if kind == 3 else 0, dtype=_NUMPY[sub[1][0]])
+        return [default(sub) for _ in range(length)] if kind == 3 else []
+
+    def make(msgtype: str, **fields: Any) -> Any:
+        values = {}
+        for name, node in store.fielddefs[msgtype][1]:
+            if name not in fields:
+                values[name] = default(node)
+                continue
+            value = fields[name]
+            kind, detail = int(node[0]), node[1]
+            if kind in (3, 4) and int(detail[0][0]) == 1 and detail[0][1][0] in _NUMPY:
+                value = np.asarray(value, dtype=_NUMPY[detail[0][1][0]])
+            values[name] = value
+        return store.types[msgtype](**values)
+    return make
+
+
+# --- small pieces -------------------------------------------------------------------------------
+def header(make: Make, stamp_ns: int, frame_id: str) -> Any:
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    return make("std_msgs/msg/Header",
+                stamp=make("builtin_interfaces/msg/Time", sec=sec, nanosec=nanosec),
+                frame_id=frame_id)
+
+
+def _point(make: Make, p: np.ndarray) -> Any:
+    return make("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2]))
+
+
+def _pose(make: Make, p: np.ndarray) -> Any:
+    return make("geometry_msgs/msg/Pose", position=_point(make, p),
+                orientation=make("geometry_msgs/msg/Quaternion", x=0.0, y=0.0, z=0.0, w=1.0))
+
+
+def _color(make: Make, rgb: Sequence[float], alpha: float = 1.0) -> Any:
+    return make("std_msgs/msg/ColorRGBA", r=float(rgb[0]), g=float(rgb[1]), b=float(rgb[2]),
+                a=float(alpha))
+
+
+def _person_key(skeleton: Skeleton3D, index: int) -> int:
+    """Track id when tracked, else the skeleton's index in this frame."""
+    return skeleton.id if skeleton.id >= 0 else index
+
+
+# --- builders -----------------------------------------------------------------------------------
+@dataclass
+class MarkerStyle:
+    joint_diameter: float = 0.06   # metres
+    limb_width: float = 0.025      # metres
+    label_height: float = 0.12     # metres (0 = no id label)
+    lifetime: float = 0.5          # seconds a marker stays without a refresh (0 = forever)
+
+
+class SkeletonMarkers:
+    """Builds one MarkerArray per frame: per person (namespace `person_<id>`, colour of the id) a
+    SPHERE_LIST of joints, a LINE_LIST of limbs and an id label. When a namespace that was shown
+    last frame is gone, the array starts with a DELETEALL, so vanished people disappear at once
+    (the lifetime covers a node that stops publishing)."""
+
+    def __init__(self, make: Make, frame_id: str, style: MarkerStyle | None = None) -> None:
+        self.make, self.frame_id = make, frame_id
+        self.style = style or MarkerStyle()
+        self._shown: set[str] = set()
+
+    def reset(self) -> None:
+        self._shown = set()
+
+    def build(self, skeletons: Sequence[Skeleton3D], stamp_ns: int) -> Any:
+        make, style = self.make, self.style
+        sec, nanosec = divmod(int(round(style.lifetime * 1e9)), 1_000_000_000)
+        common = dict(header=header(make, stamp_ns, self.frame_id),
+                      pose=_pose(make, np.zeros(3)), action=ADD, frame_locked=False,
+                      lifetime=make("builtin_interfaces/msg/Duration", sec=sec, nanosec=nanosec))
+        markers: list[Any] = []
+        shown: set[str] = set()
+        for index, skel in enumerate(skeletons):
+            key = _person_key(skel, index)
+            ns = f"person_{key}"
+            shown.add(ns)
+            color = _color(make, person_color(key))
+            valid = skel.valid
+            joints = [_point(make, p) for p, ok in zip(skel.joints, valid) if ok]
+            limbs = [_point(make, skel.joints[j]) for a, b in CMU14_LIMBS
+                     if valid[a] and valid[b] for j in (a, b)]
+            d, w = style.joint_diameter, style.limb_width
+            markers.append(make("visualization_msgs/msg/Marker", ns=ns, id=JOINTS,
+                                type=SPHERE_LIST, points=joints, color=color,
+                                scale=make("geometry_msgs/msg/Vector3", x=d, y=d, z=d), **common))
+            markers.append(make("visualization_msgs/msg/Marker", ns=ns, id=LIMBS, type=LINE_LIST,
+                                points=limbs, color=color,
+                                scale=make("geometry_msgs/msg/Vector3", x=w, y=0.0, z=0.0),
+                                **common))
+            if style.label_height > 0 and valid.any():
+                top = skel.joints[valid][np.argmax(skel.joints[valid][:, 2])] + [0, 0, 0.15]
+                label = dict(common, pose=_pose(make, top))
+                markers.append(make("visualization_msgs/msg/Marker", ns=ns, id=LABEL,
+                                    type=TEXT_VIEW_FACING, text=str(key), color=color,
+                                    scale=make("geometry_msgs/msg/Vector3", x=0.0, y=0.0,
+                                               z=style.label_height), **label))
+        if self._shown - shown:
+            markers.insert(0, make("visualization_msgs/msg/Marker",
+                                   header=common["header"], ns="", id=0, action=DELETEALL,
+                                   pose=common["pose"]))
+        self._shown = shown
+        return make("visualization_msgs/msg/MarkerArray", markers=markers)
+
+
+def pose_array(make: Make, skeletons: Sequence[Skeleton3D], stamp_ns: int, frame_id: str,
+               missing: str = "skip") -> Any:
+    """geometry_msgs/PoseArray of all joints of all people, CMU14 order per person.
+
+    missing="skip" leaves missing joints out (rviz rejects a whole PoseArray holding a NaN);
+    missing="nan" keeps 14 poses per person (pose 14 k + j = person k's joint j), NaN where missing.
+    """
+    if missing not in ("skip", "nan"):
+        raise ValueError(f"pose_array: missing must be 'skip' or 'nan', got {missing!r}")
+    poses = [_pose(make, p) for s in skeletons for p, ok in zip(s.joints, s.valid)
+             if ok or missing == "nan"]
+    return make("geometry_msgs/msg/PoseArray", header=header(make, stamp_ns, frame_id),
+                poses=poses)
+
+
+def skeleton_array(make: Make, skeletons: Sequence[Skeleton3D], stamp_ns: int, frame_id: str,
+                   package: str = MSG_PACKAGE) -> Any:
+    """Skeleton3DArray (msg_defs/): every person with id, score, layout, joints (NaN = missing)
+    and joint scores (0 = missing). Needs a factory that knows the type (bags: rosbags)."""
+    people = [make(f"{package}/msg/Skeleton3D", id=int(s.id), score=float(s.score),
+                   layout=s.layout, joints=[_point(make, p) for p in s.joints],
+                   joint_scores=np.where(s.valid, s.joint_scores, 0.0).astype(np.float32))
+              for s in skeletons]
+    return make(f"{package}/msg/Skeleton3DArray", header=header(make, stamp_ns, frame_id),
+                skeletons=people)
+
+
+def skeletons_from_array(msg: Any) -> list[Skeleton3D]:
+    """Skeleton3DArray message (any backend) -> Skeleton3D list, for reading results back."""
+    out = []
+    for s in msg.skeletons:
+        joints = np.array([[p.x, p.y, p.z] for p in s.joints], dtype=np.float64)
+        out.append(Skeleton3D(joints, np.asarray(s.joint_scores, np.float64), float(s.score),
+                              int(s.id), str(s.layout)))
+    return out
