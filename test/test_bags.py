@@ -1,0 +1,235 @@
+"""Bags: make-bag from the real Panoptic demo folders, reading (.mcap dir, .db3 dir, single
+.mcap), topic discovery, damaged files, the MCAP writer read back with the `mcap` library, and
+the contact sheet. Images are downscaled (scale 0.2) and frames few, to stay quick."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from light3dpose_ros.bags.contact_sheet import contact_sheet, draw_skeletons
+from light3dpose_ros.bags.make_bag import camera_namespace, make_bag, scale_camera
+from light3dpose_ros.bags.outputs import skeleton_array_msg, skeletons_from_msg
+from light3dpose_ros.bags.reader import BagError, BagReader
+from light3dpose_ros.bags.topics import find_camera_topics
+from light3dpose_ros.bags.types import (CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, SKELETON_ARRAY,
+                                        deserialize, stamp_ns)
+from light3dpose_ros.bags.writer import BagWriteError, BagWriter
+from light3dpose_ros.geometry import Calibration, load_calibration, look_at
+from light3dpose_ros.layout import person_color
+from light3dpose_ros.skeleton import Skeleton3D
+
+CAMS = ["00_03", "00_06", "00_12"]
+
+
+@pytest.fixture(scope="module")
+def calib(demo_dir: Path) -> Calibration:
+    return load_calibration(demo_dir / "camera_parameters.json")
+
+
+def _make(demo_dir: Path, calib: Calibration, out: Path, **kw) -> tuple[Calibration, list[int]]:
+    kw.setdefault("scale", 0.2)
+    kw.setdefault("max_frames", 2)
+    return make_bag(demo_dir, out, calib, CAMS, **kw)
+
+
+def test_make_bag_reads_back_with_stamps_frames_and_scaled_intrinsics(tmp_path, demo_dir, calib):
+    out_calib, stamps = _make(demo_dir, calib, tmp_path / "bag", jitter_ms=8.0, max_frames=3)
+    assert (tmp_path / "bag" / "metadata.yaml").is_file()
+    assert len(stamps) == 3 and np.all(np.diff(stamps) == 200_000_000)  # 5 Hz
+    with BagReader(tmp_path / "bag") as reader:
+        assert not reader.recovered
+        assert set(reader.topics) == {f"/{camera_namespace(c)}/{s}" for c in CAMS
+                                      for s in ("image_raw/compressed", "camera_info")}
+        assert all(n == 3 for n in reader.counts.values())
+        msgs = list(reader.messages())
+    assert reader.damage is None and len(msgs) == 3 * 2 * len(CAMS)
+    assert [m.log_time_ns for m in msgs] == sorted(m.log_time_ns for m in msgs)
+    offsets: dict[str, set[int]] = {}
+    for m in msgs:
+        cam = m.topic.split("/")[1][len("cam_"):]
+        msg = deserialize(m.data, m.msgtype)
+        assert msg.header.frame_id == camera_namespace(cam)
+        assert stamp_ns(msg.header.stamp) == m.log_time_ns
+        nominal = [s for s in stamps if abs(m.log_time_ns - s) < 50_000_000]
+        assert len(nominal) == 1
+        offsets.setdefault(cam, set()).add(m.log_time_ns - nominal[0])
+        if m.msgtype == CAMERA_INFO:
+            cam_scaled = out_calib.cameras[cam]
+            assert (msg.width, msg.height) == (384, 216)
+            np.testing.assert_allclose(np.asarray(msg.k).reshape(3, 3), cam_scaled.K)
+            np.testing.assert_allclose(msg.d, calib.cameras[cam].dist)
+        else:
+            assert m.msgtype == COMPRESSED_IMAGE and msg.format == "jpeg"
+            img = cv2.imdecode(np.asarray(msg.data), cv2.IMREAD_COLOR)
+            assert img.shape == (216, 384, 3)
+    # one constant jitter per camera (within +-8 ms), not the same for all cameras
+    assert all(len(v) == 1 for v in offsets.values())
+    jitters = [next(iter(v)) for v in offsets.values()]
+    assert max(abs(j) for j in jitters) <= 8_000_000 and len(set(jitters)) == len(CAMS)
+    assert out_calib.image_topics["00_03"] == "/cam_00_03/image_raw/compressed"
+
+
+def test_scaled_camera_projects_like_the_scaled_image(calib):
+    cam = calib.cameras["00_06"]
+    small = scale_camera(cam, 384, 216)
+    pts = np.array([[0.0, 0.0, 1.0], [0.5, -0.8, 1.6], [-1.0, 0.7, 0.2]])
+    uv, ok = cam.project(pts)
+    uv_small, _ = small.project(pts)
+    assert ok.all()
+    # pixel centres at integers: u' = (u + 0.5) * s - 0.5
+    np.testing.assert_allclose(uv_small, (uv + 0.5) * 0.2 - 0.5, atol=1e-9)
+
+
+def test_sqlite3_and_single_file_mcap_hold_the_same_messages(tmp_path, demo_dir, calib):
+    _make(demo_dir, calib, tmp_path / "db", storage="sqlite3", compressed=False, max_frames=1)
+    _make(demo_dir, calib, tmp_path / "one.mcap", compressed=False, max_frames=1)
+    assert next((tmp_path / "db").glob("*.db3")).is_file()
+    with BagReader(tmp_path / "db") as a, BagReader(tmp_path / "one.mcap") as b:
+        ma, mb = list(a.messages()), list(b.messages())
+        assert a.topics == b.topics
+    assert len(ma) == len(mb) == 2 * len(CAMS)
+    key = lambda m: (m.log_time_ns, m.topic)  # noqa: E731
+    assert [(m.topic, m.log_time_ns, m.data) for m in sorted(ma, key=key)] == \
+           [(m.topic, m.log_time_ns, m.data) for m in sorted(mb, key=key)]
+    img = deserialize(next(m for m in ma if m.msgtype == IMAGE).data, IMAGE)
+    assert (img.encoding, img.width, img.height, img.step) == ("bgr8", 384, 216, 384 * 3)
+    # a single .db3 file opens too
+    with BagReader(next((tmp_path / "db").glob("*.db3"))) as c:
+        assert len(list(c.messages())) == len(ma)
+
+
+def test_topic_discovery_from_the_calibration_and_by_name(tmp_path, demo_dir, calib):
+    out_calib, _ = _make(demo_dir, calib, tmp_path / "bag", max_frames=1)
+    with BagReader(tmp_path / "bag") as reader:
+        topics = reader.topics
+    by_file = find_camera_topics(topics, CAMS, out_calib, "bag")
+    by_name = find_camera_topics(topics, CAMS, calib, "bag")  # Panoptic JSON: no topics in it
+    for cam in CAMS:
+        assert by_file[cam] == by_name[cam]
+        assert by_name[cam].image == f"/cam_{cam}/image_raw/compressed"
+        assert by_name[cam].info == f"/cam_{cam}/camera_info"
+        assert by_name[cam].image_type == COMPRESSED_IMAGE
+    # the calibration may name the raw topic: its image_transport /compressed sibling is taken
+    raw_named = Calibration(out_calib.cameras, None,
+                            {c: f"/cam_{c}/image_raw" for c in CAMS}, {}, "raw.yaml")
+    assert find_camera_topics(topics, CAMS, raw_named)["00_12"].image == \
+        "/cam_00_12/image_raw/compressed"
+    # a topic the bag lacks: the error names the camera, the topic and the bag's topics
+    wrong = Calibration(out_calib.cameras, None, {"00_06": "/rig/left/image"}, {}, "rig.yaml")
+    with pytest.raises(BagError) as err:
+        find_camera_topics(topics, CAMS, wrong, "bag")
+    text = str(err.value)
+    assert "'00_06'" in text and "/rig/left/image" in text and "rig.yaml" in text
+    assert "/cam_00_03/image_raw/compressed (sensor_msgs/msg/CompressedImage)" in text
+    with pytest.raises(BagError, match="no image topic mentions the camera name"):
+        find_camera_topics(topics, ["00_30"], calib, "bag")
+
+
+def test_missing_topic_and_missing_bag_errors_name_what_is_there(tmp_path, demo_dir, calib):
+    _make(demo_dir, calib, tmp_path / "bag", max_frames=1)
+    with BagReader(tmp_path / "bag") as reader:
+        with pytest.raises(BagError) as err:
+            list(reader.messages(["/camera/left/image_raw"]))
+    assert "/camera/left/image_raw" in str(err.value)
+    assert "/cam_00_12/camera_info (sensor_msgs/msg/CameraInfo, 1 msgs)" in str(err.value)
+    with pytest.raises(BagError, match="no such bag"):
+        BagReader(tmp_path / "nope")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(BagError, match="no metadata.yaml"):
+        BagReader(tmp_path / "empty")
+
+
+@pytest.mark.parametrize("single_file", [True, False])
+def test_truncated_mcap_gives_every_message_before_the_damage(tmp_path, demo_dir, calib,
+                                                              single_file):
+    out = tmp_path / ("cut.mcap" if single_file else "cut")
+    # raw images (~250 kB each) and 256 kB chunks: the file holds many chunks
+    _make(demo_dir, calib, out, compressed=False, max_frames=3, chunk_size=1 << 18)
+    with BagReader(out) as reader:
+        full = list(reader.messages())
+    file = out if single_file else next(out.glob("*.mcap"))
+    size = file.stat().st_size
+    os.truncate(file, int(size * 0.6))
+    reader = BagReader(out)
+    assert reader.recovered and reader.damage is not None
+    got = list(reader.messages())
+    damage = reader.damage
+    assert damage is not None and damage.file == file
+    assert 0 < len(got) < len(full)
+    # exactly a prefix of the intact bag (file order = log order here), bytes unchanged
+    assert [(m.topic, m.log_time_ns, m.data) for m in got] == \
+           [(m.topic, m.log_time_ns, m.data) for m in full[:len(got)]]
+    assert damage.messages_read == len(got) and damage.last_log_time_ns == got[-1].log_time_ns
+    assert 0 < damage.good_bytes < int(size * 0.6) and damage.size == int(size * 0.6)
+    text = str(damage)
+    assert str(file) in text and f"intact up to byte {damage.good_bytes}" in text
+    assert f"{len(got)} messages read" in text
+
+
+def test_mcap_writer_output_decodes_with_the_mcap_library(tmp_path):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    people = [Skeleton3D(np.arange(42, dtype=float).reshape(14, 3) / 10, np.linspace(0, 1, 14),
+                         0.8, 3),
+              Skeleton3D(np.full((14, 3), np.nan), np.zeros(14), 0.1, -1)]
+    people[1].joints[0] = [1.0, 2.0, 3.0]
+    path = tmp_path / "out.mcap"
+    with BagWriter(path) as w:
+        w.add_topic("/light3dpose/skeletons", SKELETON_ARRAY)
+        for k in range(3):
+            w.write_msg("/light3dpose/skeletons", 1000 + k,
+                        skeleton_array_msg(people[:k], 1000 + k, "world"))
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        assert summary.statistics.message_count == 3
+        schema = next(iter(summary.schemas.values()))
+        assert (schema.name, schema.encoding) == (SKELETON_ARRAY, "ros2msg")
+        assert b"MSG: light3dpose_msgs/Skeleton3D" in schema.data
+        decoded = list(reader.iter_decoded_messages())
+    assert [m.log_time for _, _, m, _ in decoded] == [1000, 1001, 1002]
+    last = decoded[-1][3]
+    assert last.header.stamp.nanosec == 1002 and last.header.frame_id == "world"
+    assert [s.id for s in last.skeletons] == [3, -1]
+    assert last.skeletons[0].joints[13].z == pytest.approx(4.1)
+    assert np.isnan(last.skeletons[1].joints[5].x) and last.skeletons[1].joints[0].y == 2.0
+    assert last.skeletons[0].layout == "cmu14"
+    # the same file through rosbags: our reader, typed messages, back to Skeleton3D
+    with BagReader(path) as r:
+        msgs = list(r.messages())
+    back = skeletons_from_msg(deserialize(msgs[2].data, SKELETON_ARRAY))
+    np.testing.assert_allclose(back[0].joints, people[0].joints)
+    np.testing.assert_allclose(back[0].joint_scores, people[0].joint_scores, rtol=1e-6)
+    assert np.isnan(back[1].joints[1:]).all() and back[1].valid.sum() == 1
+    with pytest.raises(BagWriteError, match="exists already"):
+        BagWriter(path)
+
+
+def test_contact_sheet_draws_the_projection_in_the_person_colour():
+    from light3dpose_ros.geometry import Camera
+    K = np.array([[300.0, 0, 159.5], [0, 300.0, 119.5], [0, 0, 1]])
+    R, t = look_at([0.0, -4.0, 1.0], [0.0, 0.0, 1.0])
+    cam = Camera("c", K, np.zeros(5), R, t, 320, 240)
+    joints = np.full((14, 3), np.nan)
+    joints[0] = [0.0, 0.0, 1.5]     # neck
+    joints[1] = [0.0, 0.0, 1.7]     # nose
+    joints[2] = [-0.3, 0.0, 1.5]    # r_shoulder
+    person = Skeleton3D(joints, np.where(np.isnan(joints[:, 0]), 0, 1), 1.0, id=2)
+    img = np.zeros((240, 320, 3), np.uint8)
+    drawn = draw_skeletons(img, cam, [person])
+    uv, _ = cam.project(joints[:3])
+    r, g, b = person_color(2)
+    expected = np.array([255 * b, 255 * g, 255 * r])
+    for u, v in uv:
+        assert np.abs(drawn[int(round(v)), int(round(u))].astype(float) - expected).max() <= 2
+    mid = ((uv[0] + uv[2]) / 2).round().astype(int)   # on the neck-shoulder limb
+    assert drawn[mid[1], mid[0]].max() > 100
+    assert drawn[10, 10].max() == 0 and img.max() == 0   # input untouched, background black
+    sheet = contact_sheet({"a": img, "b": img, "c": img}, {"a": cam, "b": cam, "c": cam},
+                          [person], tile_width=160)
+    assert sheet.shape == (2 * 120 + 32, 2 * 160, 3)
