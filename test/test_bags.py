@@ -12,7 +12,7 @@ import pytest
 
 from light3dpose_ros.bags.contact_sheet import contact_sheet, draw_skeletons
 from light3dpose_ros.bags.make_bag import camera_namespace, make_bag, scale_camera
-from light3dpose_ros.bags.outputs import skeleton_array_msg, skeletons_from_msg
+from light3dpose_ros.bags.outputs import ResultTopics
 from light3dpose_ros.bags.reader import BagError, BagReader
 from light3dpose_ros.bags.topics import find_camera_topics
 from light3dpose_ros.bags.types import (CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, SKELETON_ARRAY,
@@ -20,6 +20,7 @@ from light3dpose_ros.bags.types import (CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, SK
 from light3dpose_ros.bags.writer import BagWriteError, BagWriter
 from light3dpose_ros.geometry import Calibration, load_calibration, look_at
 from light3dpose_ros.layout import person_color
+from light3dpose_ros.ros.markers import skeletons_from_array
 from light3dpose_ros.skeleton import Skeleton3D
 
 CAMS = ["00_03", "00_06", "00_12"]
@@ -179,19 +180,28 @@ def test_mcap_writer_output_decodes_with_the_mcap_library(tmp_path):
               Skeleton3D(np.full((14, 3), np.nan), np.zeros(14), 0.1, -1)]
     people[1].joints[0] = [1.0, 2.0, 3.0]
     path = tmp_path / "out.mcap"
+    results = ResultTopics("/light3dpose", "world")
     with BagWriter(path) as w:
-        w.add_topic("/light3dpose/skeletons", SKELETON_ARRAY)
+        results.declare(w)
         for k in range(3):
-            w.write_msg("/light3dpose/skeletons", 1000 + k,
-                        skeleton_array_msg(people[:k], 1000 + k, "world"))
+            results.write(w, 1000 + k, people[:k])
     with path.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
-        assert summary.statistics.message_count == 3
-        schema = next(iter(summary.schemas.values()))
-        assert (schema.name, schema.encoding) == (SKELETON_ARRAY, "ros2msg")
-        assert b"MSG: light3dpose_msgs/Skeleton3D" in schema.data
-        decoded = list(reader.iter_decoded_messages())
+        assert summary.statistics.message_count == 3 * 3
+        schemas = {s.name: s for s in summary.schemas.values()}
+        assert set(schemas) == {SKELETON_ARRAY, "visualization_msgs/msg/MarkerArray",
+                                "geometry_msgs/msg/PoseArray"}
+        assert all(s.encoding == "ros2msg" for s in schemas.values())
+        assert b"MSG: light3dpose_msgs/Skeleton3D" in schemas[SKELETON_ARRAY].data
+        everything = list(reader.iter_decoded_messages())
+    decoded = [d for d in everything if d[1].topic == "/light3dpose/skeletons"]
+    poses = [d[3] for d in everything if d[1].topic == "/light3dpose/poses"]
+    markers = [d[3] for d in everything if d[1].topic == "/light3dpose/markers"]
+    assert [len(p.poses) for p in poses] == [0, 14, 15]   # missing joints are left out
+    assert poses[2].poses[14].position.x == 1.0
+    assert [len(m.markers) for m in markers] == [0, 3, 6]   # joints, limbs, label per person
+    assert {m.ns for m in markers[2].markers} == {"person_3", "person_1"}
     assert [m.log_time for _, _, m, _ in decoded] == [1000, 1001, 1002]
     last = decoded[-1][3]
     assert last.header.stamp.nanosec == 1002 and last.header.frame_id == "world"
@@ -201,8 +211,8 @@ def test_mcap_writer_output_decodes_with_the_mcap_library(tmp_path):
     assert last.skeletons[0].layout == "cmu14"
     # the same file through rosbags: our reader, typed messages, back to Skeleton3D
     with BagReader(path) as r:
-        msgs = list(r.messages())
-    back = skeletons_from_msg(deserialize(msgs[2].data, SKELETON_ARRAY))
+        msgs = list(r.messages(["/light3dpose/skeletons"]))
+    back = skeletons_from_array(deserialize(msgs[2].data, SKELETON_ARRAY))
     np.testing.assert_allclose(back[0].joints, people[0].joints)
     np.testing.assert_allclose(back[0].joint_scores, people[0].joint_scores, rtol=1e-6)
     assert np.isnan(back[1].joints[1:]).all() and back[1].valid.sum() == 1
