@@ -1,0 +1,138 @@
+"""`light3dpose play`: a bag into the live graph (real rclpy, separate processes, a unique
+ROS_DOMAIN_ID per test), and the node answering a played bag."""
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE = REPO / "sample" / "panoptic_demo"
+_DOMAINS = itertools.count((os.getpid() % 50) * 4 + 20)   # 20..219, distinct per test
+
+
+def _env(domain: int) -> dict[str, str]:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONUNBUFFERED="1")
+    return env
+
+
+def _play(domain: int, *args: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "light3dpose_ros.cli", "play", *args],
+                            cwd=REPO, env=_env(domain), stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+class _Listener:
+    """Subscriptions in this process, in their own rclpy context on `domain`."""
+
+    def __init__(self, domain: int) -> None:
+        import rclpy
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self.rclpy = rclpy
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain)
+        self.node = rclpy.create_node("test_listener", context=self.context)
+        self.got: dict[str, list[tuple[float, object]]] = {}
+
+    def listen(self, topic: str, cls: type, qos=None) -> None:
+        from rclpy.qos import qos_profile_sensor_data
+        self.got[topic] = []
+        self.node.create_subscription(
+            cls, topic, lambda m, t=topic: self.got[t].append((time.monotonic(), m)),
+            qos or qos_profile_sensor_data)
+
+    def spin_until(self, done, timeout: float) -> None:
+        from rclpy.executors import SingleThreadedExecutor
+        ex = SingleThreadedExecutor(context=self.context)
+        ex.add_node(self.node)
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not done():
+            ex.spin_once(timeout_sec=0.05)
+        ex.remove_node(self.node)
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def listener():
+    created = []
+
+    def make(domain: int) -> _Listener:
+        created.append(_Listener(domain))
+        return created[-1]
+    yield make
+    for item in created:
+        item.close()
+
+
+def _stamp(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def test_play_publishes_the_recorded_messages_with_their_spacing(listener):
+    from sensor_msgs.msg import CameraInfo, CompressedImage
+    domain = next(_DOMAINS)
+    lis = listener(domain)
+    lis.listen("/cam_00_03/image_raw/compressed", CompressedImage)
+    lis.listen("/cam_00_23/camera_info", CameraInfo)
+    proc = _play(domain, str(SAMPLE), "--rate", "2", "--wait-for-subscribers", "20", "--topics",
+                 "/cam_00_03/image_raw/compressed", "/cam_00_23/camera_info")
+    lis.spin_until(lambda: len(lis.got["/cam_00_03/image_raw/compressed"]) >= 5
+                   and len(lis.got["/cam_00_23/camera_info"]) >= 5, timeout=60)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, out
+    assert "published 10 messages on 2 topics" in out
+    images = lis.got["/cam_00_03/image_raw/compressed"]
+    assert [_stamp(m) for _, m in images] == [1_700_000_000_000_000_000 + k * 200_000_000
+                                             for k in range(5)]
+    import cv2
+    first = cv2.imdecode(np.frombuffer(bytes(images[0][1].data), np.uint8), cv2.IMREAD_COLOR)
+    assert first.shape == (540, 960, 3)
+    info = lis.got["/cam_00_23/camera_info"][0][1]
+    assert (info.width, info.height, info.distortion_model) == (960, 540, "plumb_bob")
+    # recorded spacing 0.8 s for 5 frames, at rate 2 = 0.4 s: never faster than that
+    span = images[-1][0] - images[0][0]
+    assert span >= 0.4 * 0.9, span
+
+
+def test_play_loop_repeats_until_sigterm_and_skips_types_without_python_package(
+        tmp_path, listener):
+    from visualization_msgs.msg import MarkerArray
+
+    from light3dpose_ros.bags.outputs import ResultTopics
+    from light3dpose_ros.bags.writer import BagWriter
+    from light3dpose_ros.skeleton import Skeleton3D
+    bag = tmp_path / "results.mcap"
+    results = ResultTopics()
+    with BagWriter(bag) as w:
+        results.declare(w)
+        for k in range(3):
+            person = Skeleton3D(np.random.default_rng(k).normal(size=(14, 3)), np.ones(14), 1.0, k)
+            results.write(w, 1_000_000_000 + k * 100_000_000, [person])
+    domain = next(_DOMAINS)
+    lis = listener(domain)
+    lis.listen("/light3dpose/markers", MarkerArray)
+    proc = _play(domain, str(bag), "--loop", "--wait-for-subscribers", "20",
+                 "--topics", "/light3dpose/markers", "/light3dpose/skeletons")
+    lis.spin_until(lambda: len(lis.got["/light3dpose/markers"]) >= 7, timeout=60)
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0, out
+    got = lis.got["/light3dpose/markers"]
+    assert len(got) >= 7   # more than two passes of 3
+    stamps = [_stamp(m.markers[0]) for _, m in got]
+    assert stamps[:6] == [1_000_000_000 + k * 100_000_000 for k in range(3)] * 2
+    assert got[0][1].markers[0].ns == "person_0"
+    # Skeleton3DArray has no installed Python package: skipped with a warning, not a crash
+    assert "/light3dpose/skeletons: type light3dpose_msgs/msg/Skeleton3DArray has no installed" \
+        in out
