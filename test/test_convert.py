@@ -74,19 +74,21 @@ def test_compressed_jpeg_and_png(frame: np.ndarray) -> None:
     assert compressed_to_bgr(jpg).shape == frame.shape
 
 
-@pytest.mark.parametrize("mutate, reason", [
-    (lambda m: setattr(m, "encoding", "yuv422"), "unsupported encoding 'yuv422'"),
-    (lambda m: setattr(m, "encoding", "16UC1"), "unsupported encoding"),
-    (lambda m: setattr(m, "step", 100), "step 100 too small"),
-    (lambda m: setattr(m, "width", 0), "bad image size 0x54"),
-    (lambda m: setattr(m, "height", 100000), "bad image size"),
-    (lambda m: setattr(m, "data", bytes(m.data)[:-1]), "truncated data"),
+@pytest.mark.parametrize("mutate, kind, reason", [
+    (lambda m: setattr(m, "encoding", "yuv422"), "encoding", "unsupported encoding 'yuv422'"),
+    (lambda m: setattr(m, "encoding", "16UC1"), "encoding", "unsupported encoding"),
+    (lambda m: setattr(m, "step", 100), "step", "step 100 too small"),
+    (lambda m: setattr(m, "width", 0), "size", "bad image size 0x54"),
+    (lambda m: setattr(m, "height", 100000), "size", "bad image size"),
+    (lambda m: setattr(m, "data", bytes(m.data)[:-1]), "truncated", "truncated data"),
 ])
-def test_bad_images_are_rejected_with_the_reason(frame: np.ndarray, mutate, reason: str) -> None:
+def test_bad_images_are_rejected_with_the_reason(frame: np.ndarray, mutate, kind: str,
+                                                 reason: str) -> None:
     msg = bgr_to_image(frame, 0, "cam", "bgr8")
     mutate(msg)
-    with pytest.raises(ConvertError, match=reason):
+    with pytest.raises(ConvertError, match=reason) as err:
         image_to_bgr(msg)
+    assert err.value.kind == kind
 
 
 def test_bad_compressed_images_are_rejected() -> None:
@@ -135,8 +137,9 @@ def test_bad_camera_info_is_rejected(calib, mutate, reason: str) -> None:
     cam = calib.cameras["00_06"]
     info = camera_to_info(cam, 0, "00_06")
     mutate(info)
-    with pytest.raises(ConvertError, match=reason):
+    with pytest.raises(ConvertError, match=reason) as err:
         camera_from_info(info, cam)
+    assert err.value.kind == "camera_info"
 
 
 def test_readers_take_rosbags_messages(frame: np.ndarray) -> None:

@@ -28,7 +28,13 @@ MAX_SIDE = 16384  # pixels: larger claims are treated as corrupt headers
 
 
 class ConvertError(ValueError):
-    """A message that cannot be converted; the text is the reason."""
+    """A message that cannot be converted; the text is the reason, `kind` its category
+    ("encoding", "size", "step", "truncated", "compressed", "camera_info"), for counters and
+    warnings throttled per kind."""
+
+    def __init__(self, kind: str, reason: str) -> None:
+        super().__init__(reason)
+        self.kind = kind
 
 
 def stamp_to_ns(stamp: Any) -> int:
@@ -54,19 +60,19 @@ def image_to_bgr(msg: Any) -> np.ndarray:
     """sensor_msgs/Image -> BGR uint8 (H, W, 3), honouring `step` row padding."""
     encoding = str(msg.encoding)
     if encoding not in ENCODINGS:
-        raise ConvertError(f"unsupported encoding {encoding!r} (supported: "
+        raise ConvertError("encoding", f"unsupported encoding {encoding!r} (supported: "
                            f"{', '.join(sorted(ENCODINGS))})")
     channels, code = ENCODINGS[encoding]
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
     if not (0 < height <= MAX_SIDE and 0 < width <= MAX_SIDE):
-        raise ConvertError(f"bad image size {width}x{height}")
+        raise ConvertError("size", f"bad image size {width}x{height}")
     row = width * channels
     if step < row:
-        raise ConvertError(f"step {step} too small for {width} px of {encoding} ({row} bytes)")
+        raise ConvertError("step", f"step {step} too small for {width} px of {encoding} ({row} bytes)")
     data = _buffer(msg.data)
     needed = step * (height - 1) + row
     if data.size < needed:
-        raise ConvertError(f"truncated data: {data.size} bytes, {width}x{height} {encoding} "
+        raise ConvertError("truncated", f"truncated data: {data.size} bytes, {width}x{height} {encoding} "
                            f"with step {step} needs {needed}")
     rows = np.lib.stride_tricks.as_strided(data, shape=(height, row), strides=(step, 1))
     img = rows.reshape(height, width, channels)
@@ -79,13 +85,13 @@ def compressed_to_bgr(msg: Any) -> np.ndarray:
     """sensor_msgs/CompressedImage (JPEG or PNG) -> BGR uint8 (H, W, 3)."""
     fmt = str(msg.format).lower()
     if not any(f in fmt for f in COMPRESSED_FORMATS):
-        raise ConvertError(f"unsupported compressed format {msg.format!r} (supported: jpeg, png)")
+        raise ConvertError("compressed", f"unsupported compressed format {msg.format!r} (supported: jpeg, png)")
     data = _buffer(msg.data)
     if data.size == 0:
-        raise ConvertError("empty compressed image")
+        raise ConvertError("compressed", "empty compressed image")
     img = cv2.imdecode(data, cv2.IMREAD_COLOR)
     if img is None:
-        raise ConvertError(f"cannot decode {data.size} bytes as {msg.format!r}")
+        raise ConvertError("compressed", f"cannot decode {data.size} bytes as {msg.format!r}")
     return img
 
 
@@ -93,7 +99,7 @@ def bgr_to_image(img: np.ndarray, stamp_ns: int, frame_id: str, encoding: str = 
     """BGR uint8 (H, W, 3) -> rclpy sensor_msgs/Image of `encoding` (bgr8, rgb8, mono8, ...)."""
     from sensor_msgs.msg import Image
     if encoding not in ENCODINGS:
-        raise ConvertError(f"unsupported encoding {encoding!r}")
+        raise ConvertError("encoding", f"unsupported encoding {encoding!r}")
     channels, code = ENCODINGS[encoding]
     inverse = {None: None, cv2.COLOR_RGB2BGR: cv2.COLOR_BGR2RGB,
                cv2.COLOR_GRAY2BGR: cv2.COLOR_BGR2GRAY, cv2.COLOR_BGRA2BGR: cv2.COLOR_BGR2BGRA,
@@ -117,11 +123,11 @@ def bgr_to_compressed(img: np.ndarray, stamp_ns: int, frame_id: str, fmt: str = 
     from sensor_msgs.msg import CompressedImage
     ext = {"jpeg": ".jpg", "jpg": ".jpg", "png": ".png"}.get(fmt)
     if ext is None:
-        raise ConvertError(f"unsupported compressed format {fmt!r} (supported: jpeg, png)")
+        raise ConvertError("compressed", f"unsupported compressed format {fmt!r} (supported: jpeg, png)")
     params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext == ".jpg" else []
     ok, buf = cv2.imencode(ext, img, params)
     if not ok:
-        raise ConvertError(f"OpenCV could not encode a {img.shape} image as {fmt}")
+        raise ConvertError("compressed", f"OpenCV could not encode a {img.shape} image as {fmt}")
     msg = CompressedImage()
     msg.header.stamp = ns_to_stamp(stamp_ns)
     msg.header.frame_id = frame_id
@@ -139,30 +145,30 @@ def camera_info_intrinsics(msg: Any) -> tuple[np.ndarray, np.ndarray, int, int]:
     """sensor_msgs/CameraInfo -> (K (3, 3), dist (5,), width, height), validated."""
     width, height = int(msg.width), int(msg.height)
     if not (0 < width <= MAX_SIDE and 0 < height <= MAX_SIDE):
-        raise ConvertError(f"CameraInfo: bad image size {width}x{height}")
+        raise ConvertError("camera_info", f"CameraInfo: bad image size {width}x{height}")
     K = np.asarray(msg.k, dtype=np.float64).reshape(-1)
     if K.size != 9 or not np.all(np.isfinite(K)):
-        raise ConvertError(f"CameraInfo: K must be 9 finite numbers, got {K.tolist()}")
+        raise ConvertError("camera_info", f"CameraInfo: K must be 9 finite numbers, got {K.tolist()}")
     d = np.asarray(msg.d, dtype=np.float64).reshape(-1)
     if not np.all(np.isfinite(d)):
-        raise ConvertError(f"CameraInfo: non-finite distortion {d.tolist()}")
+        raise ConvertError("camera_info", f"CameraInfo: non-finite distortion {d.tolist()}")
     model = str(msg.distortion_model).strip().lower()
     if model in ("", "none") and d.size and np.any(d != 0):
-        raise ConvertError(f"CameraInfo: distortion model {msg.distortion_model!r} with "
+        raise ConvertError("camera_info", f"CameraInfo: distortion model {msg.distortion_model!r} with "
                            f"coefficients {d.tolist()}")
     if model not in ("", "none", "plumb_bob", "rational_polynomial"):
-        raise ConvertError(f"CameraInfo: distortion model {msg.distortion_model!r} is not "
+        raise ConvertError("camera_info", f"CameraInfo: distortion model {msg.distortion_model!r} is not "
                            "supported (plumb_bob, none)")
     if model == "rational_polynomial":
         if d.size >= 8 and np.any(d[5:8] != 0):
-            raise ConvertError("CameraInfo: rational_polynomial with k4..k6 != 0 is not supported")
+            raise ConvertError("camera_info", "CameraInfo: rational_polynomial with k4..k6 != 0 is not supported")
         d = d[:5]
     if d.size == 0:
         d = np.zeros(5)
     elif d.size == 4:
         d = np.concatenate([d, [0.0]])
     elif d.size != 5:
-        raise ConvertError(f"CameraInfo: expected 5 plumb_bob coefficients, got {d.size}")
+        raise ConvertError("camera_info", f"CameraInfo: expected 5 plumb_bob coefficients, got {d.size}")
     return K.reshape(3, 3), d, width, height
 
 
@@ -172,7 +178,7 @@ def camera_from_info(msg: Any, extrinsic: Camera) -> Camera:
     try:
         return extrinsic.with_intrinsics(K, dist, width, height)
     except CameraError as exc:
-        raise ConvertError(f"CameraInfo: {exc}") from exc
+        raise ConvertError("camera_info", f"CameraInfo: {exc}") from exc
 
 
 def intrinsics_disagreement(file_cam: Camera, info_cam: Camera, rel_tol: float = 0.02,

@@ -1,0 +1,269 @@
+"""`Estimator`: the one inference entry (node, replay, lift, view/fusion nodes). No ROS import.
+
+    est = Estimator(cfg, cameras)                       # cameras: name -> Camera (world metres)
+    people = est.estimate({"cam0": bgr, ...}, stamp_ns)  # any subset of the cameras
+
+Two halves, so they can run in different processes:
+- `views(images) -> {name: ViewMaps}`: the 2D stage, all views batched in one forward pass;
+- `fuse(view_maps, stamp_ns) -> [Skeleton3D]`: view-invariant features, unprojection into the voxel
+  grid, the volumetric network, sub-voxel peaks, 3D PAF assembly, then the tracker if enabled.
+
+An image whose size differs from its camera's calibrated size by one uniform scale (a camera
+publishing at half resolution) is used with the intrinsics scaled to match; other sizes are an
+error naming the camera. Work per frame has a fixed size: voxel centres are computed once and
+camera tensors are cached per set of views (a bounded cache).
+"""
+from __future__ import annotations
+
+import logging
+import time
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import torch
+
+from .config import PACKAGE_DIR, EstimatorConfig
+from .geometry import Camera
+from .maps import ViewMaps
+from .skeleton import Skeleton3D
+
+LOG = logging.getLogger(__name__)
+
+IDENTITY_MODEL = "identity"
+"""`estimator.model: identity`: the untrained identity-start network (its output is its input, the
+mean over views of the lifted 2D maps): a baseline without learned refinement, and what runs
+before a trained model exists."""
+MODELS_DIR = PACKAGE_DIR / "models"
+_CAMERA_CACHE = 64          # camera-tensor sets kept (one per distinct subset of views)
+_SCALE_TOL = 0.01           # relative: an image this close to a uniform rescale of its camera
+
+
+class EstimatorError(ValueError):
+    """Bad estimator input or setup; the message names the camera, file or key."""
+
+
+def shipped_model_path() -> Path:
+    """The volumetric checkpoint shipped in the package (light3dpose_ros/models/*.pt)."""
+    found = sorted(MODELS_DIR.glob("*.pt"))
+    preferred = [p for p in found if "volumetric" in p.name] or found
+    if not preferred:
+        raise EstimatorError(
+            f"no shipped volumetric model in {MODELS_DIR} (expected a *.pt written by "
+            f"`light3dpose train`); pass estimator.model: PATH, or '{IDENTITY_MODEL}' for the "
+            "untrained baseline")
+    return preferred[0]
+
+
+def load_model(spec: str, device: Any) -> tuple[torch.nn.Module, Any, str]:
+    """(net, VolumetricConfig, description) for estimator.model: "" (shipped), a path, or
+    "identity"."""
+    from .model.volumetric import VolumetricConfig, VolumetricNet, load_checkpoint
+    if spec == IDENTITY_MODEL:
+        cfg = VolumetricConfig()
+        return VolumetricNet(cfg).to(device), cfg, "untrained identity-start network (vote only)"
+    path = Path(spec) if spec else shipped_model_path()
+    net, cfg, _ = load_checkpoint(path, device)
+    return net, cfg, str(path)
+
+
+def resolve_precision(precision: str, device: str | torch.device) -> str:
+    """'fp32' or 'bf16' ('auto': bf16 on CUDA with bf16 support or on a CPU with AMX)."""
+    from .views2d import resolve_precision as resolve
+    return resolve(precision, device)
+
+
+class Estimator:
+    """Frames + cameras in, 3D skeletons out (see the module docstring).
+
+    cfg: EstimatorConfig; cameras: name -> Camera; net / net_cfg: a VolumetricNet and its
+    VolumetricConfig (None: load cfg.model); views2d: a ready 2D stage (None: built from
+    cfg.views2d on first use of `views`, so a fusion-only process never loads it).
+    """
+
+    def __init__(self, cfg: EstimatorConfig, cameras: Mapping[str, Camera], net: Any = None,
+                 net_cfg: Any = None, views2d: Any = None) -> None:
+        from .model.voxels import VoxelGrid
+        self.cfg = cfg
+        try:
+            self.device = torch.device(cfg.device)
+        except RuntimeError as exc:
+            raise EstimatorError(f"estimator.device: {exc}") from exc
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise EstimatorError(f"estimator.device {cfg.device!r}: CUDA is not available here "
+                                 "(use device: cpu)")
+        self.precision = resolve_precision(cfg.precision, self.device)
+        if net is None:
+            net, net_cfg, source = load_model(cfg.model, self.device)
+        else:
+            net_cfg = net_cfg or getattr(net, "cfg", None)
+            source = "given network"
+        if net_cfg is None:
+            raise EstimatorError("Estimator: a network without a VolumetricConfig (pass net_cfg)")
+        if net_cfg.feature_mode == "learned":
+            raise EstimatorError("Estimator: feature_mode 'learned' (Reduction features) is not "
+                                 "supported by the map-based 2D stage; use a paf3d/heat model")
+        self.net_cfg = net_cfg
+        self.net = net.to(self.device).eval()
+        if self.precision == "bf16":
+            self.net = self.net.to(memory_format=torch.channels_last_3d)
+        self.grid = VoxelGrid.from_config(cfg.grid)
+        step = 2 ** int(getattr(net_cfg, "v2v_depth", 0))
+        if any(s % step for s in self.grid.shape):
+            raise EstimatorError(f"estimator.grid.shape {self.grid.shape}: every size must be "
+                                 f"divisible by {step} for this model (2 ** v2v_depth)")
+        if abs(self.grid.voxel_size - net_cfg.grid.voxel_size) > 1e-9:
+            LOG.warning("estimator.grid.voxel_size %.3f m differs from the model's %.3f m: the "
+                        "network sees people at another scale", self.grid.voxel_size,
+                        net_cfg.grid.voxel_size)
+        self._points = self.grid.centers(self.device)[None]            # (1, X, Y, Z, 3)
+        self.cameras: dict[str, Camera] = dict(cameras)
+        self._scaled: dict[tuple[str, int, int], Camera] = {}
+        self._tensors: OrderedDict[tuple, dict[str, torch.Tensor]] = OrderedDict()
+        self._views2d = views2d
+        self.tracker = None
+        if cfg.tracker.enabled:
+            from .tracker import Tracker
+            self.tracker = Tracker(cfg.tracker)
+        self.timing: dict[str, float] = {}
+        self.model_source = source
+        LOG.info("%s", self.describe())
+
+    # --- set-up -------------------------------------------------------------------------------
+    def describe(self) -> str:
+        """One line saying which path runs (device, precision and why, model, grid)."""
+        why = ""
+        if self.cfg.precision == "auto":
+            why = (" (auto: CUDA)" if self.device.type == "cuda" else
+                   " (auto: CPU has AMX bf16)" if self.precision == "bf16" else
+                   " (auto: no AMX bf16 on this CPU)")
+        g = self.grid
+        return (f"Estimator: device {self.device}, precision {self.precision}{why}; 2D "
+                f"{self.cfg.views2d.backbone} {self.cfg.views2d.input_width}x"
+                f"{self.cfg.views2d.input_height}; volumetric V2V{self.net_cfg.v2v_width} "
+                f"{self.net_cfg.feature_mode} from {self.model_source}; grid "
+                f"{'x'.join(map(str, g.shape))} @ {g.voxel_size:.3f} m centred at "
+                f"({', '.join(f'{c:.2f}' for c in g.center)}); tracker "
+                f"{'on' if self.tracker else 'off'}; {len(self.cameras)} cameras")
+
+    @property
+    def views2d(self) -> Any:
+        if self._views2d is None:
+            from .views2d import Views2D
+            self._views2d = Views2D(self.cfg.views2d, str(self.device), self.precision)
+        return self._views2d
+
+    def update_camera(self, name: str, camera: Camera) -> None:
+        """New intrinsics (from CameraInfo) or a new camera; cached tensors are rebuilt."""
+        self.cameras[name] = camera
+        self._scaled = {k: v for k, v in self._scaled.items() if k[0] != name}
+        self._tensors.clear()
+
+    def reset(self) -> None:
+        """Forget the tracker's state (a new run: ids from 0)."""
+        if self.tracker is not None:
+            self.tracker.reset()
+
+    # --- the two halves -----------------------------------------------------------------------
+    def camera_for_image(self, name: str, width: int, height: int) -> Camera:
+        """The camera `name` with intrinsics for an image of width x height (see module doc)."""
+        cam = self.cameras.get(name)
+        if cam is None:
+            raise EstimatorError(f"camera {name!r} is not in the calibration (it has "
+                                 f"{sorted(self.cameras)})")
+        if (cam.width, cam.height) == (width, height):
+            return cam
+        key = (name, width, height)
+        if key not in self._scaled:
+            sx, sy = width / cam.width, height / cam.height
+            if abs(sx / sy - 1) > _SCALE_TOL:
+                raise EstimatorError(
+                    f"camera {name!r}: image {width}x{height} is not a uniform rescale of the "
+                    f"calibrated {cam.width}x{cam.height} (publish CameraInfo for this size)")
+            K = cam.K.copy()
+            K[0] *= sx
+            K[1] *= sy
+            K[0, 2] = (cam.K[0, 2] + 0.5) * sx - 0.5        # pixel centres at integers
+            K[1, 2] = (cam.K[1, 2] + 0.5) * sy - 0.5
+            self._scaled[key] = cam.with_intrinsics(K, cam.dist, width, height)
+            LOG.info("camera %s: %dx%d images, intrinsics scaled from the calibrated %dx%d",
+                     name, width, height, cam.width, cam.height)
+        return self._scaled[key]
+
+    def views(self, images: Mapping[str, np.ndarray], stamp_ns: int = 0) -> dict[str, ViewMaps]:
+        """The 2D half: BGR uint8 (H, W, 3) images by camera name -> ViewMaps by name."""
+        names = [n for n in images]
+        if not names:
+            return {}
+        cams = [self.camera_for_image(n, images[n].shape[1], images[n].shape[0]) for n in names]
+        t0 = time.perf_counter()
+        outputs = self.views2d([images[n] for n in names])
+        self.timing["views_ms"] = 1e3 * (time.perf_counter() - t0)
+        return {n: ViewMaps(cam, heat, paf, affine, int(stamp_ns))
+                for n, cam, (heat, paf, affine) in zip(names, cams, outputs)}
+
+    def fuse(self, view_maps: Mapping[str, ViewMaps], stamp_ns: int) -> list[Skeleton3D]:
+        """The volumetric half: ViewMaps of any set of views -> skeletons (tracked if enabled)."""
+        from .decode.skeletons import decode
+        from .model.features import view_features
+        from .model.unproject import unproject_views
+        t0 = time.perf_counter()
+        names = sorted(view_maps)
+        if not names:
+            people: list[Skeleton3D] = []
+        else:
+            shapes = {view_maps[n].shape for n in names}
+            if len(shapes) != 1:
+                raise EstimatorError(f"fuse: all views need maps of one size, got "
+                                     f"{ {n: view_maps[n].shape for n in names} }")
+            heat = torch.from_numpy(np.stack([view_maps[n].heatmaps for n in names])[None])
+            paf = torch.from_numpy(np.stack([view_maps[n].pafs for n in names])[None])
+            heat = heat.to(self.device, torch.float32)                 # (1, V, 14, h, w)
+            paf = paf.to(self.device, torch.float32)                   # (1, V, 13, 2, h, w)
+            cams = self._camera_tensors(names, [view_maps[n] for n in names])
+            with torch.inference_mode():
+                feats = view_features(heat, paf, cams["R"], self.net_cfg.feature_mode)
+                volume = unproject_views(feats, cams, self._points)    # (1, C, X, Y, Z)
+                out = self._run_net(volume)                            # (1, 53, X, Y, Z)
+            people = decode(out[0], self.grid, self.cfg.decode)
+        self.timing["fuse_ms"] = 1e3 * (time.perf_counter() - t0)
+        if self.tracker is not None:
+            people = self.tracker.update(people, int(stamp_ns))
+        return people
+
+    def estimate(self, images: Mapping[str, np.ndarray], stamp_ns: int) -> list[Skeleton3D]:
+        """Both halves: BGR images of any subset of the cameras -> skeletons."""
+        return self.fuse(self.views(images, stamp_ns), stamp_ns)
+
+    # --- internals ----------------------------------------------------------------------------
+    def _run_net(self, volume: torch.Tensor) -> torch.Tensor:
+        if self.precision == "bf16":
+            volume = volume.contiguous(memory_format=torch.channels_last_3d)
+            with torch.autocast(self.device.type, dtype=torch.bfloat16):
+                return self.net(volume).float()
+        return self.net(volume)
+
+    def _camera_tensors(self, names: Sequence[str], maps: Sequence[ViewMaps]
+                        ) -> dict[str, torch.Tensor]:
+        """K, dist, R, t, map_to_image, image_size as (1, V, ...) tensors, cached per view set."""
+        key = tuple((n, m.camera.K.tobytes(), m.camera.dist.tobytes(), m.camera.R.tobytes(),
+                     m.camera.t.tobytes(), m.camera.width, m.camera.height,
+                     m.map_to_image.tobytes()) for n, m in zip(names, maps))
+        hit = self._tensors.get(key)
+        if hit is not None:
+            self._tensors.move_to_end(key)
+            return hit
+        cams = [m.camera for m in maps]
+        f32 = torch.float32
+
+        def stack(values: list[np.ndarray]) -> torch.Tensor:
+            return torch.as_tensor(np.stack(values)[None], dtype=f32, device=self.device)
+        out = {"K": stack([c.K for c in cams]), "dist": stack([c.dist for c in cams]),
+               "R": stack([c.R for c in cams]), "t": stack([c.t for c in cams]),
+               "map_to_image": stack([m.map_to_image for m in maps]),
+               "image_size": stack([np.array([c.width, c.height], float) for c in cams])}
+        self._tensors[key] = out
+        while len(self._tensors) > _CAMERA_CACHE:
+            self._tensors.popitem(last=False)
+        return out
