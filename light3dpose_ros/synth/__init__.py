@@ -1,0 +1,1 @@
+"""Synthetic data in the space of the 2D maps: procedural poses, random rigs, the map renderer."""
