@@ -28,8 +28,10 @@ def draw_skeletons(image: np.ndarray, camera: Camera, skeletons: Sequence[Skelet
     for index, person in enumerate(skeletons):
         color = _bgr(person_color(person.id if person.id >= 0 else index))
         uv, in_front = camera.project(np.nan_to_num(person.joints, nan=0.0))
-        ok = person.valid & in_front & np.all(np.isfinite(uv), axis=1)
-        pts = [(int(round(u)), int(round(v))) for u, v in np.nan_to_num(uv)]
+        limit = 4.0 * max(out.shape[:2])   # far outside the image: not drawn (cv2 needs int32)
+        ok = (person.valid & in_front & np.all(np.isfinite(uv), axis=1)
+              & np.all(np.abs(np.nan_to_num(uv)) < limit, axis=1))
+        pts = [(int(round(u)), int(round(v))) for u, v in np.clip(np.nan_to_num(uv), -limit, limit)]
         for a, b in CMU14_LIMBS:
             if ok[a] and ok[b]:
                 cv2.line(out, pts[a], pts[b], color, max(1, int(round(2 * scale))), cv2.LINE_AA)
