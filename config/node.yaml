@@ -1,0 +1,61 @@
+# Parameters of the light3dpose node (`ros2 run light3dpose node --ros-args --params-file node.yaml`,
+# `light3dpose node --params-file node.yaml`). These are the defaults the node declares; change
+# what you need. Parameters given as "" for a list accept a YAML list or a comma-separated string.
+# Outputs: ~/markers (visualization_msgs/MarkerArray), ~/poses (geometry_msgs/PoseArray),
+# /diagnostics (fps, latency, drops) -- with the default node name: /light3dpose/markers, ...
+light3dpose:
+  ros__parameters:
+    # calibration file (our YAML, Panoptic or VoxelPose JSON); required
+    calibration: ""
+    # camera names to use (list or comma-separated); empty = all in the file
+    cameras: ""
+    # image topic per camera, same order; empty = the file's image_topic or /<camera>/image_raw (/<camera>/image_raw/compressed when compressed)
+    image_topics: ""
+    # CameraInfo topic per camera; empty = the file's or /<camera>/camera_info
+    camera_info_topics: ""
+    # subscribe to sensor_msgs/CompressedImage (JPEG/PNG) instead of Image
+    compressed: false
+    # intrinsics from CameraInfo (else the calibration file's)
+    use_camera_info: true
+    # optional light3dpose config YAML for keys these parameters do not cover
+    config: ""
+    # volumetric checkpoint; empty = the shipped model; 'identity' = untrained vote
+    model: ""
+    # cpu, cuda, cuda:1, ...
+    device: "cpu"
+    # auto (bf16 on CUDA / CPUs with AMX), fp32, bf16
+    precision: "auto"
+    # 2D network input width in pixels (multiple of 8)
+    input_width: 656
+    # 2D network input height in pixels (multiple of 8)
+    input_height: 368
+    # centre of the detection space [x, y, z] m; empty = the file's space or the config grid
+    space_center: ""
+    # size of the detection space [sx, sy, sz] m; empty = the file's space or the config grid
+    space_size: ""
+    # 3D heatmap peak threshold
+    peak_threshold: 0.3
+    # 3D PAF limb score threshold
+    paf_threshold: 0.2
+    # people need at least this many joints
+    min_joints: 8
+    # stable ids + smoothing (the tracker)
+    tracking: true
+    # sets with at least this many cameras are processed; 0 = all cameras
+    min_cameras: 0
+    # synchronizer queue per camera (messages)
+    queue_size: 10
+    # synchronizer: max stamp spread within a set (seconds)
+    slop: 0.05
+    # world frame of the outputs
+    frame_id: "world"
+    # at most this many sets per second are processed (0 = as fast as possible)
+    max_rate: 0.0
+    # seconds a marker stays without a refresh (0 = forever)
+    marker_lifetime: 0.5
+    # missing joints in PoseArray: skip, or nan (14 per person)
+    pose_array_missing: "skip"
+    # seconds between diagnostics messages
+    stats_period: 1.0
+    # a kind of warning repeats at most once per this many seconds per topic
+    warn_interval: 5.0

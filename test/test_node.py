@@ -1,0 +1,330 @@
+"""The ROS 2 node end to end, with real rclpy in separate processes.
+
+A publisher process (this file run as a script) sends the 5 demo views of Panoptic frame
+00004500, downscaled, with CameraInfo, at 5 Hz with jittered stamps; the node runs in its own
+process (`python -m light3dpose_ros.cli node ...`); this test listens to its outputs. Each test
+uses its own ROS_DOMAIN_ID and localhost-only discovery.
+"""
+from __future__ import annotations
+
+import json
+import os
+import queue
+import random
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
+CALIB = DATA / "camera_parameters.json"
+CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
+FRAME = "00004500"
+SIZE = (640, 360)          # published image size (the demo is 1920x1080)
+INPUT = (496, 280)         # 2D network input in the tests (default 656x368)
+STARTUP_TIMEOUT = 240.0    # seconds: importing torch and building the models on a loaded CPU
+
+
+def topic_ns(camera: str) -> str:
+    return f"cam_{camera}"
+
+
+# ------------------------------------------------------------------------------------------------
+# The publisher process
+# ------------------------------------------------------------------------------------------------
+def publisher_main(options: dict) -> None:
+    """Publish the demo views at `rate` Hz; stdin commands: 'stop CAM', 'bad CAM N'."""
+    import cv2
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import CameraInfo, Image
+
+    from light3dpose_ros.geometry import load_calibration
+    from light3dpose_ros.ros.convert import bgr_to_image, camera_to_info, ns_to_stamp
+
+    rclpy.init()
+    node = rclpy.create_node("demo_cameras")
+    calib = load_calibration(CALIB)
+    rng = random.Random(options.get("seed", 0))
+    w, h = SIZE
+    cams = options["cameras"]
+    images, infos, pubs = {}, {}, {}
+    for name in cams:
+        img = cv2.imread(str(DATA / name / f"{name}_{FRAME}.jpg"))
+        images[name] = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+        cam = calib.cameras[name]
+        s = w / cam.width
+        K = cam.K.copy()
+        K[:2] *= s
+        K[0, 2], K[1, 2] = (cam.K[0, 2] + 0.5) * s - 0.5, (cam.K[1, 2] + 0.5) * s - 0.5
+        infos[name] = camera_to_info(cam.with_intrinsics(K, cam.dist, w, h), 0, name)
+        pubs[name] = (node.create_publisher(Image, f"/{topic_ns(name)}/image_raw",
+                                            qos_profile_sensor_data),
+                      node.create_publisher(CameraInfo, f"/{topic_ns(name)}/camera_info",
+                                            qos_profile_sensor_data))
+    commands: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: [commands.put(line.strip()) for line in sys.stdin],
+                     daemon=True).start()
+    stopped: set[str] = set()
+    bad: list[tuple[str, int]] = []
+    period = 1.0 / options.get("rate", 5.0)
+    jitter_ns = int(options.get("jitter", 0.01) * 1e9)
+    frame = 0
+    try:
+        next_t = time.monotonic()
+        while rclpy.ok():
+            while not commands.empty():
+                cmd = commands.get().split()
+                if cmd and cmd[0] == "stop":
+                    stopped.add(cmd[1])
+                elif cmd and cmd[0] == "bad":
+                    bad.append((cmd[1], int(cmd[2])))
+            base = time.time_ns()
+            stamps = {}
+            for name in cams:
+                if name in stopped:
+                    continue
+                stamp = base + rng.randint(-jitter_ns, jitter_ns)
+                stamps[name] = stamp
+                info = infos[name]
+                info.header.stamp = ns_to_stamp(stamp)
+                pubs[name][1].publish(info)
+                pubs[name][0].publish(bgr_to_image(images[name], stamp, name))
+            for name, count in bad:
+                publish_bad(pubs[name], infos[name], images[name], base, count)
+            bad = []
+            print(json.dumps({"frame": frame, "stamps": stamps}), flush=True)
+            frame += 1
+            next_t += period
+            rclpy.spin_once(node, timeout_sec=max(0.0, next_t - time.monotonic()))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def publish_bad(pubs, info, image, stamp: int, count: int) -> None:
+    """`count` of each bad input: wrong encoding, step too small, width 0, truncated data, and a
+    CameraInfo with NaN in K."""
+    from sensor_msgs.msg import CameraInfo
+
+    from light3dpose_ros.ros.convert import bgr_to_image
+    small = image[:48, :64]
+    for _ in range(count):
+        wrong = bgr_to_image(small, stamp, "bad")
+        wrong.encoding = "yuv422"
+        step = bgr_to_image(small, stamp, "bad")
+        step.step = 10
+        zero = bgr_to_image(small, stamp, "bad")
+        zero.width = 0
+        cut = bgr_to_image(small, stamp, "bad")
+        cut.data = cut.data[:-100]
+        for msg in (wrong, step, zero, cut):
+            pubs[0].publish(msg)
+        nan = CameraInfo(header=info.header, width=info.width, height=info.height,
+                         distortion_model="plumb_bob", d=list(info.d), k=list(info.k))
+        nan.k[4] = float("nan")
+        pubs[1].publish(nan)
+        time.sleep(0.01)
+
+
+# ------------------------------------------------------------------------------------------------
+# Test side
+# ------------------------------------------------------------------------------------------------
+def shipped_model() -> Path | None:
+    from light3dpose_ros.estimator import EstimatorError, shipped_model_path
+    try:
+        return shipped_model_path()
+    except EstimatorError:
+        return None
+
+
+class Rig:
+    """Publisher + node processes on a private ROS domain, and a listener in this process."""
+
+    def __init__(self, tmp_path: Path, cameras: list[str], node_args: list[str]) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PoseArray
+        from rclpy.executors import SingleThreadedExecutor
+        from visualization_msgs.msg import MarkerArray
+
+        self.domain = 1 + (os.getpid() * 7 + len(node_args) * 13 + int(time.time())) % 100
+        env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain), PYTHONUNBUFFERED="1",
+                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", RCUTILS_COLORIZED_OUTPUT="0")
+        self.node_log = tmp_path / "node.log"
+        self.pub_log = tmp_path / "publisher.err"
+        self.node = subprocess.Popen(
+            [sys.executable, "-m", "light3dpose_ros.cli", "node", *node_args],
+            cwd=ROOT, env=env, stdout=self.node_log.open("w"), stderr=subprocess.STDOUT)
+        self.publisher = subprocess.Popen(
+            [sys.executable, __file__, json.dumps({"cameras": cameras})], cwd=ROOT, env=env,
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.pub_log.open("w"),
+            text=True)
+        self.frames: list[dict] = []
+        threading.Thread(target=self._read_frames, daemon=True).start()
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx, domain_id=self.domain)
+        self.listener = rclpy.create_node("test_listener", context=self.ctx)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.listener)
+        self.poses: list = []
+        self.markers: list = []
+        self.diagnostics: list = []
+        self.listener.create_subscription(PoseArray, "/light3dpose/poses",
+                                          lambda m: self.poses.append((time.time(), m)), 10)
+        self.listener.create_subscription(MarkerArray, "/light3dpose/markers",
+                                          lambda m: self.markers.append((time.time(), m)), 10)
+        self.listener.create_subscription(DiagnosticArray, "/diagnostics",
+                                          lambda m: self.diagnostics.append(m), 10)
+
+    def _read_frames(self) -> None:
+        for line in self.publisher.stdout:
+            if line.startswith("{"):
+                self.frames.append(json.loads(line))
+
+    def command(self, text: str) -> None:
+        self.publisher.stdin.write(text + "\n")
+        self.publisher.stdin.flush()
+
+    def spin_until(self, cond, timeout: float, what: str) -> None:
+        end = time.time() + timeout
+        while time.time() < end:
+            self.executor.spin_once(timeout_sec=0.1)
+            if cond():
+                return
+            assert self.node.poll() is None, f"node exited ({self.node.returncode}):\n{self.log()}"
+        pytest.fail(f"timed out after {timeout:.0f} s waiting for {what}\n{self.log()[-4000:]}")
+
+    def log(self) -> str:
+        return self.node_log.read_text()
+
+    def diag(self) -> dict[str, str]:
+        """Key-values of the newest diagnostics message."""
+        return {kv.key: kv.value for kv in self.diagnostics[-1].status[0].values}
+
+    def published_stamps(self) -> set[int]:
+        return {s for f in list(self.frames) for s in f["stamps"].values()}
+
+    def stop_node(self, sig: int) -> int:
+        self.node.send_signal(sig)
+        try:
+            return self.node.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            self.node.kill()
+            pytest.fail(f"node did not stop within 30 s of signal {sig}\n{self.log()[-3000:]}")
+
+    def close(self) -> None:
+        for proc in (self.publisher, self.node):
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        for proc in (self.publisher, self.node):
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        self.executor.shutdown()
+        self.listener.destroy_node()
+        self.ctx.try_shutdown()
+
+
+def node_args(cameras: list[str], model: str, *extra: str) -> list[str]:
+    return ["--calibration", str(CALIB), "--cameras", ",".join(cameras), "--model", model,
+            "--ros-args", "-p", f"input_width:={INPUT[0]}", "-p", f"input_height:={INPUT[1]}",
+            *extra]
+
+
+def stamp_of(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def people_in(markers_msg) -> int:
+    return len({m.ns for m in markers_msg.markers if m.type == 7})   # SPHERE_LIST per person
+
+
+def test_node_publishes_skeletons_and_goes_on_when_a_camera_stops(tmp_path: Path) -> None:
+    model = shipped_model()
+    rig = Rig(tmp_path, CAMERAS, node_args(CAMERAS, str(model) if model else "identity",
+                                           "-p", "min_cameras:=4", "-p", "stats_period:=1.0"))
+    try:
+        rig.spin_until(lambda: len(rig.poses) >= 2, STARTUP_TIMEOUT, "2 results from 5 cameras")
+        before = len(rig.poses)
+        stop_wall = time.time()
+        rig.command("stop 00_23")
+        rig.spin_until(lambda: rig.frames and "00_23" not in rig.frames[-1]["stamps"], 10,
+                       "the publisher to stop camera 00_23")
+        last_with_23 = max(f["stamps"]["00_23"] for f in rig.frames if "00_23" in f["stamps"])
+        rig.spin_until(lambda: sum(1 for _, m in rig.poses if stamp_of(m) > last_with_23) >= 2,
+                       120, "2 results from 4 cameras after one stopped")
+        rig.spin_until(lambda: rig.diagnostics and
+                       int(rig.diag().get("partial_sets_processed", 0)) > 0 and
+                       "00_23" in rig.diag().get("silent_cameras", ""), 30,
+                       "diagnostics reporting partial sets and the silent camera")
+
+        published = rig.published_stamps()
+        pose_stamps = [stamp_of(m) for _, m in rig.poses]
+        marker_stamps = {stamp_of(m.markers[0]) for _, m in rig.markers if m.markers}
+        assert all(m.header.frame_id == "world" for _, m in rig.poses)
+        assert set(pose_stamps) <= published, "output stamps must be the synchronized sets'"
+        assert marker_stamps <= set(pose_stamps), "MarkerArray and PoseArray share each set's stamp"
+        # a set's stamp is its newest image's stamp: full sets give their frame's maximum
+        newest = {max(f["stamps"].values()) for f in rig.frames if len(f["stamps"]) == 5}
+        assert any(s in newest for s in pose_stamps)
+        diag = rig.diag()
+        assert float(diag["fps"]) >= 0 and float(diag["latency_ms_mean"]) >= 0
+        assert int(diag["sync_sets"]) >= 2 and int(diag["sets_processed"]) >= before
+        assert rig.stop_node(signal.SIGINT) == 0
+        assert "Traceback" not in rig.log()
+        counts = [people_in(m) for t, m in rig.markers if t < stop_wall and m.markers]
+    finally:
+        rig.close()
+    if model is None:
+        pytest.skip("everything else passed; the 3-people check needs the shipped model "
+                    "(light3dpose_ros/models/*.pt), not there yet")
+    assert counts and np.median(counts) == 3, f"people per result: {counts}"
+
+
+def test_bad_inputs_are_counted_warned_once_and_never_kill_the_node(tmp_path: Path) -> None:
+    cams = ["00_12", "00_13"]
+    rig = Rig(tmp_path, cams, node_args(cams + ["not_a_camera"], "identity",
+                                        "-p", "warn_interval:=300.0", "-p", "tracking:=false"))
+    try:
+        rig.spin_until(lambda: len(rig.poses) >= 1, STARTUP_TIMEOUT, "a first result")
+        rig.command("bad 00_12 10")
+        time.sleep(1.0)
+        rig.command("bad 00_12 10")
+        burst_end = time.time_ns()
+        rig.spin_until(lambda: any(stamp_of(m) > burst_end for _, m in rig.poses), 120,
+                       "a result after the bad inputs")
+        rig.spin_until(lambda: rig.diagnostics and
+                       int(rig.diag().get("rejected_camera_info", 0)) >= 2, 30,
+                       "diagnostics counting the bad inputs")
+        diag = rig.diag()
+        for kind in ("encoding", "step", "size", "truncated", "camera_info"):
+            assert int(diag.get(f"rejected_{kind}", 0)) >= 2, (kind, diag)
+        assert diag["cameras_missing_from_calibration"] == "1"
+        assert rig.stop_node(signal.SIGTERM) == 0
+        log = rig.log()
+        assert "'not_a_camera' is not in the calibration" in log
+        for kind, pattern in [("encoding", r"/cam_00_12/image_raw: .*unsupported encoding 'yuv422'"),
+                              ("step", r"/cam_00_12/image_raw: .*step 10 too small"),
+                              ("size", r"/cam_00_12/image_raw: .*bad image size 0x48"),
+                              ("truncated", r"/cam_00_12/image_raw: .*truncated data"),
+                              ("camera_info", r"/cam_00_12/camera_info: .*K must be 9 finite")]:
+            assert len(re.findall(pattern, log)) == 1, f"{kind}: warned {re.findall(pattern, log)}"
+        assert "Traceback" not in log
+    finally:
+        rig.close()
+
+
+if __name__ == "__main__":
+    publisher_main(json.loads(sys.argv[1]))
