@@ -136,3 +136,52 @@ def test_play_loop_repeats_until_sigterm_and_skips_types_without_python_package(
     # Skeleton3DArray has no installed Python package: skipped with a warning, not a crash
     assert "/light3dpose/skeletons: type light3dpose_msgs/msg/Skeleton3DArray has no installed" \
         in out
+
+
+def _shipped_model() -> bool:
+    from light3dpose_ros.estimator import EstimatorError, shipped_model_path
+    try:
+        shipped_model_path()
+        return True
+    except EstimatorError:
+        return False
+
+
+def test_the_node_answers_the_played_sample_bag(listener):
+    """Live: the node in one process, `play` of the built-in sample in another; the node
+    publishes PoseArray + MarkerArray stamped with the sample's set stamps (3 people each with
+    the shipped model; before it exists the untrained baseline runs and only the flow is
+    checked)."""
+    from geometry_msgs.msg import PoseArray
+    from visualization_msgs.msg import MarkerArray
+    domain = next(_DOMAINS)
+    lis = listener(domain)
+    lis.listen("/light3dpose/poses", PoseArray)
+    lis.listen("/light3dpose/markers", MarkerArray)
+    shipped = _shipped_model()
+    node = subprocess.Popen(
+        [sys.executable, "-m", "light3dpose_ros.cli", "node", "--calibration",
+         str(REPO / "sample" / "panoptic_demo.yaml"), "--model", "" if shipped else "identity",
+         "--ros-args", "-p", "compressed:=true", "-p", "tracking:=false"],
+        cwd=REPO, env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        play = _play(domain, str(SAMPLE), "--wait-for-subscribers", "180")
+        lis.spin_until(lambda: len(lis.got["/light3dpose/poses"]) >= 2
+                       and len(lis.got["/light3dpose/markers"]) >= 2, timeout=300)
+        play_out, _ = play.communicate(timeout=60)
+    finally:
+        node.send_signal(signal.SIGTERM)
+        node_out, _ = node.communicate(timeout=60)
+    assert play.returncode == 0, play_out
+    assert "published 50 messages on 10 topics" in play_out
+    assert node.returncode == 0, node_out
+    poses = [m for _, m in lis.got["/light3dpose/poses"]]
+    markers = [m for _, m in lis.got["/light3dpose/markers"]]
+    assert poses and markers, node_out
+    bag_stamps = {1_700_000_000_000_000_000 + k * 200_000_000 for k in range(5)}
+    assert {_stamp(m) for m in poses} <= bag_stamps
+    assert all(m.header.frame_id == "world" for m in poses)
+    if shipped:
+        for m in markers:
+            assert len({mk.ns for mk in m.markers if mk.action == 0}) == 3
+        assert all(len(p.poses) >= 3 * 8 for p in poses)
