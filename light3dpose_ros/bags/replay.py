@@ -166,7 +166,13 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
                 if not images:
                     out.skipped += 1
                     return
-                skeletons = list(est.estimate(images, s.stamp_ns))
+                try:
+                    skeletons = list(est.estimate(images, s.stamp_ns))
+                except ValueError as exc:  # EstimatorError: e.g. an image of the wrong size
+                    throttle.warn("estimate", "set at t = %.6f s skipped: %s", s.stamp_ns / 1e9,
+                                  exc)
+                    out.skipped += 1
+                    return
                 result.write(writer, s.stamp_ns, skeletons)
                 index = len(out.stamps)
                 out.stamps.append(s.stamp_ns)
@@ -278,11 +284,13 @@ def run(args: argparse.Namespace) -> int:
     if args.min_cameras is not None:
         cfg.sync.min_cameras = args.min_cameras
     cameras = [c.strip() for c in args.cameras.split(",") if c.strip()] or None
+    from ..estimator import EstimatorError
+    from ..model.volumetric import CheckpointError
     try:
         res = replay(args.bag, args.output, calib, cfg, cameras=cameras, png=args.png,
                      png_index=args.png_set, include_inputs=args.include_inputs,
                      frame_id=args.frame_id, progress=not args.no_progress)
-    except (BagError, CalibrationError) as exc:
+    except (BagError, CalibrationError, EstimatorError, CheckpointError) as exc:
         print(f"replay: {exc}", file=sys.stderr)
         return 2
     people = ", ".join(str(p) for p in res.people[:20]) + (" ..." if len(res.people) > 20 else "")
