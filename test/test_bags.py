@@ -243,3 +243,16 @@ def test_contact_sheet_draws_the_projection_in_the_person_colour():
     sheet = contact_sheet({"a": img, "b": img, "c": img}, {"a": cam, "b": cam, "c": cam},
                           [person], tile_width=160)
     assert sheet.shape == (2 * 120 + 32, 2 * 160, 3)
+
+
+def test_replay_centres_the_grid_on_the_calibrations_space():
+    from light3dpose_ros.bags.replay import apply_space
+    from light3dpose_ros.config import Config
+    from light3dpose_ros.geometry import Space
+    cfg = Config()
+    apply_space(cfg, None)
+    assert cfg.estimator.grid.center == (0.0, 0.0, 1.2) and cfg.estimator.grid.shape == (32, 32, 16)
+    apply_space(cfg, Space((1.0, 2.0, 1.0), (4.0, 4.0, 2.0)))
+    assert cfg.estimator.grid.center == (1.0, 2.0, 1.0)
+    # 4 m / 0.15 m = 26.7 voxels -> 28 (divisible by 4); 2 m -> 13.3 -> 16
+    assert cfg.estimator.grid.shape == (28, 28, 16)

@@ -12,6 +12,7 @@ finalized in every case and holds every result before it.
 from __future__ import annotations
 
 import argparse
+import copy
 import logging
 import sys
 import time
@@ -92,6 +93,16 @@ def _intrinsics(reader: BagReader, topics: dict[str, CameraTopics],
     return cams, frame_ids
 
 
+def apply_space(cfg: Config, space: Any) -> None:
+    """Centre (and size) the voxel grid on the calibration's detection space, as the node does."""
+    if space is None:
+        return
+    cfg.estimator.grid.center = tuple(space.center)
+    step = 4  # V2V pools twice: sizes divisible by 4
+    cfg.estimator.grid.shape = tuple(
+        int(step * np.ceil(x / cfg.estimator.grid.voxel_size / step)) for x in space.size)
+
+
 def decode_image(msg: Any, msgtype: str) -> np.ndarray:
     from ..ros.convert import compressed_to_bgr, image_to_bgr
     return compressed_to_bgr(msg) if msgtype == COMPRESSED_IMAGE else image_to_bgr(msg)
@@ -124,6 +135,7 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
     from .outputs import ResultTopics
 
     t0 = time.monotonic()
+    cfg = copy.deepcopy(cfg)
     output = Path(output)
     if output.suffix != ".mcap":
         raise BagError(f"{output}: the replay output must be a .mcap file")
@@ -133,6 +145,8 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
         topics = find_camera_topics(reader.topics, names, calibration.subset(names),
                                     str(reader.path))
         cams, frame_ids = _intrinsics(reader, topics, calibration)
+        if estimator is None:
+            apply_space(cfg, calibration.space)
         est = estimator if estimator is not None else Estimator(cfg.estimator, cams)
         image_topic = {t.image: name for name, t in topics.items()}
         msgtypes = {t.image: t.image_type for t in topics.values()}
