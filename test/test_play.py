@@ -35,7 +35,6 @@ class _Listener:
 
     def __init__(self, domain: int) -> None:
         import rclpy
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
@@ -64,8 +63,9 @@ class _Listener:
 
 
 @pytest.fixture
-def listener():
+def listener(monkeypatch):
     created = []
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
     def make(domain: int) -> _Listener:
         created.append(_Listener(domain))
