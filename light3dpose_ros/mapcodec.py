@@ -30,13 +30,18 @@ from .maps import ViewMaps
 CODEC_VERSION = 1
 NUM_CHANNELS = NUM_JOINTS + 2 * NUM_LIMBS   # 40
 COMPRESSIONS = ("png", "raw")
-BITS = (8, 16)
+BITS = tuple(range(8, 17))   # quantization levels 2**bits; stored in 8 bit (bits == 8) or 16 bit
 # The real 2D network's maps (docs/2d-maps.md): heatmaps dip to -0.10 and peak below 1; PAF
 # components reach about +-1.17. These ranges cover them with room; 8 bit steps are then
 # 0.0059 (heat) and 0.0098 (PAF).
 DEFAULT_HEAT_RANGE = (-0.25, 1.25)
 DEFAULT_PAF_RANGE = (-1.25, 1.25)
 PNG_LEVEL = 1   # zlib level: 1 is ~3x faster than the default 3 for a few % more bytes here
+
+
+def storage_dtype(bits: int) -> type:
+    """uint8 for 8-bit quantization, uint16 for 9..16 bits."""
+    return np.uint8 if bits <= 8 else np.uint16
 
 
 class MapCodecError(ValueError):
@@ -54,7 +59,7 @@ class Quantizer:
     @classmethod
     def for_range(cls, lo: float, hi: float, bits: int) -> "Quantizer":
         if bits not in BITS:
-            raise MapCodecError(f"bits: expected one of {BITS}, got {bits!r}")
+            raise MapCodecError(f"bits: expected an integer in 8..16, got {bits!r}")
         if not (np.isfinite(lo) and np.isfinite(hi) and lo <= 0.0 <= hi and hi > lo):
             raise MapCodecError(f"value range: expected finite lo <= 0 <= hi with hi > lo, "
                                 f"got ({lo}, {hi})")
@@ -68,7 +73,7 @@ class Quantizer:
 
     @property
     def dtype(self) -> type:
-        return np.uint8 if self.bits == 8 else np.uint16
+        return storage_dtype(self.bits)
 
     def quantize(self, values: np.ndarray, out: np.ndarray) -> int:
         """Write q into `out` (an integer view); return how many were clipped (NaN counts, -> 0)."""
@@ -97,6 +102,11 @@ class MapMeta:
     @property
     def bits(self) -> int:
         return self.heat.bits
+
+    @property
+    def storage_bits(self) -> int:
+        """8 or 16: the mosaic's pixel size (mono8 / mono16)."""
+        return 8 * np.dtype(storage_dtype(self.bits)).itemsize
 
     # The packing into sensor_msgs/CameraInfo's fixed arrays (docs/split.md, "Packing"):
     #   r (9)  = map_to_image row-major (6), map h, map w, codec version
@@ -130,7 +140,7 @@ class MapMeta:
                                 f"expected ({NUM_JOINTS}, {NUM_LIMBS}) (CMU14)")
         bits = int(p_a[0])
         if bits not in BITS:
-            raise MapCodecError(f"{where}: p[0] (bits) = {p_a[0]:g}, expected one of {BITS}")
+            raise MapCodecError(f"{where}: p[0] (bits) = {p_a[0]:g}, expected an integer in 8..16")
         h, w = int(r_a[6]), int(r_a[7])
         if h <= 0 or w <= 0 or h != r_a[6] or w != r_a[7]:
             raise MapCodecError(f"{where}: r[6:8] (map h, w) = ({r_a[6]:g}, {r_a[7]:g}), "
@@ -195,7 +205,7 @@ def mosaic_from_payload(data: bytes | bytearray | memoryview | np.ndarray, compr
                         meta: MapMeta, big_endian: bool = False) -> np.ndarray:
     """Payload bytes -> mosaic (40 h, w), checked against the metadata's size and bit depth."""
     rows, cols = NUM_CHANNELS * meta.height, meta.width
-    dtype = np.dtype(np.uint8 if meta.bits == 8 else np.uint16)
+    dtype = np.dtype(storage_dtype(meta.bits))
     buf = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else \
         data.view(np.uint8).ravel()
     if compression == "png":

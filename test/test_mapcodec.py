@@ -40,7 +40,7 @@ def _render(h: int = 23, w: int = 41, people: int = 2, seed: int = 0) -> ViewMap
     return ViewMaps(_camera(), heat.clip(0, 1), pafs, A, stamp_ns=123)
 
 
-@pytest.mark.parametrize("bits", [8, 16])
+@pytest.mark.parametrize("bits", [8, 12, 16])
 @pytest.mark.parametrize("compression", ["png", "raw"])
 def test_round_trip_error_is_within_half_a_step(bits, compression):
     maps = _render()
@@ -58,7 +58,7 @@ def test_round_trip_error_is_within_half_a_step(bits, compression):
     # Zero stays exactly zero: PAFs are zero off the limbs.
     assert np.all(back.pafs[maps.pafs == 0] == 0)
     if compression == "raw":
-        assert len(data) == NUM_CHANNELS * 23 * 41 * bits // 8
+        assert len(data) == NUM_CHANNELS * 23 * 41 * (1 if bits == 8 else 2)
 
 
 def test_16_bit_is_much_finer_than_8_bit_and_png_is_lossless():
@@ -119,7 +119,7 @@ def test_metadata_fields_round_trip_and_reject_bad_values():
         return str(exc.value)
 
     assert "codec version" in broken(8, 2.0, "r")
-    assert "bits" in broken(0, 12.0)
+    assert "bits" in broken(0, 7.0)
     assert "(CMU14)" in broken(5, 17.0)
     assert "map h, w" in broken(6, 0.0, "r")
     assert "heat scale" in broken(1, -1.0)
@@ -146,7 +146,7 @@ def test_bad_payloads_are_rejected_with_the_reason():
     with pytest.raises(MapCodecError, match="compression"):
         MapCodec(compression="jpeg")
     with pytest.raises(MapCodecError, match="bits"):
-        MapCodec(bits=12)
+        MapCodec(bits=17)
 
 
 def test_raw_16_bit_big_endian_payload_decodes():
@@ -159,7 +159,7 @@ def test_raw_16_bit_big_endian_payload_decodes():
     np.testing.assert_array_equal(a.pafs, b.pafs)
 
 
-@pytest.mark.parametrize("bits,compression", [(8, "png"), (16, "png"), (8, "raw"), (16, "raw")])
+@pytest.mark.parametrize("bits,compression", [(8, "png"), (12, "png"), (8, "raw"), (12, "raw")])
 def test_ros_messages_round_trip(bits, compression):
     from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 

@@ -45,30 +45,31 @@ def view_maps_to_msgs(maps: ViewMaps, codec: MapCodec, stamp_ns: int,
     msg.header.stamp = ns_to_stamp(stamp_ns)
     msg.header.frame_id = frame_id
     if codec.compression == "png":
-        msg.format = PNG_FORMATS[codec.bits]
+        msg.format = PNG_FORMATS[meta.storage_bits]
     else:
         msg.height, msg.width = NUM_CHANNELS * meta.height, meta.width
-        msg.encoding = RAW_ENCODINGS[codec.bits]
+        msg.encoding = RAW_ENCODINGS[meta.storage_bits]
         msg.is_bigendian = 0
-        msg.step = meta.width * codec.bits // 8
+        msg.step = meta.width * meta.storage_bits // 8
     _set_bytes(msg, data)
     return msg, info, clipped
 
 
 def _raw_payload(msg: Any, meta: MapMeta) -> np.ndarray:
     """An Image's mosaic bytes without row padding, checked against the metadata."""
-    want = RAW_ENCODINGS[meta.bits]
+    want = RAW_ENCODINGS[meta.storage_bits]
     if str(msg.encoding) != want:
-        raise ConvertError(f"maps Image encoding {msg.encoding!r}, expected {want!r} "
+        raise ConvertError("encoding", f"maps Image encoding {msg.encoding!r}, expected {want!r} "
                            f"(CameraInfo p[0] says {meta.bits} bit)")
-    rows, row = NUM_CHANNELS * meta.height, meta.width * meta.bits // 8
+    rows, row = NUM_CHANNELS * meta.height, meta.width * meta.storage_bits // 8
     if (int(msg.height), int(msg.width)) != (rows, meta.width):
-        raise ConvertError(f"maps Image {msg.width}x{msg.height}, expected {meta.width}x{rows} "
-                           f"({NUM_CHANNELS} channels of {meta.width}x{meta.height})")
+        raise ConvertError("size", f"maps Image {msg.width}x{msg.height}, expected "
+                           f"{meta.width}x{rows} ({NUM_CHANNELS} channels of "
+                           f"{meta.width}x{meta.height})")
     step = int(msg.step)
     data = np.frombuffer(memoryview(msg.data).cast("B"), dtype=np.uint8)
     if step < row or data.size < step * (rows - 1) + row:
-        raise ConvertError(f"maps Image: step {step} and {data.size} bytes do not hold "
+        raise ConvertError("step", f"maps Image: step {step} and {data.size} bytes do not hold "
                            f"{rows} rows of {row} bytes")
     if step == row:
         return data[:rows * row]
@@ -79,7 +80,8 @@ def _raw_payload(msg: Any, meta: MapMeta) -> np.ndarray:
 def msgs_to_view_maps(maps_msg: Any, info_msg: Any, extrinsic: Camera) -> ViewMaps:
     """(maps message, CameraInfo) + the calibration file's camera (for R, t) -> ViewMaps.
 
-    Raises ConvertError with the reason (metadata, payload, intrinsics) for a throttled warning.
+    Raises ConvertError with the reason (metadata, payload, intrinsics) for a throttled warning;
+    its kind is "maps" for codec metadata and payload errors.
     """
     try:
         meta = MapMeta.from_fields(info_msg.r, info_msg.p, where="maps CameraInfo")
@@ -88,10 +90,10 @@ def msgs_to_view_maps(maps_msg: Any, info_msg: Any, extrinsic: Camera) -> ViewMa
         if hasattr(maps_msg, "format"):
             fmt = str(maps_msg.format)
             if "png" not in fmt.lower():
-                raise ConvertError(f"maps CompressedImage format {fmt!r}, expected "
-                                   f"{PNG_FORMATS[meta.bits]!r}")
+                raise ConvertError("compressed", f"maps CompressedImage format {fmt!r}, expected "
+                                   f"{PNG_FORMATS[meta.storage_bits]!r}")
             return decode(memoryview(maps_msg.data).cast("B"), "png", meta, camera, stamp)
         return decode(_raw_payload(maps_msg, meta), "raw", meta, camera, stamp,
                       big_endian=bool(maps_msg.is_bigendian))
     except MapCodecError as exc:
-        raise ConvertError(str(exc)) from exc
+        raise ConvertError("maps", str(exc)) from exc
