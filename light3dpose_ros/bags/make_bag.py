@@ -14,6 +14,7 @@ import logging
 import re
 import sys
 from dataclasses import dataclass
+from decimal import Decimal
 from pathlib import Path
 from typing import Sequence
 
@@ -195,8 +196,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scale", type=float, default=1.0, help="resize factor (e.g. 0.5)")
     parser.add_argument("--jpeg-quality", type=int, default=90)
     parser.add_argument("--rate", type=float, default=5.0, help="frames per second of the stamps")
-    parser.add_argument("--start", type=float, default=DEFAULT_START_NS / 1e9,
-                        help="stamp of the first frame, seconds")
+    parser.add_argument("--start", type=Decimal, default=Decimal(DEFAULT_START_NS) / 10**9,
+                        help="stamp of the first frame, seconds (exact to the nanosecond)")
     parser.add_argument("--jitter-ms", type=float, default=0.0,
                         help="per-camera constant stamp offset, uniform in +-J ms (seeded)")
     parser.add_argument("--frames", type=int, default=0, help="at most this many frames (0 = all)")
@@ -217,7 +218,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         calib, stamps = make_bag(
             args.images, args.output, calibration, cameras, compressed=not args.raw,
-            scale=args.scale, rate=args.rate, start_ns=int(round(args.start * 1e9)),
+            scale=args.scale, rate=args.rate, start_ns=int(args.start * 10**9),
             jitter_ms=args.jitter_ms, max_frames=args.frames, storage=args.storage,
             jpeg_quality=args.jpeg_quality, overwrite=args.overwrite)
     except BagWriteError as exc:

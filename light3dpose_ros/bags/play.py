@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 from typing import Any, Sequence
 
-from .reader import BagError, BagReader
+from .reader import BagDamage, BagError, BagReader
 
 LOG = logging.getLogger(__name__)
 LATCHED = ("/tf_static",)
@@ -62,8 +62,10 @@ def _sleep_until(deadline: float, stop: _Stop) -> None:
 
 def play(bag: str | Path, rate: float = 1.0, loop: bool = False,
          topics: Sequence[str] | None = None, wait_subscribers: float = 0.0,
-         start_delay: float = 0.0, node_name: str = "light3dpose_play") -> dict[str, int]:
-    """Publish the bag (once, or until stopped with `loop`); returns messages sent per topic."""
+         start_delay: float = 0.0, node_name: str = "light3dpose_play"
+         ) -> tuple[dict[str, int], BagDamage | None]:
+    """Publish the bag (once, or until stopped with `loop`); returns the messages sent per
+    topic and, for a damaged bag, where playing stopped."""
     import rclpy
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from rclpy.signals import SignalHandlerOptions
@@ -72,6 +74,7 @@ def play(bag: str | Path, rate: float = 1.0, loop: bool = False,
         raise ValueError(f"play: --rate must be > 0, got {rate}")
     stop = _Stop()
     sent: dict[str, int] = {}
+    damage: BagDamage | None = None
     own_context = not rclpy.ok()
     if own_context:
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
@@ -123,7 +126,7 @@ def play(bag: str | Path, rate: float = 1.0, loop: bool = False,
                     pubs[raw.topic].publish(raw.data)
                     sent[raw.topic] += 1
                 if reader.damage is not None:
-                    LOG.error("%s", reader.damage)
+                    damage = reader.damage
                     break
                 n_pass += 1
                 if not loop or t_bag0 is None:
@@ -135,7 +138,7 @@ def play(bag: str | Path, rate: float = 1.0, loop: bool = False,
         if own_context and rclpy.ok():
             rclpy.shutdown()
         stop.restore()
-    return sent
+    return sent, damage
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -151,7 +154,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
-        sent = play(args.bag, rate=args.rate, loop=args.loop, topics=args.topics,
+        sent, damage = play(args.bag, rate=args.rate, loop=args.loop, topics=args.topics,
                     wait_subscribers=args.wait_for_subscribers, start_delay=args.delay)
     except (BagError, ValueError) as exc:
         print(f"play: {exc}", file=sys.stderr)
@@ -159,4 +162,7 @@ def run(args: argparse.Namespace) -> int:
     total = sum(sent.values())
     print(f"play: published {total} messages on {len(sent)} topics: "
           + ", ".join(f"{t} {n}" for t, n in sorted(sent.items())))
+    if damage is not None:
+        print(f"play: error: {damage}", file=sys.stderr)
+        return 1
     return 0

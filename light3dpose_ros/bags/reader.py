@@ -102,7 +102,11 @@ class BagReader:
         except (ReaderError, OSError, sqlite3.Error, ValueError, KeyError, EOFError) as exc:
             mcaps = [f for f in self.files if f.suffix == ".mcap" and f.is_file()]
             if not mcaps or len(mcaps) != len(self.files):
-                raise BagError(f"{self.path}: cannot open bag: {type(exc).__name__}: {exc}") from exc
+                hint = ("; sqlite3 cannot read a .db3 that is cut short or corrupt (MCAP storage "
+                        "is readable up to the damage)"
+                        if any(f.suffix == ".db3" for f in self.files) else "")
+                raise BagError(f"{self.path}: cannot open bag: {type(exc).__name__}: {exc}{hint}"
+                               ) from exc
             LOG.warning("%s: cannot use the bag's index (%s); scanning its records from the start",
                         self.path, exc)
             self._scan = _McapScan(mcaps)
