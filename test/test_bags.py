@@ -211,6 +211,7 @@ def test_mcap_writer_output_decodes_with_the_mcap_library(tmp_path):
     assert last.skeletons[0].layout == "cmu14"
     # the same file through rosbags: our reader, typed messages, back to Skeleton3D
     with BagReader(path) as r:
+        assert not r.recovered   # rosbags reads the mcap library's index and summary
         msgs = list(r.messages(["/light3dpose/skeletons"]))
     back = skeletons_from_array(deserialize(msgs[2].data, SKELETON_ARRAY))
     np.testing.assert_allclose(back[0].joints, people[0].joints)
