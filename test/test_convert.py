@@ -119,11 +119,16 @@ def test_camera_info_disagreement_is_described(calib) -> None:
     info.k = [cam.K[0, 0] * 1.1, 0, cam.K[0, 2] + 10, 0, cam.K[1, 1], cam.K[1, 2], 0, 0, 1]
     why = intrinsics_disagreement(cam, camera_from_info(info, cam))
     assert "fx" in why and "cx" in why and "fy" not in why
-    # Half resolution with the K scaled to match: only the size is reported.
-    half = cam.with_intrinsics(np.diag([0.5, 0.5, 1.0]) @ cam.K, cam.dist,
-                               cam.width // 2, cam.height // 2)
-    why = intrinsics_disagreement(cam, half)
-    assert why.startswith("image size 960x540") and "fx" not in why
+    # Half resolution with K scaled to match agrees; a squashed image or an unscaled K does not.
+    K_half = cam.K.copy()
+    K_half[:2] *= 0.5
+    K_half[0, 2], K_half[1, 2] = (cam.K[0, 2] + 0.5) * 0.5 - 0.5, (cam.K[1, 2] + 0.5) * 0.5 - 0.5
+    half = cam.with_intrinsics(K_half, cam.dist, cam.width // 2, cam.height // 2)
+    assert intrinsics_disagreement(cam, half) is None
+    squashed = cam.with_intrinsics(K_half, cam.dist, cam.width // 2, cam.height)
+    assert "not a uniform rescale" in intrinsics_disagreement(cam, squashed)
+    unscaled = cam.with_intrinsics(cam.K, cam.dist, cam.width // 2, cam.height // 2)
+    assert "fx" in intrinsics_disagreement(cam, unscaled)
 
 
 @pytest.mark.parametrize("mutate, reason", [

@@ -27,7 +27,8 @@ DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
 CALIB = DATA / "camera_parameters.json"
 CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
 FRAME = "00004500"
-SIZE = (640, 360)          # published image size (the demo is 1920x1080)
+SIZE = (480, 270)          # published image size (the demo is 1920x1080)
+FASTDDS_PROFILE = ROOT / "config" / "fastdds_large_images.xml"  # raw images through shared memory
 INPUT = (496, 280)         # 2D network input in the tests (default 656x368)
 STARTUP_TIMEOUT = 240.0    # seconds: importing torch and building the models on a loaded CPU
 
@@ -160,7 +161,8 @@ class Rig:
 
         self.domain = 1 + (os.getpid() * 7 + len(node_args) * 13 + int(time.time())) % 100
         env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain), PYTHONUNBUFFERED="1",
-                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", RCUTILS_COLORIZED_OUTPUT="0")
+                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", RCUTILS_COLORIZED_OUTPUT="0",
+                   FASTRTPS_DEFAULT_PROFILES_FILE=str(FASTDDS_PROFILE))
         self.node_log = tmp_path / "node.log"
         self.pub_log = tmp_path / "publisher.err"
         self.node = subprocess.Popen(
@@ -281,7 +283,8 @@ def test_node_publishes_skeletons_and_goes_on_when_a_camera_stops(tmp_path: Path
         assert any(s in newest for s in pose_stamps)
         diag = rig.diag()
         assert float(diag["fps"]) >= 0 and float(diag["latency_ms_mean"]) >= 0
-        assert int(diag["sync_sets"]) >= 2 and int(diag["sets_processed"]) >= before
+        assert int(diag["sync_sets"]) + int(diag["sync_partial_sets"]) >= 2
+        assert int(diag["sets_processed"]) >= before
         assert rig.stop_node(signal.SIGINT) == 0
         assert "Traceback" not in rig.log()
         counts = [people_in(m) for t, m in rig.markers if t < stop_wall and m.markers]

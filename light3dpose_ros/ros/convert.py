@@ -185,17 +185,21 @@ def intrinsics_disagreement(file_cam: Camera, info_cam: Camera, rel_tol: float =
                             px_tol: float = 2.0) -> str | None:
     """Why CameraInfo's intrinsics differ from the calibration file's, or None if they agree.
 
-    Image sizes must match; fx, fy within `rel_tol`; cx, cy within `px_tol` pixels (after scaling
-    the file's K to the CameraInfo size when only the resolution differs, which is reported too).
+    fx, fy must agree within `rel_tol`, cx, cy within `px_tol` pixels and the distortion within
+    0.05. A CameraInfo at another resolution agrees when it is a uniform rescale of the file's
+    camera with K scaled to match (pixel centres at integers); a non-uniform one is reported.
     """
     reasons: list[str] = []
     Kf = file_cam.K.copy()
     if (file_cam.width, file_cam.height) != (info_cam.width, info_cam.height):
-        reasons.append(f"image size {info_cam.width}x{info_cam.height} vs file "
-                       f"{file_cam.width}x{file_cam.height}")
         sx, sy = info_cam.width / file_cam.width, info_cam.height / file_cam.height
+        if abs(sx / sy - 1) > 0.01:
+            reasons.append(f"image size {info_cam.width}x{info_cam.height} is not a uniform "
+                           f"rescale of the file's {file_cam.width}x{file_cam.height}")
         Kf[0] *= sx
         Kf[1] *= sy
+        Kf[0, 2] = (file_cam.K[0, 2] + 0.5) * sx - 0.5
+        Kf[1, 2] = (file_cam.K[1, 2] + 0.5) * sy - 0.5
     Ki = info_cam.K
     for label, i, j in (("fx", 0, 0), ("fy", 1, 1)):
         if abs(Ki[i, j] - Kf[i, j]) > rel_tol * Kf[i, j]:
