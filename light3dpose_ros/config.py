@@ -65,10 +65,11 @@ class TrackerConfig:
     max_missed_seconds: float = 1.0  # ...or this long (stamps, not wall time)
     smoothing: bool = True
     min_cutoff: float = 1.0          # One Euro filter: Hz
-    beta: float = 0.5                # One Euro filter: speed coefficient
+    beta: float = 2.0                # One Euro filter: Hz of cut-off per m/s of speed (eval_tracking)
     d_cutoff: float = 1.0            # One Euro filter: Hz for the derivative
     joint_hold_frames: int = 2       # a missing joint is filled from its filter this many frames
     predict: bool = True             # One Euro with a constant-velocity step: no lag on steady motion
+    coast_frames: int = 2            # a missed confirmed track is still reported (predicted) this long
 
 
 @dataclass

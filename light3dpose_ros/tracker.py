@@ -15,6 +15,8 @@ stamps (never the wall clock), so replaying a recording gives exactly the ids of
   constant-velocity prediction step (`predict`) that removes its lag on steady motion. A joint
   missing from a detection is filled from its filter for at most `joint_hold_frames` frames; a
   joint not seen for longer is reported missing (NaN): the tracker never invents joints.
+  Likewise a confirmed track the detector misses is still reported (predicted, `extra["coasted"]`)
+  for `coast_frames` frames, with only the joints still within `joint_hold_frames`.
 - A stamp earlier than the previous one (a looping bag, a restarted player) drops all tracks with a
   warning; ids keep counting. `reset()` starts a new run (ids from 0 again).
 """
@@ -61,8 +63,14 @@ class JointFilter:
         self.value[mask] = np.nan
         self.deriv[mask] = 0.0
 
-    def update(self, x: np.ndarray, mask: np.ndarray, stamp_ns: int) -> None:
-        """Filter the (14, 3) observation `x` at the joints in `mask`."""
+    def update(self, x: np.ndarray, mask: np.ndarray, stamp_ns: int,
+               body_velocity: np.ndarray | None = None) -> None:
+        """Filter the (14, 3) observation `x` at the joints in `mask`.
+
+        With `predict`, the cut-off follows each joint's speed relative to `body_velocity` (the
+        track's): steady walking is taken up by the prediction, so only limb motion needs a
+        faster filter.
+        """
         fresh = mask & ~self.active
         self.value[fresh] = x[fresh]
         self.deriv[fresh] = 0.0
@@ -74,7 +82,8 @@ class JointFilter:
             rate = (x[run] - prev) / dt
             a_d = _alpha(self.cfg.d_cutoff, dt)
             deriv = dprev + a_d * (rate - dprev)
-            cutoff = self.cfg.min_cutoff + self.cfg.beta * np.linalg.norm(deriv, axis=1,
+            rel = deriv if body_velocity is None or not self.cfg.predict else deriv - body_velocity
+            cutoff = self.cfg.min_cutoff + self.cfg.beta * np.linalg.norm(rel, axis=1,
                                                                           keepdims=True)
             self.value[run] = pred + _alpha(cutoff, dt) * (x[run] - pred)
             self.deriv[run] = deriv
@@ -103,6 +112,8 @@ class _Track:
     velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
     id: int = -1
     hits: int = 1
+    score: float = 0.0                        # last matched detection's score
+    layout: str = "cmu14"
     missed: int = 0                           # consecutive frames without a match
     joint_missed: np.ndarray = field(default_factory=lambda: np.zeros(NUM_JOINTS, dtype=np.int64))
 
@@ -183,8 +194,13 @@ class Tracker:
                 survivors.append(track)
             elif track.confirmed:
                 track.missed += 1
+                track.joint_missed += 1
                 if track.missed <= self.cfg.max_missed_frames:
                     survivors.append(track)
+                    if track.missed <= self.cfg.coast_frames:
+                        coasted = self._coast(track, stamp_ns)
+                        if coasted is not None:
+                            out.append(coasted)
             # a tentative track that misses a frame is dropped: births need consecutive frames
         for d in free:
             survivors.append(self._new_track(dets[d], stamp_ns))
@@ -220,7 +236,8 @@ class Tracker:
         track = _Track(key=self._next_key, ref=np.where(valid[:, None], det.joints, np.nan),
                        ref_stamp=np.full(NUM_JOINTS, stamp_ns, dtype=np.int64),
                        ref_score=np.where(valid, det.joint_scores, 0.0),
-                       filt=JointFilter(self.cfg), last_stamp=stamp_ns)
+                       filt=JointFilter(self.cfg), last_stamp=stamp_ns,
+                       score=float(det.score), layout=det.layout)
         self._next_key += 1
         track.filt.update(det.joints, valid, stamp_ns)
         track.joint_missed[~valid] = self.cfg.joint_hold_frames + 1
@@ -240,6 +257,7 @@ class Tracker:
     def _apply(self, track: _Track, det: Skeleton3D, stamp_ns: int) -> Skeleton3D | None:
         """Fold a matched detection into its track; the track's output if confirmed."""
         valid = det.valid
+        track.filt.restart(track.joint_missed > self.cfg.joint_hold_frames)  # long gone: anew
         # A joint far from where the track expects it (a left/right swap, a wrong limb) restarts
         # its filter instead of dragging the smoothed value across.
         pred = track.filt.predict(stamp_ns, valid)
@@ -248,7 +266,7 @@ class Tracker:
                       > self.cfg.gate * OUTLIER_FACTOR)
         track.filt.restart(jump)
         self._update_velocity(track, det, stamp_ns)
-        track.filt.update(det.joints, valid, stamp_ns)
+        track.filt.update(det.joints, valid, stamp_ns, track.velocity)
         track.ref[valid] = det.joints[valid]
         track.ref_stamp[valid] = stamp_ns
         track.ref_score[valid] = det.joint_scores[valid]
@@ -258,12 +276,28 @@ class Tracker:
         track.filt.restart(stale & track.filt.active)
         track.hits += 1
         track.missed = 0
+        track.score, track.layout = float(det.score), det.layout
         track.last_stamp = stamp_ns
         if not track.confirmed:
             if track.hits < self.cfg.birth_frames:
                 return None
             return self._confirm_and_emit(track, det)
         return self._emit(track, det, stamp_ns)
+
+    def _coast(self, track: _Track, stamp_ns: int) -> Skeleton3D | None:
+        """A confirmed track the detector missed this frame, predicted from its filters."""
+        if not self.cfg.smoothing:
+            return None
+        keep = track.filt.active & (track.joint_missed <= self.cfg.joint_hold_frames)
+        if not keep.any():
+            return None
+        decay = 1.0 - track.joint_missed / (self.cfg.joint_hold_frames + 1.0)
+        scores = np.where(keep, track.ref_score * decay, 0.0)
+        extra = {"track_hits": track.hits, "coasted": True,
+                 "filled_joints": [int(j) for j in np.flatnonzero(keep)]}
+        return Skeleton3D(joints=track.filt.predict(stamp_ns, keep), joint_scores=scores,
+                          score=track.score * (1.0 - track.missed / (self.cfg.coast_frames + 1.0)),
+                          id=track.id, layout=track.layout, extra=extra)
 
     def _confirm_and_emit(self, track: _Track, det: Skeleton3D) -> Skeleton3D:
         track.id = self._next_id

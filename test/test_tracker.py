@@ -108,9 +108,28 @@ def test_gate_rejects_far_detections():
     for k in range(3):
         tracker.update([person(0, 0)], k * STEP_NS)
     out = tracker.update([person(1.0, 0)], 3 * STEP_NS)   # 1 m jump: not the same person
-    assert out == []
+    assert [s.id for s in out] == [0] and out[0].extra["coasted"]   # track 0 only predicted
+    assert abs(out[0].joints[0, 0]) < 0.05
     out = tracker.update([person(1.0, 0)], 4 * STEP_NS)
-    assert [s.id for s in out] == [1]
+    assert [s.id for s in out] == [0, 1] and not out[1].extra.get("coasted")
+
+
+def test_missed_detection_is_coasted_briefly_then_dropped():
+    cfg = TrackerConfig(coast_frames=2, joint_hold_frames=2, max_missed_frames=5)
+    tracker = Tracker(cfg)
+    for k in range(6):
+        tracker.update([person(-1 + 0.12 * k, 0)], k * STEP_NS)
+    coast = [tracker.update([], k * STEP_NS) for k in range(6, 10)]
+    assert [len(f) for f in coast] == [1, 1, 0, 0]
+    first, second = coast[0][0], coast[1][0]
+    assert first.id == 0 and first.extra["coasted"]
+    assert abs(first.joints[0, 0] - (-1 + 0.72)) < 0.05       # predicted along the walk
+    assert second.score < first.score and np.all(second.joint_scores < first.joint_scores)
+    assert [s.id for s in tracker.update([person(-1 + 1.2, 0)], 10 * STEP_NS)] == [0]
+    off = Tracker(TrackerConfig(coast_frames=0))
+    for k in range(4):
+        off.update([person(0, 0)], k * STEP_NS)
+    assert off.update([], 4 * STEP_NS) == []
 
 
 def test_crossing_with_constant_velocity_keeps_ids():
