@@ -84,7 +84,7 @@ def naive_targets(joints: np.ndarray, pts: np.ndarray, sigma: float, radius: flo
             u = (Bj - A) / L
             for n, x in enumerate(flat):
                 s = (x - A) @ u
-                if 0 <= s <= L and np.sum((x - A) ** 2) - s * s <= radius ** 2:
+                if -radius <= s <= L + radius and np.sum((x - A) ** 2) - s * s <= radius ** 2:
                     paf[l, :, n] += u
                     cnt[l, n] += 1
     paf /= np.maximum(cnt, 1)[:, None]

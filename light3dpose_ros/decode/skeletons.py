@@ -1,0 +1,128 @@
+"""OpenPose's skeleton assembly in 3D (paper section 3.3.3).
+
+For every limb of CMU14_LIMBS, every (first-joint peak, second-joint peak) pair is scored by the
+line integral of that limb's 3D PAF along the segment: the mean over `paf_samples` points of
+PAF(p) . unit(b - a), sampled trilinearly (all pairs of all limbs in one grid_sample). Pairs longer
+than `max_limb_length` or scoring below `paf_threshold` (0.2) are dropped; the rest are matched
+greedily by score (each peak used once per limb). Limbs are taken in tree order from the neck, so
+a limb extends the person that already owns its first joint, or starts a new fragment. People
+with at least `min_joints` joints (8: "more than 7") are kept.
+
+Person score = (sum of its joint peak scores + sum of its limb scores) / (14 + 13): in [0, 1] for
+well-formed outputs and lower for incomplete people.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from ..config import DecodeConfig
+from ..layout import CMU14_LIMBS, NUM_JOINTS, NUM_LIMBS
+from ..model.voxels import VoxelGrid
+from ..skeleton import Skeleton3D
+from .peaks import Peaks, find_peaks
+
+
+def sample_volume(volume: torch.Tensor, grid: VoxelGrid, points: np.ndarray) -> np.ndarray:
+    """Trilinear samples of volume (C, X, Y, Z) at world points (M, 3) -> (C, M); 0 outside."""
+    if len(points) == 0:
+        return np.zeros((volume.shape[0], 0))
+    idx = torch.as_tensor(grid.world_to_index(points), dtype=torch.float32, device=volume.device)
+    dims = torch.tensor(volume.shape[1:], dtype=torch.float32, device=volume.device)
+    norm = 2.0 * idx / (dims - 1).clamp_min(1) - 1.0                   # align_corners=True
+    g = norm.flip(-1).reshape(1, 1, 1, -1, 3)                           # grid_sample wants z, y, x
+    out = F.grid_sample(volume[None].float(), g, mode="bilinear", padding_mode="zeros",
+                        align_corners=True)
+    return out.reshape(volume.shape[0], -1).double().cpu().numpy()
+
+
+def limb_scores(paf: torch.Tensor, grid: VoxelGrid, peaks: Peaks, cfg: DecodeConfig
+                ) -> list[np.ndarray]:
+    """Per limb an (n_a, n_b) matrix of PAF line integrals (-inf where too long)."""
+    t = np.linspace(0.0, 1.0, cfg.paf_samples)
+    pts, limb_ids, shapes = [], [], []
+    for l, (ja, jb) in enumerate(CMU14_LIMBS):
+        a, b = peaks[ja][0], peaks[jb][0]
+        shapes.append((len(a), len(b)))
+        seg = a[:, None, None] + t[None, None, :, None] * (b[None, :, None] - a[:, None, None])
+        pts.append(seg.reshape(-1, 3))                                  # (n_a * n_b * S, 3)
+        limb_ids.append(np.full(len(a) * len(b) * len(t), l))
+    flat, ids = np.concatenate(pts), np.concatenate(limb_ids)
+    vals = sample_volume(paf, grid, flat).reshape(NUM_LIMBS, 3, -1)    # (13, 3, M)
+    vec = vals[ids, :, np.arange(len(ids))]                             # (M, 3) own limb's PAF
+    out, start = [], 0
+    for l, (ja, jb) in enumerate(CMU14_LIMBS):
+        na, nb = shapes[l]
+        n = na * nb * len(t)
+        d = peaks[jb][0][None] - peaks[ja][0][:, None]                  # (n_a, n_b, 3)
+        length = np.linalg.norm(d, axis=-1)
+        unit = d / np.maximum(length, 1e-9)[..., None]
+        v = vec[start:start + n].reshape(na, nb, len(t), 3)
+        score = (v * unit[:, :, None]).sum(-1).mean(-1)
+        score[(length > cfg.max_limb_length) | (length < 1e-9)] = -np.inf
+        out.append(score)
+        start += n
+    return out
+
+
+def greedy_pairs(score: np.ndarray, threshold: float) -> list[tuple[int, int, float]]:
+    """Greedy one-to-one matching by decreasing score, keeping scores >= threshold."""
+    ia, ib = np.nonzero(score >= threshold)
+    order = np.argsort(-score[ia, ib], kind="stable")
+    used_a, used_b, pairs = set(), set(), []
+    for k in order:
+        a, b = int(ia[k]), int(ib[k])
+        if a not in used_a and b not in used_b:
+            used_a.add(a)
+            used_b.add(b)
+            pairs.append((a, b, float(score[a, b])))
+    return pairs
+
+
+def assemble(peaks: Peaks, scores: list[np.ndarray], cfg: DecodeConfig) -> list[Skeleton3D]:
+    """Grow people along the limb tree; keep those with >= cfg.min_joints joints."""
+    people: list[np.ndarray] = []          # per person (14,) peak index, -1 = none
+    limb_sum: list[float] = []
+    owner: list[dict[int, int]] = [dict() for _ in range(NUM_JOINTS)]  # peak -> person
+    for l, (ja, jb) in enumerate(CMU14_LIMBS):
+        for a, b, s in greedy_pairs(scores[l], cfg.paf_threshold):
+            p = owner[ja].get(a)
+            if b in owner[jb] or (p is not None and people[p][jb] >= 0):
+                continue
+            if p is None:
+                p = len(people)
+                people.append(np.full(NUM_JOINTS, -1))
+                limb_sum.append(0.0)
+                people[p][ja] = a
+                owner[ja][a] = p
+            people[p][jb] = b
+            owner[jb][b] = p
+            limb_sum[p] += s
+    out = []
+    for p, sel in enumerate(people):
+        found = sel >= 0
+        if found.sum() < cfg.min_joints:
+            continue
+        joints = np.full((NUM_JOINTS, 3), np.nan)
+        jscore = np.zeros(NUM_JOINTS)
+        for j in np.nonzero(found)[0]:
+            joints[j] = peaks[j][0][sel[j]]
+            jscore[j] = peaks[j][1][sel[j]]
+        score = (jscore.sum() + limb_sum[p]) / (NUM_JOINTS + NUM_LIMBS)
+        out.append(Skeleton3D(joints, jscore, float(score)))
+    out.sort(key=lambda s: -s.score)
+    return out
+
+
+def decode(volume_out: torch.Tensor, grid: VoxelGrid, cfg: DecodeConfig | None = None,
+           subvoxel: bool = True) -> list[Skeleton3D]:
+    """Network output (14 + 39, X, Y, Z) -> people (missing joints NaN), best score first."""
+    cfg = cfg or DecodeConfig()
+    if volume_out.ndim != 4 or volume_out.shape[0] != NUM_JOINTS + 3 * NUM_LIMBS:
+        raise ValueError(f"decode: expected ({NUM_JOINTS + 3 * NUM_LIMBS}, X, Y, Z), got "
+                         f"{tuple(volume_out.shape)}")
+    volume_out = volume_out.detach().float()
+    peaks = find_peaks(volume_out[:NUM_JOINTS], grid, cfg, subvoxel)
+    scores = limb_scores(volume_out[NUM_JOINTS:], grid, peaks, cfg)
+    return assemble(peaks, scores, cfg)
