@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from light3dpose_ros.bags.contact_sheet import contact_sheet, draw_skeletons
-from light3dpose_ros.bags.make_bag import camera_namespace, make_bag, scale_camera
+from light3dpose_ros.bags.make_bag import BagOptions, camera_namespace, make_bag, scale_camera
 from light3dpose_ros.bags.outputs import ResultTopics
 from light3dpose_ros.bags.reader import BagError, BagReader
 from light3dpose_ros.bags.topics import find_camera_topics
@@ -34,7 +34,7 @@ def calib(demo_dir: Path) -> Calibration:
 def _make(demo_dir: Path, calib: Calibration, out: Path, **kw) -> tuple[Calibration, list[int]]:
     kw.setdefault("scale", 0.2)
     kw.setdefault("max_frames", 2)
-    return make_bag(demo_dir, out, calib, CAMS, **kw)
+    return make_bag(demo_dir, out, calib, CAMS, BagOptions(**kw))
 
 
 def test_make_bag_reads_back_with_stamps_frames_and_scaled_intrinsics(tmp_path, demo_dir, calib):

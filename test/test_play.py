@@ -188,14 +188,15 @@ def test_the_node_answers_the_played_sample_bag(listener):
 
 
 def test_play_of_a_truncated_bag_publishes_what_is_left_and_says_where_it_stopped(tmp_path):
-    from light3dpose_ros.bags.make_bag import make_bag
+    from light3dpose_ros.bags.make_bag import BagOptions, make_bag
     from light3dpose_ros.geometry import load_calibration
     data = REPO.parent / "shared" / "data" / "panoptic_demo"
     if not data.is_dir():
         pytest.skip(f"real demo data not found at {data}")
     bag = tmp_path / "cut.mcap"
     make_bag(data, bag, load_calibration(data / "camera_parameters.json"), ["00_03"],
-             scale=0.25, max_frames=4, compressed=False, chunk_size=1 << 18, rate=50.0)
+             BagOptions(scale=0.25, max_frames=4, compressed=False, chunk_size=1 << 18,
+                        rate=50.0))
     os.truncate(bag, int(bag.stat().st_size * 0.6))
     proc = _play(next(_DOMAINS), str(bag))
     out, _ = proc.communicate(timeout=60)

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 import yaml
 
-from light3dpose_ros.bags.make_bag import make_bag
+from light3dpose_ros.bags.make_bag import BagOptions, make_bag
 from light3dpose_ros.bags.reader import BagReader
-from light3dpose_ros.bags.replay import replay
+from light3dpose_ros.bags.replay import ReplayOptions, replay
 from light3dpose_ros.bags.types import IMAGE_TYPES, deserialize, stamp_ns
 from light3dpose_ros.cli import main
 from light3dpose_ros.config import Config
@@ -53,13 +53,13 @@ def round_trip(tmp_path_factory, demo_dir):
     """The demo frames through make-bag (jittered stamps) and replay, once for this module."""
     tmp = tmp_path_factory.mktemp("replay")
     calib = load_calibration(demo_dir / "camera_parameters.json")
-    bag_calib, _ = make_bag(demo_dir, tmp / "bag", calib, CAMS, scale=0.5, max_frames=FRAMES,
-                            jitter_ms=10.0)
+    bag_calib, _ = make_bag(demo_dir, tmp / "bag", calib, CAMS,
+                            BagOptions(scale=0.5, max_frames=FRAMES, jitter_ms=10.0))
     cfg = Config()
     cfg.estimator.tracker.enabled = False          # the demo frames are unrelated moments
     cfg.estimator.model = "" if _shipped_model() else "identity"
-    result = replay(tmp / "bag", tmp / "out.mcap", bag_calib, cfg, png=tmp / "sheet.png",
-                    include_inputs=True, progress=False)
+    result = replay(tmp / "bag", tmp / "out.mcap", bag_calib, cfg,
+                    ReplayOptions(png=tmp / "sheet.png", include_inputs=True, progress=False))
     with BagReader(tmp / "bag") as reader:
         inputs = list(reader.messages())
     return result, _decoded(tmp / "out.mcap"), inputs, tmp
@@ -137,8 +137,8 @@ def test_truncated_bag_reports_the_damage_and_keeps_the_sets_before_it(tmp_path,
                                                                        capsys):
     calib = load_calibration(demo_dir / "camera_parameters.json")
     bag = tmp_path / "cut.mcap"
-    bag_calib, stamps = make_bag(demo_dir, bag, calib, CAMS, scale=0.25, max_frames=3,
-                                 compressed=False, chunk_size=1 << 18)
+    bag_calib, stamps = make_bag(demo_dir, bag, calib, CAMS, BagOptions(
+        scale=0.25, max_frames=3, compressed=False, chunk_size=1 << 18))
     save_calibration(bag_calib, tmp_path / "calib.yaml")
     os.truncate(bag, int(bag.stat().st_size * 0.55))
     # the complete sets in what is left: frames whose 5 images all lie before the damage
@@ -164,7 +164,8 @@ def test_truncated_bag_reports_the_damage_and_keeps_the_sets_before_it(tmp_path,
 
 def test_missing_topic_names_the_topics_in_the_bag(tmp_path, demo_dir, capsys):
     calib = load_calibration(demo_dir / "camera_parameters.json")
-    bag_calib, _ = make_bag(demo_dir, tmp_path / "bag", calib, CAMS[:2], scale=0.1, max_frames=1)
+    bag_calib, _ = make_bag(demo_dir, tmp_path / "bag", calib, CAMS[:2],
+                            BagOptions(scale=0.1, max_frames=1))
     bag_calib.image_topics["00_06"] = "/left/image_raw"
     save_calibration(bag_calib, tmp_path / "calib.yaml")
     rc = main(["replay", str(tmp_path / "bag"), "-o", str(tmp_path / "out.mcap"),

@@ -21,7 +21,8 @@ def _bgr(rgb: Sequence[float]) -> tuple[int, int, int]:
     return int(255 * rgb[2]), int(255 * rgb[1]), int(255 * rgb[0])
 
 
-def draw_skeletons(image: np.ndarray, camera: Camera, skeletons: Sequence[Skeleton3D]) -> np.ndarray:
+def draw_skeletons(image: np.ndarray, camera: Camera,
+                   skeletons: Sequence[Skeleton3D]) -> np.ndarray:
     """A copy of `image` (BGR, the camera's size) with every skeleton projected onto it."""
     out = image.copy()
     scale = max(1.0, min(out.shape[:2]) / 360.0)

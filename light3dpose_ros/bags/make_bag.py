@@ -127,33 +127,49 @@ def scan_folders(images: Path, cameras: Sequence[str] | None) -> Frames:
     return Frames(names, sorted(common), files)
 
 
-def make_bag(images: Path, out: Path, calibration: Calibration, cameras: Sequence[str] | None = None,
-             *, compressed: bool = True, scale: float = 1.0, rate: float = 5.0,
-             start_ns: int = DEFAULT_START_NS, jitter_ms: float = 0.0, max_frames: int = 0,
-             storage: str = "mcap", jpeg_quality: int = 90, overwrite: bool = False,
-             chunk_size: int = 1 << 20, seed: int = 0) -> tuple[Calibration, list[int]]:
+@dataclass
+class BagOptions:
+    """How make-bag encodes and stamps the frames."""
+
+    compressed: bool = True          # JPEG CompressedImage; False = Image bgr8
+    scale: float = 1.0               # resize factor of the images (intrinsics follow)
+    rate: float = 5.0                # frames per second of the stamps
+    start_ns: int = DEFAULT_START_NS  # stamp of the first frame
+    jitter_ms: float = 0.0           # per-camera constant offset, uniform in +-jitter_ms
+    seed: int = 0                    # of the jitter
+    max_frames: int = 0              # 0 = every frame
+    storage: str = "mcap"            # of a bag directory: mcap or sqlite3
+    jpeg_quality: int = 90
+    chunk_size: int = 1 << 20        # bytes per chunk of a single-file MCAP
+    overwrite: bool = False
+
+
+def make_bag(images: Path, out: Path, calibration: Calibration,
+             cameras: Sequence[str] | None = None, options: BagOptions | None = None
+             ) -> tuple[Calibration, list[int]]:
     """Write the bag; returns the calibration of the written images (with topics) and the
     frames' nominal stamps (ns)."""
+    o = options or BagOptions()
     frames = scan_folders(images, cameras)
     missing = [c for c in frames.cameras if c not in calibration.cameras]
     if missing:
         raise SystemExit(f"make-bag: cameras {missing} are not in the calibration "
                          f"{calibration.source} (it has {sorted(calibration.cameras)})")
-    if rate <= 0 or scale <= 0:
+    if o.rate <= 0 or o.scale <= 0:
         raise SystemExit("make-bag: --rate and --scale must be > 0")
-    keys = frames.frames[:max_frames] if max_frames > 0 else frames.frames
-    period = int(round(1e9 / rate))
-    rng = np.random.default_rng(seed)
+    keys = frames.frames[:o.max_frames] if o.max_frames > 0 else frames.frames
+    period = int(round(1e9 / o.rate))
+    rng = np.random.default_rng(o.seed)
     offsets = {c: int(round(o * 1e6)) for c, o in
-               zip(frames.cameras, rng.uniform(-jitter_ms, jitter_ms, len(frames.cameras)))}
+               zip(frames.cameras, rng.uniform(-o.jitter_ms, o.jitter_ms, len(frames.cameras)))}
     out_cams: dict[str, Camera] = {}
     image_topics: dict[str, str] = {}
     info_topics: dict[str, str] = {}
-    stamps = [start_ns + k * period for k in range(len(keys))]
-    with BagWriter(out, storage=storage, overwrite=overwrite, chunk_size=chunk_size) as bag:
+    stamps = [o.start_ns + k * period for k in range(len(keys))]
+    with BagWriter(out, storage=o.storage, overwrite=o.overwrite, chunk_size=o.chunk_size) as bag:
         for cam in frames.cameras:
-            image_topics[cam], info_topics[cam] = camera_topics(cam, compressed)
-            bag.add_topic(image_topics[cam], COMPRESSED_IMAGE if compressed else IMAGE)
+            image_topics[cam], info_topics[cam] = camera_topics(cam, o.compressed)
+            bag.add_topic(image_topics[cam], COMPRESSED_IMAGE if o.compressed else IMAGE)
             bag.add_topic(info_topics[cam], CAMERA_INFO)
         for k, key in enumerate(keys):
             for cam in frames.cameras:
@@ -165,8 +181,9 @@ def make_bag(images: Path, out: Path, calibration: Calibration, cameras: Sequenc
                 if (bgr.shape[1], bgr.shape[0]) != (src.width, src.height):
                     raise SystemExit(f"make-bag: {path}: image is {bgr.shape[1]}x{bgr.shape[0]} "
                                      f"but the calibration says {src.width}x{src.height}")
-                if scale != 1.0:
-                    size = (max(1, round(src.width * scale)), max(1, round(src.height * scale)))
+                if o.scale != 1.0:
+                    size = (max(1, round(src.width * o.scale)),
+                            max(1, round(src.height * o.scale)))
                     bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
                 camera = scale_camera(src, bgr.shape[1], bgr.shape[0])
                 out_cams[cam] = camera
@@ -174,7 +191,7 @@ def make_bag(images: Path, out: Path, calibration: Calibration, cameras: Sequenc
                 frame_id = camera_namespace(cam)
                 bag.write_msg(info_topics[cam], stamp, camera_info_msg(camera, stamp, frame_id))
                 bag.write_msg(image_topics[cam], stamp,
-                              image_msg(bgr, stamp, frame_id, compressed, jpeg_quality))
+                              image_msg(bgr, stamp, frame_id, o.compressed, o.jpeg_quality))
     calib = Calibration(out_cams, calibration.space, image_topics, info_topics, str(out))
     return calib, stamps
 
@@ -216,11 +233,10 @@ def run(args: argparse.Namespace) -> int:
         return 2
     cameras = [c.strip() for c in args.cameras.split(",") if c.strip()] or None
     try:
-        calib, stamps = make_bag(
-            args.images, args.output, calibration, cameras, compressed=not args.raw,
-            scale=args.scale, rate=args.rate, start_ns=int(args.start * 10**9),
-            jitter_ms=args.jitter_ms, max_frames=args.frames, storage=args.storage,
-            jpeg_quality=args.jpeg_quality, overwrite=args.overwrite)
+        calib, stamps = make_bag(args.images, args.output, calibration, cameras, BagOptions(
+            compressed=not args.raw, scale=args.scale, rate=args.rate,
+            start_ns=int(args.start * 10**9), jitter_ms=args.jitter_ms, max_frames=args.frames,
+            storage=args.storage, jpeg_quality=args.jpeg_quality, overwrite=args.overwrite))
     except BagWriteError as exc:
         print(f"make-bag: {exc}", file=sys.stderr)
         return 2

@@ -6,7 +6,7 @@ needs no built interface package (its type is registered from msg_defs/).
 """
 from __future__ import annotations
 
-from typing import Any, Mapping, Sequence
+from typing import Mapping, Sequence
 
 from ..geometry import Camera
 from ..ros.markers import SkeletonMarkers, pose_array, rosbags_factory, skeleton_array

@@ -75,7 +75,8 @@ def _storage_files(path: Path) -> tuple[Path, list[Path], bool]:
             files = [path / p for p in info.get("relative_file_paths", [])]
         except (yaml.YAMLError, AttributeError):
             pass
-        return path, files or sorted(p for p in path.iterdir() if p.suffix in STORAGE_SUFFIXES), True
+        files = files or sorted(p for p in path.iterdir() if p.suffix in STORAGE_SUFFIXES)
+        return path, files, True
     found = sorted(p for p in path.iterdir() if p.suffix in STORAGE_SUFFIXES)
     if len(found) == 1:
         LOG.warning("%s: no metadata.yaml (an interrupted recording?); reading %s directly",

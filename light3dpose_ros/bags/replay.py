@@ -18,14 +18,14 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
 from ..config import Config, ConfigError, load_config
 from ..geometry import Calibration, CalibrationError, Camera, load_calibration
 from ..skeleton import Skeleton3D
-from .reader import BagDamage, BagError, BagReader, RawMessage
+from .reader import BagDamage, BagError, BagReader
 from .topics import CameraTopics, find_camera_topics
 from .types import CAMERA_INFO, COMPRESSED_IMAGE, deserialize, stamp_ns
 from .writer import BagWriter
@@ -61,7 +61,7 @@ def _intrinsics(reader: BagReader, topics: dict[str, CameraTopics],
                 calib: Calibration) -> tuple[dict[str, Camera], dict[str, str]]:
     """Per camera: the first CameraInfo's intrinsics with the file's extrinsics (warned when
     they disagree), or the file's camera when the bag has no usable CameraInfo."""
-    from ..ros.convert import ConvertError, camera_from_info, intrinsics_disagreement
+    from ..ros.convert import camera_from_info, intrinsics_disagreement
 
     cams = {name: calib.cameras[name] for name in topics}
     frame_ids = {name: name for name in topics}
@@ -121,13 +121,25 @@ class _Throttle:
             LOG.warning(text, *args)
 
 
-def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: Config, *,
-           cameras: Sequence[str] | None = None, png: str | Path | None = None,
-           png_index: int | None = None, include_inputs: bool = False,
-           frame_id: str = DEFAULT_FRAME, topic_prefix: str = "/light3dpose",
-           progress: bool = True, estimator: Any = None,
-           on_set: Callable[[int, list[Skeleton3D]], None] | None = None) -> ReplayResult:
-    """Run the bag through synchronizer + Estimator into `output` (.mcap); see the module doc."""
+@dataclass
+class ReplayOptions:
+    """What replay reads and writes besides the bag, the output and the config."""
+
+    cameras: Sequence[str] | None = None   # None = the calibration's cameras found in the bag
+    png: str | Path | None = None          # contact sheet path
+    png_index: int | None = None           # which set goes on it (None = most people)
+    include_inputs: bool = False           # copy the camera topics + a /tf_static of the rig
+    frame_id: str = DEFAULT_FRAME          # world frame of the results
+    topic_prefix: str = "/light3dpose"     # the node's name: results on <prefix>/markers ...
+    progress: bool = True                  # tqdm bar on stderr
+
+
+def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: Config,
+           options: ReplayOptions | None = None, estimator: Any = None) -> ReplayResult:
+    """Run the bag through synchronizer + Estimator into `output` (.mcap); see the module doc.
+    `estimator`: a ready Estimator to reuse (else one is built from `cfg` and the cameras)."""
+    o = options or ReplayOptions()
+    cameras, png, png_index = o.cameras, o.png, o.png_index
     from tqdm import tqdm
 
     from ..estimator import Estimator
@@ -139,7 +151,7 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
     output = Path(output)
     if output.suffix != ".mcap":
         raise BagError(f"{output}: the replay output must be a .mcap file")
-    result = ResultTopics(topic_prefix, frame_id)
+    result = ResultTopics(o.topic_prefix, o.frame_id)
     with BagReader(bag) as reader:
         names = list(cameras) if cameras else _cameras_in_bag(reader, calibration)
         topics = find_camera_topics(reader.topics, names, calibration.subset(names),
@@ -151,7 +163,7 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
         image_topic = {t.image: name for name, t in topics.items()}
         msgtypes = {t.image: t.image_type for t in topics.values()}
         wanted = list(image_topic) + [t.info for t in topics.values() if t.info]
-        if include_inputs:
+        if o.include_inputs:
             wanted += [t for t in ("/tf", "/tf_static") if t in reader.topics]
 
         out = ReplayResult(output=output)
@@ -163,7 +175,7 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
 
         with BagWriter(output, overwrite=True) as writer:
             result.declare(writer)
-            if include_inputs:
+            if o.include_inputs:
                 for t in wanted:
                     writer.add_topic(t, reader.topics[t])
                 result.write_camera_tf(writer, cams, frame_ids, reader.start_time)
@@ -191,8 +203,6 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
                 index = len(out.stamps)
                 out.stamps.append(s.stamp_ns)
                 out.people.append(len(skeletons))
-                if on_set is not None:
-                    on_set(s.stamp_ns, skeletons)
                 if png is not None and (
                         (png_index is None and (sheet is None or len(skeletons) > len(sheet[2])))
                         or png_index == index):
@@ -204,9 +214,9 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
 
             try:
                 bar = tqdm(reader.messages(wanted), total=reader.count(wanted), unit="msg",
-                           desc="replay", disable=not progress, file=sys.stderr)
+                           desc="replay", disable=not o.progress, file=sys.stderr)
                 for raw in bar:
-                    if include_inputs:
+                    if o.include_inputs:
                         writer.write(raw.topic, raw.log_time_ns, raw.data)
                     name = image_topic.get(raw.topic)
                     if name is None:
@@ -301,9 +311,10 @@ def run(args: argparse.Namespace) -> int:
     from ..estimator import EstimatorError
     from ..model.volumetric import CheckpointError
     try:
-        res = replay(args.bag, args.output, calib, cfg, cameras=cameras, png=args.png,
-                     png_index=args.png_set, include_inputs=args.include_inputs,
-                     frame_id=args.frame_id, progress=not args.no_progress)
+        res = replay(args.bag, args.output, calib, cfg, ReplayOptions(
+            cameras=cameras, png=args.png, png_index=args.png_set,
+            include_inputs=args.include_inputs, frame_id=args.frame_id,
+            progress=not args.no_progress))
     except (BagError, CalibrationError, EstimatorError, CheckpointError) as exc:
         print(f"replay: {exc}", file=sys.stderr)
         return 2

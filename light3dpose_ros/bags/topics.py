@@ -7,7 +7,7 @@ from typing import Mapping, Sequence
 
 from ..geometry import Calibration
 from .reader import BagError
-from .types import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, IMAGE_TYPES
+from .types import CAMERA_INFO, IMAGE, IMAGE_TYPES
 
 
 @dataclass(frozen=True)
@@ -68,8 +68,8 @@ def find_camera_topics(bag_topics: Mapping[str, str], cameras: Sequence[str],
         if cam in calib_infos:
             info: str | None = calib_infos[cam]
             if info not in infos:
-                raise BagError(f"{source}: camera {cam!r}: camera_info topic {info!r}{where} is not "
-                               f"in the bag (as CameraInfo); its topics are:\n"
+                raise BagError(f"{source}: camera {cam!r}: camera_info topic {info!r}{where} is "
+                               f"not in the bag (as CameraInfo); its topics are:\n"
                                f"{_listing(bag_topics)}")
         else:
             cands = [t for t in infos if _mentions(t, cam)]
@@ -92,4 +92,4 @@ def _common_prefix(a: str, b: str) -> str:
     return "/".join(a.split("/")[:n])
 
 
-__all__ = ["CameraTopics", "find_camera_topics", "COMPRESSED_IMAGE", "IMAGE"]
+__all__ = ["CameraTopics", "find_camera_topics"]

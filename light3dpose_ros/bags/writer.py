@@ -55,7 +55,8 @@ class BagWriter:
             self._bag.open()
 
     # --- topics ---------------------------------------------------------------------------------
-    def add_topic(self, topic: str, msgtype: str, definition: tuple[str, str] | None = None) -> None:
+    def add_topic(self, topic: str, msgtype: str,
+                  definition: tuple[str, str] | None = None) -> None:
         """Declare `topic`; `definition` = (format, text) copies a bag's own schema as it is."""
         if topic in self._topics:
             if self._types[topic] != msgtype:
