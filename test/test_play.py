@@ -41,12 +41,13 @@ class _Listener:
         self.node = rclpy.create_node("test_listener", context=self.context)
         self.got: dict[str, list[tuple[float, object]]] = {}
 
-    def listen(self, topic: str, cls: type, qos=None) -> None:
-        from rclpy.qos import qos_profile_sensor_data
+    def listen(self, topic: str, cls: type) -> None:
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
         self.got[topic] = []
+        # reliable, deep: play and the node publish reliably, so nothing may be lost here
         self.node.create_subscription(
             cls, topic, lambda m, t=topic: self.got[t].append((time.monotonic(), m)),
-            qos or qos_profile_sensor_data)
+            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
 
     def spin_until(self, done, timeout: float) -> None:
         from rclpy.executors import SingleThreadedExecutor
