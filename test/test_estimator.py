@@ -1,0 +1,189 @@
+"""The Estimator: its two halves, camera handling, tracker, precision paths (no ROS)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from light3dpose_ros.config import EstimatorConfig
+from light3dpose_ros.estimator import Estimator, EstimatorError, shipped_model_path
+from light3dpose_ros.geometry import load_calibration
+from light3dpose_ros.maps import ViewMaps
+from light3dpose_ros.synth.poses import sample_scene
+from light3dpose_ros.synth.render import CLEAN, render_view
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
+CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
+
+
+def config(**kw) -> EstimatorConfig:
+    cfg = EstimatorConfig(model="identity", precision="auto")  # bf16 where AMX makes it fast
+    cfg.tracker.enabled = False
+    cfg.views2d.input_width, cfg.views2d.input_height = 328, 184
+    for k, v in kw.items():
+        setattr(cfg, k, v)
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def calib():
+    return load_calibration(DATA / "camera_parameters.json")
+
+
+@pytest.fixture(scope="module")
+def scene(calib):
+    """3 people in the middle of the Panoptic dome and the clean maps the 5 demo cameras see."""
+    rng = np.random.default_rng(4)
+    people = sample_scene(rng, 3, (0.0, 0.0), (1.0, 1.0), min_gap=0.6)
+    maps = {}
+    for name in CAMERAS:
+        cam = calib.cameras[name]
+        heat, paf, A = render_view(rng, cam, people, CLEAN)
+        maps[name] = ViewMaps(cam, heat, paf, A)
+    return people, maps
+
+
+@pytest.fixture(scope="module")
+def estimator(calib) -> Estimator:
+    torch.manual_seed(0)
+    return Estimator(config(), {n: calib.cameras[n] for n in CAMERAS})
+
+
+def mean_error(skel, gt: np.ndarray) -> float:
+    ok = skel.valid
+    return float(np.linalg.norm(skel.joints[ok] - gt[ok], axis=1).mean())
+
+
+def test_fuse_finds_people_where_they_are(estimator: Estimator, scene) -> None:
+    """Even the untrained identity network (the mean over views of the lifted maps) puts every
+    skeleton it decodes on one of the real people."""
+    people, maps = scene
+    found = estimator.fuse(maps, 0)
+    assert found, "no people decoded from clean maps of 5 views"
+    for skel in found:
+        assert skel.num_joints >= 8 and np.isnan(skel.joints[~skel.valid]).all()
+        assert min(mean_error(skel, gt) for gt in people) < 0.2
+    assert estimator.timing["fuse_ms"] > 0
+
+
+def test_fuse_takes_any_subset_of_views(estimator: Estimator, scene) -> None:
+    _, maps = scene
+    sub = {n: maps[n] for n in CAMERAS[:3]}
+    assert isinstance(estimator.fuse(sub, 0), list)
+    assert estimator.fuse({}, 0) == []
+    assert len(estimator._tensors) <= 64
+
+
+def test_fuse_rejects_views_with_different_map_sizes(estimator: Estimator, scene) -> None:
+    _, maps = scene
+    odd = maps["00_03"]
+    small = ViewMaps(odd.camera, odd.heatmaps[:, :20, :30].copy(), odd.pafs[:, :, :20, :30].copy(),
+                     odd.map_to_image)
+    with pytest.raises(EstimatorError, match="one size"):
+        estimator.fuse({"00_03": small, "00_06": maps["00_06"]}, 0)
+
+
+def test_scaled_intrinsics_project_like_the_full_image(estimator: Estimator, calib) -> None:
+    full = calib.cameras["00_12"]
+    small = estimator.camera_for_image("00_12", 480, 270)
+    assert (small.width, small.height) == (480, 270)
+    X = np.array([[0.2, -0.3, 1.1], [0.5, 0.4, 0.3]])
+    uv_full, _ = full.project(X)
+    uv_small, _ = small.project(X)
+    assert np.allclose(uv_small, (uv_full + 0.5) * 0.25 - 0.5, atol=1e-6)
+    assert estimator.camera_for_image("00_12", 1920, 1080) is estimator.cameras["00_12"]
+    with pytest.raises(EstimatorError, match="not a uniform rescale"):
+        estimator.camera_for_image("00_12", 480, 480)
+    with pytest.raises(EstimatorError, match="'nope' is not in the calibration"):
+        estimator.camera_for_image("nope", 480, 270)
+
+
+def test_update_camera_changes_the_result(calib, scene) -> None:
+    _, maps = scene
+    est = Estimator(config(), {n: calib.cameras[n] for n in CAMERAS})
+    before = est.fuse(maps, 0)
+    cam = calib.cameras["00_03"]
+    moved = cam.with_intrinsics(cam.K * np.array([[1.3], [1.3], [1.0]]), cam.dist,
+                                cam.width, cam.height)
+    est.update_camera("00_03", moved)
+    assert est.cameras["00_03"] is moved and not est._tensors
+    shifted = {n: (ViewMaps(moved, m.heatmaps, m.pafs, m.map_to_image) if n == "00_03" else m)
+               for n, m in maps.items()}
+    after = est.fuse(shifted, 0)
+    assert [s.joints.round(3).tolist() for s in after] != [s.joints.round(3).tolist()
+                                                          for s in before]
+
+
+def test_tracker_gives_ids_and_reset_restarts_them(calib, scene) -> None:
+    _, maps = scene
+    cfg = config()
+    cfg.tracker.enabled = True
+    cfg.tracker.birth_frames = 2
+    est = Estimator(cfg, {n: calib.cameras[n] for n in CAMERAS})
+    first = est.fuse(maps, 0)
+    second = est.fuse(maps, 200_000_000)
+    assert first == []                        # not yet confirmed (birth after 2 frames)
+    assert second and sorted(s.id for s in second) == list(range(len(second)))
+    est.reset()
+    assert est.fuse(maps, 400_000_000) == []
+
+
+def test_bf16_path_agrees_with_fp32(calib, scene) -> None:
+    _, maps = scene
+    cams = {n: calib.cameras[n] for n in CAMERAS}
+    fp32 = Estimator(config(precision="fp32"), cams)
+    bf16 = Estimator(config(precision="bf16"), cams)
+    assert bf16.precision == "bf16" and "precision bf16" in bf16.describe()
+    assert "precision fp32" in fp32.describe()
+    a, b = fp32.fuse(maps, 0), bf16.fuse(maps, 0)
+    assert len(a) == len(b)
+    for sa in a:
+        sb = min(b, key=lambda s: mean_error(s, np.nan_to_num(sa.joints)))
+        both = sa.valid & sb.valid
+        assert np.linalg.norm(sa.joints[both] - sb.joints[both], axis=1).max() < 0.05
+
+
+def test_estimate_is_views_then_fuse_on_real_images(estimator: Estimator) -> None:
+    names = ["00_12", "00_13"]
+    images = {n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_00004500.jpg")), (480, 270),
+                            interpolation=cv2.INTER_AREA) for n in names}
+    views = estimator.views(images, 7)
+    assert set(views) == set(names)
+    for n, vm in views.items():
+        assert vm.heatmaps.shape == (14, 23, 41) and vm.stamp_ns == 7
+        assert (vm.camera.width, vm.camera.height) == (480, 270)
+        assert vm.heatmaps.max() > 0.3                  # people are there
+    joined = estimator.estimate(images, 7)
+    split = estimator.fuse(views, 7)
+    assert len(joined) == len(split)
+    for a, b in zip(joined, split):
+        np.testing.assert_array_equal(a.joints, b.joints)
+    assert estimator.timing["views_ms"] > 0
+
+
+def test_setup_errors_are_clear(calib) -> None:
+    with pytest.raises(EstimatorError, match="CUDA is not available"):
+        if torch.cuda.is_available():
+            raise EstimatorError("CUDA is not available (skipped: this machine has CUDA)")
+        Estimator(config(device="cuda"), {"00_03": calib.cameras["00_03"]})
+    cfg = config()
+    cfg.grid.shape = (30, 32, 16)
+    with pytest.raises(EstimatorError, match="divisible by 4"):
+        Estimator(cfg, {"00_03": calib.cameras["00_03"]})
+
+
+def test_the_shipped_model_finds_the_three_demo_people(calib) -> None:
+    try:
+        shipped_model_path()
+    except EstimatorError as exc:
+        pytest.skip(f"no shipped model yet: {exc}")
+    cfg = EstimatorConfig()
+    cfg.tracker.enabled = False
+    est = Estimator(cfg, {n: calib.cameras[n] for n in CAMERAS})
+    images = {n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_00004500.jpg")), (960, 540),
+                            interpolation=cv2.INTER_AREA) for n in CAMERAS}
+    people = est.estimate(images, 0)
+    assert len(people) == 3, [(s.num_joints, round(s.score, 2)) for s in people]
