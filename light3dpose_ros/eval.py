@@ -1,0 +1,238 @@
+"""`light3dpose eval`: accuracy of the volumetric model against the number of views.
+
+Two benchmarks, both fixed and seeded (the same numbers on every run of the same model):
+- synthetic: `--samples` scenes of 1-10 procedural people (people = 1 + i mod 10) inside the
+  cube, each seen by a random 10-camera rig; every scene is evaluated with a random subset of
+  1, 2, 3, 4, 5 and 10 of its cameras (nested subsets, as the paper's figure 3);
+- panoptic_band_gt: the real 3D poses of ../shared/data/panoptic_band_gt (160906_band1/2, 3
+  people) seen through that session's real HD cameras (the five demo views 00_03 00_06 00_12
+  00_13 00_23, and five more for 10 views).
+The 2D maps of both are rendered by synth/render.py with its detector-like noise (seeded): this
+measures the volumetric stage and decoder, not the 2D network. Prints MPJPE (cm, mean Euclidean
+per joint of matched people) and PCP (%) per number of views as Markdown tables, writes a PNG
+plot (the paper's figure 3: accuracy against views) and optionally JSON.
+
+`--tracking` runs the tracking benchmark instead (light3dpose_ros.eval_tracking).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+PANOPTIC_VIEWS = ("00_03", "00_06", "00_12", "00_13", "00_23", "00_01", "00_09", "00_16",
+                  "00_20", "00_27")
+DEFAULT_VIEWS = (1, 2, 3, 4, 5, 10)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", default="", help="checkpoint (default: the shipped model; "
+                   "'identity' = the untrained vote-only baseline)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16"))
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")
+    p.add_argument("--samples", type=int, default=20, help="synthetic scenes (default 20)")
+    p.add_argument("--panoptic-frames", type=int, default=20,
+                   help="Panoptic GT frames used, spread over both sequences (default 20 of 40)")
+    p.add_argument("--views", type=int, nargs="+", default=list(DEFAULT_VIEWS))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--clean", action="store_true", help="render maps without detector noise")
+    p.add_argument("--no-synthetic", action="store_true")
+    p.add_argument("--no-panoptic", action="store_true")
+    p.add_argument("--data", default="", help="shared data folder (default ../shared/data)")
+    p.add_argument("--plot", default="eval_views.png", help="PNG of accuracy vs views ('' = none)")
+    p.add_argument("--json", default="", help="write all results to this JSON file")
+    p.add_argument("--tracking", action="store_true",
+                   help="run the tracking benchmark (light3dpose_ros.eval_tracking) instead")
+    try:
+        from .eval_tracking import add_tracking_arguments
+    except ImportError:  # the tracking benchmark is optional
+        return
+    add_tracking_arguments(p)
+
+
+def make_estimator(model: str, device: str, precision: str, grid: Any = None) -> Any:
+    """An Estimator for fusing ready-made maps (no 2D network, no tracker)."""
+    from .config import DecodeConfig, EstimatorConfig, TrackerConfig
+    from .estimator import Estimator, load_model
+    net, net_cfg, source = load_model(model, device)
+    cfg = EstimatorConfig(device=device, precision=precision, model=model,
+                          grid=grid or net_cfg.grid, decode=DecodeConfig(),
+                          tracker=TrackerConfig(enabled=False))
+    est = Estimator(cfg, {}, net=net, net_cfg=net_cfg)
+    est.model_source = source
+    return est
+
+
+def fuse_sample(est: Any, sample: Any, idx: Sequence[int], stamp_ns: int = 0) -> list:
+    """The estimator's volumetric half on views `idx` of a rendered synth Sample."""
+    from .maps import ViewMaps
+    maps = {f"{i:02d}_{sample.cameras[i].name}": ViewMaps(
+        sample.cameras[i], sample.heatmaps[i], sample.pafs[i], sample.map_to_image[i], stamp_ns)
+        for i in idx}
+    return est.fuse(maps, stamp_ns)
+
+
+def synthetic_benchmark(est: Any, views: Sequence[int], samples: int, seed: int,
+                        noise: Any) -> dict[int, dict]:
+    """Metrics per number of views on the fixed synthetic scenes."""
+    from .metrics import evaluate
+    from .synth.poses import sample_scene
+    from .synth.rigs import random_rig
+    from .synth.scenes import render_sample
+    c = est.grid.center
+    preds: dict[int, list] = {v: [] for v in views}
+    gts = []
+    for i in range(samples):
+        rng = np.random.default_rng([seed, i])
+        people = sample_scene(rng, 1 + i % 10, (c[0], c[1]), (1.8, 1.8))
+        rig = random_rig(rng, max(views), (c[0], c[1]))
+        ghosts = sample_scene(rng, 1, (c[0], c[1]), (2.0, 2.0))
+        sample = render_sample(rng, people, rig, noise, ghosts)
+        perm = rng.permutation(len(rig))
+        gts.append(people)
+        for v in views:
+            preds[v].append(fuse_sample(est, sample, perm[:v]))
+    return {v: evaluate(preds[v], gts) for v in views}
+
+
+def panoptic_frames(data: Path, count: int) -> list[tuple[str, int, np.ndarray]]:
+    """(sequence, frame, GT (P, 14, 3) world metres, NaN = missing) spread over the sequences."""
+    from .geometry import PANOPTIC_TO_WORLD
+    from .layout import to_cmu14
+    out = []
+    for seq_dir in sorted((data / "panoptic_band_gt").glob("*")):
+        for f in sorted((seq_dir / "hdPose3d_stage1_coco19").glob("body3DScene_*.json")):
+            bodies = json.loads(f.read_text()).get("bodies", [])
+            people = []
+            for b in bodies:
+                j = np.asarray(b["joints19"], dtype=np.float64).reshape(19, 4)
+                xyz = j[:, :3] @ PANOPTIC_TO_WORLD.T / 100.0
+                people.append(to_cmu14(np.c_[xyz, j[:, 3]], "panoptic19")[:, :3])
+            out.append((seq_dir.name, int(f.stem.split("_")[-1]),
+                        np.stack(people) if people else np.zeros((0, 14, 3))))
+    if count and count < len(out):
+        pick = np.linspace(0, len(out) - 1, count).round().astype(int)
+        out = [out[i] for i in pick]
+    return out
+
+
+def panoptic_benchmark(est: Any, views: Sequence[int], data: Path, frames: int, seed: int,
+                       noise: Any) -> dict[int, dict]:
+    """Metrics per number of views on the real Panoptic poses through the real HD cameras."""
+    from .geometry import load_calibration
+    from .metrics import evaluate
+    from .synth.scenes import render_sample
+    views = [v for v in views if v <= len(PANOPTIC_VIEWS)]
+    calibs: dict[str, Any] = {}
+    preds: dict[int, list] = {v: [] for v in views}
+    gts = []
+    for k, (seq, frame, gt) in enumerate(panoptic_frames(data, frames)):
+        if seq not in calibs:
+            calib = load_calibration(data / "panoptic_band_gt" / seq / f"calibration_{seq}.json")
+            calibs[seq] = [calib.cameras[n] for n in PANOPTIC_VIEWS]
+        rng = np.random.default_rng([seed, 1000 + k])
+        sample = render_sample(rng, gt, calibs[seq], noise)
+        gts.append(gt)
+        for v in views:
+            preds[v].append(fuse_sample(est, sample, range(v)))
+    return {v: evaluate(preds[v], gts) for v in views}
+
+
+def table(name: str, results: dict[int, dict]) -> str:
+    """A Markdown table: views | MPJPE | PCP | GT / missed / false people."""
+    lines = [f"**{name}**", "", "| views | MPJPE (cm) | PCP (%) | GT people | missed | false |",
+             "|---:|---:|---:|---:|---:|---:|"]
+    for v, r in results.items():
+        lines.append(f"| {v} | {100 * r['mpjpe']:.2f} | {100 * r['pcp']:.1f} | {r['n_gt']} | "
+                     f"{r['missed']} | {r['false']} |")
+    return "\n".join(lines)
+
+
+def write_plot(path: Path, curves: dict[str, dict[int, dict]]) -> Path:
+    """PCP (%) and MPJPE (cm) against the number of views, one line per benchmark (OpenCV)."""
+    import cv2
+    W, H, m = 900, 380, 60
+    img = np.full((H, W, 3), 255, np.uint8)
+    colors = [(200, 80, 20), (30, 140, 30), (30, 30, 200), (150, 0, 150)]
+    all_v = sorted({v for c in curves.values() for v in c})
+    panels = (("PCP (%)", lambda r: 100 * r["pcp"], (0.0, 100.0)),
+              ("MPJPE (cm)", lambda r: 100 * r["mpjpe"], None))
+    pw = (W - 3 * m) // 2
+    for p, (title, fn, yr) in enumerate(panels):
+        x0, y0, x1, y1 = m + p * (pw + m), 40, m + p * (pw + m) + pw, H - 50
+        vals = [fn(r) for c in curves.values() for r in c.values() if np.isfinite(fn(r))]
+        lo, hi = yr if yr else (0.0, max(vals + [1.0]) * 1.15)
+        cv2.rectangle(img, (x0, y0), (x1, y1), (0, 0, 0), 1)
+        cv2.putText(img, title, (x0, y0 - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1)
+        for t in np.linspace(lo, hi, 5):
+            y = int(y1 - (t - lo) / (hi - lo) * (y1 - y0))
+            cv2.line(img, (x0, y), (x1, y), (225, 225, 225), 1)
+            cv2.putText(img, f"{t:.0f}", (x0 - 40, y + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                        (0, 0, 0), 1)
+        xs = {v: int(x0 + 20 + i * (pw - 40) / max(1, len(all_v) - 1)) for i, v in enumerate(all_v)}
+        for v, x in xs.items():
+            cv2.putText(img, str(v), (x - 5, y1 + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
+        cv2.putText(img, "views", (x0 + pw // 2 - 20, y1 + 38), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                    (0, 0, 0), 1)
+        for k, (name, c) in enumerate(curves.items()):
+            pts = [(xs[v], int(y1 - (fn(r) - lo) / (hi - lo) * (y1 - y0)))
+                   for v, r in c.items() if np.isfinite(fn(r))]
+            for a, b in zip(pts[:-1], pts[1:]):
+                cv2.line(img, a, b, colors[k % len(colors)], 2, cv2.LINE_AA)
+            for q in pts:
+                cv2.circle(img, q, 4, colors[k % len(colors)], -1, cv2.LINE_AA)
+            if p == 0:
+                cv2.putText(img, name, (x0 + 10, y1 - 12 - 18 * k), cv2.FONT_HERSHEY_SIMPLEX,
+                            0.45, colors[k % len(colors)], 1)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), img):
+        raise OSError(f"{path}: could not write the plot")
+    return path
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.tracking:
+        from .eval_tracking import run_tracking_eval
+        return run_tracking_eval(args)
+    import torch
+
+    from .synth.render import CLEAN, NoiseConfig
+    from .synth.rigs import data_dir
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    est = make_estimator(args.model, args.device, args.precision)
+    print(est.describe())
+    noise = CLEAN if args.clean else NoiseConfig()
+    data = Path(args.data) if args.data else data_dir()
+    curves: dict[str, dict[int, dict]] = {}
+    t0 = time.time()
+    if not args.no_synthetic:
+        curves["synthetic"] = synthetic_benchmark(est, args.views, args.samples, args.seed, noise)
+        print(table(f"synthetic ({args.samples} scenes, 1-10 people, random rigs, "
+                    f"{'clean' if args.clean else 'noisy'} maps)", curves["synthetic"]))
+        print(f"({time.time() - t0:.0f} s)\n", flush=True)
+    if not args.no_panoptic:
+        if not (data / "panoptic_band_gt").is_dir():
+            print(f"eval: {data / 'panoptic_band_gt'} not found; Panoptic benchmark skipped")
+        else:
+            t1 = time.time()
+            curves["panoptic_band_gt"] = panoptic_benchmark(est, args.views, data,
+                                                            args.panoptic_frames, args.seed, noise)
+            print(table(f"panoptic_band_gt ({args.panoptic_frames} frames, 3 people, real HD "
+                        f"rig; views in the order {' '.join(PANOPTIC_VIEWS)})",
+                        curves["panoptic_band_gt"]))
+            print(f"({time.time() - t1:.0f} s)\n", flush=True)
+    if args.plot and curves:
+        print(f"plot: {write_plot(Path(args.plot), curves)}")
+    if args.json:
+        slim = {name: {str(v): {k: r[k] for k in r if k != "persons"} for v, r in c.items()}
+                for name, c in curves.items()}
+        Path(args.json).write_text(json.dumps({"model": est.model_source, "results": slim},
+                                              indent=1))
+        print(f"json: {args.json}")
+    return 0

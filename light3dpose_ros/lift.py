@@ -1,0 +1,192 @@
+"""`light3dpose lift`: 3D skeletons from any 2D detector's keypoints (bring your own detector).
+
+    light3dpose lift --cameras CAMS.yaml --detections IN.jsonl --output OUT.jsonl
+        [--space-center X Y Z] [--space-size SX SY SZ] [--model PATH] [--device cpu|cuda]
+
+Input, one JSON object per line:
+    {"stamp_ns": int, "views": {"<camera>": [{"layout": "coco18" | "coco17" | "body25" | "cmu14",
+                                              "keypoints": [[x, y, score], ...]}, ...]}}
+pixels of that camera's image; score 0 = missing joint; a view may list no people (it still
+counts: a camera that sees nobody votes against people in its field of view).
+Output, one line per good input line:
+    {"stamp_ns": int, "people": [{"id": int, "score": float,
+                                  "joints": [[x, y, z, score] or null, ... 14, CMU14 order]}]}
+world metres. Each detection is rendered into the same CMU14 maps the 2D stage gives (stride 8
+of the 656x368 letterboxed input; synth/render.py): a Gaussian of the real network's median
+peak height per joint with score >= --min-score, a PAF for every limb with both joints. Scores
+of different detectors are not comparable, so they only decide presence. Then the usual
+volumetric stage and decoder run (the Estimator's `fuse`). Malformed lines are reported on
+stderr with their line number and skipped; the run goes on.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .layout import LAYOUT_SIZES, LayoutError, to_cmu14
+
+LIFT_LAYOUTS = ("coco18", "coco17", "body25", "cmu14")
+
+
+class LineError(ValueError):
+    """A malformed input line (the message says what is wrong)."""
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--cameras", required=True, help="calibration (our YAML, Panoptic or "
+                   "VoxelPose JSON)")
+    p.add_argument("--detections", required=True, help="input JSONL")
+    p.add_argument("--output", required=True, help="output JSONL")
+    p.add_argument("--space-center", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
+                   help="centre of the voxel grid (default: the calibration's space, else the "
+                   "model's grid centre)")
+    p.add_argument("--space-size", type=float, nargs=3, metavar=("SX", "SY", "SZ"), default=None,
+                   help="size of the space in metres (default: the model's grid); the grid is "
+                   "enlarged to cover it at the model's voxel size")
+    p.add_argument("--model", default="", help="volumetric checkpoint (default: shipped)")
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16"))
+    p.add_argument("--min-score", type=float, default=0.05,
+                   help="keypoints with a lower score are missing (default 0.05)")
+
+
+def parse_line(text: str, cameras: dict[str, Any], min_score: float
+               ) -> tuple[int, dict[str, list[np.ndarray]]]:
+    """One input line -> (stamp_ns, {camera: [CMU14 (14, 3) x, y, score; NaN = missing]})."""
+    try:
+        obj = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise LineError(f"not valid JSON ({exc.msg} at column {exc.colno})") from exc
+    if not isinstance(obj, dict):
+        raise LineError(f"expected a JSON object, got {type(obj).__name__}")
+    stamp = obj.get("stamp_ns")
+    if isinstance(stamp, bool) or not isinstance(stamp, int):
+        raise LineError(f"key 'stamp_ns': expected an integer, got {stamp!r}")
+    views = obj.get("views")
+    if not isinstance(views, dict):
+        raise LineError(f"key 'views': expected an object camera -> list of people, got "
+                        f"{type(views).__name__}")
+    out: dict[str, list[np.ndarray]] = {}
+    for name, people in views.items():
+        if name not in cameras:
+            raise LineError(f"views: camera {name!r} is not in the calibration (it has "
+                            f"{sorted(cameras)})")
+        if not isinstance(people, list):
+            raise LineError(f"views.{name}: expected a list of people, got "
+                            f"{type(people).__name__}")
+        out[name] = []
+        for i, person in enumerate(people):
+            where = f"views.{name}[{i}]"
+            if not isinstance(person, dict):
+                raise LineError(f"{where}: expected an object with 'layout' and 'keypoints'")
+            layout = person.get("layout")
+            if layout not in LIFT_LAYOUTS:
+                raise LineError(f"{where}.layout: expected one of {list(LIFT_LAYOUTS)}, got "
+                                f"{layout!r}")
+            kp = person.get("keypoints")
+            n = LAYOUT_SIZES[layout]
+            if (not isinstance(kp, list) or len(kp) != n
+                    or not all(isinstance(k, list) and len(k) == 3 for k in kp)
+                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                               for k in kp for v in k)):
+                raise LineError(f"{where}.keypoints: expected {n} [x, y, score] number "
+                                f"triples for layout {layout!r}")
+            arr = np.asarray(kp, dtype=np.float64)
+            arr[arr[:, 2] < min_score, 2] = 0.0
+            try:
+                out[name].append(to_cmu14(arr, layout))
+            except LayoutError as exc:
+                raise LineError(f"{where}: {exc}") from exc
+    return int(stamp), out
+
+
+def render_detections(camera: Any, people: list[np.ndarray]
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """CMU14 keypoints (x, y, score) of one view -> heatmaps, PAFs, map_to_image (the map
+    contract), drawn with the real 2D network's typical peak heights and widths."""
+    from .synth.render import (PAF_MAGNITUDE, PEAK_MEDIAN, image_to_map, letterbox_map_to_image,
+                               render_maps)
+    A, shape = letterbox_map_to_image(camera.width, camera.height)
+    if people:
+        kp = np.stack(people)                                     # (P, 14, 3)
+    else:
+        kp = np.full((0, 14, 3), np.nan)
+    present = np.all(np.isfinite(kp), axis=-1) & (np.nan_to_num(kp[..., 2]) > 0)
+    uv = image_to_map(kp[..., :2], A)
+    peaks = np.where(present, PEAK_MEDIAN[None, :], 0.0)
+    heat, paf = render_maps(uv, peaks, shape, paf_magnitude=PAF_MAGNITUDE)
+    return heat, paf, A
+
+
+def _grid(net_cfg: Any, calib: Any, center: list[float] | None, size: list[float] | None) -> Any:
+    from .config import GridConfig
+    g = net_cfg.grid
+    c = tuple(center) if center else (tuple(calib.space.center) if calib.space else g.center)
+    if size is None and calib.space is not None and center is None:
+        size = list(calib.space.size)
+    shape = tuple(g.shape)
+    if size:
+        if min(size) <= 0:
+            raise ValueError(f"--space-size: sizes must be > 0, got {size}")
+        step = 2 ** int(getattr(net_cfg, "v2v_depth", 2))
+        shape = tuple(int(step * math.ceil(s / g.voxel_size / step)) for s in size)
+    return GridConfig(shape, g.voxel_size, c)  # type: ignore[arg-type]
+
+
+def run(args: argparse.Namespace) -> int:
+    from .estimator import load_model
+    from .eval import make_estimator
+    from .geometry import CalibrationError, load_calibration
+    from .maps import ViewMaps
+
+    try:
+        calib = load_calibration(args.cameras)
+    except CalibrationError as exc:
+        print(f"lift: {exc}", file=sys.stderr)
+        return 2
+    src = Path(args.detections)
+    if not src.is_file():
+        print(f"lift: {src}: detections file not found", file=sys.stderr)
+        return 2
+    _, net_cfg, _ = load_model(args.model, "cpu")
+    try:
+        grid = _grid(net_cfg, calib, args.space_center, args.space_size)
+    except ValueError as exc:
+        print(f"lift: {exc}", file=sys.stderr)
+        return 2
+    est = make_estimator(args.model, args.device, args.precision, grid)
+    print(est.describe(), file=sys.stderr)
+    cams = calib.cameras
+    written, bad = 0, []
+    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+    with src.open() as fin, Path(args.output).open("w") as fout:
+        for number, line in enumerate(fin, start=1):
+            if not line.strip():
+                continue
+            try:
+                stamp, views = parse_line(line, cams, args.min_score)
+            except LineError as exc:
+                print(f"lift: {src}:{number}: {exc}; line skipped", file=sys.stderr)
+                bad.append(number)
+                continue
+            maps = {}
+            for name, people in views.items():
+                heat, paf, A = render_detections(cams[name], people)
+                maps[name] = ViewMaps(cams[name], heat, paf, A, stamp)
+            people3d = est.fuse(maps, stamp) if maps else []
+            out = []
+            for i, person in enumerate(people3d):
+                rec = person.to_json()
+                rec["id"] = i if person.id < 0 else int(person.id)
+                out.append(rec)
+            fout.write(json.dumps({"stamp_ns": stamp, "people": out}) + "\n")
+            written += 1
+    print(f"lift: wrote {written} line(s) to {args.output}; {len(bad)} malformed line(s) "
+          f"skipped{': ' + ', '.join(map(str, bad)) if bad else ''}", file=sys.stderr)
+    return 0
