@@ -1,6 +1,6 @@
 """The ROS 2 node end to end, with real rclpy in separate processes.
 
-A publisher process (this file run as a script) sends the 5 demo views of Panoptic frame
+A publisher process (`light3dpose_ros.ros.fake_cameras`) sends the 5 demo views of Panoptic frame
 00004500, downscaled, with CameraInfo, at 5 Hz with jittered stamps; the node runs in its own
 process (`python -m light3dpose_ros.cli node ...`); this test listens to its outputs. Each test
 uses its own ROS_DOMAIN_ID and localhost-only discovery.
@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import queue
-import random
 import re
 import signal
 import subprocess
@@ -31,111 +29,6 @@ SIZE = (480, 270)          # published image size (the demo is 1920x1080)
 FASTDDS_PROFILE = ROOT / "config" / "fastdds_large_images.xml"  # raw images through shared memory
 INPUT = (496, 280)         # 2D network input in the tests (default 656x368)
 STARTUP_TIMEOUT = 240.0    # seconds: importing torch and building the models on a loaded CPU
-
-
-def topic_ns(camera: str) -> str:
-    return f"cam_{camera}"
-
-
-# ------------------------------------------------------------------------------------------------
-# The publisher process
-# ------------------------------------------------------------------------------------------------
-def publisher_main(options: dict) -> None:
-    """Publish the demo views at `rate` Hz; stdin commands: 'stop CAM', 'bad CAM N'."""
-    import cv2
-    import rclpy
-    from rclpy.executors import ExternalShutdownException
-    from rclpy.qos import qos_profile_sensor_data
-    from sensor_msgs.msg import CameraInfo, Image
-
-    from light3dpose_ros.geometry import load_calibration
-    from light3dpose_ros.ros.convert import bgr_to_image, camera_to_info, ns_to_stamp
-
-    rclpy.init()
-    node = rclpy.create_node("demo_cameras")
-    calib = load_calibration(CALIB)
-    rng = random.Random(options.get("seed", 0))
-    w, h = SIZE
-    cams = options["cameras"]
-    images, infos, pubs = {}, {}, {}
-    for name in cams:
-        img = cv2.imread(str(DATA / name / f"{name}_{FRAME}.jpg"))
-        images[name] = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
-        cam = calib.cameras[name]
-        s = w / cam.width
-        K = cam.K.copy()
-        K[:2] *= s
-        K[0, 2], K[1, 2] = (cam.K[0, 2] + 0.5) * s - 0.5, (cam.K[1, 2] + 0.5) * s - 0.5
-        infos[name] = camera_to_info(cam.with_intrinsics(K, cam.dist, w, h), 0, name)
-        pubs[name] = (node.create_publisher(Image, f"/{topic_ns(name)}/image_raw",
-                                            qos_profile_sensor_data),
-                      node.create_publisher(CameraInfo, f"/{topic_ns(name)}/camera_info",
-                                            qos_profile_sensor_data))
-    commands: queue.Queue[str] = queue.Queue()
-    threading.Thread(target=lambda: [commands.put(line.strip()) for line in sys.stdin],
-                     daemon=True).start()
-    stopped: set[str] = set()
-    bad: list[tuple[str, int]] = []
-    period = 1.0 / options.get("rate", 5.0)
-    jitter_ns = int(options.get("jitter", 0.01) * 1e9)
-    frame = 0
-    try:
-        next_t = time.monotonic()
-        while rclpy.ok():
-            while not commands.empty():
-                cmd = commands.get().split()
-                if cmd and cmd[0] == "stop":
-                    stopped.add(cmd[1])
-                elif cmd and cmd[0] == "bad":
-                    bad.append((cmd[1], int(cmd[2])))
-            base = time.time_ns()
-            stamps = {}
-            for name in cams:
-                if name in stopped:
-                    continue
-                stamp = base + rng.randint(-jitter_ns, jitter_ns)
-                stamps[name] = stamp
-                info = infos[name]
-                info.header.stamp = ns_to_stamp(stamp)
-                pubs[name][1].publish(info)
-                pubs[name][0].publish(bgr_to_image(images[name], stamp, name))
-            for name, count in bad:
-                publish_bad(pubs[name], infos[name], images[name], base, count)
-            bad = []
-            print(json.dumps({"frame": frame, "stamps": stamps}), flush=True)
-            frame += 1
-            next_t += period
-            rclpy.spin_once(node, timeout_sec=max(0.0, next_t - time.monotonic()))
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-
-
-def publish_bad(pubs, info, image, stamp: int, count: int) -> None:
-    """`count` of each bad input: wrong encoding, step too small, width 0, truncated data, and a
-    CameraInfo with NaN in K."""
-    from sensor_msgs.msg import CameraInfo
-
-    from light3dpose_ros.ros.convert import bgr_to_image
-    small = image[:48, :64]
-    for _ in range(count):
-        wrong = bgr_to_image(small, stamp, "bad")
-        wrong.encoding = "yuv422"
-        step = bgr_to_image(small, stamp, "bad")
-        step.step = 10
-        zero = bgr_to_image(small, stamp, "bad")
-        zero.width = 0
-        cut = bgr_to_image(small, stamp, "bad")
-        cut.data = cut.data[:-100]
-        for msg in (wrong, step, zero, cut):
-            pubs[0].publish(msg)
-        nan = CameraInfo(header=info.header, width=info.width, height=info.height,
-                         distortion_model="plumb_bob", d=list(info.d), k=list(info.k))
-        nan.k[4] = float("nan")
-        pubs[1].publish(nan)
-        time.sleep(0.01)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -169,7 +62,9 @@ class Rig:
             [sys.executable, "-m", "light3dpose_ros.cli", "node", *node_args],
             cwd=ROOT, env=env, stdout=self.node_log.open("w"), stderr=subprocess.STDOUT)
         self.publisher = subprocess.Popen(
-            [sys.executable, __file__, json.dumps({"cameras": cameras})], cwd=ROOT, env=env,
+            [sys.executable, "-m", "light3dpose_ros.ros.fake_cameras", "--calibration", str(CALIB),
+             "--images", str(DATA), "--cameras", ",".join(cameras), "--frame", FRAME,
+             "--size", f"{SIZE[0]}x{SIZE[1]}", "--rate", "5", "--jitter", "0.01"], cwd=ROOT, env=env,
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.pub_log.open("w"),
             text=True)
         self.frames: list[dict] = []
@@ -329,5 +224,52 @@ def test_bad_inputs_are_counted_warned_once_and_never_kill_the_node(tmp_path: Pa
         rig.close()
 
 
-if __name__ == "__main__":
-    publisher_main(json.loads(sys.argv[1]))
+# ------------------------------------------------------------------------------------------------
+# Pieces of the node that need no ROS graph
+# ------------------------------------------------------------------------------------------------
+def test_shipped_node_yaml_holds_the_declared_defaults() -> None:
+    import yaml
+
+    from light3dpose_ros.ros.node import PARAMETERS, Settings
+    params = yaml.safe_load((ROOT / "config" / "node.yaml").read_text())["light3dpose"][
+        "ros__parameters"]
+    assert params == {k: d for k, (d, _) in PARAMETERS.items()}
+    s = Settings.from_values(params)
+    assert s.cameras == [] and s.space_center == [] and s.min_cameras == 0
+
+
+def test_settings_parse_lists_and_reject_bad_values() -> None:
+    from light3dpose_ros.ros.node import PARAMETERS, NodeSetupError, Settings
+    base = {k: d for k, (d, _) in PARAMETERS.items()}
+    s = Settings.from_values(dict(base, cameras="a, b,c", space_center=[0, 1, 2], slop=1))
+    assert s.cameras == ["a", "b", "c"] and s.space_center == [0.0, 1.0, 2.0] and s.slop == 1.0
+    with pytest.raises(NodeSetupError, match="'space_size': expected 3 numbers"):
+        Settings.from_values(dict(base, space_size=[1.0, 2.0]))
+    with pytest.raises(NodeSetupError, match="'pose_array_missing'"):
+        Settings.from_values(dict(base, pose_array_missing="zero"))
+
+
+def test_command_line_options_become_ros_arguments() -> None:
+    import argparse
+
+    from light3dpose_ros.ros.node import add_arguments, ros_arguments
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args, rest = parser.parse_known_args(["--calibration", "c.yaml", "--ros-args", "-p",
+                                          "slop:=0.1", "--model", "identity"])
+    args.ros_args = rest
+    assert ros_arguments(args) == ["light3dpose", "--ros-args", "-p", "slop:=0.1", "--ros-args",
+                                   "-p", "calibration:=c.yaml", "-p", "model:=identity"]
+
+
+def test_throttle_and_topic_names() -> None:
+    from light3dpose_ros.ros.node import Throttle, default_namespace
+    now = [0.0]
+    throttle = Throttle(5.0, clock=lambda: now[0])
+    assert throttle("a") == 0 and throttle("a") is None and throttle("b") == 0
+    now[0] = 4.9
+    assert throttle("a") is None
+    now[0] = 5.1
+    assert throttle("a") == 2                    # two held back since the last warning
+    assert default_namespace("00_03") == "cam_00_03"
+    assert default_namespace("left-cam") == "left_cam"

@@ -1,0 +1,152 @@
+"""A stand-in camera rig: still images published as live Image + CameraInfo topics.
+
+    python -m light3dpose_ros.ros.fake_cameras --calibration CALIB --images DIR \\
+        --cameras 00_03,00_06 --frame 00004500 [--size 480x270] [--rate 5] [--jitter 0.01]
+
+Each camera's image `DIR/<camera>/<camera>_<frame>.jpg` (the panoptic_demo layout; see
+--pattern) is resized to --size and published at --rate Hz on the topics the node uses by default
+(`/<ns>/image_raw`, `/<ns>/camera_info`, ns from `node.default_namespace`), every camera with
+its own stamp jittered by up to +-jitter seconds, and CameraInfo scaled to the published size.
+After each frame one JSON line goes to stdout: {"frame", "stamps": {camera: ns}, "sent_ns"}.
+Commands on stdin: `stop CAMERA` (that camera goes silent), `bad CAMERA N` (N of each bad input
+on its topics: wrong encoding, step too small, width 0, truncated data, NaN in CameraInfo K).
+For trying the node without cameras, its tests and bench/bench_node.py.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import queue
+import random
+import sys
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, Image
+
+from ..geometry import Camera, load_calibration
+from .convert import bgr_to_image, camera_to_info, ns_to_stamp
+from .node import default_namespace
+
+
+def scaled_camera(cam: Camera, width: int, height: int) -> Camera:
+    """The camera's intrinsics for a uniformly resized image (pixel centres at integers)."""
+    sx, sy = width / cam.width, height / cam.height
+    K = cam.K.copy()
+    K[0] *= sx
+    K[1] *= sy
+    K[0, 2], K[1, 2] = (cam.K[0, 2] + 0.5) * sx - 0.5, (cam.K[1, 2] + 0.5) * sy - 0.5
+    return cam.with_intrinsics(K, cam.dist, width, height)
+
+
+def bad_messages(image: np.ndarray, info: CameraInfo, stamp: int) -> tuple[list[Image], CameraInfo]:
+    """One of each bad Image (wrong encoding, step too small, width 0, truncated data) and a
+    CameraInfo with NaN in K."""
+    small = image[:48, :64]
+    wrong, step, zero, cut = (bgr_to_image(small, stamp, "bad") for _ in range(4))
+    wrong.encoding = "yuv422"
+    step.step = 10
+    zero.width = 0
+    cut.data = cut.data[:-100]
+    nan = CameraInfo(header=info.header, width=info.width, height=info.height,
+                     distortion_model="plumb_bob", d=list(info.d), k=list(info.k))
+    nan.k[4] = float("nan")
+    return [wrong, step, zero, cut], nan
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--calibration", required=True)
+    parser.add_argument("--images", required=True, help="folder with one sub-folder per camera")
+    parser.add_argument("--cameras", required=True, help="comma-separated camera names")
+    parser.add_argument("--frame", required=True, help="frame id in the file names")
+    parser.add_argument("--pattern", default="{camera}/{camera}_{frame}.jpg")
+    parser.add_argument("--size", default="", help="WxH to publish (default: the image's size)")
+    parser.add_argument("--rate", type=float, default=5.0, help="frames per second")
+    parser.add_argument("--jitter", type=float, default=0.01, help="stamp jitter, +- seconds")
+    parser.add_argument("--seed", type=int, default=0)
+
+
+def run(args: argparse.Namespace) -> int:
+    calib = load_calibration(args.calibration)
+    cams = [c for c in args.cameras.split(",") if c]
+    rclpy.init(args=["fake_cameras", *getattr(args, "ros_args", [])])
+    node = rclpy.create_node("fake_cameras")
+    images, infos, pubs = {}, {}, {}
+    for name in cams:
+        path = Path(args.images) / args.pattern.format(camera=name, frame=args.frame)
+        img = cv2.imread(str(path))
+        if img is None:
+            raise SystemExit(f"fake_cameras: cannot read {path}")
+        if args.size:
+            w, h = (int(x) for x in args.size.lower().split("x"))
+            img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
+        images[name] = img
+        cam = scaled_camera(calib.cameras[name], img.shape[1], img.shape[0])
+        infos[name] = camera_to_info(cam, 0, name)
+        ns = default_namespace(name)
+        pubs[name] = (node.create_publisher(Image, f"/{ns}/image_raw", qos_profile_sensor_data),
+                      node.create_publisher(CameraInfo, f"/{ns}/camera_info",
+                                            qos_profile_sensor_data))
+    commands: queue.Queue[list[str]] = queue.Queue()
+    threading.Thread(target=lambda: [commands.put(line.split()) for line in sys.stdin],
+                     daemon=True).start()
+    rng = random.Random(args.seed)
+    jitter = int(args.jitter * 1e9)
+    stopped: set[str] = set()
+    frame = 0
+    try:
+        next_t = time.monotonic()
+        while rclpy.ok():
+            bad: list[tuple[str, int]] = []
+            while not commands.empty():
+                cmd = commands.get()
+                if len(cmd) == 2 and cmd[0] == "stop":
+                    stopped.add(cmd[1])
+                elif len(cmd) == 3 and cmd[0] == "bad":
+                    bad.append((cmd[1], int(cmd[2])))
+            base = time.time_ns()
+            stamps = {}
+            for name in cams:
+                if name in stopped:
+                    continue
+                stamps[name] = stamp = base + rng.randint(-jitter, jitter)
+                infos[name].header.stamp = ns_to_stamp(stamp)
+                pubs[name][1].publish(infos[name])
+                pubs[name][0].publish(bgr_to_image(images[name], stamp, name))
+            for name, count in bad:
+                wrong, nan = bad_messages(images[name], infos[name], base)
+                for _ in range(count):
+                    for msg in wrong:
+                        pubs[name][0].publish(msg)
+                    pubs[name][1].publish(nan)
+                    time.sleep(0.01)
+            print(json.dumps({"frame": frame, "stamps": stamps, "sent_ns": time.time_ns()}),
+                  flush=True)
+            frame += 1
+            next_t += 1.0 / args.rate
+            rclpy.spin_once(node, timeout_sec=max(0.0, next_t - time.monotonic()))
+    except (KeyboardInterrupt, ExternalShutdownException, BrokenPipeError):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(prog="python -m light3dpose_ros.ros.fake_cameras",
+                                     description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    args, ros_args = parser.parse_known_args()
+    args.ros_args = ros_args
+    return run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
