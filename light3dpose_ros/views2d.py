@@ -187,6 +187,13 @@ class Views2D:
         paf = raw57.index_select(1, self._paf_idx.to(raw57.device)).view(n, len(CMU14_LIMBS), 2, h, w)
         return heat, paf
 
+    def maps(self, batch: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Preprocessed inputs (..., 3, H, W), e.g. (B, V, 3, H, W), -> heatmaps (..., 14, h, w)
+        and PAFs (..., 13, 2, h, w) on the device, all views in one forward pass."""
+        lead = batch.shape[:-3]
+        heat, paf = self.to_cmu14_maps(self.forward_raw(batch.reshape(-1, *batch.shape[-3:])))
+        return heat.view(*lead, *heat.shape[1:]), paf.view(*lead, *paf.shape[1:])
+
     def __call__(self, images: Sequence[np.ndarray]) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """All views in one forward pass: [(heat14 (14,h,w), paf13 (13,2,h,w), map_to_image (2,3))]."""
         if len(images) == 0:

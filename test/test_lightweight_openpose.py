@@ -59,6 +59,21 @@ def test_loader_drops_extra_stages_and_loads_exactly(tmp_path: Path) -> None:
         assert torch.equal(model.eval()(x), again.eval()(x))
 
 
+def test_views2d_runs_the_lightweight_backbone(tmp_path: Path) -> None:
+    import numpy as np
+    from light3dpose_ros.config import Views2DConfig
+    from light3dpose_ros.views2d import Views2D
+    path = tmp_path / "osokin.pth"
+    torch.save(_published_like(stages=2), path)
+    views = Views2D(Views2DConfig(backbone="lightweight_openpose", weights=str(path),
+                                  input_width=96, input_height=64))
+    assert views.pad_value == 128.0
+    (heat, paf, a), = views([np.zeros((48, 64, 3), np.uint8)])
+    assert heat.shape == (14, 8, 12) and paf.shape == (13, 2, 8, 12)
+    sx, sy = 64 / 85, 48 / 64          # 64x48 letterboxed into 96x64 -> 85x64
+    np.testing.assert_allclose(a, [[8 * sx, 0, 4 * sx - 0.5], [0, 8 * sy, 4 * sy - 0.5]])
+
+
 def test_loader_lists_missing_unexpected_and_misshaped_keys() -> None:
     state = dict(_published_like(stages=1)["state_dict"])
     del state["cpm.align.0.weight"]

@@ -92,6 +92,20 @@ def test_to_cmu14_maps_picks_the_table_channels(views: Views2D) -> None:
         views.to_cmu14_maps(raw[:, :50])
 
 
+def test_maps_keeps_leading_dims_and_equals_the_call(views: Views2D) -> None:
+    images = [np.full((90, 160, 3), c, np.uint8) for c in (30, 120, 220, 90)]
+    for im, c in zip(images, (40, 100, 160, 200)):
+        cv2.circle(im, (80, 45), 20, (c, 255 - c, 128), -1)
+    small = Views2D(Views2DConfig(input_width=96, input_height=56))
+    batch = torch.from_numpy(np.stack([small.preprocess(im)[0] for im in images])).view(2, 2, 3, 56, 96)
+    heat, paf = small.maps(batch)
+    assert heat.shape == (2, 2, 14, 7, 12) and paf.shape == (2, 2, 13, 2, 7, 12)
+    for i, (h, p, a) in enumerate(small(images)):
+        np.testing.assert_allclose(heat[i // 2, i % 2].numpy(), h, atol=1e-5)
+        np.testing.assert_allclose(paf[i // 2, i % 2].numpy(), p, atol=1e-5)
+        assert a.shape == (2, 3)
+
+
 def test_three_necks_in_views_12_and_13(demo_maps: list) -> None:
     for heat, paf, a in demo_maps:
         assert heat.shape == (14, 46, 82) and paf.shape == (13, 2, 46, 82) and a.shape == (2, 3)
