@@ -24,7 +24,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import torch
 
-from .config import PACKAGE_DIR, EstimatorConfig
+from .config import EstimatorConfig
 from .geometry import Camera
 from .maps import ViewMaps
 from .skeleton import Skeleton3D
@@ -35,7 +35,6 @@ IDENTITY_MODEL = "identity"
 """`estimator.model: identity`: the untrained identity-start network (its output is its input, the
 mean over views of the lifted 2D maps): a baseline without learned refinement, and what runs
 before a trained model exists."""
-MODELS_DIR = PACKAGE_DIR / "models"
 _CAMERA_CACHE = 64          # camera-tensor sets kept (one per distinct subset of views)
 _SCALE_TOL = 0.01           # relative: an image this close to a uniform rescale of its camera
 
@@ -45,15 +44,13 @@ class EstimatorError(ValueError):
 
 
 def shipped_model_path() -> Path:
-    """The volumetric checkpoint shipped in the package (light3dpose_ros/models/*.pt)."""
-    found = sorted(MODELS_DIR.glob("*.pt"))
-    preferred = [p for p in found if "volumetric" in p.name] or found
-    if not preferred:
-        raise EstimatorError(
-            f"no shipped volumetric model in {MODELS_DIR} (expected a *.pt written by "
-            f"`light3dpose train`); pass estimator.model: PATH, or '{IDENTITY_MODEL}' for the "
-            "untrained baseline")
-    return preferred[0]
+    """The volumetric checkpoint shipped in the package (light3dpose_ros/models/)."""
+    from .models import shipped_model_path as shipped
+    try:
+        return shipped()
+    except FileNotFoundError as exc:
+        raise EstimatorError(f"{exc}; or set estimator.model to a checkpoint path, or "
+                             f"'{IDENTITY_MODEL}' for the untrained baseline") from exc
 
 
 def load_model(spec: str, device: Any) -> tuple[torch.nn.Module, Any, str]:
