@@ -160,3 +160,16 @@ def test_bf16_runs_and_stays_close(views: Views2D) -> None:
     assert out.dtype == torch.float32 and out.shape == ref.shape == (1, 57, 23, 41)
     assert (out - ref).abs().max() < 0.25
     assert (out - ref).abs().mean() < 0.02
+
+
+def test_detect2d_writes_an_overlay(views: Views2D, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from light3dpose_ros import cli
+    image = DEMO / "00_13" / "00_13_00004500.jpg"
+    out = tmp_path / "overlay.png"
+    assert cli.main(["detect2d", str(image), "-o", str(out), "--panel-width", "480"]) == 0
+    sheet = cv2.imread(str(out))
+    assert sheet is not None and sheet.shape == (270, 960, 3)
+    assert sheet[:, :480].std() > 10 and not np.array_equal(sheet[:, :480], sheet[:, 480:])
+    assert "3 people, 3 neck peaks" in capsys.readouterr().out
+    assert cli.main(["detect2d", str(tmp_path / "absent.jpg"), "-o", str(out)]) == 1
+    assert "not readable" in capsys.readouterr().err
