@@ -176,3 +176,25 @@ def test_missing_topic_names_the_topics_in_the_bag(tmp_path, demo_dir, capsys):
     assert "/cam_00_06/image_raw/compressed (sensor_msgs/msg/CompressedImage)" in err
     assert "/cam_00_03/camera_info (sensor_msgs/msg/CameraInfo)" in err
     assert not (tmp_path / "out.mcap").exists()
+
+
+def test_replay_is_deterministic(tmp_path, demo_dir):
+    """Two runs over one bag write the same result bytes (one untracked Estimator, so the
+    check covers reading, synchronizing, decoding, inference and writing, not model loading)."""
+    from light3dpose_ros.estimator import Estimator
+    calib = load_calibration(demo_dir / "camera_parameters.json")
+    bag_calib, _ = make_bag(demo_dir, tmp_path / "bag", calib, CAMS[:3],
+                            BagOptions(scale=0.25, max_frames=2, jitter_ms=5.0))
+    cfg = Config()
+    cfg.estimator.model = "identity"
+    cfg.estimator.tracker.enabled = False
+    cfg.estimator.views2d.input_width, cfg.estimator.views2d.input_height = 328, 184
+    est = Estimator(cfg.estimator, bag_calib.cameras)
+    runs = []
+    for k in range(2):
+        res = replay(tmp_path / "bag", tmp_path / f"out{k}.mcap", bag_calib, cfg,
+                     ReplayOptions(progress=False), estimator=est)
+        assert len(res.stamps) == 2
+        with BagReader(tmp_path / f"out{k}.mcap") as reader:
+            runs.append([(m.topic, m.log_time_ns, m.data) for m in reader.messages()])
+    assert runs[0] == runs[1] and len(runs[0]) == 3 * 2
