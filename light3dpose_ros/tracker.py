@@ -56,10 +56,12 @@ class JointFilter:
         self.deriv = np.zeros((NUM_JOINTS, 3))          # filtered velocity (m/s)
         self.stamp = np.zeros(NUM_JOINTS, dtype=np.int64)
         self.active = np.zeros(NUM_JOINTS, dtype=bool)
+        self.samples = np.zeros(NUM_JOINTS, dtype=np.int64)   # observations since (re)start
 
     def restart(self, mask: np.ndarray) -> None:
         """Forget the joints in `mask` (the next observation starts them afresh)."""
         self.active &= ~mask
+        self.samples[mask] = 0
         self.value[mask] = np.nan
         self.deriv[mask] = 0.0
 
@@ -80,7 +82,9 @@ class JointFilter:
             prev, dprev = self.value[run], self.deriv[run]
             pred = prev + dprev * dt if self.cfg.predict else prev
             rate = (x[run] - prev) / dt
-            a_d = _alpha(self.cfg.d_cutoff, dt)
+            # the second sample gives the first velocity: take it whole (One Euro starts from 0,
+            # which makes the prediction lag a person who is already walking when first seen)
+            a_d = np.where(self.samples[run, None] == 1, 1.0, _alpha(self.cfg.d_cutoff, dt))
             deriv = dprev + a_d * (rate - dprev)
             rel = deriv if body_velocity is None or not self.cfg.predict else deriv - body_velocity
             cutoff = self.cfg.min_cutoff + self.cfg.beta * np.linalg.norm(rel, axis=1,
@@ -89,6 +93,7 @@ class JointFilter:
             self.deriv[run] = deriv
         self.stamp[mask] = stamp_ns
         self.active |= mask
+        self.samples[mask] += 1
 
     def predict(self, stamp_ns: int, mask: np.ndarray) -> np.ndarray:
         """(14, 3) positions at `stamp_ns` for the joints in `mask` (NaN elsewhere)."""

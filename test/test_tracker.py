@@ -255,3 +255,74 @@ def test_tracker_imports_no_ros():
     names |= {n.module.split(".")[0] for n in ast.walk(tree)
               if isinstance(n, ast.ImportFrom) and n.module}
     assert not names & {"rclpy", "sensor_msgs", "geometry_msgs", "visualization_msgs"}
+
+
+# -- the tracking benchmark (eval_tracking) -------------------------------------------------------
+
+def _seq_two_people(frames: int):
+    from light3dpose_ros.eval_tracking import Sequence
+    gt = np.array([[TEMPLATE + [0.3 * k, -1.0, 0], TEMPLATE + [0.3 * k, 1.0, 0]]
+                   for k in range(frames)])
+    return Sequence("hand", np.arange(frames, dtype=np.int64) * STEP_NS, gt,
+                    np.ones((frames, 2), dtype=bool), [[] for _ in range(frames)], 2.0, "")
+
+
+def test_clear_mot_counts_switches_misses_false_positives_and_idf1():
+    from light3dpose_ros.eval_tracking import clear_mot
+    seq = _seq_two_people(8)
+
+    def out(k: int, pid: int, p: int) -> Skeleton3D:
+        return Skeleton3D(joints=seq.gt[k, p] + 0.02, joint_scores=np.ones(14), score=1, id=pid)
+
+    outputs = []
+    for k in range(8):
+        if k < 4:
+            frame = [out(k, 0, 0), out(k, 1, 1)]
+        else:                                          # ids swapped from frame 4 on
+            frame = [out(k, 1, 0), out(k, 0, 1)]
+        if k == 2:
+            frame = [out(k, 0, 0)]                     # person 1 missed once: FN + a fragment
+        if k == 6:
+            frame.append(Skeleton3D(joints=TEMPLATE + [9, 9, 0], joint_scores=np.ones(14),
+                                    score=0.3, id=7))   # a false positive far away
+        outputs.append(frame)
+    m = clear_mot(seq, outputs, gap_frames=5)
+    assert (m.gt, m.fn, m.fp, m.idsw, m.frag) == (16, 1, 1, 2, 1)
+    assert m.mota == pytest.approx(1 - 4 / 16)
+    # the best one-to-one mapping is the swapped one (4 + 4 frames; the first half gives 4 + 3):
+    # IDTP = 8 over 16 GT + 16 outputs
+    assert m.idf1 == pytest.approx(2 * 8 / 32)
+    assert m.motp == pytest.approx(np.linalg.norm([0.02] * 3))
+
+
+def test_benchmark_meets_the_goals_on_separated_walkers():
+    from light3dpose_ros.eval_tracking import evaluate
+    reports = evaluate(TrackerConfig(), fps=15, seed=0,
+                       select=lambda sc: sc.name in ("walk", "occlusion"))
+    assert [r.seq.name for r in reports] == ["walk", "occlusion"]
+    for r in reports:
+        assert r.seq.min_separation > 0.5
+        assert r.mot.idsw == 0 and r.mot.mota > 0.9
+        assert r.raw.jitter > 2 * r.smooth.jitter
+        assert abs(r.smooth.lag) <= 1.0 and abs(r.raw.lag) <= 0.2
+    assert reports[1].mot.frag <= 1                     # the 4-frame occlusion keeps its id
+
+
+def test_tracking_eval_command_prints_tables_and_writes_the_plot(tmp_path, capsys):
+    import argparse
+
+    import cv2
+
+    from light3dpose_ros.eval_tracking import add_tracking_arguments, run_tracking_eval
+    parser = argparse.ArgumentParser()
+    add_tracking_arguments(parser)
+    plot = tmp_path / "track.png"
+    args = parser.parse_args(["--tracking-fps", "8", "--tracking-sweep", "",
+                              "--tracking-plot", str(plot)])
+    rc = run_tracking_eval(args)
+    text = capsys.readouterr().out
+    for word in ("MOTA", "IDF1", "IDSW", "FRAG", "jitter raw", "lag", "leave_reenter"):
+        assert word in text
+    assert rc in (0, 1) and ("goals at 8 fps: met" in text) == (rc == 0)
+    img = cv2.imread(str(plot))
+    assert img is not None and img.shape[0] > 300 and img.std() > 10
