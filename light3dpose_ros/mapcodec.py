@@ -160,7 +160,7 @@ class MapMeta:
 class MapCodec:
     """Encoder/decoder settings; both ends agree through the metadata, not through config."""
 
-    bits: int = 8
+    bits: int = 12          # 8 bit flips marginal 3D decisions; see docs/split.md
     compression: str = "png"
     heat_range: tuple[float, float] = DEFAULT_HEAT_RANGE
     paf_range: tuple[float, float] = DEFAULT_PAF_RANGE

@@ -15,13 +15,19 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 from typing import Iterator
 
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
+CALIB = DATA / "camera_parameters.json"
+FRAME = "00004500"
+SIZE = (480, 270)          # published image size (the demo is 1920x1080)
 _COUNTER = itertools.count()
 
 
@@ -84,11 +90,17 @@ class Lan:
         env.pop("ROS_LOCALHOST_ONLY", None)
         return env
 
-    def spawn(self, i: int, argv: list[str], log: Path) -> subprocess.Popen:
-        """Start `argv` inside host i, stdout + stderr to `log`."""
+    def spawn(self, i: int, argv: list[str], log: Path, pipe: bool = False) -> subprocess.Popen:
+        """Start `argv` inside host i; stdout + stderr to `log` (pipe: stdin/stdout are text
+        pipes, stderr goes to `log`)."""
         out = open(log, "w")
-        proc = subprocess.Popen(["ip", "netns", "exec", self.hosts[i], *argv], env=self.env(),
-                                stdout=out, stderr=subprocess.STDOUT, cwd=REPO)
+        if pipe:
+            proc = subprocess.Popen(["ip", "netns", "exec", self.hosts[i], *argv],
+                                    env=self.env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                    stderr=out, cwd=REPO, text=True, bufsize=1)
+        else:
+            proc = subprocess.Popen(["ip", "netns", "exec", self.hosts[i], *argv],
+                                    env=self.env(), stdout=out, stderr=subprocess.STDOUT, cwd=REPO)
         out.close()
         self.procs.append(proc)
         return proc
@@ -136,7 +148,8 @@ _BIG_PUBLISHER = textwrap.dedent("""
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Image
     rclpy.init(); node = rclpy.create_node("big_pub")
-    pub = node.create_publisher(Image, "big", QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(Image, "big", qos)
     deadline = time.monotonic() + 20
     while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
@@ -158,7 +171,8 @@ _BIG_SUBSCRIBER = textwrap.dedent("""
         i = int(m.header.frame_id[5:])
         want = (np.arange(920 * 164, dtype=np.uint32) * (i + 1) % 251).astype(np.uint8)
         got[i] = bool(np.array_equal(np.frombuffer(bytes(m.data), np.uint8), want))
-    node.create_subscription(Image, "big", cb, QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    node.create_subscription(Image, "big", cb, qos)
     deadline = time.monotonic() + 30
     while len(got) < 5 and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
@@ -180,3 +194,289 @@ def test_dds_carries_large_messages_between_namespaces_over_veth(lan_factory, tm
         out + (tmp_path / "pub.log").read_text()
     sent = lan.tx_bytes(0) - before
     assert sent >= 5 * 920 * 164, f"only {sent} bytes left host 0 on its veth link"
+
+
+
+# ------------------------------------------------------------------------------------------------
+# Two view nodes and a fusion node on three hosts vs the single node
+# ------------------------------------------------------------------------------------------------
+SPLIT_CAMERAS = ("00_12", "00_13")
+INPUT = (328, 184)          # 2D network input (default 656x368): small, the CPU is shared
+STARTUP_TIMEOUT = 240.0     # seconds: torch import + model builds of 4 nodes on a loaded CPU
+FRAME_TIMEOUT = 120.0
+FRAMES = 4                  # the tracker reports from the 2nd frame (birth_frames 2)
+TOLERANCE = 0.01            # metres
+
+
+class Lines:
+    """A process's stdout lines, read by a thread; `wait(pred)` returns the first match."""
+
+    def __init__(self, proc: subprocess.Popen) -> None:
+        self.proc, self.lines, self.cond = proc, [], threading.Condition()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            with self.cond:
+                self.lines.append(line.rstrip("\n"))
+                self.cond.notify_all()
+
+    def send(self, text: str) -> None:
+        self.proc.stdin.write(text + "\n")
+        self.proc.stdin.flush()
+
+    def wait(self, pred, timeout: float, start: int = 0) -> str | None:
+        end = time.monotonic() + timeout
+        with self.cond:
+            while True:
+                for line in self.lines[start:]:
+                    if pred(line):
+                        return line
+                left = end - time.monotonic()
+                if left <= 0 or self.proc.poll() is not None:
+                    return None
+                self.cond.wait(min(left, 0.5))
+
+
+def _shipped_model() -> str:
+    from light3dpose_ros.estimator import IDENTITY_MODEL, EstimatorError, shipped_model_path
+    try:
+        return str(shipped_model_path())
+    except EstimatorError:
+        return IDENTITY_MODEL
+
+
+def _people(poses: list) -> np.ndarray:
+    """PoseArray with missing="nan" -> (people, 14, 3)."""
+    return np.asarray(poses, dtype=np.float64).reshape(-1, 14, 3)
+
+
+def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tmp_path):
+    """Hosts 0 and 1: a camera + its view node; host 2: fusion node, single node, listener.
+    Frames go one at a time (the next after both pipelines answered), so both trackers see the
+    same history; the skeletons must agree within 1 cm for every frame both answered."""
+    if not CALIB.is_file():
+        pytest.skip(f"demo data not found at {DATA}")
+    lan = lan_factory(3)
+    params = tmp_path / "params.yaml"
+    params.write_text(textwrap.dedent(f"""\
+        /**:
+          ros__parameters:
+            compressed: true
+            input_width: {INPUT[0]}
+            input_height: {INPUT[1]}
+            precision: fp32
+            pose_array_missing: "nan"
+        """))
+    common = ["--calibration", str(CALIB), "--model", _shipped_model(),
+              "--params-file", str(params)]
+    cli = [sys.executable, "-m", "light3dpose_ros.cli"]
+    logs = {}
+
+    def node(host: int, kind: str, cameras: str, name: str) -> None:
+        logs[name] = tmp_path / f"{name}.log"
+        lan.spawn(host, [*cli, kind, *common, "--cameras", cameras, "--ros-args",
+                         "-r", f"__node:={name}"], logs[name])
+
+    for host, cam in enumerate(SPLIT_CAMERAS):
+        node(host, "view_node", cam, f"view_{cam}")
+    node(2, "fusion_node", ",".join(SPLIT_CAMERAS), "light3dpose")
+    node(2, "node", ",".join(SPLIT_CAMERAS), "single")
+    cams = [Lines(lan.spawn(h, [sys.executable, __file__, "cameras",
+                                json.dumps({"host": h, "cameras": [c]})],
+                            tmp_path / f"cameras{h}.log", pipe=True))
+            for h, c in enumerate(SPLIT_CAMERAS)]
+    listener = Lines(lan.spawn(2, [sys.executable, __file__, "listener",
+                                   json.dumps({"prefixes": ["/single", "/light3dpose"]})],
+                               tmp_path / "listener.log", pipe=True))
+
+    def dump() -> str:
+        return "\n".join(f"--- {n}\n{p.read_text()[-3000:]}" for n, p in logs.items())
+
+    ready = {f"view_{c}": "publishing maps on" for c in SPLIT_CAMERAS}
+    ready.update({"light3dpose": "publishing /light3dpose/markers",
+                  "single": "publishing /single/markers"})
+    end = time.monotonic() + STARTUP_TIMEOUT
+    while not all(text in logs[n].read_text() for n, text in ready.items()):
+        dead = [n for n, p in zip(logs, lan.procs) if p.poll() is not None]
+        assert not dead and time.monotonic() < end, f"nodes not ready ({dead} exited)\n{dump()}"
+        time.sleep(0.5)
+    assert all(c.wait(lambda l: l == "READY", 60) for c in [*cams, listener]), dump()
+
+    # Discovery over the LAN: each camera seen by its view node and the single node; the maps
+    # publishers of both view nodes seen from the fusion host.
+    maps_topics = [f"/cam_{c}/maps" for c in SPLIT_CAMERAS] + [f"/cam_{c}/maps_info"
+                                                               for c in SPLIT_CAMERAS]
+    end = time.monotonic() + 60
+    while True:
+        counts = []
+        for c in cams:
+            start = len(c.lines)
+            c.send("subscribers")
+            counts.append(int(c.wait(lambda l: l.startswith("SUBSCRIBERS"), 10, start).split()[1]))
+        start = len(listener.lines)
+        listener.send("publishers " + " ".join(maps_topics))
+        counts.append(2 * int(listener.wait(lambda l: l.startswith("PUBLISHERS"), 10,
+                                            start).split()[1]))
+        if min(counts) >= 2:
+            break
+        assert time.monotonic() < end, f"DDS discovery incomplete: {counts}\n{dump()}"
+        time.sleep(1.0)
+    time.sleep(1.0)
+
+    before = [lan.tx_bytes(h) for h in range(2)]
+    base = 1_700_000_000_000_000_000
+    answered: dict[int, dict[str, dict]] = {}
+    for i in range(FRAMES):
+        stamp = base + i * 500_000_000
+        start = len(listener.lines)
+        for c in cams:
+            c.send(f"frame {stamp}")
+        got: dict[str, dict] = {}
+        for topic in ("/single/poses", "/light3dpose/poses", "/single/markers",
+                      "/light3dpose/markers"):
+            line = listener.wait(lambda l, t=topic: l.startswith("{") and
+                                 json.loads(l)["topic"] == t and
+                                 (json.loads(l)["stamp"] in (stamp, None)
+                                  if t.endswith("markers") else json.loads(l)["stamp"] == stamp),
+                                 FRAME_TIMEOUT, start)
+            assert line is not None, f"frame {i}: no {topic} for stamp {stamp}\n{dump()}"
+            got[topic] = json.loads(line)
+        answered[stamp] = got
+    sent = [lan.tx_bytes(h) - b for h, b in enumerate(before)]
+
+    compared, worst, people = 0, 0.0, []
+    for stamp, got in answered.items():
+        single = _people(got["/single/poses"]["poses"])
+        split = _people(got["/light3dpose/poses"]["poses"])
+        assert got["/light3dpose/poses"]["frame"] == "world"
+        assert got["/single/markers"]["ns"] == got["/light3dpose/markers"]["ns"], (stamp, got)
+        assert single.shape == split.shape, f"stamp {stamp}: {len(single)} vs {len(split)} people"
+        if not len(single):
+            continue
+        from scipy.optimize import linear_sum_assignment
+        cost = np.array([[np.nanmean(np.linalg.norm(a - b, axis=1)) for b in split]
+                         for a in single])
+        rows, cols = linear_sum_assignment(np.nan_to_num(cost, nan=1e3))
+        for r, c in zip(rows, cols):
+            a, b = single[r], split[c]
+            np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
+            err = np.linalg.norm(a - b, axis=1)
+            assert np.nanmax(err) < TOLERANCE, \
+                f"stamp {stamp}: person {r} off by {np.nanmax(err):.4f} m"
+            worst = max(worst, float(np.nanmax(err)))
+        compared += 1
+        people.append(len(single))
+    print(f"split vs single: {compared} frames compared, people {people}, max joint distance "
+          f"{1e3 * worst:.3f} mm; bytes sent by the view hosts {sent}")
+    assert compared >= 2, f"only {compared} frames with people to compare: {answered}"
+    # The view hosts sent each frame's JPEG (~25 kB) and maps over their veth links.
+    assert min(sent) > FRAMES * 30_000, f"bytes sent by the view hosts: {sent}"
+    for name in logs:
+        assert "Traceback" not in logs[name].read_text(), dump()
+
+
+# ------------------------------------------------------------------------------------------------
+# Processes of the split-vs-single test (this file run as a script inside a namespace)
+# ------------------------------------------------------------------------------------------------
+
+
+def cameras_main(options: dict) -> None:
+    """Publish the demo frame of `cameras` as JPEG + CameraInfo once per 'frame STAMP' on stdin."""
+    import cv2
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import CameraInfo, CompressedImage
+
+    from light3dpose_ros.geometry import load_calibration
+    from light3dpose_ros.ros.convert import bgr_to_compressed, camera_to_info, ns_to_stamp
+    from light3dpose_ros.ros.node import default_namespace
+
+    rclpy.init()
+    node = rclpy.create_node(f"cameras_{options['host']}")
+    calib = load_calibration(CALIB)
+    w, h = SIZE
+    out = {}
+    for name in options["cameras"]:
+        image = cv2.resize(cv2.imread(str(DATA / name / f"{name}_{FRAME}.jpg")), (w, h),
+                           interpolation=cv2.INTER_AREA)
+        cam = calib.cameras[name]
+        s = w / cam.width
+        K = cam.K.copy()
+        K[:2] *= s
+        K[0, 2], K[1, 2] = (cam.K[0, 2] + 0.5) * s - 0.5, (cam.K[1, 2] + 0.5) * s - 0.5
+        ns = default_namespace(name)
+        out[name] = (bgr_to_compressed(image, 0, name, "jpeg", 90),
+                     camera_to_info(cam.with_intrinsics(K, cam.dist, w, h), 0, name),
+                     node.create_publisher(CompressedImage, f"/{ns}/image_raw/compressed",
+                                           qos_profile_sensor_data),
+                     node.create_publisher(CameraInfo, f"/{ns}/camera_info",
+                                           qos_profile_sensor_data))
+    print("READY", flush=True)
+    for line in sys.stdin:
+        cmd = line.split()
+        if cmd[:1] == ["subscribers"]:  # how many subscribe to each image topic
+            rclpy.spin_once(node, timeout_sec=0.05)
+            print("SUBSCRIBERS", min(o[2].get_subscription_count() for o in out.values()),
+                  flush=True)
+        elif cmd[:1] == ["frame"]:
+            for image, info, image_pub, info_pub in out.values():
+                image.header.stamp = info.header.stamp = ns_to_stamp(int(cmd[1]))
+                info_pub.publish(info)
+                image_pub.publish(image)
+            print("SENT", cmd[1], flush=True)
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+def listener_main(options: dict) -> None:
+    """Print every PoseArray / MarkerArray under `prefixes` as one JSON line."""
+    import json as json_
+    import rclpy
+    from geometry_msgs.msg import PoseArray
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from visualization_msgs.msg import MarkerArray
+
+    rclpy.init()
+    node = rclpy.create_node("split_listener")
+    qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+
+    def stamp(h) -> int:
+        return h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
+
+    def on_poses(topic: str, msg: PoseArray) -> None:
+        print(json_.dumps({"topic": topic, "stamp": stamp(msg.header), "frame": msg.header.frame_id,
+                           "poses": [[p.position.x, p.position.y, p.position.z]
+                                     for p in msg.poses]}), flush=True)
+
+    def on_markers(topic: str, msg: MarkerArray) -> None:
+        spheres = [m for m in msg.markers if m.type == 7]
+        print(json_.dumps({"topic": topic, "stamp": stamp(spheres[0].header) if spheres else None,
+                           "ns": sorted(m.ns for m in spheres)}), flush=True)
+
+    for prefix in options["prefixes"]:
+        node.create_subscription(PoseArray, f"{prefix}/poses",
+                                 lambda m, t=f"{prefix}/poses": on_poses(t, m), qos)
+        node.create_subscription(MarkerArray, f"{prefix}/markers",
+                                 lambda m, t=f"{prefix}/markers": on_markers(t, m), qos)
+    def commands() -> None:  # "publishers TOPIC..." -> "PUBLISHERS <fewest of them>"
+        for line in sys.stdin:
+            cmd = line.split()
+            if cmd[:1] == ["publishers"]:
+                print("PUBLISHERS", min(node.count_publishers(t) for t in cmd[1:]), flush=True)
+
+    import threading
+    threading.Thread(target=commands, daemon=True).start()
+    print("READY", flush=True)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    {"cameras": cameras_main, "listener": listener_main}[sys.argv[1]](json.loads(sys.argv[2]))

@@ -1,0 +1,160 @@
+"""`light3dpose fusion_node` / `ros2 run light3dpose fusion_node`: N view nodes' maps -> skeletons.
+
+The scene half of the split pipeline (docs/split.md): subscribes per camera to the maps and
+maps_info topics of a `light3dpose view_node` (defaults `/<camera namespace>/maps` and
+`.../maps_info`), decodes them into `ViewMaps` (intrinsics from maps_info, extrinsics from the
+calibration file), matches the cameras with the same approximate-time synchronizer as the single
+node, and runs the Estimator's volumetric half (`Estimator.fuse`: unprojection, V2V, decoder,
+tracker) in the worker thread on the newest set.
+
+It publishes exactly what the single node publishes, with the same builders: `~/markers`,
+`~/poses` and `/diagnostics`; its default node name is the single node's (`light3dpose`), so its
+outputs are `/light3dpose/markers` and `/light3dpose/poses` and it takes the same params file.
+It is the single node (`ros/node.py`) with the image front end swapped for the maps: parameters,
+thresholds, the detection space -> grid mapping, synchronizer, worker, throttled rejects and
+counters are that node's own code.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from collections import OrderedDict
+from typing import Any
+
+from sensor_msgs.msg import CameraInfo
+
+from ..geometry import Camera
+from ..mapcodec import COMPRESSIONS
+from ..sync import SyncSet
+from .convert import ConvertError, stamp_to_ns
+from .mapmsg import msgs_to_view_maps
+from .markers import pose_array
+from .node import (NODE_NAME, Light3DPoseNode, NodeSetupError, Settings, _as_list,
+                   add_arguments as node_arguments)
+from .view_node import declare_extra, default_maps_topics, record_set, spin
+
+ACCEPTS_ROS_ARGS = True
+
+FUSION_PARAMETERS: dict[str, tuple[Any, str]] = {
+    "maps_topics": ("", "maps topic per camera, same order as cameras; empty = "
+                        "/<camera namespace>/maps"),
+    "maps_info_topics": ("", "maps_info topic per camera; empty = /<camera namespace>/maps_info"),
+    "maps_compression": ("png", "what the view nodes send: png (CompressedImage) or raw (Image)"),
+}
+INFO_RING = 16   # maps_info messages kept per camera, to pair each maps message by its stamp
+
+
+class FusionNode(Light3DPoseNode):
+    """View maps of N cameras in, the single node's outputs out (see the module docstring)."""
+
+    def __init__(self, node_name: str = NODE_NAME) -> None:
+        self._infos: dict[str, OrderedDict[int, CameraInfo]] = {}
+        self._waiting: dict[str, tuple[int, str, Any, float]] = {}   # maps before their info
+        super().__init__(node_name)
+
+    # --- set-up (called by the single node's __init__, before any subscription) ---------------
+    def _cameras(self, s: Settings) -> tuple[dict[str, Camera], dict[str, tuple[str, str]]]:
+        extra = declare_extra(self, FUSION_PARAMETERS, lists=("maps_topics", "maps_info_topics"))
+        compression = str(extra["maps_compression"])
+        if compression not in COMPRESSIONS:
+            raise NodeSetupError(f"fusion_node: parameter 'maps_compression': expected one of "
+                                 f"{COMPRESSIONS}, got {compression!r}")
+        s.compressed = compression == "png"   # the single node then subscribes CompressedImage
+        wanted = s.cameras or []
+        maps_topics = [str(t) for t in _as_list(extra["maps_topics"], "maps_topics")]
+        info_topics = [str(t) for t in _as_list(extra["maps_info_topics"], "maps_info_topics")]
+        cameras, _ = super()._cameras(s)
+        wanted = wanted or list(self.calibration.cameras)
+        for key, given in (("maps_topics", maps_topics), ("maps_info_topics", info_topics)):
+            if given and len(given) != len(wanted):
+                raise NodeSetupError(f"parameter {key!r}: {len(given)} topics for {len(wanted)} "
+                                     f"cameras {wanted}")
+        topics: dict[str, tuple[str, str]] = {}
+        for i, name in enumerate(wanted):
+            if name in cameras:
+                maps_topic, info_topic = default_maps_topics(name)
+                topics[name] = (maps_topics[i] if maps_topics else maps_topic,
+                                info_topics[i] if info_topics else info_topic)
+                self._infos[name] = OrderedDict()
+        return cameras, topics
+
+    # --- callbacks (executor thread) ----------------------------------------------------------
+    # A maps message and its maps_info travel on two topics, so either may come first. Each maps
+    # message is decoded with the maps_info of its own stamp; one that arrives before it waits
+    # (one per camera) until it comes, or until the camera's next maps message, which then
+    # sends it on with the newest maps_info (the view node's codec settings are constant).
+    def _info_callback(self, name: str, topic: str, msg: CameraInfo) -> None:
+        """Keep the newest maps_info messages by stamp; release a maps message waiting for it;
+        warn (throttled) where the intrinsics disagree with the calibration file."""
+        stamp = stamp_to_ns(msg.header.stamp)
+        ring = self._infos[name]
+        ring[stamp] = msg
+        while len(ring) > INFO_RING:
+            ring.popitem(last=False)
+        if self.settings.use_camera_info:
+            super()._info_callback(name, topic, msg)
+        waiting = self._waiting.get(name)
+        if waiting is not None and waiting[0] == stamp:
+            del self._waiting[name]
+            self._accept(name, *waiting, info=msg)
+
+    def _image_callback(self, name: str, topic: str, msg: Any) -> None:
+        """A maps message: pair it with its maps_info (see above), then `_accept` it."""
+        received = time.monotonic()
+        stamp = stamp_to_ns(msg.header.stamp)
+        info = self._infos[name].get(stamp)
+        if info is not None:
+            self._accept(name, stamp, topic, msg, received, info=info)
+            return
+        older = self._waiting.get(name)
+        self._waiting[name] = (stamp, topic, msg, received)
+        if older is not None:
+            self._accept(name, *older, info=None)
+
+    def _accept(self, name: str, stamp: int, topic: str, msg: Any, received: float,
+                info: CameraInfo | None) -> None:
+        """Decode a maps message (info None: the camera's newest) into the synchronizer."""
+        ring = self._infos[name]
+        if info is None:
+            if not ring:
+                self._reject(topic, "maps_info", f"no maps_info received for camera {name!r}")
+                return
+            info = ring[next(reversed(ring))]
+        try:
+            maps = msgs_to_view_maps(msg, info, self.file_cameras[name])
+        except ConvertError as exc:
+            self._reject(topic, exc.kind, str(exc))
+            return
+        except Exception as exc:  # a malformed message of another sort: same treatment
+            self._reject(topic, "other", f"{type(exc).__name__}: {exc}")
+            return
+        self._count("maps")
+        self._last_image[name] = received
+        self.sync.add(name, stamp, (maps, received))
+
+    # --- the worker thread --------------------------------------------------------------------
+    def _process(self, sync_set: SyncSet, updates: dict[str, Camera]) -> None:
+        from ..estimator import EstimatorError
+        view_maps = {name: maps for name, (maps, _) in sync_set.items.items()}
+        last_in = max(received for _, received in sync_set.items.values())
+        t0 = time.monotonic()
+        try:
+            people = self.estimator.fuse(view_maps, sync_set.stamp_ns)
+        except EstimatorError as exc:   # e.g. view nodes with different map sizes
+            self._reject("fusion", "maps_set", str(exc))
+            return
+        t1 = time.monotonic()
+        s = self.settings
+        self.markers_pub.publish(self.markers.build(people, sync_set.stamp_ns))
+        self.poses_pub.publish(pose_array(self._make, people, sync_set.stamp_ns,
+                                          s.frame_id, s.pose_array_missing))
+        record_set(self, sync_set, last_in, t1 - t0, len(people))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    node_arguments(parser)
+    parser.epilog = (parser.epilog or "") + "; fusion_node also: " + ", ".join(FUSION_PARAMETERS)
+
+
+def run(args: argparse.Namespace) -> int:
+    return spin(FusionNode, args, "fusion_node")

@@ -1,0 +1,190 @@
+"""`light3dpose view_node` / `ros2 run light3dpose view_node`: one camera's 2D stage -> maps.
+
+The camera-side half of the split pipeline (docs/split.md): subscribes to one camera's Image (or
+CompressedImage) and CameraInfo, runs the Estimator's 2D half (`Estimator.views`) in a worker
+thread on the newest frame, and publishes per frame, with the image's stamp and frame id,
+
+- `maps_topic` (default `/<camera namespace>/maps`): the 40 map channels quantized to
+  `maps_bits` and stored as a PNG (sensor_msgs/CompressedImage) or raw (sensor_msgs/Image),
+- `maps_info_topic` (default `/<camera namespace>/maps_info`): sensor_msgs/CameraInfo with the
+  intrinsics used and the map affine + quantization packed in r and p (`mapcodec.MapMeta`).
+
+`light3dpose fusion_node` gathers these from N view nodes. The node is the single node
+(`ros/node.py`) with another inside: the same parameters (so one params file, with the `/**:`
+wildcard, configures every node of a rig), the same input conversion and throttled rejects, the
+same worker, diagnostics and counters; the volumetric half is never loaded here.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any, Callable
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.qos import qos_profile_sensor_data
+from rcl_interfaces.msg import ParameterDescriptor
+from sensor_msgs.msg import CameraInfo
+
+from ..geometry import Camera
+from ..mapcodec import MapCodec, MapCodecError
+from ..sync import SyncSet
+from .mapmsg import maps_message_type, view_maps_to_msgs
+from .node import (Light3DPoseNode, NodeSetupError, Settings, add_arguments as node_arguments,
+                   default_namespace, ros_arguments)
+
+ACCEPTS_ROS_ARGS = True
+NODE_NAME = "light3dpose_view"
+
+VIEW_PARAMETERS: dict[str, tuple[Any, str]] = {
+    "maps_topic": ("", "topic of the maps; empty = /<camera namespace>/maps"),
+    "maps_info_topic": ("", "topic of their CameraInfo; empty = /<camera namespace>/maps_info"),
+    "maps_bits": (12, "quantization depth of the maps, 8..16 bits (8 is 3x smaller but can "
+                      "change marginal detections; docs/split.md)"),
+    "maps_compression": ("png", "png (sensor_msgs/CompressedImage) or raw (sensor_msgs/Image)"),
+}
+
+
+def default_maps_topics(camera: str) -> tuple[str, str]:
+    """The maps + maps_info topics of a camera without configured ones."""
+    ns = default_namespace(camera)
+    return f"/{ns}/maps", f"/{ns}/maps_info"
+
+
+def declare_extra(node: Light3DPoseNode, table: dict[str, tuple[Any, str]],
+                  lists: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Declare the parameters in `table` on `node` (besides the single node's); their values."""
+    for name, (default, description) in table.items():
+        node.declare_parameter(name, default, ParameterDescriptor(
+            description=description, dynamic_typing=name in lists))
+    return {name: node.get_parameter(name).value for name in table}
+
+
+def record_set(node: Light3DPoseNode, sync_set: SyncSet, last_in: float, infer_s: float,
+               people: int) -> None:
+    """Account one processed set in the node's diagnostics, as the single node does."""
+    latency = time.monotonic() - last_in
+    with node._lock:
+        p = node._period
+        p.sets += 1
+        p.latency_sum += latency
+        p.latency_max = max(p.latency_max, latency)
+        p.infer_sum += infer_s
+        node._people_last = people
+        node.counters["sets_processed"] = node.counters.get("sets_processed", 0) + 1
+        if sync_set.missing:
+            node.counters["partial_sets_processed"] = \
+                node.counters.get("partial_sets_processed", 0) + 1
+
+
+class ViewNode(Light3DPoseNode):
+    """One camera in, its compact 2D maps out (see the module docstring)."""
+
+    def __init__(self, node_name: str = NODE_NAME) -> None:
+        super().__init__(node_name)
+        # The single node's result publishers have nothing to carry here.
+        for pub in (self.markers_pub, self.poses_pub):
+            self.destroy_publisher(pub)
+        self.log.info(f"camera {self.camera}: publishing maps on {self.maps_pub.topic_name} "
+                      f"({self.codec.bits} bit {self.codec.compression}) and "
+                      f"{self.info_pub.topic_name}")
+
+    # --- set-up (called by the single node's __init__, before any subscription) ---------------
+    def _cameras(self, s: Settings) -> tuple[dict[str, Camera], dict[str, tuple[str, str]]]:
+        extra = declare_extra(self, VIEW_PARAMETERS)
+        if len(s.cameras) != 1:
+            raise NodeSetupError(f"view_node: parameter 'cameras' must name exactly one camera, "
+                                 f"got {s.cameras or 'none (all of the file)'}")
+        cameras, topics = super()._cameras(s)
+        self.camera = next(iter(cameras))
+        try:
+            self.codec = MapCodec(bits=int(extra["maps_bits"]),
+                                  compression=str(extra["maps_compression"]))
+        except (MapCodecError, TypeError, ValueError) as exc:
+            raise NodeSetupError(f"view_node: parameters maps_bits/maps_compression: {exc}") \
+                from exc
+        maps_topic, info_topic = default_maps_topics(self.camera)
+        self.maps_pub = self.create_publisher(maps_message_type(self.codec.compression),
+                                              extra["maps_topic"] or maps_topic,
+                                              qos_profile_sensor_data)
+        self.info_pub = self.create_publisher(CameraInfo, extra["maps_info_topic"] or info_topic,
+                                              qos_profile_sensor_data)
+        self._frame_id = self.camera
+        return cameras, topics
+
+    def _estimator(self, s: Settings) -> Any:
+        """The Estimator with the untrained vote net: only its 2D half ever runs here, so no
+        volumetric checkpoint is needed; the 2D weights load now, not on the first frame."""
+        from ..estimator import IDENTITY_MODEL
+        from ..model.tfpose_weights import WeightsError
+        model, s.model = s.model, IDENTITY_MODEL
+        try:
+            estimator = super()._estimator(s)
+        finally:
+            s.model = model
+        try:
+            estimator.views2d  # noqa: B018 (builds the 2D network)
+        except (WeightsError, ValueError) as exc:
+            raise NodeSetupError(f"view_node: cannot build the 2D stage: {exc}") from exc
+        return estimator
+
+    # --- callbacks ----------------------------------------------------------------------------
+    def _image_callback(self, name: str, topic: str, msg: Any) -> None:
+        self._frame_id = str(msg.header.frame_id) or self.camera
+        super()._image_callback(name, topic, msg)
+
+    def _process(self, sync_set: SyncSet, updates: dict[str, Camera]) -> None:
+        from ..estimator import EstimatorError
+        for name, cam in updates.items():
+            self.estimator.update_camera(name, cam)
+        (name, (bgr, last_in)), = sync_set.items.items()
+        try:
+            self.estimator.camera_for_image(name, bgr.shape[1], bgr.shape[0])
+        except EstimatorError as exc:
+            self._reject(f"camera {name}", "image_size", str(exc))
+            return
+        t0 = time.monotonic()
+        maps = self.estimator.views({name: bgr}, sync_set.stamp_ns)[name]
+        msg, info, clipped = view_maps_to_msgs(maps, self.codec, sync_set.stamp_ns,
+                                               self._frame_id)
+        infer_s = time.monotonic() - t0
+        if clipped:
+            self._count("maps_clipped_values", clipped)
+            if self.throttle(("maps", "clipped")) is not None:
+                self.log.warning(f"{self.maps_pub.topic_name}: {clipped} map values outside the "
+                                 f"codec's range were clipped (heat {self.codec.heat_range}, "
+                                 f"PAF {self.codec.paf_range})")
+        self.info_pub.publish(info)   # first, so the fusion node has it when the maps arrive
+        self.maps_pub.publish(msg)
+        self._count("maps_bytes", len(msg.data))
+        record_set(self, sync_set, last_in, infer_s, 0)
+
+
+def spin(factory: Callable[[], Light3DPoseNode], args: argparse.Namespace, label: str) -> int:
+    """rclpy.init, build the node, spin until Ctrl-C / SIGTERM / shutdown; 2 on a setup error."""
+    rclpy.init(args=ros_arguments(args))
+    node = None
+    status = 0
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except NodeSetupError as exc:
+        print(f"light3dpose {label}: {exc}", flush=True)
+        status = 2
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    node_arguments(parser)
+    parser.epilog = (parser.epilog or "") + "; view_node also: " + ", ".join(VIEW_PARAMETERS)
+
+
+def run(args: argparse.Namespace) -> int:
+    return spin(ViewNode, args, "view_node")
