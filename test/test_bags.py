@@ -257,3 +257,29 @@ def test_replay_centres_the_grid_on_the_calibrations_space():
     assert cfg.estimator.grid.center == (1.0, 2.0, 1.0)
     # 4 m / 0.15 m = 26.7 voxels -> 28 (divisible by 4); 2 m -> 13.3 -> 16
     assert cfg.estimator.grid.shape == (28, 28, 16)
+
+
+def test_truncated_zstd_compressed_mcap_recovers_too(tmp_path, demo_dir, calib):
+    """ros2 bag record's zstd presets compress the chunks; the scan decompresses them itself."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
+    from light3dpose_ros.bags.types import typestore
+    _make(demo_dir, calib, tmp_path / "src.mcap", compressed=False, max_frames=3,
+          chunk_size=1 << 18)
+    with BagReader(tmp_path / "src.mcap") as src:
+        msgs, topics = list(src.messages()), dict(src.topics)
+    writer = Writer(tmp_path / "z", version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    writer.open()
+    conns = {t: writer.add_connection(t, ty, typestore=typestore()) for t, ty in topics.items()}
+    for m in msgs:
+        writer.write(conns[m.topic], m.log_time_ns, m.data)
+    writer.close()
+    file = next((tmp_path / "z").glob("*.mcap*"))
+    os.truncate(file, int(file.stat().st_size * 0.7))
+    reader = BagReader(tmp_path / "z")
+    got = list(reader.messages())
+    assert reader.recovered and 0 < len(got) < len(msgs)
+    assert [m.data for m in got] == [m.data for m in msgs[:len(got)]]
+    assert "cut short" in str(reader.damage)

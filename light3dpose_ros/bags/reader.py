@@ -204,7 +204,6 @@ class _McapScan:
 
     def _records(self, wanted: set[str], count_only: bool) -> Iterator[RawMessage]:
         from mcap.records import Channel, Message, Schema
-        from mcap.stream_reader import StreamReader
 
         count, last = 0, None
         for file in self.files:
@@ -214,7 +213,7 @@ class _McapScan:
             good = 0
             with file.open("rb") as stream:
                 try:
-                    for record in StreamReader(stream, validate_crcs=True).records:
+                    for record in _mcap_records(stream):
                         good = _tell(stream)
                         if isinstance(record, Schema):
                             schemas[record.id] = record
@@ -239,11 +238,53 @@ class _McapScan:
                                 yield RawMessage(topic, msgtype, int(record.log_time),
                                                  bytes(record.data))
                 except Exception as exc:  # any damage: truncation, bad CRC, garbage lengths
-                    self.damage = BagDamage(file, f"{type(exc).__name__}: {exc}".rstrip(": "),
-                                            count, last, good, size)
+                    reason = ("cut short: the file ends inside a record"
+                              if type(exc).__name__ == "EndOfFile"
+                              else f"{type(exc).__name__}: {exc}".rstrip(": "))
+                    self.damage = BagDamage(file, reason, count, last, good, size)
                     if not count_only:
                         LOG.error("%s", self.damage)
                     return
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    """Chunk data: none, lz4 or zstd (zstd from the module rosbags uses: no `zstandard` needed)."""
+    if compression == "":
+        return data
+    if compression == "lz4":
+        import lz4.frame
+        return lz4.frame.decompress(data)
+    if compression == "zstd":
+        try:
+            from compression import zstd  # Python >= 3.14
+        except ImportError:
+            from backports import zstd
+        return zstd.decompress(data)
+    raise BagError(f"unsupported MCAP chunk compression {compression!r} (none, lz4, zstd)")
+
+
+def _mcap_records(stream: BinaryIO) -> Iterator[Any]:
+    """Top-level records of an MCAP stream, with every chunk's records inline (CRC checked)."""
+    import zlib
+    from io import BytesIO
+
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    for record in StreamReader(stream, emit_chunks=True).records:
+        if not isinstance(record, Chunk):
+            yield record
+            continue
+        data = _decompress(record.compression, record.data, record.uncompressed_size)
+        if len(data) != record.uncompressed_size:
+            raise BagError(f"chunk of {len(data)} bytes, its header says "
+                           f"{record.uncompressed_size}")
+        if record.uncompressed_crc and zlib.crc32(data) != record.uncompressed_crc:
+            raise BagError("chunk CRC mismatch")
+        inner = BytesIO(data)
+        records = StreamReader(inner, skip_magic=True).records
+        while inner.tell() < len(data):   # the reader itself only stops at a footer
+            yield next(records)
 
 
 def _tell(stream: BinaryIO) -> int:
