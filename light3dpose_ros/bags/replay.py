@@ -239,7 +239,10 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
         if png is not None and sheet is not None:
             from .contact_sheet import contact_sheet, save_contact_sheet
             stamp, images, skeletons, index = sheet
-            img = contact_sheet(images, {n: cams[n] for n in images}, skeletons,
+            # the estimator's camera for each image's size (it rescales intrinsics as needed)
+            views = {n: est.camera_for_image(n, im.shape[1], im.shape[0])
+                     for n, im in images.items()}
+            img = contact_sheet(images, views, skeletons,
                                 caption=f"{Path(bag).name}  set {index}  t = {stamp / 1e9:.3f} s  "
                                         f"{len(skeletons)} people")
             out.png = save_contact_sheet(png, img)
