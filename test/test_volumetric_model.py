@@ -123,3 +123,25 @@ def test_losses() -> None:
     torch.testing.assert_close(both, 3 * t1["heat"] + t1["paf"])
     with pytest.raises(ValueError, match="unknown loss kind"):
         volumetric_loss(zero, target, kind="huber")
+
+
+def test_training_steps_reduce_loss_from_identity_start() -> None:
+    """Gradients flow through the zero-initialised head: a few Adam steps lower the loss."""
+    torch.manual_seed(0)
+    grid = VoxelGrid((8, 8, 8), 0.3, (0.0, 0.0, 1.0))
+    joints = torch.tensor(np.random.default_rng(0).uniform(-0.8, 0.8, (1, 1, 14, 3))
+                          + np.array([0, 0, 1.0]), dtype=torch.float32)
+    heat, paf = make_targets(joints, grid, 0.3, 0.3)
+    target = torch.cat([heat, paf], 1)
+    x = (0.5 * target + 0.1 * torch.rand_like(target))  # a blurred "vote" of the truth
+    net = VolumetricNet(VolumetricConfig(v2v_width=8))
+    opt = torch.optim.Adam(net.parameters(), lr=2e-3)
+    losses = []
+    for _ in range(6):
+        loss = volumetric_loss(net(x), target)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(float(loss.detach()))
+    assert net.v2v.head.weight.abs().sum() > 0
+    assert losses[-1] < 0.9 * losses[0], losses
