@@ -50,8 +50,9 @@ def _netns_unavailable() -> str | None:
 class Lan:
     """Hosts (network namespaces) on one bridged /24; `host(i)` is a namespace name."""
 
-    def __init__(self, hosts: int) -> None:
+    def __init__(self, hosts: int, multicast: bool = True) -> None:
         n = next(_COUNTER)
+        self.multicast = multicast
         self.prefix = f"l3d{os.getpid() % 100000}n{n}"
         self.net = 10 + (os.getpid() + n) % 200
         self.switch = f"{self.prefix}sw"
@@ -75,6 +76,9 @@ class Lan:
             _ip("link", "add", "eth0", "netns", host, "type", "veth",
                 "peer", "name", f"p{i}", "netns", self.switch)
             _ip("-n", self.switch, "link", "set", f"p{i}", "master", "br0", "up")
+            if not self.multicast:  # a switch that drops multicast: no SPDP discovery packets
+                _ip("-n", self.switch, "link", "set", f"p{i}", "type", "bridge_slave",
+                    "mcast_flood", "off")
             _ip("-n", host, "link", "set", "lo", "up")
             _ip("-n", host, "addr", "add", self.address(i) + "/24", "dev", "eth0")
             _ip("-n", host, "link", "set", "eth0", "up")
@@ -82,25 +86,33 @@ class Lan:
     def address(self, i: int) -> str:
         return f"10.{self.net}.0.{i + 1}"
 
-    def env(self) -> dict[str, str]:
+    def env(self, i: int | None = None, peers: bool = True) -> dict[str, str]:
+        """The environment of host i's processes; on a LAN without multicast (and `peers`)
+        ROS_STATIC_PEERS lists the other hosts (unicast discovery)."""
         env = dict(os.environ)
+        env.pop("ROS_STATIC_PEERS", None)
+        if not self.multicast and peers and i is not None:
+            env["ROS_STATIC_PEERS"] = ";".join(self.address(j) for j in range(len(self.hosts))
+                                               if j != i)
         env.update(ROS_DOMAIN_ID=str(self.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
                    FASTDDS_BUILTIN_TRANSPORTS="UDPv4", RMW_IMPLEMENTATION="rmw_fastrtps_cpp",
                    PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO), OMP_NUM_THREADS="1")
         env.pop("ROS_LOCALHOST_ONLY", None)
         return env
 
-    def spawn(self, i: int, argv: list[str], log: Path, pipe: bool = False) -> subprocess.Popen:
+    def spawn(self, i: int, argv: list[str], log: Path, pipe: bool = False,
+              peers: bool = True) -> subprocess.Popen:
         """Start `argv` inside host i; stdout + stderr to `log` (pipe: stdin/stdout are text
         pipes, stderr goes to `log`)."""
         out = open(log, "w")
+        env = self.env(i, peers)
         if pipe:
             proc = subprocess.Popen(["ip", "netns", "exec", self.hosts[i], *argv],
-                                    env=self.env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                    env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                     stderr=out, cwd=REPO, text=True, bufsize=1)
         else:
             proc = subprocess.Popen(["ip", "netns", "exec", self.hosts[i], *argv],
-                                    env=self.env(), stdout=out, stderr=subprocess.STDOUT, cwd=REPO)
+                                    env=env, stdout=out, stderr=subprocess.STDOUT, cwd=REPO)
         out.close()
         self.procs.append(proc)
         return proc
@@ -131,8 +143,8 @@ def lan_factory() -> Iterator:
         pytest.skip(f"network namespaces unavailable: {reason}")
     lans: list[Lan] = []
 
-    def make(hosts: int) -> Lan:
-        lans.append(Lan(hosts))
+    def make(hosts: int, multicast: bool = True) -> Lan:
+        lans.append(Lan(hosts, multicast))
         return lans[-1]
 
     yield make
@@ -150,7 +162,7 @@ _BIG_PUBLISHER = textwrap.dedent("""
     rclpy.init(); node = rclpy.create_node("big_pub")
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     pub = node.create_publisher(Image, "big", qos)
-    deadline = time.monotonic() + 20
+    deadline = time.monotonic() + float(sys.argv[1])
     while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
     for i in range(5):
@@ -173,7 +185,7 @@ _BIG_SUBSCRIBER = textwrap.dedent("""
         got[i] = bool(np.array_equal(np.frombuffer(bytes(m.data), np.uint8), want))
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     node.create_subscription(Image, "big", cb, qos)
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + float(sys.argv[1])
     while len(got) < 5 and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
     print("RESULT", sorted(got.items()), flush=True)
@@ -181,20 +193,38 @@ _BIG_SUBSCRIBER = textwrap.dedent("""
 """)
 
 
+def _transfer(lan: Lan, tmp_path: Path, timeout: float, peers: bool = True) -> str:
+    """Run the big-message publisher on host 0 and subscriber on host 1; the subscriber's log."""
+    sub = lan.spawn(1, [sys.executable, "-c", _BIG_SUBSCRIBER, str(timeout)],
+                    tmp_path / "sub.log", peers=peers)
+    pub = lan.spawn(0, [sys.executable, "-c", _BIG_PUBLISHER, str(timeout)],
+                    tmp_path / "pub.log", peers=peers)
+    sub.wait(timeout=timeout + 30)
+    pub.wait(timeout=timeout + 30)
+    return (tmp_path / "sub.log").read_text() + (tmp_path / "pub.log").read_text()
+
+
+ALL_RECEIVED = "RESULT [(0, True), (1, True), (2, True), (3, True), (4, True)]"
+
+
 def test_dds_carries_large_messages_between_namespaces_over_veth(lan_factory, tmp_path):
-    """The transport proof: 5 Images of 151 kB (the size of 8-bit raw maps) cross the LAN."""
+    """The transport proof: 5 Images of 151 kB (the size of 8-bit raw maps) cross the LAN,
+    discovered by multicast (Fast DDS's default)."""
     lan = lan_factory(2)
     before = lan.tx_bytes(0)
-    sub = lan.spawn(1, [sys.executable, "-c", _BIG_SUBSCRIBER], tmp_path / "sub.log")
-    pub = lan.spawn(0, [sys.executable, "-c", _BIG_PUBLISHER], tmp_path / "pub.log")
-    sub.wait(timeout=60)
-    pub.wait(timeout=30)
-    out = (tmp_path / "sub.log").read_text()
-    assert "RESULT [(0, True), (1, True), (2, True), (3, True), (4, True)]" in out, \
-        out + (tmp_path / "pub.log").read_text()
+    out = _transfer(lan, tmp_path, 30.0)
+    assert ALL_RECEIVED in out, out
     sent = lan.tx_bytes(0) - before
     assert sent >= 5 * 920 * 164, f"only {sent} bytes left host 0 on its veth link"
 
+
+def test_without_multicast_static_peers_discover(lan_factory, tmp_path):
+    """A switch that drops multicast: nothing is discovered, until ROS_STATIC_PEERS names the
+    other hosts (unicast discovery, docs/split.md)."""
+    lan = lan_factory(2, multicast=False)
+    out = _transfer(lan, tmp_path, 5.0, peers=False)
+    assert "RESULT []" in out, f"discovered without multicast or peers?\n{out}"
+    assert ALL_RECEIVED in _transfer(lan, tmp_path, 30.0, peers=True)
 
 
 # ------------------------------------------------------------------------------------------------
