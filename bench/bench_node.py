@@ -1,0 +1,169 @@
+"""End-to-end speed of the node on CPU (or --device cuda): 1, 4 and 5 views, same run.
+
+    .venv/bin/python bench/bench_node.py [--device cpu] [--views 1,4,5] [--seconds 20]
+
+Two measurements per number of views, on the demo frame (Panoptic 00004500, resized to --size):
+- in process: `Estimator.estimate` wall time (median of --reps, after a warm-up), split into the
+  2D half (`views_ms`) and the volumetric half (`fuse_ms`), and the throughput it allows;
+- through ROS 2: the node in its own process, fake cameras publishing at --rate Hz in another, and
+  this process listening: throughput (results per second) and end-to-end latency = time a
+  result arrives here - time the last image of its set was published (median and p90). The node
+  always takes the newest set, so when it is slower than the cameras, latency = processing time
+  plus the wait for the set in progress to finish.
+The model is --model (default: the shipped one if present, else the untrained 'identity').
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import cv2
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
+CALIB = DATA / "camera_parameters.json"
+CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]   # 1 view = 00_12 (sees all 3 people)
+FRAME = "00004500"
+PROFILE = ROOT / "config" / "fastdds_large_images.xml"
+
+
+def default_model() -> str:
+    from light3dpose_ros.estimator import EstimatorError, shipped_model_path
+    try:
+        return str(shipped_model_path())
+    except EstimatorError:
+        return "identity"
+
+
+def in_process(args: argparse.Namespace, views: int) -> dict[str, float]:
+    from light3dpose_ros.config import EstimatorConfig
+    from light3dpose_ros.estimator import Estimator
+    from light3dpose_ros.geometry import load_calibration
+    calib = load_calibration(CALIB)
+    names = CAMERAS[:views]
+    cfg = EstimatorConfig(device=args.device, precision=args.precision, model=args.model)
+    cfg.views2d.input_width, cfg.views2d.input_height = args.input
+    cfg.tracker.enabled = False
+    est = Estimator(cfg, {n: calib.cameras[n] for n in names})
+    images = {n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_{FRAME}.jpg")), args.size,
+                            interpolation=cv2.INTER_AREA) for n in names}
+    est.estimate(images, 0)
+    total, v_ms, f_ms, people = [], [], [], 0
+    for _ in range(args.reps):
+        t0 = time.perf_counter()
+        people = len(est.estimate(images, 0))
+        total.append(1e3 * (time.perf_counter() - t0))
+        v_ms.append(est.timing["views_ms"])
+        f_ms.append(est.timing["fuse_ms"])
+    return {"ms": statistics.median(total), "views_ms": statistics.median(v_ms),
+            "fuse_ms": statistics.median(f_ms), "people": people, "precision": est.precision}
+
+
+def through_ros(args: argparse.Namespace, views: int, domain: int) -> dict[str, float]:
+    import rclpy
+    from geometry_msgs.msg import PoseArray
+    from rclpy.executors import SingleThreadedExecutor
+    names = CAMERAS[:views]
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE), PYTHONUNBUFFERED="1")
+    node = subprocess.Popen(
+        [sys.executable, "-m", "light3dpose_ros.cli", "node", "--calibration", str(CALIB),
+         "--cameras", ",".join(names), "--model", args.model, "--device", args.device,
+         "--ros-args", "-p", f"precision:={args.precision}", "-p", "tracking:=false",
+         "-p", f"input_width:={args.input[0]}", "-p", f"input_height:={args.input[1]}"],
+        cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    cams = subprocess.Popen(
+        [sys.executable, "-m", "light3dpose_ros.ros.fake_cameras", "--calibration", str(CALIB),
+         "--images", str(DATA), "--cameras", ",".join(names), "--frame", FRAME,
+         "--size", f"{args.size[0]}x{args.size[1]}", "--rate", str(args.rate)],
+        cwd=ROOT, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+        stderr=subprocess.DEVNULL, text=True)
+    sent: dict[int, int] = {}        # any stamp of a frame -> when its last image went out
+
+    def read() -> None:
+        for line in cams.stdout:
+            if line.startswith("{"):
+                frame = json.loads(line)
+                for stamp in frame["stamps"].values():
+                    sent[stamp] = frame["sent_ns"]
+    threading.Thread(target=read, daemon=True).start()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    listener = rclpy.create_node("bench_listener", context=ctx)
+    results: list[tuple[int, int]] = []   # (arrival ns, set stamp)
+    listener.create_subscription(PoseArray, "/light3dpose/poses", lambda m: results.append(
+        (time.time_ns(), m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)), 10)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(listener)
+    try:
+        deadline = time.time() + args.startup
+        while not results and time.time() < deadline and node.poll() is None:
+            ex.spin_once(timeout_sec=0.1)
+        if not results:
+            return {"fps": float("nan"), "lat_ms": float("nan"), "p90_ms": float("nan"), "n": 0}
+        start = time.time_ns()
+        end = time.time() + args.seconds
+        while time.time() < end:
+            ex.spin_once(timeout_sec=0.1)
+        window = [(t, s) for t, s in results if t >= start]
+        lat = sorted(1e-6 * (t - sent[s]) for t, s in window if s in sent)
+        return {"fps": len(window) / args.seconds, "n": len(window),
+                "lat_ms": statistics.median(lat) if lat else float("nan"),
+                "p90_ms": lat[int(0.9 * (len(lat) - 1))] if lat else float("nan")}
+    finally:
+        for proc in (cams, node):
+            proc.send_signal(2)
+        for proc in (cams, node):
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        ex.shutdown()
+        listener.destroy_node()
+        ctx.try_shutdown()
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--device", default="cpu")
+    parser.add_argument("--precision", default="auto")
+    parser.add_argument("--model", default=None, help="checkpoint, 'identity' or '' (shipped)")
+    parser.add_argument("--views", default="1,4,5")
+    parser.add_argument("--size", default="960x540", help="image size published / estimated")
+    parser.add_argument("--input", default="656x368", help="2D network input WxH")
+    parser.add_argument("--reps", type=int, default=5)
+    parser.add_argument("--rate", type=float, default=5.0, help="camera rate (Hz) for ROS runs")
+    parser.add_argument("--seconds", type=float, default=20.0, help="ROS measuring window")
+    parser.add_argument("--startup", type=float, default=240.0, help="max wait for a 1st result")
+    parser.add_argument("--no-ros", action="store_true", help="in-process numbers only")
+    args = parser.parse_args()
+    args.model = default_model() if args.model is None else args.model
+    args.size = tuple(int(x) for x in args.size.lower().split("x"))
+    args.input = tuple(int(x) for x in args.input.lower().split("x"))
+    views = [int(v) for v in args.views.split(",")]
+    print(f"model {args.model}; device {args.device}; images {args.size[0]}x{args.size[1]}; "
+          f"2D input {args.input[0]}x{args.input[1]}; cameras publish at {args.rate:g} Hz")
+    print(f"{'views':>5} | {'estimate ms':>11} {'2D ms':>8} {'3D ms':>8} {'max fps':>7} "
+          f"{'people':>6} | {'ROS fps':>7} {'latency ms':>10} {'p90 ms':>8} {'results':>7}")
+    domain = 1 + (os.getpid() * 11) % 100
+    for v in views:
+        a = in_process(args, v)
+        r = ({"fps": float("nan"), "lat_ms": float("nan"), "p90_ms": float("nan"), "n": 0}
+             if args.no_ros else through_ros(args, v, domain))
+        print(f"{v:>5} | {a['ms']:>11.0f} {a['views_ms']:>8.0f} {a['fuse_ms']:>8.0f} "
+              f"{1e3 / a['ms']:>7.2f} {a['people']:>6} | {r['fps']:>7.2f} {r['lat_ms']:>10.0f} "
+              f"{r['p90_ms']:>8.0f} {r['n']:>7}", flush=True)
+    print(f"precision path: {a['precision']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
