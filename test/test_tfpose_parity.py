@@ -29,7 +29,8 @@ def weights() -> Path:
 
 def test_torch_matches_cv2_dnn_on_demo_images(weights: Path) -> None:
     """Two real views letterboxed to 656x368 by the 2D stage's own preprocessing; the plain
-    model (NCHW) and the 2D stage's path (channels_last) both match cv2.dnn."""
+    model (NCHW, unfolded) and the 2D stage's path (channels_last, 1x1 scales folded) both
+    match cv2.dnn."""
     from light3dpose_ros.views2d import Views2D
     torch.set_num_threads(1)
     views = Views2D(Views2DConfig(input_width=656, input_height=368))
@@ -39,7 +40,7 @@ def test_torch_matches_cv2_dnn_on_demo_images(weights: Path) -> None:
     net = cv2.dnn.readNetFromTensorflow(str(weights.parent / tw.PB_NAME))
     net.setInput(batch)
     ref = net.forward()                                             # (2, 57, 46, 82)
-    model = tw.load_mobilenet_thin("cpu", weights)
+    model = tw.load_mobilenet_thin("cpu", weights, fold=False)   # the graph as it is
     with torch.no_grad():
         out = model(torch.from_numpy(batch)).numpy()
     staged = views.forward_raw(torch.from_numpy(batch)).numpy()
@@ -59,7 +60,7 @@ def test_setup_weights_command_converts_and_is_idempotent(weights: Path, tmp_pat
     stamp = out.stat().st_mtime_ns
     assert cli.main(["setup-weights", "--cache", str(tmp_path), "--offline"]) == 0
     assert out.stat().st_mtime_ns == stamp, "second run converted again"
-    model = tw.load_mobilenet_thin("cpu", out)
+    model = tw.load_mobilenet_thin("cpu", out, fold=False)
     assert sum(p.numel() for p in model.parameters()) == 1_930_872
 
 

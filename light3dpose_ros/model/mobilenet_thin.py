@@ -66,6 +66,14 @@ class SeparableConv(nn.Module):
         x = self.pw(self.dw(x))
         return F.relu(x) if self.relu else x
 
+    @torch.no_grad()
+    def fold_scale(self) -> None:
+        """A 1x1 depthwise conv is a per-channel scale: fold it into the pointwise weights
+        (exact up to rounding) and drop it, saving one pass over the activations."""
+        if self.kernel == 1 and self.stride == 1 and isinstance(self.dw, nn.Conv2d):
+            self.pw.weight.mul_(self.dw.weight.view(1, -1, 1, 1))
+            self.dw = nn.Identity()  # type: ignore[assignment]
+
 
 class Trunk(nn.Module):
     """MobileNetV1 0.75 to stride 8; returns feat_concat (N, 864, H/8, W/8)."""
@@ -126,6 +134,14 @@ class MobileNetThin(nn.Module):
         self.stages = nn.ModuleList(
             [Stage(cfg.feat_channels, cfg.stage1_hidden, cfg)]
             + [Stage(later_in, cfg.stage_hidden, cfg) for _ in range(cfg.num_stages - 1)])
+
+    def fold_scales(self) -> MobileNetThin:
+        """Fold every 1x1 depthwise layer into its pointwise conv (for inference; after this the
+        state_dict no longer has their keys)."""
+        for m in self.modules():
+            if isinstance(m, SeparableConv):
+                m.fold_scale()
+        return self
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """feat_concat: (N, 864, H/8, W/8) backbone features."""

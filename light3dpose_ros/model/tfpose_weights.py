@@ -198,8 +198,10 @@ def ensure_weights(cache: Path | None = None, wheel: Path | None = None, force: 
     return out
 
 
-def load_mobilenet_thin(device: str | torch.device = "cpu", path: str | Path | None = None) -> MobileNetThin:
-    """The pretrained network in eval mode on `device` (needs only torch and the converted file)."""
+def load_mobilenet_thin(device: str | torch.device = "cpu", path: str | Path | None = None,
+                        fold: bool = True) -> MobileNetThin:
+    """The pretrained network in eval mode on `device` (needs only torch and the converted file);
+    `fold` merges the 1x1 depthwise scales into the pointwise convs (inference only)."""
     path = Path(path) if path else converted_path()
     if not path.exists():
         raise WeightsError(f"{path}: converted 2D weights not found; run: light3dpose setup-weights "
@@ -209,6 +211,8 @@ def load_mobilenet_thin(device: str | torch.device = "cpu", path: str | Path | N
                                  for k, v in ckpt["config"].items()})
     model = MobileNetThin(cfg)
     model.load_state_dict(ckpt["state_dict"], strict=True)
+    if fold:
+        model.fold_scales()
     return model.eval().to(device)
 
 
