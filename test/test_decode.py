@@ -121,3 +121,15 @@ def test_metrics_assignment_pcp_and_counts() -> None:
     assert res["mpjpe"] == pytest.approx(e.mean(), rel=1e-6)
     far = match(pred + 5.0, gt)
     assert far.pairs == [] and len(far.false) == 2
+
+
+def test_sample_volume_trilinear() -> None:
+    from light3dpose_ros.decode.skeletons import sample_volume
+    grid = VoxelGrid((4, 5, 6), 0.2, (0.0, 0.0, 1.0))
+    vol = torch.rand(2, 4, 5, 6)
+    idx = np.array([[1, 2, 3], [0, 4, 5]])
+    got = sample_volume(vol, grid, grid.index_to_world(idx))
+    np.testing.assert_allclose(got, vol[:, idx[:, 0], idx[:, 1], idx[:, 2]].numpy(), atol=1e-6)
+    mid = sample_volume(vol, grid, grid.index_to_world(np.array([[1.5, 2.0, 3.0]])))
+    np.testing.assert_allclose(mid[:, 0], (0.5 * (vol[:, 1, 2, 3] + vol[:, 2, 2, 3])).numpy(),
+                               atol=1e-6)

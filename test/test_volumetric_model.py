@@ -145,3 +145,19 @@ def test_training_steps_reduce_loss_from_identity_start() -> None:
         losses.append(float(loss.detach()))
     assert net.v2v.head.weight.abs().sum() > 0
     assert losses[-1] < 0.9 * losses[0], losses
+
+
+def test_targets_per_sample_grids_equal_separate_calls() -> None:
+    rng = np.random.default_rng(4)
+    joints = torch.tensor(rng.uniform(-0.5, 0.5, (2, 3, 14, 3)) + [0, 0, 1.0], dtype=torch.float32)
+    joints[1, 2] = float("nan")
+    g0 = VoxelGrid((8, 8, 8), 0.15, (0.0, 0.0, 1.0))
+    g1 = g0.with_center((0.1, -0.2, 1.1))
+    pts = torch.stack([g0.centers(), g1.centers()])
+    heat, paf = make_targets(joints, pts, 0.15, 0.15)
+    for b, g in enumerate((g0, g1)):
+        h1, p1 = make_targets(joints[b:b + 1], g, 0.15, 0.15)
+        torch.testing.assert_close(heat[b:b + 1], h1)
+        torch.testing.assert_close(paf[b:b + 1], p1)
+    with pytest.raises(ValueError, match="points must be"):
+        make_targets(joints, torch.zeros(3, 8, 8, 8, 3), 0.15, 0.15)

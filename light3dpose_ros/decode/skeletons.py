@@ -39,30 +39,36 @@ def sample_volume(volume: torch.Tensor, grid: VoxelGrid, points: np.ndarray) -> 
 
 def limb_scores(paf: torch.Tensor, grid: VoxelGrid, peaks: Peaks, cfg: DecodeConfig
                 ) -> list[np.ndarray]:
-    """Per limb an (n_a, n_b) matrix of PAF line integrals (-inf where too long)."""
+    """Per limb an (n_a, n_b) matrix of PAF line integrals (-inf where too long).
+
+    One grid_sample for all limbs: the PAF volume as 13 batch items of 3 channels, each sampled
+    at its own limb's candidate points (padded to the longest list)."""
     t = np.linspace(0.0, 1.0, cfg.paf_samples)
-    pts, limb_ids, shapes = [], [], []
-    for l, (ja, jb) in enumerate(CMU14_LIMBS):
+    segs, units, lengths = [], [], []
+    for ja, jb in CMU14_LIMBS:
         a, b = peaks[ja][0], peaks[jb][0]
-        shapes.append((len(a), len(b)))
-        seg = a[:, None, None] + t[None, None, :, None] * (b[None, :, None] - a[:, None, None])
-        pts.append(seg.reshape(-1, 3))                                  # (n_a * n_b * S, 3)
-        limb_ids.append(np.full(len(a) * len(b) * len(t), l))
-    flat, ids = np.concatenate(pts), np.concatenate(limb_ids)
-    vals = sample_volume(paf, grid, flat).reshape(NUM_LIMBS, 3, -1)    # (13, 3, M)
-    vec = vals[ids, :, np.arange(len(ids))]                             # (M, 3) own limb's PAF
-    out, start = [], 0
-    for l, (ja, jb) in enumerate(CMU14_LIMBS):
-        na, nb = shapes[l]
-        n = na * nb * len(t)
-        d = peaks[jb][0][None] - peaks[ja][0][:, None]                  # (n_a, n_b, 3)
-        length = np.linalg.norm(d, axis=-1)
-        unit = d / np.maximum(length, 1e-9)[..., None]
-        v = vec[start:start + n].reshape(na, nb, len(t), 3)
-        score = (v * unit[:, :, None]).sum(-1).mean(-1)
-        score[(length > cfg.max_limb_length) | (length < 1e-9)] = -np.inf
+        d = b[None] - a[:, None]                                        # (n_a, n_b, 3)
+        lengths.append(np.linalg.norm(d, axis=-1))
+        units.append(d / np.maximum(lengths[-1], 1e-9)[..., None])
+        segs.append((a[:, None, None] + t[None, None, :, None] * d[:, :, None]).reshape(-1, 3))
+    m = max(1, max(len(s) for s in segs))
+    pts = np.zeros((NUM_LIMBS, m, 3))
+    for l, s in enumerate(segs):
+        pts[l, :len(s)] = s
+    idx = torch.as_tensor(grid.world_to_index(pts), dtype=torch.float32, device=paf.device)
+    dims = torch.tensor(paf.shape[1:], dtype=torch.float32, device=paf.device)
+    norm = (2.0 * idx / (dims - 1).clamp_min(1) - 1.0).flip(-1)          # align_corners=True
+    vol = paf.float().reshape(NUM_LIMBS, 3, *paf.shape[1:])
+    vals = F.grid_sample(vol, norm.reshape(NUM_LIMBS, 1, 1, m, 3), mode="bilinear",
+                         padding_mode="zeros", align_corners=True)       # (13, 3, 1, 1, m)
+    vals = vals.reshape(NUM_LIMBS, 3, m).permute(0, 2, 1).double().cpu().numpy()
+    out = []
+    for l in range(NUM_LIMBS):
+        na, nb = lengths[l].shape
+        v = vals[l, :na * nb * len(t)].reshape(na, nb, len(t), 3)
+        score = (v * units[l][:, :, None]).sum(-1).mean(-1)
+        score[(lengths[l] > cfg.max_limb_length) | (lengths[l] < 1e-9)] = -np.inf
         out.append(score)
-        start += n
     return out
 
 

@@ -24,11 +24,19 @@ LIMB_INDEX = torch.tensor(CMU14_LIMBS, dtype=torch.long)  # (13, 2)
 MAX_CHUNK = 2 ** 24  # elements of one (B, people, J or L, N) tensor; people chunked above it
 
 
-def _points(points: torch.Tensor | VoxelGrid, device: torch.device,
-            dtype: torch.dtype) -> torch.Tensor:
+def _points(points: torch.Tensor | VoxelGrid, joints: torch.Tensor
+            ) -> tuple[tuple[int, ...], torch.Tensor]:
+    """Grid shape and voxel centres as (B, N, 3): one grid for all samples ((Qx, Qy, Qz, 3) or a
+    VoxelGrid) or one per sample ((B, Qx, Qy, Qz, 3), e.g. randomly placed cubes)."""
     if isinstance(points, VoxelGrid):
-        return points.centers(device=device, dtype=dtype)
-    return points.to(device=device, dtype=dtype)
+        points = points.centers(device=joints.device, dtype=joints.dtype)
+    pts = points.to(device=joints.device, dtype=joints.dtype)
+    if pts.ndim == 4:
+        pts = pts[None]
+    if pts.ndim != 5 or pts.shape[-1] != 3 or pts.shape[0] not in (1, joints.shape[0]):
+        raise ValueError(f"targets: points must be (Qx, Qy, Qz, 3) or (B, Qx, Qy, Qz, 3) with "
+                         f"B = {joints.shape[0]}, got {tuple(points.shape)}")
+    return tuple(pts.shape[1:-1]), pts.reshape(pts.shape[0], -1, 3).expand(joints.shape[0], -1, 3)
 
 
 def _chunks(P: int, per_person: int) -> list[slice]:
@@ -37,19 +45,20 @@ def _chunks(P: int, per_person: int) -> list[slice]:
 
 
 def _sq_dist(flat: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
-    """|flat_n - q_m|^2 as (..., N) for points flat (N, 3), q (..., 3), by one matmul."""
-    cross = torch.einsum("nk,...k->...n", flat, q)
-    return ((flat * flat).sum(-1) - 2.0 * cross + (q * q).sum(-1, keepdim=True)).clamp_min(0.0)
+    """|flat_n - q|^2 as (B, p, J, N) for points flat (B, N, 3), q (B, p, J, 3), by a matmul."""
+    cross = torch.einsum("bnk,bpjk->bpjn", flat, q)
+    sq = (flat * flat).sum(-1)[:, None, None]                           # (B, 1, 1, N)
+    return (sq - 2.0 * cross + (q * q).sum(-1, keepdim=True)).clamp_min(0.0)
 
 
 def make_heatmaps(joints: torch.Tensor, points: torch.Tensor | VoxelGrid,
                   sigma: float) -> torch.Tensor:
     """joints (B, P, J, 3) world (NaN = missing) -> (B, J, *grid) Gaussians, max over people."""
     B, P, J, _ = joints.shape
-    pts = _points(points, joints.device, joints.dtype)
-    grid_shape, flat = pts.shape[:-1], pts.reshape(-1, 3)                # (N, 3)
-    heat = torch.zeros(B, J, flat.shape[0], dtype=joints.dtype, device=joints.device)
-    for sl in _chunks(P, B * J * flat.shape[0]):
+    grid_shape, flat = _points(points, joints)                           # (B, N, 3)
+    N = flat.shape[1]
+    heat = torch.zeros(B, J, N, dtype=joints.dtype, device=joints.device)
+    for sl in _chunks(P, B * J * N):
         jt = joints[:, sl]                                               # (B, p, J, 3)
         ok = torch.isfinite(jt).all(-1, keepdim=True)                    # (B, p, J, 1)
         g = torch.exp(-_sq_dist(flat, torch.nan_to_num(jt)) / (2.0 * sigma ** 2))
@@ -62,9 +71,8 @@ def make_pafs(joints: torch.Tensor, points: torch.Tensor | VoxelGrid, radius: fl
     """joints (B, P, J, 3) -> (B, 3 L, *grid): unit limb vectors near each limb, mean over people."""
     B, P, _, _ = joints.shape
     L = limbs.shape[0]
-    pts = _points(points, joints.device, joints.dtype)
-    grid_shape, flat = pts.shape[:-1], pts.reshape(-1, 3)
-    N = flat.shape[0]
+    grid_shape, flat = _points(points, joints)                           # (B, N, 3)
+    N = flat.shape[1]
     total = torch.zeros(B, L, 3, N, dtype=joints.dtype, device=joints.device)
     count = torch.zeros(B, L, 1, N, dtype=joints.dtype, device=joints.device)
     for sl in _chunks(P, B * L * N):
@@ -75,7 +83,7 @@ def make_pafs(joints: torch.Tensor, points: torch.Tensor | VoxelGrid, radius: fl
         valid = torch.isfinite(length) & (length > 1e-6)
         unit = torch.where(valid, seg / length.clamp_min(1e-6), torch.zeros_like(seg))
         a0 = torch.where(valid, a, torch.zeros_like(a))
-        along = torch.einsum("nk,bplk->bpln", flat, unit) - (a0 * unit).sum(-1, keepdim=True)
+        along = torch.einsum("bnk,bplk->bpln", flat, unit) - (a0 * unit).sum(-1, keepdim=True)
         perp2 = _sq_dist(flat, a0) - along ** 2                         # (B, p, L, N)
         length = torch.where(valid, length, torch.zeros_like(length))
         w = ((along >= -radius) & (along <= length + radius) & (perp2 <= radius ** 2)
@@ -88,7 +96,8 @@ def make_pafs(joints: torch.Tensor, points: torch.Tensor | VoxelGrid, radius: fl
 
 def make_targets(joints: torch.Tensor, points: torch.Tensor | VoxelGrid, sigma: float,
                  paf_radius: float) -> tuple[torch.Tensor, torch.Tensor]:
-    """Ground truth for a batch: (heat (B, 14, *grid), paf (B, 39, *grid)), limb-major PAFs."""
+    """Ground truth for a batch: (heat (B, 14, *grid), paf (B, 39, *grid)), limb-major PAFs.
+    points: (Qx, Qy, Qz, 3), a VoxelGrid, or (B, Qx, Qy, Qz, 3) per-sample voxel centres."""
     if joints.ndim != 4 or joints.shape[-1] != 3:
         raise ValueError(f"make_targets: joints must be (B, P, J, 3), got {tuple(joints.shape)}")
     return make_heatmaps(joints, points, sigma), make_pafs(joints, points, paf_radius)
