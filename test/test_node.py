@@ -273,3 +273,19 @@ def test_throttle_and_topic_names() -> None:
     assert throttle("a") == 2                    # two held back since the last warning
     assert default_namespace("00_03") == "cam_00_03"
     assert default_namespace("left-cam") == "left_cam"
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--calibration", "/nonexistent/rig.yaml"], "/nonexistent/rig.yaml: calibration file not found"),
+    (["--calibration", str(CALIB), "--ros-args", "-p", "slop:=fast"],
+     "parameter 'slop': expected float, got 'fast'"),
+    (["--calibration", str(CALIB), "--cameras", "nope"], "none of the cameras ['nope'] is in"),
+])
+def test_setup_errors_exit_with_a_clear_message(tmp_path: Path, args: list[str],
+                                                message: str) -> None:
+    env = dict(os.environ, ROS_DOMAIN_ID="99", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    proc = subprocess.run([sys.executable, "-m", "light3dpose_ros.cli", "node", *args], cwd=ROOT,
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert message in proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stdout + proc.stderr

@@ -87,6 +87,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "warn_interval": (5.0, "a kind of warning repeats at most once per this many seconds per topic"),
 }
 
+LIST_PARAMETERS = ("cameras", "image_topics", "camera_info_topics", "space_center", "space_size")
+
 
 class NodeSetupError(RuntimeError):
     """A configuration the node cannot start with (calibration file, model, no cameras)."""
@@ -137,19 +139,39 @@ class Settings:
 
     @classmethod
     def from_values(cls, values: dict[str, Any]) -> "Settings":
+        """Check types and ranges (every parameter is declared with dynamic typing, so that
+        `slop:=1` works; the checks here give the clear errors)."""
         v = dict(values)
         for key in ("cameras", "image_topics", "camera_info_topics"):
             v[key] = [str(x) for x in _as_list(v[key], key)]
         for key in ("space_center", "space_size"):
-            nums = [float(x) for x in _as_list(v[key], key)]
-            if nums and len(nums) != 3:
+            items = _as_list(v[key], key)
+            if items and (len(items) != 3 or not all(
+                    isinstance(x, (int, float)) and not isinstance(x, bool) for x in items)):
                 raise NodeSetupError(f"parameter {key!r}: expected 3 numbers, got {v[key]!r}")
-            v[key] = nums
+            v[key] = [float(x) for x in items]
         for key, (default, _) in PARAMETERS.items():
-            if isinstance(default, bool) and not isinstance(v[key], bool):
-                raise NodeSetupError(f"parameter {key!r}: expected true/false, got {v[key]!r}")
-            if isinstance(default, float) and isinstance(v[key], int):
-                v[key] = float(v[key])
+            if key in LIST_PARAMETERS:
+                continue
+            value = v[key]
+            ok = (isinstance(value, bool) if isinstance(default, bool) else
+                  isinstance(value, int) and not isinstance(value, bool)
+                  if isinstance(default, int) else
+                  isinstance(value, (int, float)) and not isinstance(value, bool)
+                  if isinstance(default, float) else isinstance(value, str))
+            if not ok:
+                raise NodeSetupError(f"parameter {key!r}: expected {type(default).__name__}, "
+                                     f"got {value!r}")
+            if isinstance(default, float):
+                v[key] = float(value)
+        for key in ("queue_size", "input_width", "input_height"):
+            if v[key] < 1:
+                raise NodeSetupError(f"parameter {key!r}: expected >= 1, got {v[key]}")
+        for key in ("slop", "stats_period"):
+            if not v[key] > 0:
+                raise NodeSetupError(f"parameter {key!r}: expected > 0, got {v[key]}")
+        if v["min_cameras"] < 0:
+            raise NodeSetupError(f"parameter 'min_cameras': expected >= 0, got {v['min_cameras']}")
         if v["pose_array_missing"] not in ("skip", "nan"):
             raise NodeSetupError(f"parameter 'pose_array_missing': expected skip or nan, got "
                                  f"{v['pose_array_missing']!r}")
@@ -189,7 +211,6 @@ class _Period:
     start: float = field(default_factory=time.monotonic)
 
 
-LIST_PARAMETERS = ("cameras", "image_topics", "camera_info_topics", "space_center", "space_size")
 RESULT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 
 
@@ -212,7 +233,7 @@ class Light3DPoseNode(Node):
         super().__init__(node_name)
         for name, (default, description) in PARAMETERS.items():
             self.declare_parameter(name, default, ParameterDescriptor(
-                description=description, dynamic_typing=name in LIST_PARAMETERS))
+                description=description, dynamic_typing=True))
         self.settings = s = Settings.from_values(
             {name: self.get_parameter(name).value for name in PARAMETERS})
         self.log = self.get_logger()
@@ -229,8 +250,11 @@ class Light3DPoseNode(Node):
         if min_cameras > len(names):
             self.log.warning(f"min_cameras {min_cameras} > {len(names)} usable cameras: using all")
             min_cameras = 0
-        self.sync = ApproximateTimeSynchronizer(names, s.queue_size, s.slop, min_cameras,
-                                                self._set_callback)
+        try:
+            self.sync = ApproximateTimeSynchronizer(names, s.queue_size, s.slop, min_cameras,
+                                                    self._set_callback)
+        except ValueError as exc:
+            raise NodeSetupError(str(exc)) from exc
         self._cond = threading.Condition()                 # hand-off to the worker
         self._pending: SyncSet | None = None
         self._camera_updates: dict[str, Camera] = {}
@@ -322,9 +346,14 @@ class Light3DPoseNode(Node):
             cfg.grid.shape = tuple(int(step * np.ceil(x / cfg.grid.voxel_size / step))
                                    for x in size)
         try:
-            return Estimator(cfg, self.file_cameras)
+            estimator = Estimator(cfg, self.file_cameras)
         except (EstimatorError, CheckpointError, ValueError) as exc:
             raise NodeSetupError(f"cannot build the estimator: {exc}") from exc
+        try:
+            estimator.views2d  # build the 2D stage now: a missing weights file is a setup error
+        except Exception as exc:  # the weights loader has its own error types
+            raise NodeSetupError(f"cannot build the 2D stage: {exc}") from exc
+        return estimator
 
     # --- callbacks (executor thread) ----------------------------------------------------------
     def _count(self, key: str, n: int = 1) -> None:
