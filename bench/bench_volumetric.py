@@ -7,7 +7,9 @@ Rows: unprojection (4 views, 53 channels, CPU and paper grids); VolumetricNet V2
 the CPU grid (32x32x16 @ 15 cm) and the paper grid (64x64x32 @ 7.5 cm), fp32 and bf16 autocast +
 channels_last_3d (batch 1, inference); peaks and the whole decoder on GT-target volumes of 1, 5,
 10, 20 people (CPU grid); unprojection for 1..10 views. Times are medians in ms; the variants of a
-row group take turns in every repetition, so load from other processes hits them alike.
+row group take turns in every repetition, so load from other processes hits them alike; the
+table shows the best and the median of the repetitions (on a shared machine the best is the
+steadier number).
 """
 from __future__ import annotations
 
@@ -43,8 +45,8 @@ TEMPLATE = np.array([
 
 
 def timed(fns: dict[str, Callable[[], object]], reps: int, sync: Callable[[], None]
-          ) -> dict[str, float]:
-    """Median ms per fn over reps after one warm-up; fns take turns in every rep."""
+          ) -> dict[str, tuple[float, float]]:
+    """(best, median) ms per fn over reps after one warm-up; fns take turns in every rep."""
     times: dict[str, list[float]] = {k: [] for k in fns}
     for rep in range(reps + 1):
         for k, fn in fns.items():
@@ -54,7 +56,7 @@ def timed(fns: dict[str, Callable[[], object]], reps: int, sync: Callable[[], No
             sync()
             if rep:
                 times[k].append((time.perf_counter() - t0) * 1e3)
-    return {k: statistics.median(v) for k, v in times.items()}
+    return {k: (min(v), statistics.median(v)) for k, v in times.items()}
 
 
 def crowd(n: int, rng: np.random.Generator, half: float = 2.0) -> np.ndarray:
@@ -99,7 +101,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     dev = torch.device(args.device)
     sync = (lambda: torch.cuda.synchronize(dev)) if dev.type == "cuda" else (lambda: None)
-    rows: list[tuple[str, str, float]] = []
+    rows: list[tuple[str, str, tuple[float, float]]] = []
     flags = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
     print(f"device {dev} ({torch.cuda.get_device_name(dev) if dev.type == 'cuda' else 'CPU'}), "
           f"torch {torch.__version__}, threads {args.threads}, amx_bf16 "
@@ -160,9 +162,9 @@ def main() -> None:
         rows.append((f"unproject {v} views x 53 ch", "CPU grid", uv[v]))
 
     wide = max(len(r[0]) for r in rows)
-    print(f"{'what':<{wide}}  {'grid':<10}  {'ms':>9}")
-    for what, grid_name, ms in rows:
-        print(f"{what:<{wide}}  {grid_name:<10}  {ms:9.1f}")
+    print(f"{'what':<{wide}}  {'grid':<10}  {'best ms':>9}  {'median ms':>9}")
+    for what, grid_name, (best, med) in rows:
+        print(f"{what:<{wide}}  {grid_name:<10}  {best:9.1f}  {med:9.1f}")
 
 
 if __name__ == "__main__":

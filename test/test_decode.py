@@ -133,3 +133,12 @@ def test_sample_volume_trilinear() -> None:
     mid = sample_volume(vol, grid, grid.index_to_world(np.array([[1.5, 2.0, 3.0]])))
     np.testing.assert_allclose(mid[:, 0], (0.5 * (vol[:, 1, 2, 3] + vol[:, 2, 2, 3])).numpy(),
                                atol=1e-6)
+
+
+def test_max_filter_equals_max_pool3d() -> None:
+    import torch.nn.functional as F
+    from light3dpose_ros.decode.peaks import max_filter
+    heat = torch.rand(3, 7, 6, 5)
+    for k in (1, 3, 5):
+        ref = F.max_pool3d(heat[None], k, stride=1, padding=k // 2)[0]
+        assert torch.equal(max_filter(heat, k), ref)

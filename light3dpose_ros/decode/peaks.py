@@ -30,8 +30,24 @@ def peak_voxels(heat: torch.Tensor, threshold: float, nms_kernel: int) -> torch.
     """Local maxima of heat (J, X, Y, Z) at or above threshold -> (n, 4) [joint, ix, iy, iz]."""
     if nms_kernel % 2 != 1:
         raise ValueError(f"nms_kernel must be odd, got {nms_kernel}")
-    pooled = F.max_pool3d(heat[None], nms_kernel, stride=1, padding=nms_kernel // 2)[0]
-    return torch.nonzero((heat == pooled) & (heat >= threshold))
+    return torch.nonzero((heat == max_filter(heat, nms_kernel)) & (heat >= threshold))
+
+
+def max_filter(heat: torch.Tensor, kernel: int) -> torch.Tensor:
+    """Max over the kernel^3 neighbourhood of each voxel of (J, X, Y, Z), -inf beyond the faces;
+    equal to max_pool3d(stride 1, 'same'), done separably (3 (k - 1) maxima instead of k^3:
+    CPU max_pool3d is the decoder's slowest step otherwise)."""
+    r = kernel // 2
+    out = heat
+    for dim in (1, 2, 3):
+        n = out.shape[dim]
+        pad = [0, 0] * (3 - dim) + [r, r]
+        padded = F.pad(out, pad, value=float("-inf"))
+        acc = padded.narrow(dim, 0, n)
+        for k in range(1, 2 * r + 1):
+            acc = torch.maximum(acc, padded.narrow(dim, k, n))
+        out = acc
+    return out
 
 
 def refine(heat: torch.Tensor, idx: torch.Tensor, window: int) -> torch.Tensor:
