@@ -349,10 +349,11 @@ class Light3DPoseNode(Node):
             estimator = Estimator(cfg, self.file_cameras)
         except (EstimatorError, CheckpointError, ValueError) as exc:
             raise NodeSetupError(f"cannot build the estimator: {exc}") from exc
-        try:
-            estimator.views2d  # build the 2D stage now: a missing weights file is a setup error
-        except Exception as exc:  # the weights loader has its own error types
-            raise NodeSetupError(f"cannot build the 2D stage: {exc}") from exc
+        if type(self)._process is Light3DPoseNode._process:  # images in (not a maps-only subclass)
+            try:
+                estimator.views2d  # build the 2D stage now: missing weights are a setup error
+            except Exception as exc:  # the weights loader has its own error types
+                raise NodeSetupError(f"cannot build the 2D stage: {exc}") from exc
         return estimator
 
     # --- callbacks (executor thread) ----------------------------------------------------------
