@@ -120,3 +120,21 @@ def test_named_grids() -> None:
     idx = np.array([[1.5, 2.25, 3.0]])
     np.testing.assert_allclose(CPU_GRID.world_to_index(CPU_GRID.index_to_world(idx)), idx)
     assert c[1, 0, 0, 0] > c[0, 0, 0, 0] and c[0, 0, 1, 2] > c[0, 0, 0, 2]  # x then z up
+
+
+def test_stack_cameras_and_bf16_maps() -> None:
+    from light3dpose_ros.model.unproject import stack_cameras, unproject_views
+    rng = np.random.default_rng(2)
+    cams = make_rig(3, rng)
+    h, w = 30, 40
+    A = [np.array([[c.width / w, 0, 0], [0, c.height / h, 0]]) for c in cams]
+    cam = stack_cameras(cams, A)
+    ref = batch_tensors(cams, np.stack(A), torch.float32)
+    for k, v in ref.items():
+        torch.testing.assert_close(cam[k], v)
+    maps = torch.rand(1, 3, 4, h, w)
+    pts = CPU_GRID.centers()[::4, ::4, ::4][None]
+    full = unproject_views(maps, cam, pts)
+    half = unproject_views(maps.bfloat16(), cam, pts)
+    assert half.dtype == torch.bfloat16
+    assert (half.float() - full).abs().max() < 0.02  # only the maps' own bf16 rounding

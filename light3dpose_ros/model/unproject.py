@@ -13,14 +13,18 @@ Samples beyond the map's outer pixel centres take the border value (`padding_mod
 visibility test above already decides which views count.
 
 Everything is batched over samples and views (one grid_sample call), differentiable w.r.t. the
-maps, and runs on any device.
+maps, and runs on any device. Geometry and sampling run in float32 (float64 for float64 maps);
+the result has the maps' dtype (bf16 maps give a bf16 volume, not bf16 projections).
 """
 from __future__ import annotations
 
+from typing import Any, Sequence
+
+import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..geometry import project_torch
+from ..geometry import Camera, project_torch
 
 R2_LIMIT_FACTOR = 1.5 ** 2  # same rule as Camera.r2_limit
 
@@ -76,7 +80,9 @@ def unproject(maps: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.
     """
     B, V, C, h, w = maps.shape
     grid_shape = points.shape[1:-1]
-    dtype = maps.dtype
+    out_dtype = maps.dtype
+    dtype = torch.float64 if maps.dtype == torch.float64 else torch.float32  # geometry precision
+    maps = maps.to(dtype)
     pts = points.reshape(points.shape[0], 1, -1, 3).to(dtype)           # (B|1, 1, N, 3)
     cams = [x.to(dtype) for x in (K, dist, R, t, map_to_image, image_size)]
     K_, dist_, R_, t_, A_, size_ = cams
@@ -93,7 +99,21 @@ def unproject(maps: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.
     weight = seen.to(dtype).unsqueeze(2)                                # (B, V, 1, N)
     total = (sampled * weight).sum(1)                                   # (B, C, N)
     count = weight.sum(1).clamp_min(1.0)                                # (B, 1, N)
-    return (total / count).reshape(B, C, *grid_shape)
+    return (total / count).reshape(B, C, *grid_shape).to(out_dtype)
+
+
+def stack_cameras(cameras: Sequence[Camera], map_to_image: Sequence[np.ndarray] | np.ndarray,
+                  device: Any = "cpu", dtype: torch.dtype = torch.float32
+                  ) -> dict[str, torch.Tensor]:
+    """The camera tensors `unproject_views` takes, batch of 1: K (1, V, 3, 3), dist (1, V, 5),
+    R, t, map_to_image (1, V, 2, 3), image_size (1, V, 2) [width, height]."""
+    A = np.asarray(map_to_image, dtype=np.float64).reshape(len(cameras), 2, 3)
+
+    def t(x: Any) -> torch.Tensor:
+        return torch.as_tensor(np.asarray(x, dtype=np.float64), dtype=dtype, device=device)[None]
+    return {"K": t([c.K for c in cameras]), "dist": t([c.dist for c in cameras]),
+            "R": t([c.R for c in cameras]), "t": t([c.t for c in cameras]),
+            "map_to_image": t(A), "image_size": t([[c.width, c.height] for c in cameras])}
 
 
 def unproject_views(maps: torch.Tensor, cameras: dict[str, torch.Tensor],
