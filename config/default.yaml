@@ -11,5 +11,6 @@ estimator:
   decode: {peak_threshold: 0.3, nms_kernel: 3, window: 5, paf_threshold: 0.2, paf_samples: 10,
     min_joints: 8, max_limb_length: 1.0}
   tracker: {enabled: true, gate: 0.5, birth_frames: 2, max_missed_frames: 5, max_missed_seconds: 1.0,
-    smoothing: true, min_cutoff: 1.0, beta: 0.5, d_cutoff: 1.0, joint_hold_frames: 2}
+    smoothing: true, min_cutoff: 0.5, beta: 2.0, d_cutoff: 4.0, joint_hold_frames: 2,
+    predict: true, coast_frames: 2}
 sync: {queue_size: 10, slop: 0.05, min_cameras: 0}

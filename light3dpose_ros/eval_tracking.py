@@ -459,12 +459,13 @@ def _gt_jitter(r: SequenceReport) -> float:
 # -- plot ---------------------------------------------------------------------------------------
 
 def write_plot(reports: list[SequenceReport], path: Path) -> Path:
-    """PNG: top views of each sequence coloured by track id (GT in grey) and one ankle's x(t)."""
+    """PNG per sequence: top view coloured by track id (GT paths grey), then the error of the
+    neck (the best-smoothed joint) and of the right ankle (the worst: a foot in swing) over time."""
     import cv2
 
     tile, pad = 300, 10
     cols = len(reports)
-    img = np.full((tile * 2 + 3 * pad + 40, cols * (tile + pad) + pad, 3), 255, np.uint8)
+    img = np.full((tile * 3 + 4 * pad + 60, cols * (tile + pad) + pad, 3), 255, np.uint8)
     scale = (tile - 20) / (2 * (SPACE_HALF + 1.5))
 
     def to_px(xy: np.ndarray, ox: int, oy: int) -> tuple[int, int]:
@@ -489,12 +490,15 @@ def write_plot(reports: list[SequenceReport], path: Path) -> Path:
             for h in hyps:
                 if np.all(np.isfinite(h.joints[0])):
                     cv2.circle(img, to_px(h.joints[0, :2], ox, oy), 2, bgr(h.id), -1)
-        # ankle x(t) of GT person 0: raw (light), smoothed (track colour), GT (black)
-        oy2 = oy + tile + pad + 10
-        cv2.rectangle(img, (ox, oy2), (ox + tile, oy2 + tile), (200, 200, 200), 1)
-        _plot_joint(img, rep, ox, oy2, tile, joint=10)
-    cv2.putText(img, "top: neck xy per track id (grey: GT paths); bottom: r_ankle forward "
-                "position over 40 frames: GT black, raw grey, smoothed colour", (pad, img.shape[0] - 8),
+        for row, (joint, label) in enumerate(((0, "neck"), (10, "r_ankle")), start=1):
+            oy2 = oy + row * (tile + pad + 10)
+            cv2.rectangle(img, (ox, oy2), (ox + tile, oy2 + tile), (200, 200, 200), 1)
+            cv2.putText(img, f"{label} error", (ox + tile - 110, oy2 + 16),
+                        cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+            _plot_joint(img, rep, ox, oy2, tile, joint=joint)
+    cv2.putText(img, "row 1: neck xy per track id (grey: GT paths); rows 2-3: error along the "
+                "walk (output - GT) of GT person 0 over 60 frames, full height +-15 cm: raw grey, "
+                "smoothed in the track colour", (pad, img.shape[0] - 12),
                 cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -504,53 +508,53 @@ def write_plot(reports: list[SequenceReport], path: Path) -> Path:
 
 
 def _plot_joint(img: np.ndarray, rep: SequenceReport, ox: int, oy: int, tile: int,
-                joint: int) -> None:
+                joint: int, frames_shown: int = 60, span: float = 0.15) -> None:
+    """Error (output - GT, metres, along the walking direction) of one joint of GT person 0
+    over `frames_shown` frames of one track: raw light grey, smoothed in the track's colour."""
     import cv2
 
     matched = [k for k in range(rep.seq.gt.shape[0]) if 0 in rep.mot.matches[k]]
     if len(matched) < 3:
         return
-    start = matched[0]       # one stretch of 40 frames of GT person 0 with one track id
-    frames = [k for k in range(start, min(start + 40, rep.seq.gt.shape[0]))
-              if rep.mot.matches[k].get(0, rep.mot.matches[start][0]) == rep.mot.matches[start][0]]
+    start, first_id = matched[0], rep.mot.matches[matched[0]][0]
+    frames = list(range(start, min(start + frames_shown, rep.seq.gt.shape[0])))
     heading = rep.seq.gt[frames[-1], 0, 0, :2] - rep.seq.gt[frames[0], 0, 0, :2]
     heading = heading / (np.linalg.norm(heading) + 1e-9)
 
-    def value(x: np.ndarray) -> float:
-        return float(x[joint, :2] @ heading)
-
-    def series(outs: list[list[Skeleton3D]], mot: MotResult) -> list[float]:
+    def series(outs: list[list[Skeleton3D]]) -> list[float]:
         vals = []
         for k in frames:
-            h = mot.matches[k].get(0)
-            got = [s for s in outs[k] if s.id == h]
-            vals.append(value(got[0].joints) if got else math.nan)
+            got = [s for s in outs[k] if s.id == first_id and rep.mot.matches[k].get(0) == s.id]
+            err = got[0].joints[joint, :2] - rep.seq.gt[k, 0, joint, :2] if got else None
+            vals.append(float(err @ heading) if err is not None and np.all(np.isfinite(err))
+                        else math.nan)
         return vals
 
-    gt = [value(rep.seq.gt[k, 0]) for k in frames]
-    sm = series(rep.outputs, rep.mot)
-    raw = series(rep.raw_outputs, rep.mot)   # same association: ids match the smoothed run
-    allv = np.array([v for v in gt + sm + raw if math.isfinite(v)])
-    lo, hi = float(allv.min()), float(allv.max()) + 1e-6
-
-    def pts(vals: list[float]) -> list[np.ndarray]:
-        runs, cur = [], []
+    def runs(vals: list[float]) -> list[np.ndarray]:
+        out, cur = [], []
         for i, v in enumerate(vals):
             if math.isfinite(v):
+                y = min(max(v / span, -1.0), 1.0)
                 cur.append((int(ox + 5 + i * (tile - 10) / (len(vals) - 1)),
-                            int(oy + tile - 5 - (v - lo) / (hi - lo) * (tile - 10))))
+                            int(oy + tile / 2 - y * (tile / 2 - 5))))
             elif cur:
-                runs.append(np.array(cur, np.int32))
+                out.append(np.array(cur, np.int32))
                 cur = []
         if cur:
-            runs.append(np.array(cur, np.int32))
-        return runs
+            out.append(np.array(cur, np.int32))
+        return out
 
-    h0 = rep.mot.matches[frames[0]][0]
-    r, g, b = person_color(h0)
-    cv2.polylines(img, pts(raw), False, (185, 185, 185), 3, cv2.LINE_AA)
-    cv2.polylines(img, pts(gt), False, (0, 0, 0), 1, cv2.LINE_AA)
-    cv2.polylines(img, pts(sm), False, (int(255 * b), int(255 * g), int(255 * r)), 2, cv2.LINE_AA)
+    mid = oy + tile // 2
+    cv2.line(img, (ox, mid), (ox + tile, mid), (0, 0, 0), 1)
+    for frac in (-0.5, 0.5):
+        y = int(mid - frac * (tile / 2 - 5) * 2 / 2)
+        cv2.line(img, (ox, y), (ox + 6, y), (0, 0, 0), 1)
+    cv2.putText(img, f"+{span * 50:.1f} cm", (ox + 8, int(mid - (tile / 2 - 5) / 2) + 4),
+                cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1, cv2.LINE_AA)
+    r, g, b = person_color(first_id)
+    cv2.polylines(img, runs(series(rep.raw_outputs)), False, (170, 170, 170), 1, cv2.LINE_AA)
+    cv2.polylines(img, runs(series(rep.outputs)), False, (int(255 * b), int(255 * g), int(255 * r)),
+                  2, cv2.LINE_AA)
 
 
 # -- command line -------------------------------------------------------------------------------

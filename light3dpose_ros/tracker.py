@@ -69,9 +69,9 @@ class JointFilter:
                body_velocity: np.ndarray | None = None) -> None:
         """Filter the (14, 3) observation `x` at the joints in `mask`.
 
-        With `predict`, the cut-off follows each joint's speed relative to `body_velocity` (the
-        track's): steady walking is taken up by the prediction, so only limb motion needs a
-        faster filter.
+        With `predict` this is One Euro in a frame moving with `body_velocity` (the track's):
+        each joint is first moved on by the body's constant velocity, so walking adds no lag, and
+        the cut-off follows the joint's speed relative to the body (a swinging arm or leg).
         """
         fresh = mask & ~self.active
         self.value[fresh] = x[fresh]
@@ -80,13 +80,14 @@ class JointFilter:
         if run.any():
             dt = np.maximum((stamp_ns - self.stamp[run]) * 1e-9, 1e-6)[:, None]   # (n, 1)
             prev, dprev = self.value[run], self.deriv[run]
-            pred = prev + dprev * dt if self.cfg.predict else prev
+            body = _body(body_velocity) if self.cfg.predict else np.zeros(3)
+            pred = prev + body * dt
             rate = (x[run] - prev) / dt
             # the second sample gives the first velocity: take it whole (One Euro starts from 0,
             # which makes the prediction lag a person who is already walking when first seen)
             a_d = np.where(self.samples[run, None] == 1, 1.0, _alpha(self.cfg.d_cutoff, dt))
             deriv = dprev + a_d * (rate - dprev)
-            rel = deriv if body_velocity is None or not self.cfg.predict else deriv - body_velocity
+            rel = deriv - body
             cutoff = self.cfg.min_cutoff + self.cfg.beta * np.linalg.norm(rel, axis=1,
                                                                           keepdims=True)
             self.value[run] = pred + _alpha(cutoff, dt) * (x[run] - pred)
@@ -95,13 +96,19 @@ class JointFilter:
         self.active |= mask
         self.samples[mask] += 1
 
-    def predict(self, stamp_ns: int, mask: np.ndarray) -> np.ndarray:
-        """(14, 3) positions at `stamp_ns` for the joints in `mask` (NaN elsewhere)."""
+    def predict(self, stamp_ns: int, mask: np.ndarray,
+                body_velocity: np.ndarray | None = None) -> np.ndarray:
+        """(14, 3) positions at `stamp_ns` for the joints in `mask` (NaN elsewhere), moved on by
+        the body's velocity (the joints' own velocities are too noisy to extrapolate)."""
         out = np.full((NUM_JOINTS, 3), np.nan)
         sel = mask & self.active
         dt = ((stamp_ns - self.stamp[sel]) * 1e-9)[:, None]
-        out[sel] = self.value[sel] + self.deriv[sel] * dt
+        out[sel] = self.value[sel] + _body(body_velocity) * dt
         return out
+
+
+def _body(velocity: np.ndarray | None) -> np.ndarray:
+    return np.zeros(3) if velocity is None else np.asarray(velocity, dtype=np.float64)
 
 
 @dataclass
@@ -265,7 +272,7 @@ class Tracker:
         track.filt.restart(track.joint_missed > self.cfg.joint_hold_frames)  # long gone: anew
         # A joint far from where the track expects it (a left/right swap, a wrong limb) restarts
         # its filter instead of dragging the smoothed value across.
-        pred = track.filt.predict(stamp_ns, valid)
+        pred = track.filt.predict(stamp_ns, valid, track.velocity)
         jump = valid & np.all(np.isfinite(pred), axis=1)
         jump[jump] = (np.linalg.norm(det.joints[jump] - pred[jump], axis=1)
                       > self.cfg.gate * OUTLIER_FACTOR)
@@ -300,7 +307,8 @@ class Tracker:
         scores = np.where(keep, track.ref_score * decay, 0.0)
         extra = {"track_hits": track.hits, "coasted": True,
                  "filled_joints": [int(j) for j in np.flatnonzero(keep)]}
-        return Skeleton3D(joints=track.filt.predict(stamp_ns, keep), joint_scores=scores,
+        return Skeleton3D(joints=track.filt.predict(stamp_ns, keep, track.velocity),
+                          joint_scores=scores,
                           score=track.score * (1.0 - track.missed / (self.cfg.coast_frames + 1.0)),
                           id=track.id, layout=track.layout, extra=extra)
 
@@ -315,7 +323,7 @@ class Tracker:
             joints, scores, filled = det.joints.copy(), det.joint_scores.copy(), np.zeros_like(valid)
         else:
             filled = ~valid & track.filt.active & (track.joint_missed <= self.cfg.joint_hold_frames)
-            joints = track.filt.predict(stamp_ns, valid | filled)
+            joints = track.filt.predict(stamp_ns, valid | filled, track.velocity)
             joints[valid] = track.filt.value[valid]
             scores = np.where(valid, det.joint_scores, 0.0)
             decay = 1.0 - track.joint_missed / (self.cfg.joint_hold_frames + 1.0)
