@@ -51,8 +51,8 @@ light3dpose:
     frame_id: "world"
     # at most this many sets per second are processed (0 = as fast as possible)
     max_rate: 0.0
-    # seconds a marker stays without a refresh (0 = forever)
-    marker_lifetime: 0.5
+    # seconds a marker stays without a refresh (0 = forever); longer than the time between results, or markers flicker
+    marker_lifetime: 2.0
     # missing joints in PoseArray: skip, or nan (14 per person)
     pose_array_missing: "skip"
     # seconds between diagnostics messages

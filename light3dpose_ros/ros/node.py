@@ -81,7 +81,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "slop": (0.05, "synchronizer: max stamp spread within a set (seconds)"),
     "frame_id": ("world", "world frame of the outputs"),
     "max_rate": (0.0, "at most this many sets per second are processed (0 = as fast as possible)"),
-    "marker_lifetime": (0.5, "seconds a marker stays without a refresh (0 = forever)"),
+    "marker_lifetime": (2.0, "seconds a marker stays without a refresh (0 = forever); longer "
+                             "than the time between results, or markers flicker"),
     "pose_array_missing": ("skip", "missing joints in PoseArray: skip, or nan (14 per person)"),
     "stats_period": (1.0, "seconds between diagnostics messages"),
     "warn_interval": (5.0, "a kind of warning repeats at most once per this many seconds per topic"),
