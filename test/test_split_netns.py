@@ -11,7 +11,9 @@ from __future__ import annotations
 import itertools
 import json
 import os
+import re
 import shutil
+import signal
 import subprocess
 import sys
 import textwrap
@@ -404,6 +406,131 @@ def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tm
     assert min(sent) > FRAMES * 30_000, f"bytes sent by the view hosts: {sent}"
     for name in logs:
         assert "Traceback" not in logs[name].read_text(), dump()
+
+
+
+# ------------------------------------------------------------------------------------------------
+# The nodes' own checks (one host, no namespaces needed)
+# ------------------------------------------------------------------------------------------------
+def test_view_node_needs_exactly_one_camera():
+    env = dict(os.environ, ROS_DOMAIN_ID="0", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    res = subprocess.run([sys.executable, "-m", "light3dpose_ros.cli", "view_node",
+                          "--calibration", str(CALIB), "--cameras", "00_12,00_13"],
+                         capture_output=True, text=True, cwd=REPO, env=env, timeout=120)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "parameter 'cameras' must name exactly one camera" in res.stdout
+
+
+def _maps_pair(camera, h: int, stamp: int, bits: int = 12):
+    """A valid (CompressedImage, CameraInfo) pair of all-zero maps for `camera`."""
+    from light3dpose_ros.mapcodec import MapCodec
+    from light3dpose_ros.maps import ViewMaps
+    from light3dpose_ros.ros.mapmsg import view_maps_to_msgs
+    w = 2 * h
+    A = np.array([[camera.width / w, 0, 0], [0, camera.height / h, 0]])
+    maps = ViewMaps(camera, np.zeros((14, h, w), np.float32), np.zeros((13, 2, h, w), np.float32),
+                    A)
+    msg, info, _ = view_maps_to_msgs(maps, MapCodec(bits=bits), stamp, camera.name)
+    return msg, info
+
+
+def test_fusion_node_rejects_bad_maps_and_goes_on(tmp_path):
+    """Bad maps and maps_info are counted by kind and warned about once, naming the topic;
+    a set of mixed map sizes is rejected; the next good set is published."""
+    if not CALIB.is_file():
+        pytest.skip(f"demo data not found at {DATA}")
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import PoseArray
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+    from sensor_msgs.msg import CameraInfo, CompressedImage
+
+    from light3dpose_ros.geometry import load_calibration
+    domain = 100 + (os.getpid() * 3) % 100
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))
+    log = tmp_path / "fusion.log"
+    proc = subprocess.Popen([sys.executable, "-m", "light3dpose_ros.cli", "fusion_node",
+                             "--calibration", str(CALIB), "--cameras", ",".join(SPLIT_CAMERAS),
+                             "--model", "identity", "--ros-args", "-p", "warn_interval:=300.0",
+                             "-p", "tracking:=false", "-p", "stats_period:=0.5"],
+                            cwd=REPO, env=env, stdout=log.open("w"), stderr=subprocess.STDOUT)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("fusion_test", context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    try:
+        cams = load_calibration(CALIB).cameras
+        pubs = {c: (node.create_publisher(CompressedImage, f"/cam_{c}/maps",
+                                          qos_profile_sensor_data),
+                    node.create_publisher(CameraInfo, f"/cam_{c}/maps_info",
+                                          qos_profile_sensor_data)) for c in SPLIT_CAMERAS}
+        poses: list = []
+        diags: list = []
+        reliable = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
+        node.create_subscription(PoseArray, "/light3dpose/poses", poses.append, reliable)
+        node.create_subscription(DiagnosticArray, "/diagnostics", diags.append, 10)
+
+        def spin_until(cond, timeout: float, what: str) -> None:
+            end = time.monotonic() + timeout
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+                if cond():
+                    return
+                assert proc.poll() is None, log.read_text()
+            pytest.fail(f"timed out waiting for {what}\n{log.read_text()[-3000:]}")
+
+        def send(c: str, msg, info) -> None:
+            if info is not None:
+                pubs[c][1].publish(info)
+            if msg is not None:
+                pubs[c][0].publish(msg)
+            time.sleep(0.05)
+
+        spin_until(lambda: all(p.get_subscription_count() >= 1 for pair in pubs.values()
+                               for p in pair), STARTUP_TIMEOUT, "the fusion node's subscriptions")
+        time.sleep(1.0)
+        a, b = (cams[c] for c in SPLIT_CAMERAS)
+        base = 1_700_000_000_000_000_000
+        msg, info = _maps_pair(a, 12, base)
+        msg.data = b"\x89PNG not really"
+        send("00_12", msg, info)                                   # undecodable PNG
+        msg, info = _maps_pair(a, 12, base + 1)
+        info.r = list(info.r[:8]) + [7.0]
+        send("00_12", msg, info)                                   # unknown codec version
+        msg, info = _maps_pair(a, 12, base + 2)
+        info.r = list(info.r[:6]) + [10.0] + list(info.r[7:])
+        send("00_12", msg, info)                                   # PNG size != maps_info size
+        send("00_12", *_maps_pair(a, 12, base + 10))               # mixed map sizes in a set
+        send("00_13", *_maps_pair(b, 6, base + 10))
+        good = base + 20
+        send("00_12", *_maps_pair(a, 12, good))
+        send("00_13", *_maps_pair(b, 12, good))
+        spin_until(lambda: any(p.header.stamp.nanosec == good % 1_000_000_000 and
+                               p.header.stamp.sec == good // 1_000_000_000 for p in poses),
+                   120, "the good set's PoseArray")
+
+        def counters() -> dict[str, str]:
+            return {kv.key: kv.value for kv in diags[-1].status[0].values} if diags else {}
+        spin_until(lambda: int(counters().get("rejected_maps", 0)) >= 3 and
+                   int(counters().get("rejected_maps_set", 0)) >= 1 and
+                   int(counters().get("sets_processed", 0)) >= 1, 30, "the counters")
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            assert proc.wait(timeout=30) == 0, log.read_text()[-3000:]
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            executor.shutdown()
+            node.destroy_node()
+            ctx.try_shutdown()
+    text = log.read_text()
+    assert len(re.findall(r"/cam_00_12/maps: dropped a message: ", text)) == 1, text  # throttled
+    assert "fusion: dropped a message: fuse: all views need maps of one size" in text, text
+    assert "Traceback" not in text, text
 
 
 # ------------------------------------------------------------------------------------------------
