@@ -9,8 +9,10 @@ view sees is zero.
 Sampling convention: map pixel (u, v) has its centre at integer coordinates (the map contract);
 `grid_sample(align_corners=False)` puts the centre of pixel u at normalized (2u + 1) / w - 1, so
 x is normalized by the map width and y by the map height (correct for non-square maps).
-Samples beyond the map's outer pixel centres take the border value (`padding_mode="border"`): the
-visibility test above already decides which views count.
+Samples beyond the map's outer pixel centres take the border value (the maps are padded by
+replicating PAD = 2 border pixels; farther out, which happens only if a map does not cover its
+image, they fade to 0): the visibility test above decides which views count. Unseen samples are
+sent far off the map so that grid_sample returns 0 for them and the views sum directly.
 
 Everything is batched over samples and views (one grid_sample call), differentiable w.r.t. the
 maps, and runs on any device. Geometry and sampling run in float32 (float64 for float64 maps);
@@ -27,6 +29,7 @@ import torch.nn.functional as F
 from ..geometry import Camera, project_torch
 
 R2_LIMIT_FACTOR = 1.5 ** 2  # same rule as Camera.r2_limit
+PAD = 2  # map pixels of replicate padding: the border rule holds up to PAD pixels off the map
 
 
 def r2_limit_torch(K: torch.Tensor, image_size: torch.Tensor) -> torch.Tensor:
@@ -89,16 +92,15 @@ def unproject(maps: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.
     uv, seen = visibility(pts, K_, dist_, R_, t_, size_)                # (B, V, N, 2), (B, V, N)
     if view_mask is not None:
         seen = seen & view_mask.to(torch.bool).unsqueeze(-1)
-    uv = torch.where(seen.unsqueeze(-1), uv, torch.zeros_like(uv))      # no inf/NaN into sampling
-    m = image_to_map(uv, A_)                                            # (B, V, N, 2) map pixels
-    scale = torch.tensor([w, h], dtype=dtype, device=maps.device)
+    m = image_to_map(uv, A_) + PAD                                      # (B, V, N, 2) padded map px
+    m = torch.where(seen.unsqueeze(-1), m, torch.full_like(m, -1e4))    # unseen: far out -> 0
+    scale = torch.tensor([w + 2 * PAD, h + 2 * PAD], dtype=dtype, device=maps.device)
     grid = (2.0 * m + 1.0) / scale - 1.0                                # align_corners=False
-    sampled = F.grid_sample(maps.reshape(B * V, C, h, w), grid.reshape(B * V, 1, -1, 2),
-                            mode="bilinear", padding_mode="border", align_corners=False)
-    sampled = sampled.reshape(B, V, C, -1)                              # (B, V, C, N)
-    weight = seen.to(dtype).unsqueeze(2)                                # (B, V, 1, N)
-    total = (sampled * weight).sum(1)                                   # (B, C, N)
-    count = weight.sum(1).clamp_min(1.0)                                # (B, 1, N)
+    padded = F.pad(maps.reshape(B * V, C, h, w), (PAD, PAD, PAD, PAD), mode="replicate")
+    sampled = F.grid_sample(padded, grid.reshape(B * V, 1, -1, 2), mode="bilinear",
+                            padding_mode="zeros", align_corners=False)
+    total = sampled.reshape(B, V, C, -1).sum(1)                         # (B, C, N)
+    count = seen.to(dtype).sum(1, keepdim=True).clamp_min(1.0)          # (B, 1, N)
     return (total / count).reshape(B, C, *grid_shape).to(out_dtype)
 
 
