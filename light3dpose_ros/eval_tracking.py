@@ -446,7 +446,32 @@ def format_tables(reports: list[SequenceReport], fps: float) -> str:
     lags = [r.smooth.lag for r in reports]
     lines.append(f"mean jitter ratio raw/smoothed: {ja / jb:.2f} (goal >= 2); "
                  f"max lag {max(lags):.2f} frames (goal <= 1)")
+    lines += ["", "Error by joint group, all sequences (mm, raw -> smoothed): mean and 95th "
+              "percentile"]
+    raw, smooth = joint_errors(reports, "raw_outputs"), joint_errors(reports, "outputs")
+    for name, joints in JOINT_GROUPS.items():
+        a, b = raw[:, joints].ravel(), smooth[:, joints].ravel()
+        a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+        lines.append(f"  {name:<18} mean {1000 * a.mean():5.1f} -> {1000 * b.mean():5.1f}   "
+                     f"p95 {1000 * np.percentile(a, 95):5.1f} -> {1000 * np.percentile(b, 95):5.1f}")
     return "\n".join(lines)
+
+
+JOINT_GROUPS: dict[str, list[int]] = {
+    "neck, nose": [0, 1], "shoulders, hips": [2, 5, 8, 11], "elbows, knees": [3, 6, 9, 12],
+    "wrists": [4, 7], "ankles": [10, 13]}
+
+
+def joint_errors(reports: list[SequenceReport], which: str) -> np.ndarray:
+    """(n, 14) joint errors (metres, NaN = missing) of every GT-matched output of `which`."""
+    rows = []
+    for r in reports:
+        for k, hyps in enumerate(getattr(r, which)):
+            by_id = {h.id: h for h in hyps}
+            for p, h in r.mot.matches[k].items():
+                if h in by_id:
+                    rows.append(np.linalg.norm(by_id[h].joints - r.seq.gt[k, p], axis=1))
+    return np.array(rows).reshape(-1, NUM_JOINTS)
 
 
 def _gt_jitter(r: SequenceReport) -> float:

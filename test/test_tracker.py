@@ -185,6 +185,15 @@ def test_smoothing_reduces_noise_and_does_not_lag_a_steady_walk():
     assert abs(bias) < 0.25 * speed / FPS             # well under one frame of lag
     assert np.linalg.norm(smooth - truth, axis=-1).mean() < np.linalg.norm(raw - truth,
                                                                            axis=-1).mean()
+    # plain One Euro (no body-velocity prediction) trails the walker by much more
+    plain_t, plain = Tracker(TrackerConfig(predict=False)), []
+    rng = np.random.default_rng(3)
+    for k in range(frames):
+        out = plain_t.update([person(-3 + speed * k / FPS, 0, 0.02, rng)], k * STEP_NS)
+        if k >= 10:
+            plain.append(out[0].joints)
+    plain_bias = (np.array(plain) - truth)[..., 0].mean()
+    assert plain_bias < -0.3 * speed / FPS and abs(bias) < 0.25 * abs(plain_bias)
 
 
 def test_smoothing_off_passes_joints_through():
