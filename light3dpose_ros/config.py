@@ -52,6 +52,7 @@ class DecodeConfig:
     paf_samples: int = 10           # points sampled along each candidate limb
     min_joints: int = 8             # keep people with more than 7 joints
     max_limb_length: float = 1.0    # metres; longer candidate limbs are never considered
+    max_peaks: int = 100            # per joint type, strongest kept (bounds time on noisy outputs)
 
 
 @dataclass

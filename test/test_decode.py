@@ -142,3 +142,14 @@ def test_max_filter_equals_max_pool3d() -> None:
     for k in (1, 3, 5):
         ref = F.max_pool3d(heat[None], k, stride=1, padding=k // 2)[0]
         assert torch.equal(max_filter(heat, k), ref)
+
+
+def test_decoder_on_noise_is_bounded_and_finds_nobody_real() -> None:
+    """An untrained-looking output: thousands of local maxima; capped peaks, no crash."""
+    torch.manual_seed(0)
+    vol = torch.rand(53, 32, 32, 16)
+    vol[14:] = vol[14:] * 2 - 1
+    cfg = DecodeConfig(max_peaks=40)
+    people_found = decode(vol, CPU_GRID, cfg)
+    assert all(p.num_joints >= 8 for p in people_found)
+    assert len(people_found) <= 40

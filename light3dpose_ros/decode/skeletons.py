@@ -3,10 +3,11 @@
 For every limb of CMU14_LIMBS, every (first-joint peak, second-joint peak) pair is scored by the
 line integral of that limb's 3D PAF along the segment: the mean over `paf_samples` points of
 PAF(p) . unit(b - a), sampled trilinearly (all pairs of all limbs in one grid_sample). Pairs longer
-than `max_limb_length` or scoring below `paf_threshold` (0.2) are dropped; the rest are matched
+than `max_limb_length` (never sampled) or scoring below `paf_threshold` (0.2) are dropped; the rest are matched
 greedily by score (each peak used once per limb). Limbs are taken in tree order from the neck, so
 a limb extends the person that already owns its first joint, or starts a new fragment. People
-with at least `min_joints` joints (8: "more than 7") are kept.
+with at least `min_joints` joints (8: "more than 7") are kept. At most `max_peaks` peaks per
+joint type (the strongest) enter, which bounds the time on noisy (untrained) outputs.
 
 Person score = (sum of its joint peak scores + sum of its limb scores) / (14 + 13): in [0, 1] for
 well-formed outputs and lower for incomplete people.
@@ -39,18 +40,22 @@ def sample_volume(volume: torch.Tensor, grid: VoxelGrid, points: np.ndarray) -> 
 
 def limb_scores(paf: torch.Tensor, grid: VoxelGrid, peaks: Peaks, cfg: DecodeConfig
                 ) -> list[np.ndarray]:
-    """Per limb an (n_a, n_b) matrix of PAF line integrals (-inf where too long).
+    """Per limb an (n_a, n_b) matrix of PAF line integrals (-inf where too long or degenerate).
 
-    One grid_sample for all limbs: the PAF volume as 13 batch items of 3 channels, each sampled
-    at its own limb's candidate points (padded to the longest list)."""
+    Only pairs within max_limb_length are sampled, in one grid_sample for all limbs: the PAF
+    volume as 13 batch items of 3 channels, each at its own limb's points (padded)."""
     t = np.linspace(0.0, 1.0, cfg.paf_samples)
-    segs, units, lengths = [], [], []
+    scores, pairs, segs, units = [], [], [], []
     for ja, jb in CMU14_LIMBS:
         a, b = peaks[ja][0], peaks[jb][0]
         d = b[None] - a[:, None]                                        # (n_a, n_b, 3)
-        lengths.append(np.linalg.norm(d, axis=-1))
-        units.append(d / np.maximum(lengths[-1], 1e-9)[..., None])
-        segs.append((a[:, None, None] + t[None, None, :, None] * d[:, :, None]).reshape(-1, 3))
+        length = np.linalg.norm(d, axis=-1)
+        ia, ib = np.nonzero((length <= cfg.max_limb_length) & (length > 1e-9))
+        dk = d[ia, ib]                                                  # (k, 3) candidates
+        units.append(dk / length[ia, ib, None])
+        segs.append((a[ia, None] + t[None, :, None] * dk[:, None]).reshape(-1, 3))
+        pairs.append((ia, ib))
+        scores.append(np.full(length.shape, -np.inf))
     m = max(1, max(len(s) for s in segs))
     pts = np.zeros((NUM_LIMBS, m, 3))
     for l, s in enumerate(segs):
@@ -62,14 +67,11 @@ def limb_scores(paf: torch.Tensor, grid: VoxelGrid, peaks: Peaks, cfg: DecodeCon
     vals = F.grid_sample(vol, norm.reshape(NUM_LIMBS, 1, 1, m, 3), mode="bilinear",
                          padding_mode="zeros", align_corners=True)       # (13, 3, 1, 1, m)
     vals = vals.reshape(NUM_LIMBS, 3, m).permute(0, 2, 1).double().cpu().numpy()
-    out = []
     for l in range(NUM_LIMBS):
-        na, nb = lengths[l].shape
-        v = vals[l, :na * nb * len(t)].reshape(na, nb, len(t), 3)
-        score = (v * units[l][:, :, None]).sum(-1).mean(-1)
-        score[(lengths[l] > cfg.max_limb_length) | (lengths[l] < 1e-9)] = -np.inf
-        out.append(score)
-    return out
+        ia, ib = pairs[l]
+        v = vals[l, :len(ia) * len(t)].reshape(len(ia), len(t), 3)
+        scores[l][ia, ib] = (v * units[l][:, None]).sum(-1).mean(-1)
+    return scores
 
 
 def greedy_pairs(score: np.ndarray, threshold: float) -> list[tuple[int, int, float]]:
@@ -129,6 +131,7 @@ def decode(volume_out: torch.Tensor, grid: VoxelGrid, cfg: DecodeConfig | None =
         raise ValueError(f"decode: expected ({NUM_JOINTS + 3 * NUM_LIMBS}, X, Y, Z), got "
                          f"{tuple(volume_out.shape)}")
     volume_out = volume_out.detach().float()
-    peaks = find_peaks(volume_out[:NUM_JOINTS], grid, cfg, subvoxel)
+    peaks = [(p[:cfg.max_peaks], s[:cfg.max_peaks])
+             for p, s in find_peaks(volume_out[:NUM_JOINTS], grid, cfg, subvoxel)]
     scores = limb_scores(volume_out[NUM_JOINTS:], grid, peaks, cfg)
     return assemble(peaks, scores, cfg)
