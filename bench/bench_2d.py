@@ -5,11 +5,17 @@
 Prints ms per view at 656x368 for batch 1 and all views batched, the torch/cv2 ratio, what bf16
 does to peaks (positions, heights) and PAFs, and on CUDA (when present) batched views.
 `--stats` prints the map statistics of docs/2d-maps.md (peak heights, widths, PAF magnitudes).
+
+On a CPU shared with other busy processes, torch's OpenMP threads spin-wait by default and lose
+badly with 2+ threads; `OMP_WAIT_POLICY=PASSIVE` (set before Python starts) avoids that.
+Measured here with 2 threads at load ~11 on 2 cores, 656x368, 5 views, ratio torch fp32 / cv2.dnn:
+default 3.80 (b=1) / 1.38 (b=5); PASSIVE 0.63 / 0.54. With 1 thread: 0.55 / 0.77.
 """
 from __future__ import annotations
 
 import argparse
 import itertools
+import os
 import statistics
 import time
 from pathlib import Path
@@ -182,7 +188,8 @@ def main() -> None:
     cfg = Views2DConfig(input_width=656, input_height=368)
     names, images = demo_images(limit=args.views)
     print(f"torch {torch.__version__}, OpenCV {cv2.__version__}, {args.threads} thread(s), "
-          f"AMX bf16: {cpu_has_amx()}, views: {' '.join(names)}")
+          f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(default)')}, "
+          f"AMX bf16: {cpu_has_amx()}, load {os.getloadavg()[0]:.1f}, views: {' '.join(names)}")
     views, fast = Views2D(cfg, "cpu", "fp32"), Views2D(cfg, "cpu", "bf16")
     bench_cpu(views, fast, images, args.reps)
     if torch.cuda.is_available():
