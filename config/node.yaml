@@ -41,6 +41,8 @@ light3dpose:
     min_joints: 8
     # stable ids + smoothing (the tracker)
     tracking: true
+    # seconds a track lives without a match; 0 = auto: the config's (1 s), raised to 3x the time between results when these come slower (else no track lives long enough to be confirmed)
+    track_timeout: 0.0
     # sets with at least this many cameras are processed; 0 = all cameras
     min_cameras: 0
     # synchronizer queue per camera (messages)

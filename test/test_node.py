@@ -153,7 +153,7 @@ def test_node_publishes_skeletons_and_goes_on_when_a_camera_stops(tmp_path: Path
     rig = Rig(tmp_path, CAMERAS, node_args(CAMERAS, str(model) if model else "identity",
                                            "-p", "min_cameras:=4", "-p", "stats_period:=1.0"))
     try:
-        rig.spin_until(lambda: len(rig.poses) >= 2, STARTUP_TIMEOUT, "2 results from 5 cameras")
+        rig.spin_until(lambda: len(rig.poses) >= 4, STARTUP_TIMEOUT, "4 results from 5 cameras")
         before = len(rig.poses)
         stop_wall = time.time()
         rig.command("stop 00_23")
@@ -182,7 +182,8 @@ def test_node_publishes_skeletons_and_goes_on_when_a_camera_stops(tmp_path: Path
         assert int(diag["sets_processed"]) >= before
         assert rig.stop_node(signal.SIGINT) == 0
         assert "Traceback" not in rig.log()
-        counts = [people_in(m) for t, m in rig.markers if t < stop_wall and m.markers]
+        # people per result from 5 views, after the tracker's birth frames (2 by default)
+        counts = [people_in(m) for t, m in rig.markers if t < stop_wall][2:]
     finally:
         rig.close()
     if model is None:

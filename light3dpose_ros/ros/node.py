@@ -76,6 +76,9 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "paf_threshold": (0.2, "3D PAF limb score threshold"),
     "min_joints": (8, "people need at least this many joints"),
     "tracking": (True, "stable ids + smoothing (the tracker)"),
+    "track_timeout": (0.0, "seconds a track lives without a match; 0 = auto: the config's "
+                           "(1 s), raised to 3x the time between results when these come slower "
+                           "(else no track lives long enough to be confirmed)"),
     "min_cameras": (0, "sets with at least this many cameras are processed; 0 = all cameras"),
     "queue_size": (10, "synchronizer queue per camera (messages)"),
     "slop": (0.05, "synchronizer: max stamp spread within a set (seconds)"),
@@ -128,6 +131,7 @@ class Settings:
     paf_threshold: float
     min_joints: int
     tracking: bool
+    track_timeout: float
     min_cameras: int
     queue_size: int
     slop: float
@@ -246,6 +250,10 @@ class Light3DPoseNode(Node):
         self.file_cameras, topics = self._cameras(s)
         self.estimator = self._estimator(s)
         self.log.info(self.estimator.describe())
+        self._last_processed: int | None = None     # stamp of the last processed set
+        self._gap: float | None = None              # smoothed stamp gap between processed sets
+        self._base_timeout = (self.estimator.tracker.cfg.max_missed_seconds
+                              if self.estimator.tracker is not None else 0.0)
         names = list(self.file_cameras)
         min_cameras = s.min_cameras
         if min_cameras > len(names):
@@ -338,6 +346,8 @@ class Light3DPoseNode(Node):
         cfg.decode.peak_threshold, cfg.decode.paf_threshold = s.peak_threshold, s.paf_threshold
         cfg.decode.min_joints = s.min_joints
         cfg.tracker.enabled = s.tracking
+        if s.track_timeout > 0:
+            cfg.tracker.max_missed_seconds = s.track_timeout
         space = self.calibration.space
         center = s.space_center or (list(space.center) if space else list(cfg.grid.center))
         cfg.grid.center = tuple(center)
@@ -485,6 +495,7 @@ class Light3DPoseNode(Node):
             return
         last_in = max(received for _, received in sync_set.items.values())
         t0 = time.monotonic()
+        self._adapt_tracker(sync_set.stamp_ns)
         people = self.estimator.estimate(images, sync_set.stamp_ns)
         t1 = time.monotonic()
         s = self.settings
@@ -503,6 +514,22 @@ class Light3DPoseNode(Node):
             if sync_set.missing:
                 self.counters["partial_sets_processed"] = \
                     self.counters.get("partial_sets_processed", 0) + 1
+
+    def _adapt_tracker(self, stamp_ns: int) -> None:
+        """track_timeout 0 (auto): keep the tracker's timeout above 3x the stamp gap between
+        processed sets (a slow CPU processes one set in several), so that tracks survive from
+        one result to the next and can be confirmed."""
+        tracker = self.estimator.tracker
+        last, self._last_processed = self._last_processed, stamp_ns
+        if tracker is None or self.settings.track_timeout > 0 or last is None or stamp_ns <= last:
+            return
+        gap = (stamp_ns - last) * 1e-9
+        self._gap = gap if self._gap is None else 0.8 * self._gap + 0.2 * gap
+        timeout = max(self._base_timeout, 3.0 * self._gap)
+        if timeout > 1.2 * tracker.cfg.max_missed_seconds:
+            self.log.info(f"results come every {self._gap:.2f} s: tracker timeout raised to "
+                          f"{timeout:.1f} s (parameter track_timeout fixes it)")
+        tracker.cfg.max_missed_seconds = timeout
 
     def close(self) -> None:
         """Stop the worker (called before destroy_node)."""
