@@ -470,6 +470,7 @@ class Light3DPoseNode(Node):
                 updates, self._camera_updates = self._camera_updates, {}
             next_start = time.monotonic() + min_dt
             try:
+                self._adapt_tracker(sync_set.stamp_ns)
                 self._process(sync_set, updates)
             except Exception as exc:  # never let one set take the worker down
                 if self._stop.is_set():
@@ -495,7 +496,6 @@ class Light3DPoseNode(Node):
             return
         last_in = max(received for _, received in sync_set.items.values())
         t0 = time.monotonic()
-        self._adapt_tracker(sync_set.stamp_ns)
         people = self.estimator.estimate(images, sync_set.stamp_ns)
         t1 = time.monotonic()
         s = self.settings
