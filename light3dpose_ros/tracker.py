@@ -139,12 +139,14 @@ class _Track:
         return self.ref + self.velocity[None, :] * dt[:, None]
 
 
-def _distance(pred: np.ndarray, joints: np.ndarray) -> float:
-    """Mean distance over joints present in both (inf when they share none)."""
-    both = np.all(np.isfinite(pred), axis=1) & np.all(np.isfinite(joints), axis=1)
-    if not both.any():
-        return math.inf
-    return float(np.linalg.norm(pred[both] - joints[both], axis=1).mean())
+def _distances(preds: np.ndarray, dets: np.ndarray) -> np.ndarray:
+    """(T, D) mean joint distance over joints present in both (inf when they share none)."""
+    d = np.linalg.norm(preds[:, None] - dets[None], axis=-1)     # (T, D, 14), NaN = missing
+    both = np.isfinite(d)
+    count = both.sum(axis=-1)
+    total = np.where(both, d, 0.0).sum(axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1), math.inf)
 
 
 class Tracker:
@@ -233,13 +235,9 @@ class Tracker:
                    stamp_ns: int) -> list[tuple[int, int]]:
         if not tracks or not dets:
             return []
-        cost = np.full((len(tracks), len(dets)), _NO_MATCH)
-        for i, track in enumerate(tracks):
-            pred = track.predicted(stamp_ns)
-            for j, det in enumerate(dets):
-                d = _distance(pred, det.joints)
-                if d <= self.cfg.gate:
-                    cost[i, j] = d
+        dist = _distances(np.stack([t.predicted(stamp_ns) for t in tracks]),
+                          np.stack([d.joints for d in dets]))
+        cost = np.where(dist <= self.cfg.gate, dist, _NO_MATCH)
         rows, cols = linear_sum_assignment(cost)
         return [(int(r), int(c)) for r, c in zip(rows, cols) if cost[r, c] < _NO_MATCH]
 
