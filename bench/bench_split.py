@@ -2,8 +2,9 @@
 
 1. Bytes per view per frame on the demo frame (1920x1080, 5 views): raw bgr8 image, JPEG, and the
    maps in every codec setting (payload and the serialized ROS messages, CameraInfo included).
-2. Accuracy of each codec setting: max abs error of the maps and of the final 3D joints
-   (Estimator.fuse on decoded maps vs on the float maps, tracker off).
+2. Accuracy of each codec setting: max abs error of the maps, and the final 3D skeletons
+   (Estimator.fuse on decoded maps vs on the float maps, tracker off) over demo frames and rigs:
+   how often the skeleton set changes, and the largest joint shift otherwise.
 3. End-to-end latency on this machine, split vs single, in the same run: separate processes over
    DDS (localhost), the last image published -> PoseArray received (see `latency`).
 
@@ -52,7 +53,7 @@ def msg_bytes(msg: object) -> int:
     return len(serialize_message(msg))
 
 
-def bytes_and_accuracy(device: str, model: str) -> None:
+def bytes_per_frame(device: str, model: str) -> None:
     from light3dpose_ros.estimator import Estimator
     from light3dpose_ros.ros.convert import bgr_to_compressed, bgr_to_image
     from light3dpose_ros.ros.mapmsg import view_maps_to_msgs
@@ -62,13 +63,13 @@ def bytes_and_accuracy(device: str, model: str) -> None:
     cfg.tracker.enabled = False
     est = Estimator(cfg, calib.cameras)
     maps = est.views(images, 1)
-    ref = est.fuse(maps, 1)
     h, w = next(iter(maps.values())).shape
     print(f"model: {est.model_source}; 2D input {cfg.views2d.input_width}x"
-          f"{cfg.views2d.input_height} -> maps {w}x{h}; {len(ref)} people from float maps")
+          f"{cfg.views2d.input_height} -> maps {w}x{h}")
 
     print("\n## bytes per view per frame (mean over the 5 demo views, 1920x1080)")
-    print(f"{'what':38s} {'payload B':>10s} {'messages B':>11s} {'vs raw':>7s}  encode ms  decode ms")
+    print(f"{'what':38s} {'payload B':>10s} {'messages B':>11s} {'vs raw':>7s}  encode ms  "
+          "decode ms")
     raw = np.mean([im.nbytes for im in images.values()])
     rows: list[tuple[str, float, float, float, float]] = []
     rows.append(("raw image bgr8", raw, np.mean([msg_bytes(bgr_to_image(im, 1, "c"))
@@ -103,15 +104,68 @@ def bytes_and_accuracy(device: str, model: str) -> None:
         print(f"{name:38s} {payload:10.0f} {wire:11.0f} {raw / payload:6.0f}x  {t_enc:9.2f}  "
               f"{t_dec:9.2f}")
 
-    print("\n## accuracy vs the float maps (all 5 views)")
-    print(f"{'codec':14s} {'clipped':>8s} {'heat max err':>13s} {'paf max err':>12s} "
-          f"{'people':>7s} {'joint max err mm':>17s}")
+    print("\n## map error vs the float maps (5 views, frame 00004500)")
+    print(f"{'codec':14s} {'clipped':>8s} {'heat max err':>13s} {'paf max err':>12s}")
     for (bits, comp), (dec, clipped) in errors.items():
         e_heat = max(max_abs_error(maps[n], dec[n])[0] for n in maps)
         e_paf = max(max_abs_error(maps[n], dec[n])[1] for n in maps)
-        people = est.fuse(dec, 1)
-        print(f"{bits:2d} bit {comp:6s} {clipped:8d} {e_heat:13.5f} {e_paf:12.5f} "
-              f"{len(people):7d} {joint_error_mm(ref, people):17s}")
+        print(f"{bits:2d} bit {comp:6s} {clipped:8d} {e_heat:13.5f} {e_paf:12.5f}")
+
+
+ACCURACY_CASES = ((2, (328, 184), (480, 270), 5), (5, (328, 184), (480, 270), 5),
+                  (5, (656, 368), (1920, 1080), 3))   # views, 2D input, image size, frames
+FRAMES = ("00004500", "00005514", "00006859", "00009348", "00013007")
+
+
+def joint_accuracy(device: str, model: str) -> None:
+    """Estimator.fuse on decoded maps vs on the float maps, over demo frames and rigs."""
+    from light3dpose_ros.estimator import IDENTITY_MODEL, Estimator
+    calib = load_calibration(DEMO / "camera_parameters.json")
+    order = ("00_12", "00_13", "00_03", "00_06", "00_23")
+    bits_list = (8, 10, 12, 16)
+    changed = {b: 0 for b in bits_list}
+    worst = {b: 0.0 for b in bits_list}
+    cases = 0
+    print("\n## 3D result with decoded maps vs float maps (PNG; tracker off"
+          + ("; identity model: peak_threshold 0.2, min_joints 6 with 5 views" if
+             model == IDENTITY_MODEL else "") + ")")
+    print(f"{'views':>5s} {'input':>8s} {'frame':>9s} {'people':>6s}  " +
+          "  ".join(f"{b:2d} bit: mm or change" for b in bits_list))
+    for views, (iw, ih), size, nframes in ACCURACY_CASES:
+        cfg = EstimatorConfig(device=device, model=model, precision="fp32")
+        cfg.tracker.enabled = False
+        cfg.views2d.input_width, cfg.views2d.input_height = iw, ih
+        if model == IDENTITY_MODEL and views == 5:   # the untrained vote finds nobody at 0.3
+            cfg.decode.peak_threshold, cfg.decode.min_joints = 0.2, 6
+        est = Estimator(cfg, calib.subset(order[:views]).cameras)
+        for frame in FRAMES[:nframes]:
+            images = {c: cv2.resize(cv2.imread(str(DEMO / c / f"{c}_{frame}.jpg")), size,
+                                    interpolation=cv2.INTER_AREA) for c in order[:views]}
+            maps = est.views(images, 1)
+            ref = est.fuse(maps, 1)
+            cells = []
+            for bits in bits_list:
+                codec = MapCodec(bits=bits)
+                dec = {}
+                for n, m in maps.items():
+                    data, meta, _ = codec.encode(m)
+                    dec[n] = decode(data, "png", meta, m.camera, 1)
+                result = joint_error_mm(ref, est.fuse(dec, 1))
+                try:
+                    mm = float(result)
+                except ValueError:
+                    mm = float("inf")
+                if mm > 10.0:   # a different skeleton set or assembly, not a small shift
+                    changed[bits] += 1
+                else:
+                    worst[bits] = max(worst[bits], mm)
+                cells.append(f"{result:>20s}")
+            cases += 1
+            print(f"{views:5d} {iw:4d}x{ih:<3d} {frame:>9s} {len(ref):6d}  " + "  ".join(cells),
+                  flush=True)
+    print(f"{'bits':>4s}  {'set changed':>12s}  {'max joint change otherwise (mm)':>32s}")
+    for bits in bits_list:
+        print(f"{bits:4d}  {changed[bits]:5d} of {cases:<3d}  {worst[bits]:32.2f}")
 
 
 def joint_error_mm(ref: list, other: list) -> str:
@@ -298,13 +352,16 @@ def main() -> int:
     parser.add_argument("--input", default="656x368", help="2D input WxH in the latency run")
     parser.add_argument("--frames", type=int, default=5, help="measured frames per pipeline")
     parser.add_argument("--warmup", type=int, default=2, help="unmeasured frames first")
-    parser.add_argument("--skip", nargs="*", default=[], choices=["bytes", "latency"])
+    parser.add_argument("--skip", nargs="*", default=[], choices=["bytes", "accuracy", "latency"])
     args = parser.parse_args()
     model = args.model or default_model()
-    if "bytes" not in args.skip:
+    if "bytes" not in args.skip or "accuracy" not in args.skip:
         import torch
         torch.set_num_threads(2)
-        bytes_and_accuracy(args.device, model)
+    if "bytes" not in args.skip:
+        bytes_per_frame(args.device, model)
+    if "accuracy" not in args.skip:
+        joint_accuracy(args.device, model)
     if "latency" not in args.skip:
         w, h = (int(x) for x in args.input.split("x"))
         latency(args.device, model, list(CAMERAS[:args.views]), (w, h), args.frames,
