@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from .config import Views2DConfig
-from .layout import CMU14_JOINTS, CMU14_LIMBS, LIMB_COLORS, NUM_JOINTS, person_color
+from .layout import CMU14_LIMBS, LIMB_COLORS, NUM_JOINTS, person_color
 
 log = logging.getLogger(__name__)
 
@@ -355,5 +355,5 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["Views2D", "HEATMAP_CHANNELS", "PAF_CHANNELS", "CMU14_JOINTS", "letterbox_affine",
+__all__ = ["Views2D", "HEATMAP_CHANNELS", "PAF_CHANNELS", "letterbox_affine",
            "resolve_precision", "find_peaks", "group_skeletons_2d", "render_overlay"]
