@@ -106,7 +106,7 @@ class ApproximateTimeSynchronizer:
             self._insert(q, stamp_ns, item)
             self._newest[q] = max(self._newest[q], stamp_ns)
             ready = self._expire(force=False)
-            if stamp_ns in self._stamps[q]:  # not taken by an expired partial set
+            if self._queued(q, stamp_ns):  # not taken by an expired partial set
                 full = self._search(q, stamp_ns, len(self.names))
                 if full is not None:
                     ready.append(self._take(full, stamp_ns))
@@ -136,6 +136,11 @@ class ApproximateTimeSynchronizer:
         return out
 
     # --- internals (lock held) ------------------------------------------------------------------
+    def _queued(self, q: int, stamp: int) -> bool:
+        stamps = self._stamps[q]
+        i = bisect.bisect_left(stamps, stamp)
+        return i < len(stamps) and stamps[i] == stamp
+
     def _insert(self, q: int, stamp: int, item: Any) -> None:
         stamps, items = self._stamps[q], self._items[q]
         i = bisect.bisect_left(stamps, stamp)
@@ -160,12 +165,17 @@ class ApproximateTimeSynchronizer:
         """
         slop = self.slop_ns
         cand: list[tuple[int, int]] = []
+        absent_allowed = len(self.names) - need
         for other, stamps in enumerate(self._stamps):
             if other != q:
                 lo = bisect.bisect_right(stamps, stamp - slop)
-                cand.extend((s, other) for s in stamps[lo:bisect.bisect_left(stamps, stamp + slop)])
-        if 1 + len({o for _, o in cand}) < need:
-            return None
+                hi = bisect.bisect_left(stamps, stamp + slop, lo)
+                if lo == hi:
+                    absent_allowed -= 1
+                    if absent_allowed < 0:
+                        return None       # the common case: a stream has nothing near yet
+                else:
+                    cand.extend((s, other) for s in stamps[lo:hi])
         cand.append((stamp, q))
         cand.sort()
         pivot = cand.index((stamp, q))
