@@ -38,6 +38,10 @@ def test_v2v_shapes_and_divisibility(width: int) -> None:
         assert net(torch.rand(1, 5, 8, 4, 12)).shape == (1, 7, 8, 4, 12)
     with pytest.raises(ValueError, match="divisible by 4"):
         net(torch.rand(1, 5, 8, 6, 8))
+    small = V2V(5, 7, width=width, depth=3, front_kernel=3).eval()
+    assert small.front[0][0].kernel_size == (3, 3, 3) and small.total_pooling == 8
+    with torch.no_grad():
+        assert small(torch.rand(1, 5, 8, 8, 16)).shape == (1, 7, 8, 8, 16)
 
 
 def test_volumetric_net_starts_as_identity_and_checkpoint_roundtrip(tmp_path) -> None:

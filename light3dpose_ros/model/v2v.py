@@ -5,7 +5,8 @@ Widths: the original V2V32 channel plan is 16 -> 32 (front, back) and 64 -> 128 
 max(64, width). Unlike Moon et al. there is no front pooling (as in learnable-triangulation's
 variant), so the output has the input's spatial size. The encoder pools `depth` times (default
 2, Moon's encoder): every grid dimension must be divisible by 2 ** depth (4 by default; both
-named grids, 32x32x16 and 64x64x32, qualify).
+named grids, 32x32x16 and 64x64x32, qualify). Cost note: at full resolution the front 7^3 conv
+is about half of V2V32's FLOPs on 53 input channels; `front_kernel=3` is the cheap variant.
 """
 from __future__ import annotations
 
@@ -75,14 +76,14 @@ class V2V(nn.Module):
     `total_pooling` = 2 ** depth."""
 
     def __init__(self, in_channels: int, out_channels: int, width: int = 32,
-                 depth: int = 2) -> None:
+                 depth: int = 2, front_kernel: int = 7) -> None:
         super().__init__()
         if width < 2 or depth < 1:
             raise ValueError(f"V2V: width must be >= 2 and depth >= 1, got {width}, {depth}")
         half, wide = max(1, width // 2), max(64, width)
         enc = [width, wide] + [max(128, wide)] * (depth - 1)
         self.total_pooling = 2 ** depth
-        self.front = nn.Sequential(Basic3D(in_channels, half, 7), Res3D(half, width),
+        self.front = nn.Sequential(Basic3D(in_channels, half, front_kernel), Res3D(half, width),
                                    Res3D(width, width), Res3D(width, width))
         self.encdec = EncoderDecoder(enc)
         self.back = nn.Sequential(Res3D(width, width), Basic3D(width, width, 1),

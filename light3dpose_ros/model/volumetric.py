@@ -38,6 +38,7 @@ class VolumetricConfig:
     in_channels: int = 0            # 0 = num_features(feature_mode); required for "learned"
     v2v_width: int = 32             # 32 (V2V32), 64 (the paper's V2V64), 96
     v2v_depth: int = 2              # encoder poolings: grid dims divisible by 2 ** depth
+    v2v_front_kernel: int = 7       # Moon's 7^3 front conv; 3 is ~13x cheaper there
     n_joints: int = NUM_JOINTS
     n_limbs: int = NUM_LIMBS
     residual: bool = True           # identity skip when in == out channels (see module doc)
@@ -64,7 +65,8 @@ class VolumetricNet(nn.Module):
     def __init__(self, cfg: VolumetricConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        self.v2v = V2V(cfg.in_channels, cfg.out_channels, cfg.v2v_width, cfg.v2v_depth)
+        self.v2v = V2V(cfg.in_channels, cfg.out_channels, cfg.v2v_width, cfg.v2v_depth,
+                       cfg.v2v_front_kernel)
         self.skip: nn.Conv3d | None = None
         if cfg.has_skip:
             self.skip = nn.Conv3d(cfg.in_channels, cfg.out_channels, 1)
