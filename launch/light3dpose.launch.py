@@ -42,7 +42,8 @@ def _actions(context, share: str) -> list:
 def generate_launch_description() -> LaunchDescription:
     share = get_package_share_directory(PACKAGE)
     return LaunchDescription([
-        DeclareLaunchArgument("params_file", default_value=os.path.join(share, "config", "node.yaml"),
+        DeclareLaunchArgument("params_file",
+                              default_value=os.path.join(share, "config", "node.yaml"),
                               description="node parameters (ros__parameters under light3dpose)"),
         DeclareLaunchArgument("calibration", default_value="",
                               description="calibration file; empty = the params file's"),

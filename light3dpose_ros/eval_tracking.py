@@ -25,7 +25,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from .config import TrackerConfig
-from .layout import CMU14_LIMBS, NUM_JOINTS, person_color
+from .layout import NUM_JOINTS, person_color
 from .skeleton import Skeleton3D
 from .tracker import Tracker
 
@@ -60,7 +60,8 @@ def gait_pose(height: float, phase: float, speed: float) -> np.ndarray:
     j[1] = neck + [0.05 * height, 0.0, 0.095 * height]
     thigh, shank = 0.245 * height, 0.245 * height
     upper, fore = 0.172 * height, 0.150 * height
-    for side, (sh, el, wr, hp, kn, an) in ((-1.0, (2, 3, 4, 8, 9, 10)), (1.0, (5, 6, 7, 11, 12, 13))):
+    sides = ((-1.0, (2, 3, 4, 8, 9, 10)), (1.0, (5, 6, 7, 11, 12, 13)))   # right, left
+    for side, (sh, el, wr, hp, kn, an) in sides:
         leg = math.radians(25.0) * amp * s * (-side)           # right leg forward when s > 0
         knee = math.radians(5 + 35 * amp * max(0.0, math.sin(phase * (-side) + 1.2)))
         j[hp] = [0.0, side * 0.057 * height, hip_z]
@@ -92,7 +93,8 @@ class Walker:
         lengths = np.linalg.norm(seg, axis=1)
         for p, d, L in zip(pts[:-1], seg, lengths):
             if dist <= L and L > 0:
-                return p + d * (dist / L), math.atan2(d[1], d[0]), self.speed if t >= self.start else 0.0
+                speed = self.speed if t >= self.start else 0.0
+                return p + d * (dist / L), math.atan2(d[1], d[0]), speed
             dist -= L
         last = seg[-1] if len(seg) else np.array([1.0, 0.0])
         return pts[-1], math.atan2(last[1], last[0]), 0.0
@@ -158,7 +160,8 @@ def _inside(joints: np.ndarray) -> bool:
     return bool(np.all(np.abs(joints[0, :2]) <= SPACE_HALF))
 
 
-def make_sequence(sc: Scenario, fps: float, noise: NoiseModel, rng: np.random.Generator) -> Sequence:
+def make_sequence(sc: Scenario, fps: float, noise: NoiseModel,
+                  rng: np.random.Generator) -> Sequence:
     """Ground truth and decoder-like detections of one scenario at `fps`."""
     frames = int(round(sc.seconds * fps))
     stamps = (1_000_000_000 + np.arange(frames) * (1e9 / fps)).astype(np.int64)
@@ -181,7 +184,8 @@ def make_sequence(sc: Scenario, fps: float, noise: NoiseModel, rng: np.random.Ge
             scores = rng.uniform(0.4, 0.95, NUM_JOINTS)
             drop = rng.random(NUM_JOINTS) < p_drop
             joints[drop], scores[drop] = np.nan, 0.0
-            frame.append(Skeleton3D(joints=joints, joint_scores=scores, score=float(rng.uniform(0.5, 1))))
+            frame.append(Skeleton3D(joints=joints, joint_scores=scores,
+                                    score=float(rng.uniform(0.5, 1))))
         for _ in range(rng.poisson(noise.false_positives)):
             frame.append(_ghost(rng, gt[k, rng.integers(len(sc.walkers))]))
         order = rng.permutation(len(frame))           # the decoder's order means nothing
@@ -453,7 +457,8 @@ def format_tables(reports: list[SequenceReport], fps: float) -> str:
         a, b = raw[:, joints].ravel(), smooth[:, joints].ravel()
         a, b = a[np.isfinite(a)], b[np.isfinite(b)]
         lines.append(f"  {name:<18} mean {1000 * a.mean():5.1f} -> {1000 * b.mean():5.1f}   "
-                     f"p95 {1000 * np.percentile(a, 95):5.1f} -> {1000 * np.percentile(b, 95):5.1f}")
+                     f"p95 {1000 * np.percentile(a, 95):5.1f} -> "
+                     f"{1000 * np.percentile(b, 95):5.1f}")
     return "\n".join(lines)
 
 

@@ -318,7 +318,8 @@ class Tracker:
     def _emit(self, track: _Track, det: Skeleton3D, stamp_ns: int) -> Skeleton3D:
         valid = det.valid
         if not self.cfg.smoothing:
-            joints, scores, filled = det.joints.copy(), det.joint_scores.copy(), np.zeros_like(valid)
+            joints, scores = det.joints.copy(), det.joint_scores.copy()
+            filled = np.zeros_like(valid)
         else:
             filled = ~valid & track.filt.active & (track.joint_missed <= self.cfg.joint_hold_frames)
             joints = track.filt.predict(stamp_ns, valid | filled, track.velocity)
