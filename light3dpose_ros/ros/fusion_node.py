@@ -60,7 +60,6 @@ class FusionNode(Light3DPoseNode):
             raise NodeSetupError(f"fusion_node: parameter 'maps_compression': expected one of "
                                  f"{COMPRESSIONS}, got {compression!r}")
         s.compressed = compression == "png"   # the single node then subscribes CompressedImage
-        wanted = s.cameras or []
         maps_topics = [str(t) for t in _as_list(extra["maps_topics"], "maps_topics")]
         info_topics = [str(t) for t in _as_list(extra["maps_info_topics"], "maps_info_topics")]
         cameras, _ = super()._cameras(s)
