@@ -138,3 +138,24 @@ def test_stack_cameras_and_bf16_maps() -> None:
     half = unproject_views(maps.bfloat16(), cam, pts)
     assert half.dtype == torch.bfloat16
     assert (half.float() - full).abs().max() < 0.02  # only the maps' own bf16 rounding
+
+
+def test_r2_limit_matches_camera_and_hides_folded_points() -> None:
+    from light3dpose_ros.model.unproject import r2_limit_torch, visibility
+    rng = np.random.default_rng(5)
+    cams = make_rig(3, rng)
+    t = batch_tensors(cams, np.zeros((3, 2, 3)), torch.float64)
+    np.testing.assert_allclose(r2_limit_torch(t["K"], t["image_size"])[0].numpy(),
+                               [c.r2_limit for c in cams], rtol=1e-12)
+    # A strong barrel lens folds points far off-axis back into the image: they must not count.
+    R, tr = look_at([0, 0, 0], [1, 0, 0])
+    cam = Camera("fish", np.array([[300.0, 0, 320], [0, 300.0, 240], [0, 0, 1]]),
+                 np.array([-0.2, 0, 0, 0, 0]), R, tr, 640, 480)
+    far = np.array([[1.0, -2.3, 0.0], [1.0, 0.0, -2.3]])  # 66 degrees off-axis: r2 5.3 > 4.0
+    uv, front = cam.project(far)
+    assert front.all() and cam.in_image(uv).all()  # the polynomial folds them into the image
+    ct = batch_tensors([cam], np.zeros((1, 2, 3)), torch.float64)
+    near = np.array([[1.0, 0.3, 0.2]])
+    _, seen = visibility(torch.tensor(np.concatenate([far, near]))[None, None], ct["K"],
+                         ct["dist"], ct["R"], ct["t"], ct["image_size"])
+    assert seen[0, 0].tolist() == [False, False, True]
