@@ -77,20 +77,43 @@ def record_set(node: Light3DPoseNode, sync_set: SyncSet, last_in: float, infer_s
                 node.counters.get("partial_sets_processed", 0) + 1
 
 
+class _SetupLog:
+    """The node's logger during the single node's set-up, without its lines about the volumetric
+    half and the result topics, which a view node does not have."""
+
+    SKIP = ("Estimator: ", "publishing ")
+
+    def __init__(self, logger: Any) -> None:
+        self.logger = logger
+
+    def info(self, message: str, **kwargs: Any) -> Any:
+        if not message.startswith(self.SKIP):
+            return self.logger.info(message, **kwargs)
+        return None
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.logger, name)
+
+
 class ViewNode(Light3DPoseNode):
     """One camera in, its compact 2D maps out (see the module docstring)."""
 
     def __init__(self, node_name: str = NODE_NAME) -> None:
         super().__init__(node_name)
+        self.log = self.log.logger   # set-up is over: the single node's lines are filtered no more
         # The single node's result publishers have nothing to carry here.
         for pub in (self.markers_pub, self.poses_pub):
             self.destroy_publisher(pub)
+        est = self.estimator
+        self.log.info(f"2D stage: {est.cfg.views2d.backbone} {est.cfg.views2d.input_width}x"
+                      f"{est.cfg.views2d.input_height} on {est.device}, {est.precision}")
         self.log.info(f"camera {self.camera}: publishing maps on {self.maps_pub.topic_name} "
                       f"({self.codec.bits} bit {self.codec.compression}) and "
                       f"{self.info_pub.topic_name}")
 
     # --- set-up (called by the single node's __init__, before any subscription) ---------------
     def _cameras(self, s: Settings) -> tuple[dict[str, Camera], dict[str, tuple[str, str]]]:
+        self.log = _SetupLog(self.log)
         extra = declare_extra(self, VIEW_PARAMETERS)
         if len(s.cameras) != 1:
             raise NodeSetupError(f"view_node: parameter 'cameras' must name exactly one camera, "
