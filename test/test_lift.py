@@ -1,0 +1,86 @@
+"""`light3dpose lift`: JSONL detections of any 2D detector -> 3D people; malformed lines skipped."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from light3dpose_ros.cli import main
+from light3dpose_ros.geometry import Calibration, Camera, Space, look_at, save_calibration
+from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet, save_checkpoint
+from light3dpose_ros.synth.poses import place, sample_pose
+
+COCO18_FROM_CMU14 = (1, 0, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13)  # coco18 index of CMU14 j
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("lift")
+    cams = {}
+    for i, az in enumerate(np.radians([20, 110, 200, 290])):
+        eye = (4.5 * np.cos(az), 4.5 * np.sin(az), 2.5)
+        R, t = look_at(eye, (0.0, 0.0, 1.0))
+        K = np.array([[900.0, 0, 640], [0, 900.0, 360], [0, 0, 1]])
+        cams[f"c{i}"] = Camera(f"c{i}", K, np.zeros(5), R, t, 1280, 720)
+    save_calibration(Calibration(cams, Space((0.0, 0.0, 1.2), (4.8, 4.8, 2.4))),
+                     tmp / "cams.yaml")
+    # The untrained identity-start model: its output is the mean-over-views vote of the maps.
+    save_checkpoint(tmp / "identity.pt", VolumetricNet(VolumetricConfig()))
+    pose = place(sample_pose(np.random.default_rng(7), "standing", 1.75), (0.3, -0.2), 0.4)
+    return tmp, cams, pose
+
+
+def _views(cams, pose, layout):
+    views = {}
+    for name, cam in cams.items():
+        uv, _ = cam.project(pose)
+        if layout == "cmu14":
+            kp = [[float(x), float(y), 0.9] for x, y in uv]
+        else:  # coco18: 18 joints, eyes/ears missing (score 0)
+            kp = [[0.0, 0.0, 0.0]] * 18
+            for j, (x, y) in enumerate(uv):
+                kp[COCO18_FROM_CMU14[j]] = [float(x), float(y), 0.8]
+        views[name] = [{"layout": layout, "keypoints": kp}]
+    return views
+
+
+def test_lift_skips_malformed_lines_by_number_and_lifts_the_good_ones(setup, capsys) -> None:
+    tmp, cams, pose = setup
+    lines = [
+        json.dumps({"stamp_ns": 100, "views": _views(cams, pose, "cmu14")}),
+        "{not json",
+        json.dumps({"stamp_ns": 200, "views": {"nope": []}}),
+        json.dumps({"stamp_ns": 300, "views": {"c0": [{"layout": "coco18", "keypoints": [[1, 2, 3]]}]}}),
+        json.dumps({"stamp_ns": 400, "views": _views(cams, pose, "coco18")}),
+        json.dumps({"stamp_ns": 500, "views": {n: [] for n in cams}}),
+        json.dumps({"stamp_ns": "x", "views": {}}),
+    ]
+    (tmp / "in.jsonl").write_text("\n".join(lines) + "\n")
+    rc = main(["lift", "--cameras", str(tmp / "cams.yaml"), "--detections", str(tmp / "in.jsonl"),
+               "--output", str(tmp / "out.jsonl"), "--model", str(tmp / "identity.pt"),
+               "--precision", "fp32"])
+    assert rc == 0
+    err = capsys.readouterr().err
+    for n, what in ((2, "not valid JSON"), (3, "'nope' is not in the calibration"),
+                    (4, "expected 18 [x, y, score]"), (7, "stamp_ns")):
+        assert f"in.jsonl:{n}: " in err and what in err
+    assert "4 malformed line(s) skipped: 2, 3, 4, 7" in err
+    out = [json.loads(x) for x in (tmp / "out.jsonl").read_text().splitlines()]
+    assert [o["stamp_ns"] for o in out] == [100, 400, 500]
+    assert out[2]["people"] == []
+    for o in out[:2]:
+        assert len(o["people"]) == 1
+        person = o["people"][0]
+        assert len(person["joints"]) == 14 and person["id"] == 0
+        found = np.array([j[:3] for j in person["joints"] if j is not None])
+        gt = np.array([p for p, j in zip(pose, person["joints"]) if j is not None])
+        assert len(found) >= 8
+        assert np.linalg.norm(found - gt, axis=1).mean() < 0.1
+
+
+def test_lift_reports_a_missing_detections_file(setup, capsys) -> None:
+    tmp, _, _ = setup
+    rc = main(["lift", "--cameras", str(tmp / "cams.yaml"), "--detections", str(tmp / "no.jsonl"),
+               "--output", str(tmp / "o.jsonl"), "--model", str(tmp / "identity.pt")])
+    assert rc == 2 and "detections file not found" in capsys.readouterr().err

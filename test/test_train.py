@@ -1,0 +1,53 @@
+"""Training: a few CPU steps lower the loss; checkpoints carry their config and resume."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from light3dpose_ros.cli import main
+from light3dpose_ros.config import GridConfig
+from light3dpose_ros.model.targets import volumetric_loss
+from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet, load_checkpoint
+from light3dpose_ros.synth.scenes import SceneConfig
+from light3dpose_ros.train import learning_rate, make_batch
+
+
+def test_a_few_steps_lower_the_loss() -> None:
+    torch.manual_seed(0)
+    rng = np.random.default_rng(0)
+    crop = GridConfig((8, 8, 8), 0.15, (0.0, 0.0, 1.2))
+    x, target, stats = make_batch(rng, SceneConfig(views=(2, 3), people=(1, 2)), crop, "paf3d",
+                                  2, 0.15, 0.15)
+    assert x.shape == (2, 53, 8, 8, 8) and target.shape == (2, 53, 8, 8, 8)
+    assert stats["people_in_crop"] >= 1
+    net = VolumetricNet(VolumetricConfig(v2v_width=8))
+    opt = torch.optim.Adam(net.parameters(), lr=2e-3)
+    losses = []
+    for _ in range(8):
+        loss = volumetric_loss(net(x), target)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.8 * losses[0], losses
+
+
+def test_step_decay_follows_the_paper_ratio() -> None:
+    assert learning_rate(0, 2e-3, 0.3, 100) == 2e-3
+    assert abs(learning_rate(250, 2e-3, 0.3, 100) - 2e-3 * 0.09) < 1e-12
+
+
+def test_train_command_writes_a_resumable_checkpoint_with_its_config(tmp_path) -> None:
+    out = tmp_path / "run"
+    common = ["train", "--out", str(out), "--batch-size", "1", "--crop", "8", "8", "8",
+              "--v2v-width", "4", "--views", "1", "2", "--people", "1", "2", "--workers", "0",
+              "--no-progress", "--log-every", "1", "--precision", "fp32"]
+    assert main(common + ["--steps", "2"]) == 0
+    net, cfg, extra = load_checkpoint(out / "last.pt")
+    assert cfg.v2v_width == 4 and tuple(cfg.grid.shape) == (32, 32, 16)
+    assert extra["step"] == 2 and extra["train"]["crop"] == [8, 8, 8]
+    assert len(extra["history"]) == 2
+    assert main(common + ["--steps", "3", "--resume"]) == 0
+    _, _, extra = load_checkpoint(out / "last.pt")
+    assert extra["step"] == 3
+    assert main(["train", "--out", str(tmp_path / "none"), "--resume", "--no-progress"]) == 2
