@@ -33,7 +33,10 @@ from light3dpose_ros.mapcodec import MapCodec, decode, max_abs_error  # noqa: E4
 DEMO = REPO.parent / "shared" / "data" / "panoptic_demo"
 CAMERAS = ("00_03", "00_06", "00_12", "00_13", "00_23")
 FRAME = "00004500"
-SETTINGS = ((8, "png"), (8, "raw"), (10, "png"), (12, "png"), (16, "png"), (16, "raw"))
+# (heat bits, PAF bits, payload); (12, 8, "png") is the default
+SETTINGS = ((8, 8, "png"), (8, 8, "raw"), (10, 10, "png"), (12, 8, "png"), (12, 12, "png"),
+            (16, 16, "png"), (16, 16, "raw"))
+ACCURACY_CODECS = ((8, 8), (10, 10), (8, 12), (12, 8), (12, 12), (16, 16))
 
 
 def demo_images() -> dict[str, np.ndarray]:
@@ -87,8 +90,8 @@ def bytes_per_frame(device: str, model: str) -> None:
     rows.append(("maps float32 (40 x h x w)", np.mean([m.heatmaps.nbytes + m.pafs.nbytes
                                                       for m in maps.values()]), float("nan"), 0, 0))
     errors = {}
-    for bits, comp in SETTINGS:
-        codec = MapCodec(bits=bits, compression=comp)
+    for hb, pb, comp in SETTINGS:
+        codec = MapCodec(heat_bits=hb, paf_bits=pb, compression=comp)
         t0 = time.perf_counter()
         enc = [codec.encode(m) for m in maps.values()]
         t_enc = 1e3 * (time.perf_counter() - t0) / len(enc)
@@ -97,19 +100,19 @@ def bytes_per_frame(device: str, model: str) -> None:
         t_dec = 1e3 * (time.perf_counter() - t0) / len(enc)
         wire = np.mean([sum(msg_bytes(x) for x in view_maps_to_msgs(m, codec, 1, "c")[:2])
                         for m in maps.values()])
-        rows.append((f"maps {bits} bit {comp} (+ CameraInfo)", np.mean([len(d) for d, _, _ in enc]),
-                     wire, t_enc, t_dec))
-        errors[(bits, comp)] = (dec, sum(c for _, _, c in enc))
+        rows.append((f"maps heat {hb} PAF {pb} bit {comp} (+ info)",
+                     np.mean([len(d) for d, _, _ in enc]), wire, t_enc, t_dec))
+        errors[(hb, pb, comp)] = (dec, sum(c for _, _, c in enc))
     for name, payload, wire, t_enc, t_dec in rows:
         print(f"{name:38s} {payload:10.0f} {wire:11.0f} {raw / payload:6.0f}x  {t_enc:9.2f}  "
               f"{t_dec:9.2f}")
 
     print("\n## map error vs the float maps (5 views, frame 00004500)")
-    print(f"{'codec':14s} {'clipped':>8s} {'heat max err':>13s} {'paf max err':>12s}")
-    for (bits, comp), (dec, clipped) in errors.items():
+    print(f"{'heat/PAF bits':18s} {'clipped':>8s} {'heat max err':>13s} {'paf max err':>12s}")
+    for (hb, pb, comp), (dec, clipped) in errors.items():
         e_heat = max(max_abs_error(maps[n], dec[n])[0] for n in maps)
         e_paf = max(max_abs_error(maps[n], dec[n])[1] for n in maps)
-        print(f"{bits:2d} bit {comp:6s} {clipped:8d} {e_heat:13.5f} {e_paf:12.5f}")
+        print(f"{hb:2d}/{pb:2d} bit {comp:9s} {clipped:8d} {e_heat:13.5f} {e_paf:12.5f}")
 
 
 ACCURACY_CASES = ((2, (328, 184), (480, 270), 5), (5, (328, 184), (480, 270), 5),
@@ -122,7 +125,7 @@ def joint_accuracy(device: str, model: str) -> None:
     from light3dpose_ros.estimator import IDENTITY_MODEL, Estimator
     calib = load_calibration(DEMO / "camera_parameters.json")
     order = ("00_12", "00_13", "00_03", "00_06", "00_23")
-    bits_list = (8, 10, 12, 16)
+    bits_list = ACCURACY_CODECS
     changed = {b: 0 for b in bits_list}
     worst = {b: 0.0 for b in bits_list}
     cases = 0
@@ -130,7 +133,7 @@ def joint_accuracy(device: str, model: str) -> None:
           + ("; identity model: peak_threshold 0.2, min_joints 6 with 5 views" if
              model == IDENTITY_MODEL else "") + ")")
     print(f"{'views':>5s} {'input':>8s} {'frame':>9s} {'people':>6s}  " +
-          "  ".join(f"{b:2d} bit: mm or change" for b in bits_list))
+          "  ".join(f"{f'heat {h} PAF {p}':>18s}" for h, p in bits_list))
     for views, (iw, ih), size, nframes in ACCURACY_CASES:
         cfg = EstimatorConfig(device=device, model=model, precision="fp32")
         cfg.tracker.enabled = False
@@ -145,7 +148,7 @@ def joint_accuracy(device: str, model: str) -> None:
             ref = est.fuse(maps, 1)
             cells = []
             for bits in bits_list:
-                codec = MapCodec(bits=bits)
+                codec = MapCodec(heat_bits=bits[0], paf_bits=bits[1])
                 dec = {}
                 for n, m in maps.items():
                     data, meta, _ = codec.encode(m)
@@ -159,13 +162,14 @@ def joint_accuracy(device: str, model: str) -> None:
                     changed[bits] += 1
                 else:
                     worst[bits] = max(worst[bits], mm)
-                cells.append(f"{result:>20s}")
+                cells.append(f"{result:>18s}")
             cases += 1
             print(f"{views:5d} {iw:4d}x{ih:<3d} {frame:>9s} {len(ref):6d}  " + "  ".join(cells),
                   flush=True)
-    print(f"{'bits':>4s}  {'set changed':>12s}  {'max joint change otherwise (mm)':>32s}")
+    print(f"{'heat/PAF bits':>13s}  {'set changed':>12s}  {'max joint change otherwise (mm)':>32s}")
     for bits in bits_list:
-        print(f"{bits:4d}  {changed[bits]:5d} of {cases:<3d}  {worst[bits]:32.2f}")
+        print(f"{bits[0]:8d}/{bits[1]:<4d}  {changed[bits]:5d} of {cases:<3d}  "
+              f"{worst[bits]:32.2f}")
 
 
 def joint_error_mm(ref: list, other: list) -> str:

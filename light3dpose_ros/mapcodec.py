@@ -9,12 +9,14 @@ and lets PNG's row filters see each channel as a continuous picture.
 
 Quantization: affine with an exactly representable zero, per group (heatmaps, PAFs):
     q = clip(round(v / scale) + zero, 0, 2**bits - 1),   v' = (q - zero) * scale
-from a fixed value range per group. Fixed ranges keep the metadata constant over a stream, so a
-receiver never depends on pairing a per-frame scale with the right frame. Values outside the
-range are clipped and counted.
+from a fixed value range and a depth (8..16 bits) per group: the 3D result is sensitive to the
+heatmaps' precision and hardly to the PAFs' (docs/split.md), so the default is 12 bit heatmaps,
+8 bit PAFs. Fixed ranges keep the metadata constant over a stream, so a receiver never depends on
+pairing a per-frame scale with the right frame. Values outside the range are clipped and counted.
 
-Payload: "png" (lossless PNG of the mosaic, 8 or 16 bit) or "raw" (the mosaic's bytes; 16 bit
-little-endian unless told otherwise). See docs/split.md for the measured bytes and errors.
+Payload: "png" (lossless PNG of the mosaic, 8 bit when both groups are, else 16 bit) or "raw"
+(the mosaic's bytes; 16 bit little-endian unless told otherwise). See docs/split.md for the
+measured bytes and errors.
 """
 from __future__ import annotations
 
@@ -39,9 +41,9 @@ DEFAULT_PAF_RANGE = (-1.25, 1.25)
 PNG_LEVEL = 1   # zlib level: 1 is ~3x faster than the default 3 for a few % more bytes here
 
 
-def storage_dtype(bits: int) -> type:
-    """uint8 for 8-bit quantization, uint16 for 9..16 bits."""
-    return np.uint8 if bits <= 8 else np.uint16
+def storage_dtype(*bits: int) -> type:
+    """The mosaic's pixel type: uint8 when every group has 8 bits, else uint16."""
+    return np.uint8 if max(bits) <= 8 else np.uint16
 
 
 class MapCodecError(ValueError):
@@ -71,10 +73,6 @@ class Quantizer:
     def qmax(self) -> int:
         return (1 << self.bits) - 1
 
-    @property
-    def dtype(self) -> type:
-        return storage_dtype(self.bits)
-
     def quantize(self, values: np.ndarray, out: np.ndarray) -> int:
         """Write q into `out` (an integer view); return how many were clipped (NaN counts, -> 0)."""
         finite = np.isfinite(values)
@@ -100,23 +98,24 @@ class MapMeta:
     version: int = CODEC_VERSION
 
     @property
-    def bits(self) -> int:
-        return self.heat.bits
+    def dtype(self) -> type:
+        return storage_dtype(self.heat.bits, self.paf.bits)
 
     @property
     def storage_bits(self) -> int:
         """8 or 16: the mosaic's pixel size (mono8 / mono16)."""
-        return 8 * np.dtype(storage_dtype(self.bits)).itemsize
+        return 8 * np.dtype(self.dtype).itemsize
 
-    # The packing into sensor_msgs/CameraInfo's fixed arrays (docs/split.md, "Packing"):
+    # The packing into sensor_msgs/CameraInfo's fixed arrays (docs/split.md, "Wire format"):
     #   r (9)  = map_to_image row-major (6), map h, map w, codec version
-    #   p (12) = bits, heat scale, heat zero, paf scale, paf zero, 14, 13, 0, 0, 0, 0, 0
+    #   p (12) = heat bits, heat scale, heat zero, paf scale, paf zero, 14, 13, paf bits, 0 x 4
     def to_fields(self) -> tuple[list[float], list[float]]:
         """(r, p): 9 and 12 float64 values for CameraInfo.r / CameraInfo.p."""
         r = [float(x) for x in self.map_to_image.ravel()] + [
             float(self.height), float(self.width), float(self.version)]
-        p = [float(self.bits), self.heat.scale, float(self.heat.zero), self.paf.scale,
-             float(self.paf.zero), float(NUM_JOINTS), float(NUM_LIMBS)] + [0.0] * 5
+        p = [float(self.heat.bits), self.heat.scale, float(self.heat.zero), self.paf.scale,
+             float(self.paf.zero), float(NUM_JOINTS), float(NUM_LIMBS),
+             float(self.paf.bits)] + [0.0] * 4
         return r, p
 
     @classmethod
@@ -138,15 +137,16 @@ class MapMeta:
         if (int(p_a[5]), int(p_a[6])) != (NUM_JOINTS, NUM_LIMBS):
             raise MapCodecError(f"{where}: p[5:7] = ({p_a[5]:g}, {p_a[6]:g}) joints, limbs; "
                                 f"expected ({NUM_JOINTS}, {NUM_LIMBS}) (CMU14)")
-        bits = int(p_a[0])
-        if bits not in BITS:
-            raise MapCodecError(f"{where}: p[0] (bits) = {p_a[0]:g}, expected an integer in 8..16")
+        for i, name in ((0, "heat bits"), (7, "PAF bits")):
+            if p_a[i] not in BITS:
+                raise MapCodecError(f"{where}: p[{i}] ({name}) = {p_a[i]:g}, expected an integer "
+                                    f"in 8..16")
         h, w = int(r_a[6]), int(r_a[7])
         if h <= 0 or w <= 0 or h != r_a[6] or w != r_a[7]:
             raise MapCodecError(f"{where}: r[6:8] (map h, w) = ({r_a[6]:g}, {r_a[7]:g}), "
                                 f"expected positive integers")
         quant = []
-        for name, i in (("heat", 1), ("paf", 3)):
+        for name, i, bits in (("heat", 1, int(p_a[0])), ("paf", 3, int(p_a[7]))):
             scale, zero = float(p_a[i]), int(p_a[i + 1])
             if scale <= 0 or not 0 <= zero <= (1 << bits) - 1 or zero != p_a[i + 1]:
                 raise MapCodecError(f"{where}: {name} scale p[{i}] = {scale:g} must be > 0 and "
@@ -160,7 +160,8 @@ class MapMeta:
 class MapCodec:
     """Encoder/decoder settings; both ends agree through the metadata, not through config."""
 
-    bits: int = 12          # 8 bit flips marginal 3D decisions; see docs/split.md
+    heat_bits: int = 12     # 8 bit heatmaps flip marginal 3D decisions (docs/split.md)
+    paf_bits: int = 8       # PAFs at 8 bit leave the 3D result as at 12
     compression: str = "png"
     heat_range: tuple[float, float] = DEFAULT_HEAT_RANGE
     paf_range: tuple[float, float] = DEFAULT_PAF_RANGE
@@ -169,18 +170,25 @@ class MapCodec:
         if self.compression not in COMPRESSIONS:
             raise MapCodecError(f"compression: expected one of {COMPRESSIONS}, got "
                                 f"{self.compression!r}")
-        Quantizer.for_range(*self.heat_range, self.bits)
-        Quantizer.for_range(*self.paf_range, self.bits)
+        self.quantizers()
+
+    @classmethod
+    def uniform(cls, bits: int, compression: str = "png") -> "MapCodec":
+        """Both groups at `bits`."""
+        return cls(heat_bits=bits, paf_bits=bits, compression=compression)
+
+    def quantizers(self) -> tuple[Quantizer, Quantizer]:
+        return (Quantizer.for_range(*self.heat_range, self.heat_bits),
+                Quantizer.for_range(*self.paf_range, self.paf_bits))
 
     def quantize(self, maps: ViewMaps) -> tuple[np.ndarray, MapMeta, int]:
         """ViewMaps -> (mosaic (40 h, w) uint8/uint16, metadata, number of clipped values)."""
         h, w = maps.shape
-        heat = Quantizer.for_range(*self.heat_range, self.bits)
-        paf = Quantizer.for_range(*self.paf_range, self.bits)
-        mosaic = np.empty((NUM_CHANNELS, h, w), dtype=heat.dtype)
+        heat, paf = self.quantizers()
+        meta = MapMeta(h, w, np.asarray(maps.map_to_image, dtype=np.float64), heat, paf)
+        mosaic = np.empty((NUM_CHANNELS, h, w), dtype=meta.dtype)
         clipped = heat.quantize(maps.heatmaps, mosaic[:NUM_JOINTS])
         clipped += paf.quantize(maps.pafs.reshape(2 * NUM_LIMBS, h, w), mosaic[NUM_JOINTS:])
-        meta = MapMeta(h, w, np.asarray(maps.map_to_image, dtype=np.float64), heat, paf)
         return mosaic.reshape(NUM_CHANNELS * h, w), meta, clipped
 
     def encode(self, maps: ViewMaps) -> tuple[bytes, MapMeta, int]:
@@ -205,7 +213,7 @@ def mosaic_from_payload(data: bytes | bytearray | memoryview | np.ndarray, compr
                         meta: MapMeta, big_endian: bool = False) -> np.ndarray:
     """Payload bytes -> mosaic (40 h, w), checked against the metadata's size and bit depth."""
     rows, cols = NUM_CHANNELS * meta.height, meta.width
-    dtype = np.dtype(storage_dtype(meta.bits))
+    dtype = np.dtype(meta.dtype)
     buf = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else \
         data.view(np.uint8).ravel()
     if compression == "png":
@@ -223,7 +231,7 @@ def mosaic_from_payload(data: bytes | bytearray | memoryview | np.ndarray, compr
     if mosaic.shape != (rows, cols) or mosaic.dtype.itemsize != dtype.itemsize:
         raise MapCodecError(f"payload: a {mosaic.shape} {mosaic.dtype} image, expected "
                             f"({rows}, {cols}) {dtype} for {NUM_CHANNELS} channels of "
-                            f"{meta.height} x {meta.width} at {meta.bits} bit")
+                            f"{meta.height} x {meta.width} at {meta.storage_bits} bit")
     return mosaic
 
 

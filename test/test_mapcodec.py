@@ -44,7 +44,7 @@ def _render(h: int = 23, w: int = 41, people: int = 2, seed: int = 0) -> ViewMap
 @pytest.mark.parametrize("compression", ["png", "raw"])
 def test_round_trip_error_is_within_half_a_step(bits, compression):
     maps = _render()
-    codec = MapCodec(bits=bits, compression=compression)
+    codec = MapCodec.uniform(bits, compression)
     data, meta, clipped = codec.encode(maps)
     assert clipped == 0
     back = decode(data, compression, meta, maps.camera, maps.stamp_ns)
@@ -65,7 +65,7 @@ def test_16_bit_is_much_finer_than_8_bit_and_png_is_lossless():
     maps = _render(seed=1)
     errors = {}
     for bits in (8, 16):
-        payloads = {c: MapCodec(bits=bits, compression=c).encode(maps) for c in ("png", "raw")}
+        payloads = {c: MapCodec.uniform(bits, c).encode(maps) for c in ("png", "raw")}
         (png, meta, _), (raw, _, _) = payloads["png"], payloads["raw"]
         np.testing.assert_array_equal(mosaic_from_payload(png, "png", meta),
                                       mosaic_from_payload(raw, "raw", meta))
@@ -80,7 +80,7 @@ def test_out_of_range_and_nan_values_are_clipped_and_counted():
     maps.heatmaps[1, 0, 0] = -0.2        # inside the default range: kept
     maps.heatmaps[2, 0, 0] = -0.4
     maps.pafs[0, 0, 0, 0] = np.nan
-    codec = MapCodec(bits=8)
+    codec = MapCodec.uniform(8)
     data, meta, clipped = codec.encode(maps)
     assert clipped == 3
     back = decode(data, "png", meta, maps.camera)
@@ -93,8 +93,8 @@ def test_out_of_range_and_nan_values_are_clipped_and_counted():
 def test_custom_ranges_keep_negative_heat_values():
     maps = _render()
     maps.heatmaps[2, 1, 1] = -0.4
-    assert MapCodec(bits=16).encode(maps)[2] == 1
-    codec = MapCodec(bits=16, heat_range=(-0.5, 1.5))
+    assert MapCodec.uniform(16).encode(maps)[2] == 1
+    codec = MapCodec(heat_bits=16, paf_bits=16, heat_range=(-0.5, 1.5))
     data, meta, clipped = codec.encode(maps)
     assert clipped == 0
     back = decode(data, "png", meta, maps.camera)
@@ -103,11 +103,11 @@ def test_custom_ranges_keep_negative_heat_values():
 
 def test_metadata_fields_round_trip_and_reject_bad_values():
     maps = _render()
-    _, meta, _ = MapCodec(bits=16).encode(maps)
+    _, meta, _ = MapCodec.uniform(16).encode(maps)
     r, p = meta.to_fields()
     assert len(r) == 9 and len(p) == 12
     back = MapMeta.from_fields(r, p)
-    assert (back.height, back.width, back.bits) == (23, 41, 16)
+    assert (back.height, back.width, back.storage_bits) == (23, 41, 16)
     assert back.heat == meta.heat and back.paf == meta.paf
     np.testing.assert_array_equal(back.map_to_image, maps.map_to_image)
 
@@ -119,7 +119,8 @@ def test_metadata_fields_round_trip_and_reject_bad_values():
         return str(exc.value)
 
     assert "codec version" in broken(8, 2.0, "r")
-    assert "bits" in broken(0, 7.0)
+    assert "p[0] (heat bits)" in broken(0, 7.0)
+    assert "p[7] (PAF bits)" in broken(7, 12.5)
     assert "(CMU14)" in broken(5, 17.0)
     assert "map h, w" in broken(6, 0.0, "r")
     assert "heat scale" in broken(1, -1.0)
@@ -131,27 +132,27 @@ def test_metadata_fields_round_trip_and_reject_bad_values():
 
 def test_bad_payloads_are_rejected_with_the_reason():
     maps = _render()
-    data, meta, _ = MapCodec(bits=8, compression="raw").encode(maps)
+    data, meta, _ = MapCodec.uniform(8, "raw").encode(maps)
     with pytest.raises(MapCodecError, match=r"bytes, expected 37720"):
         decode(data[:-1], "raw", meta, maps.camera)
     with pytest.raises(MapCodecError, match="not a decodable PNG"):
         decode(b"\x89PNG garbage", "png", meta, maps.camera)
-    png, meta8, _ = MapCodec(bits=8).encode(maps)
-    _, meta16, _ = MapCodec(bits=16).encode(maps)
+    png, meta8, _ = MapCodec.uniform(8).encode(maps)
+    _, meta16, _ = MapCodec.uniform(16).encode(maps)
     with pytest.raises(MapCodecError, match="expected .* uint16"):  # an 8-bit PNG, 16-bit meta
         decode(png, "png", meta16, maps.camera)
-    other, _, _ = MapCodec(bits=8).encode(_render(h=11, w=41))
+    other, _, _ = MapCodec.uniform(8).encode(_render(h=11, w=41))
     with pytest.raises(MapCodecError, match=r"expected \(920, 41\)"):
         decode(other, "png", meta8, maps.camera)
     with pytest.raises(MapCodecError, match="compression"):
         MapCodec(compression="jpeg")
     with pytest.raises(MapCodecError, match="bits"):
-        MapCodec(bits=17)
+        MapCodec(paf_bits=17)
 
 
 def test_raw_16_bit_big_endian_payload_decodes():
     maps = _render()
-    data, meta, _ = MapCodec(bits=16, compression="raw").encode(maps)
+    data, meta, _ = MapCodec.uniform(16, "raw").encode(maps)
     swapped = np.frombuffer(data, "<u2").astype(">u2").tobytes()
     a = decode(data, "raw", meta, maps.camera)
     b = decode(swapped, "raw", meta, maps.camera, big_endian=True)
@@ -160,12 +161,12 @@ def test_raw_16_bit_big_endian_payload_decodes():
 
 
 @pytest.mark.parametrize("bits,compression", [(8, "png"), (12, "png"), (8, "raw"), (12, "raw")])
-def test_ros_messages_round_trip(bits, compression):
+def test_ros_messages_round_trip(bits, compression):  # uniform depths; the default mixes 12 + 8
     from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
     from light3dpose_ros.ros.mapmsg import msgs_to_view_maps, view_maps_to_msgs
     maps = _render()
-    codec = MapCodec(bits=bits, compression=compression)
+    codec = MapCodec.uniform(bits, compression)
     msg, info, clipped = view_maps_to_msgs(maps, codec, 1_700_000_000_123_456_789, "cam0_optical")
     assert isinstance(msg, CompressedImage if compression == "png" else Image)
     assert isinstance(info, CameraInfo) and clipped == 0
@@ -189,7 +190,7 @@ def test_ros_messages_padded_step_and_bad_fields_are_reported():
     from light3dpose_ros.ros.convert import ConvertError
     from light3dpose_ros.ros.mapmsg import msgs_to_view_maps, view_maps_to_msgs
     maps = _render()
-    msg, info, _ = view_maps_to_msgs(maps, MapCodec(bits=8, compression="raw"), 5, "c")
+    msg, info, _ = view_maps_to_msgs(maps, MapCodec.uniform(8, "raw"), 5, "c")
     rows = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.width)
     padded = np.zeros((msg.height, msg.width + 3), np.uint8)
     padded[:, :msg.width] = rows
@@ -204,7 +205,23 @@ def test_ros_messages_padded_step_and_bad_fields_are_reported():
     info.r = list(info.r[:8]) + [9.0]
     with pytest.raises(ConvertError, match="maps CameraInfo: codec version"):
         msgs_to_view_maps(msg, info, maps.camera)
-    png, info, _ = view_maps_to_msgs(maps, MapCodec(bits=8), 5, "c")
+    png, info, _ = view_maps_to_msgs(maps, MapCodec.uniform(8), 5, "c")
     png.format = "jpeg"
     with pytest.raises(ConvertError, match="format 'jpeg'"):
         msgs_to_view_maps(png, info, maps.camera)
+
+
+def test_default_mixes_12_bit_heatmaps_with_8_bit_pafs_in_one_16_bit_mosaic():
+    maps = _render(seed=2)
+    codec = MapCodec()
+    data, meta, _ = codec.encode(maps)
+    assert (meta.heat.bits, meta.paf.bits, meta.storage_bits) == (12, 8, 16)
+    back_meta = MapMeta.from_fields(*meta.to_fields())
+    assert (back_meta.heat, back_meta.paf) == (meta.heat, meta.paf)
+    back = decode(data, "png", back_meta, maps.camera)
+    err_heat, err_paf = max_abs_error(maps, back)
+    assert err_heat <= meta.heat.scale / 2 + 1e-7 < 0.0002
+    assert err_paf <= meta.paf.scale / 2 + 1e-7 and err_paf > 0.001
+    # The 8 bit PAF channels of the 16 bit mosaic hold no value above 255.
+    from light3dpose_ros.mapcodec import mosaic_from_payload as unpack
+    assert unpack(data, "png", meta)[NUM_JOINTS * 23:].max() <= 255

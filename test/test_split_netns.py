@@ -421,7 +421,7 @@ def test_view_node_needs_exactly_one_camera():
     assert "parameter 'cameras' must name exactly one camera" in res.stdout
 
 
-def _maps_pair(camera, h: int, stamp: int, bits: int = 12):
+def _maps_pair(camera, h: int, stamp: int):
     """A valid (CompressedImage, CameraInfo) pair of all-zero maps for `camera`."""
     from light3dpose_ros.mapcodec import MapCodec
     from light3dpose_ros.maps import ViewMaps
@@ -430,7 +430,7 @@ def _maps_pair(camera, h: int, stamp: int, bits: int = 12):
     A = np.array([[camera.width / w, 0, 0], [0, camera.height / h, 0]])
     maps = ViewMaps(camera, np.zeros((14, h, w), np.float32), np.zeros((13, 2, h, w), np.float32),
                     A)
-    msg, info, _ = view_maps_to_msgs(maps, MapCodec(bits=bits), stamp, camera.name)
+    msg, info, _ = view_maps_to_msgs(maps, MapCodec(), stamp, camera.name)
     return msg, info
 
 

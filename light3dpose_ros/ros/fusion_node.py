@@ -63,7 +63,7 @@ class FusionNode(Light3DPoseNode):
         maps_topics = [str(t) for t in _as_list(extra["maps_topics"], "maps_topics")]
         info_topics = [str(t) for t in _as_list(extra["maps_info_topics"], "maps_info_topics")]
         cameras, _ = super()._cameras(s)
-        wanted = wanted or list(self.calibration.cameras)
+        wanted = s.cameras or list(self.calibration.cameras)
         for key, given in (("maps_topics", maps_topics), ("maps_info_topics", info_topics)):
             if given and len(given) != len(wanted):
                 raise NodeSetupError(f"parameter {key!r}: {len(given)} topics for {len(wanted)} "

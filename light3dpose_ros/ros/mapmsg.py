@@ -60,7 +60,7 @@ def _raw_payload(msg: Any, meta: MapMeta) -> np.ndarray:
     want = RAW_ENCODINGS[meta.storage_bits]
     if str(msg.encoding) != want:
         raise ConvertError("encoding", f"maps Image encoding {msg.encoding!r}, expected {want!r} "
-                           f"(CameraInfo p[0] says {meta.bits} bit)")
+                           f"(the maps_info quantization needs {meta.storage_bits} bit)")
     rows, row = NUM_CHANNELS * meta.height, meta.width * meta.storage_bits // 8
     if (int(msg.height), int(msg.width)) != (rows, meta.width):
         raise ConvertError("size", f"maps Image {msg.width}x{msg.height}, expected "

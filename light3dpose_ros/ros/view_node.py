@@ -5,7 +5,8 @@ CompressedImage) and CameraInfo, runs the Estimator's 2D half (`Estimator.views`
 thread on the newest frame, and publishes per frame, with the image's stamp and frame id,
 
 - `maps_topic` (default `/<camera namespace>/maps`): the 40 map channels quantized to
-  `maps_bits` and stored as a PNG (sensor_msgs/CompressedImage) or raw (sensor_msgs/Image),
+  `maps_heat_bits` / `maps_paf_bits` and stored as a PNG (sensor_msgs/CompressedImage) or raw
+  (sensor_msgs/Image),
 - `maps_info_topic` (default `/<camera namespace>/maps_info`): sensor_msgs/CameraInfo with the
   intrinsics used and the map affine + quantization packed in r and p (`mapcodec.MapMeta`).
 
@@ -39,8 +40,9 @@ NODE_NAME = "light3dpose_view"
 VIEW_PARAMETERS: dict[str, tuple[Any, str]] = {
     "maps_topic": ("", "topic of the maps; empty = /<camera namespace>/maps"),
     "maps_info_topic": ("", "topic of their CameraInfo; empty = /<camera namespace>/maps_info"),
-    "maps_bits": (12, "quantization depth of the maps, 8..16 bits (8 is 3x smaller but can "
-                      "change marginal detections; docs/split.md)"),
+    "maps_heat_bits": (12, "quantization depth of the heatmaps, 8..16 bits (8 can change "
+                           "marginal detections; docs/split.md)"),
+    "maps_paf_bits": (8, "quantization depth of the PAFs, 8..16 bits"),
     "maps_compression": ("png", "png (sensor_msgs/CompressedImage) or raw (sensor_msgs/Image)"),
 }
 
@@ -108,7 +110,8 @@ class ViewNode(Light3DPoseNode):
         self.log.info(f"2D stage: {est.cfg.views2d.backbone} {est.cfg.views2d.input_width}x"
                       f"{est.cfg.views2d.input_height} on {est.device}, {est.precision}")
         self.log.info(f"camera {self.camera}: publishing maps on {self.maps_pub.topic_name} "
-                      f"({self.codec.bits} bit {self.codec.compression}) and "
+                      f"({self.codec.heat_bits} bit heatmaps, {self.codec.paf_bits} bit PAFs, "
+                      f"{self.codec.compression}) and "
                       f"{self.info_pub.topic_name}")
 
     # --- set-up (called by the single node's __init__, before any subscription) ---------------
@@ -121,10 +124,11 @@ class ViewNode(Light3DPoseNode):
         cameras, topics = super()._cameras(s)
         self.camera = next(iter(cameras))
         try:
-            self.codec = MapCodec(bits=int(extra["maps_bits"]),
+            self.codec = MapCodec(heat_bits=int(extra["maps_heat_bits"]),
+                                  paf_bits=int(extra["maps_paf_bits"]),
                                   compression=str(extra["maps_compression"]))
         except (MapCodecError, TypeError, ValueError) as exc:
-            raise NodeSetupError(f"view_node: parameters maps_bits/maps_compression: {exc}") \
+            raise NodeSetupError(f"view_node: parameters maps_*: {exc}") \
                 from exc
         maps_topic, info_topic = default_maps_topics(self.camera)
         self.maps_pub = self.create_publisher(maps_message_type(self.codec.compression),
