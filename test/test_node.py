@@ -26,8 +26,10 @@ CALIB = DATA / "camera_parameters.json"
 CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
 FRAME = "00004500"
 SIZE = (480, 270)          # published image size (the demo is 1920x1080)
+SIZE_3D = (960, 540)       # ... where the 3 people are counted (they are small in the views)
 FASTDDS_PROFILE = ROOT / "config" / "fastdds_large_images.xml"  # raw images through shared memory
 INPUT = (496, 280)         # 2D network input in the tests (default 656x368)
+INPUT_3D = (656, 368)      # ... where the 3 people are counted
 STARTUP_TIMEOUT = 240.0    # seconds: importing torch and building the models on a loaded CPU
 
 
@@ -45,7 +47,8 @@ def shipped_model() -> Path | None:
 class Rig:
     """Publisher + node processes on a private ROS domain, and a listener in this process."""
 
-    def __init__(self, tmp_path: Path, cameras: list[str], node_args: list[str]) -> None:
+    def __init__(self, tmp_path: Path, cameras: list[str], node_args: list[str],
+                 size: tuple[int, int] = SIZE) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseArray
@@ -64,7 +67,7 @@ class Rig:
         self.publisher = subprocess.Popen(
             [sys.executable, "-m", "light3dpose_ros.ros.fake_cameras", "--calibration", str(CALIB),
              "--images", str(DATA), "--cameras", ",".join(cameras), "--frame", FRAME,
-             "--size", f"{SIZE[0]}x{SIZE[1]}", "--rate", "5", "--jitter", "0.01"], cwd=ROOT, env=env,
+             "--size", f"{size[0]}x{size[1]}", "--rate", "5", "--jitter", "0.01"], cwd=ROOT, env=env,
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.pub_log.open("w"),
             text=True)
         self.frames: list[dict] = []
@@ -134,10 +137,11 @@ class Rig:
         self.ctx.try_shutdown()
 
 
-def node_args(cameras: list[str], model: str, *extra: str) -> list[str]:
+def node_args(cameras: list[str], model: str, *extra: str,
+              net_input: tuple[int, int] = INPUT) -> list[str]:
     return ["--calibration", str(CALIB), "--cameras", ",".join(cameras), "--model", model,
-            "--ros-args", "-p", f"input_width:={INPUT[0]}", "-p", f"input_height:={INPUT[1]}",
-            *extra]
+            "--ros-args", "-p", f"input_width:={net_input[0]}", "-p",
+            f"input_height:={net_input[1]}", *extra]
 
 
 def stamp_of(msg) -> int:
@@ -150,8 +154,11 @@ def people_in(markers_msg) -> int:
 
 def test_node_publishes_skeletons_and_goes_on_when_a_camera_stops(tmp_path: Path) -> None:
     model = shipped_model()
-    rig = Rig(tmp_path, CAMERAS, node_args(CAMERAS, str(model) if model else "identity",
-                                           "-p", "min_cameras:=4", "-p", "stats_period:=1.0"))
+    # with the shipped model: images and network input large enough to count the 3 people
+    rig = Rig(tmp_path, CAMERAS,
+              node_args(CAMERAS, str(model) if model else "identity", "-p", "min_cameras:=4",
+                        net_input=INPUT_3D if model else INPUT),
+              size=SIZE_3D if model else SIZE)
     try:
         rig.spin_until(lambda: len(rig.poses) >= 4, STARTUP_TIMEOUT, "4 results from 5 cameras")
         before = len(rig.poses)
