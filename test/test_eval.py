@@ -1,0 +1,45 @@
+"""`light3dpose eval`: fixed seeded benchmarks per number of views, tables, plot and JSON."""
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+
+from light3dpose_ros.cli import main
+from light3dpose_ros.eval import panoptic_frames
+from light3dpose_ros.synth.rigs import data_dir
+
+
+def test_eval_prints_tables_and_writes_plot_and_json(tmp_path, capsys) -> None:
+    plot, js = tmp_path / "views.png", tmp_path / "eval.json"
+    args = ["eval", "--model", "identity", "--samples", "2", "--panoptic-frames", "1",
+            "--views", "1", "3", "--plot", str(plot), "--json", str(js), "--precision", "fp32"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "| views | MPJPE (cm) | PCP (%)" in out and "synthetic (2 scenes" in out
+    img = cv2.imread(str(plot))
+    assert img is not None and img.shape[1] == 900
+    res = json.loads(js.read_text())["results"]
+    syn = res["synthetic"]
+    assert set(syn) == {"1", "3"}
+    assert syn["3"]["n_gt"] == 1 + 2          # scenes of 1 and 2 people
+    assert 0.0 <= syn["3"]["pcp"] <= 1.0
+    if (data_dir() / "panoptic_band_gt").is_dir():
+        assert res["panoptic_band_gt"]["3"]["n_gt"] == 3
+    # Same seed, same numbers.
+    assert main(args[:-2] + ["--no-panoptic", "--views", "3", "--plot", ""]) == 0
+    again = capsys.readouterr().out
+    row = [line for line in out.splitlines() if line.startswith("| 3 |")][0]
+    assert row in again
+
+
+def test_panoptic_gt_frames_are_real_poses_in_world_metres() -> None:
+    if not (data_dir() / "panoptic_band_gt").is_dir():
+        return
+    frames = panoptic_frames(data_dir(), 4)
+    assert len(frames) == 4
+    for _, _, gt in frames:
+        assert gt.shape == (3, 14, 3)
+        neck_z = gt[:, 0, 2]
+        assert np.all((neck_z > 0.8) & (neck_z < 1.8))   # z up, metres (band members sit/stand)
