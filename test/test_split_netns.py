@@ -413,7 +413,8 @@ def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tm
 # The nodes' own checks (one host, no namespaces needed)
 # ------------------------------------------------------------------------------------------------
 def test_view_node_needs_exactly_one_camera():
-    env = dict(os.environ, ROS_DOMAIN_ID="0", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(200 + os.getpid() % 30),
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     res = subprocess.run([sys.executable, "-m", "light3dpose_ros.cli", "view_node",
                           "--calibration", str(CALIB), "--cameras", "00_12,00_13"],
                          capture_output=True, text=True, cwd=REPO, env=env, timeout=120)
