@@ -170,7 +170,8 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
         pending: list[SyncSet] = []
         sync = ApproximateTimeSynchronizer(names, cfg.sync.queue_size, cfg.sync.slop,
                                            cfg.sync.min_cameras, pending.append)
-        sheet: tuple[int, dict[str, np.ndarray], list[Skeleton3D], int] | None = None
+        # contact sheet candidates: the first set of each people count (or the one asked for)
+        sheets: dict[int, tuple[int, dict[str, np.ndarray], list[Skeleton3D], int]] = {}
         throttle = _Throttle()
 
         with BagWriter(output, overwrite=True) as writer:
@@ -181,7 +182,6 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
                 result.write_camera_tf(writer, cams, frame_ids, reader.start_time)
 
             def process(s: SyncSet) -> None:
-                nonlocal sheet
                 images: dict[str, np.ndarray] = {}
                 for name, (msgtype, msg) in s.items.items():
                     try:
@@ -203,10 +203,10 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
                 index = len(out.stamps)
                 out.stamps.append(s.stamp_ns)
                 out.people.append(len(skeletons))
-                if png is not None and (
-                        (png_index is None and (sheet is None or len(skeletons) > len(sheet[2])))
-                        or png_index == index):
-                    sheet = (s.stamp_ns, images, skeletons, index)
+                key = len(skeletons) if png_index is None else 0
+                if png is not None and (png_index == index or
+                                        (png_index is None and key not in sheets)):
+                    sheets[key] = (s.stamp_ns, images, skeletons, index)
 
             def drain() -> None:
                 while pending:
@@ -236,9 +236,11 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
             finally:
                 out.damage = reader.damage
                 out.sync_stats = sync.stats()
-        if png is not None and sheet is not None:
+        if png is not None and sheets:
             from .contact_sheet import contact_sheet, save_contact_sheet
-            stamp, images, skeletons, index = sheet
+            # a typical set: the most frequent people count (ties: more people), its first set
+            counts = {k: out.people.count(k) for k in sheets}
+            stamp, images, skeletons, index = sheets[max(counts, key=lambda k: (counts[k], k))]
             # the estimator's camera for each image's size (it rescales intrinsics as needed)
             views = {n: est.camera_for_image(n, im.shape[1], im.shape[0])
                      for n, im in images.items()}
@@ -275,8 +277,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--png", type=Path, default=None,
                         help="write a contact sheet of one synchronized set to this PNG")
     parser.add_argument("--png-set", type=int, default=None,
-                        help="which set goes on the sheet (index; default: the one with most "
-                             "people)")
+                        help="which set goes on the sheet (index; default: the first set with "
+                             "the most frequent number of people)")
     parser.add_argument("--calibration", type=Path, default=None,
                         help="calibration file (default: IN/calibration.yaml or IN.yaml)")
     parser.add_argument("--config", type=Path, default=None, help="config YAML (estimator, sync)")
