@@ -34,8 +34,8 @@ DEMO = REPO.parent / "shared" / "data" / "panoptic_demo"
 CAMERAS = ("00_03", "00_06", "00_12", "00_13", "00_23")
 FRAME = "00004500"
 # (heat bits, PAF bits, payload); (12, 8, "png") is the default
-SETTINGS = ((8, 8, "png"), (8, 8, "raw"), (10, 10, "png"), (12, 8, "png"), (12, 12, "png"),
-            (16, 16, "png"), (16, 16, "raw"))
+SETTINGS = ((8, 8, "png"), (8, 8, "raw"), (10, 10, "png"), (8, 12, "png"), (12, 8, "png"),
+            (12, 12, "png"), (16, 16, "png"), (16, 16, "raw"))
 ACCURACY_CODECS = ((8, 8), (10, 10), (8, 12), (12, 8), (12, 12), (16, 16))
 
 
