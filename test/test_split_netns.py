@@ -45,7 +45,14 @@ def _netns_unavailable() -> str | None:
     res = _ip("netns", "add", probe, check=False)
     if res.returncode != 0:
         return f"`ip netns add` failed (needs root / CAP_SYS_ADMIN): {res.stderr.strip()}"
-    _ip("netns", "del", probe, check=False)
+    try:
+        for args in (("link", "add", "a", "type", "veth", "peer", "name", "b"),
+                     ("link", "add", "br0", "type", "bridge")):
+            res = _ip("-n", probe, *args, check=False)
+            if res.returncode != 0:
+                return f"`ip link add ... type {args[4]}` failed: {res.stderr.strip()}"
+    finally:
+        _ip("netns", "del", probe, check=False)
     return None
 
 
