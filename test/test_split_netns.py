@@ -46,7 +46,7 @@ def _netns_unavailable() -> str | None:
     if res.returncode != 0:
         return f"`ip netns add` failed (needs root / CAP_SYS_ADMIN): {res.stderr.strip()}"
     try:
-        for args in (("link", "add", "a", "type", "veth", "peer", "name", "b"),
+        for args in (("link", "add", "probe0", "type", "veth", "peer", "name", "probe1"),
                      ("link", "add", "br0", "type", "bridge")):
             res = _ip("-n", probe, *args, check=False)
             if res.returncode != 0:
