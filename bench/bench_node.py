@@ -11,6 +11,9 @@ Two measurements per number of views, on the demo frame (Panoptic 00004500, resi
   always takes the newest set, so when it is slower than the cameras, latency = processing time
   plus the wait for the set in progress to finish.
 The model is --model (default: the shipped one if present, else the untrained 'identity').
+In-process timing runs in a worker thread, as the node's inference does: measured here on a
+loaded 2-core machine, torch's 2-thread intra-op pool in the main thread was up to 20x slower
+(4 s vs 0.2 s per 1-view estimate) than the same call in a worker thread or with 1 thread.
 """
 from __future__ import annotations
 
@@ -55,16 +58,23 @@ def in_process(args: argparse.Namespace, views: int) -> dict[str, float]:
     est = Estimator(cfg, {n: calib.cameras[n] for n in names})
     images = {n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_{FRAME}.jpg")), args.size,
                             interpolation=cv2.INTER_AREA) for n in names}
-    est.estimate(images, 0)
-    total, v_ms, f_ms, people = [], [], [], 0
-    for _ in range(args.reps):
-        t0 = time.perf_counter()
-        people = len(est.estimate(images, 0))
-        total.append(1e3 * (time.perf_counter() - t0))
-        v_ms.append(est.timing["views_ms"])
-        f_ms.append(est.timing["fuse_ms"])
-    return {"ms": statistics.median(total), "views_ms": statistics.median(v_ms),
-            "fuse_ms": statistics.median(f_ms), "people": people, "precision": est.precision}
+    out: dict[str, float] = {}
+
+    def measure() -> None:  # in a worker thread, as the node runs it (see the module doc)
+        est.estimate(images, 0)
+        total, v_ms, f_ms, people = [], [], [], 0
+        for _ in range(args.reps):
+            t0 = time.perf_counter()
+            people = len(est.estimate(images, 0))
+            total.append(1e3 * (time.perf_counter() - t0))
+            v_ms.append(est.timing["views_ms"])
+            f_ms.append(est.timing["fuse_ms"])
+        out.update(ms=statistics.median(total), views_ms=statistics.median(v_ms),
+                   fuse_ms=statistics.median(f_ms), people=people, precision=est.precision)
+    worker = threading.Thread(target=measure)
+    worker.start()
+    worker.join()
+    return out
 
 
 def through_ros(args: argparse.Namespace, views: int, domain: int) -> dict[str, float]:
