@@ -122,6 +122,22 @@ def test_named_grids() -> None:
     assert c[1, 0, 0, 0] > c[0, 0, 0, 0] and c[0, 0, 1, 2] > c[0, 0, 0, 2]  # x then z up
 
 
+def test_grid_for_space_takes_overrides_then_the_space_then_the_grid() -> None:
+    from light3dpose_ros.config import GridConfig
+    from light3dpose_ros.geometry import Space
+    from light3dpose_ros.model.voxels import grid_for_space
+    grid = GridConfig()
+    assert grid_for_space(grid, None) == grid
+    space = Space((1.0, 2.0, 1.0), (4.0, 4.0, 2.0))
+    # a centre override keeps the space's size: 4 m / 0.15 m = 26.7 voxels -> 28, 2 m -> 16
+    got = grid_for_space(grid, space, center=[0.0, 0.5, 1.0])
+    assert got.center == (0.0, 0.5, 1.0) and got.shape == (28, 28, 16)
+    got = grid_for_space(grid, space, size=[1.0, 1.0, 2.8])   # 6.7 -> 8, 18.7 -> 20
+    assert got.center == (1.0, 2.0, 1.0) and got.shape == (8, 8, 20)
+    got = grid_for_space(grid, None, size=[1.0, 1.0, 1.0], step=2)
+    assert got.shape == (8, 8, 8) and got.center == grid.center
+    assert grid == GridConfig()   # the input grid is not changed
+
 def test_stack_cameras_and_bf16_maps() -> None:
     from light3dpose_ros.model.unproject import stack_cameras, unproject_views
     rng = np.random.default_rng(2)

@@ -95,12 +95,8 @@ def _intrinsics(reader: BagReader, topics: dict[str, CameraTopics],
 
 def apply_space(cfg: Config, space: Any) -> None:
     """Centre (and size) the voxel grid on the calibration's detection space, as the node does."""
-    if space is None:
-        return
-    cfg.estimator.grid.center = tuple(space.center)
-    step = 4  # V2V pools twice: sizes divisible by 4
-    cfg.estimator.grid.shape = tuple(
-        int(step * np.ceil(x / cfg.estimator.grid.voxel_size / step)) for x in space.size)
+    from ..model.voxels import grid_for_space
+    cfg.estimator.grid = grid_for_space(cfg.estimator.grid, space)
 
 
 def decode_image(msg: Any, msgtype: str) -> np.ndarray:

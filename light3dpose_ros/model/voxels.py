@@ -6,8 +6,8 @@ volumes are (..., Qx, Qy, Qz).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, replace
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -88,3 +88,16 @@ CPU_GRID = VoxelGrid((32, 32, 16), 0.15, (0.0, 0.0, 1.2))
 """The CPU default: 4.8 x 4.8 x 2.4 m at 15 cm."""
 PAPER_GRID = VoxelGrid((64, 64, 32), 0.075, (0.0, 0.0, 1.2))
 """The paper's quantization: 64 x 64 x 32 voxels of 7.5 cm (4.8 x 4.8 x 2.4 m)."""
+
+
+def grid_for_space(grid: GridConfig, space: Any = None, center: Sequence[float] | None = None,
+                   size: Sequence[float] | None = None, step: int = 4) -> GridConfig:
+    """`grid` placed on a detection space (a calibration's `Space` or None): centred on `center`,
+    else the space's centre, else its own; where a size is known (`size`, else the space's) its
+    shape becomes the voxels of `grid.voxel_size` covering it, rounded up to a multiple of `step`
+    (V2V pools twice: 4), else it keeps its shape. The one rule of the node and of replay."""
+    center = center or (space.center if space is not None else grid.center)
+    size = size or (space.size if space is not None else None)
+    shape = grid.shape if size is None else tuple(
+        int(step * np.ceil(x / grid.voxel_size / step)) for x in size)
+    return replace(grid, shape=shape, center=tuple(center))

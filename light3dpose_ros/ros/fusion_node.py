@@ -26,12 +26,11 @@ from sensor_msgs.msg import CameraInfo
 from ..geometry import Camera
 from ..mapcodec import COMPRESSIONS
 from ..sync import SyncSet
-from .convert import ConvertError, stamp_to_ns
+from .convert import stamp_to_ns
 from .mapmsg import msgs_to_view_maps
-from .markers import pose_array
 from .node import (NODE_NAME, Light3DPoseNode, NodeSetupError, Settings, _as_list,
-                   add_arguments as node_arguments)
-from .view_node import declare_extra, default_maps_topics, record_set, spin
+                   add_arguments as node_arguments, spin)
+from .view_node import default_maps_topics
 
 ACCEPTS_ROS_ARGS = True
 
@@ -54,7 +53,7 @@ class FusionNode(Light3DPoseNode):
 
     # --- set-up (called by the single node's __init__, before any subscription) ---------------
     def _cameras(self, s: Settings) -> tuple[dict[str, Camera], dict[str, tuple[str, str]]]:
-        extra = declare_extra(self, FUSION_PARAMETERS, lists=("maps_topics", "maps_info_topics"))
+        extra = self._declare_extra(FUSION_PARAMETERS, lists=("maps_topics", "maps_info_topics"))
         compression = str(extra["maps_compression"])
         if compression not in COMPRESSIONS:
             raise NodeSetupError(f"fusion_node: parameter 'maps_compression': expected one of "
@@ -119,17 +118,9 @@ class FusionNode(Light3DPoseNode):
                 self._reject(topic, "maps_info", f"no maps_info received for camera {name!r}")
                 return
             info = ring[next(reversed(ring))]
-        try:
-            maps = msgs_to_view_maps(msg, info, self.file_cameras[name])
-        except ConvertError as exc:
-            self._reject(topic, exc.kind, str(exc))
-            return
-        except Exception as exc:  # a malformed message of another sort: same treatment
-            self._reject(topic, "other", f"{type(exc).__name__}: {exc}")
-            return
-        self._count("maps")
-        self._last_image[name] = received
-        self.sync.add(name, stamp, (maps, received))
+        camera = self.file_cameras[name]
+        self._add_input(name, topic, msg, received,
+                        lambda: msgs_to_view_maps(msg, info, camera), "maps")
 
     # --- the worker thread --------------------------------------------------------------------
     def _process(self, sync_set: SyncSet, updates: dict[str, Camera]) -> None:
@@ -143,11 +134,8 @@ class FusionNode(Light3DPoseNode):
             self._reject("fusion", "maps_set", str(exc))
             return
         t1 = time.monotonic()
-        s = self.settings
-        self.markers_pub.publish(self.markers.build(people, sync_set.stamp_ns))
-        self.poses_pub.publish(pose_array(self._make, people, sync_set.stamp_ns,
-                                          s.frame_id, s.pose_array_missing))
-        record_set(self, sync_set, last_in, t1 - t0, len(people))
+        self._publish(people, sync_set.stamp_ns)
+        self._record_set(sync_set, last_in, t1 - t0, len(people))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -334,9 +334,19 @@ class Light3DPoseNode(Node):
             raise NodeSetupError(f"none of the cameras {wanted} is in {s.calibration}")
         return cameras, topics
 
+    def _declare_extra(self, table: dict[str, tuple[Any, str]],
+                       lists: tuple[str, ...] = ()) -> dict[str, Any]:
+        """Declare a subclass's own parameters in `table` (besides PARAMETERS); their values.
+        Only those in `lists` take dynamic typing (a YAML list or a string)."""
+        for name, (default, description) in table.items():
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=description, dynamic_typing=name in lists))
+        return {name: self.get_parameter(name).value for name in table}
+
     def _estimator(self, s: Settings) -> Any:
         from ..estimator import Estimator, EstimatorError
         from ..model.volumetric import CheckpointError
+        from ..model.voxels import grid_for_space
         try:
             cfg = load_config(s.config).estimator if s.config else Config().estimator
         except ConfigError as exc:
@@ -348,14 +358,7 @@ class Light3DPoseNode(Node):
         cfg.tracker.enabled = s.tracking
         if s.track_timeout > 0:
             cfg.tracker.max_missed_seconds = s.track_timeout
-        space = self.calibration.space
-        center = s.space_center or (list(space.center) if space else list(cfg.grid.center))
-        cfg.grid.center = tuple(center)
-        size = s.space_size or (list(space.size) if space else None)
-        if size is not None:
-            step = 4  # V2V pools twice: sizes divisible by 4
-            cfg.grid.shape = tuple(int(step * np.ceil(x / cfg.grid.voxel_size / step))
-                                   for x in size)
+        cfg.grid = grid_for_space(cfg.grid, self.calibration.space, s.space_center, s.space_size)
         try:
             estimator = Estimator(cfg, self.file_cameras)
         except (EstimatorError, CheckpointError, ValueError) as exc:
@@ -382,17 +385,24 @@ class Light3DPoseNode(Node):
 
     def _image_callback(self, name: str, topic: str, msg: Any) -> None:
         received = time.monotonic()
+        decode = compressed_to_bgr if self.settings.compressed else image_to_bgr
+        self._add_input(name, topic, msg, received, lambda: decode(msg), "images")
+
+    def _add_input(self, name: str, topic: str, msg: Any, received: float,
+                   convert: Callable[[], Any], counter: str) -> None:
+        """Convert one input message and hand (item, received) to the synchronizer at the
+        message's stamp; a failed conversion is a counted, throttled reject."""
         try:
-            bgr = compressed_to_bgr(msg) if self.settings.compressed else image_to_bgr(msg)
+            item = convert()
         except ConvertError as exc:
             self._reject(topic, exc.kind, str(exc))
             return
         except Exception as exc:  # a malformed message of another sort: same treatment
             self._reject(topic, "other", f"{type(exc).__name__}: {exc}")
             return
-        self._count("images")
+        self._count(counter)
         self._last_image[name] = received
-        self.sync.add(name, stamp_to_ns(msg.header.stamp), (bgr, received))
+        self.sync.add(name, stamp_to_ns(msg.header.stamp), (item, received))
 
     def _info_callback(self, name: str, topic: str, msg: CameraInfo) -> None:
         if not self.settings.use_camera_info:
@@ -481,35 +491,51 @@ class Light3DPoseNode(Node):
                                    f"{traceback.format_exc()}")
 
     def _process(self, sync_set: SyncSet, updates: dict[str, Camera]) -> None:
-        from ..estimator import EstimatorError
-        for name, cam in updates.items():
-            self.estimator.update_camera(name, cam)
-        images = {}
-        for name, (bgr, _) in sync_set.items.items():
-            try:
-                self.estimator.camera_for_image(name, bgr.shape[1], bgr.shape[0])
-            except EstimatorError as exc:
-                self._reject(f"camera {name}", "image_size", str(exc))
-                continue
-            images[name] = bgr
+        images = {name: bgr for name, (bgr, _) in self._usable_images(sync_set, updates).items()}
         if not images:
             return
         last_in = max(received for _, received in sync_set.items.values())
         t0 = time.monotonic()
         people = self.estimator.estimate(images, sync_set.stamp_ns)
         t1 = time.monotonic()
+        self._publish(people, sync_set.stamp_ns)
+        self._record_set(sync_set, last_in, t1 - t0, len(people))
+
+    def _usable_images(self, sync_set: SyncSet, updates: dict[str, Camera]
+                       ) -> dict[str, tuple[Any, float]]:
+        """Apply the CameraInfo updates; the set's (bgr, received) items whose image size fits
+        their camera (the others are counted, throttled rejects)."""
+        from ..estimator import EstimatorError
+        for name, cam in updates.items():
+            self.estimator.update_camera(name, cam)
+        usable = {}
+        for name, (bgr, received) in sync_set.items.items():
+            try:
+                self.estimator.camera_for_image(name, bgr.shape[1], bgr.shape[0])
+            except EstimatorError as exc:
+                self._reject(f"camera {name}", "image_size", str(exc))
+                continue
+            usable[name] = (bgr, received)
+        return usable
+
+    def _publish(self, people: list, stamp_ns: int) -> None:
+        """The results of one set on ~/markers and ~/poses."""
         s = self.settings
-        self.markers_pub.publish(self.markers.build(people, sync_set.stamp_ns))
-        self.poses_pub.publish(pose_array(self._make, people, sync_set.stamp_ns,
-                                          s.frame_id, s.pose_array_missing))
+        self.markers_pub.publish(self.markers.build(people, stamp_ns))
+        self.poses_pub.publish(pose_array(self._make, people, stamp_ns, s.frame_id,
+                                          s.pose_array_missing))
+
+    def _record_set(self, sync_set: SyncSet, last_in: float, infer_s: float,
+                    people: int) -> None:
+        """Account one processed set in the diagnostics (latency from its last image in)."""
         latency = time.monotonic() - last_in
         with self._lock:
             p = self._period
             p.sets += 1
             p.latency_sum += latency
             p.latency_max = max(p.latency_max, latency)
-            p.infer_sum += t1 - t0
-            self._people_last = len(people)
+            p.infer_sum += infer_s
+            self._people_last = people
             self.counters["sets_processed"] = self.counters.get("sets_processed", 0) + 1
             if sync_set.missing:
                 self.counters["partial_sets_processed"] = \
@@ -563,18 +589,18 @@ def ros_arguments(args: argparse.Namespace) -> list[str]:
     return out + (["--ros-args", *extra] if extra else [])
 
 
-def run(args: argparse.Namespace) -> int:
-    """Start the node; returns when it is shut down (Ctrl-C, SIGTERM, rclpy shutdown)."""
+def spin(factory: Callable[[], Light3DPoseNode], args: argparse.Namespace, label: str) -> int:
+    """rclpy.init, build the node, spin until Ctrl-C / SIGTERM / shutdown; 2 on a setup error."""
     rclpy.init(args=ros_arguments(args))
     node = None
     status = 0
     try:
-        node = Light3DPoseNode()
+        node = factory()
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except NodeSetupError as exc:
-        print(f"light3dpose node: {exc}", flush=True)
+        print(f"light3dpose {label}: {exc}", flush=True)
         status = 2
     finally:
         if node is not None:
@@ -582,3 +608,8 @@ def run(args: argparse.Namespace) -> int:
             node.destroy_node()
         rclpy.try_shutdown()
     return status
+
+
+def run(args: argparse.Namespace) -> int:
+    """Start the node; returns when it is shut down (Ctrl-C, SIGTERM, rclpy shutdown)."""
+    return spin(Light3DPoseNode, args, "node")

@@ -19,12 +19,9 @@ from __future__ import annotations
 
 import argparse
 import time
-from typing import Any, Callable
+from typing import Any
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.qos import qos_profile_sensor_data
-from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import CameraInfo
 
 from ..geometry import Camera
@@ -32,7 +29,7 @@ from ..mapcodec import MapCodec, MapCodecError
 from ..sync import SyncSet
 from .mapmsg import maps_message_type, view_maps_to_msgs
 from .node import (Light3DPoseNode, NodeSetupError, Settings, add_arguments as node_arguments,
-                   default_namespace, ros_arguments)
+                   default_namespace, spin)
 
 ACCEPTS_ROS_ARGS = True
 NODE_NAME = "light3dpose_view"
@@ -51,32 +48,6 @@ def default_maps_topics(camera: str) -> tuple[str, str]:
     """The maps + maps_info topics of a camera without configured ones."""
     ns = default_namespace(camera)
     return f"/{ns}/maps", f"/{ns}/maps_info"
-
-
-def declare_extra(node: Light3DPoseNode, table: dict[str, tuple[Any, str]],
-                  lists: tuple[str, ...] = ()) -> dict[str, Any]:
-    """Declare the parameters in `table` on `node` (besides the single node's); their values."""
-    for name, (default, description) in table.items():
-        node.declare_parameter(name, default, ParameterDescriptor(
-            description=description, dynamic_typing=name in lists))
-    return {name: node.get_parameter(name).value for name in table}
-
-
-def record_set(node: Light3DPoseNode, sync_set: SyncSet, last_in: float, infer_s: float,
-               people: int) -> None:
-    """Account one processed set in the node's diagnostics, as the single node does."""
-    latency = time.monotonic() - last_in
-    with node._lock:
-        p = node._period
-        p.sets += 1
-        p.latency_sum += latency
-        p.latency_max = max(p.latency_max, latency)
-        p.infer_sum += infer_s
-        node._people_last = people
-        node.counters["sets_processed"] = node.counters.get("sets_processed", 0) + 1
-        if sync_set.missing:
-            node.counters["partial_sets_processed"] = \
-                node.counters.get("partial_sets_processed", 0) + 1
 
 
 class _SetupLog:
@@ -117,7 +88,7 @@ class ViewNode(Light3DPoseNode):
     # --- set-up (called by the single node's __init__, before any subscription) ---------------
     def _cameras(self, s: Settings) -> tuple[dict[str, Camera], dict[str, tuple[str, str]]]:
         self.log = _SetupLog(self.log)
-        extra = declare_extra(self, VIEW_PARAMETERS)
+        extra = self._declare_extra(VIEW_PARAMETERS)
         if len(s.cameras) != 1:
             raise NodeSetupError(f"view_node: parameter 'cameras' must name exactly one camera, "
                                  f"got {s.cameras or 'none (all of the file)'}")
@@ -161,15 +132,10 @@ class ViewNode(Light3DPoseNode):
         super()._image_callback(name, topic, msg)
 
     def _process(self, sync_set: SyncSet, updates: dict[str, Camera]) -> None:
-        from ..estimator import EstimatorError
-        for name, cam in updates.items():
-            self.estimator.update_camera(name, cam)
-        (name, (bgr, last_in)), = sync_set.items.items()
-        try:
-            self.estimator.camera_for_image(name, bgr.shape[1], bgr.shape[0])
-        except EstimatorError as exc:
-            self._reject(f"camera {name}", "image_size", str(exc))
+        usable = self._usable_images(sync_set, updates)
+        if not usable:
             return
+        (name, (bgr, last_in)), = usable.items()
         t0 = time.monotonic()
         maps = self.estimator.views({name: bgr}, sync_set.stamp_ns)[name]
         msg, info, clipped = view_maps_to_msgs(maps, self.codec, sync_set.stamp_ns,
@@ -184,28 +150,7 @@ class ViewNode(Light3DPoseNode):
         self.info_pub.publish(info)   # first, so the fusion node has it when the maps arrive
         self.maps_pub.publish(msg)
         self._count("maps_bytes", len(msg.data))
-        record_set(self, sync_set, last_in, infer_s, 0)
-
-
-def spin(factory: Callable[[], Light3DPoseNode], args: argparse.Namespace, label: str) -> int:
-    """rclpy.init, build the node, spin until Ctrl-C / SIGTERM / shutdown; 2 on a setup error."""
-    rclpy.init(args=ros_arguments(args))
-    node = None
-    status = 0
-    try:
-        node = factory()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except NodeSetupError as exc:
-        print(f"light3dpose {label}: {exc}", flush=True)
-        status = 2
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return status
+        self._record_set(sync_set, last_in, infer_s, 0)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
