@@ -31,14 +31,8 @@ from light3dpose_ros.model.targets import make_targets  # noqa: E402
 from light3dpose_ros.model.unproject import unproject  # noqa: E402
 from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet  # noqa: E402
 from light3dpose_ros.model.voxels import CPU_GRID  # noqa: E402
+from light3dpose_ros.synth.poses import STANDING_TEMPLATE as TEMPLATE  # noqa: E402
 
-TEMPLATE = np.array([
-    [0.00, 0.00, 1.50], [0.00, 0.09, 1.64],
-    [-0.19, 0.00, 1.47], [-0.23, 0.02, 1.18], [-0.25, 0.08, 0.93],
-    [0.19, 0.00, 1.47], [0.23, 0.02, 1.18], [0.25, 0.08, 0.93],
-    [-0.10, 0.00, 0.97], [-0.11, 0.03, 0.53], [-0.12, 0.00, 0.09],
-    [0.10, 0.00, 0.97], [0.11, 0.03, 0.53], [0.12, 0.00, 0.09],
-])
 W, H, STRIDE = 656, 368, 8
 
 

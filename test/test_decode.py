@@ -11,15 +11,7 @@ from light3dpose_ros.decode.skeletons import decode
 from light3dpose_ros.metrics import evaluate, match
 from light3dpose_ros.model.targets import make_targets
 from light3dpose_ros.model.voxels import CPU_GRID, VoxelGrid
-
-# A standing person (metres, facing +y, feet at z = 0), CMU14 order.
-TEMPLATE = np.array([
-    [0.00, 0.00, 1.50], [0.00, 0.09, 1.64],                          # neck, nose
-    [-0.19, 0.00, 1.47], [-0.23, 0.02, 1.18], [-0.25, 0.08, 0.93],   # right arm
-    [0.19, 0.00, 1.47], [0.23, 0.02, 1.18], [0.25, 0.08, 0.93],      # left arm
-    [-0.10, 0.00, 0.97], [-0.11, 0.03, 0.53], [-0.12, 0.00, 0.09],   # right leg
-    [0.10, 0.00, 0.97], [0.11, 0.03, 0.53], [0.12, 0.00, 0.09],      # left leg
-])
+from light3dpose_ros.synth.poses import STANDING_TEMPLATE as TEMPLATE
 
 
 def people(n: int, rng: np.random.Generator, half: float) -> np.ndarray:

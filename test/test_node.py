@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shipped_model
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
@@ -36,14 +37,6 @@ STARTUP_TIMEOUT = 240.0    # seconds: importing torch and building the models on
 # ------------------------------------------------------------------------------------------------
 # Test side
 # ------------------------------------------------------------------------------------------------
-def shipped_model() -> Path | None:
-    from light3dpose_ros.estimator import EstimatorError, shipped_model_path
-    try:
-        return shipped_model_path()
-    except EstimatorError:
-        return None
-
-
 class Rig:
     """Publisher + node processes on a private ROS domain, and a listener in this process."""
 

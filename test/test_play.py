@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import shipped_model
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "sample" / "panoptic_demo"
@@ -139,15 +140,6 @@ def test_play_loop_repeats_until_sigterm_and_skips_types_without_python_package(
         in out
 
 
-def _shipped_model() -> bool:
-    from light3dpose_ros.estimator import EstimatorError, shipped_model_path
-    try:
-        shipped_model_path()
-        return True
-    except EstimatorError:
-        return False
-
-
 def test_the_node_answers_the_played_sample_bag(listener):
     """Live: the node in one process, `play` of the built-in sample in another; the node
     publishes PoseArray + MarkerArray stamped with the sample's set stamps (3 people each with
@@ -159,7 +151,7 @@ def test_the_node_answers_the_played_sample_bag(listener):
     lis = listener(domain)
     lis.listen("/light3dpose/poses", PoseArray)
     lis.listen("/light3dpose/markers", MarkerArray)
-    shipped = _shipped_model()
+    shipped = shipped_model() is not None
     node = subprocess.Popen(
         [sys.executable, "-m", "light3dpose_ros.cli", "node", "--calibration",
          str(REPO / "sample" / "panoptic_demo.yaml"), "--model", "" if shipped else "identity",

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 import yaml
+from conftest import shipped_model
 
 from light3dpose_ros.bags.make_bag import BagOptions, make_bag
 from light3dpose_ros.bags.reader import BagReader
@@ -16,19 +17,10 @@ from light3dpose_ros.bags.replay import ReplayOptions, replay
 from light3dpose_ros.bags.types import IMAGE_TYPES, deserialize, stamp_ns
 from light3dpose_ros.cli import main
 from light3dpose_ros.config import Config
-from light3dpose_ros.estimator import EstimatorError, shipped_model_path
 from light3dpose_ros.geometry import load_calibration, save_calibration
 
 CAMS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
 FRAMES = 2
-
-
-def _shipped_model() -> bool:
-    try:
-        shipped_model_path()
-        return True
-    except EstimatorError:
-        return False
 
 
 def _decoded(path: Path) -> dict[str, list[tuple[int, object]]]:
@@ -57,7 +49,7 @@ def round_trip(tmp_path_factory, demo_dir):
                             BagOptions(scale=0.5, max_frames=FRAMES, jitter_ms=10.0))
     cfg = Config()
     cfg.estimator.tracker.enabled = False          # the demo frames are unrelated moments
-    cfg.estimator.model = "" if _shipped_model() else "identity"
+    cfg.estimator.model = "" if shipped_model() else "identity"
     result = replay(tmp / "bag", tmp / "out.mcap", bag_calib, cfg,
                     ReplayOptions(png=tmp / "sheet.png", include_inputs=True, progress=False))
     with BagReader(tmp / "bag") as reader:
@@ -123,7 +115,7 @@ def test_contact_sheet_has_every_view(round_trip):
     assert sheet[:360, :640].std() > 20                 # a real image, not a blank tile
 
 
-@pytest.mark.skipif(not _shipped_model(), reason="no shipped volumetric model yet "
+@pytest.mark.skipif(not shipped_model(), reason="no shipped volumetric model yet "
                     "(light3dpose_ros/models/*.pt, written by the training session)")
 def test_three_people_in_the_demo_frames(round_trip):
     result, out, _, _ = round_trip

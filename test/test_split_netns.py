@@ -24,6 +24,7 @@ from typing import Iterator
 
 import numpy as np
 import pytest
+from conftest import shipped_model
 
 REPO = Path(__file__).resolve().parents[1]
 DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
@@ -277,14 +278,6 @@ class Lines:
                 self.cond.wait(min(left, 0.5))
 
 
-def _shipped_model() -> str:
-    from light3dpose_ros.estimator import IDENTITY_MODEL, EstimatorError, shipped_model_path
-    try:
-        return str(shipped_model_path())
-    except EstimatorError:
-        return IDENTITY_MODEL
-
-
 def _people(poses: list) -> np.ndarray:
     """PoseArray with missing="nan" -> (people, 14, 3)."""
     return np.asarray(poses, dtype=np.float64).reshape(-1, 14, 3)
@@ -294,6 +287,7 @@ def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tm
     """Hosts 0 and 1: a camera + its view node; host 2: fusion node, single node, listener.
     Frames go one at a time (the next after both pipelines answered), so both trackers see the
     same history; the skeletons must agree within 1 cm for every frame both answered."""
+    from light3dpose_ros.estimator import IDENTITY_MODEL
     if not CALIB.is_file():
         pytest.skip(f"demo data not found at {DATA}")
     lan = lan_factory(3)
@@ -307,7 +301,7 @@ def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tm
             precision: fp32
             pose_array_missing: "nan"
         """))
-    common = ["--calibration", str(CALIB), "--model", _shipped_model(),
+    common = ["--calibration", str(CALIB), "--model", str(shipped_model() or IDENTITY_MODEL),
               "--params-file", str(params)]
     cli = [sys.executable, "-m", "light3dpose_ros.cli"]
     logs = {}
