@@ -250,6 +250,39 @@ def test_settings_parse_lists_and_reject_bad_values() -> None:
         Settings.from_values(dict(base, pose_array_missing="zero"))
 
 
+def test_pose_array_missing_takes_a_yaml_nan_and_names_its_values() -> None:
+    """An unquoted `nan` in a params file or after -p reaches the node as a float NaN."""
+    from light3dpose_ros.ros.node import PARAMETERS, NodeSetupError, Settings
+    base = {k: d for k, (d, _) in PARAMETERS.items()}
+    assert Settings.from_values(dict(base, pose_array_missing=float("nan"))
+                                ).pose_array_missing == "nan"
+    for value in ("skip", "nan"):
+        assert Settings.from_values(dict(base, pose_array_missing=value)).pose_array_missing \
+            == value
+    for bad in (0.5, float("inf"), 1, True, "NaN", ""):
+        with pytest.raises(NodeSetupError,
+                           match="^parameter 'pose_array_missing': expected skip or nan, got "):
+            Settings.from_values(dict(base, pose_array_missing=bad))
+
+
+@pytest.mark.parametrize("value, quote", [("nan", ""), (".nan", ""), ("nan", '"')])
+def test_node_starts_with_pose_array_missing_nan_from_a_params_file(
+        tmp_path: Path, value: str, quote: str) -> None:
+    """The params file's pose_array_missing passes the parameter checks (the node then stops at
+    the next set-up step, an unknown camera, with its one-line error and no traceback)."""
+    params = tmp_path / "params.yaml"
+    params.write_text(f"light3dpose:\n  ros__parameters:\n"
+                      f"    pose_array_missing: {quote}{value}{quote}\n")
+    env = dict(os.environ, ROS_DOMAIN_ID="99", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    proc = subprocess.run([sys.executable, "-m", "light3dpose_ros.cli", "node", "--calibration",
+                           str(CALIB), "--cameras", "nope", "--params-file", str(params)],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode == 2, out
+    assert "none of the cameras ['nope'] is in" in out and "pose_array_missing" not in out
+    assert "Traceback" not in out
+
+
 def test_command_line_options_become_ros_arguments() -> None:
     import argparse
 
@@ -281,6 +314,8 @@ def test_throttle_and_topic_names() -> None:
     (["--calibration", str(CALIB), "--ros-args", "-p", "slop:=fast"],
      "parameter 'slop': expected float, got 'fast'"),
     (["--calibration", str(CALIB), "--cameras", "nope"], "none of the cameras ['nope'] is in"),
+    (["--calibration", str(CALIB), "--ros-args", "-p", "pose_array_missing:=0.5"],
+     "parameter 'pose_array_missing': expected skip or nan, got 0.5"),
 ])
 def test_setup_errors_exit_with_a_clear_message(tmp_path: Path, args: list[str],
                                                 message: str) -> None:

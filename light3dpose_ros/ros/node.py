@@ -23,6 +23,7 @@ read once; list-valued ones accept a YAML list or a comma-separated string.
 from __future__ import annotations
 
 import argparse
+import math
 import threading
 import time
 import traceback
@@ -91,6 +92,7 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "warn_interval": (5.0, "a kind of warning repeats at most once per this many seconds per topic"),
 }
 
+POSE_ARRAY_MISSING = ("skip", "nan")   # pose_array_missing values (a float NaN = "nan")
 LIST_PARAMETERS = ("cameras", "image_topics", "camera_info_topics", "space_center", "space_size")
 
 
@@ -147,6 +149,12 @@ class Settings:
         """Check types and ranges (every parameter is declared with dynamic typing, so that
         `slop:=1` works; the checks here give the clear errors)."""
         v = dict(values)
+        missing = v["pose_array_missing"]
+        if isinstance(missing, float) and math.isnan(missing):
+            v["pose_array_missing"] = "nan"   # YAML reads an unquoted nan as a float NaN
+        elif not isinstance(missing, str) or missing not in POSE_ARRAY_MISSING:
+            raise NodeSetupError(f"parameter 'pose_array_missing': expected skip or nan, got "
+                                 f"{missing!r}")
         for key in ("cameras", "image_topics", "camera_info_topics"):
             v[key] = [str(x) for x in _as_list(v[key], key)]
         for key in ("space_center", "space_size"):
@@ -177,9 +185,6 @@ class Settings:
                 raise NodeSetupError(f"parameter {key!r}: expected > 0, got {v[key]}")
         if v["min_cameras"] < 0:
             raise NodeSetupError(f"parameter 'min_cameras': expected >= 0, got {v['min_cameras']}")
-        if v["pose_array_missing"] not in ("skip", "nan"):
-            raise NodeSetupError(f"parameter 'pose_array_missing': expected skip or nan, got "
-                                 f"{v['pose_array_missing']!r}")
         return cls(**v)
 
 
