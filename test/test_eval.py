@@ -28,7 +28,7 @@ def test_eval_prints_tables_and_writes_plot_and_json(tmp_path, capsys) -> None:
     if (data_dir() / "panoptic_band_gt").is_dir():
         assert res["panoptic_band_gt"]["3"]["n_gt"] == 3
     # Same seed, same numbers.
-    assert main(args[:-2] + ["--no-panoptic", "--views", "3", "--plot", ""]) == 0
+    assert main(args + ["--no-panoptic", "--views", "3", "--plot", ""]) == 0
     again = capsys.readouterr().out
     row = [line for line in out.splitlines() if line.startswith("| 3 |")][0]
     assert row in again
