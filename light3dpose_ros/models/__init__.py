@@ -1,4 +1,4 @@
-"""The shipped volumetric checkpoint (package data) and its loader.
+"""The shipped volumetric checkpoint (package data); the Estimator loads it (estimator.load_model).
 
 `volumetric_cpu32.pt` is V2V32 on paf3d features for the CPU default grid (32 x 32 x 16 voxels of
 15 cm), trained on synthetic scenes by the command in docs/training.md. The file carries its
@@ -7,7 +7,6 @@ config (model.volumetric.save_checkpoint), so loading needs nothing else.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 MODELS_DIR = Path(__file__).resolve().parent
 SHIPPED_MODEL = "volumetric_cpu32.pt"
@@ -21,9 +20,3 @@ def shipped_model_path() -> Path:
                                 "`light3dpose train`, see docs/training.md)")
     return path
 
-
-def load_shipped_model(device: Any = "cpu") -> tuple[Any, Any]:
-    """(VolumetricNet in eval mode on `device`, VolumetricConfig) of the shipped checkpoint."""
-    from ..model.volumetric import load_checkpoint
-    net, cfg, _ = load_checkpoint(shipped_model_path(), device)
-    return net.eval(), cfg
