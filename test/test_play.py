@@ -158,7 +158,8 @@ def test_the_node_answers_the_played_sample_bag(listener):
          "--ros-args", "-p", "compressed:=true", "-p", "tracking:=false"],
         cwd=REPO, env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        play = _play(domain, str(SAMPLE), "--wait-for-subscribers", "180")
+        # a quarter of the recorded speed: the CPU node (about 1 s a set) answers several sets
+        play = _play(domain, str(SAMPLE), "--rate", "0.25", "--wait-for-subscribers", "180")
         lis.spin_until(lambda: len(lis.got["/light3dpose/poses"]) >= 2
                        and len(lis.got["/light3dpose/markers"]) >= 2, timeout=300)
         play_out, _ = play.communicate(timeout=60)
