@@ -46,6 +46,8 @@ INFO_RING = 16   # maps_info messages kept per camera, to pair each maps message
 class FusionNode(Light3DPoseNode):
     """View maps of N cameras in, the single node's outputs out (see the module docstring)."""
 
+    USES_2D_STAGE = False   # maps in: the 2D network is never loaded here
+
     def __init__(self, node_name: str = NODE_NAME) -> None:
         self._infos: dict[str, OrderedDict[int, CameraInfo]] = {}
         self._waiting: dict[str, tuple[int, str, Any, float]] = {}   # maps before their info

@@ -239,6 +239,8 @@ def _same_intrinsics(a: Camera, b: Camera) -> bool:
 class Light3DPoseNode(Node):
     """The single-process node (see the module docstring)."""
 
+    USES_2D_STAGE = True   # images in: build the 2D stage at start (False: maps-only fusion)
+
     def __init__(self, node_name: str = NODE_NAME) -> None:
         super().__init__(node_name)
         for name, (default, description) in PARAMETERS.items():
@@ -368,7 +370,7 @@ class Light3DPoseNode(Node):
             estimator = Estimator(cfg, self.file_cameras)
         except (EstimatorError, CheckpointError, ValueError) as exc:
             raise NodeSetupError(f"cannot build the estimator: {exc}") from exc
-        if type(self)._process is Light3DPoseNode._process:  # images in (not a maps-only subclass)
+        if self.USES_2D_STAGE:
             try:
                 estimator.views2d  # build the 2D stage now: missing weights are a setup error
             except Exception as exc:  # the weights loader has its own error types

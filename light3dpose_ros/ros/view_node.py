@@ -114,17 +114,11 @@ class ViewNode(Light3DPoseNode):
         """The Estimator with the untrained vote net: only its 2D half ever runs here, so no
         volumetric checkpoint is needed; the 2D weights load now, not on the first frame."""
         from ..estimator import IDENTITY_MODEL
-        from ..model.tfpose_weights import WeightsError
         model, s.model = s.model, IDENTITY_MODEL
         try:
-            estimator = super()._estimator(s)
+            return super()._estimator(s)   # builds the 2D stage (USES_2D_STAGE)
         finally:
             s.model = model
-        try:
-            estimator.views2d  # noqa: B018 (builds the 2D network)
-        except (WeightsError, ValueError) as exc:
-            raise NodeSetupError(f"view_node: cannot build the 2D stage: {exc}") from exc
-        return estimator
 
     # --- callbacks ----------------------------------------------------------------------------
     def _image_callback(self, name: str, topic: str, msg: Any) -> None:
