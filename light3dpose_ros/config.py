@@ -53,6 +53,12 @@ class DecodeConfig:
     min_joints: int = 8             # keep people with more than 7 joints
     max_limb_length: float = 1.0    # metres; longer candidate limbs are never considered
     max_peaks: int = 100            # per joint type, strongest kept (bounds time on noisy outputs)
+    refine: bool = True             # move joints to their 2D heatmaps' multi-view peak (decode/refine.py)
+    refine_steps: tuple[float, ...] = (0.04, 0.01)  # metres between search points, coarse to fine
+    refine_points: int = 9          # search points per side of each cube
+    refine_min_views: int = 2       # views with the joint's heatmap >= refine_min_heat, or keep it
+    refine_min_heat: float = 0.1    # heatmap value that counts as a view seeing the joint
+    refine_radius: float = 0.25     # metres: a joint moved farther keeps its decoded position
 
 
 @dataclass

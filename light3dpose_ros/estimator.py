@@ -6,7 +6,8 @@
 Two halves, so they can run in different processes:
 - `views(images) -> {name: ViewMaps}`: the 2D stage, all views batched in one forward pass;
 - `fuse(view_maps, stamp_ns) -> [Skeleton3D]`: view-invariant features, unprojection into the voxel
-  grid, the volumetric network, sub-voxel peaks, 3D PAF assembly, then the tracker if enabled.
+  grid, the volumetric network, sub-voxel peaks, 3D PAF assembly, joint refinement on the 2D
+  heatmaps (decode/refine.py), then the tracker if enabled.
 
 An image whose size differs from its camera's calibrated size by one uniform scale (a camera
 publishing at half resolution) is used with the intrinsics scaled to match; other sizes are an
@@ -202,6 +203,7 @@ class Estimator:
 
     def fuse(self, view_maps: Mapping[str, ViewMaps], stamp_ns: int) -> list[Skeleton3D]:
         """The volumetric half: ViewMaps of any set of views -> skeletons (tracked if enabled)."""
+        from .decode.refine import refine_joints
         from .decode.skeletons import decode
         from .model.features import view_features
         from .model.unproject import unproject_views
@@ -223,7 +225,8 @@ class Estimator:
                 feats = view_features(heat, paf, cams["R"], self.net_cfg.feature_mode)
                 volume = unproject_views(feats, cams, self._points)    # (1, C, X, Y, Z)
                 out = self._run_net(volume)                            # (1, 53, X, Y, Z)
-            people = decode(out[0], self.grid, self.cfg.decode)
+                people = decode(out[0], self.grid, self.cfg.decode)
+                people = refine_joints(people, heat, cams, self.cfg.decode)
         self.timing["fuse_ms"] = 1e3 * (time.perf_counter() - t0)
         if self.tracker is not None:
             people = self.tracker.update(people, int(stamp_ns))

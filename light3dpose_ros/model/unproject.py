@@ -71,6 +71,28 @@ def visibility(points: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: tor
     return uv, seen
 
 
+def map_grid(points: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.Tensor,
+             t: torch.Tensor, map_to_image: torch.Tensor, image_size: torch.Tensor,
+             map_hw: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+    """grid_sample coordinates of world points (B|1, 1, N, 3) in maps padded by PAD.
+
+    Returns the normalized grid (B, V, N, 2) for maps of map_hw = (h, w) padded by PAD on every
+    side (`pad_maps`), unseen points sent far off the map (grid_sample gives 0 there), and the
+    (B, V, N) bool mask of the points each view sees.
+    """
+    h, w = map_hw
+    uv, seen = visibility(points, K, dist, R, t, image_size)            # (B, V, N, 2), (B, V, N)
+    m = image_to_map(uv, map_to_image) + PAD                            # padded map px
+    m = torch.where(seen.unsqueeze(-1), m, torch.full_like(m, -1e4))    # unseen: far out -> 0
+    scale = torch.tensor([w + 2 * PAD, h + 2 * PAD], dtype=m.dtype, device=m.device)
+    return (2.0 * m + 1.0) / scale - 1.0, seen                          # align_corners=False
+
+
+def pad_maps(maps: torch.Tensor) -> torch.Tensor:
+    """(N, C, h, w) -> (N, C, h + 2 PAD, w + 2 PAD), border pixels replicated."""
+    return F.pad(maps, (PAD, PAD, PAD, PAD), mode="replicate")
+
+
 def unproject(maps: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.Tensor,
               t: torch.Tensor, map_to_image: torch.Tensor, image_size: torch.Tensor,
               view_mask: torch.Tensor | None, points: torch.Tensor) -> torch.Tensor:
@@ -88,15 +110,12 @@ def unproject(maps: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.
     maps = maps.to(dtype)
     pts = points.reshape(points.shape[0], 1, -1, 3).to(dtype)           # (B|1, 1, N, 3)
     cams = [x.to(dtype) for x in (K, dist, R, t, map_to_image, image_size)]
-    K_, dist_, R_, t_, A_, size_ = cams
-    uv, seen = visibility(pts, K_, dist_, R_, t_, size_)                # (B, V, N, 2), (B, V, N)
+    grid, seen = map_grid(pts, *cams, (h, w))                           # (B, V, N, 2), (B, V, N)
     if view_mask is not None:
-        seen = seen & view_mask.to(torch.bool).unsqueeze(-1)
-    m = image_to_map(uv, A_) + PAD                                      # (B, V, N, 2) padded map px
-    m = torch.where(seen.unsqueeze(-1), m, torch.full_like(m, -1e4))    # unseen: far out -> 0
-    scale = torch.tensor([w + 2 * PAD, h + 2 * PAD], dtype=dtype, device=maps.device)
-    grid = (2.0 * m + 1.0) / scale - 1.0                                # align_corners=False
-    padded = F.pad(maps.reshape(B * V, C, h, w), (PAD, PAD, PAD, PAD), mode="replicate")
+        keep = view_mask.to(torch.bool).unsqueeze(-1)
+        seen = seen & keep
+        grid = torch.where(keep.unsqueeze(-1), grid, torch.full_like(grid, -1e4))
+    padded = pad_maps(maps.reshape(B * V, C, h, w))
     sampled = F.grid_sample(padded, grid.reshape(B * V, 1, -1, 2), mode="bilinear",
                             padding_mode="zeros", align_corners=False)
     total = sampled.reshape(B, V, C, -1).sum(1)                         # (B, C, N)

@@ -1,0 +1,71 @@
+"""Joint refinement on the 2D heatmaps (decode/refine.py) with rendered maps of known people."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from light3dpose_ros.config import DecodeConfig
+from light3dpose_ros.decode.refine import refine_joints
+from light3dpose_ros.model.unproject import stack_cameras
+from light3dpose_ros.skeleton import Skeleton3D
+from light3dpose_ros.synth.poses import sample_scene
+from light3dpose_ros.synth.render import CLEAN
+from light3dpose_ros.synth.rigs import random_rig
+from light3dpose_ros.synth.scenes import render_sample
+
+
+def _scene(seed: int, people: int, views: int):
+    rng = np.random.default_rng(seed)
+    gt = sample_scene(rng, people, (0.0, 0.0), (1.5, 1.5))
+    sample = render_sample(rng, gt, random_rig(rng, views), CLEAN)
+    heat = torch.from_numpy(sample.heatmaps[None]).float()
+    cams = stack_cameras(sample.cameras, sample.map_to_image)
+    return rng, gt, heat, cams
+
+
+def test_perturbed_joints_return_to_the_heatmap_peaks() -> None:
+    rng, gt, heat, cams = _scene(3, 2, 4)
+    offset = rng.uniform(-0.08, 0.08, gt.shape)                        # up to 8 cm per axis
+    people = [Skeleton3D(g + o, np.full(14, 0.9), 0.8) for g, o in zip(gt, offset)]
+    out = refine_joints(people, heat, cams, DecodeConfig())
+    before = np.linalg.norm(offset, axis=-1)
+    after = np.linalg.norm(np.stack([p.joints for p in out]) - gt, axis=-1)
+    assert np.median(before) > 0.05
+    assert np.median(after) < 0.01, np.round(100 * after, 1)
+    assert (after < 0.03).mean() > 0.9
+    assert [p.extra["refined"] for p in out] == [14, 14]
+    assert [p.score for p in out] == [0.8, 0.8]                        # scores are kept
+
+
+def test_refinement_is_off_when_disabled_and_keeps_missing_joints_missing() -> None:
+    _, gt, heat, cams = _scene(4, 1, 3)
+    joints = gt[0] + 0.05
+    joints[4] = np.nan
+    person = Skeleton3D(joints, np.where(np.isfinite(joints[:, 0]), 0.9, 0.0), 0.7)
+    off = refine_joints([person], heat, cams, dataclasses.replace(DecodeConfig(), refine=False))
+    assert off[0] is person
+    on = refine_joints([person], heat, cams, DecodeConfig())[0]
+    assert np.isnan(on.joints[4]).all() and on.joint_scores[4] == 0.0
+    assert np.linalg.norm(on.joints[0] - gt[0, 0]) < np.linalg.norm(joints[0] - gt[0, 0])
+
+
+def test_a_joint_seen_by_one_view_keeps_its_depth() -> None:
+    """One view constrains a ray only: the joint must not slide along it."""
+    _, gt, heat, cams = _scene(5, 1, 1)
+    person = Skeleton3D(gt[0] + np.array([0.05, -0.04, 0.03]), np.full(14, 0.9), 0.7)
+    out = refine_joints([person], heat, cams, DecodeConfig())[0]
+    np.testing.assert_array_equal(out.joints, person.joints)
+    assert out.extra["refined"] == 0
+
+
+def test_a_far_joint_is_not_pulled_onto_another_person() -> None:
+    """A joint whose refined point lands beyond refine_radius keeps its decoded position."""
+    _, gt, heat, cams = _scene(6, 1, 4)
+    person = Skeleton3D(gt[0] + np.array([0.0, 0.12, 0.0]), np.full(14, 0.9), 0.7)
+    tight = dataclasses.replace(DecodeConfig(), refine_radius=0.05)
+    out = refine_joints([person], heat, cams, tight)[0]
+    np.testing.assert_array_equal(out.joints, person.joints)
+    loose = refine_joints([person], heat, cams, DecodeConfig())[0]
+    assert np.median(np.linalg.norm(loose.joints - gt[0], axis=-1)) < 0.02
