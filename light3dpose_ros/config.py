@@ -53,12 +53,16 @@ class DecodeConfig:
     min_joints: int = 8             # keep people with more than 7 joints
     max_limb_length: float = 1.0    # metres; longer candidate limbs are never considered
     max_peaks: int = 100            # per joint type, strongest kept (bounds time on noisy outputs)
-    refine: bool = True             # move joints to their 2D heatmaps' multi-view peak (decode/refine.py)
-    refine_steps: tuple[float, ...] = (0.04, 0.01)  # metres between search points, coarse to fine
-    refine_points: int = 9          # search points per side of each cube
-    refine_min_views: int = 2       # views with the joint's heatmap >= refine_min_heat, or keep it
-    refine_min_heat: float = 0.1    # heatmap value that counts as a view seeing the joint
-    refine_radius: float = 0.25     # metres: a joint moved farther keeps its decoded position
+    refine: bool = True             # joints to their 2D heatmaps' multi-view peak (decode/refine.py)
+    refine_steps: tuple[float, ...] = (0.05, 0.015)  # metres between search points, coarse to fine
+    refine_points: int = 7          # search points per side of each cube
+    refine_min_views: int = 2       # views showing a joint (heatmap >= refine_min_heat) for support
+    refine_min_heat: float = 0.1    # heatmap value that counts as a view showing the joint
+    refine_radius: float = 0.25     # metres: a refined point farther away is not taken
+    refine_drop: bool = True        # drop a joint without 2D support where >= min_views views look
+    refine_max_unsupported: float = 0.5  # drop a person whose share of such joints is larger
+    complete: bool = True           # search missing joints near their limb-tree neighbours
+    complete_exclusion: float = 0.15  # metres: not where another person has that joint
 
 
 @dataclass

@@ -39,16 +39,32 @@ def test_perturbed_joints_return_to_the_heatmap_peaks() -> None:
     assert [p.score for p in out] == [0.8, 0.8]                        # scores are kept
 
 
-def test_refinement_is_off_when_disabled_and_keeps_missing_joints_missing() -> None:
+def test_refinement_is_off_when_disabled_and_completion_fills_a_missing_joint() -> None:
     _, gt, heat, cams = _scene(4, 1, 3)
     joints = gt[0] + 0.05
-    joints[4] = np.nan
+    joints[4] = np.nan                                                 # the right wrist
     person = Skeleton3D(joints, np.where(np.isfinite(joints[:, 0]), 0.9, 0.0), 0.7)
     off = refine_joints([person], heat, cams, dataclasses.replace(DecodeConfig(), refine=False))
     assert off[0] is person
-    on = refine_joints([person], heat, cams, DecodeConfig())[0]
-    assert np.isnan(on.joints[4]).all() and on.joint_scores[4] == 0.0
-    assert np.linalg.norm(on.joints[0] - gt[0, 0]) < np.linalg.norm(joints[0] - gt[0, 0])
+    no_fill = dataclasses.replace(DecodeConfig(), complete=False)
+    kept = refine_joints([person], heat, cams, no_fill)[0]
+    assert np.isnan(kept.joints[4]).all() and kept.joint_scores[4] == 0.0
+    assert np.linalg.norm(kept.joints[0] - gt[0, 0]) < np.linalg.norm(joints[0] - gt[0, 0])
+    filled = refine_joints([person], heat, cams, DecodeConfig())[0]
+    assert filled.extra["completed"] == 1
+    assert np.linalg.norm(filled.joints[4] - gt[0, 4]) < 0.03
+    assert filled.joint_scores[4] == DecodeConfig().refine_min_heat
+
+
+def test_completion_does_not_take_another_persons_joint() -> None:
+    """Two people; one lacks its left wrist. The search must not claim the other's."""
+    _, gt, heat, cams = _scene(8, 2, 4)
+    joints = gt.copy()
+    joints[0, 7] = np.nan
+    people = [Skeleton3D(j, np.where(np.isfinite(j[:, 0]), 0.9, 0.0), 0.7) for j in joints]
+    out = refine_joints(people, heat, cams, DecodeConfig())
+    assert np.linalg.norm(out[0].joints[7] - gt[0, 7]) < 0.03
+    assert np.linalg.norm(out[1].joints[7] - gt[1, 7]) < 0.03
 
 
 def test_a_joint_seen_by_one_view_keeps_its_depth() -> None:
@@ -60,12 +76,15 @@ def test_a_joint_seen_by_one_view_keeps_its_depth() -> None:
     assert out.extra["refined"] == 0
 
 
-def test_a_far_joint_is_not_pulled_onto_another_person() -> None:
-    """A joint whose refined point lands beyond refine_radius keeps its decoded position."""
+def test_a_joint_that_would_move_beyond_the_radius_is_kept_or_dropped() -> None:
+    """A refined point farther than refine_radius is never taken: the decoded joint stays
+    (refine_drop off) or is removed so that completion can search it again (refine_drop on)."""
     _, gt, heat, cams = _scene(6, 1, 4)
     person = Skeleton3D(gt[0] + np.array([0.0, 0.12, 0.0]), np.full(14, 0.9), 0.7)
-    tight = dataclasses.replace(DecodeConfig(), refine_radius=0.05)
-    out = refine_joints([person], heat, cams, tight)[0]
-    np.testing.assert_array_equal(out.joints, person.joints)
+    tight = dataclasses.replace(DecodeConfig(), refine_radius=0.05, complete=False)
+    kept = refine_joints([person], heat, cams, dataclasses.replace(tight, refine_drop=False))[0]
+    np.testing.assert_array_equal(kept.joints, person.joints)
+    assert refine_joints([person], heat, cams, tight) == []            # no joint left
     loose = refine_joints([person], heat, cams, DecodeConfig())[0]
     assert np.median(np.linalg.norm(loose.joints - gt[0], axis=-1)) < 0.02
+    assert loose.extra["refined"] == 14

@@ -1,20 +1,29 @@
-"""Fine joint positions from the 2D heatmaps around each decoded joint (after the 3D decoder).
+"""Joint positions from the 2D heatmaps around each decoded person (after the 3D decoder).
 
 The volumetric network finds and groups people on a coarse grid (15 cm voxels on the CPU default),
 and its sub-voxel peaks follow the spread of its predicted 3D Gaussians. The 2D heatmaps hold
-more precision than that: a map pixel is a few centimetres at the person. So every decoded joint
-is moved to the best multi-view agreement of its own 2D heatmap near it: the vote
-U_j(x) = mean over the views that see x of heatmap_j(P_view(x)) (the same sampling as the
-unprojection), maximised coarse-to-fine on small cubes of points centred on the joint
-(`refine_steps`, metres between points, each cube `refine_points` per side, re-centred on the best
-point of the previous one), then a per-axis log-parabola through the best point and its
-neighbours (exact for a Gaussian peak).
+more precision than that. Every joint is scored by its vote
+U_j(x) = mean over the views that see x of heatmap_j(P_view(x)), sampled bicubically (bilinear
+sampling puts every maximum on a map pixel centre, several centimetres at the person).
 
-A joint keeps its decoded position when fewer than `refine_min_views` views show its heatmap
-above `refine_min_heat` at the refined point (one view only constrains a ray, not a depth) or
-when the refined point is farther than `refine_radius` from where it started. Cost: per person
-and joint a few thousand bilinear samples per view, all joints of all people in one call per
-stage; it does not touch the volume.
+- Refinement: each decoded joint moves to the maximum of U_j near it, searched coarse-to-fine on
+  cubes of `refine_points`^3 points (`refine_steps` metres apart, each cube centred on the best
+  point of the previous one), then a per-axis log-parabola (exact for a Gaussian peak).
+- Completion (`complete`): a joint the decoder left out is searched on a shell around a found
+  neighbour in the limb tree (0.5-1.5 x that limb's nominal length), then refined the same way;
+  it is added only where it passes the support test below and no other person already has that
+  joint within `complete_exclusion`.
+- Support: a refined or completed point counts when at least `refine_min_views` views show the
+  joint's heatmap >= `refine_min_heat` there (one view only constrains a ray, not a depth). A
+  decoded joint without support at its refined point, or one that moved more than
+  `refine_radius`, is removed (`refine_drop`) where >= `refine_min_views` views look at it, so
+  that completion searches it again near its neighbour; where fewer views look (a one-camera
+  rig, the edge of the rig's field) it keeps its decoded position. A person more than
+  `refine_max_unsupported` of whose joints lack support where >= `refine_min_views` views look
+  is removed, and so is one left with fewer than `min_joints` joints.
+
+All joints of all people are searched together (one grid_sample per stage); the volume is not
+touched, so the cost grows with people x joints x views, not with the grid.
 """
 from __future__ import annotations
 
@@ -25,9 +34,62 @@ import torch
 import torch.nn.functional as F
 
 from ..config import DecodeConfig
-from ..layout import NUM_JOINTS
+from ..layout import CMU14_LIMBS, NUM_JOINTS
 from ..model.unproject import PAD, map_grid, pad_maps
 from ..skeleton import Skeleton3D
+
+NOMINAL_LIMB_LENGTH = (0.17, 0.19, 0.29, 0.26, 0.19, 0.29, 0.26, 0.54, 0.44, 0.44, 0.54, 0.44,
+                       0.44)
+"""Metres per CMU14 limb (CMU14_LIMBS order) of a 1.75 m adult: the completion shell's scale."""
+_SHELL_DIRECTIONS = 200
+_SHELL_STEP = 0.06           # metres between shell radii
+
+
+class _Votes:
+    """Samples the views' heatmaps of given joint types at given world points."""
+
+    def __init__(self, heat: torch.Tensor, cams: dict[str, torch.Tensor]) -> None:
+        V, (h, w) = heat.shape[1], heat.shape[-2:]
+        self.hw = (h, w)
+        self.padded = pad_maps(heat[0].float()).reshape(V * NUM_JOINTS, 1, h + 2 * PAD,
+                                                        w + 2 * PAD)
+        self.cams = {k: x.float() for k, x in cams.items()}
+        self.V = V
+
+    def per_view(self, joint: torch.Tensor, points: torch.Tensor
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Heatmap of joint[k] at points[k] (K, M, 3) per view -> values (V, K, M), 0 where
+        unseen, and the seen mask (V, K, M). One bicubic grid_sample: each view's heatmaps are
+        separate images and row k goes to its own slot of its joint type's image."""
+        K, M, _ = points.shape
+        c = self.cams
+        grid, seen = map_grid(points.reshape(1, 1, -1, 3), c["K"], c["dist"], c["R"], c["t"],
+                              c["map_to_image"], c["image_size"], self.hw)
+        grid = grid.reshape(self.V, K, M, 2)
+        jt = joint.cpu().numpy()
+        types, tix = np.unique(jt, return_inverse=True)               # only the types asked for
+        slot_np = np.zeros(K, dtype=np.int64)                          # rank among its type
+        for t in range(len(types)):
+            slot_np[tix == t] = np.arange(int((tix == t).sum()))
+        slots = int(slot_np.max()) + 1 if K else 1
+        slot = torch.as_tensor(slot_np, device=points.device)
+        tix_t = torch.as_tensor(tix, device=points.device)
+        U = len(types)
+        images = self.padded.reshape(self.V, NUM_JOINTS, *self.padded.shape[1:])[
+            :, torch.as_tensor(types, device=points.device)].reshape(self.V * U,
+                                                                     *self.padded.shape[1:])
+        batch = torch.full((self.V, U, slots, M, 2), -1e4, dtype=grid.dtype, device=grid.device)
+        batch[:, tix_t, slot] = grid
+        out = F.grid_sample(images, batch.reshape(self.V * U, 1, slots * M, 2), mode="bicubic",
+                            padding_mode="zeros", align_corners=False)
+        out = out.reshape(self.V, U, slots, M)[:, tix_t, slot]
+        seen = seen.reshape(self.V, K, M)
+        return out * seen, seen
+
+    def vote(self, joint: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """Mean over the seeing views -> (K, M)."""
+        values, seen = self.per_view(joint, points)
+        return values.sum(0) / seen.sum(0).clamp_min(1)
 
 
 def _cube(points: int, step: float, device: torch.device) -> torch.Tensor:
@@ -36,30 +98,15 @@ def _cube(points: int, step: float, device: torch.device) -> torch.Tensor:
     return torch.stack(torch.meshgrid(r, r, r, indexing="ij"), -1).reshape(-1, 3)
 
 
-def _sample(padded: torch.Tensor, hw: tuple[int, int], cams: dict[str, torch.Tensor],
-            joint: torch.Tensor, slot: torch.Tensor, slots: int, points: torch.Tensor
-            ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Heatmap of joint[k] at points[k] (K, M, 3) in every view -> values (V, K, M), 0 where
-    unseen, and the seen mask (V, K, M). One bicubic grid_sample for all joints and views:
-    padded (V * 14, 1, h', w') holds each view's heatmaps as separate images and row k goes to
-    slot[k] of its joint's image (`slots` rows per joint)."""
-    K, M, _ = points.shape
-    V = padded.shape[0] // NUM_JOINTS
-    grid, seen = map_grid(points.reshape(1, 1, -1, 3), cams["K"], cams["dist"], cams["R"],
-                          cams["t"], cams["map_to_image"], cams["image_size"], hw)
-    grid = grid.reshape(V, K, M, 2)
-    batch = torch.full((V, NUM_JOINTS, slots, M, 2), -1e4, dtype=grid.dtype, device=grid.device)
-    batch[:, joint, slot] = grid
-    out = F.grid_sample(padded, batch.reshape(V * NUM_JOINTS, 1, slots * M, 2), mode="bicubic",
-                        padding_mode="zeros", align_corners=False)
-    out = out.reshape(V, NUM_JOINTS, slots, M)[:, joint, slot]         # (V, K, M)
-    seen = seen.reshape(V, K, M)
-    return out * seen, seen
-
-
-def _vote(values: torch.Tensor, seen: torch.Tensor) -> torch.Tensor:
-    """Mean over the seeing views (V, K, M) -> (K, M)."""
-    return values.sum(0) / seen.sum(0).clamp_min(1)
+def _shell(length: float, device: torch.device) -> torch.Tensor:
+    """(M, 3) offsets on spheres of 0.5-1.5 x length (Fibonacci directions)."""
+    i = np.arange(_SHELL_DIRECTIONS) + 0.5
+    z = 1 - 2 * i / _SHELL_DIRECTIONS
+    phi = np.pi * (1 + 5 ** 0.5) * i
+    d = np.stack([np.sqrt(1 - z ** 2) * np.cos(phi), np.sqrt(1 - z ** 2) * np.sin(phi), z], -1)
+    radii = np.arange(0.5 * length, 1.5 * length + 1e-9, _SHELL_STEP)
+    return torch.as_tensor((radii[:, None, None] * d[None]).reshape(-1, 3), dtype=torch.float32,
+                           device=device)
 
 
 def _parabola(lo: torch.Tensor, mid: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
@@ -71,60 +118,146 @@ def _parabola(lo: torch.Tensor, mid: torch.Tensor, hi: torch.Tensor) -> torch.Te
     return off.clamp(-0.5, 0.5)
 
 
+def _search(votes: _Votes, joint: torch.Tensor, start: torch.Tensor, cfg: DecodeConfig
+            ) -> torch.Tensor:
+    """Coarse-to-fine maximum of the vote of joint[k] from start[k] (K, 3) -> (K, 3)."""
+    rows = torch.arange(len(start), device=start.device)
+    best, score, step = start, torch.zeros(len(start), device=start.device), 0.0
+    for step in cfg.refine_steps:
+        cand = best[:, None] + _cube(int(cfg.refine_points), float(step), start.device)[None]
+        s = votes.vote(joint, cand)
+        k = s.argmax(1)
+        best, score = cand[rows, k], s[rows, k]
+    if step > 0:                                                       # log-parabola per axis
+        eye = torch.eye(3, device=start.device) * float(step)
+        around = torch.cat([best[:, None] - eye[None], best[:, None] + eye[None]], 1)
+        s = votes.vote(joint, around)                                  # (K, 6)
+        offset = torch.stack([_parabola(s[:, a], score, s[:, 3 + a]) for a in range(3)], -1)
+        best = best + offset * float(step)
+    return best
+
+
+def _support(votes: _Votes, joint: torch.Tensor, points: torch.Tensor, cfg: DecodeConfig
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per point (K, 3): supported (>= min_views views show the joint), looked at (>= min_views
+    views see the point) and shown (any view shows it), as bool arrays."""
+    values, seen = votes.per_view(joint, points[:, None])
+    shows = values[..., 0] >= cfg.refine_min_heat
+    return ((shows.sum(0) >= cfg.refine_min_views).cpu().numpy(),
+            (seen[..., 0].sum(0) >= cfg.refine_min_views).cpu().numpy(),
+            shows.any(0).cpu().numpy())
+
+
+def _tree_levels() -> list[list[int]]:
+    """CMU14_LIMBS grouped by depth from the neck (no two limbs of a level share a joint)."""
+    depth = {0: 0}
+    levels: list[list[int]] = []
+    for limb, (a, b) in enumerate(CMU14_LIMBS):                       # tree order: parent first
+        depth[b] = depth[a] + 1
+        while len(levels) < depth[b]:
+            levels.append([])
+        levels[depth[b] - 1].append(limb)
+    return levels
+
+
+_LEVELS = _tree_levels()
+
+
+def _complete(votes: _Votes, joints: np.ndarray, scores: np.ndarray, cfg: DecodeConfig,
+              device: torch.device) -> None:
+    """Fill missing joints (in place) from found limb-tree neighbours: outwards from the neck
+    level by level, then inwards (a wrist finds its elbow), all people and limbs of a level in
+    one search."""
+    shells = [_shell(length, device) for length in NOMINAL_LIMB_LENGTH]
+    order = [(lv, False) for lv in _LEVELS] + [(lv, True) for lv in reversed(_LEVELS)]
+    for level, inwards in order:
+        people, anchors, targets, limbs = [], [], [], []
+        for limb in level:
+            a, b = CMU14_LIMBS[limb]
+            anchor, target = (b, a) if inwards else (a, b)
+            have = np.isfinite(joints[:, anchor, 0]) & ~np.isfinite(joints[:, target, 0])
+            for p in np.nonzero(have)[0]:
+                people.append(p)
+                anchors.append(anchor)
+                targets.append(target)
+                limbs.append(limb)
+        if not people:
+            continue
+        sizes = [len(shells[limb]) for limb in limbs]
+        M = max(sizes)
+        offs = torch.zeros(len(people), M, 3, device=device)
+        for row, limb in enumerate(limbs):                             # pad by repeating
+            sh = shells[limb]
+            offs[row] = sh[torch.arange(M, device=device) % len(sh)]
+        start = torch.as_tensor(joints[people, anchors], dtype=torch.float32, device=device)
+        jt = torch.as_tensor(targets, device=device)
+        cand = start[:, None] + offs
+        k = votes.vote(jt, cand).argmax(1)
+        found = _search(votes, jt, cand[torch.arange(len(people), device=device), k], cfg)
+        ok, _, _ = _support(votes, jt, found, cfg)
+        found_np = found.double().cpu().numpy()
+        for row, (p, target) in enumerate(zip(people, targets)):
+            if not ok[row]:
+                continue
+            others = np.delete(joints[:, target], p, axis=0)
+            dist = np.linalg.norm(others - found_np[row], axis=-1)
+            if np.any(dist[np.isfinite(dist)] < cfg.complete_exclusion):
+                continue
+            joints[p, target] = found_np[row]
+            scores[p, target] = float(cfg.refine_min_heat)
+
+
 def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
                   cams: dict[str, torch.Tensor], cfg: DecodeConfig) -> list[Skeleton3D]:
-    """People with joints moved to their 2D heatmaps' multi-view peak (see the module doc).
+    """People with joints refined on (and completed from) the 2D heatmaps; see the module doc.
 
     heat (1, V, 14, h, w) the views' heatmaps; cams the camera tensors of `unproject_views`.
-    Returns new Skeleton3D objects (same scores, `extra["refined"]` = joints moved).
+    Returns new Skeleton3D objects (person scores kept; `extra` counts "refined", "completed" and
+    "dropped" joints); a completed joint's score is `refine_min_heat`.
     """
     people = list(people)
     if not people or not cfg.refine or heat.shape[1] == 0:
         return people
     dev = heat.device
+    votes = _Votes(heat, cams)
     joints = np.stack([p.joints for p in people])                      # (P, 14, 3)
+    scores = np.stack([p.joint_scores for p in people])
     pi, ji = np.nonzero(np.isfinite(joints).all(-1))
-    if len(pi) == 0:
-        return people
-    V, (h, w) = heat.shape[1], heat.shape[-2:]
-    padded = pad_maps(heat[0].float()).reshape(V * NUM_JOINTS, 1, h + 2 * PAD, w + 2 * PAD)
-    cams = {k: x.float() for k, x in cams.items()}
-    start = torch.as_tensor(joints[pi, ji], dtype=torch.float32, device=dev)   # (K, 3)
-    jt = torch.as_tensor(ji, device=dev)
-    slot_np = np.zeros(len(ji), dtype=np.int64)                        # rank among its joint type
-    for j in np.unique(ji):
-        slot_np[ji == j] = np.arange(int((ji == j).sum()))
-    slot = torch.as_tensor(slot_np, device=dev)
-    slots = int(slot_np.max()) + 1
-
-    def sample(points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return _sample(padded, (h, w), cams, jt, slot, slots, points)
-
-    rows = torch.arange(len(start), device=dev)
-    best, score, step = start, torch.zeros(len(start), device=dev), 0.0
-    for step in cfg.refine_steps:
-        cand = best[:, None] + _cube(int(cfg.refine_points), float(step), dev)[None]  # (K, M, 3)
-        s = _vote(*sample(cand))
-        k = s.argmax(1)
-        best, score = cand[rows, k], s[rows, k]
-    if step > 0:                                                       # log-parabola per axis
-        eye = torch.eye(3, device=dev) * float(step)
-        around = torch.cat([best[:, None] - eye[None], best[:, None] + eye[None]], 1)  # (K, 6, 3)
-        s = _vote(*sample(around))
-        offset = torch.stack([_parabola(s[:, a], score, s[:, 3 + a]) for a in range(3)], -1)
-        best = best + offset * float(step)
-    # acceptance: enough views see a heatmap peak there, and it stayed near the decoded joint
-    per_view, _ = sample(best[:, None])                                # (V, K, 1)
-    views_ok = (per_view[..., 0] >= cfg.refine_min_heat).sum(0) >= cfg.refine_min_views
-    near = (best - start).norm(dim=-1) <= cfg.refine_radius
-    accept = (views_ok & near).cpu().numpy()
-    moved = best.double().cpu().numpy()
+    keep = np.ones(len(people), bool)
+    refined = np.zeros(len(people), int)
+    dropped = np.zeros(len(people), int)
+    if len(pi):
+        start = torch.as_tensor(joints[pi, ji], dtype=torch.float32, device=dev)
+        jt = torch.as_tensor(ji, device=dev)
+        best = _search(votes, jt, start, cfg)
+        ok, looked, _ = _support(votes, jt, best, cfg)
+        near = ((best - start).norm(dim=-1) <= cfg.refine_radius).cpu().numpy()
+        accept = ok & near
+        drop = (looked & ~accept) if cfg.refine_drop else np.zeros_like(accept)
+        unsupported = looked & ~ok
+        moved = best.double().cpu().numpy()
+        for p in range(len(people)):
+            mine = pi == p
+            if cfg.refine_max_unsupported < 1.0 and \
+                    unsupported[mine].mean() > cfg.refine_max_unsupported:
+                keep[p] = False                    # most joints lack multi-view 2D support
+            joints[p, ji[mine & accept]] = moved[mine & accept]
+            gone = ji[mine & drop]
+            joints[p, gone], scores[p, gone] = np.nan, 0.0
+            refined[p], dropped[p] = int((mine & accept).sum()), len(gone)
+    before = np.isfinite(joints[..., 0]).sum(-1)
+    if cfg.complete:
+        sub = np.nonzero(keep)[0]
+        j_sub, s_sub = joints[sub], scores[sub]
+        _complete(votes, j_sub, s_sub, cfg, dev)
+        joints[sub], scores[sub] = j_sub, s_sub
+    completed = np.isfinite(joints[..., 0]).sum(-1) - before
     out = []
-    for p_idx, p in enumerate(people):
-        j_new = p.joints.copy()
-        sel = (pi == p_idx) & accept
-        j_new[ji[sel]] = moved[sel]
-        extra = dict(p.extra)
-        extra["refined"] = int(sel.sum())
-        out.append(Skeleton3D(j_new, p.joint_scores.copy(), p.score, p.id, p.layout, extra))
+    for p, person in enumerate(people):
+        if not keep[p] or np.isfinite(joints[p, :, 0]).sum() < cfg.min_joints:
+            continue                       # unsupported, or too few joints left (decoder rule)
+        extra = dict(person.extra, refined=int(refined[p]), completed=int(completed[p]),
+                     dropped=int(dropped[p]))
+        out.append(Skeleton3D(joints[p], scores[p], person.score, person.id, person.layout,
+                              extra))
     return out
