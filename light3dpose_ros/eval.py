@@ -41,6 +41,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--views", type=int, nargs="+", default=list(DEFAULT_VIEWS))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--clean", action="store_true", help="render maps without detector noise")
+    p.add_argument("--no-refine", action="store_true",
+                   help="decoder output only: no refinement on the 2D heatmaps (decode/refine.py)")
+    p.add_argument("--no-complete", action="store_true",
+                   help="refinement without the completion of missing joints")
     p.add_argument("--no-synthetic", action="store_true")
     p.add_argument("--no-panoptic", action="store_true")
     p.add_argument("--data", default="", help="shared data folder (default ../shared/data)")
@@ -206,7 +210,11 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     est = make_estimator(args.model, args.device, args.precision)
+    est.cfg.decode.refine = not args.no_refine
+    est.cfg.decode.complete = not args.no_complete
     print(est.describe())
+    print(f"decoder: refinement on the 2D heatmaps {'off' if args.no_refine else 'on'}, "
+          f"completion {'off' if args.no_refine or args.no_complete else 'on'}")
     noise = CLEAN if args.clean else NoiseConfig()
     data = Path(args.data) if args.data else data_dir()
     curves: dict[str, dict[int, dict]] = {}
@@ -232,7 +240,9 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         slim = {name: {str(v): {k: r[k] for k in r if k != "persons"} for v, r in c.items()}
                 for name, c in curves.items()}
-        Path(args.json).write_text(json.dumps({"model": est.model_source, "results": slim},
-                                              indent=1))
+        Path(args.json).write_text(json.dumps(
+            {"model": est.model_source, "refine": est.cfg.decode.refine,
+             "complete": est.cfg.decode.refine and est.cfg.decode.complete, "results": slim},
+            indent=1))
         print(f"json: {args.json}")
     return 0

@@ -43,3 +43,17 @@ def test_panoptic_gt_frames_are_real_poses_in_world_metres() -> None:
         assert gt.shape == (3, 14, 3)
         neck_z = gt[:, 0, 2]
         assert np.all((neck_z > 0.8) & (neck_z < 1.8))   # z up, metres (band members sit/stand)
+
+
+def test_refinement_on_the_2d_heatmaps_lowers_the_shipped_models_error(tmp_path) -> None:
+    """The same scenes with and without decode/refine.py: the refined joints are closer."""
+    results = {}
+    for flag in ([], ["--no-refine"]):
+        js = tmp_path / f"eval{len(flag)}.json"
+        args = ["eval", "--samples", "3", "--views", "4", "--no-panoptic", "--plot", "",
+                "--json", str(js), "--precision", "fp32", *flag]
+        assert main(args) == 0
+        res = json.loads(js.read_text())
+        assert res["refine"] is (not flag)
+        results[bool(flag)] = res["results"]["synthetic"]["4"]
+    assert results[False]["mpjpe"] < 0.8 * results[True]["mpjpe"], results
