@@ -39,6 +39,8 @@ light3dpose:
     paf_threshold: 0.2
     # people need at least this many joints
     min_joints: 8
+    # refine joints on the views' 2D heatmaps and complete missing ones (decode/refine.py; much more precise joints, some ms per set)
+    refine: true
     # stable ids + smoothing (the tracker)
     tracking: true
     # seconds a track lives without a match; 0 = auto: the config's (1 s), raised to 3x the time between results when these come slower (else no track lives long enough to be confirmed)

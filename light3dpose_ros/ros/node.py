@@ -76,6 +76,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "peak_threshold": (0.3, "3D heatmap peak threshold"),
     "paf_threshold": (0.2, "3D PAF limb score threshold"),
     "min_joints": (8, "people need at least this many joints"),
+    "refine": (True, "refine joints on the views' 2D heatmaps and complete missing ones "
+                     "(decode/refine.py; much more precise joints, some ms per set)"),
     "tracking": (True, "stable ids + smoothing (the tracker)"),
     "track_timeout": (0.0, "seconds a track lives without a match; 0 = auto: the config's "
                            "(1 s), raised to 3x the time between results when these come slower "
@@ -132,6 +134,7 @@ class Settings:
     peak_threshold: float
     paf_threshold: float
     min_joints: int
+    refine: bool
     tracking: bool
     track_timeout: float
     min_cameras: int
@@ -362,6 +365,7 @@ class Light3DPoseNode(Node):
         cfg.views2d.input_width, cfg.views2d.input_height = s.input_width, s.input_height
         cfg.decode.peak_threshold, cfg.decode.paf_threshold = s.peak_threshold, s.paf_threshold
         cfg.decode.min_joints = s.min_joints
+        cfg.decode.refine = s.refine
         cfg.tracker.enabled = s.tracking
         if s.track_timeout > 0:
             cfg.tracker.max_missed_seconds = s.track_timeout
