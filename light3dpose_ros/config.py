@@ -51,6 +51,7 @@ class DecodeConfig:
     paf_threshold: float = 0.2      # mean PAF line integral below which a limb is dropped
     paf_samples: int = 10           # points sampled along each candidate limb
     min_joints: int = 8             # keep people with more than 7 joints
+    min_score: float = 0.0          # keep people scoring at least this (0.5 for real rigs: README)
     max_limb_length: float = 1.0    # metres; longer candidate limbs are never considered
     max_peaks: int = 100            # per joint type, strongest kept (bounds time on noisy outputs)
     refine: bool = True             # joints to their 2D heatmaps' multi-view peak (decode/refine.py)
@@ -59,7 +60,8 @@ class DecodeConfig:
     refine_min_views: int = 2       # views showing a joint (heatmap >= refine_min_heat) for support
     refine_min_heat: float = 0.1    # heatmap value that counts as a view showing the joint
     refine_radius: float = 0.25     # metres: a refined point farther away is not taken
-    refine_drop: bool = True        # drop a joint without 2D support where >= min_views views look
+    refine_drop: bool = True        # drop a joint without 2D support where >= drop_views look
+    refine_drop_views: int = 3      # views that must see a point before its lack of support counts
     refine_max_unsupported: float = 0.5  # drop a person whose share of such joints is larger
     complete: bool = True           # search missing joints near their limb-tree neighbours
     complete_exclusion: float = 0.15  # metres: not where another person has that joint

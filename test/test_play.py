@@ -140,7 +140,7 @@ def test_play_loop_repeats_until_sigterm_and_skips_types_without_python_package(
         in out
 
 
-def test_the_node_answers_the_played_sample_bag(listener):
+def test_the_node_answers_the_played_sample_bag(listener, tmp_path):
     """Live: the node in one process, `play` of the built-in sample in another; the node
     publishes PoseArray + MarkerArray stamped with the sample's set stamps (3 people each with
     the shipped model; before it exists the untrained baseline runs and only the flow is
@@ -152,10 +152,13 @@ def test_the_node_answers_the_played_sample_bag(listener):
     lis.listen("/light3dpose/poses", PoseArray)
     lis.listen("/light3dpose/markers", MarkerArray)
     shipped = shipped_model() is not None
+    real_rig = tmp_path / "real_rig.yaml"            # the README's setting for real cameras
+    real_rig.write_text("estimator:\n  decode: {min_score: 0.5}\n")
     node = subprocess.Popen(
         [sys.executable, "-m", "light3dpose_ros.cli", "node", "--calibration",
          str(REPO / "sample" / "panoptic_demo.yaml"), "--model", "" if shipped else "identity",
-         "--ros-args", "-p", "compressed:=true", "-p", "tracking:=false"],
+         "--ros-args", "-p", "compressed:=true", "-p", "tracking:=false",
+         "-p", f"config:={real_rig}"],
         cwd=REPO, env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         # a quarter of the recorded speed: the CPU node (about 1 s a set) answers several sets

@@ -245,7 +245,7 @@ INPUT = (328, 184)          # 2D network input (default 656x368): small, the CPU
 STARTUP_TIMEOUT = 240.0     # seconds: torch import + model builds of 4 nodes on a loaded CPU
 FRAME_TIMEOUT = 120.0
 FRAMES = 4                  # the tracker reports from the 2nd frame (birth_frames 2)
-TOLERANCE = 0.01            # metres
+TOLERANCE = 0.02  # metres: 8-bit map codec + sub-pixel refinement on it (~1 cm apart)
 
 
 class Lines:

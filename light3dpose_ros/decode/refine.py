@@ -16,10 +16,10 @@ sampling puts every maximum on a map pixel centre, several centimetres at the pe
 - Support: a refined or completed point counts when at least `refine_min_views` views show the
   joint's heatmap >= `refine_min_heat` there (one view only constrains a ray, not a depth). A
   decoded joint without support at its refined point, or one that moved more than
-  `refine_radius`, is removed (`refine_drop`) where >= `refine_min_views` views look at it, so
+  `refine_radius`, is removed (`refine_drop`) where >= `refine_drop_views` views look at it, so
   that completion searches it again near its neighbour; where fewer views look (a one-camera
   rig, the edge of the rig's field) it keeps its decoded position. A person more than
-  `refine_max_unsupported` of whose joints lack support where >= `refine_min_views` views look
+  `refine_max_unsupported` of whose joints lack support where >= `refine_drop_views` views look
   is removed, and so is one left with fewer than `min_joints` joints.
 
 All joints of all people are searched together (one grid_sample per stage); the volume is not
@@ -139,12 +139,13 @@ def _search(votes: _Votes, joint: torch.Tensor, start: torch.Tensor, cfg: Decode
 
 def _support(votes: _Votes, joint: torch.Tensor, points: torch.Tensor, cfg: DecodeConfig
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per point (K, 3): supported (>= min_views views show the joint), looked at (>= min_views
-    views see the point) and shown (any view shows it), as bool arrays."""
+    """Per point (K, 3): supported (>= refine_min_views views show the joint), looked at
+    (>= refine_drop_views views see the point: enough views that a missing second one is
+    evidence against the joint, not an occlusion) and shown (any view shows it), as bool arrays."""
     values, seen = votes.per_view(joint, points[:, None])
     shows = values[..., 0] >= cfg.refine_min_heat
-    return ((shows.sum(0) >= cfg.refine_min_views).cpu().numpy(),
-            (seen[..., 0].sum(0) >= cfg.refine_min_views).cpu().numpy(),
+    looked = seen[..., 0].sum(0) >= max(cfg.refine_min_views, cfg.refine_drop_views)
+    return ((shows.sum(0) >= cfg.refine_min_views).cpu().numpy(), looked.cpu().numpy(),
             shows.any(0).cpu().numpy())
 
 

@@ -6,7 +6,8 @@ PAF(p) . unit(b - a), sampled trilinearly (all pairs of all limbs in one grid_sa
 than `max_limb_length` (never sampled) or scoring below `paf_threshold` (0.2) are dropped; the rest are matched
 greedily by score (each peak used once per limb). Limbs are taken in tree order from the neck, so
 a limb extends the person that already owns its first joint, or starts a new fragment. People
-with at least `min_joints` joints (8: "more than 7") are kept. At most `max_peaks` peaks per
+with at least `min_joints` joints (8: "more than 7") and a score of at least `min_score` are
+kept. At most `max_peaks` peaks per
 joint type (the strongest) enter, which bounds the time on noisy (untrained) outputs.
 
 Person score = (sum of its joint peak scores + sum of its limb scores) / (14 + 13): in [0, 1] for
@@ -118,6 +119,8 @@ def assemble(peaks: Peaks, scores: list[np.ndarray], cfg: DecodeConfig) -> list[
             joints[j] = peaks[j][0][sel[j]]
             jscore[j] = peaks[j][1][sel[j]]
         score = (jscore.sum() + limb_sum[p]) / (NUM_JOINTS + NUM_LIMBS)
+        if score < cfg.min_score:
+            continue
         out.append(Skeleton3D(joints, jscore, float(score)))
     out.sort(key=lambda s: -s.score)
     return out
