@@ -138,15 +138,14 @@ def _search(votes: _Votes, joint: torch.Tensor, start: torch.Tensor, cfg: Decode
 
 
 def _support(votes: _Votes, joint: torch.Tensor, points: torch.Tensor, cfg: DecodeConfig
-             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per point (K, 3): supported (>= refine_min_views views show the joint), looked at
-    (>= refine_drop_views views see the point: enough views that a missing second one is
-    evidence against the joint, not an occlusion) and shown (any view shows it), as bool arrays."""
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Per point (K, 3), as bool arrays: supported (>= refine_min_views views show the joint)
+    and looked at (>= refine_drop_views views see the point: enough views that a missing second
+    one is evidence against the joint, not an occlusion)."""
     values, seen = votes.per_view(joint, points[:, None])
     shows = values[..., 0] >= cfg.refine_min_heat
     looked = seen[..., 0].sum(0) >= max(cfg.refine_min_views, cfg.refine_drop_views)
-    return ((shows.sum(0) >= cfg.refine_min_views).cpu().numpy(), looked.cpu().numpy(),
-            shows.any(0).cpu().numpy())
+    return (shows.sum(0) >= cfg.refine_min_views).cpu().numpy(), looked.cpu().numpy()
 
 
 def _tree_levels() -> list[list[int]]:
@@ -195,7 +194,7 @@ def _complete(votes: _Votes, joints: np.ndarray, scores: np.ndarray, cfg: Decode
         cand = start[:, None] + offs
         k = votes.vote(jt, cand).argmax(1)
         found = _search(votes, jt, cand[torch.arange(len(people), device=device), k], cfg)
-        ok, _, _ = _support(votes, jt, found, cfg)
+        ok, _ = _support(votes, jt, found, cfg)
         found_np = found.double().cpu().numpy()
         for row, (p, target) in enumerate(zip(people, targets)):
             if not ok[row]:
@@ -231,7 +230,7 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
         start = torch.as_tensor(joints[pi, ji], dtype=torch.float32, device=dev)
         jt = torch.as_tensor(ji, device=dev)
         best = _search(votes, jt, start, cfg)
-        ok, looked, _ = _support(votes, jt, best, cfg)
+        ok, looked = _support(votes, jt, best, cfg)
         near = ((best - start).norm(dim=-1) <= cfg.refine_radius).cpu().numpy()
         accept = ok & near
         drop = (looked & ~accept) if cfg.refine_drop else np.zeros_like(accept)
