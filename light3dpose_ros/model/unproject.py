@@ -73,15 +73,18 @@ def visibility(points: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: tor
 
 def map_grid(points: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.Tensor,
              t: torch.Tensor, map_to_image: torch.Tensor, image_size: torch.Tensor,
-             map_hw: tuple[int, int]) -> tuple[torch.Tensor, torch.Tensor]:
+             map_hw: tuple[int, int], view_mask: torch.Tensor | None = None
+             ) -> tuple[torch.Tensor, torch.Tensor]:
     """grid_sample coordinates of world points (B|1, 1, N, 3) in maps padded by PAD.
 
     Returns the normalized grid (B, V, N, 2) for maps of map_hw = (h, w) padded by PAD on every
     side (`pad_maps`), unseen points sent far off the map (grid_sample gives 0 there), and the
-    (B, V, N) bool mask of the points each view sees.
+    (B, V, N) bool mask of the points each view sees (view_mask (B, V): False = view absent).
     """
     h, w = map_hw
     uv, seen = visibility(points, K, dist, R, t, image_size)            # (B, V, N, 2), (B, V, N)
+    if view_mask is not None:
+        seen = seen & view_mask.to(torch.bool).unsqueeze(-1)
     m = image_to_map(uv, map_to_image) + PAD                            # padded map px
     m = torch.where(seen.unsqueeze(-1), m, torch.full_like(m, -1e4))    # unseen: far out -> 0
     scale = torch.tensor([w + 2 * PAD, h + 2 * PAD], dtype=m.dtype, device=m.device)
@@ -110,11 +113,7 @@ def unproject(maps: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.
     maps = maps.to(dtype)
     pts = points.reshape(points.shape[0], 1, -1, 3).to(dtype)           # (B|1, 1, N, 3)
     cams = [x.to(dtype) for x in (K, dist, R, t, map_to_image, image_size)]
-    grid, seen = map_grid(pts, *cams, (h, w))                           # (B, V, N, 2), (B, V, N)
-    if view_mask is not None:
-        keep = view_mask.to(torch.bool).unsqueeze(-1)
-        seen = seen & keep
-        grid = torch.where(keep.unsqueeze(-1), grid, torch.full_like(grid, -1e4))
+    grid, seen = map_grid(pts, *cams, (h, w), view_mask)                # (B, V, N, 2), (B, V, N)
     padded = pad_maps(maps.reshape(B * V, C, h, w))
     sampled = F.grid_sample(padded, grid.reshape(B * V, 1, -1, 2), mode="bilinear",
                             padding_mode="zeros", align_corners=False)
