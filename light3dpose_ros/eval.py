@@ -81,6 +81,22 @@ def fuse_sample(est: Any, sample: Any, idx: Sequence[int], stamp_ns: int = 0) ->
     return est.fuse(maps, stamp_ns)
 
 
+def oracle_sample(sample: Any, idx: Sequence[int]) -> np.ndarray:
+    """The triangulation oracle on views `idx` of a rendered Sample -> (P, 14, 3).
+
+    Every GT joint is triangulated (geometry.triangulate) from the exact noisy pixels the
+    simulated detector reported for that very person in the views that report it: identities
+    known, no map quantization, no false positives. Joints reported in fewer than two views are
+    missing. What any method that needs two views of a joint can reach on the same maps."""
+    from .geometry import triangulate
+    from .layout import NUM_JOINTS
+    idx = list(idx)
+    P = len(sample.joints)
+    uv = sample.keypoints[idx].reshape(len(idx), P * NUM_JOINTS, 2)
+    valid = sample.peaks[idx].reshape(len(idx), P * NUM_JOINTS) > 0
+    return triangulate([sample.cameras[i] for i in idx], uv, valid).reshape(P, NUM_JOINTS, 3)
+
+
 def synthetic_benchmark(est: Any, views: Sequence[int], samples: int, seed: int,
                         noise: Any) -> dict[int, dict]:
     """Metrics per number of views on the fixed synthetic scenes."""
@@ -90,6 +106,7 @@ def synthetic_benchmark(est: Any, views: Sequence[int], samples: int, seed: int,
     from .synth.scenes import render_sample
     c = est.grid.center
     preds: dict[int, list] = {v: [] for v in views}
+    oracle: dict[int, list] = {v: [] for v in views}
     gts = []
     for i in range(samples):
         rng = np.random.default_rng([seed, i])
@@ -101,7 +118,8 @@ def synthetic_benchmark(est: Any, views: Sequence[int], samples: int, seed: int,
         gts.append(people)
         for v in views:
             preds[v].append(fuse_sample(est, sample, perm[:v]))
-    return {v: evaluate(preds[v], gts) for v in views}
+            oracle[v].append(oracle_sample(sample, perm[:v]))
+    return {v: dict(evaluate(preds[v], gts), oracle=evaluate(oracle[v], gts)) for v in views}
 
 
 def panoptic_frames(data: Path, count: int) -> list[tuple[str, int, np.ndarray]]:
@@ -134,6 +152,7 @@ def panoptic_benchmark(est: Any, views: Sequence[int], data: Path, frames: int, 
     views = [v for v in views if v <= len(PANOPTIC_VIEWS)]
     calibs: dict[str, Any] = {}
     preds: dict[int, list] = {v: [] for v in views}
+    oracle: dict[int, list] = {v: [] for v in views}
     gts = []
     for k, (seq, frame, gt) in enumerate(panoptic_frames(data, frames)):
         if seq not in calibs:
@@ -144,16 +163,19 @@ def panoptic_benchmark(est: Any, views: Sequence[int], data: Path, frames: int, 
         gts.append(gt)
         for v in views:
             preds[v].append(fuse_sample(est, sample, range(v)))
-    return {v: evaluate(preds[v], gts) for v in views}
+            oracle[v].append(oracle_sample(sample, range(v)))
+    return {v: dict(evaluate(preds[v], gts), oracle=evaluate(oracle[v], gts)) for v in views}
 
 
 def table(name: str, results: dict[int, dict]) -> str:
-    """A Markdown table: views | MPJPE | PCP | GT / missed / false people."""
-    lines = [f"**{name}**", "", "| views | MPJPE (cm) | PCP (%) | GT people | missed | false |",
-             "|---:|---:|---:|---:|---:|---:|"]
+    """A Markdown table: views | MPJPE | PCP | GT / missed / false people | the oracle's."""
+    lines = [f"**{name}**", "", "| views | MPJPE (cm) | PCP (%) | GT people | missed | false | "
+             "oracle MPJPE (cm) | oracle PCP (%) |", "|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for v, r in results.items():
+        o = r.get("oracle")
+        ref = (f"{100 * o['mpjpe']:.2f} | {100 * o['pcp']:.1f}" if o else "- | -")
         lines.append(f"| {v} | {100 * r['mpjpe']:.2f} | {100 * r['pcp']:.1f} | {r['n_gt']} | "
-                     f"{r['missed']} | {r['false']} |")
+                     f"{r['missed']} | {r['false']} | {ref} |")
     return "\n".join(lines)
 
 
@@ -236,13 +258,16 @@ def run(args: argparse.Namespace) -> int:
                         curves["panoptic_band_gt"]))
             print(f"({time.time() - t1:.0f} s)\n", flush=True)
     if args.plot and curves:
-        print(f"plot: {write_plot(Path(args.plot), curves)}")
+        with_oracle = dict(curves, **{f"{name} oracle": {v: r["oracle"] for v, r in c.items()}
+                                      for name, c in curves.items()})
+        print(f"plot: {write_plot(Path(args.plot), with_oracle)}")
     if args.json:
-        slim = {name: {str(v): {k: r[k] for k in r if k != "persons"} for v, r in c.items()}
-                for name, c in curves.items()}
+        def slim(r: dict) -> dict:
+            return {k: slim(x) if k == "oracle" else x for k, x in r.items() if k != "persons"}
+        results = {name: {str(v): slim(r) for v, r in c.items()} for name, c in curves.items()}
         Path(args.json).write_text(json.dumps(
             {"model": est.model_source, "refine": est.cfg.decode.refine,
-             "complete": est.cfg.decode.refine and est.cfg.decode.complete, "results": slim},
+             "complete": est.cfg.decode.refine and est.cfg.decode.complete, "results": results},
             indent=1))
         print(f"json: {args.json}")
     return 0

@@ -172,6 +172,40 @@ class Camera:
                 for k in ("K", "dist", "R", "t")}
 
 
+_UNDISTORT_CRITERIA = (3, 100, 1e-12)   # cv2.TERM_CRITERIA_COUNT | EPS, iterations, epsilon
+
+
+def triangulate(cameras: Sequence[Camera], uv: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Linear (DLT) triangulation of N points seen in V cameras: pixels uv (V, N, 2), valid
+    (V, N) bool -> world points (N, 3), NaN where fewer than two views are valid.
+
+    Pixels are undistorted with cv2.undistortPointsIter (iterated to convergence: the default 5
+    iterations leave centimetres at the corners of wide lenses); each valid view adds the two rows of
+    x P_3 - P_1, y P_3 - P_2 (normalized coordinates, P = [R | t]); the smallest right singular
+    vector of every point's system is solved for all points at once."""
+    import cv2
+    uv = np.asarray(uv, dtype=np.float64)
+    valid = np.asarray(valid, bool) & np.isfinite(uv).all(-1)
+    V, N = valid.shape
+    rows = np.zeros((N, 2 * V, 4))
+    for v, cam in enumerate(cameras):
+        if not valid[v].any():
+            continue
+        xy = cv2.undistortPointsIter(np.nan_to_num(uv[v]).reshape(-1, 1, 2), cam.K, cam.dist,
+                                     None, None, _UNDISTORT_CRITERIA).reshape(-1, 2)
+        P = np.c_[cam.R, cam.t.reshape(3, 1)]
+        w = valid[v, :, None]
+        rows[:, 2 * v] = w * (xy[:, :1] * P[2] - P[0])
+        rows[:, 2 * v + 1] = w * (xy[:, 1:] * P[2] - P[1])
+    out = np.full((N, 3), np.nan)
+    ok = valid.sum(0) >= 2
+    if ok.any():
+        X = np.linalg.svd(rows[ok])[2][:, -1]                          # (n, 4) homogeneous
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[ok] = X[:, :3] / X[:, 3:]
+    return out
+
+
 def distort_and_apply_k(xy: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
     """Normalized image points (N, 2) -> pixels (N, 2), OpenCV plumb_bob model."""
     k1, k2, p1, p2, k3 = dist

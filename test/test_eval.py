@@ -25,6 +25,8 @@ def test_eval_prints_tables_and_writes_plot_and_json(tmp_path, capsys) -> None:
     assert set(syn) == {"1", "3"}
     assert syn["3"]["n_gt"] == 1 + 2          # scenes of 1 and 2 people
     assert 0.0 <= syn["3"]["pcp"] <= 1.0
+    assert syn["3"]["oracle"]["n_gt"] == 3 and "persons" not in syn["3"]["oracle"]
+    assert "oracle PCP (%)" in out
     if (data_dir() / "panoptic_band_gt").is_dir():
         assert res["panoptic_band_gt"]["3"]["n_gt"] == 3
     # Same seed, same numbers.
@@ -57,3 +59,26 @@ def test_refinement_on_the_2d_heatmaps_lowers_the_shipped_models_error(tmp_path)
         assert res["refine"] is (not flag)
         results[bool(flag)] = res["results"]["synthetic"]["4"]
     assert results[False]["mpjpe"] < 0.8 * results[True]["mpjpe"], results
+
+
+def test_the_oracle_triangulates_the_renderers_keypoints() -> None:
+    """Clean maps: the oracle is exact wherever two views report a joint; with noise it has the
+    error of the jitter and it loses the joints that fewer than two views report."""
+    from light3dpose_ros.eval import oracle_sample
+    from light3dpose_ros.metrics import evaluate
+    from light3dpose_ros.synth.poses import sample_scene
+    from light3dpose_ros.synth.render import CLEAN, NoiseConfig
+    from light3dpose_ros.synth.rigs import random_rig
+    from light3dpose_ros.synth.scenes import render_sample
+    rng = np.random.default_rng(3)
+    people = sample_scene(rng, 4, (0.0, 0.0), (1.8, 1.8))
+    rig = random_rig(rng, 6, (0.0, 0.0))
+    clean = oracle_sample(render_sample(rng, people, rig, CLEAN), range(6))
+    ok = np.isfinite(clean).all(-1)
+    assert ok.mean() > 0.9
+    assert np.abs(clean[ok] - people[ok]).max() < 1e-6
+    noisy = render_sample(rng, people, rig, NoiseConfig())
+    r6 = evaluate([oracle_sample(noisy, range(6))], [people])
+    r2 = evaluate([oracle_sample(noisy, range(2))], [people])
+    assert 0.005 < r6["mpjpe"] < 0.06
+    assert r2["missing_joints"] > r6["missing_joints"]

@@ -12,7 +12,7 @@ import yaml
 
 from light3dpose_ros.geometry import (PANOPTIC_TO_WORLD, Calibration, Camera, CalibrationError,
                                       CameraError, load_calibration, look_at, project_torch,
-                                      save_calibration)
+                                      save_calibration, triangulate)
 
 from conftest import DEMO_CAMERAS
 
@@ -71,6 +71,25 @@ def test_torch_projection_matches_numpy_batched(demo_dir):
         ref, front = cam.project(pts)
         np.testing.assert_array_equal((z[i] > 0).numpy(), front)
         assert np.abs(uv[i].numpy()[front] - ref[front]).max() < 1e-6
+
+
+def test_triangulation_inverts_the_distorted_projection(demo_dir):
+    """DLT on the real (distorted) Panoptic cameras: exact pixels give the points back; a point
+    valid in one view only is NaN; pixel noise gives a proportionate error."""
+    calib = load_calibration(demo_dir / "camera_parameters.json").subset(DEMO_CAMERAS)
+    cams = list(calib.cameras.values())
+    pts = np.random.default_rng(0).uniform([-1.5, -1.5, 0.0], [1.5, 1.5, 2.0], (100, 3))
+    uv = np.stack([c.project(pts)[0] for c in cams])                   # (V, N, 2)
+    valid = np.stack([c.in_image(np.nan_to_num(u, nan=-1e9)) for c, u in zip(cams, uv)])
+    valid[:, :5] = False
+    valid[0, :5] = True                                                  # one view only
+    out = triangulate(cams, uv, valid)
+    two = valid.sum(0) >= 2
+    assert np.isnan(out[:5]).all() and two[5:].mean() > 0.7
+    assert np.abs(out[two] - pts[two]).max() < 1e-6
+    noisy = triangulate(cams, uv + np.random.default_rng(1).normal(0, 2.0, uv.shape), valid)
+    err = np.linalg.norm(noisy[two] - pts[two], axis=-1)
+    assert 1e-4 < np.median(err) < 0.02                                  # 2 px at ~4 m: mm-cm
 
 
 def test_points_behind_camera_are_flagged():

@@ -221,15 +221,25 @@ def noisy_view_keypoints(rng: np.random.Generator, camera: Camera, joints: np.nd
     return uv, peaks
 
 
-def render_view(rng: np.random.Generator, camera: Camera, joints: np.ndarray,
-                noise: NoiseConfig = NoiseConfig(), ghosts: np.ndarray | None = None,
-                input_size: tuple[int, int] = INPUT_SIZE
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Synthetic 2D-stage output of one camera for 3D poses (P, 14, 3): heatmaps (14, h, w),
-    pafs (13, 2, h, w), map_to_image (2, 3)."""
+@dataclass
+class ViewRender:
+    """One camera's synthetic 2D-stage output and the keypoints it was drawn from."""
+
+    heatmaps: np.ndarray      # (14, h, w)
+    pafs: np.ndarray          # (13, 2, h, w)
+    map_to_image: np.ndarray  # (2, 3)
+    keypoints: np.ndarray     # (P, 14, 2) image pixels of the real people (noisy; NaN = none)
+    peaks: np.ndarray         # (P, 14) their peak heights (0 = not reported by the detector)
+
+
+def render_view_full(rng: np.random.Generator, camera: Camera, joints: np.ndarray,
+                     noise: NoiseConfig = NoiseConfig(), ghosts: np.ndarray | None = None,
+                     input_size: tuple[int, int] = INPUT_SIZE) -> ViewRender:
+    """Synthetic 2D-stage output of one camera for 3D poses (P, 14, 3), with the noisy keypoints
+    of the real people (false joints and ghosts are drawn in the maps only)."""
+    joints = np.asarray(joints, float).reshape(-1, NUM_JOINTS, 3)
     A, shape = letterbox_map_to_image(camera.width, camera.height, input_size)
-    uv, peaks = noisy_view_keypoints(rng, camera, np.asarray(joints, float).reshape(-1, NUM_JOINTS, 3),
-                                     noise, ghosts)
+    uv, peaks = noisy_view_keypoints(rng, camera, joints, noise, ghosts)
     muv = image_to_map(uv, A)
     if noise.enabled:
         sigma = HEAT_SIGMA * rng.uniform(0.85, 1.2, peaks.shape)
@@ -238,4 +248,15 @@ def render_view(rng: np.random.Generator, camera: Camera, joints: np.ndarray,
     else:
         sigma, mag = HEAT_SIGMA, PAF_MAGNITUDE
     heat, paf = render_maps(muv, peaks, shape, sigma, mag)
-    return heat, paf, A
+    P = len(joints)
+    return ViewRender(heat, paf, A, uv[:P].copy(), peaks[:P].copy())
+
+
+def render_view(rng: np.random.Generator, camera: Camera, joints: np.ndarray,
+                noise: NoiseConfig = NoiseConfig(), ghosts: np.ndarray | None = None,
+                input_size: tuple[int, int] = INPUT_SIZE
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Synthetic 2D-stage output of one camera for 3D poses (P, 14, 3): heatmaps (14, h, w),
+    pafs (13, 2, h, w), map_to_image (2, 3)."""
+    r = render_view_full(rng, camera, joints, noise, ghosts, input_size)
+    return r.heatmaps, r.pafs, r.map_to_image

@@ -18,7 +18,7 @@ from ..config import GridConfig
 from ..geometry import Camera
 from ..layout import NUM_JOINTS, NUM_LIMBS
 from .poses import sample_scene
-from .render import INPUT_SIZE, NoiseConfig, render_view
+from .render import INPUT_SIZE, NoiseConfig, render_view_full
 from .rigs import panoptic_rig, random_rig, rotate_rig_z
 
 
@@ -47,6 +47,8 @@ class Sample:
     heatmaps: np.ndarray     # (V, 14, h, w)
     pafs: np.ndarray         # (V, 13, 2, h, w)
     map_to_image: np.ndarray  # (V, 2, 3)
+    keypoints: np.ndarray | None = None   # (V, P, 14, 2) the detector's noisy pixels per person
+    peaks: np.ndarray | None = None       # (V, P, 14) their peak heights (0 = not reported)
 
 
 def _shift_rig(cameras: Sequence[Camera], d: np.ndarray) -> list[Camera]:
@@ -96,13 +98,9 @@ def render_sample(rng: np.random.Generator, people: np.ndarray, cameras: Sequenc
                   noise: NoiseConfig, ghosts: np.ndarray | None = None,
                   input_size: tuple[int, int] = INPUT_SIZE) -> Sample:
     """Render every camera's maps of the people (with `noise`)."""
-    heat, paf, A = [], [], []
-    for cam in cameras:
-        hm, pf, aff = render_view(rng, cam, people, noise, ghosts, input_size)
-        heat.append(hm)
-        paf.append(pf)
-        A.append(aff)
-    return Sample(people, list(cameras), np.stack(heat), np.stack(paf), np.stack(A))
+    views = [render_view_full(rng, cam, people, noise, ghosts, input_size) for cam in cameras]
+    return Sample(people, list(cameras), *(np.stack([getattr(r, k) for r in views]) for k in (
+        "heatmaps", "pafs", "map_to_image", "keypoints", "peaks")))
 
 
 def draw_sample(rng: np.random.Generator, cfg: SceneConfig, grid: GridConfig,
