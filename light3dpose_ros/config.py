@@ -65,6 +65,8 @@ class DecodeConfig:
     refine_max_unsupported: float = 0.5  # drop a person whose share of such joints is larger
     complete: bool = True           # search missing joints near their limb-tree neighbours
     complete_exclusion: float = 0.15  # metres: not where another person has that joint
+    complete_volume: bool = True    # then still-missing joints from the network's 3D heatmap
+    complete_volume_min_heat: float = 0.05  # ... where its maximum on the shell is at least this
 
 
 @dataclass

@@ -45,6 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="decoder output only: no refinement on the 2D heatmaps (decode/refine.py)")
     p.add_argument("--no-complete", action="store_true",
                    help="refinement without the completion of missing joints")
+    p.add_argument("--no-complete-volume", action="store_true",
+                   help="complete missing joints from the 2D heatmaps only, not from the "
+                   "network's 3D heatmap")
     p.add_argument("--no-synthetic", action="store_true")
     p.add_argument("--no-panoptic", action="store_true")
     p.add_argument("--data", default="", help="shared data folder (default ../shared/data)")
@@ -234,9 +237,12 @@ def run(args: argparse.Namespace) -> int:
     est = make_estimator(args.model, args.device, args.precision)
     est.cfg.decode.refine = not args.no_refine
     est.cfg.decode.complete = not args.no_complete
+    est.cfg.decode.complete_volume = not args.no_complete_volume
     print(est.describe())
-    print(f"decoder: refinement on the 2D heatmaps {'off' if args.no_refine else 'on'}, "
-          f"completion {'off' if args.no_refine or args.no_complete else 'on'}")
+    d = est.cfg.decode
+    print(f"decoder: refinement on the 2D heatmaps {'on' if d.refine else 'off'}, completion "
+          f"{'on' if d.refine and d.complete else 'off'}, from the volume "
+          f"{'on' if d.refine and d.complete and d.complete_volume else 'off'}")
     noise = CLEAN if args.clean else NoiseConfig()
     data = Path(args.data) if args.data else data_dir()
     curves: dict[str, dict[int, dict]] = {}
@@ -267,7 +273,8 @@ def run(args: argparse.Namespace) -> int:
         results = {name: {str(v): slim(r) for v, r in c.items()} for name, c in curves.items()}
         Path(args.json).write_text(json.dumps(
             {"model": est.model_source, "refine": est.cfg.decode.refine,
-             "complete": est.cfg.decode.refine and est.cfg.decode.complete, "results": results},
+             "complete": d.refine and d.complete,
+             "complete_volume": d.refine and d.complete and d.complete_volume, "results": results},
             indent=1))
         print(f"json: {args.json}")
     return 0

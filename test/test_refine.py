@@ -88,3 +88,31 @@ def test_a_joint_that_would_move_beyond_the_radius_is_kept_or_dropped() -> None:
     loose = refine_joints([person], heat, cams, DecodeConfig())[0]
     assert np.median(np.linalg.norm(loose.joints - gt[0], axis=-1)) < 0.02
     assert loose.extra["refined"] == 14
+
+
+def test_joints_no_view_shows_come_from_the_volume_heatmap_with_a_low_score() -> None:
+    """The right wrist is in no view's heatmap; the network's 3D heatmap peaks at the GT wrist.
+    Completion from the volume puts it there (within the shell's spacing), scores it below
+    refine_min_heat and does not count it towards min_joints."""
+    from light3dpose_ros.model.targets import make_heatmaps
+    from light3dpose_ros.model.voxels import CPU_GRID
+    _, gt, heat, cams = _scene(4, 1, 3)
+    heat[:, :, 4] = 0.0                                               # no view shows it
+    volume = 0.6 * make_heatmaps(torch.as_tensor(gt[None], dtype=torch.float32), CPU_GRID,
+                                 0.15)[0]                              # (14, X, Y, Z)
+    joints = gt[0].copy()
+    joints[4] = np.nan
+    person = Skeleton3D(joints, np.where(np.isfinite(joints[:, 0]), 0.9, 0.0), 0.7)
+    cfg = DecodeConfig()
+    without = refine_joints([person], heat, cams, cfg)[0]              # no volume given
+    assert np.isnan(without.joints[4]).all()
+    out = refine_joints([person], heat, cams, cfg, volume, CPU_GRID)[0]
+    assert out.extra["from_volume"] == 1 and out.extra["completed"] == 0
+    assert np.linalg.norm(out.joints[4] - gt[0, 4]) < 0.08
+    assert 0.0 < out.joint_scores[4] < cfg.refine_min_heat
+    off = refine_joints([person], heat, cams, dataclasses.replace(cfg, complete_volume=False),
+                        volume, CPU_GRID)[0]
+    assert np.isnan(off.joints[4]).all()
+    # Guesses do not keep a person alive: 13 supported joints < min_joints 14 -> removed.
+    assert refine_joints([person], heat, cams, dataclasses.replace(cfg, min_joints=14),
+                         volume, CPU_GRID) == []

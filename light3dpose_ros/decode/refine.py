@@ -13,6 +13,13 @@ sampling puts every maximum on a map pixel centre, several centimetres at the pe
   neighbour in the limb tree (0.5-1.5 x that limb's nominal length), then refined the same way;
   it is added only where it passes the support test below and no other person already has that
   joint within `complete_exclusion`.
+- Completion from the volume (`complete_volume`): a joint still missing after that (seen in
+  fewer than two views: occluded, out of frame) is put at the maximum of the network's own 3D
+  heatmap of that joint on the same shell, if that maximum is >= `complete_volume_min_heat`.
+  The network was trained on every GT joint, seen or not, so its heatmap holds a learned guess
+  of hidden joints. Such a joint's score is its heatmap value, capped below
+  `refine_min_heat`: joints with score >= `refine_min_heat` have 2D support, lower ones are
+  guesses.
 - Support: a refined or completed point counts when at least `refine_min_views` views show the
   joint's heatmap >= `refine_min_heat` there (one view only constrains a ray, not a depth). A
   decoded joint without support at its refined point, or one that moved more than
@@ -36,6 +43,7 @@ import torch.nn.functional as F
 from ..config import DecodeConfig
 from ..layout import CMU14_LIMBS, NUM_JOINTS
 from ..model.unproject import PAD, map_grid, pad_maps
+from ..model.voxels import VoxelGrid
 from ..skeleton import Skeleton3D
 
 NOMINAL_LIMB_LENGTH = (0.17, 0.19, 0.29, 0.26, 0.19, 0.29, 0.26, 0.54, 0.44, 0.44, 0.54, 0.44,
@@ -207,13 +215,71 @@ def _complete(votes: _Votes, joints: np.ndarray, scores: np.ndarray, cfg: Decode
             scores[p, target] = float(cfg.refine_min_heat)
 
 
+class _VolumeHeat:
+    """Samples the network's 3D joint heatmaps (14, X, Y, Z) at world points (trilinear)."""
+
+    def __init__(self, heat: torch.Tensor, grid: VoxelGrid) -> None:
+        self.heat = heat[:NUM_JOINTS].float()[None]                    # (1, 14, X, Y, Z)
+        dev = heat.device
+        self.origin = torch.as_tensor(grid.origin, dtype=torch.float32, device=dev)
+        self.scale = 2.0 / (grid.voxel_size * (torch.tensor(grid.shape, dtype=torch.float32,
+                                                               device=dev) - 1))
+
+    def at(self, joint: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """Heatmap of joint[k] at points[k] (K, M, 3) -> (K, M); 0 outside the grid."""
+        K, M, _ = points.shape
+        g = (points - self.origin) * self.scale - 1.0                  # align_corners=True
+        # grid_sample's last axis is (W, H, D) = the volume's (Z, Y, X): reverse the order.
+        out = F.grid_sample(self.heat, g.flip(-1).reshape(1, 1, 1, K * M, 3),
+                            mode="bilinear", padding_mode="zeros", align_corners=True)
+        out = out.reshape(NUM_JOINTS, K, M)
+        return out[joint, torch.arange(K, device=points.device)]
+
+
+def _complete_from_volume(volume: _VolumeHeat, joints: np.ndarray, scores: np.ndarray,
+                          cfg: DecodeConfig, device: torch.device) -> None:
+    """Fill joints still missing (in place) at the volume heatmap's maximum on the shell around
+    a found limb-tree neighbour, in the same level order as `_complete`."""
+    shells = [_shell(length, device) for length in NOMINAL_LIMB_LENGTH]
+    order = [(lv, False) for lv in _LEVELS] + [(lv, True) for lv in reversed(_LEVELS)]
+    cap = np.nextafter(float(cfg.refine_min_heat), 0.0)
+    for level, inwards in order:
+        rows = []
+        for limb in level:
+            a, b = CMU14_LIMBS[limb]
+            anchor, target = (b, a) if inwards else (a, b)
+            have = np.isfinite(joints[:, anchor, 0]) & ~np.isfinite(joints[:, target, 0])
+            rows += [(int(p), anchor, target, limb) for p in np.nonzero(have)[0]]
+        if not rows:
+            continue
+        M = max(len(shells[r[3]]) for r in rows)
+        offs = torch.stack([shells[r[3]][torch.arange(M, device=device) % len(shells[r[3]])]
+                            for r in rows])
+        start = torch.as_tensor(np.stack([joints[r[0], r[1]] for r in rows]),
+                                dtype=torch.float32, device=device)
+        cand = start[:, None] + offs
+        jt = torch.as_tensor([r[2] for r in rows], device=device)
+        value, k = volume.at(jt, cand).max(1)
+        found = cand[torch.arange(len(rows), device=device), k].double().cpu().numpy()
+        value_np = value.cpu().numpy()
+        for row, (p, _, target, _) in enumerate(rows):
+            if value_np[row] >= cfg.complete_volume_min_heat:
+                joints[p, target] = found[row]
+                scores[p, target] = min(float(value_np[row]), cap)
+
+
 def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
-                  cams: dict[str, torch.Tensor], cfg: DecodeConfig) -> list[Skeleton3D]:
+                  cams: dict[str, torch.Tensor], cfg: DecodeConfig,
+                  volume: torch.Tensor | None = None, grid: VoxelGrid | None = None
+                  ) -> list[Skeleton3D]:
     """People with joints refined on (and completed from) the 2D heatmaps; see the module doc.
 
-    heat (1, V, 14, h, w) the views' heatmaps; cams the camera tensors of `unproject_views`.
-    Returns new Skeleton3D objects (person scores kept; `extra` counts "refined", "completed" and
-    "dropped" joints); a completed joint's score is `refine_min_heat`.
+    heat (1, V, 14, h, w) the views' heatmaps; cams the camera tensors of `unproject_views`;
+    volume (>= 14, X, Y, Z) the network output on `grid` (for `complete_volume`; without it that
+    step is skipped).
+    Returns new Skeleton3D objects (person scores kept; `extra` counts "refined", "completed",
+    "from_volume" and "dropped" joints); a completed joint's score is `refine_min_heat`, one
+    from the volume scores less.
     """
     people = list(people)
     if not people or not cfg.refine or heat.shape[1] == 0:
@@ -246,18 +312,24 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
             joints[p, gone], scores[p, gone] = np.nan, 0.0
             refined[p], dropped[p] = int((mine & accept).sum()), len(gone)
     before = np.isfinite(joints[..., 0]).sum(-1)
+    supported = before
     if cfg.complete:
         sub = np.nonzero(keep)[0]
         j_sub, s_sub = joints[sub], scores[sub]
         _complete(votes, j_sub, s_sub, cfg, dev)
+        joints[sub] = j_sub
+        supported = np.isfinite(joints[..., 0]).sum(-1)
+        if cfg.complete_volume and volume is not None and grid is not None:
+            _complete_from_volume(_VolumeHeat(volume, grid), j_sub, s_sub, cfg, dev)
         joints[sub], scores[sub] = j_sub, s_sub
-    completed = np.isfinite(joints[..., 0]).sum(-1) - before
+    completed = supported - before
+    guessed = np.isfinite(joints[..., 0]).sum(-1) - supported
     out = []
     for p, person in enumerate(people):
-        if not keep[p] or np.isfinite(joints[p, :, 0]).sum() < cfg.min_joints:
-            continue                       # unsupported, or too few joints left (decoder rule)
+        if not keep[p] or supported[p] < cfg.min_joints:
+            continue         # unsupported, or too few joints left (decoder rule; guesses not counted)
         extra = dict(person.extra, refined=int(refined[p]), completed=int(completed[p]),
-                     dropped=int(dropped[p]))
+                     from_volume=int(guessed[p]), dropped=int(dropped[p]))
         out.append(Skeleton3D(joints[p], scores[p], person.score, person.id, person.layout,
                               extra))
     return out
