@@ -63,6 +63,7 @@ class DecodeConfig:
     refine_drop: bool = True        # drop a joint without 2D support where >= drop_views look
     refine_drop_views: int = 3      # views that must see a point before its lack of support counts
     refine_max_unsupported: float = 0.5  # drop a person whose share of such joints is larger
+    refine_prior: float = 0.8       # weight of the network's 3D heatmap in the vote, / views seeing
     complete: bool = True           # search missing joints near their limb-tree neighbours
     complete_exclusion: float = 0.15  # metres: not where another person has that joint
     complete_volume: bool = True    # then still-missing joints from the network's 3D heatmap

@@ -6,8 +6,13 @@ more precision than that. Every joint is scored by its vote
 U_j(x) = mean over the views that see x of heatmap_j(P_view(x)), sampled bicubically (bilinear
 sampling puts every maximum on a map pixel centre, several centimetres at the person).
 
-- Refinement: each decoded joint moves to the maximum of U_j near it, searched coarse-to-fine on
-  cubes of `refine_points`^3 points (`refine_steps` metres apart, each cube centred on the best
+- Prior (`refine_prior` w): the searched score is U_j(x) + w / max(n(x), 3) * H_j(x), with H_j
+  the network's own 3D heatmap (trilinear) and n(x) the views that see x. The network has seen
+  the whole body, so H_j tells which of two 2D maxima belongs to this person; its weight falls
+  as views are added, as the vote grows more certain (the mean over n views), so a sharp
+  multi-view vote is not pulled towards the coarser volume.
+- Refinement: each decoded joint moves to the maximum of that score near it, searched
+  coarse-to-fine on cubes of `refine_points`^3 points (`refine_steps` metres apart, each cube centred on the best
   point of the previous one), then a per-axis log-parabola (exact for a Gaussian peak).
 - Completion (`complete`): a joint the decoder left out is searched on a shell around a found
   neighbour in the limb tree (0.5-1.5 x that limb's nominal length), then refined the same way;
@@ -29,8 +34,8 @@ sampling puts every maximum on a map pixel centre, several centimetres at the pe
   `refine_max_unsupported` of whose joints lack support where >= `refine_drop_views` views look
   is removed, and so is one left with fewer than `min_joints` joints.
 
-All joints of all people are searched together (one grid_sample per stage); the volume is not
-touched, so the cost grows with people x joints x views, not with the grid.
+All joints of all people are searched together (one grid_sample per stage); the volume is only
+sampled at the search points, so the cost grows with people x joints x views, not with the grid.
 """
 from __future__ import annotations
 
@@ -53,11 +58,35 @@ _SHELL_DIRECTIONS = 200
 _SHELL_STEP = 0.06           # metres between shell radii
 
 
+class _VolumeHeat:
+    """Samples the network's 3D joint heatmaps (14, X, Y, Z) at world points (trilinear)."""
+
+    def __init__(self, heat: torch.Tensor, grid: VoxelGrid) -> None:
+        self.heat = heat[:NUM_JOINTS].float()[None]                    # (1, 14, X, Y, Z)
+        dev = heat.device
+        self.origin = torch.as_tensor(grid.origin, dtype=torch.float32, device=dev)
+        self.scale = 2.0 / (grid.voxel_size * (torch.tensor(grid.shape, dtype=torch.float32,
+                                                               device=dev) - 1))
+
+    def at(self, joint: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """Heatmap of joint[k] at points[k] (K, M, 3) -> (K, M); 0 outside the grid."""
+        K, M, _ = points.shape
+        g = (points - self.origin) * self.scale - 1.0                  # align_corners=True
+        # grid_sample's last axis is (W, H, D) = the volume's (Z, Y, X): reverse the order.
+        out = F.grid_sample(self.heat, g.flip(-1).reshape(1, 1, 1, K * M, 3),
+                            mode="bilinear", padding_mode="zeros", align_corners=True)
+        out = out.reshape(NUM_JOINTS, K, M)
+        return out[joint, torch.arange(K, device=points.device)]
+
+
 class _Votes:
     """Samples the views' heatmaps of given joint types at given world points."""
 
-    def __init__(self, heat: torch.Tensor, cams: dict[str, torch.Tensor]) -> None:
+    def __init__(self, heat: torch.Tensor, cams: dict[str, torch.Tensor],
+                 prior: _VolumeHeat | None = None, prior_weight: float = 0.0) -> None:
         V, (h, w) = heat.shape[1], heat.shape[-2:]
+        self.prior = prior if prior_weight > 0 else None
+        self.prior_weight = float(prior_weight)
         self.hw = (h, w)
         self.padded = pad_maps(heat[0].float()).reshape(V * NUM_JOINTS, 1, h + 2 * PAD,
                                                         w + 2 * PAD)
@@ -95,9 +124,14 @@ class _Votes:
         return out * seen, seen
 
     def vote(self, joint: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-        """Mean over the seeing views -> (K, M)."""
+        """Mean over the seeing views (K, M), plus the network's 3D heatmap as a prior weighted
+        by prior_weight / (views seeing the point, at least 3) when a prior is given."""
         values, seen = self.per_view(joint, points)
-        return values.sum(0) / seen.sum(0).clamp_min(1)
+        n = seen.sum(0).float()
+        mean = values.sum(0) / n.clamp_min(1)
+        if self.prior is None:
+            return mean
+        return mean + self.prior_weight / n.clamp_min(3) * self.prior.at(joint, points).clamp_min(0)
 
 
 def _cube(points: int, step: float, device: torch.device) -> torch.Tensor:
@@ -215,27 +249,6 @@ def _complete(votes: _Votes, joints: np.ndarray, scores: np.ndarray, cfg: Decode
             scores[p, target] = float(cfg.refine_min_heat)
 
 
-class _VolumeHeat:
-    """Samples the network's 3D joint heatmaps (14, X, Y, Z) at world points (trilinear)."""
-
-    def __init__(self, heat: torch.Tensor, grid: VoxelGrid) -> None:
-        self.heat = heat[:NUM_JOINTS].float()[None]                    # (1, 14, X, Y, Z)
-        dev = heat.device
-        self.origin = torch.as_tensor(grid.origin, dtype=torch.float32, device=dev)
-        self.scale = 2.0 / (grid.voxel_size * (torch.tensor(grid.shape, dtype=torch.float32,
-                                                               device=dev) - 1))
-
-    def at(self, joint: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-        """Heatmap of joint[k] at points[k] (K, M, 3) -> (K, M); 0 outside the grid."""
-        K, M, _ = points.shape
-        g = (points - self.origin) * self.scale - 1.0                  # align_corners=True
-        # grid_sample's last axis is (W, H, D) = the volume's (Z, Y, X): reverse the order.
-        out = F.grid_sample(self.heat, g.flip(-1).reshape(1, 1, 1, K * M, 3),
-                            mode="bilinear", padding_mode="zeros", align_corners=True)
-        out = out.reshape(NUM_JOINTS, K, M)
-        return out[joint, torch.arange(K, device=points.device)]
-
-
 def _complete_from_volume(volume: _VolumeHeat, joints: np.ndarray, scores: np.ndarray,
                           cfg: DecodeConfig, device: torch.device) -> None:
     """Fill joints still missing (in place) at the volume heatmap's maximum on the shell around
@@ -285,7 +298,8 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
     if not people or not cfg.refine or heat.shape[1] == 0:
         return people
     dev = heat.device
-    votes = _Votes(heat, cams)
+    vol = _VolumeHeat(volume, grid) if volume is not None and grid is not None else None
+    votes = _Votes(heat, cams, vol, cfg.refine_prior)
     joints = np.stack([p.joints for p in people])                      # (P, 14, 3)
     scores = np.stack([p.joint_scores for p in people])
     pi, ji = np.nonzero(np.isfinite(joints).all(-1))
@@ -319,8 +333,8 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
         _complete(votes, j_sub, s_sub, cfg, dev)
         joints[sub] = j_sub
         supported = np.isfinite(joints[..., 0]).sum(-1)
-        if cfg.complete_volume and volume is not None and grid is not None:
-            _complete_from_volume(_VolumeHeat(volume, grid), j_sub, s_sub, cfg, dev)
+        if cfg.complete_volume and vol is not None:
+            _complete_from_volume(vol, j_sub, s_sub, cfg, dev)
         joints[sub], scores[sub] = j_sub, s_sub
     completed = supported - before
     guessed = np.isfinite(joints[..., 0]).sum(-1) - supported
