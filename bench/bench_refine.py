@@ -3,8 +3,9 @@
     .venv/bin/python bench/bench_refine.py [--device cpu|cuda] [--threads 1] [--reps 5]
 
 The shipped model's volumetric half on rendered noisy maps (synth/) of 1, 3 and 10 people seen by
-4 and 10 random cameras, three ways taking turns in every repetition: the decoder alone
-(refine off), refinement without completion, and the default (refinement + completion). Prints
+4 and 10 random cameras, five ways taking turns in every repetition: the decoder alone
+(refine off), refinement without and with the volume prior, + completion on the 2D heatmaps,
+and the default (+ completion from the volume). Prints
 the best and median ms and the ratio of each to the decoder alone, measured side by side.
 """
 from __future__ import annotations
@@ -38,8 +39,10 @@ def main() -> int:
     est = make_estimator("", args.device, "auto")
     base = est.cfg.decode
     variants = {"decoder only": dataclasses.replace(base, refine=False),
-                "+ refine": dataclasses.replace(base, complete=False),
-                "+ refine + complete": base}
+                "+ refine": dataclasses.replace(base, complete=False, refine_prior=0.0),
+                "+ refine (volume prior)": dataclasses.replace(base, complete=False),
+                "+ refine + complete (2D)": dataclasses.replace(base, complete_volume=False),
+                "default (+ volume)": base}
     print(f"{est.describe()}\ntorch threads {args.threads}, {args.reps} repetitions\n")
     print("| people | views | variant | best ms | median ms | x decoder only (median) |")
     print("|---:|---:|---|---:|---:|---:|")

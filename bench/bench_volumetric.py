@@ -33,7 +33,7 @@ from light3dpose_ros.model.targets import make_targets  # noqa: E402
 from light3dpose_ros.model.unproject import unproject  # noqa: E402
 from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet  # noqa: E402
 from light3dpose_ros.model.voxels import CPU_GRID, PAPER_GRID  # noqa: E402
-from light3dpose_ros.synth.poses import STANDING_TEMPLATE as TEMPLATE  # noqa: E402
+from light3dpose_ros.layout import STANDING_TEMPLATE as TEMPLATE  # noqa: E402
 
 
 def timed(fns: dict[str, Callable[[], object]], reps: int, sync: Callable[[], None]

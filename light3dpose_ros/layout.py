@@ -39,6 +39,21 @@ CMU14_LIMBS: Final[tuple[tuple[int, int], ...]] = (
 )
 NUM_LIMBS: Final[int] = len(CMU14_LIMBS)
 
+# One fixed standing person (14, 3), CMU14 order, metres, facing +y, feet at z = 0: the template
+# that tests and benchmarks scale, jitter and place (read-only).
+STANDING_TEMPLATE: Final[np.ndarray] = np.array([
+    [0.00, 0.00, 1.50], [0.00, 0.09, 1.64],                          # neck, nose
+    [-0.19, 0.00, 1.47], [-0.23, 0.02, 1.18], [-0.25, 0.08, 0.93],   # right arm
+    [0.19, 0.00, 1.47], [0.23, 0.02, 1.18], [0.25, 0.08, 0.93],      # left arm
+    [-0.10, 0.00, 0.97], [-0.11, 0.03, 0.53], [-0.12, 0.00, 0.09],   # right leg
+    [0.10, 0.00, 0.97], [0.11, 0.03, 0.53], [0.12, 0.00, 0.09],      # left leg
+])
+STANDING_TEMPLATE.setflags(write=False)
+
+NOMINAL_LIMB_LENGTH: Final[tuple[float, ...]] = tuple(
+    float(np.linalg.norm(STANDING_TEMPLATE[a] - STANDING_TEMPLATE[b])) for a, b in CMU14_LIMBS)
+"""Metres per limb (CMU14_LIMBS order) of the 1.75 m template: a scale for searches near a joint."""
+
 # Body parts for PCP (Dong et al. 2019 grouping), as limb indices into CMU14_LIMBS.
 PCP_PARTS: Final[dict[str, tuple[int, ...]]] = {
     "head": (0,),

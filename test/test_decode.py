@@ -11,7 +11,7 @@ from light3dpose_ros.decode.skeletons import decode
 from light3dpose_ros.metrics import evaluate, match
 from light3dpose_ros.model.targets import make_targets
 from light3dpose_ros.model.voxels import CPU_GRID, VoxelGrid
-from light3dpose_ros.synth.poses import STANDING_TEMPLATE as TEMPLATE
+from light3dpose_ros.layout import STANDING_TEMPLATE as TEMPLATE
 
 
 def people(n: int, rng: np.random.Generator, half: float) -> np.ndarray:

@@ -46,14 +46,11 @@ import torch
 import torch.nn.functional as F
 
 from ..config import DecodeConfig
-from ..layout import CMU14_LIMBS, NUM_JOINTS
+from ..layout import CMU14_LIMBS, NOMINAL_LIMB_LENGTH, NUM_JOINTS
 from ..model.unproject import PAD, map_grid, pad_maps
 from ..model.voxels import VoxelGrid
 from ..skeleton import Skeleton3D
 
-NOMINAL_LIMB_LENGTH = (0.17, 0.19, 0.29, 0.26, 0.19, 0.29, 0.26, 0.54, 0.44, 0.44, 0.54, 0.44,
-                       0.44)
-"""Metres per CMU14 limb (CMU14_LIMBS order) of a 1.75 m adult: the completion shell's scale."""
 _SHELL_DIRECTIONS = 200
 _SHELL_STEP = 0.06           # metres between shell radii
 

@@ -27,16 +27,6 @@ _HEAD_UP, _HEAD_FWD = 0.095, 0.05
 # (joint, lowest height above the floor in metres) used to put a body on the floor.
 _FLOOR_CLEARANCE: Final[dict[int, float]] = {10: 0.07, 13: 0.07, 9: 0.06, 12: 0.06, 4: 0.04, 7: 0.04}
 
-# One fixed standing person (14, 3), CMU14 order, metres, facing +y, feet at z = 0: the template
-# that tests and benchmarks scale, jitter and place (read-only).
-STANDING_TEMPLATE: Final[np.ndarray] = np.array([
-    [0.00, 0.00, 1.50], [0.00, 0.09, 1.64],                          # neck, nose
-    [-0.19, 0.00, 1.47], [-0.23, 0.02, 1.18], [-0.25, 0.08, 0.93],   # right arm
-    [0.19, 0.00, 1.47], [0.23, 0.02, 1.18], [0.25, 0.08, 0.93],      # left arm
-    [-0.10, 0.00, 0.97], [-0.11, 0.03, 0.53], [-0.12, 0.00, 0.09],   # right leg
-    [0.10, 0.00, 0.97], [0.11, 0.03, 0.53], [0.12, 0.00, 0.09],      # left leg
-])
-STANDING_TEMPLATE.setflags(write=False)
 
 
 def _rx(a: float) -> np.ndarray:
