@@ -226,7 +226,8 @@ class Estimator:
                 volume = unproject_views(feats, cams, self._points)    # (1, C, X, Y, Z)
                 out = self._run_net(volume)                            # (1, 53, X, Y, Z)
                 people = decode(out[0], self.grid, self.cfg.decode)
-                people = refine_joints(people, heat, cams, self.cfg.decode, out[0], self.grid)
+                people = refine_joints(people, heat, cams, self.cfg.decode, out[0], self.grid,
+                                       paf)
         self.timing["fuse_ms"] = 1e3 * (time.perf_counter() - t0)
         if self.tracker is not None:
             people = self.tracker.update(people, int(stamp_ns))

@@ -141,3 +141,34 @@ def test_the_volume_prior_adds_the_networks_heatmap_but_does_not_bias_a_sharp_vo
     expected = plain.vote(joint, pts) + 0.8 / seen.clamp_min(3) * vol.at(joint, pts)
     assert torch.allclose(with_prior.vote(joint, pts), expected)
     assert torch.all(vol.at(joint, pts) > 0.4)         # near the volume peak (trilinear)
+
+
+def test_the_2d_pafs_tell_which_wrist_belongs_to_the_elbow() -> None:
+    """Person A lacks its right wrist; another right forearm (wrist peak and PAF, of a person
+    the decoder did not find) lies 25 cm to the side, its wrist peaking higher in every view.
+    Ranked by heatmap alone, completion takes that wrist; with the PAF limb score
+    (complete_paf) it takes A's, whose forearm field joins A's elbow."""
+    rng = np.random.default_rng(5)
+    a = sample_scene(rng, 1, (0.0, 0.0), (0.3, 0.3))[0]
+    b = a + np.array([0.25, 0.0, 0.0])
+    rig = random_rig(rng, 6)
+    sa = render_sample(rng, a[None], rig, CLEAN)
+    sb = render_sample(rng, b[None], rig, CLEAN)
+    heat = 0.85 * sa.heatmaps
+    heat[:, 4] = np.maximum(heat[:, 4], sb.heatmaps[:, 4])             # the other wrist
+    paf = sa.pafs.copy()
+    paf[:, 3] += sb.pafs[:, 3]                                         # the other forearm
+    heat_t, paf_t = torch.from_numpy(heat[None]).float(), torch.from_numpy(paf[None]).float()
+    cams = stack_cameras(sa.cameras, sa.map_to_image)
+    joints = a.copy()
+    joints[4] = np.nan                                                 # A's right wrist
+    person = Skeleton3D(joints, np.where(np.isfinite(joints[:, 0]), 0.9, 0.0), 0.8)
+    cfg = dataclasses.replace(DecodeConfig(), complete_volume=False)
+    trapped = refine_joints([person], heat_t, cams, dataclasses.replace(cfg, complete_paf=0.0),
+                            paf=paf_t)[0]
+    assert np.linalg.norm(trapped.joints[4] - b[4]) < 0.05             # the trap works
+    with_paf = refine_joints([person], heat_t, cams, cfg, paf=paf_t)[0]
+    # A's wrist (the fine search may slide a few cm: at 25 cm the views' peaks overlap).
+    assert np.linalg.norm(with_paf.joints[4] - a[4]) < 0.1, with_paf.joints[4] - a[4]
+    assert np.linalg.norm(with_paf.joints[4] - b[4]) > 0.15
+    assert with_paf.extra["completed"] == 1

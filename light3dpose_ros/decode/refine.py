@@ -53,6 +53,7 @@ from ..skeleton import Skeleton3D
 
 _SHELL_DIRECTIONS = 200
 _SHELL_STEP = 0.06           # metres between shell radii
+_CANDIDATE_SPACING = 0.08    # metres between the shell points ranked with the PAFs
 
 
 class _VolumeHeat:
@@ -131,6 +132,41 @@ class _Votes:
         return mean + self.prior_weight / n.clamp_min(3) * self.prior.at(joint, points).clamp_min(0)
 
 
+class _Pafs:
+    """Scores candidate limbs on the views' 2D part-affinity fields (OpenPose's line integral)."""
+
+    SAMPLES = 6                                                        # points along a segment
+
+    def __init__(self, paf: torch.Tensor, cams: dict[str, torch.Tensor]) -> None:
+        V, L, _, h, w = paf.shape[1:]
+        self.hw, self.V, self.L = (h, w), V, L
+        self.padded = pad_maps(paf[0].float().reshape(V, 2 * L, h, w))
+        self.cams = {k: x.float() for k, x in cams.items()}
+
+    def limb(self, limb: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+        """Limb type limb[k] from a[k] to b[k] (K, T, 3) -> (K, T): the mean over the views that
+        see both ends of the mean PAF . unit(proj b - proj a) along the segment."""
+        K, T, _ = a.shape
+        n, S, c = K * T, self.SAMPLES, self.cams
+        s = torch.linspace(0.0, 1.0, S, device=a.device)
+        q = a[:, :, None] + s[None, None, :, None] * (b - a)[:, :, None]   # (K, T, S, 3)
+        pts = torch.cat([a.reshape(-1, 3), b.reshape(-1, 3), q.reshape(-1, 3)])
+        g, seen = map_grid(pts.reshape(1, 1, -1, 3), c["K"], c["dist"], c["R"], c["t"],
+                           c["map_to_image"], c["image_size"], self.hw)
+        g, seen = g.reshape(self.V, -1, 2), seen.reshape(self.V, -1)
+        h, w = self.hw
+        px = torch.tensor([(w + 2 * PAD) / 2, (h + 2 * PAD) / 2], device=a.device)
+        d = (g[:, n:2 * n] - g[:, :n]) * px                              # map pixels (V, n, 2)
+        u = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-6)
+        out = F.grid_sample(self.padded, g[:, 2 * n:].reshape(self.V, 1, n * S, 2),
+                            mode="bilinear", padding_mode="zeros", align_corners=False)
+        out = out.reshape(self.V, 2 * self.L, n, S)
+        lt, rows = limb.repeat_interleave(T), torch.arange(n, device=a.device)
+        dot = (out[:, 2 * lt, rows] * u[..., :1] + out[:, 2 * lt + 1, rows] * u[..., 1:]).mean(-1)
+        both = (seen[:, :n] & seen[:, n:2 * n]).float()
+        return ((dot * both).sum(0) / both.sum(0).clamp_min(1)).reshape(K, T)
+
+
 def _cube(points: int, step: float, device: torch.device) -> torch.Tensor:
     """(points^3, 3) offsets of a cube of `points` per side, `step` apart, centred at 0."""
     r = (torch.arange(points, device=device, dtype=torch.float32) - (points - 1) / 2) * step
@@ -157,12 +193,12 @@ def _parabola(lo: torch.Tensor, mid: torch.Tensor, hi: torch.Tensor) -> torch.Te
     return off.clamp(-0.5, 0.5)
 
 
-def _search(votes: _Votes, joint: torch.Tensor, start: torch.Tensor, cfg: DecodeConfig
-            ) -> torch.Tensor:
+def _search(votes: _Votes, joint: torch.Tensor, start: torch.Tensor, cfg: DecodeConfig,
+            steps: Sequence[float] | None = None) -> torch.Tensor:
     """Coarse-to-fine maximum of the vote of joint[k] from start[k] (K, 3) -> (K, 3)."""
     rows = torch.arange(len(start), device=start.device)
     best, score, step = start, torch.zeros(len(start), device=start.device), 0.0
-    for step in cfg.refine_steps:
+    for step in (cfg.refine_steps if steps is None else steps):
         cand = best[:, None] + _cube(int(cfg.refine_points), float(step), start.device)[None]
         s = votes.vote(joint, cand)
         k = s.argmax(1)
@@ -202,11 +238,28 @@ def _tree_levels() -> list[list[int]]:
 _LEVELS = _tree_levels()
 
 
+def _distinct_maxima(score: torch.Tensor, points: torch.Tensor, count: int, spacing: float
+                     ) -> torch.Tensor:
+    """Indices (K, count) of the best points per row (K, M) that lie at least `spacing` apart
+    (greedy non-maximum suppression), so that one strong peak does not fill every slot."""
+    s = score.clone()
+    out = []
+    rows = torch.arange(len(s), device=s.device)
+    for _ in range(min(count, s.shape[1])):
+        k = s.argmax(1)
+        out.append(k)
+        near = (points - points[rows, k][:, None]).norm(dim=-1) < spacing
+        s = s.masked_fill(near, float("-inf"))
+    return torch.stack(out, 1)
+
+
 def _complete(votes: _Votes, joints: np.ndarray, scores: np.ndarray, cfg: DecodeConfig,
-              device: torch.device) -> None:
+              device: torch.device, pafs: _Pafs | None = None) -> None:
     """Fill missing joints (in place) from found limb-tree neighbours: outwards from the neck
     level by level, then inwards (a wrist finds its elbow), all people and limbs of a level in
-    one search."""
+    one search. With `pafs`, the `complete_candidates` best shell points by vote are re-ranked
+    by vote + complete_paf * the limb's 2D PAF score to the neighbour (which of two wrists
+    belongs to this elbow)."""
     shells = [_shell(length, device) for length in NOMINAL_LIMB_LENGTH]
     order = [(lv, False) for lv in _LEVELS] + [(lv, True) for lv in reversed(_LEVELS)]
     for level, inwards in order:
@@ -231,8 +284,20 @@ def _complete(votes: _Votes, joints: np.ndarray, scores: np.ndarray, cfg: Decode
         start = torch.as_tensor(joints[people, anchors], dtype=torch.float32, device=device)
         jt = torch.as_tensor(targets, device=device)
         cand = start[:, None] + offs
-        k = votes.vote(jt, cand).argmax(1)
-        found = _search(votes, jt, cand[torch.arange(len(people), device=device), k], cfg)
+        rows = torch.arange(len(people), device=device)
+        v = votes.vote(jt, cand)
+        if pafs is not None and cfg.complete_paf > 0:
+            top = _distinct_maxima(v, cand, int(cfg.complete_candidates), _CANDIDATE_SPACING)
+            tc = cand[rows[:, None], top]
+            anchor_pts = start[:, None].expand_as(tc)
+            a_pts, b_pts = (tc, anchor_pts) if inwards else (anchor_pts, tc)
+            ls = pafs.limb(torch.as_tensor(limbs, device=device), a_pts, b_pts)
+            k = top[rows, (v[rows[:, None], top] + cfg.complete_paf * ls).argmax(1)]
+            steps = tuple(cfg.refine_steps[1:])    # stay at the chosen peak: fine stages only
+        else:
+            k = v.argmax(1)
+            steps = None
+        found = _search(votes, jt, cand[rows, k], cfg, steps)
         ok, _ = _support(votes, jt, found, cfg)
         found_np = found.double().cpu().numpy()
         for row, (p, target) in enumerate(zip(people, targets)):
@@ -280,13 +345,13 @@ def _complete_from_volume(volume: _VolumeHeat, joints: np.ndarray, scores: np.nd
 
 def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
                   cams: dict[str, torch.Tensor], cfg: DecodeConfig,
-                  volume: torch.Tensor | None = None, grid: VoxelGrid | None = None
-                  ) -> list[Skeleton3D]:
+                  volume: torch.Tensor | None = None, grid: VoxelGrid | None = None,
+                  paf: torch.Tensor | None = None) -> list[Skeleton3D]:
     """People with joints refined on (and completed from) the 2D heatmaps; see the module doc.
 
     heat (1, V, 14, h, w) the views' heatmaps; cams the camera tensors of `unproject_views`;
-    volume (>= 14, X, Y, Z) the network output on `grid` (for `complete_volume`; without it that
-    step is skipped).
+    volume (>= 14, X, Y, Z) the network output on `grid` (for the prior and `complete_volume`;
+    without it they are skipped); paf (1, V, 13, 2, h, w) the views' PAFs (for `complete_paf`).
     Returns new Skeleton3D objects (person scores kept; `extra` counts "refined", "completed",
     "from_volume" and "dropped" joints); a completed joint's score is `refine_min_heat`, one
     from the volume scores less.
@@ -327,7 +392,7 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
     if cfg.complete:
         sub = np.nonzero(keep)[0]
         j_sub, s_sub = joints[sub], scores[sub]
-        _complete(votes, j_sub, s_sub, cfg, dev)
+        _complete(votes, j_sub, s_sub, cfg, dev, _Pafs(paf, cams) if paf is not None else None)
         joints[sub] = j_sub
         supported = np.isfinite(joints[..., 0]).sum(-1)
         if cfg.complete_volume and vol is not None:
