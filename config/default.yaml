@@ -13,8 +13,8 @@ estimator:
     # joints refined on / completed from the 2D heatmaps (light3dpose_ros/decode/refine.py)
     refine: true, refine_steps: [0.05, 0.015], refine_points: 7, refine_min_views: 2,
     refine_min_heat: 0.1, refine_radius: 0.25, refine_drop: true, refine_drop_views: 3,
-    refine_max_unsupported: 0.5, refine_prior: 0.8,
-    complete: true, complete_exclusion: 0.15, complete_paf: 1.0, complete_candidates: 40,
+    refine_max_unsupported: 0.5, refine_prior: 0.8, refine_paf: 1.0,
+    complete: true, complete_exclusion: 0.15, complete_candidates: 40,
     # then joints seen in < 2 views from the network's 3D heatmap (score < refine_min_heat)
     complete_volume: true, complete_volume_min_heat: 0.05}
   tracker: {enabled: true, gate: 0.5, birth_frames: 2, max_missed_frames: 5, max_missed_seconds: 1.0,

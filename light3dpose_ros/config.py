@@ -64,9 +64,9 @@ class DecodeConfig:
     refine_drop_views: int = 3      # views that must see a point before its lack of support counts
     refine_max_unsupported: float = 0.5  # drop a person whose share of such joints is larger
     refine_prior: float = 0.8       # weight of the network's 3D heatmap in the vote, / views seeing
+    refine_paf: float = 1.0         # weight of the 2D PAF score of the limb to the parent/anchor
     complete: bool = True           # search missing joints near their limb-tree neighbours
     complete_exclusion: float = 0.15  # metres: not where another person has that joint
-    complete_paf: float = 1.0       # weight of the 2D PAF limb score when ranking shell points
     complete_candidates: int = 40   # best shell points (by heatmap vote) ranked with the PAFs
     complete_volume: bool = True    # then still-missing joints from the network's 3D heatmap
     complete_volume_min_heat: float = 0.05  # ... where its maximum on the shell is at least this

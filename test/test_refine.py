@@ -39,6 +39,22 @@ def test_perturbed_joints_return_to_the_heatmap_peaks() -> None:
     assert [p.score for p in out] == [0.8, 0.8]                        # scores are kept
 
 
+def test_with_the_pafs_perturbed_joints_still_return_to_the_peaks() -> None:
+    """refine_paf ranks the coarse maxima by the limb field to the parent joint: on clean maps of
+    three people it must still bring every joint back."""
+    rng = np.random.default_rng(7)
+    gt = sample_scene(rng, 3, (0.0, 0.0), (1.5, 1.5))
+    sample = render_sample(rng, gt, random_rig(rng, 5), CLEAN)
+    heat = torch.from_numpy(sample.heatmaps[None]).float()
+    paf = torch.from_numpy(sample.pafs[None]).float()
+    cams = stack_cameras(sample.cameras, sample.map_to_image)
+    people = [Skeleton3D(g + rng.uniform(-0.08, 0.08, g.shape), np.full(14, 0.9), 0.8)
+              for g in gt]
+    out = refine_joints(people, heat, cams, DecodeConfig(), paf=paf)
+    after = np.linalg.norm(np.stack([p.joints for p in out]) - gt, axis=-1)
+    assert np.median(after) < 0.01 and (after < 0.05).mean() > 0.95, np.round(100 * after, 1)
+
+
 def test_refinement_is_off_when_disabled_and_completion_fills_a_missing_joint() -> None:
     _, gt, heat, cams = _scene(4, 1, 3)
     joints = gt[0] + 0.05
@@ -147,7 +163,7 @@ def test_the_2d_pafs_tell_which_wrist_belongs_to_the_elbow() -> None:
     """Person A lacks its right wrist; another right forearm (wrist peak and PAF, of a person
     the decoder did not find) lies 25 cm to the side, its wrist peaking higher in every view.
     Ranked by heatmap alone, completion takes that wrist; with the PAF limb score
-    (complete_paf) it takes A's, whose forearm field joins A's elbow."""
+    (refine_paf) it takes A's, whose forearm field joins A's elbow."""
     rng = np.random.default_rng(5)
     a = sample_scene(rng, 1, (0.0, 0.0), (0.3, 0.3))[0]
     b = a + np.array([0.25, 0.0, 0.0])
@@ -164,7 +180,7 @@ def test_the_2d_pafs_tell_which_wrist_belongs_to_the_elbow() -> None:
     joints[4] = np.nan                                                 # A's right wrist
     person = Skeleton3D(joints, np.where(np.isfinite(joints[:, 0]), 0.9, 0.0), 0.8)
     cfg = dataclasses.replace(DecodeConfig(), complete_volume=False)
-    trapped = refine_joints([person], heat_t, cams, dataclasses.replace(cfg, complete_paf=0.0),
+    trapped = refine_joints([person], heat_t, cams, dataclasses.replace(cfg, refine_paf=0.0),
                             paf=paf_t)[0]
     assert np.linalg.norm(trapped.joints[4] - b[4]) < 0.05             # the trap works
     with_paf = refine_joints([person], heat_t, cams, cfg, paf=paf_t)[0]

@@ -253,12 +253,40 @@ def _distinct_maxima(score: torch.Tensor, points: torch.Tensor, count: int, spac
     return torch.stack(out, 1)
 
 
+_PARENT_LIMB = {b: limb for limb, (_, b) in enumerate(CMU14_LIMBS)}   # joint -> limb to it
+_REFINE_CANDIDATES = 8       # distinct coarse maxima per decoded joint ranked with the PAFs
+
+
+def _search_with_parent(votes: _Votes, pafs: _Pafs, joint: torch.Tensor, start: torch.Tensor,
+                        bodies: np.ndarray, cfg: DecodeConfig) -> torch.Tensor:
+    """`_search` whose coarse stage keeps `_REFINE_CANDIDATES` distinct maxima of the vote and
+    picks among them by vote + refine_paf * the 2D PAF score of the limb from the joint's
+    parent (bodies (K, 14, 3): each row's decoded person); then the fine stages from there."""
+    rows = torch.arange(len(start), device=start.device)
+    step = float(cfg.refine_steps[0])
+    cand = start[:, None] + _cube(int(cfg.refine_points), step, start.device)[None]
+    v = votes.vote(joint, cand)
+    idx = _distinct_maxima(v, cand, _REFINE_CANDIDATES, 1.2 * step)
+    top, score = cand[rows[:, None], idx], v[rows[:, None], idx]
+    limb = np.array([_PARENT_LIMB.get(int(j), -1) for j in joint.cpu().numpy()])
+    parent = bodies[np.arange(len(limb)), [CMU14_LIMBS[k][0] if k >= 0 else 0 for k in limb]]
+    has = (limb >= 0) & np.isfinite(parent).all(-1)
+    if has.any():
+        h = torch.as_tensor(np.nonzero(has)[0], device=start.device)
+        a_pts = torch.as_tensor(parent[has], dtype=torch.float32, device=start.device)
+        ls = pafs.limb(torch.as_tensor(limb[has], device=start.device),
+                       a_pts[:, None].expand(-1, idx.shape[1], 3), top[h])
+        score = score.index_add(0, h, cfg.refine_paf * ls)
+    best = top[rows, score.argmax(1)]
+    return _search(votes, joint, best, cfg, tuple(cfg.refine_steps[1:]))
+
+
 def _complete(votes: _Votes, joints: np.ndarray, scores: np.ndarray, cfg: DecodeConfig,
               device: torch.device, pafs: _Pafs | None = None) -> None:
     """Fill missing joints (in place) from found limb-tree neighbours: outwards from the neck
     level by level, then inwards (a wrist finds its elbow), all people and limbs of a level in
     one search. With `pafs`, the `complete_candidates` best shell points by vote are re-ranked
-    by vote + complete_paf * the limb's 2D PAF score to the neighbour (which of two wrists
+    by vote + refine_paf * the limb's 2D PAF score to the neighbour (which of two wrists
     belongs to this elbow)."""
     shells = [_shell(length, device) for length in NOMINAL_LIMB_LENGTH]
     order = [(lv, False) for lv in _LEVELS] + [(lv, True) for lv in reversed(_LEVELS)]
@@ -286,13 +314,13 @@ def _complete(votes: _Votes, joints: np.ndarray, scores: np.ndarray, cfg: Decode
         cand = start[:, None] + offs
         rows = torch.arange(len(people), device=device)
         v = votes.vote(jt, cand)
-        if pafs is not None and cfg.complete_paf > 0:
+        if pafs is not None and cfg.refine_paf > 0:
             top = _distinct_maxima(v, cand, int(cfg.complete_candidates), _CANDIDATE_SPACING)
             tc = cand[rows[:, None], top]
             anchor_pts = start[:, None].expand_as(tc)
             a_pts, b_pts = (tc, anchor_pts) if inwards else (anchor_pts, tc)
             ls = pafs.limb(torch.as_tensor(limbs, device=device), a_pts, b_pts)
-            k = top[rows, (v[rows[:, None], top] + cfg.complete_paf * ls).argmax(1)]
+            k = top[rows, (v[rows[:, None], top] + cfg.refine_paf * ls).argmax(1)]
             steps = tuple(cfg.refine_steps[1:])    # stay at the chosen peak: fine stages only
         else:
             k = v.argmax(1)
@@ -351,7 +379,7 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
 
     heat (1, V, 14, h, w) the views' heatmaps; cams the camera tensors of `unproject_views`;
     volume (>= 14, X, Y, Z) the network output on `grid` (for the prior and `complete_volume`;
-    without it they are skipped); paf (1, V, 13, 2, h, w) the views' PAFs (for `complete_paf`).
+    without it they are skipped); paf (1, V, 13, 2, h, w) the views' PAFs (for `refine_paf`).
     Returns new Skeleton3D objects (person scores kept; `extra` counts "refined", "completed",
     "from_volume" and "dropped" joints); a completed joint's score is `refine_min_heat`, one
     from the volume scores less.
@@ -361,6 +389,7 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
         return people
     dev = heat.device
     vol = _VolumeHeat(volume, grid) if volume is not None and grid is not None else None
+    pafs_obj = _Pafs(paf, cams) if paf is not None else None
     votes = _Votes(heat, cams, vol, cfg.refine_prior)
     joints = np.stack([p.joints for p in people])                      # (P, 14, 3)
     scores = np.stack([p.joint_scores for p in people])
@@ -371,7 +400,10 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
     if len(pi):
         start = torch.as_tensor(joints[pi, ji], dtype=torch.float32, device=dev)
         jt = torch.as_tensor(ji, device=dev)
-        best = _search(votes, jt, start, cfg)
+        if pafs_obj is not None and cfg.refine_paf > 0:
+            best = _search_with_parent(votes, pafs_obj, jt, start, joints[pi], cfg)
+        else:
+            best = _search(votes, jt, start, cfg)
         ok, looked = _support(votes, jt, best, cfg)
         near = ((best - start).norm(dim=-1) <= cfg.refine_radius).cpu().numpy()
         accept = ok & near
@@ -392,7 +424,7 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
     if cfg.complete:
         sub = np.nonzero(keep)[0]
         j_sub, s_sub = joints[sub], scores[sub]
-        _complete(votes, j_sub, s_sub, cfg, dev, _Pafs(paf, cams) if paf is not None else None)
+        _complete(votes, j_sub, s_sub, cfg, dev, pafs_obj)
         joints[sub] = j_sub
         supported = np.isfinite(joints[..., 0]).sum(-1)
         if cfg.complete_volume and vol is not None:
