@@ -12,8 +12,14 @@ sampling puts every maximum on a map pixel centre, several centimetres at the pe
   as views are added, as the vote grows more certain (the mean over n views), so a sharp
   multi-view vote is not pulled towards the coarser volume.
 - Refinement: each decoded joint moves to the maximum of that score near it, searched
-  coarse-to-fine on cubes of `refine_points`^3 points (`refine_steps` metres apart, each cube centred on the best
-  point of the previous one), then a per-axis log-parabola (exact for a Gaussian peak).
+  coarse-to-fine on cubes of `refine_points`^3 points (`refine_steps` metres apart, each cube
+  centred on the best point of the previous one), then a per-axis log-parabola (exact for a
+  Gaussian peak).
+- PAFs (`refine_paf`): on the coarse cube, a few distinct maxima of the score compete by
+  score + refine_paf * the 2D PAF line integral of the limb from the joint's parent (mean over
+  the views seeing both ends of the mean PAF . limb direction, OpenPose's limb score): of two
+  nearby wrists the one whose forearm field reaches this person's elbow wins. Completion ranks
+  its shell points the same way against the anchor joint.
 - Completion (`complete`): a joint the decoder left out is searched on a shell around a found
   neighbour in the limb tree (0.5-1.5 x that limb's nominal length), then refined the same way;
   it is added only where it passes the support test below and no other person already has that
