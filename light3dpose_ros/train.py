@@ -17,6 +17,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -212,7 +213,15 @@ def run(args: argparse.Namespace) -> int:
     run_loss, run_heat, run_paf, n_avg = 0.0, 0.0, 0.0, 0
     step = start
     it = iter(loader)
-    while step < args.steps:
+    stop: list[str] = []
+
+    def request_stop(signum: int, _frame: Any) -> None:
+        stop.append(signal.Signals(signum).name)   # finish this step, checkpoint, exit 0
+
+    # SIGTERM (kill, a session's end) and SIGINT (Ctrl-C; ignored by shells for `cmd &` jobs,
+    # hence SIGTERM too) end the run at a step boundary with a checkpoint: nothing is lost.
+    previous = {sig: signal.signal(sig, request_stop) for sig in (signal.SIGTERM, signal.SIGINT)}
+    while step < args.steps and not stop:
         x, target, stats = next(it)
         x, target = x.to(device), target.to(device)
         if bf16:
@@ -252,6 +261,12 @@ def run(args: argparse.Namespace) -> int:
             save(step, float(history[-1]["loss"]) if history else math.nan)
             t_ckpt = time.time()
             print(f"train: checkpoint {last} at step {step}", flush=True)
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
     if bar is not None:
         bar.close()
+    if stop:
+        save(step, float(history[-1]["loss"]) if history else math.nan)
+        print(f"train: {stop[0]} at step {step}: checkpoint {last} written; "
+              f"--resume continues from it", flush=True)
     return 0

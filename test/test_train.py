@@ -51,3 +51,28 @@ def test_train_command_writes_a_resumable_checkpoint_with_its_config(tmp_path) -
     _, _, extra = load_checkpoint(out / "last.pt")
     assert extra["step"] == 3
     assert main(["train", "--out", str(tmp_path / "none"), "--resume", "--no-progress"]) == 2
+
+
+def test_sigterm_ends_a_run_with_a_checkpoint_at_the_step_reached(tmp_path) -> None:
+    """kill (SIGTERM) between checkpoints: the run stops at a step boundary, writes last.pt with
+    that step and exits 0, so --resume loses nothing."""
+    import signal
+    import subprocess
+    import sys
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "light3dpose_ros.cli", "train", "--out", str(out),
+           "--batch-size", "1", "--crop", "8", "8", "8", "--v2v-width", "4", "--views", "1", "2",
+           "--people", "1", "2", "--workers", "0", "--no-progress", "--log-every", "1",
+           "--precision", "fp32", "--steps", "100000", "--checkpoint-minutes", "60"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    lines = []
+    for line in proc.stdout:                                           # wait for step 2
+        lines.append(line)
+        if line.startswith('train: {"step": 2,'):
+            proc.send_signal(signal.SIGTERM)
+            break
+    rest, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, "".join(lines) + rest
+    assert "SIGTERM at step" in rest
+    _, _, extra = load_checkpoint(out / "last.pt")
+    assert 2 <= extra["step"] < 100000
