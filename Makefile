@@ -27,8 +27,7 @@ test: weights
 	$(PY) -m pytest -q test
 
 demo: weights
-	$(VENV)/bin/light3dpose replay sample/panoptic_demo -o out/demo.mcap --png out/demo.png --no-track \
-	    --config config/real_rig.yaml
+	$(VENV)/bin/light3dpose replay sample/panoptic_demo -o out/demo.mcap --png out/demo.png --no-track
 
 bench: weights
 	$(PY) -m light3dpose_ros.bench

@@ -9,7 +9,7 @@ estimator:
     center: [0.0, 0.0, 1.2]
   views2d: {backbone: mobilenet_thin, input_height: 368, input_width: 656, weights: ''}
   decode: {peak_threshold: 0.3, nms_kernel: 3, window: 5, paf_threshold: 0.2, paf_samples: 10,
-    min_joints: 8, min_score: 0.0, max_limb_length: 1.0, max_peaks: 100,
+    min_joints: 8, min_score: 0.5, max_limb_length: 1.0, max_peaks: 100,
     # joints refined on / completed from the 2D heatmaps (light3dpose_ros/decode/refine.py)
     refine: true, refine_steps: [0.05, 0.015], refine_points: 7, refine_min_views: 2,
     refine_min_heat: 0.1, refine_radius: 0.25, refine_drop: true, refine_drop_views: 3,

@@ -51,7 +51,7 @@ class DecodeConfig:
     paf_threshold: float = 0.2      # mean PAF line integral below which a limb is dropped
     paf_samples: int = 10           # points sampled along each candidate limb
     min_joints: int = 8             # keep people with more than 7 joints
-    min_score: float = 0.0          # keep people scoring at least this (0.5 for real rigs: README)
+    min_score: float = 0.5          # keep people scoring at least this (0 = every decoded person)
     max_limb_length: float = 1.0    # metres; longer candidate limbs are never considered
     max_peaks: int = 100            # per joint type, strongest kept (bounds time on noisy outputs)
     refine: bool = True             # joints to their 2D heatmaps' multi-view peak (decode/refine.py)

@@ -91,7 +91,7 @@ def test_decoder_drops_small_fragments_and_bad_limbs() -> None:
     vol[14: 14 + 3] = 0.0               # no neck-nose PAF
     vol[14 + 3 * 7: 14 + 3 * 13] = 0.0  # no hip/leg PAFs: only neck and arms (7 joints) remain
     assert decode(vol, CPU_GRID) == []
-    kept = decode(vol, CPU_GRID, DecodeConfig(min_joints=7))
+    kept = decode(vol, CPU_GRID, DecodeConfig(min_joints=7, min_score=0.0))  # 7 of 14 score < 0.5
     assert len(kept) == 2 and all(p.num_joints == 7 for p in kept)
     assert np.isnan(kept[0].joints[8:]).all() and (kept[0].joint_scores[8:] == 0).all()
     assert np.isnan(kept[0].joints[1]).all() and np.isfinite(kept[0].joints[[0, 2, 7]]).all()

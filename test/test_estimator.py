@@ -22,6 +22,7 @@ CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
 def config(**kw) -> EstimatorConfig:
     cfg = EstimatorConfig(model="identity", precision="auto")  # bf16 where AMX makes it fast
     cfg.tracker.enabled = False
+    cfg.decode.min_score = 0.0        # the vote-only identity net scores its people under 0.5
     cfg.views2d.input_width, cfg.views2d.input_height = 328, 184
     for k, v in kw.items():
         setattr(cfg, k, v)

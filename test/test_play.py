@@ -152,7 +152,7 @@ def test_the_node_answers_the_played_sample_bag(listener, tmp_path):
     lis.listen("/light3dpose/poses", PoseArray)
     lis.listen("/light3dpose/markers", MarkerArray)
     shipped = shipped_model() is not None
-    real_rig = tmp_path / "real_rig.yaml"            # the README's setting for real cameras
+    real_rig = tmp_path / "real_rig.yaml"            # a config file given as node parameter
     real_rig.write_text("estimator:\n  decode: {min_score: 0.5}\n")
     node = subprocess.Popen(
         [sys.executable, "-m", "light3dpose_ros.cli", "node", "--calibration",

@@ -50,8 +50,8 @@ def round_trip(tmp_path_factory, demo_dir):
     cfg = Config()
     cfg.estimator.tracker.enabled = False          # the demo frames are unrelated moments
     cfg.estimator.model = "" if shipped_model() else "identity"
-    if shipped_model():
-        cfg.estimator.decode.min_score = 0.5           # the README's setting for real rigs
+    if not shipped_model():
+        cfg.estimator.decode.min_score = 0.0           # the identity net scores under 0.5
     result = replay(tmp / "bag", tmp / "out.mcap", bag_calib, cfg,
                     ReplayOptions(png=tmp / "sheet.png", include_inputs=True, progress=False))
     with BagReader(tmp / "bag") as reader:
