@@ -287,6 +287,32 @@ def _search_with_parent(votes: _Votes, pafs: _Pafs, joint: torch.Tensor, start: 
     return _search(votes, joint, best, cfg, tuple(cfg.refine_steps[1:]))
 
 
+def _missing_rows(joints: np.ndarray, level: list[int], inwards: bool
+                  ) -> list[tuple[int, int, int, int]]:
+    """(person, anchor, target, limb) for every limb of `level` whose anchor joint is found and
+    whose target is missing (anchor = the limb's first joint outwards, its second inwards)."""
+    rows = []
+    for limb in level:
+        a, b = CMU14_LIMBS[limb]
+        anchor, target = (b, a) if inwards else (a, b)
+        have = np.isfinite(joints[:, anchor, 0]) & ~np.isfinite(joints[:, target, 0])
+        rows += [(int(p), anchor, target, limb) for p in np.nonzero(have)[0]]
+    return rows
+
+
+def _shell_candidates(shells: list[torch.Tensor], rows: list[tuple[int, int, int, int]],
+                      joints: np.ndarray, device: torch.device
+                      ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Anchor points (K, 3) and the shell points around them (K, M, 3) of each row's limb
+    (shorter shells padded by repeating their points)."""
+    M = max(len(shells[r[3]]) for r in rows)
+    offs = torch.stack([shells[r[3]][torch.arange(M, device=device) % len(shells[r[3]])]
+                        for r in rows])
+    start = torch.as_tensor(np.stack([joints[r[0], r[1]] for r in rows]), dtype=torch.float32,
+                            device=device)
+    return start, start[:, None] + offs
+
+
 def _complete(votes: _Votes, joints: np.ndarray, scores: np.ndarray, cfg: DecodeConfig,
               device: torch.device, pafs: _Pafs | None = None) -> None:
     """Fill missing joints (in place) from found limb-tree neighbours: outwards from the neck
@@ -297,27 +323,14 @@ def _complete(votes: _Votes, joints: np.ndarray, scores: np.ndarray, cfg: Decode
     shells = [_shell(length, device) for length in NOMINAL_LIMB_LENGTH]
     order = [(lv, False) for lv in _LEVELS] + [(lv, True) for lv in reversed(_LEVELS)]
     for level, inwards in order:
-        people, anchors, targets, limbs = [], [], [], []
-        for limb in level:
-            a, b = CMU14_LIMBS[limb]
-            anchor, target = (b, a) if inwards else (a, b)
-            have = np.isfinite(joints[:, anchor, 0]) & ~np.isfinite(joints[:, target, 0])
-            for p in np.nonzero(have)[0]:
-                people.append(p)
-                anchors.append(anchor)
-                targets.append(target)
-                limbs.append(limb)
-        if not people:
+        missing = _missing_rows(joints, level, inwards)
+        if not missing:
             continue
-        sizes = [len(shells[limb]) for limb in limbs]
-        M = max(sizes)
-        offs = torch.zeros(len(people), M, 3, device=device)
-        for row, limb in enumerate(limbs):                             # pad by repeating
-            sh = shells[limb]
-            offs[row] = sh[torch.arange(M, device=device) % len(sh)]
-        start = torch.as_tensor(joints[people, anchors], dtype=torch.float32, device=device)
+        start, cand = _shell_candidates(shells, missing, joints, device)
+        people = [r[0] for r in missing]
+        targets = [r[2] for r in missing]
+        limbs = [r[3] for r in missing]
         jt = torch.as_tensor(targets, device=device)
-        cand = start[:, None] + offs
         rows = torch.arange(len(people), device=device)
         v = votes.vote(jt, cand)
         if pafs is not None and cfg.refine_paf > 0:
@@ -353,20 +366,10 @@ def _complete_from_volume(volume: _VolumeHeat, joints: np.ndarray, scores: np.nd
     order = [(lv, False) for lv in _LEVELS] + [(lv, True) for lv in reversed(_LEVELS)]
     cap = np.nextafter(float(cfg.refine_min_heat), 0.0)
     for level, inwards in order:
-        rows = []
-        for limb in level:
-            a, b = CMU14_LIMBS[limb]
-            anchor, target = (b, a) if inwards else (a, b)
-            have = np.isfinite(joints[:, anchor, 0]) & ~np.isfinite(joints[:, target, 0])
-            rows += [(int(p), anchor, target, limb) for p in np.nonzero(have)[0]]
+        rows = _missing_rows(joints, level, inwards)
         if not rows:
             continue
-        M = max(len(shells[r[3]]) for r in rows)
-        offs = torch.stack([shells[r[3]][torch.arange(M, device=device) % len(shells[r[3]])]
-                            for r in rows])
-        start = torch.as_tensor(np.stack([joints[r[0], r[1]] for r in rows]),
-                                dtype=torch.float32, device=device)
-        cand = start[:, None] + offs
+        start, cand = _shell_candidates(shells, rows, joints, device)
         jt = torch.as_tensor([r[2] for r in rows], device=device)
         value, k = volume.at(jt, cand).max(1)
         found = cand[torch.arange(len(rows), device=device), k].double().cpu().numpy()
