@@ -240,9 +240,10 @@ def run(args: argparse.Namespace) -> int:
     est.cfg.decode.complete_volume = not args.no_complete_volume
     print(est.describe())
     d = est.cfg.decode
+    completion = d.refine and d.complete                 # what runs: completion needs refine
+    from_volume = completion and d.complete_volume
     print(f"decoder: refinement on the 2D heatmaps {'on' if d.refine else 'off'}, completion "
-          f"{'on' if d.refine and d.complete else 'off'}, from the volume "
-          f"{'on' if d.refine and d.complete and d.complete_volume else 'off'}")
+          f"{'on' if completion else 'off'}, from the volume {'on' if from_volume else 'off'}")
     noise = CLEAN if args.clean else NoiseConfig()
     data = Path(args.data) if args.data else data_dir()
     curves: dict[str, dict[int, dict]] = {}
@@ -273,8 +274,7 @@ def run(args: argparse.Namespace) -> int:
         results = {name: {str(v): slim(r) for v, r in c.items()} for name, c in curves.items()}
         Path(args.json).write_text(json.dumps(
             {"model": est.model_source, "refine": est.cfg.decode.refine,
-             "complete": d.refine and d.complete,
-             "complete_volume": d.refine and d.complete and d.complete_volume, "results": results},
+             "complete": completion, "complete_volume": from_volume, "results": results},
             indent=1))
         print(f"json: {args.json}")
     return 0
