@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "lift": ("light3dpose_ros.lift", "3D skeletons from any 2D detector's keypoints (JSONL)"),
     "train": ("light3dpose_ros.train", "train the volumetric network on synthetic scenes"),
     "eval": ("light3dpose_ros.eval", "evaluate the model: synthetic benchmark, Panoptic GT, tracking"),
+    "export": ("light3dpose_ros.runtime.export", "write the 2D and volumetric networks as ONNX"),
     "bench": ("light3dpose_ros.bench", "speed benchmarks (prints tables)"),
     "setup-weights": ("light3dpose_ros.model.tfpose_weights", "fetch + convert the pretrained 2D weights"),
     "convert-calib": ("light3dpose_ros.calib_tool", "convert a calibration file to our YAML"),
