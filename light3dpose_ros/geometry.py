@@ -10,7 +10,9 @@ Calibration formats read here (all converted to that world frame):
   converted by X_ours = A @ X_pan / 100 with A = [[1,0,0],[0,0,1],[0,-1,0]] (x stays, the
   Panoptic z becomes our y, the Panoptic "down" becomes our "up"); so R_ours = R @ A.T, t_ours = t/100,
 - VoxelPose-style JSON (Shelf/Campus in mmpose / Faster-VoxelPose): per camera R, T (camera
-  centre in mm, x_cam = R @ (X - T)), fx fy cx cy, k = [k1 k2 k3], p = [p1 p2].
+  centre in mm, x_cam = R @ (X - T)), fx fy cx cy, k = [k1 k2 k3], p = [p1 p2],
+- other tools' files (EasyMocap intri/extri.yml, Pose2Sim / anipose / caliscope Calib.toml, ROS
+  camera_calibration YAML referenced from ours): calib_formats.py.
 """
 from __future__ import annotations
 
@@ -273,13 +275,36 @@ class Calibration:
                            self.source)
 
 
-_YAML_CAMERA_KEYS = {"width", "height", "K", "dist", "R", "t", "image_topic", "camera_info_topic"}
+_YAML_CAMERA_KEYS = {"width", "height", "K", "dist", "R", "t", "image_topic", "camera_info_topic",
+                     "camera_info_file"}
 _YAML_REQUIRED = ("width", "height", "K", "R", "t")
+_INTRINSIC_KEYS = ("width", "height", "K", "dist")
 
 
-def load_calibration(path: str | Path) -> Calibration:
-    """Read a calibration file (our YAML, Panoptic JSON or VoxelPose JSON) into world metres, z up."""
+def load_calibration(path: str | Path, units: str | None = None,
+                     up: str | None = None) -> Calibration:
+    """Read a calibration (a file, or EasyMocap's directory) into world metres, z up.
+
+    `units` (m, cm, mm) and `up` (the file's up direction, calib_formats.parse_up) convert the
+    files of other tools (EasyMocap, Calib.toml); without `up` their world must already be z up.
+    """
+    from . import calib_formats as cf
     path = Path(path)
+    if path.is_dir() or path.suffix.lower() == ".toml" or _is_filestorage(path):
+        calib = (cf.load_calib_toml(path, units or "m") if path.suffix.lower() == ".toml"
+                 else cf.scale_world(cf.load_easymocap(path), cf.UNITS[units or "m"]))
+        if up is not None:
+            try:
+                calib = cf.rotate_world(calib, cf.up_rotation(cf.parse_up(up)))
+            except ValueError as exc:
+                raise CalibrationError(f"{path}: {exc}") from exc
+        else:
+            cf.check_world(calib, path)
+        return calib
+    if units is not None or up is not None:
+        raise CalibrationError(f"{path}: --units / --up apply to the files of other tools "
+                               "(EasyMocap intri/extri.yml, Calib.toml); this format has "
+                               "fixed units and axes")
     if not path.is_file():
         raise CalibrationError(f"{path}: calibration file not found")
     text = path.read_text()
@@ -288,6 +313,11 @@ def load_calibration(path: str | Path) -> Calibration:
             data = yaml.safe_load(text)
         except yaml.YAMLError as exc:
             raise CalibrationError(f"{path}: not valid YAML: {exc}") from exc
+        if cf.is_camera_info_yaml(data):
+            raise CalibrationError(
+                f"{path}: a ROS camera_calibration file (one camera's intrinsics, no pose): "
+                "refer to it from a calibration YAML of ours, per camera "
+                "`camera_info_file: <this file>` beside R and t")
         return _calibration_from_ours(data, path)
     try:
         data = json.loads(text)
@@ -303,6 +333,15 @@ def load_calibration(path: str | Path) -> Calibration:
     raise CalibrationError(f"{path}: unknown calibration format: expected our schema "
                            "(top-level 'cameras' mapping), Panoptic ('cameras' list) or "
                            "VoxelPose (camera id -> {R, T, fx, fy, cx, cy, k, p})")
+
+
+def _is_filestorage(path: Path) -> bool:
+    """OpenCV FileStorage YAML (EasyMocap's intri/extri.yml) starts with '%YAML:1.0'."""
+    try:
+        with path.open("rb") as f:
+            return f.read(6) == b"%YAML:"
+    except OSError:
+        return False
 
 
 def _camera(path: Path, name: str, build: Any) -> Camera:
@@ -335,6 +374,8 @@ def _calibration_from_ours(data: Any, path: Path) -> Calibration:
         if unknown:
             raise CalibrationError(f"{path}: camera {name!r}: unknown key(s) {sorted(unknown)}; "
                                    f"expected {sorted(_YAML_CAMERA_KEYS)}")
+        if "camera_info_file" in entry:
+            entry = _with_camera_info(entry, name, path)
         for key in _YAML_REQUIRED:
             if key not in entry:
                 raise CalibrationError(f"{path}: camera {name!r}: missing key {key!r}")
@@ -353,6 +394,23 @@ def _calibration_from_ours(data: Any, path: Path) -> Calibration:
                                            f"string, got {entry[key]!r}")
                 table[name] = entry[key]
     return Calibration(cams, _space(data.get("space"), path), image_topics, info_topics, str(path))
+
+
+def _with_camera_info(entry: dict, name: str, path: Path) -> dict:
+    """A camera entry whose intrinsics come from a ROS camera_calibration YAML."""
+    from .calib_formats import load_camera_info_yaml
+    ref = entry["camera_info_file"]
+    if not isinstance(ref, str) or not ref:
+        raise CalibrationError(f"{path}: camera {name!r}: key 'camera_info_file': expected a "
+                               f"file name, got {ref!r}")
+    both = [k for k in _INTRINSIC_KEYS if k in entry]
+    if both:
+        raise CalibrationError(f"{path}: camera {name!r}: keys {both} and 'camera_info_file' "
+                               "both give intrinsics; keep one")
+    info_path = Path(ref) if Path(ref).is_absolute() else path.parent / ref
+    out = {k: v for k, v in entry.items() if k != "camera_info_file"}
+    out.update(load_camera_info_yaml(info_path, name))
+    return out
 
 
 def _space(entry: Any, path: Path) -> Space | None:
