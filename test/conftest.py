@@ -1,6 +1,15 @@
-"""Shared test fixtures: paths to the real data beside the project."""
+"""Shared test fixtures: the real data beside the project, ROS domain ids, markers.
+
+Markers (registered in setup.cfg): `integration` = starts processes or a ROS graph (nodes, play,
+network namespaces, colcon); `slow` = more than ~20 s of CPU on its own. The fast set:
+`pytest -m "not slow and not integration" test`.
+"""
 from __future__ import annotations
 
+import fcntl
+import os
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -8,7 +17,12 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
 DEMO = SHARED_DATA / "panoptic_demo"
+DEMO_CALIB = DEMO / "camera_parameters.json"
 DEMO_CAMERAS = ("00_03", "00_06", "00_12", "00_13", "00_23")
+
+# Domain ids whose DDS ports stay out of Linux's ephemeral range (ROS 2 docs: 0-101, 215-232).
+DOMAIN_IDS = (*range(1, 102), *range(215, 233))
+DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "light3dpose-ros-domains"
 
 
 def shipped_model() -> Path | None:
@@ -21,8 +35,45 @@ def shipped_model() -> Path | None:
         return None
 
 
+class DomainLease:
+    """A ROS_DOMAIN_ID no other test run on this machine holds: an exclusive lock on a file per
+    id under the temp dir, kept until `release()` (or the process ends, where the OS drops it)."""
+
+    def __init__(self) -> None:
+        DOMAIN_LOCKS.mkdir(parents=True, exist_ok=True)
+        start = os.getpid() % len(DOMAIN_IDS)           # spread concurrent runs over the ids
+        for k in range(len(DOMAIN_IDS)):
+            domain = DOMAIN_IDS[(start + k) % len(DOMAIN_IDS)]
+            fd = os.open(DOMAIN_LOCKS / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                os.close(fd)
+                continue
+            self.id, self._fd = domain, fd
+            return
+        raise RuntimeError(f"all ROS domain ids are held (locks in {DOMAIN_LOCKS})")
+
+    def release(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)   # closing drops the lock
+            self._fd = -1
+
+
+@pytest.fixture
+def ros_domain() -> Iterator[int]:
+    """A ROS_DOMAIN_ID of this test's own (see DomainLease)."""
+    lease = DomainLease()
+    try:
+        yield lease.id
+    finally:
+        lease.release()
+
+
 @pytest.fixture(scope="session")
 def demo_dir() -> Path:
+    """The real Panoptic demo frames + calibration (../shared/data/panoptic_demo); skips the
+    test where they are not."""
     if not DEMO.is_dir():
         pytest.skip(f"real demo data not found at {DEMO}")
     return DEMO

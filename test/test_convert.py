@@ -1,20 +1,18 @@
 """Image / CompressedImage / CameraInfo conversions by hand, on real Panoptic frames."""
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 import pytest
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+
+from conftest import DEMO as DATA
 
 from light3dpose_ros.geometry import load_calibration
 from light3dpose_ros.ros.convert import (
     ENCODINGS, ConvertError, bgr_to_compressed, bgr_to_image, camera_from_info,
     camera_info_intrinsics, camera_to_info, compressed_to_bgr, image_to_bgr,
     intrinsics_disagreement, ns_to_stamp, stamp_to_ns)
-
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
 
 
 @pytest.fixture(scope="module")

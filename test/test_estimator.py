@@ -1,12 +1,14 @@
 """The Estimator: its two halves, camera handling, tracker, precision paths (no ROS)."""
 from __future__ import annotations
 
-from pathlib import Path
+import time
 
 import cv2
 import numpy as np
 import pytest
 import torch
+
+from conftest import DEMO as DATA
 
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.estimator import Estimator, EstimatorError, shipped_model_path
@@ -15,7 +17,6 @@ from light3dpose_ros.maps import ViewMaps
 from light3dpose_ros.synth.poses import sample_scene
 from light3dpose_ros.synth.render import CLEAN, render_view
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
 CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
 
 
@@ -62,12 +63,17 @@ def test_fuse_finds_people_where_they_are(estimator: Estimator, scene) -> None:
     """Even the untrained identity network (the mean over views of the lifted maps) puts every
     skeleton it decodes on one of the real people."""
     people, maps = scene
+    estimator.timing.clear()
+    t0 = time.perf_counter()
     found = estimator.fuse(maps, 0)
+    wall_ms = 1e3 * (time.perf_counter() - t0)
     assert found, "no people decoded from clean maps of 5 views"
     for skel in found:
         assert skel.num_joints >= 8 and np.isnan(skel.joints[~skel.valid]).all()
         assert min(mean_error(skel, gt) for gt in people) < 0.2
-    assert estimator.timing["fuse_ms"] > 0
+    # the half that ran reports its own time, in ms, within the call's wall time
+    assert set(estimator.timing) == {"fuse_ms"}
+    assert 0 < estimator.timing["fuse_ms"] <= wall_ms
 
 
 def test_fuse_takes_any_subset_of_views(estimator: Estimator, scene) -> None:
@@ -151,7 +157,12 @@ def test_estimate_is_views_then_fuse_on_real_images(estimator: Estimator) -> Non
     names = ["00_12", "00_13"]
     images = {n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_00004500.jpg")), (480, 270),
                             interpolation=cv2.INTER_AREA) for n in names}
+    estimator.timing.clear()
+    t0 = time.perf_counter()
     views = estimator.views(images, 7)
+    wall_ms = 1e3 * (time.perf_counter() - t0)
+    assert set(estimator.timing) == {"views_ms"}
+    assert 0 < estimator.timing["views_ms"] <= wall_ms
     assert set(views) == set(names)
     for n, vm in views.items():
         assert vm.heatmaps.shape == (14, 23, 41) and vm.stamp_ns == 7
@@ -162,14 +173,14 @@ def test_estimate_is_views_then_fuse_on_real_images(estimator: Estimator) -> Non
     assert len(joined) == len(split)
     for a, b in zip(joined, split):
         np.testing.assert_array_equal(a.joints, b.joints)
-    assert estimator.timing["views_ms"] > 0
 
 
 def test_setup_errors_are_clear(calib) -> None:
-    with pytest.raises(EstimatorError, match="CUDA is not available"):
-        if torch.cuda.is_available():
-            raise EstimatorError("CUDA is not available (skipped: this machine has CUDA)")
-        Estimator(config(device="cuda"), {"00_03": calib.cameras["00_03"]})
+    if not torch.cuda.is_available():   # (with CUDA there is nothing to refuse)
+        with pytest.raises(EstimatorError, match="CUDA is not available"):
+            Estimator(config(device="cuda"), {"00_03": calib.cameras["00_03"]})
+    with pytest.raises(EstimatorError, match="estimator.device"):
+        Estimator(config(device="not_a_device"), {"00_03": calib.cameras["00_03"]})
     cfg = config()
     cfg.grid.shape = (30, 32, 16)
     with pytest.raises(EstimatorError, match="divisible by 4"):

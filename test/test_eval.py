@@ -5,10 +5,13 @@ import json
 
 import cv2
 import numpy as np
+import pytest
 
 from light3dpose_ros.cli import main
 from light3dpose_ros.eval import panoptic_frames
 from light3dpose_ros.synth.rigs import data_dir
+
+pytestmark = pytest.mark.slow
 
 
 def test_eval_prints_tables_and_writes_plot_and_json(tmp_path, capsys) -> None:

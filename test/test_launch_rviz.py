@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH = REPO / "launch" / "light3dpose.launch.py"
 RVIZ = REPO / "config" / "light3dpose.rviz"

@@ -19,10 +19,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import shipped_model
+from conftest import DEMO as DATA, shipped_model
 
 ROOT = Path(__file__).resolve().parents[1]
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
 CALIB = DATA / "camera_parameters.json"
 CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
 FRAME = "00004500"
@@ -40,7 +39,7 @@ STARTUP_TIMEOUT = 240.0    # seconds: importing torch and building the models on
 class Rig:
     """Publisher + node processes on a private ROS domain, and a listener in this process."""
 
-    def __init__(self, tmp_path: Path, cameras: list[str], node_args: list[str],
+    def __init__(self, tmp_path: Path, domain: int, cameras: list[str], node_args: list[str],
                  size: tuple[int, int] = SIZE) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
@@ -48,7 +47,7 @@ class Rig:
         from rclpy.executors import SingleThreadedExecutor
         from visualization_msgs.msg import MarkerArray
 
-        self.domain = 1 + (os.getpid() * 7 + len(node_args) * 13 + int(time.time())) % 100
+        self.domain = domain
         env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain), PYTHONUNBUFFERED="1",
                    ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", RCUTILS_COLORIZED_OUTPUT="0",
                    FASTRTPS_DEFAULT_PROFILES_FILE=str(FASTDDS_PROFILE))
@@ -145,10 +144,13 @@ def people_in(markers_msg) -> int:
     return len({m.ns for m in markers_msg.markers if m.type == 7})   # SPHERE_LIST per person
 
 
-def test_node_publishes_skeletons_and_goes_on_when_a_camera_stops(tmp_path: Path) -> None:
+@pytest.mark.integration
+@pytest.mark.slow
+def test_node_publishes_skeletons_and_goes_on_when_a_camera_stops(tmp_path: Path,
+                                                                  ros_domain: int) -> None:
     model = shipped_model()
     # with the shipped model: images and network input large enough to count the 3 people
-    rig = Rig(tmp_path, CAMERAS,
+    rig = Rig(tmp_path, ros_domain, CAMERAS,
               node_args(CAMERAS, str(model) if model else "identity", "-p", "min_cameras:=4",
                         net_input=INPUT_3D if model else INPUT),
               size=SIZE_3D if model else SIZE)
@@ -177,7 +179,14 @@ def test_node_publishes_skeletons_and_goes_on_when_a_camera_stops(tmp_path: Path
         newest = {max(f["stamps"].values()) for f in rig.frames if len(f["stamps"]) == 5}
         assert any(s in newest for s in pose_stamps)
         diag = rig.diag()
-        assert float(diag["fps"]) >= 0 and float(diag["latency_ms_mean"]) >= 0
+        periods = [{kv.key: float(kv.value) for kv in m.status[0].values
+                    if kv.key in ("fps", "latency_ms_mean", "latency_ms_max")}
+                   for m in rig.diagnostics]
+        busy = [p for p in periods if p["fps"] > 0]
+        assert busy, f"no diagnostics period with a result: {periods}"
+        assert all(0 < p["latency_ms_mean"] <= p["latency_ms_max"] for p in busy), busy
+        assert all(p == {"fps": 0.0, "latency_ms_mean": 0.0, "latency_ms_max": 0.0}
+                   for p in periods if p["fps"] == 0), periods
         assert int(diag["sync_sets"]) + int(diag["sync_partial_sets"]) >= 2
         assert int(diag["sets_processed"]) >= before
         assert rig.stop_node(signal.SIGINT) == 0
@@ -192,9 +201,11 @@ def test_node_publishes_skeletons_and_goes_on_when_a_camera_stops(tmp_path: Path
     assert counts and np.median(counts) == 3, f"people per result: {counts}"
 
 
-def test_bad_inputs_are_counted_warned_once_and_never_kill_the_node(tmp_path: Path) -> None:
+@pytest.mark.integration
+def test_bad_inputs_are_counted_warned_once_and_never_kill_the_node(tmp_path: Path,
+                                                                    ros_domain: int) -> None:
     cams = ["00_12", "00_13"]
-    rig = Rig(tmp_path, cams, node_args(cams + ["not_a_camera"], "identity",
+    rig = Rig(tmp_path, ros_domain, cams, node_args(cams + ["not_a_camera"], "identity",
                                         "-p", "warn_interval:=300.0", "-p", "tracking:=false"))
     try:
         rig.spin_until(lambda: len(rig.poses) >= 1, STARTUP_TIMEOUT, "a first result")
@@ -265,15 +276,16 @@ def test_pose_array_missing_takes_a_yaml_nan_and_names_its_values() -> None:
             Settings.from_values(dict(base, pose_array_missing=bad))
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("value, quote", [("nan", ""), (".nan", ""), ("nan", '"')])
 def test_node_starts_with_pose_array_missing_nan_from_a_params_file(
-        tmp_path: Path, value: str, quote: str) -> None:
+        tmp_path: Path, ros_domain: int, value: str, quote: str) -> None:
     """The params file's pose_array_missing passes the parameter checks (the node then stops at
     the next set-up step, an unknown camera, with its one-line error and no traceback)."""
     params = tmp_path / "params.yaml"
     params.write_text(f"light3dpose:\n  ros__parameters:\n"
                       f"    pose_array_missing: {quote}{value}{quote}\n")
-    env = dict(os.environ, ROS_DOMAIN_ID="99", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     proc = subprocess.run([sys.executable, "-m", "light3dpose_ros.cli", "node", "--calibration",
                            str(CALIB), "--cameras", "nope", "--params-file", str(params)],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
@@ -317,9 +329,10 @@ def test_throttle_and_topic_names() -> None:
     (["--calibration", str(CALIB), "--ros-args", "-p", "pose_array_missing:=0.5"],
      "parameter 'pose_array_missing': expected skip or nan, got 0.5"),
 ])
-def test_setup_errors_exit_with_a_clear_message(tmp_path: Path, args: list[str],
+@pytest.mark.integration
+def test_setup_errors_exit_with_a_clear_message(tmp_path: Path, ros_domain: int, args: list[str],
                                                 message: str) -> None:
-    env = dict(os.environ, ROS_DOMAIN_ID="99", ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     proc = subprocess.run([sys.executable, "-m", "light3dpose_ros.cli", "node", *args], cwd=ROOT,
                           env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stdout + proc.stderr

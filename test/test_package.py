@@ -15,6 +15,8 @@ import pytest
 
 from conftest import REPO
 
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
 VENV_BIN = Path(sys.executable).parent
 
 

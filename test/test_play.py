@@ -2,7 +2,6 @@
 ROS_DOMAIN_ID per test), and the node answering a played bag."""
 from __future__ import annotations
 
-import itertools
 import os
 import signal
 import subprocess
@@ -12,11 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import shipped_model
+from conftest import DEMO, shipped_model
+
+pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "sample" / "panoptic_demo"
-_DOMAINS = itertools.count((os.getpid() % 50) * 4 + 20)   # 20..219, distinct per test
 
 
 def _env(domain: int) -> dict[str, str]:
@@ -81,9 +81,9 @@ def _stamp(msg) -> int:
     return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
 
 
-def test_play_publishes_the_recorded_messages_with_their_spacing(listener):
+def test_play_publishes_the_recorded_messages_with_their_spacing(listener, ros_domain):
     from sensor_msgs.msg import CameraInfo, CompressedImage
-    domain = next(_DOMAINS)
+    domain = ros_domain
     lis = listener(domain)
     lis.listen("/cam_00_03/image_raw/compressed", CompressedImage)
     lis.listen("/cam_00_23/camera_info", CameraInfo)
@@ -108,7 +108,7 @@ def test_play_publishes_the_recorded_messages_with_their_spacing(listener):
 
 
 def test_play_loop_repeats_until_sigterm_and_skips_types_without_python_package(
-        tmp_path, listener):
+        tmp_path, listener, ros_domain):
     from visualization_msgs.msg import MarkerArray
 
     from light3dpose_ros.bags.outputs import ResultTopics
@@ -121,7 +121,7 @@ def test_play_loop_repeats_until_sigterm_and_skips_types_without_python_package(
         for k in range(3):
             person = Skeleton3D(np.random.default_rng(k).normal(size=(14, 3)), np.ones(14), 1.0, k)
             results.write(w, 1_000_000_000 + k * 100_000_000, [person])
-    domain = next(_DOMAINS)
+    domain = ros_domain
     lis = listener(domain)
     lis.listen("/light3dpose/markers", MarkerArray)
     proc = _play(domain, str(bag), "--loop", "--wait-for-subscribers", "20",
@@ -140,14 +140,14 @@ def test_play_loop_repeats_until_sigterm_and_skips_types_without_python_package(
         in out
 
 
-def test_the_node_answers_the_played_sample_bag(listener, tmp_path):
+def test_the_node_answers_the_played_sample_bag(listener, tmp_path, ros_domain):
     """Live: the node in one process, `play` of the built-in sample in another; the node
     publishes PoseArray + MarkerArray stamped with the sample's set stamps (3 people each with
     the shipped model; before it exists the untrained baseline runs and only the flow is
     checked)."""
     from geometry_msgs.msg import PoseArray
     from visualization_msgs.msg import MarkerArray
-    domain = next(_DOMAINS)
+    domain = ros_domain
     lis = listener(domain)
     lis.listen("/light3dpose/poses", PoseArray)
     lis.listen("/light3dpose/markers", MarkerArray)
@@ -184,10 +184,11 @@ def test_the_node_answers_the_played_sample_bag(listener, tmp_path):
         assert all(len(p.poses) >= 3 * 8 for p in poses)
 
 
-def test_play_of_a_truncated_bag_publishes_what_is_left_and_says_where_it_stopped(tmp_path):
+def test_play_of_a_truncated_bag_publishes_what_is_left_and_says_where_it_stopped(tmp_path,
+                                                                                  ros_domain):
     from light3dpose_ros.bags.make_bag import BagOptions, make_bag
     from light3dpose_ros.geometry import load_calibration
-    data = REPO.parent / "shared" / "data" / "panoptic_demo"
+    data = DEMO
     if not data.is_dir():
         pytest.skip(f"real demo data not found at {data}")
     bag = tmp_path / "cut.mcap"
@@ -195,7 +196,7 @@ def test_play_of_a_truncated_bag_publishes_what_is_left_and_says_where_it_stoppe
              BagOptions(scale=0.25, max_frames=4, compressed=False, chunk_size=1 << 18,
                         rate=50.0))
     os.truncate(bag, int(bag.stat().st_size * 0.6))
-    proc = _play(next(_DOMAINS), str(bag))
+    proc = _play(ros_domain, str(bag))
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 1, out
     assert "damaged bag" in out and str(bag) in out and "intact up to byte" in out

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 import yaml
-from conftest import shipped_model
+from conftest import DEMO_CALIB, shipped_model
 
 from light3dpose_ros.bags.make_bag import BagOptions, make_bag
 from light3dpose_ros.bags.reader import BagReader
@@ -18,6 +18,8 @@ from light3dpose_ros.bags.types import IMAGE_TYPES, deserialize, stamp_ns
 from light3dpose_ros.cli import main
 from light3dpose_ros.config import Config
 from light3dpose_ros.geometry import load_calibration, save_calibration
+
+pytestmark = pytest.mark.slow
 
 CAMS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
 FRAMES = 2
@@ -103,8 +105,7 @@ def test_inputs_are_copied_and_the_rig_is_in_tf_static(round_trip):
     frames = {t.child_frame_id: t for t in tf.transforms}
     assert set(frames) == {f"cam_{c}" for c in CAMS}
     assert all(t.header.frame_id == "world" for t in tf.transforms)
-    calib = load_calibration(Path(__file__).resolve().parents[2] / "shared" / "data" /
-                             "panoptic_demo" / "camera_parameters.json")
+    calib = load_calibration(DEMO_CALIB)
     t = frames["cam_00_06"].transform.translation
     np.testing.assert_allclose([t.x, t.y, t.z], calib.cameras["00_06"].center, atol=1e-9)
 

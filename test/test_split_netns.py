@@ -24,10 +24,11 @@ from typing import Iterator
 
 import numpy as np
 import pytest
-from conftest import shipped_model
+from conftest import DEMO as DATA, DomainLease, shipped_model
+
+pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
 CALIB = DATA / "camera_parameters.json"
 FRAME = "00004500"
 SIZE = (480, 270)          # published image size (the demo is 1920x1080)
@@ -68,7 +69,8 @@ class Lan:
         self.switch = f"{self.prefix}sw"
         self.hosts = [f"{self.prefix}h{i}" for i in range(hosts)]
         self.procs: list[subprocess.Popen] = []
-        self.domain_id = 1 + (os.getpid() * 7 + n * 13) % 200
+        self._domain = DomainLease()
+        self.domain_id = self._domain.id
         try:
             self._build()
         except BaseException:
@@ -144,6 +146,7 @@ class Lan:
                 proc.wait()
         for ns in [*self.hosts, self.switch]:
             _ip("netns", "del", ns, check=False)
+        self._domain.release()
 
 
 @pytest.fixture
@@ -409,12 +412,11 @@ def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tm
         assert "Traceback" not in logs[name].read_text(), dump()
 
 
-
 # ------------------------------------------------------------------------------------------------
 # The nodes' own checks (one host, no namespaces needed)
 # ------------------------------------------------------------------------------------------------
-def test_view_node_needs_exactly_one_camera():
-    env = dict(os.environ, ROS_DOMAIN_ID=str(200 + os.getpid() % 30),
+def test_view_node_needs_exactly_one_camera(ros_domain):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain),
                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     res = subprocess.run([sys.executable, "-m", "light3dpose_ros.cli", "view_node",
                           "--calibration", str(CALIB), "--cameras", "00_12,00_13"],
@@ -436,7 +438,7 @@ def _maps_pair(camera, h: int, stamp: int):
     return msg, info
 
 
-def test_fusion_node_rejects_bad_maps_and_goes_on(tmp_path):
+def test_fusion_node_rejects_bad_maps_and_goes_on(tmp_path, ros_domain):
     """Bad maps and maps_info are counted by kind and warned about once, naming the topic;
     a set of mixed map sizes is rejected; the next good set is published."""
     if not CALIB.is_file():
@@ -449,7 +451,7 @@ def test_fusion_node_rejects_bad_maps_and_goes_on(tmp_path):
     from sensor_msgs.msg import CameraInfo, CompressedImage
 
     from light3dpose_ros.geometry import load_calibration
-    domain = 100 + (os.getpid() * 3) % 100
+    domain = ros_domain
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))
     log = tmp_path / "fusion.log"

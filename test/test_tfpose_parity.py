@@ -10,11 +10,14 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import DEMO
+
 from light3dpose_ros import cli
 from light3dpose_ros.config import Views2DConfig
 from light3dpose_ros.model import tfpose_weights as tw
 
-DEMO = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
+pytestmark = pytest.mark.slow
+
 FRAMES = (("00_12", "00004500"), ("00_03", "00013007"))
 
 

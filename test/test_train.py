@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import torch
 
 from light3dpose_ros.cli import main
@@ -10,6 +11,8 @@ from light3dpose_ros.model.targets import volumetric_loss
 from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet, load_checkpoint
 from light3dpose_ros.synth.scenes import SceneConfig
 from light3dpose_ros.train import learning_rate, make_batch
+
+pytestmark = pytest.mark.slow
 
 
 def test_a_few_steps_lower_the_loss() -> None:

@@ -494,7 +494,7 @@ class Light3DPoseNode(Node):
                 self._adapt_tracker(sync_set.stamp_ns)
                 self._process(sync_set, updates)
             except Exception as exc:  # never let one set take the worker down
-                if self._stop.is_set():
+                if self._stop.is_set() or not self.context.ok():   # shutting down (SIGTERM)
                     return
                 self._count("inference_errors")
                 if self.throttle(("worker", type(exc).__name__)) is not None:
