@@ -18,7 +18,15 @@ What differs, on purpose:
   later message (stamp >= window start + slop) or has been silent for `dead_after` seconds, or
   stream time has moved `slop + wait` past its oldest message (stamps, not wall time, so a
   replay behaves like the live run). Partial sets assume each stream arrives roughly in order.
-- Every dropped message is counted by reason (`stats()`).
+- One bad clock costs only its own frames. "Stream time" is each stream's latest stamp, and the
+  reference for expiry is the newest of them less than slop + wait ahead of a robust order
+  statistic (the lower median, or the min_cameras-th newest if lower): a camera far ahead (or
+  one that sent a single stamp of 2038) is left out of it and cannot expire everyone else's
+  messages on arrival; one far behind only sees its own messages expire. A stream whose stamp jumps back by more than `max_jump`
+  drops its own queued later messages (they could never match again). For healthy streams
+  (all within slop + wait of that statistic) the reference is the plain newest stamp, as before.
+- Every dropped message is counted by reason (`stats()`), and per stream (`stream_stats()`);
+  `clock_offsets()` gives each stream's latest stamp minus the rig's (the lower median).
 """
 from __future__ import annotations
 
@@ -27,10 +35,13 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
-DROP_REASONS = ("queue_overflow", "unmatched", "duplicate", "unknown_camera")
+DROP_REASONS = ("queue_overflow", "unmatched", "duplicate", "unknown_camera", "clock_jump")
 """queue_overflow: pushed out of a full queue; unmatched: expired (partial mode) or flushed without
 enough cameras; duplicate: a second message with the same stamp on one stream replaced the first;
-unknown_camera: `add` with a name not given to the constructor."""
+unknown_camera: `add` with a name not given to the constructor; clock_jump: queued messages of a
+stream whose clock then jumped back by more than `max_jump` (they were far in its future)."""
+MAX_STAMP_NS = (1 << 63) - 1
+"""Stamps are int64 nanoseconds (builtin_interfaces/Time fits); larger ones are refused."""
 
 
 @dataclass(frozen=True)
@@ -58,53 +69,67 @@ class ApproximateTimeSynchronizer:
     in message_filters); min_cameras: 0 or len(names) = only complete sets, else the fewest
     streams a partial set may have; wait: seconds of stream time a partial set waits beyond its
     window for the missing streams (default: slop); dead_after: seconds of silence after which a
-    stream is not waited for at all (a dead camera costs no latency).
+    stream is not waited for at all (a dead camera costs no latency); max_jump: seconds a
+    stream's stamp may go back to the others' before its queued later messages are dropped
+    (`clock_jump`).
     """
 
     def __init__(self, names: Sequence[str], queue_size: int, slop: float, min_cameras: int,
                  callback: Callable[[SyncSet], Any], wait: float | None = None,
-                 dead_after: float = 1.0) -> None:
+                 dead_after: float = 1.0, max_jump: float = 1.0) -> None:
         names = [str(n) for n in names]
         if not names or len(set(names)) != len(names):
             raise ValueError(f"synchronizer: expected distinct stream names, got {names}")
         if queue_size < 1:
             raise ValueError(f"synchronizer: queue_size must be >= 1, got {queue_size}")
-        if not slop > 0:
+        if not 0 < slop < 1e9:
             raise ValueError(f"synchronizer: slop must be > 0 seconds, got {slop}")
         if min_cameras < 0 or min_cameras > len(names):
             raise ValueError(f"synchronizer: min_cameras must be 0..{len(names)} "
                              f"(0 = all), got {min_cameras}")
         wait = slop if wait is None else wait
-        if wait < 0:
+        if not 0 <= wait < 1e9:
             raise ValueError(f"synchronizer: wait must be >= 0 seconds, got {wait}")
         self.names = tuple(names)
         self.queue_size = int(queue_size)
         self.slop_ns = int(round(slop * 1e9))
         self.wait_ns = int(round(wait * 1e9))
+        if not (0 <= dead_after < 1e9 and 0 < max_jump < 1e9):
+            raise ValueError(f"synchronizer: dead_after and max_jump must be finite seconds "
+                             f"(>= 0, > 0), got {dead_after}, {max_jump}")
         self.dead_ns = int(round(dead_after * 1e9))
+        self.jump_ns = int(round(max_jump * 1e9))
         self.min_cameras = len(names) if min_cameras == 0 else int(min_cameras)
         self.callback = callback
         self._index = {n: i for i, n in enumerate(names)}
         self._lock = threading.Lock()
         self._stats = {"received": 0, "sets": 0, "partial_sets": 0,
                        **{f"drop_{r}": 0 for r in DROP_REASONS}}
+        self._per_stream = {n: {"received": 0, "used": 0, "dropped": 0} for n in self.names}
         self.reset()
 
     # --- public -------------------------------------------------------------------------------
     def add(self, name: str, stamp_ns: int, item: Any) -> None:
-        """Queue one message; emit every set it completes or that expired."""
+        """Queue one message; emit every set it completes or that expired.
+        Raises ValueError for a stamp outside int64 nanoseconds (nothing is queued)."""
+        stamp_ns = int(stamp_ns)
+        if not -MAX_STAMP_NS <= stamp_ns <= MAX_STAMP_NS:
+            raise ValueError(f"synchronizer: stamp {stamp_ns} ns outside int64 nanoseconds")
         with self._lock:
             self._stats["received"] += 1
             q = self._index.get(name)
             if q is None:
                 self._stats["drop_unknown_camera"] += 1
                 return
-            stamp_ns = int(stamp_ns)
+            self._per_stream[name]["received"] += 1
             if not self._started:  # streams not heard from yet count as heard now (for dead_after)
                 self._newest = [stamp_ns] * len(self.names)
                 self._started = True
+            if self._newest[q] - stamp_ns > self.jump_ns and self._back_in_line(q, stamp_ns):
+                self._drop_after(q, stamp_ns + self.jump_ns)
             self._insert(q, stamp_ns, item)
-            self._newest[q] = max(self._newest[q], stamp_ns)
+            self._newest[q] = stamp_ns  # the latest, not the largest: a clock may come back
+            self._heard[q] = True
             ready = self._expire(force=False)
             if self._queued(q, stamp_ns):  # not taken by an expired partial set
                 full = self._search(q, stamp_ns, len(self.names))
@@ -126,7 +151,21 @@ class ApproximateTimeSynchronizer:
             self._stamps: list[list[int]] = [[] for _ in self.names]
             self._items: list[list[Any]] = [[] for _ in self.names]
             self._newest = [0] * len(self.names)
+            self._heard = [False] * len(self.names)
             self._started = False
+
+    def stream_stats(self) -> dict[str, dict[str, int]]:
+        """Per stream: received, used (in an emitted set), dropped (any reason)."""
+        with self._lock:
+            return {n: dict(v) for n, v in self._per_stream.items()}
+
+    def clock_offsets(self) -> dict[str, int]:
+        """Per stream heard from: its latest stamp minus the lower median of all latest (ns)."""
+        with self._lock:
+            if not self._started:
+                return {}
+            mid = sorted(self._newest)[(len(self.names) - 1) // 2]
+            return {n: v - mid for n, v in zip(self.names, self._newest)}
 
     def stats(self) -> dict[str, int]:
         """Counters: received, sets, partial_sets, drop_<reason> (see DROP_REASONS), queued."""
@@ -141,18 +180,37 @@ class ApproximateTimeSynchronizer:
         i = bisect.bisect_left(stamps, stamp)
         return i < len(stamps) and stamps[i] == stamp
 
+    def _drop(self, q: int, reason: str, n: int = 1) -> None:
+        self._stats[f"drop_{reason}"] += n
+        self._per_stream[self.names[q]]["dropped"] += n
+
+    def _back_in_line(self, q: int, stamp: int) -> bool:
+        """True if `stamp` is within max_jump of the other streams' lower median (stream q's
+        clock jumped back to the rig's: its queued stamps far ahead were a bad clock)."""
+        others = sorted(v for o, (v, h) in enumerate(zip(self._newest, self._heard))
+                        if h and o != q)
+        return bool(others) and abs(stamp - others[(len(others) - 1) // 2]) <= self.jump_ns
+
+    def _drop_after(self, q: int, stamp: int) -> None:
+        """Drop stream q's queued messages with stamps > `stamp` (its clock jumped back)."""
+        i = bisect.bisect_right(self._stamps[q], stamp)
+        n = len(self._stamps[q]) - i
+        if n:
+            del self._stamps[q][i:], self._items[q][i:]
+            self._drop(q, "clock_jump", n)
+
     def _insert(self, q: int, stamp: int, item: Any) -> None:
         stamps, items = self._stamps[q], self._items[q]
         i = bisect.bisect_left(stamps, stamp)
         if i < len(stamps) and stamps[i] == stamp:
             items[i] = item
-            self._stats["drop_duplicate"] += 1
+            self._drop(q, "duplicate")
             return
         stamps.insert(i, stamp)
         items.insert(i, item)
         if len(stamps) > self.queue_size:
             del stamps[0], items[0]
-            self._stats["drop_queue_overflow"] += 1
+            self._drop(q, "queue_overflow")
 
     def _search(self, q: int, stamp: int, need: int) -> dict[int, int] | None:
         """The tightest set containing (q, stamp) with >= `need` streams: {stream: stamp}.
@@ -220,6 +278,7 @@ class ApproximateTimeSynchronizer:
             i = bisect.bisect_left(self._stamps[o], chosen[o])
             stamps[self.names[o]] = self._stamps[o].pop(i)
             items[self.names[o]] = self._items[o].pop(i)
+            self._per_stream[self.names[o]]["used"] += 1
         missing = tuple(n for i, n in enumerate(self.names) if i not in chosen)
         self._stats["partial_sets" if missing else "sets"] += 1
         return SyncSet(max(stamps.values()), stamps, items, missing)
@@ -229,7 +288,7 @@ class ApproximateTimeSynchronizer:
         ready: list[SyncSet] = []
         if self.min_cameras == len(self.names) and not force:
             return ready  # message_filters semantics: messages leave only by matching/overflow
-        newest = max(self._newest)
+        newest = self._reference()
         while True:
             heads = [(s[0], q) for q, s in enumerate(self._stamps) if s]
             if not heads:
@@ -246,6 +305,21 @@ class ApproximateTimeSynchronizer:
                 return ready
             if chosen is None:
                 del self._stamps[q][0], self._items[q][0]
-                self._stats["drop_unmatched"] += 1
+                self._drop(q, "unmatched")
             else:
                 ready.append(self._take(chosen, stamp))
+
+    def _reference(self) -> int:
+        """Stream time for expiry: the newest latest stamp, leaving out streams that run ahead
+        of the rig: slop + wait past a robust order statistic of the streams heard from (the
+        lower median, or the min_cameras-th newest if lower) with at least min_cameras streams
+        that far behind them. One clock far ahead cannot move it; healthy streams give the plain
+        newest stamp, as message_filters' expiry would."""
+        heard = sorted(v for v, h in zip(self._newest, self._heard) if h)
+        k = min((len(heard) - 1) // 2, len(heard) - self.min_cameras)
+        if k < 0:
+            return max(self._newest)
+        gap = self.slop_ns + self.wait_ns
+        keep = [v for v in heard
+                if v < heard[k] + gap or bisect.bisect_right(heard, v - gap) < self.min_cameras]
+        return max(keep)

@@ -1,0 +1,118 @@
+"""Hostile input: one bad camera clock must cost only its own frames (synchronizer and replay)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import yaml
+
+from light3dpose_ros.bags.make_bag import BagOptions, make_bag
+from light3dpose_ros.bags.reader import BagReader
+from light3dpose_ros.bags.replay import ReplayOptions, replay
+from light3dpose_ros.bags.types import IMAGE_TYPES, deserialize, serialize, stamp_ns, time_msg
+from light3dpose_ros.bags.writer import BagWriter
+from light3dpose_ros.config import Config
+from light3dpose_ros.geometry import load_calibration
+from light3dpose_ros.sync import ApproximateTimeSynchronizer
+
+S = 1_000_000_000
+YEARS = 12 * 365 * 86400 * S        # a clock 12 years ahead (2038 for a 2026 rig)
+CAMS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
+
+
+@pytest.mark.parametrize("offset", [YEARS, -YEARS, 3 * S])
+def test_one_camera_off_by_years_costs_only_its_own_frames(offset: int) -> None:
+    out: list = []
+    sync = ApproximateTimeSynchronizer(CAMS, 10, 0.05, 4, out.append)
+    period = S // 10
+    bad = range(20, 60)
+    for k in range(100):
+        for cam in CAMS:
+            shift = offset if cam == CAMS[-1] and k in bad else 0
+            sync.add(cam, 1_700_000_000 * S + k * period + shift, k)
+    sync.flush()
+    frames = sorted(s.items[CAMS[0]] for s in out)
+    assert frames == list(range(100))                      # a set for every frame
+    # the bad camera is missing from its bad frames and at most the first one after them (the
+    # rig cannot know that its clock is back before its message comes)
+    short = [s.items[CAMS[0]] for s in out if len(s.items) < 5]
+    assert set(bad) <= set(short) <= set(bad) | {bad.stop}
+    assert all(s.missing == (CAMS[-1],) for s in out if len(s.items) < 5)
+    assert all(s.spread_ns < 0.05 * S for s in out)
+    assert sync.stream_stats()[CAMS[-1]]["used"] >= 59
+
+
+def test_far_future_stamps_do_not_pin_a_complete_only_queue() -> None:
+    """min_cameras = all: the camera's queue full of 2038 stamps empties when its clock returns."""
+    out: list = []
+    sync = ApproximateTimeSynchronizer(["a", "b"], 5, 0.05, 0, out.append)
+    for k in range(30):
+        t = k * S // 10
+        sync.add("a", t, k)
+        sync.add("b", t + (YEARS if 5 <= k < 15 else 0), k)
+    assert [s.items["a"] for s in out] == [k for k in range(30) if not 5 <= k < 15]
+    assert sync.stats()["drop_clock_jump"] == 5
+
+
+def test_clock_offsets_name_the_bad_camera() -> None:
+    sync = ApproximateTimeSynchronizer(CAMS, 10, 0.05, 4, lambda s: None)
+    for cam in CAMS:
+        sync.add(cam, 100 * S + (YEARS if cam == "00_12" else 0), None)
+    offsets = sync.clock_offsets()
+    assert offsets["00_12"] == YEARS and all(offsets[c] == 0 for c in CAMS if c != "00_12")
+
+
+def test_stamps_outside_int64_are_refused() -> None:
+    sync = ApproximateTimeSynchronizer(["a"], 1, 0.05, 0, lambda s: None)
+    with pytest.raises(ValueError, match="int64"):
+        sync.add("a", 2 ** 70, None)
+    assert sync.stats()["received"] == 0
+
+
+def _shift_camera(src: Path, dst: Path, topic: str, frames: range, offset: int,
+                  repeat: int) -> list[int]:
+    """Copy a bag `repeat` times one after another (frame times continue), shifting the header
+    stamps of `topic`'s messages in `frames` by `offset`. Returns the frame times."""
+    with BagReader(src) as reader:
+        msgs = list(reader.messages())
+        types = dict(reader.topics)
+    t0 = min(m.log_time_ns for m in msgs)
+    span = max(m.log_time_ns for m in msgs) - t0 + S // 5
+    times = sorted({m.log_time_ns for m in msgs if m.msgtype in IMAGE_TYPES})
+    frame_times = []
+    with BagWriter(dst) as w:
+        for t, msgtype in types.items():
+            w.add_topic(t, msgtype)
+        for r in range(repeat):
+            frame_times += [s + r * span for s in times]
+            for m in msgs:
+                msg = deserialize(m.data, m.msgtype)
+                log = m.log_time_ns + r * span
+                stamp = stamp_ns(msg.header.stamp) + r * span
+                index = times.index(m.log_time_ns) + r * len(times)
+                if m.topic == topic and index in frames:
+                    stamp += offset
+                msg.header.stamp = time_msg(stamp)
+                w.write(m.topic, log, serialize(msg, m.msgtype))
+    return frame_times
+
+
+def test_replay_with_one_camera_years_ahead_keeps_every_set(tmp_path, demo_dir) -> None:
+    """5 cameras, the last one's clock jumps 12 years ahead for 4 of 10 frames: with
+    min_cameras 4 every frame time the other four cover gives a set."""
+    calib = load_calibration(demo_dir / "camera_parameters.json")
+    bag_calib, _ = make_bag(demo_dir, tmp_path / "base.mcap", calib, CAMS,
+                            BagOptions(scale=0.1, max_frames=2, compressed=False))
+    bag = tmp_path / "clock.mcap"
+    bad = range(3, 7)
+    frames = _shift_camera(tmp_path / "base.mcap", bag, bag_calib.image_topics[CAMS[-1]], bad,
+                           YEARS, repeat=5)
+    assert len(frames) == 10
+    cfg = Config()
+    cfg.estimator.model = "identity"
+    cfg.estimator.tracker.enabled = False
+    cfg.estimator.views2d.input_width, cfg.estimator.views2d.input_height = 328, 184
+    cfg.sync.min_cameras = 4
+    res = replay(bag, tmp_path / "out.mcap", bag_calib, cfg, ReplayOptions(progress=False))
+    assert sorted(res.stamps) == frames
+    assert len(bad) <= res.sync_stats["partial_sets"] <= len(bad) + 1
