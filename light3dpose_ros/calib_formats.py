@@ -25,7 +25,8 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 import yaml

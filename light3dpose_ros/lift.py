@@ -1,7 +1,8 @@
 """`light3dpose lift`: 3D skeletons from any 2D detector's keypoints (bring your own detector).
 
     light3dpose lift --cameras CAMS.yaml --detections IN.jsonl --output OUT.jsonl
-        [--space-center X Y Z] [--space-size SX SY SZ] [--model PATH] [--device cpu|cuda]
+        [--config FILE] [--no-track] [--space-center X Y Z] [--space-size SX SY SZ]
+        [--model PATH] [--device cpu|cuda]
 
 Input, one JSON object per line:
     {"stamp_ns": int, "views": {"<camera>": [{"layout": "coco18" | "coco17" | "body25" | "cmu14",
@@ -15,14 +16,17 @@ world metres. Each detection is rendered into the same CMU14 maps the 2D stage g
 of the 656x368 letterboxed input; synth/render.py): a Gaussian of the real network's median
 peak height per joint with score >= --min-score, a PAF for every limb with both joints. Scores
 of different detectors are not comparable, so they only decide presence. Then the usual
-volumetric stage and decoder run (the Estimator's `fuse`). Malformed lines are reported on
-stderr with their line number and skipped; the run goes on.
+volumetric stage and decoder run (the Estimator's `fuse`), with the config YAML of replay
+(`--config`: estimator decode, grid, tracker). Lines are one sequence in stamp order: the tracker
+(on by default, `--no-track` for unrelated frames) gives every person a stable id and smoothed
+joints; a person is reported from its `tracker.birth_frames`-th frame on. Without tracking `id`
+is the person's index in the line. Malformed lines are reported on stderr with their line number
+and skipped; the run goes on.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -49,9 +53,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--space-size", type=float, nargs=3, metavar=("SX", "SY", "SZ"), default=None,
                    help="size of the space in metres (default: the model's grid); the grid is "
                    "enlarged to cover it at the model's voxel size")
-    p.add_argument("--model", default="", help="volumetric checkpoint (default: shipped)")
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16"))
+    p.add_argument("--config", default=None, help="config YAML (the same as replay's: "
+                   "estimator decode / grid / tracker)")
+    p.add_argument("--no-track", action="store_true",
+                   help="no tracking: every line on its own, id = index in the line")
+    p.add_argument("--model", default=None, help="volumetric checkpoint (default: the "
+                   "config's, else the shipped one)")
+    p.add_argument("--device", default=None, help="cpu, cuda (default: the config's)")
+    p.add_argument("--precision", default=None, choices=("auto", "fp32", "bf16"))
     p.add_argument("--min-score", type=float, default=0.05,
                    help="keypoints with a lower score are missing (default 0.05)")
 
@@ -124,26 +133,32 @@ def render_detections(camera: Any, people: list[np.ndarray]
     return heat, paf, A
 
 
-def _grid(net_cfg: Any, calib: Any, center: list[float] | None, size: list[float] | None) -> Any:
-    from .config import GridConfig
-    g = net_cfg.grid
-    c = tuple(center) if center else (tuple(calib.space.center) if calib.space else g.center)
-    if size is None and calib.space is not None and center is None:
-        size = list(calib.space.size)
-    shape = tuple(g.shape)
-    if size:
-        if min(size) <= 0:
-            raise ValueError(f"--space-size: sizes must be > 0, got {size}")
-        step = 2 ** int(getattr(net_cfg, "v2v_depth", 2))
-        shape = tuple(int(step * math.ceil(s / g.voxel_size / step)) for s in size)
-    return GridConfig(shape, g.voxel_size, c)  # type: ignore[arg-type]
+def build_estimator(args: argparse.Namespace, calib: Any) -> Any:
+    """The Estimator of the config (CLI options override it), the checkpoint loaded once."""
+    from .config import load_config
+    from .estimator import Estimator, load_model
+    from .model.voxels import grid_for_space
+
+    cfg = load_config(args.config).estimator
+    cfg.model = cfg.model if args.model is None else args.model
+    cfg.device = args.device or cfg.device
+    cfg.precision = args.precision or cfg.precision
+    cfg.tracker.enabled = cfg.tracker.enabled and not args.no_track
+    if args.space_size is not None and min(args.space_size) <= 0:
+        raise ValueError(f"--space-size: sizes must be > 0, got {args.space_size}")
+    net, net_cfg, source = load_model(cfg.model, cfg.device)
+    cfg.grid = grid_for_space(cfg.grid, calib.space, args.space_center, args.space_size,
+                              step=2 ** int(getattr(net_cfg, "v2v_depth", 2)))
+    est = Estimator(cfg, {}, net=net, net_cfg=net_cfg)
+    est.model_source = source
+    return est
 
 
 def run(args: argparse.Namespace) -> int:
-    from .estimator import load_model
-    from .eval import make_estimator
+    from .config import ConfigError
     from .geometry import CalibrationError, load_calibration
     from .maps import ViewMaps
+    from .model.volumetric import CheckpointError
 
     try:
         calib = load_calibration(args.cameras)
@@ -154,13 +169,11 @@ def run(args: argparse.Namespace) -> int:
     if not src.is_file():
         print(f"lift: {src}: detections file not found", file=sys.stderr)
         return 2
-    _, net_cfg, _ = load_model(args.model, "cpu")
     try:
-        grid = _grid(net_cfg, calib, args.space_center, args.space_size)
-    except ValueError as exc:
+        est = build_estimator(args, calib)
+    except (ConfigError, CheckpointError, ValueError) as exc:
         print(f"lift: {exc}", file=sys.stderr)
         return 2
-    est = make_estimator(args.model, args.device, args.precision, grid)
     print(est.describe(), file=sys.stderr)
     cams = calib.cameras
     written, bad = 0, []
@@ -179,7 +192,7 @@ def run(args: argparse.Namespace) -> int:
             for name, people in views.items():
                 heat, paf, A = render_detections(cams[name], people)
                 maps[name] = ViewMaps(cams[name], heat, paf, A, stamp)
-            people3d = est.fuse(maps, stamp) if maps else []
+            people3d = est.fuse(maps, stamp)
             out = []
             for i, person in enumerate(people3d):
                 rec = person.to_json()

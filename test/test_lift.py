@@ -59,7 +59,7 @@ def test_lift_skips_malformed_lines_by_number_and_lifts_the_good_ones(setup, cap
     (tmp / "in.jsonl").write_text("\n".join(lines) + "\n")
     rc = main(["lift", "--cameras", str(tmp / "cams.yaml"), "--detections", str(tmp / "in.jsonl"),
                "--output", str(tmp / "out.jsonl"), "--model", str(tmp / "identity.pt"),
-               "--precision", "fp32"])
+               "--precision", "fp32", "--no-track"])
     assert rc == 0
     err = capsys.readouterr().err
     for n, what in ((2, "not valid JSON"), (3, "'nope' is not in the calibration"),
@@ -84,3 +84,53 @@ def test_lift_reports_a_missing_detections_file(setup, capsys) -> None:
     rc = main(["lift", "--cameras", str(tmp / "cams.yaml"), "--detections", str(tmp / "no.jsonl"),
                "--output", str(tmp / "o.jsonl"), "--model", str(tmp / "identity.pt")])
     assert rc == 2 and "detections file not found" in capsys.readouterr().err
+
+
+def test_lift_tracks_walkers_with_stable_ids(setup, capsys) -> None:
+    """Two people walking past each other for 0.8 s at 10 Hz: from the tracker's birth on, every
+    line has both, each walker keeps one id, the ids differ; --config is the replay config."""
+    from light3dpose_ros.eval_tracking import Walker
+    tmp, cams, _ = setup
+    walkers = [Walker([(-1.2, -0.5), (1.2, -0.5)], 1.3, 1.80),
+               Walker([(1.2, 0.6), (-1.2, 0.6)], 1.1, 1.65, phase0=1.0)]
+    frames = 8
+    lines = []
+    for f in range(frames):
+        t = 0.1 * f
+        views = {}
+        for name, cam in cams.items():
+            views[name] = [{"layout": "cmu14", "keypoints": [[float(x), float(y), 0.9]
+                                                             for x, y in cam.project(
+                                                                 w.joints(t))[0]]}
+                           for w in walkers]
+        lines.append(json.dumps({"stamp_ns": 1_000_000_000 + 100_000_000 * f, "views": views}))
+    (tmp / "walk.jsonl").write_text("\n".join(lines) + "\n")
+    (tmp / "cfg.yaml").write_text("estimator:\n  tracker: {birth_frames: 2}\n"
+                                  "  decode: {min_score: 0.0}\n")
+    rc = main(["lift", "--cameras", str(tmp / "cams.yaml"), "--detections",
+               str(tmp / "walk.jsonl"), "--output", str(tmp / "walk_out.jsonl"), "--model",
+               str(tmp / "identity.pt"), "--precision", "fp32", "--config", str(tmp / "cfg.yaml")])
+    assert rc == 0
+    assert "tracker on" in capsys.readouterr().err
+    out = [json.loads(x) for x in (tmp / "walk_out.jsonl").read_text().splitlines()]
+    assert len(out) == frames and out[0]["people"] == []          # tentative on its first frame
+    ids: dict[int, set[int]] = {0: set(), 1: set()}
+    for f, o in enumerate(out[1:], start=1):
+        assert len(o["people"]) == 2
+        for person in o["people"]:
+            found = np.array([j[:3] if j is not None else [np.nan] * 3 for j in person["joints"]])
+            err = [np.nanmean(np.linalg.norm(found - w.joints(0.1 * f), axis=1)) for w in walkers]
+            k = int(np.argmin(err))
+            assert err[k] < 0.15
+            ids[k].add(person["id"])
+    assert all(len(v) == 1 for v in ids.values()) and ids[0] != ids[1]
+
+
+def test_lift_reports_a_bad_config(setup, capsys) -> None:
+    tmp, _, _ = setup
+    (tmp / "bad.yaml").write_text("estimator:\n  tracker: {gate: fast}\n")
+    (tmp / "one.jsonl").write_text("")
+    rc = main(["lift", "--cameras", str(tmp / "cams.yaml"), "--detections", str(tmp / "one.jsonl"),
+               "--output", str(tmp / "o.jsonl"), "--config", str(tmp / "bad.yaml")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "bad.yaml" in err and "gate" in err
