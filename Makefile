@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed
 TORCH_SPEC ?= torch==2.13.0
 PIP_QUIET  := -q --disable-pip-version-check
 
-.PHONY: setup weights test demo bench clean
+.PHONY: setup weights lint test demo bench clean
 setup: $(STAMP)
 
 $(STAMP): requirements.txt setup.py
@@ -22,6 +22,11 @@ $(STAMP): requirements.txt setup.py
 
 weights: $(STAMP)
 	@$(VENV)/bin/light3dpose setup-weights
+
+# ruff (rules in pyproject.toml) over the package, tests and benches; mypy over the package.
+lint: $(STAMP)
+	$(VENV)/bin/ruff check
+	$(PY) -m mypy
 
 test: weights
 	$(PY) -m pytest -q test

@@ -14,6 +14,7 @@ default 3.80 (b=1) / 1.38 (b=5); PASSIVE 0.63 / 0.54. With 1 thread: 0.55 / 0.77
 from __future__ import annotations
 
 import argparse
+import functools
 import itertools
 import os
 import statistics
@@ -68,7 +69,7 @@ def subpixel(h: np.ndarray, u: int, v: int) -> np.ndarray:
 def compare_bf16(ref: list, test: list, threshold: float = 0.3) -> None:
     """Peaks of fp32 vs bf16 maps: matched counts, position shifts, height and PAF differences."""
     shifts, dh, missed, extra = [], [], 0, 0
-    for (h1, p1, _), (h2, p2, _) in zip(ref, test):
+    for (h1, _p1, _), (h2, _p2, _) in zip(ref, test):
         for j in range(h1.shape[0]):
             a, b = find_peaks(h1[j], threshold), find_peaks(h2[j], threshold)
             used = set()
@@ -135,7 +136,7 @@ def bench_cuda(cfg: Views2DConfig, images: list[np.ndarray], reps: int) -> None:
         for n in (1, len(images), 4 * len(images)):
             batch = torch.from_numpy(np.stack([v.preprocess(im)[0] for im in itertools.islice(
                 itertools.cycle(images), n)])).cuda()
-            ms = timed({"run": lambda: v.forward_raw(batch)}, reps, sync)["run"]
+            ms = timed({"run": functools.partial(v.forward_raw, batch)}, reps, sync)["run"]
             print(f"CUDA {name} {precision} batch {n:>2}: {ms / n:7.2f} ms/view ({ms:.1f} ms/batch)")
 
 

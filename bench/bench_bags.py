@@ -16,7 +16,7 @@ import os
 import statistics
 import time
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -81,11 +81,11 @@ def main() -> int:
                              ("Image 960x540 bgr8", Image, raw_img)):
         pub = node.create_publisher(cls, f"/bench/{cls.__name__.lower()}", 10)
 
-        def raw() -> None:
+        def raw(pub: Any = pub, data: bytes = data) -> None:
             for _ in range(n):
                 pub.publish(data)
 
-        def typed() -> None:
+        def typed(pub: Any = pub, data: bytes = data, cls: type = cls) -> None:
             for _ in range(n):
                 pub.publish(deserialize_message(data, cls))
 

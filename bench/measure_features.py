@@ -109,7 +109,7 @@ def main() -> None:
     rows = []
     print("views people | paf3d cos mean  cos>0.7 | AUC |paf3d|  AUC |paf| mag | identity-net "
           "decode: found/GT  MPJPE")
-    for s in range(args.scenes):
+    for _scene in range(args.scenes):
         n_views, n_people = int(rng.integers(2, 7)), int(rng.integers(1, 5))
         people, cams = scene_people(n_people, rng), rig(n_views, rng)
         maps = [render(people, c) for c in cams]

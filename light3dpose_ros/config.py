@@ -11,7 +11,7 @@ import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, TypeVar, overload
 
 import yaml
 
@@ -227,7 +227,11 @@ def load_yaml(path: str | Path) -> dict:
     return data
 
 
-def load_config(path: str | Path | None = None, cls: type[T] = Config) -> T:  # type: ignore[assignment]
+@overload
+def load_config(path: str | Path | None = None) -> Config: ...
+@overload
+def load_config(path: str | Path | None, cls: type[T]) -> T: ...
+def load_config(path: str | Path | None = None, cls: type[Any] = Config) -> Any:
     """Load `cls` (default `Config`) from a YAML file; None gives the defaults."""
     if path is None:
         return cls()

@@ -20,7 +20,7 @@ import argparse
 import json
 import time
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Iterable, Sequence
 
 import numpy as np
 
@@ -75,7 +75,7 @@ def make_estimator(model: str, device: str, precision: str, grid: Any = None) ->
     return est
 
 
-def fuse_sample(est: Any, sample: Any, idx: Sequence[int], stamp_ns: int = 0) -> list:
+def fuse_sample(est: Any, sample: Any, idx: Iterable[int], stamp_ns: int = 0) -> list:
     """The estimator's volumetric half on views `idx` of a rendered synth Sample."""
     from .maps import ViewMaps
     maps = {f"{i:02d}_{sample.cameras[i].name}": ViewMaps(
@@ -84,7 +84,7 @@ def fuse_sample(est: Any, sample: Any, idx: Sequence[int], stamp_ns: int = 0) ->
     return est.fuse(maps, stamp_ns)
 
 
-def oracle_sample(sample: Any, idx: Sequence[int]) -> np.ndarray:
+def oracle_sample(sample: Any, idx: Iterable[int]) -> np.ndarray:
     """The triangulation oracle on views `idx` of a rendered Sample -> (P, 14, 3).
 
     Every GT joint is triangulated (geometry.triangulate) from the exact noisy pixels the
@@ -157,7 +157,7 @@ def panoptic_benchmark(est: Any, views: Sequence[int], data: Path, frames: int, 
     preds: dict[int, list] = {v: [] for v in views}
     oracle: dict[int, list] = {v: [] for v in views}
     gts = []
-    for k, (seq, frame, gt) in enumerate(panoptic_frames(data, frames)):
+    for k, (seq, _frame, gt) in enumerate(panoptic_frames(data, frames)):
         if seq not in calibs:
             calib = load_calibration(data / "panoptic_band_gt" / seq / f"calibration_{seq}.json")
             calibs[seq] = [calib.cameras[n] for n in PANOPTIC_VIEWS]

@@ -290,9 +290,9 @@ def clear_mot(seq: Sequence, outputs: list[list[Skeleton3D]], gap_frames: int) -
         res.fp += len(hyps) - len(match)
         res.matches.append(match)
         for p in gts:
-            for h in hyps:
-                if d[(p, h.id)] < MATCH_THRESHOLD:
-                    pair_counts[(p, h.id)] = pair_counts.get((p, h.id), 0) + 1
+            for hyp in hyps:
+                if d[(p, hyp.id)] < MATCH_THRESHOLD:
+                    pair_counts[(p, hyp.id)] = pair_counts.get((p, hyp.id), 0) + 1
     res.motp = dist_sum / max(dist_n, 1)
     res.idf1 = _idf1(pair_counts, res.gt, hyp_total)
     return res
@@ -454,11 +454,11 @@ def format_tables(reports: list[SequenceReport], fps: float) -> str:
               "percentile"]
     raw, smooth = joint_errors(reports, "raw_outputs"), joint_errors(reports, "outputs")
     for name, joints in JOINT_GROUPS.items():
-        a, b = raw[:, joints].ravel(), smooth[:, joints].ravel()
-        a, b = a[np.isfinite(a)], b[np.isfinite(b)]
-        lines.append(f"  {name:<18} mean {1000 * a.mean():5.1f} -> {1000 * b.mean():5.1f}   "
-                     f"p95 {1000 * np.percentile(a, 95):5.1f} -> "
-                     f"{1000 * np.percentile(b, 95):5.1f}")
+        ea, eb = raw[:, joints].ravel(), smooth[:, joints].ravel()
+        ea, eb = ea[np.isfinite(ea)], eb[np.isfinite(eb)]
+        lines.append(f"  {name:<18} mean {1000 * ea.mean():5.1f} -> {1000 * eb.mean():5.1f}   "
+                     f"p95 {1000 * np.percentile(ea, 95):5.1f} -> "
+                     f"{1000 * np.percentile(eb, 95):5.1f}")
     return "\n".join(lines)
 
 
@@ -643,7 +643,7 @@ def goals_met(reports: list[SequenceReport]) -> bool:
     far = [r for r in reports if r.seq.min_separation > MATCH_THRESHOLD]
     switches = sum(r.mot.idsw - r.mot.idsw_after_gap for r in far)
     ratio = np.mean([r.raw.jitter for r in reports]) / np.mean([r.smooth.jitter for r in reports])
-    return switches == 0 and ratio >= 2.0 and max(r.smooth.lag for r in reports) <= 1.0
+    return bool(switches == 0 and ratio >= 2.0 and max(r.smooth.lag for r in reports) <= 1.0)
 
 
 def main(argv: list[str] | None = None) -> int:

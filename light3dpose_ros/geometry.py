@@ -24,6 +24,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 import yaml
+from numpy.typing import ArrayLike
 
 try:  # torch is optional for the numpy half of this module
     import torch
@@ -193,8 +194,10 @@ def triangulate(cameras: Sequence[Camera], uv: np.ndarray, valid: np.ndarray) ->
     for v, cam in enumerate(cameras):
         if not valid[v].any():
             continue
+        # cv2's stubs miss that R and P may be None (no rectification, normalised output)
         xy = cv2.undistortPointsIter(np.nan_to_num(uv[v]).reshape(-1, 1, 2), cam.K, cam.dist,
-                                     None, None, _UNDISTORT_CRITERIA).reshape(-1, 2)
+                                     None, None, _UNDISTORT_CRITERIA  # type: ignore[call-overload]
+                                     ).reshape(-1, 2)
         P = np.c_[cam.R, cam.t.reshape(3, 1)]
         w = valid[v, :, None]
         rows[:, 2 * v] = w * (xy[:, :1] * P[2] - P[0])
@@ -459,11 +462,12 @@ def _calibration_from_voxelpose(data: dict, path: Path) -> Calibration:
             p = np.asarray(e["p"], dtype=float).ravel()
             if k.size != 3 or p.size != 2:
                 raise CameraError(f"camera {n!r}: expected k = [k1, k2, k3] and p = [p1, p2]")
-            K = [[e["fx"], 0, e["cx"]], [0, e["fy"], e["cy"]], [0, 0, 1]]
+            K = _as_matrix([[e["fx"], 0, e["cx"]], [0, e["fy"], e["cy"]], [0, 0, 1]], (3, 3),
+                           f"camera {n!r}: K")
             # The format carries no image size; without width/height keys use 2 * (cx, cy).
             width = e.get("width", int(round(2 * e["cx"])))
             height = e.get("height", int(round(2 * e["cy"])))
-            return Camera(n, K, [k[0], k[1], p[0], p[1], k[2]], R, -R @ T, width, height)
+            return Camera(n, K, np.array([k[0], k[1], p[0], p[1], k[2]]), R, -R @ T, width, height)
         cams[name] = _camera(path, name, build)
     return Calibration(cams, None, source=str(path))
 
@@ -500,8 +504,8 @@ def camera_from_mapping(name: str, entry: Mapping[str, Any]) -> Camera:
                   entry["width"], entry["height"])
 
 
-def look_at(eye: Sequence[float], target: Sequence[float],
-            up: Sequence[float] = (0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+def look_at(eye: ArrayLike, target: ArrayLike,
+            up: ArrayLike = (0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
     """World->camera R, t for a camera at `eye` looking at `target` (OpenCV axes: x right,
     y down, z forward)."""
     eye_a = np.asarray(eye, dtype=np.float64)

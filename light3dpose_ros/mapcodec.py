@@ -186,7 +186,7 @@ class MapCodec:
         h, w = maps.shape
         heat, paf = self.quantizers()
         meta = MapMeta(h, w, np.asarray(maps.map_to_image, dtype=np.float64), heat, paf)
-        mosaic = np.empty((NUM_CHANNELS, h, w), dtype=meta.dtype)
+        mosaic: np.ndarray = np.empty((NUM_CHANNELS, h, w), dtype=meta.dtype)
         clipped = heat.quantize(maps.heatmaps, mosaic[:NUM_JOINTS])
         clipped += paf.quantize(maps.pafs.reshape(2 * NUM_LIMBS, h, w), mosaic[NUM_JOINTS:])
         return mosaic.reshape(NUM_CHANNELS * h, w), meta, clipped

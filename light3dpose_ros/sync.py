@@ -106,6 +106,7 @@ class ApproximateTimeSynchronizer:
         self._stats = {"received": 0, "sets": 0, "partial_sets": 0,
                        **{f"drop_{r}": 0 for r in DROP_REASONS}}
         self._per_stream = {n: {"received": 0, "used": 0, "dropped": 0} for n in self.names}
+        self._started = False  # reset() sets the queues and this flag
         self.reset()
 
     # --- public -------------------------------------------------------------------------------

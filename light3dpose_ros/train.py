@@ -158,11 +158,11 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     device = torch.device(args.device)
     bf16 = use_bf16(args.precision, args.device)
-    grid_cfg = GridConfig(tuple(args.grid), args.voxel_size, (0.0, 0.0, 1.2))  # type: ignore
-    crop_cfg = GridConfig(tuple(args.crop), args.voxel_size, (0.0, 0.0, 1.2))  # type: ignore
+    grid_cfg = GridConfig(tuple(args.grid), args.voxel_size, (0.0, 0.0, 1.2))
+    crop_cfg = GridConfig(tuple(args.crop), args.voxel_size, (0.0, 0.0, 1.2))
     net_cfg = VolumetricConfig(feature_mode=args.feature_mode, v2v_width=args.v2v_width,
                                grid=grid_cfg)
-    scene_cfg = SceneConfig(views=tuple(args.views), people=tuple(args.people))  # type: ignore
+    scene_cfg = SceneConfig(views=tuple(args.views), people=tuple(args.people))
     start, history = 0, []
     last, state_path = out / "last.pt", out / "state.pt"
     if args.resume:
@@ -176,8 +176,8 @@ def run(args: argparse.Namespace) -> int:
         net, net_cfg, _ = load_checkpoint(args.init, device)
     else:
         net = VolumetricNet(net_cfg).to(device)
-    if bf16:
-        net = net.to(memory_format=torch.channels_last_3d)
+    if bf16:  # (torch's stubs for Module.to lack its documented memory_format keyword)
+        net = net.to(memory_format=torch.channels_last_3d)  # type: ignore[call-overload]
     opt = torch.optim.Adam(net.parameters(), lr=args.lr)
     if args.resume:
         opt.load_state_dict(state["optimizer"])

@@ -14,13 +14,17 @@ import argparse
 import logging
 import sys
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import cv2
 import numpy as np
 import torch
 
 from .config import Views2DConfig
+
+if TYPE_CHECKING:
+    from .model.lightweight_openpose import LightweightOpenPose
+    from .model.mobilenet_thin import MobileNetThin
 from .layout import CMU14_LIMBS, LIMB_COLORS, NUM_JOINTS, person_color
 
 log = logging.getLogger(__name__)
@@ -123,11 +127,12 @@ class Views2D:
         self.model, self.pad_value = self._build(cfg)
         # channels_last: oneDNN's depthwise/pointwise kernels are faster in NHWC on CPU (fp32
         # too: about 0.6-0.8x the NCHW time here), and bf16 autocast needs it for its full gain.
-        self.model = self.model.to(memory_format=torch.channels_last)
+        # (torch's stubs for Module.to lack its documented memory_format keyword)
+        self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self._heat_idx = torch.tensor(HEATMAP_CHANNELS, device=self.device)
         self._paf_idx = torch.tensor([c for pair in PAF_CHANNELS for c in pair], device=self.device)
 
-    def _build(self, cfg: Views2DConfig) -> tuple[torch.nn.Module, float]:
+    def _build(self, cfg: Views2DConfig) -> tuple[MobileNetThin | LightweightOpenPose, float]:
         if cfg.backbone == "mobilenet_thin":
             from .model.tfpose_weights import load_mobilenet_thin
             return load_mobilenet_thin(self.device, cfg.weights or None), 0.0
@@ -292,7 +297,7 @@ def render_overlay(image: np.ndarray, heat: np.ndarray, paf: np.ndarray, a: np.n
     pa = np.clip(paf_rgb.max(axis=2, keepdims=True) / 255 * 1.2, 0, 0.85)
     right = (base * (1 - pa) + paf_rgb * pa).astype(np.uint8)
     for j in range(NUM_JOINTS):
-        for u, v, score in find_peaks(heat[j], threshold):
+        for u, v, _score in find_peaks(heat[j], threshold):
             x, y = map_to_image_points(np.array([u, v]), disp)
             cv2.circle(left, (int(round(x)), int(round(y))), 3, (255, 255, 255), -1, cv2.LINE_AA)
     for pid, person in enumerate(group_skeletons_2d(heat, paf, threshold)):

@@ -164,7 +164,7 @@ def test_estimate_is_views_then_fuse_on_real_images(estimator: Estimator) -> Non
     assert set(estimator.timing) == {"views_ms"}
     assert 0 < estimator.timing["views_ms"] <= wall_ms
     assert set(views) == set(names)
-    for n, vm in views.items():
+    for vm in views.values():
         assert vm.heatmaps.shape == (14, 23, 41) and vm.stamp_ns == 7
         assert (vm.camera.width, vm.camera.height) == (480, 270)
         assert vm.heatmaps.max() > 0.3                  # people are there

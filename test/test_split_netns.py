@@ -371,10 +371,10 @@ def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tm
         got: dict[str, dict] = {}
         for topic in ("/single/poses", "/light3dpose/poses", "/single/markers",
                       "/light3dpose/markers"):
-            line = listener.wait(lambda l, t=topic: l.startswith("{") and
+            line = listener.wait(lambda l, t=topic, st=stamp: l.startswith("{") and
                                  json.loads(l)["topic"] == t and
-                                 (json.loads(l)["stamp"] in (stamp, None)
-                                  if t.endswith("markers") else json.loads(l)["stamp"] == stamp),
+                                 (json.loads(l)["stamp"] in (st, None)
+                                  if t.endswith("markers") else json.loads(l)["stamp"] == st),
                                  FRAME_TIMEOUT, start)
             assert line is not None, f"frame {i}: no {topic} for stamp {stamp}\n{dump()}"
             got[topic] = json.loads(line)

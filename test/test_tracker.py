@@ -179,7 +179,10 @@ def test_smoothing_reduces_noise_and_does_not_lag_a_steady_walk():
             smooth.append(s[0].joints)
             truth.append(TEMPLATE + np.array([x, 0, 0]))
     raw, smooth, truth = map(np.array, (raw, smooth, truth))
-    acc = lambda a: np.linalg.norm(a[2:] - 2 * a[1:-1] + a[:-2], axis=-1).mean()
+
+    def acc(a: np.ndarray) -> float:
+        return float(np.linalg.norm(a[2:] - 2 * a[1:-1] + a[:-2], axis=-1).mean())
+
     assert acc(smooth) < 0.5 * acc(raw)
     bias = (smooth - truth)[..., 0].mean()           # along the walking direction
     assert abs(bias) < 0.25 * speed / FPS             # well under one frame of lag

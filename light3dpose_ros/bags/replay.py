@@ -108,7 +108,8 @@ class _Throttle:
     """At most one warning per key and interval (seconds of wall time)."""
 
     def __init__(self, interval: float = 5.0) -> None:
-        self.interval, self.last = interval, {}
+        self.interval = interval
+        self.last: dict[str, float] = {}
 
     def warn(self, key: str, text: str, *args: Any) -> None:
         now = time.monotonic()

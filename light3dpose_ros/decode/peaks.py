@@ -74,10 +74,10 @@ def find_peaks(heat: torch.Tensor, grid: VoxelGrid, cfg: DecodeConfig | None = N
     cfg = cfg or DecodeConfig()
     heat = heat.detach().float()
     idx = peak_voxels(heat, cfg.peak_threshold, cfg.nms_kernel)
-    scores = heat[idx[:, 0], idx[:, 1], idx[:, 2], idx[:, 3]]
+    heights = heat[idx[:, 0], idx[:, 1], idx[:, 2], idx[:, 3]]
     pos = refine(heat, idx, cfg.window) if subvoxel else idx[:, 1:].double()
     world = grid.index_to_world(pos.cpu().numpy())
-    joint, scores = idx[:, 0].cpu().numpy(), scores.cpu().numpy().astype(np.float64)
+    joint, scores = idx[:, 0].cpu().numpy(), heights.cpu().numpy().astype(np.float64)
     vox = idx[:, 1:].cpu().numpy()
     out: Peaks = []
     for j in range(heat.shape[0]):

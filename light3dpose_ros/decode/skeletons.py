@@ -65,9 +65,9 @@ def limb_scores(paf: torch.Tensor, grid: VoxelGrid, peaks: Peaks, cfg: DecodeCon
     dims = torch.tensor(paf.shape[1:], dtype=torch.float32, device=paf.device)
     norm = (2.0 * idx / (dims - 1).clamp_min(1) - 1.0).flip(-1)          # align_corners=True
     vol = paf.float().reshape(NUM_LIMBS, 3, *paf.shape[1:])
-    vals = F.grid_sample(vol, norm.reshape(NUM_LIMBS, 1, 1, m, 3), mode="bilinear",
-                         padding_mode="zeros", align_corners=True)       # (13, 3, 1, 1, m)
-    vals = vals.reshape(NUM_LIMBS, 3, m).permute(0, 2, 1).double().cpu().numpy()
+    sampled = F.grid_sample(vol, norm.reshape(NUM_LIMBS, 1, 1, m, 3), mode="bilinear",
+                            padding_mode="zeros", align_corners=True)    # (13, 3, 1, 1, m)
+    vals = sampled.reshape(NUM_LIMBS, 3, m).permute(0, 2, 1).double().cpu().numpy()
     for l in range(NUM_LIMBS):
         ia, ib = pairs[l]
         v = vals[l, :len(ia) * len(t)].reshape(len(ia), len(t), 3)

@@ -112,8 +112,10 @@ def unproject(maps: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.
     dtype = torch.float64 if maps.dtype == torch.float64 else torch.float32  # geometry precision
     maps = maps.to(dtype)
     pts = points.reshape(points.shape[0], 1, -1, 3).to(dtype)           # (B|1, 1, N, 3)
-    cams = [x.to(dtype) for x in (K, dist, R, t, map_to_image, image_size)]
-    grid, seen = map_grid(pts, *cams, (h, w), view_mask)                # (B, V, N, 2), (B, V, N)
+    K, dist, R, t, map_to_image, image_size = (x.to(dtype) for x in (K, dist, R, t, map_to_image,
+                                                                     image_size))
+    grid, seen = map_grid(pts, K, dist, R, t, map_to_image, image_size, (h, w),
+                          view_mask)                                    # (B, V, N, 2), (B, V, N)
     padded = pad_maps(maps.reshape(B * V, C, h, w))
     sampled = F.grid_sample(padded, grid.reshape(B * V, 1, -1, 2), mode="bilinear",
                             padding_mode="zeros", align_corners=False)

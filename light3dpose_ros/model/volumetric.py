@@ -69,13 +69,15 @@ class VolumetricNet(nn.Module):
                        cfg.v2v_front_kernel)
         self.skip: nn.Conv3d | None = None
         if cfg.has_skip:
-            self.skip = nn.Conv3d(cfg.in_channels, cfg.out_channels, 1)
+            self.skip = skip = nn.Conv3d(cfg.in_channels, cfg.out_channels, 1)
+            head = self.v2v.head
+            assert skip.bias is not None and head.bias is not None  # both convs are built with bias
             with torch.no_grad():
-                self.skip.weight.zero_()
-                self.skip.weight[:, :, 0, 0, 0].copy_(torch.eye(cfg.out_channels))
-                self.skip.bias.zero_()
-                self.v2v.head.weight.zero_()
-                self.v2v.head.bias.zero_()
+                skip.weight.zero_()
+                skip.weight[:, :, 0, 0, 0].copy_(torch.eye(cfg.out_channels))
+                skip.bias.zero_()
+                head.weight.zero_()
+                head.bias.zero_()
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         out = self.v2v(x)

@@ -98,6 +98,8 @@ def grid_for_space(grid: GridConfig, space: Any = None, center: Sequence[float] 
     (V2V pools twice: 4), else it keeps its shape. The one rule of the node and of replay."""
     center = center or (space.center if space is not None else grid.center)
     size = size or (space.size if space is not None else None)
-    shape = grid.shape if size is None else tuple(
-        int(step * np.ceil(x / grid.voxel_size / step)) for x in size)
+    shape = grid.shape
+    if size is not None:
+        nx, ny, nz = (int(step * np.ceil(x / grid.voxel_size / step)) for x in size)
+        shape = (nx, ny, nz)
     return replace(grid, shape=shape, center=tuple(center))

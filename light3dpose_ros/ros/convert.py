@@ -45,7 +45,8 @@ def stamp_to_ns(stamp: Any) -> int:
 def ns_to_stamp(ns: int, cls: Any = None) -> Any:
     """Integer nanoseconds -> builtin_interfaces/Time (or `cls(sec=, nanosec=)`)."""
     if cls is None:
-        from builtin_interfaces.msg import Time as cls  # noqa: N813
+        from builtin_interfaces.msg import Time
+        cls = Time
     sec, nanosec = divmod(int(ns), 1_000_000_000)
     return cls(sec=sec, nanosec=nanosec)
 

@@ -94,8 +94,11 @@ def run(args: argparse.Namespace) -> int:
                       node.create_publisher(CameraInfo, f"/{ns}/camera_info",
                                             qos_profile_sensor_data))
     commands: queue.Queue[list[str]] = queue.Queue()
-    threading.Thread(target=lambda: [commands.put(line.split()) for line in sys.stdin],
-                     daemon=True).start()
+
+    def read_commands() -> None:
+        for line in sys.stdin:
+            commands.put(line.split())
+    threading.Thread(target=read_commands, daemon=True).start()
     rng = random.Random(args.seed)
     jitter = int(args.jitter * 1e9)
     stopped: set[str] = set()

@@ -28,6 +28,7 @@ import threading
 import time
 import traceback
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any, Callable
 
 import numpy as np
@@ -291,12 +292,10 @@ class Light3DPoseNode(Node):
         for name, (image_topic, info_topic) in topics.items():
             try:
                 self.subscriptions_.append(self.create_subscription(
-                    image_type, image_topic,
-                    lambda msg, n=name, t=image_topic: self._image_callback(n, t, msg),
+                    image_type, image_topic, partial(self._image_callback, name, image_topic),
                     qos_profile_sensor_data))
                 self.subscriptions_.append(self.create_subscription(
-                    CameraInfo, info_topic,
-                    lambda msg, n=name, t=info_topic: self._info_callback(n, t, msg),
+                    CameraInfo, info_topic, partial(self._info_callback, name, info_topic),
                     qos_profile_sensor_data))
             except InvalidTopicNameException as exc:
                 raise NodeSetupError(f"camera {name!r}: {exc}") from exc
@@ -376,7 +375,7 @@ class Light3DPoseNode(Node):
             raise NodeSetupError(f"cannot build the estimator: {exc}") from exc
         if self.USES_2D_STAGE:
             try:
-                estimator.views2d  # build the 2D stage now: missing weights are a setup error
+                _ = estimator.views2d  # build the 2D stage now: missing weights are a setup error
             except Exception as exc:  # the weights loader has its own error types
                 raise NodeSetupError(f"cannot build the 2D stage: {exc}") from exc
         return estimator
@@ -489,6 +488,7 @@ class Light3DPoseNode(Node):
                     return
                 sync_set, self._pending = self._pending, None
                 updates, self._camera_updates = self._camera_updates, {}
+            assert sync_set is not None  # the wait above ends with a set or at stop
             next_start = time.monotonic() + min_dt
             try:
                 self._adapt_tracker(sync_set.stamp_ns)

@@ -9,7 +9,7 @@ World frame: metres, z up. Everything is numpy and seeded by the caller's `numpy
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Final
+from typing import Final, Sequence
 
 import numpy as np
 
@@ -192,8 +192,8 @@ def min_body_distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(((pa[:, None] - pb[None]) ** 2).sum(-1)).min())
 
 
-def sample_scene(rng: np.random.Generator, num_people: int, center: tuple[float, float],
-                 half_extent: tuple[float, float], min_gap: float = 0.18,
+def sample_scene(rng: np.random.Generator, num_people: int, center: Sequence[float],
+                 half_extent: Sequence[float], min_gap: float = 0.18,
                  max_tries: int = 60) -> np.ndarray:
     """Up to `num_people` poses (P, 14, 3) placed uniformly in the rectangle around `center`.
 

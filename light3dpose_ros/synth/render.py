@@ -159,7 +159,7 @@ def noisy_view_keypoints(rng: np.random.Generator, camera: Camera, joints: np.nd
     noise enabled joints are jittered, attenuated, dropped, occluded by nearer people, people
     are dropped, and `ghosts` (G, 14, 3) poses elsewhere may be added as false positives.
     """
-    P = joints.shape[0]
+    P = int(joints.shape[0])
     flat = joints.reshape(-1, 3)
     uv, in_front = camera.project(flat)
     depth = camera.to_camera(flat)[:, 2]
@@ -233,14 +233,18 @@ class ViewRender:
 
 
 def render_view_full(rng: np.random.Generator, camera: Camera, joints: np.ndarray,
-                     noise: NoiseConfig = NoiseConfig(), ghosts: np.ndarray | None = None,
+                     noise: NoiseConfig | None = None, ghosts: np.ndarray | None = None,
                      input_size: tuple[int, int] = INPUT_SIZE) -> ViewRender:
     """Synthetic 2D-stage output of one camera for 3D poses (P, 14, 3), with the noisy keypoints
-    of the real people (false joints and ghosts are drawn in the maps only)."""
+    of the real people (false joints and ghosts are drawn in the maps only); noise None: the
+    default NoiseConfig."""
+    noise = NoiseConfig() if noise is None else noise
     joints = np.asarray(joints, float).reshape(-1, NUM_JOINTS, 3)
     A, shape = letterbox_map_to_image(camera.width, camera.height, input_size)
     uv, peaks = noisy_view_keypoints(rng, camera, joints, noise, ghosts)
     muv = image_to_map(uv, A)
+    sigma: float | np.ndarray   # per joint and person when noisy, else one value
+    mag: float | np.ndarray
     if noise.enabled:
         sigma = HEAT_SIGMA * rng.uniform(0.85, 1.2, peaks.shape)
         mag = PAF_MAGNITUDE * rng.uniform(0.75, 1.15, (peaks.shape[0], NUM_LIMBS))
@@ -253,7 +257,7 @@ def render_view_full(rng: np.random.Generator, camera: Camera, joints: np.ndarra
 
 
 def render_view(rng: np.random.Generator, camera: Camera, joints: np.ndarray,
-                noise: NoiseConfig = NoiseConfig(), ghosts: np.ndarray | None = None,
+                noise: NoiseConfig | None = None, ghosts: np.ndarray | None = None,
                 input_size: tuple[int, int] = INPUT_SIZE
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Synthetic 2D-stage output of one camera for 3D poses (P, 14, 3): heatmaps (14, h, w),
