@@ -24,9 +24,10 @@ with the `--units` to use.
 from __future__ import annotations
 
 import tomllib
+from functools import partial
 from pathlib import Path
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 import yaml
@@ -175,6 +176,12 @@ def _fs_names(fs: Any, path: Path) -> list[str]:
     return names
 
 
+@overload
+def _fs_mat(fs: Any, path: Path, name: str, keys: Sequence[str],
+            required: Literal[True] = True) -> np.ndarray: ...
+@overload
+def _fs_mat(fs: Any, path: Path, name: str, keys: Sequence[str],
+            required: bool) -> np.ndarray | None: ...
 def _fs_mat(fs: Any, path: Path, name: str, keys: Sequence[str], required: bool = True
             ) -> np.ndarray | None:
     for key in keys:
@@ -221,8 +228,7 @@ def load_easymocap(path: Path) -> Calibration:
         if d.size not in (4, 5):
             raise CalibrationError(f"{intri_p}: camera {name!r}: key 'dist_{name}': expected 4 "
                                    f"or 5 coefficients (k1 k2 p1 p2 k3), got {d.size}")
-        cams[name] = _camera(intri_p, name, lambda n=name, K=K, d=d, R=R, T=T, w=width,
-                             h=height: Camera(n, K, d, R, T.ravel(), w, h))
+        cams[name] = _camera(intri_p, name, partial(Camera, name, K, d, R, T.ravel(), width, height))
     calib = Calibration(cams, None, source=str(path))
     return calib
 

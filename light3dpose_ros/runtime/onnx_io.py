@@ -39,7 +39,8 @@ def _to_onnx_bytes(model: torch.nn.Module, example: torch.Tensor, input_name: st
     buf = io.BytesIO()
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter("ignore")          # tracer warnings on shape arithmetic
-        torch.onnx.export(model, (example,), buf, input_names=[input_name],
+        # (torch's stubs name paths only; the TorchScript exporter writes to file objects too)
+        torch.onnx.export(model, (example,), buf, input_names=[input_name],  # type: ignore[arg-type]
                           output_names=[output_name], opset_version=OPSET, dynamo=False,
                           dynamic_axes={input_name: {0: "batch"}, output_name: {0: "batch"}})
     return buf.getvalue()
@@ -59,7 +60,9 @@ def _with_metadata(data: bytes, meta: dict[str, str]) -> bytes:
 def _fp32_copy(model: torch.nn.Module) -> torch.nn.Module:
     """The model in eval mode with contiguous fp32 weights (a copy: the caller's is untouched)."""
     import copy
-    return copy.deepcopy(model).float().to(memory_format=torch.contiguous_format).eval().cpu()
+    # (torch's stubs for Module.to lack its documented memory_format keyword)
+    fp32 = copy.deepcopy(model).float()
+    return fp32.to(memory_format=torch.contiguous_format).eval().cpu()  # type: ignore[call-overload]
 
 
 def views2d_onnx(model: torch.nn.Module, input_size: tuple[int, int], meta: dict[str, Any]
