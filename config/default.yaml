@@ -3,6 +3,8 @@ estimator:
   device: cpu
   precision: auto
   model: ''
+  backend: auto        # auto | torch | openvino | onnxruntime (the 2D net and the V2V)
+  threads: 0           # the backend's threads per network; 0 = torch's thread count
   grid:
     shape: [32, 32, 16]
     voxel_size: 0.15

@@ -25,6 +25,8 @@ light3dpose:
     device: "cpu"
     # auto (bf16 on CUDA / CPUs with AMX), fp32, bf16
     precision: "auto"
+    # runs the 2D net + V2V: auto (OpenVINO on CPUs, torch on CUDA), torch, openvino, onnxruntime
+    backend: "auto"
     # 2D network input width in pixels (multiple of 8)
     input_width: 656
     # 2D network input height in pixels (multiple of 8)

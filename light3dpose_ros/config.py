@@ -18,6 +18,9 @@ import yaml
 T = TypeVar("T")
 
 
+BACKENDS = ("auto", "torch", "openvino", "onnxruntime")   # estimator.backend (runtime/backends.py)
+
+
 class ConfigError(ValueError):
     """A config file with an unknown key or a value of the wrong type."""
 
@@ -97,6 +100,9 @@ class EstimatorConfig:
     device: str = "cpu"               # "cpu", "cuda", "cuda:1", ...
     precision: str = "auto"           # "auto" (bf16 where the CPU has AMX / on CUDA), "fp32", "bf16"
     model: str = ""                   # volumetric checkpoint; "" = the shipped model
+    backend: str = "auto"             # runs the 2D net + V2V: auto (OpenVINO on CPUs, torch on
+                                      # CUDA), torch, openvino, onnxruntime (runtime/backends.py)
+    threads: int = 0                  # the backend's threads per network; 0 = torch's count
     grid: GridConfig = field(default_factory=GridConfig)
     views2d: Views2DConfig = field(default_factory=Views2DConfig)
     decode: DecodeConfig = field(default_factory=DecodeConfig)

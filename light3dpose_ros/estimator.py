@@ -92,6 +92,16 @@ class Estimator:
             raise EstimatorError(f"estimator.device {cfg.device!r}: CUDA is not available here "
                                  "(use device: cpu)")
         self.precision = resolve_precision(cfg.precision, self.device)
+        from .runtime.backends import BackendError, resolve_backend
+        try:
+            self.backend, self.backend_why = resolve_backend(cfg.backend, self.device)
+        except BackendError as exc:
+            raise EstimatorError(str(exc)) from exc
+        if self.backend == "onnxruntime":
+            if cfg.precision == "bf16":
+                raise EstimatorError("estimator.backend 'onnxruntime' runs fp32 only; use "
+                                     "precision fp32 or auto, or backend openvino for bf16")
+            self.precision = "fp32"
         if net is None:
             net, net_cfg, source = load_model(cfg.model, self.device)
         else:
@@ -116,6 +126,14 @@ class Estimator:
                         "network sees people at another scale", self.grid.voxel_size,
                         net_cfg.grid.voxel_size)
         self._points = self.grid.centers(self.device)[None]            # (1, X, Y, Z, 3)
+        self._net_runner = None
+        if self.backend != "torch":
+            from .runtime.backends import volumetric_runner
+            try:
+                self._net_runner = volumetric_runner(self.backend, self.net, net_cfg, cfg.grid,
+                                                     self.precision, cfg.threads, self.device)
+            except BackendError as exc:
+                raise EstimatorError(str(exc)) from exc
         self.cameras: dict[str, Camera] = dict(cameras)
         self._scaled: dict[tuple[str, int, int], Camera] = {}
         self._tensors: OrderedDict[tuple, dict[str, torch.Tensor]] = OrderedDict()
@@ -132,12 +150,16 @@ class Estimator:
     def describe(self) -> str:
         """One line saying which path runs (device, precision and why, model, grid)."""
         why = ""
-        if self.cfg.precision == "auto":
+        if self.backend == "onnxruntime":
+            why = " (onnxruntime: fp32 only)"
+        elif self.cfg.precision == "auto":
             why = (" (auto: CUDA)" if self.device.type == "cuda" else
                    " (auto: CPU has AMX bf16)" if self.precision == "bf16" else
                    " (auto: no AMX bf16 on this CPU)")
+        runner = f": {self._net_runner.name}" if self._net_runner is not None else ""
         g = self.grid
-        return (f"Estimator: device {self.device}, precision {self.precision}{why}; 2D "
+        return (f"Estimator: device {self.device}, backend {self.backend}{runner} "
+                f"({self.backend_why}), precision {self.precision}{why}; 2D "
                 f"{self.cfg.views2d.backbone} {self.cfg.views2d.input_width}x"
                 f"{self.cfg.views2d.input_height}; volumetric V2V{self.net_cfg.v2v_width} "
                 f"{self.net_cfg.feature_mode} from {self.model_source}; grid "
@@ -149,7 +171,12 @@ class Estimator:
     def views2d(self) -> Any:
         if self._views2d is None:
             from .views2d import Views2D
-            self._views2d = Views2D(self.cfg.views2d, str(self.device), self.precision)
+            from .runtime.backends import BackendError
+            try:
+                self._views2d = Views2D(self.cfg.views2d, str(self.device), self.precision,
+                                        self.backend, self.cfg.threads)
+            except BackendError as exc:
+                raise EstimatorError(str(exc)) from exc
         return self._views2d
 
     def update_camera(self, name: str, camera: Camera) -> None:
@@ -239,6 +266,9 @@ class Estimator:
 
     # --- internals ----------------------------------------------------------------------------
     def _run_net(self, volume: torch.Tensor) -> torch.Tensor:
+        if self._net_runner is not None:
+            out = self._net_runner(volume.detach().to("cpu", torch.float32).contiguous().numpy())
+            return torch.from_numpy(out).to(self.device)
         if self.precision == "bf16":
             volume = volume.contiguous(memory_format=torch.channels_last_3d)
             with torch.autocast(self.device.type, dtype=torch.bfloat16):

@@ -24,6 +24,8 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from .config import BACKENDS
+
 PANOPTIC_VIEWS = ("00_03", "00_06", "00_12", "00_13", "00_23", "00_01", "00_09", "00_16",
                   "00_20", "00_27")
 DEFAULT_VIEWS = (1, 2, 3, 4, 5, 10)
@@ -34,6 +36,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "'identity' = the untrained vote-only baseline)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16"))
+    p.add_argument("--backend", default="auto", choices=BACKENDS,
+                   help="runs the V2V: auto (OpenVINO on CPUs, torch on CUDA), torch, ...")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")
     p.add_argument("--samples", type=int, default=20, help="synthetic scenes (default 20)")
     p.add_argument("--panoptic-frames", type=int, default=20,
@@ -62,12 +66,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_tracking_arguments(p)
 
 
-def make_estimator(model: str, device: str, precision: str, grid: Any = None) -> Any:
+def make_estimator(model: str, device: str, precision: str, grid: Any = None,
+                   backend: str = "auto") -> Any:
     """An Estimator for fusing ready-made maps (no 2D network, no tracker)."""
     from .config import DecodeConfig, EstimatorConfig, TrackerConfig
     from .estimator import Estimator, load_model
     net, net_cfg, source = load_model(model, device)
-    cfg = EstimatorConfig(device=device, precision=precision, model=model,
+    cfg = EstimatorConfig(device=device, precision=precision, model=model, backend=backend,
                           grid=grid or net_cfg.grid, decode=DecodeConfig(),
                           tracker=TrackerConfig(enabled=False))
     est = Estimator(cfg, {}, net=net, net_cfg=net_cfg)
@@ -234,7 +239,7 @@ def run(args: argparse.Namespace) -> int:
     from .synth.rigs import data_dir
     if args.threads:
         torch.set_num_threads(args.threads)
-    est = make_estimator(args.model, args.device, args.precision)
+    est = make_estimator(args.model, args.device, args.precision, backend=args.backend)
     est.cfg.decode.refine = not args.no_refine
     est.cfg.decode.complete = not args.no_complete
     est.cfg.decode.complete_volume = not args.no_complete_volume

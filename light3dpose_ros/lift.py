@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from .config import BACKENDS
 from .layout import LAYOUT_SIZES, LayoutError, to_cmu14
 
 LIFT_LAYOUTS = ("coco18", "coco17", "body25", "cmu14")
@@ -61,6 +62,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "config's, else the shipped one)")
     p.add_argument("--device", default=None, help="cpu, cuda (default: the config's)")
     p.add_argument("--precision", default=None, choices=("auto", "fp32", "bf16"))
+    p.add_argument("--backend", default=None, choices=BACKENDS,
+                   help="runs the V2V (default: the config's, auto = OpenVINO on CPUs)")
     p.add_argument("--min-score", type=float, default=0.05,
                    help="keypoints with a lower score are missing (default 0.05)")
 
@@ -143,6 +146,7 @@ def build_estimator(args: argparse.Namespace, calib: Any) -> Any:
     cfg.model = cfg.model if args.model is None else args.model
     cfg.device = args.device or cfg.device
     cfg.precision = args.precision or cfg.precision
+    cfg.backend = args.backend or cfg.backend
     cfg.tracker.enabled = cfg.tracker.enabled and not args.no_track
     if args.space_size is not None and min(args.space_size) <= 0:
         raise ValueError(f"--space-size: sizes must be > 0, got {args.space_size}")

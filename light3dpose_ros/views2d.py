@@ -117,7 +117,10 @@ def as_bgr(image: np.ndarray) -> np.ndarray:
 class Views2D:
     """The pretrained 2D network over a set of views, producing CMU14 maps (see module doc)."""
 
-    def __init__(self, cfg: Views2DConfig, device: str = "cpu", precision: str = "fp32"):
+    def __init__(self, cfg: Views2DConfig, device: str = "cpu", precision: str = "fp32",
+                 backend: str = "torch", threads: int = 0):
+        """backend: "torch", or "openvino" / "onnxruntime" (runtime/backends.py) for the
+        network itself; threads: that backend's threads (0 = torch's)."""
         if cfg.input_width % STRIDE or cfg.input_height % STRIDE:
             raise ValueError(f"views2d.input_width/input_height must be multiples of {STRIDE}, "
                              f"got {cfg.input_width}x{cfg.input_height}")
@@ -131,6 +134,12 @@ class Views2D:
         self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self._heat_idx = torch.tensor(HEATMAP_CHANNELS, device=self.device)
         self._paf_idx = torch.tensor([c for pair in PAF_CHANNELS for c in pair], device=self.device)
+        self.backend = backend
+        self.runner = None
+        if backend != "torch":
+            from .runtime.backends import views2d_runner
+            self.runner = views2d_runner(backend, self.model, cfg, self.precision, threads,
+                                         self.device)
 
     def _build(self, cfg: Views2DConfig) -> tuple[MobileNetThin | LightweightOpenPose, float]:
         if cfg.backbone == "mobilenet_thin":
@@ -157,18 +166,26 @@ class Views2D:
         """(w, h) of the output maps."""
         return self.cfg.input_width // STRIDE, self.cfg.input_height // STRIDE
 
-    def preprocess(self, image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(3, H, W) float32 network input (BGR 0-255, letterboxed) and map->image A (2, 3)."""
+    def preprocess(self, image_bgr: np.ndarray, out: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """(3, H, W) float32 network input (BGR 0-255, letterboxed; written into `out` when
+        given, e.g. a slot of the batch) and map->image A (2, 3)."""
         image = as_bgr(image_bgr)
         (w, h), a = letterbox_affine((image.shape[1], image.shape[0]), self.input_size)
         shrink = w < image.shape[1] or h < image.shape[0]
         resized = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
-        out = np.full((3, self.cfg.input_height, self.cfg.input_width), self.pad_value, np.float32)
+        if out is None:
+            out = np.empty((3, self.cfg.input_height, self.cfg.input_width), np.float32)
+        out[:, h:, :] = self.pad_value
+        out[:, :h, w:] = self.pad_value
         out[:, :h, :w] = resized.transpose(2, 0, 1)
         return out, a
 
     def forward_raw(self, batch: torch.Tensor) -> torch.Tensor:
         """(N, 3, H, W) BGR 0-255 -> (N, 57, H/8, W/8) float32 in the tf-pose layout."""
+        if self.runner is not None:
+            out = torch.from_numpy(self.runner(batch.to("cpu", torch.float32).numpy()))
+            return out.to(self.device)
         batch = batch.to(self.device, torch.float32, non_blocking=True)
         batch = batch.contiguous(memory_format=torch.channels_last)
         with torch.inference_mode(), torch.autocast(self.device.type, dtype=torch.bfloat16,
@@ -203,8 +220,10 @@ class Views2D:
         """All views in one forward pass: [(heat14 (14,h,w), paf13 (13,2,h,w), map_to_image (2,3))]."""
         if len(images) == 0:
             raise ValueError("Views2D: expected at least one image")
-        inputs, affines = zip(*(self.preprocess(im) for im in images))
-        batch = torch.from_numpy(np.stack(inputs))
+        inputs = np.empty((len(images), 3, self.cfg.input_height, self.cfg.input_width),
+                          np.float32)
+        affines = [self.preprocess(im, inputs[i])[1] for i, im in enumerate(images)]
+        batch = torch.from_numpy(inputs)
         if self.device.type == "cuda":
             batch = batch.pin_memory()
         heat, paf = self.to_cmu14_maps(self.forward_raw(batch))

@@ -22,7 +22,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..config import Config, ConfigError, load_config
+from ..config import BACKENDS, Config, ConfigError, load_config
 from ..geometry import Calibration, CalibrationError, Camera, load_calibration
 from ..skeleton import Skeleton3D
 from .reader import BagDamage, BagError, BagReader
@@ -283,6 +283,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                                       "calibration cameras found in the bag)")
     parser.add_argument("--device", default=None, help="cpu, cuda, cuda:1 (overrides the config)")
     parser.add_argument("--model", default=None, help="volumetric checkpoint (overrides config)")
+    parser.add_argument("--backend", default=None, choices=BACKENDS,
+                        help="runs the 2D net + V2V (overrides the config; default auto)")
+    parser.add_argument("--precision", default=None, choices=("auto", "fp32", "bf16"),
+                        help="overrides the config (default auto)")
     parser.add_argument("--no-track", action="store_true",
                         help="no tracking: every set on its own (for bags of unrelated frames)")
     parser.add_argument("--min-cameras", type=int, default=None,
@@ -305,6 +309,10 @@ def run(args: argparse.Namespace) -> int:
         cfg.estimator.device = args.device
     if args.model:
         cfg.estimator.model = args.model
+    if args.backend:
+        cfg.estimator.backend = args.backend
+    if args.precision:
+        cfg.estimator.precision = args.precision
     if args.no_track:
         cfg.estimator.tracker.enabled = False
     if args.min_cameras is not None:

@@ -68,6 +68,8 @@ PARAMETERS: dict[str, tuple[Any, str]] = {
     "model": ("", "volumetric checkpoint; empty = the shipped model; 'identity' = untrained vote"),
     "device": ("cpu", "cpu, cuda, cuda:1, ..."),
     "precision": ("auto", "auto (bf16 on CUDA / CPUs with AMX), fp32, bf16"),
+    "backend": ("auto", "runs the 2D net + V2V: auto (OpenVINO on CPUs, torch on CUDA), torch, "
+                        "openvino, onnxruntime"),
     "input_width": (656, "2D network input width in pixels (multiple of 8)"),
     "input_height": (368, "2D network input height in pixels (multiple of 8)"),
     "space_center": ("", "centre of the detection space [x, y, z] m; empty = the file's space "
@@ -128,6 +130,7 @@ class Settings:
     model: str
     device: str
     precision: str
+    backend: str
     input_width: int
     input_height: int
     space_center: list[float]
@@ -361,6 +364,7 @@ class Light3DPoseNode(Node):
         except ConfigError as exc:
             raise NodeSetupError(str(exc)) from exc
         cfg.device, cfg.precision, cfg.model = s.device, s.precision, s.model
+        cfg.backend = s.backend
         cfg.views2d.input_width, cfg.views2d.input_height = s.input_width, s.input_height
         cfg.decode.peak_threshold, cfg.decode.paf_threshold = s.peak_threshold, s.paf_threshold
         cfg.decode.min_joints = s.min_joints

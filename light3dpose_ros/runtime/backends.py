@@ -1,0 +1,184 @@
+"""Inference backends for the two networks: torch (in views2d.py / estimator.py), OpenVINO and
+ONNX Runtime (here). Unprojection, decoding and refinement always stay in torch.
+
+`resolve_backend("auto", device)` picks the path measured fastest on the machine kind
+(docs/performance.md): torch on CUDA; OpenVINO on a CPU (bf16 where the CPU has AMX: 2D net
+about 2x, V2V about 1.7x torch bf16; f32 elsewhere: 2D 79 vs 172 ms per view for torch fp32);
+torch when openvino is not installed.
+
+A runner is built from the torch module: its ONNX export is cached on disk next to the 2D
+weights (`<cache>/compiled/`, keyed by a hash of the weights, the input shape and the export
+format), and OpenVINO keeps its compiled blobs in `<cache>/compiled/openvino` (its CACHE_DIR,
+keyed by OpenVINO on the ONNX file's hash, the precision and the thread count), so a second
+start skips both the export and the compilation. Each runner holds one infer request / session,
+reused for every call (inputs are passed without a copy); the 2D net's batch is dynamic (any
+number of views in one call).
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib
+import logging
+import threading
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import torch
+
+from ..config import BACKENDS
+from . import onnx_io
+
+LOG = logging.getLogger(__name__)
+
+PACKAGES = {"openvino": "openvino", "onnxruntime": "onnxruntime"}
+_KEY_VERSION = "light3dpose-onnx-1"   # bump when the export changes
+
+
+class BackendError(ValueError):
+    """A backend that cannot run here; one line saying what to do."""
+
+
+def import_runtime(backend: str) -> Any:
+    """The runtime's Python module, or a BackendError saying what to install."""
+    try:
+        return importlib.import_module(PACKAGES[backend])
+    except ImportError as exc:
+        raise BackendError(f"estimator.backend {backend!r}: the {PACKAGES[backend]} package is "
+                           f"not installed ({exc}); install it with: pip install "
+                           f"{PACKAGES[backend]}") from exc
+
+
+def available(backend: str) -> bool:
+    try:
+        import_runtime(backend)
+    except BackendError:
+        return False
+    return True
+
+
+def resolve_backend(backend: str, device: torch.device) -> tuple[str, str]:
+    """(backend, why) for estimator.backend; a BackendError for unknown or impossible choices."""
+    if backend not in BACKENDS:
+        raise BackendError(f"estimator.backend: expected one of {BACKENDS}, got {backend!r}")
+    if backend == "auto":
+        if device.type != "cpu":
+            return "torch", f"auto: torch on {device.type}"
+        if available("openvino"):
+            return "openvino", "auto: OpenVINO is the fastest measured path on CPUs"
+        return "torch", "auto: openvino is not installed (pip install openvino), torch"
+    if backend == "openvino" and device.type != "cpu":
+        raise BackendError(f"estimator.backend 'openvino' runs on the CPU here, not on "
+                           f"{device}; use backend torch or onnxruntime with device {device}")
+    if backend != "torch":
+        import_runtime(backend)
+    return backend, "as configured"
+
+
+def resolve_threads(threads: int) -> int:
+    """estimator.threads: 0 = torch's current intra-op thread count."""
+    return int(threads) if threads > 0 else max(1, torch.get_num_threads())
+
+
+def compiled_dir() -> Path:
+    from ..model.tfpose_weights import cache_dir
+    return cache_dir() / "compiled"
+
+
+def weights_key(model: torch.nn.Module, *extra: Any) -> str:
+    """16 hex digits of sha256 over the weights (names, shapes, bytes) and `extra`."""
+    digest = hashlib.sha256(_KEY_VERSION.encode())
+    for name, value in model.state_dict().items():
+        t = value.detach().to("cpu", torch.float32).contiguous()
+        digest.update(f"{name}{tuple(t.shape)}".encode())
+        digest.update(t.numpy().tobytes())
+    digest.update(repr(extra).encode())
+    return digest.hexdigest()[:16]
+
+
+def cached_onnx(name: str, key: str, build: Callable[[], bytes]) -> Path:
+    """`<compiled>/<name>-<key>.onnx`, exported with `build` when it is not there yet."""
+    path = compiled_dir() / f"{name}-{key}.onnx"
+    if not path.is_file():
+        LOG.info("exporting %s to %s (once; later starts reuse it)", name, path)
+        onnx_io.write_atomic(path, build())
+    return path
+
+
+class OpenVINORunner:
+    """One compiled OpenVINO model on the CPU and its reused infer request."""
+
+    def __init__(self, onnx_path: Path, precision: str, threads: int) -> None:
+        ov = import_runtime("openvino")
+        core = ov.Core()
+        core.set_property({"CACHE_DIR": str(compiled_dir() / "openvino")})
+        config = {"PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": 1,
+                  "INFERENCE_NUM_THREADS": threads, "ENABLE_CPU_PINNING": False,
+                  "INFERENCE_PRECISION_HINT": "bf16" if precision == "bf16" else "f32"}
+        self.compiled = core.compile_model(str(onnx_path), "CPU", config)
+        self.request = self.compiled.create_infer_request()
+        self._lock = threading.Lock()
+        self.name = f"OpenVINO {ov.__version__.split('-')[0]} {config['INFERENCE_PRECISION_HINT']}"
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.ascontiguousarray(x, dtype=np.float32)
+        with self._lock:
+            self.request.infer({0: x}, share_inputs=True)
+            return self.request.get_output_tensor(0).data.copy()
+
+
+class OnnxRuntimeRunner:
+    """One onnxruntime session (CPU, or CUDA where onnxruntime-gpu is installed)."""
+
+    def __init__(self, onnx_path: Path, device: torch.device, threads: int) -> None:
+        ort = import_runtime("onnxruntime")
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")  # shared CPUs
+        if device.type == "cuda":
+            if "CUDAExecutionProvider" not in ort.get_available_providers():
+                raise BackendError("estimator.backend 'onnxruntime' on CUDA needs "
+                                   "onnxruntime-gpu: pip install onnxruntime-gpu")
+            providers = [("CUDAExecutionProvider", {"device_id": device.index or 0})]
+        else:
+            providers = ["CPUExecutionProvider"]
+        self.session = ort.InferenceSession(str(onnx_path), opts, providers=providers)
+        self.input = self.session.get_inputs()[0].name
+        self.name = f"onnxruntime {ort.__version__} fp32 ({self.session.get_providers()[0]})"
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        return self.session.run(None, {self.input: np.ascontiguousarray(x, np.float32)})[0]
+
+
+Runner = Callable[[np.ndarray], np.ndarray]
+
+
+def _runner(backend: str, path: Path, precision: str, threads: int, device: torch.device) -> Any:
+    if backend == "openvino":
+        return OpenVINORunner(path, precision, threads)
+    if backend == "onnxruntime":
+        return OnnxRuntimeRunner(path, device, threads)
+    raise BackendError(f"no runner for backend {backend!r}")
+
+
+def views2d_runner(backend: str, model: torch.nn.Module, cfg: Any, precision: str,
+                   threads: int, device: torch.device) -> Any:
+    """Runner for the 2D network: (N, 3, H, W) BGR 0-255 -> (N, 57, H/8, W/8)."""
+    from ..config import to_dict
+    size = (cfg.input_width, cfg.input_height)
+    key = weights_key(model, cfg.backbone, size)
+    path = cached_onnx(f"views2d_{cfg.backbone}_{size[0]}x{size[1]}", key,
+                       lambda: onnx_io.views2d_onnx(model, size, to_dict(cfg)))
+    return _runner(backend, path, precision, resolve_threads(threads), device)
+
+
+def volumetric_runner(backend: str, net: torch.nn.Module, net_cfg: Any, grid: Any,
+                      precision: str, threads: int, device: torch.device) -> Any:
+    """Runner for the volumetric network on the grid's shape: (B, C, X, Y, Z) -> (B, 53, ...)."""
+    from ..config import to_dict
+    shape = tuple(int(s) for s in grid.shape)
+    key = weights_key(net, to_dict(net_cfg), shape)
+    path = cached_onnx(f"volumetric_v2v{net_cfg.v2v_width}_{'x'.join(map(str, shape))}", key,
+                       lambda: onnx_io.volumetric_onnx(net, net_cfg, shape, to_dict(grid)))
+    return _runner(backend, path, precision, resolve_threads(threads), device)

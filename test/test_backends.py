@@ -1,0 +1,135 @@
+"""Inference backends (runtime/backends.py): OpenVINO / ONNX Runtime against torch, on maps and
+on skeletons; auto's choice, the compiled-model cache, threads, a missing package (no ROS)."""
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from light3dpose_ros.config import EstimatorConfig
+from light3dpose_ros.estimator import Estimator, EstimatorError
+from light3dpose_ros.geometry import load_calibration
+from light3dpose_ros.maps import ViewMaps
+from light3dpose_ros.runtime import backends
+from light3dpose_ros.synth.poses import sample_scene
+from light3dpose_ros.synth.render import CLEAN, render_view
+from light3dpose_ros.views2d import Views2D
+
+DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
+CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
+
+
+def config(**kw) -> EstimatorConfig:
+    cfg = EstimatorConfig(model="", precision="fp32", backend="torch")
+    cfg.tracker.enabled = False
+    cfg.views2d.input_width, cfg.views2d.input_height = 328, 184
+    for k, v in kw.items():
+        setattr(cfg, k, v)
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def calib():
+    return load_calibration(DATA / "camera_parameters.json")
+
+
+@pytest.fixture(scope="module")
+def images() -> list[np.ndarray]:
+    return [cv2.resize(cv2.imread(str(DATA / n / f"{n}_00004500.jpg")), (480, 270),
+                       interpolation=cv2.INTER_AREA) for n in ("00_12", "00_13", "00_03")]
+
+
+def test_openvino_and_onnxruntime_fp32_maps_match_torch(images) -> None:
+    cfg = config().views2d
+    ref = Views2D(cfg, "cpu", "fp32")
+    for backend in ("openvino", "onnxruntime"):
+        other = Views2D(cfg, "cpu", "fp32", backend)
+        for n in (1, 3):                      # dynamic batch: any number of views
+            for (h0, p0, a0), (h1, p1, a1) in zip(ref(images[:n]), other(images[:n])):
+                assert h1.shape == h0.shape == (14, 23, 41)
+                assert np.abs(h1 - h0).max() < 1e-3 and np.abs(p1 - p0).max() < 1e-3, backend
+                np.testing.assert_array_equal(a0, a1)
+        assert h0.max() > 0.3                 # people are there
+
+
+def test_openvino_fp32_volume_matches_torch() -> None:
+    torch_est = Estimator(config(), {})
+    ov_est = Estimator(config(backend="openvino"), {})
+    x = torch.rand(1, torch_est.net_cfg.in_channels, *torch_est.grid.shape,
+                   generator=torch.Generator().manual_seed(0))
+    with torch.inference_mode():
+        a, b = torch_est._run_net(x), ov_est._run_net(x)
+    assert a.shape == b.shape and float((a - b).abs().max()) < 1e-3
+
+
+def mean_error(skel, gt: np.ndarray) -> float:
+    ok = skel.valid & np.isfinite(gt).all(axis=1)
+    return float(np.linalg.norm(skel.joints[ok] - gt[ok], axis=1).mean())
+
+
+def test_openvino_bf16_skeletons_agree_with_torch_fp32(calib) -> None:
+    rng = np.random.default_rng(7)
+    people = sample_scene(rng, 3, (0.0, 0.0), (1.0, 1.0), min_gap=0.6)
+    maps = {}
+    for name in CAMERAS:
+        cam = calib.cameras[name]
+        heat, paf, A = render_view(rng, cam, people, CLEAN)
+        maps[name] = ViewMaps(cam, heat, paf, A)
+    cams = {n: calib.cameras[n] for n in CAMERAS}
+    fp32 = Estimator(config(), cams).fuse(maps, 0)
+    bf16_est = Estimator(config(backend="openvino", precision="bf16"), cams)
+    assert "backend openvino" in bf16_est.describe() and "bf16" in bf16_est.describe()
+    bf16 = bf16_est.fuse(maps, 0)
+    assert len(fp32) == len(bf16) == 3
+    for sa in fp32:
+        sb = min(bf16, key=lambda s: mean_error(s, sa.joints))
+        both = sa.valid & sb.valid
+        assert both.sum() >= 12
+        assert np.linalg.norm(sa.joints[both] - sb.joints[both], axis=1).max() < 0.03
+
+
+def test_auto_picks_openvino_on_cpu_and_torch_on_cuda() -> None:
+    assert backends.resolve_backend("auto", torch.device("cpu"))[0] == "openvino"
+    assert backends.resolve_backend("auto", torch.device("cuda"))[0] == "torch"
+    est = Estimator(config(backend="auto", precision="auto"), {})
+    assert est.backend == "openvino" and "auto: OpenVINO" in est.describe()
+    with pytest.raises(EstimatorError, match="expected one of"):
+        Estimator(config(backend="tensorflow"), {})
+    with pytest.raises(EstimatorError, match="fp32 only"):
+        Estimator(config(backend="onnxruntime", precision="bf16"), {})
+
+
+def test_a_missing_package_is_one_line_saying_what_to_install(monkeypatch) -> None:
+    real = importlib.import_module
+
+    def without_openvino(name: str, *args):
+        if name == "openvino":
+            raise ImportError("No module named 'openvino'")
+        return real(name, *args)
+    monkeypatch.setattr(importlib, "import_module", without_openvino)
+    with pytest.raises(EstimatorError) as info:
+        Estimator(config(backend="openvino"), {})
+    msg = str(info.value)
+    assert "pip install openvino" in msg and "\n" not in msg
+    est = Estimator(config(backend="auto"), {})        # auto falls back to torch and says why
+    assert est.backend == "torch" and "openvino is not installed" in est.describe()
+
+
+def test_compiled_models_are_cached_and_threads_follow_the_setting(tmp_path, monkeypatch) -> None:
+    monkeypatch.setenv("LIGHT3DPOSE_CACHE", str(tmp_path))   # the volume needs no 2D weights
+    small = dict(model="identity", backend="openvino")
+    first = Estimator(config(threads=1, **small), {})
+    onnx = sorted((tmp_path / "compiled").glob("volumetric_*.onnx"))
+    assert len(onnx) == 1 and any((tmp_path / "compiled" / "openvino").iterdir())
+    stamp = onnx[0].stat().st_mtime_ns
+    assert first._net_runner.compiled.get_property("INFERENCE_NUM_THREADS") == 1
+    second = Estimator(config(threads=0, **small), {})       # 0 = torch's thread count
+    assert onnx[0].stat().st_mtime_ns == stamp               # not exported again
+    assert (second._net_runner.compiled.get_property("INFERENCE_NUM_THREADS")
+            == torch.get_num_threads())
+    x = torch.rand(1, first.net_cfg.in_channels, *first.grid.shape)
+    np.testing.assert_allclose(first._run_net(x).numpy(), second._run_net(x).numpy(), atol=1e-5)
