@@ -136,13 +136,12 @@ class OnnxRuntimeRunner:
         opts.intra_op_num_threads = threads
         opts.inter_op_num_threads = 1
         opts.add_session_config_entry("session.intra_op.allow_spinning", "0")  # shared CPUs
+        providers: list[Any] = ["CPUExecutionProvider"]
         if device.type == "cuda":
             if "CUDAExecutionProvider" not in ort.get_available_providers():
                 raise BackendError("estimator.backend 'onnxruntime' on CUDA needs "
                                    "onnxruntime-gpu: pip install onnxruntime-gpu")
             providers = [("CUDAExecutionProvider", {"device_id": device.index or 0})]
-        else:
-            providers = ["CPUExecutionProvider"]
         self.session = ort.InferenceSession(str(onnx_path), opts, providers=providers)
         self.input = self.session.get_inputs()[0].name
         self.name = f"onnxruntime {ort.__version__} fp32 ({self.session.get_providers()[0]})"
@@ -177,7 +176,8 @@ def volumetric_runner(backend: str, net: torch.nn.Module, net_cfg: Any, grid: An
                       precision: str, threads: int, device: torch.device) -> Any:
     """Runner for the volumetric network on the grid's shape: (B, C, X, Y, Z) -> (B, 53, ...)."""
     from ..config import to_dict
-    shape = tuple(int(s) for s in grid.shape)
+    x, y, z = (int(s) for s in grid.shape)
+    shape = (x, y, z)
     key = weights_key(net, to_dict(net_cfg), shape)
     path = cached_onnx(f"volumetric_v2v{net_cfg.v2v_width}_{'x'.join(map(str, shape))}", key,
                        lambda: onnx_io.volumetric_onnx(net, net_cfg, shape, to_dict(grid)))
