@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any, Iterable, Sequence
@@ -57,6 +58,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--data", default="", help="shared data folder (default ../shared/data)")
     p.add_argument("--plot", default="eval_views.png", help="PNG of accuracy vs views ('' = none)")
     p.add_argument("--json", default="", help="write all results to this JSON file")
+    p.add_argument("--replot", default="", metavar="JSON",
+                   help="only redraw --plot from the JSON of an earlier --json run")
     p.add_argument("--tracking", action="store_true",
                    help="run the tracking benchmark (light3dpose_ros.eval_tracking) instead")
     try:
@@ -187,52 +190,47 @@ def table(name: str, results: dict[int, dict]) -> str:
     return "\n".join(lines)
 
 
+def with_oracle(curves: dict[str, dict[int, dict]]) -> dict[str, dict[int, dict]]:
+    """The curves of the plot: each benchmark, then each benchmark's oracle ("NAME oracle")."""
+    return dict(curves, **{f"{name} oracle": {v: r["oracle"] for v, r in c.items()}
+                           for name, c in curves.items()})
+
+
 def write_plot(path: Path, curves: dict[str, dict[int, dict]]) -> Path:
-    """PCP (%) and MPJPE (cm) against the number of views, one line per benchmark (OpenCV)."""
-    import cv2
-    W, H, m = 900, 380, 60
-    img = np.full((H, W, 3), 255, np.uint8)
-    colors = [(200, 80, 20), (30, 140, 30), (30, 30, 200), (150, 0, 150)]
-    all_v = sorted({v for c in curves.values() for v in c})
-    panels = (("PCP (%)", lambda r: 100 * r["pcp"], (0.0, 100.0)),
-              ("MPJPE (cm)", lambda r: 100 * r["mpjpe"], None))
-    pw = (W - 3 * m) // 2
-    for p, (title, fn, yr) in enumerate(panels):
-        x0, y0, x1, y1 = m + p * (pw + m), 40, m + p * (pw + m) + pw, H - 50
-        vals = [fn(r) for c in curves.values() for r in c.values() if np.isfinite(fn(r))]
-        lo, hi = yr if yr else (0.0, max(vals + [1.0]) * 1.15)
-        cv2.rectangle(img, (x0, y0), (x1, y1), (0, 0, 0), 1)
-        cv2.putText(img, title, (x0, y0 - 12), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1)
-        for t in np.linspace(lo, hi, 5):
-            y = int(y1 - (t - lo) / (hi - lo) * (y1 - y0))
-            cv2.line(img, (x0, y), (x1, y), (225, 225, 225), 1)
-            cv2.putText(img, f"{t:.0f}", (x0 - 40, y + 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
-                        (0, 0, 0), 1)
-        xs = {v: int(x0 + 20 + i * (pw - 40) / max(1, len(all_v) - 1)) for i, v in enumerate(all_v)}
-        for v, x in xs.items():
-            cv2.putText(img, str(v), (x - 5, y1 + 18), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1)
-        cv2.putText(img, "views", (x0 + pw // 2 - 20, y1 + 38), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                    (0, 0, 0), 1)
-        for k, (name, c) in enumerate(curves.items()):
-            pts = [(xs[v], int(y1 - (fn(r) - lo) / (hi - lo) * (y1 - y0)))
-                   for v, r in c.items() if np.isfinite(fn(r))]
-            for a, b in zip(pts[:-1], pts[1:]):
-                cv2.line(img, a, b, colors[k % len(colors)], 2, cv2.LINE_AA)
-            for q in pts:
-                cv2.circle(img, q, 4, colors[k % len(colors)], -1, cv2.LINE_AA)
-            if p == 0:
-                cv2.putText(img, name, (x0 + 10, y1 - 12 - 18 * k), cv2.FONT_HERSHEY_SIMPLEX,
-                            0.45, colors[k % len(colors)], 1)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), img):
-        raise OSError(f"{path}: could not write the plot")
-    return path
+    """PCP (%) and MPJPE (cm) against the number of views, one line per curve (plots.py)."""
+    from .plots import write_views_plot
+    return write_views_plot(path, curves)
+
+
+def curves_from_json(path: Path) -> dict[str, dict[int, dict]]:
+    """The per-benchmark results of a `--json` file, keyed by number of views."""
+    try:
+        results = json.loads(path.read_text())["results"]
+        curves = {name: {int(v): r for v, r in c.items()} for name, c in results.items()}
+        for r in (r for c in curves.values() for r in c.values()):
+            if not all(isinstance(m[k], (int, float)) for m in (r, r["oracle"])
+                       for k in ("pcp", "mpjpe")):
+                raise TypeError("pcp and mpjpe must be numbers")
+        return curves
+    except OSError as exc:
+        raise ValueError(f"{path}: cannot read: {exc.strerror}") from exc
+    except (json.JSONDecodeError, KeyError, TypeError, AttributeError, ValueError) as exc:
+        raise ValueError(f"{path}: not the JSON of `light3dpose eval --json` "
+                         f"(expected 'results': {{benchmark: {{views: metrics and their oracle's}}}})") from exc
 
 
 def run(args: argparse.Namespace) -> int:
     if args.tracking:
         from .eval_tracking import run_tracking_eval
         return run_tracking_eval(args)
+    if args.replot:
+        try:
+            saved = curves_from_json(Path(args.replot))
+        except ValueError as exc:
+            print(f"eval: {exc}", file=sys.stderr)
+            return 2
+        print(f"plot: {write_plot(Path(args.plot or 'eval_views.png'), with_oracle(saved))}")
+        return 0
     import torch
 
     from .synth.render import CLEAN, NoiseConfig
@@ -270,9 +268,7 @@ def run(args: argparse.Namespace) -> int:
                         curves["panoptic_band_gt"]))
             print(f"({time.time() - t1:.0f} s)\n", flush=True)
     if args.plot and curves:
-        with_oracle = dict(curves, **{f"{name} oracle": {v: r["oracle"] for v, r in c.items()}
-                                      for name, c in curves.items()})
-        print(f"plot: {write_plot(Path(args.plot), with_oracle)}")
+        print(f"plot: {write_plot(Path(args.plot), with_oracle(curves))}")
     if args.json:
         def slim(r: dict) -> dict:
             return {k: slim(x) if k == "oracle" else x for k, x in r.items() if k != "persons"}

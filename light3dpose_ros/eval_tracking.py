@@ -19,15 +19,18 @@ import argparse
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from .config import TrackerConfig
-from .layout import NUM_JOINTS, person_color
+from .layout import NUM_JOINTS
 from .skeleton import Skeleton3D
 from .tracker import Tracker
+
+if TYPE_CHECKING:
+    from .plots import ErrorTrace, TrackingPanel
 
 MATCH_THRESHOLD = 0.5      # metres: a hypothesis farther than this from a GT person is not it
 SPACE_HALF = 3.0           # metres: people with |x| or |y| beyond this are outside the space
@@ -488,103 +491,58 @@ def _gt_jitter(r: SequenceReport) -> float:
 
 # -- plot ---------------------------------------------------------------------------------------
 
+PLOT_JOINTS = ((0, "neck"), (10, "r_ankle"))   # the best-smoothed joint and the worst (a foot)
+
+
 def write_plot(reports: list[SequenceReport], path: Path) -> Path:
     """PNG per sequence: top view coloured by track id (GT paths grey), then the error of the
-    neck (the best-smoothed joint) and of the right ankle (the worst: a foot in swing) over time."""
-    import cv2
+    neck and of the right ankle over time (plots.tracking_figure)."""
+    from .plots import write_tracking_plot
+    return write_tracking_plot(path, tracking_panels(reports), SPACE_HALF)
 
-    tile, pad = 300, 10
-    cols = len(reports)
-    img = np.full((tile * 3 + 4 * pad + 60, cols * (tile + pad) + pad, 3), 255, np.uint8)
-    scale = (tile - 20) / (2 * (SPACE_HALF + 1.5))
 
-    def to_px(xy: np.ndarray, ox: int, oy: int) -> tuple[int, int]:
-        return (int(ox + tile / 2 + xy[0] * scale), int(oy + tile / 2 - xy[1] * scale))
-
-    def bgr(track_id: int) -> tuple[int, int, int]:
-        r, g, b = person_color(track_id)
-        return int(255 * b), int(255 * g), int(255 * r)
-
-    for c, rep in enumerate(reports):
-        ox, oy = pad + c * (tile + pad), pad + 20
-        cv2.rectangle(img, (ox, oy), (ox + tile, oy + tile), (200, 200, 200), 1)
-        s0, s1 = to_px(np.array([-SPACE_HALF, SPACE_HALF]), ox, oy), to_px(
-            np.array([SPACE_HALF, -SPACE_HALF]), ox, oy)
-        cv2.rectangle(img, s0, s1, (230, 230, 230), 1)
-        cv2.putText(img, f"{rep.seq.name}: IDSW {rep.mot.idsw}", (ox + 4, oy - 6),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-        for p in range(rep.seq.gt.shape[1]):
-            pts = [to_px(rep.seq.gt[k, p, 0, :2], ox, oy) for k in range(rep.seq.gt.shape[0])]
-            cv2.polylines(img, [np.array(pts, np.int32)], False, (190, 190, 190), 3)
+def tracking_panels(reports: list[SequenceReport], frames_shown: int = 60) -> list[TrackingPanel]:
+    """What the tracking figure draws, per sequence: GT neck paths, output necks by track id,
+    and the error traces of PLOT_JOINTS."""
+    from .plots import TrackingPanel
+    panels = []
+    for rep in reports:
+        necks: dict[int, list[np.ndarray]] = {}
         for hyps in rep.outputs:
             for h in hyps:
                 if np.all(np.isfinite(h.joints[0])):
-                    cv2.circle(img, to_px(h.joints[0, :2], ox, oy), 2, bgr(h.id), -1)
-        for row, (joint, label) in enumerate(((0, "neck"), (10, "r_ankle")), start=1):
-            oy2 = oy + row * (tile + pad + 10)
-            cv2.rectangle(img, (ox, oy2), (ox + tile, oy2 + tile), (200, 200, 200), 1)
-            cv2.putText(img, f"{label} error", (ox + tile - 110, oy2 + 16),
-                        cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
-            _plot_joint(img, rep, ox, oy2, tile, joint=joint)
-    cv2.putText(img, "row 1: neck xy per track id (grey: GT paths); rows 2-3: error along the "
-                "walk (output - GT) of GT person 0 over 60 frames, full height +-15 cm: raw grey, "
-                "smoothed in the track colour", (pad, img.shape[0] - 12),
-                cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), img):
-        raise OSError(f"could not write {path}")
-    return path
+                    necks.setdefault(h.id, []).append(h.joints[0, :2])
+        panels.append(TrackingPanel(
+            f"{rep.seq.name}: IDSW {rep.mot.idsw}",
+            rep.seq.gt[:, :, 0, :2].transpose(1, 0, 2),
+            {i: np.array(xy) for i, xy in necks.items()},
+            {label: error_trace(rep, joint, frames_shown) for joint, label in PLOT_JOINTS}))
+    return panels
 
 
-def _plot_joint(img: np.ndarray, rep: SequenceReport, ox: int, oy: int, tile: int,
-                joint: int, frames_shown: int = 60, span: float = 0.15) -> None:
+def error_trace(rep: SequenceReport, joint: int, frames_shown: int = 60) -> ErrorTrace | None:
     """Error (output - GT, metres, along the walking direction) of one joint of GT person 0
-    over `frames_shown` frames of one track: raw light grey, smoothed in the track's colour."""
-    import cv2
-
+    over `frames_shown` frames from its first match, for the track matched first (frames where
+    another track holds the person are NaN); None when it is matched in fewer than 3 frames."""
+    from .plots import ErrorTrace
     matched = [k for k in range(rep.seq.gt.shape[0]) if 0 in rep.mot.matches[k]]
     if len(matched) < 3:
-        return
+        return None
     start, first_id = matched[0], rep.mot.matches[matched[0]][0]
     frames = list(range(start, min(start + frames_shown, rep.seq.gt.shape[0])))
     heading = rep.seq.gt[frames[-1], 0, 0, :2] - rep.seq.gt[frames[0], 0, 0, :2]
     heading = heading / (np.linalg.norm(heading) + 1e-9)
 
-    def series(outs: list[list[Skeleton3D]]) -> list[float]:
+    def series(outs: list[list[Skeleton3D]]) -> np.ndarray:
         vals = []
         for k in frames:
             got = [s for s in outs[k] if s.id == first_id and rep.mot.matches[k].get(0) == s.id]
             err = got[0].joints[joint, :2] - rep.seq.gt[k, 0, joint, :2] if got else None
             vals.append(float(err @ heading) if err is not None and np.all(np.isfinite(err))
                         else math.nan)
-        return vals
+        return np.array(vals)
 
-    def runs(vals: list[float]) -> list[np.ndarray]:
-        out, cur = [], []
-        for i, v in enumerate(vals):
-            if math.isfinite(v):
-                y = min(max(v / span, -1.0), 1.0)
-                cur.append((int(ox + 5 + i * (tile - 10) / (len(vals) - 1)),
-                            int(oy + tile / 2 - y * (tile / 2 - 5))))
-            elif cur:
-                out.append(np.array(cur, np.int32))
-                cur = []
-        if cur:
-            out.append(np.array(cur, np.int32))
-        return out
-
-    mid = oy + tile // 2
-    cv2.line(img, (ox, mid), (ox + tile, mid), (0, 0, 0), 1)
-    for frac in (-0.5, 0.5):
-        y = int(mid - frac * (tile / 2 - 5) * 2 / 2)
-        cv2.line(img, (ox, y), (ox + 6, y), (0, 0, 0), 1)
-    cv2.putText(img, f"+{span * 50:.1f} cm", (ox + 8, int(mid - (tile / 2 - 5) / 2) + 4),
-                cv2.FONT_HERSHEY_SIMPLEX, 0.35, (0, 0, 0), 1, cv2.LINE_AA)
-    r, g, b = person_color(first_id)
-    cv2.polylines(img, runs(series(rep.raw_outputs)), False, (170, 170, 170), 1, cv2.LINE_AA)
-    cv2.polylines(img, runs(series(rep.outputs)), False, (int(255 * b), int(255 * g), int(255 * r)),
-                  2, cv2.LINE_AA)
+    return ErrorTrace(first_id, series(rep.raw_outputs), series(rep.outputs))
 
 
 # -- command line -------------------------------------------------------------------------------
