@@ -3,13 +3,14 @@ PYTHON ?= python3.11
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+MSGS   := $(VENV)/.msgs-built
 # torch 2.13.0: on our dev machines a CPU build of it lies on disk. Users may preinstall any
 # torch>=2.3 (CUDA builds included); an importable torch is kept as it is.
 TORCH_SPEC ?= torch==2.13.0
 PIP_QUIET  := -q --disable-pip-version-check
 
-.PHONY: setup weights lint test demo bench clean
-setup: $(STAMP)
+.PHONY: setup msgs weights lint test demo bench clean
+setup: $(STAMP) $(MSGS)
 
 $(STAMP): requirements.txt setup.py
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -20,7 +21,16 @@ $(STAMP): requirements.txt setup.py
 		|| (echo "environment setup failed (see pip output above)"; exit 1)
 	@touch $(STAMP)
 
-weights: $(STAMP)
+# light3dpose_msgs (msg_defs/) built with colcon into the venv; never fails setup (see the script)
+$(MSGS): $(STAMP) requirements-msgs.txt $(wildcard msg_defs/*)
+	@sh msg_defs/build_into_venv.sh $(VENV)
+	@touch $(MSGS)
+
+msgs: $(STAMP)
+	@sh msg_defs/build_into_venv.sh $(VENV)
+	@touch $(MSGS)
+
+weights: setup
 	@$(VENV)/bin/light3dpose setup-weights
 
 # ruff (rules in pyproject.toml) over the package, tests and benches; mypy over the package.

@@ -116,3 +116,36 @@ def test_skeleton_array_round_trip(store) -> None:
     assert np.array_equal(got[1].valid, people[1].valid)
     assert np.allclose(got[1].joints[got[1].valid], people[1].joints[people[1].valid])
     assert got[1].joint_scores[4] == 0 and got[0].joint_scores[0] == pytest.approx(0.9)
+
+
+def test_skeleton_array_sources_and_live_bytes_match_bags(store) -> None:
+    """Joint sources from the decoder's / tracker's extra; the built light3dpose_msgs package
+    (live) and the bag typestore carry the same message."""
+    msgs = pytest.importorskip("light3dpose_msgs.msg", reason="light3dpose_msgs not built")
+    vol = person(0.0, 3, missing=(2,))
+    vol.extra = {"volume_joints": [5, 6, 2], "filled_joints": [13]}
+    coasted = person(1.0, 7, missing=(4,))
+    coasted.extra = {"coasted": True}
+    people = [vol, coasted]
+    bag = skeleton_array(rosbags_factory(store), people, 3_000_000_007, "world", num_cameras=4)
+    live = skeleton_array(rclpy_factory(), people, 3_000_000_007, "world", num_cameras=4)
+    assert isinstance(live, msgs.Skeleton3DArray) and live.num_cameras == 4
+    S = msgs.Skeleton3D
+    src = list(live.skeletons[0].joint_sources)
+    assert src[2] == S.SOURCE_MISSING and src[5] == src[6] == S.SOURCE_VOLUME
+    assert src[13] == S.SOURCE_TRACKER and src[0] == S.SOURCE_VIEWS
+    assert not live.skeletons[0].coasted and live.skeletons[1].coasted
+    assert list(live.skeletons[1].joint_sources) == [S.SOURCE_TRACKER] * 4 + [
+        S.SOURCE_MISSING] + [S.SOURCE_TRACKER] * 9
+    # the live CDR read with the bag typestore is the bag's message (padding bytes aside)
+    mtype = "light3dpose_msgs/msg/Skeleton3DArray"
+    back = store.deserialize_cdr(bytes(serialize_message(live)), mtype)
+    assert (back.header.stamp.sec, back.header.stamp.nanosec, back.header.frame_id,
+            back.num_cameras) == (3, 7, "world", 4)
+    for got, want in zip(back.skeletons, bag.skeletons, strict=True):
+        assert (got.id, got.layout, got.coasted) == (want.id, want.layout, want.coasted)
+        assert got.score == pytest.approx(want.score)
+        assert np.array_equal(got.joint_sources, want.joint_sources)
+        assert np.array_equal(got.joint_scores, want.joint_scores)
+        xyz = [np.array([[p.x, p.y, p.z] for p in m.joints]) for m in (got, want)]
+        assert np.array_equal(*xyz, equal_nan=True)

@@ -2,7 +2,8 @@
 
 All three come from the node's own builders (`ros/markers.py`) over a rosbags factory, so a
 replayed bag holds exactly what the live node publishes, byte for byte, and Skeleton3DArray
-needs no built interface package (its type is registered from msg_defs/).
+needs no built interface package here (its type is registered from the msg_defs/ text, the
+same definitions the light3dpose_msgs package is built from).
 """
 from __future__ import annotations
 
@@ -36,13 +37,14 @@ class ResultTopics:
         writer.add_topic(self.poses, POSE_ARRAY)
         writer.add_topic(self.skeletons, SKELETON_ARRAY)
 
-    def write(self, writer: BagWriter, stamp_ns: int, skeletons: Sequence[Skeleton3D]) -> None:
+    def write(self, writer: BagWriter, stamp_ns: int, skeletons: Sequence[Skeleton3D],
+              num_cameras: int = 0) -> None:
         writer.write_msg(self.markers, stamp_ns, self._markers.build(skeletons, stamp_ns))
         writer.write_msg(self.poses, stamp_ns,
                          pose_array(self.make, skeletons, stamp_ns, self.frame_id))
         writer.write_msg(self.skeletons, stamp_ns,
                          skeleton_array(self.make, skeletons, stamp_ns, self.frame_id,
-                                        MSG_PACKAGE))
+                                        MSG_PACKAGE, num_cameras))
 
     def write_camera_tf(self, writer: BagWriter, cameras: Mapping[str, Camera],
                         frame_ids: Mapping[str, str], stamp_ns: int) -> None:

@@ -196,7 +196,7 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
                                   exc)
                     out.skipped += 1
                     return
-                result.write(writer, s.stamp_ns, skeletons)
+                result.write(writer, s.stamp_ns, skeletons, len(images))
                 index = len(out.stamps)
                 out.stamps.append(s.stamp_ns)
                 out.people.append(len(skeletons))

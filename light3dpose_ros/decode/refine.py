@@ -390,7 +390,7 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
     volume (>= 14, X, Y, Z) the network output on `grid` (for the prior and `complete_volume`;
     without it they are skipped); paf (1, V, 13, 2, h, w) the views' PAFs (for `refine_paf`).
     Returns new Skeleton3D objects (person scores kept; `extra` counts "refined", "completed",
-    "from_volume" and "dropped" joints); a completed joint's score is `refine_min_heat`, one
+    "from_volume" and "dropped" joints, and lists the "volume_joints"); a completed joint's score is `refine_min_heat`, one
     from the volume scores less.
     """
     people = list(people)
@@ -430,6 +430,7 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
             refined[p], dropped[p] = int((mine & accept).sum()), len(gone)
     before = np.isfinite(joints[..., 0]).sum(-1)
     supported = before
+    from_volume = np.zeros(joints.shape[:2], bool)                    # (P, 14)
     if cfg.complete:
         sub = np.nonzero(keep)[0]
         j_sub, s_sub = joints[sub], scores[sub]
@@ -437,7 +438,9 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
         joints[sub] = j_sub
         supported = np.isfinite(joints[..., 0]).sum(-1)
         if cfg.complete_volume and vol is not None:
+            seen = np.isfinite(j_sub[..., 0])
             _complete_from_volume(vol, j_sub, s_sub, cfg, dev)
+            from_volume[sub] = np.isfinite(j_sub[..., 0]) & ~seen
         joints[sub], scores[sub] = j_sub, s_sub
     completed = supported - before
     guessed = np.isfinite(joints[..., 0]).sum(-1) - supported
@@ -446,7 +449,8 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
         if not keep[p] or supported[p] < cfg.min_joints:
             continue         # unsupported, or too few joints left (decoder rule; guesses not counted)
         extra = dict(person.extra, refined=int(refined[p]), completed=int(completed[p]),
-                     from_volume=int(guessed[p]), dropped=int(dropped[p]))
+                     from_volume=int(guessed[p]), dropped=int(dropped[p]),
+                     volume_joints=[int(j) for j in np.flatnonzero(from_volume[p])])
         out.append(Skeleton3D(joints[p], scores[p], person.score, person.id, person.layout,
                               extra))
     return out

@@ -3,8 +3,8 @@
 The builders never import a message package themselves: they take a `make(msgtype, **fields)`
 factory, so the live node builds rclpy messages (`rclpy_factory()`) and the bag tools build
 rosbags messages (`rosbags_factory(typestore)`) with the same code, and the two serialize to the
-same CDR bytes. Live, the node publishes MarkerArray + PoseArray; Skeleton3DArray
-(msg_defs/Skeleton3DArray.msg) goes to bags until an interface package is built for it.
+same CDR bytes. Skeleton3DArray (msg_defs/, built into the light3dpose_msgs package) is the
+typed output for downstream nodes: live where that package is importable, and in every bag.
 """
 from __future__ import annotations
 
@@ -183,16 +183,33 @@ def pose_array(make: Make, skeletons: Sequence[Skeleton3D], stamp_ns: int, frame
                 poses=poses)
 
 
+SOURCE_MISSING, SOURCE_VIEWS, SOURCE_VOLUME, SOURCE_TRACKER = 0, 1, 2, 3  # Skeleton3D.msg
+
+
+def joint_sources(skeleton: Skeleton3D) -> np.ndarray:
+    """(J,) uint8 Skeleton3D.SOURCE_* per joint, from the decoder's and the tracker's `extra`."""
+    valid = skeleton.valid
+    src = np.where(valid, SOURCE_VIEWS, SOURCE_MISSING).astype(np.uint8)
+    src[[j for j in skeleton.extra.get("volume_joints", ()) if valid[j]]] = SOURCE_VOLUME
+    held = range(len(src)) if skeleton.extra.get("coasted") else \
+        skeleton.extra.get("filled_joints", ())
+    src[[j for j in held if valid[j]]] = SOURCE_TRACKER
+    return src
+
+
 def skeleton_array(make: Make, skeletons: Sequence[Skeleton3D], stamp_ns: int, frame_id: str,
-                   package: str = MSG_PACKAGE) -> Any:
-    """Skeleton3DArray (msg_defs/): every person with id, score, layout, joints (NaN = missing)
-    and joint scores (0 = missing). Needs a factory that knows the type (bags: rosbags)."""
+                   package: str = MSG_PACKAGE, num_cameras: int = 0) -> Any:
+    """Skeleton3DArray (msg_defs/): every person with id, score, layout, coasted flag, joints
+    (NaN = missing), joint scores (0 = missing) and joint sources; `num_cameras` = the views
+    of the set. The same code for rclpy (live) and rosbags (bags) factories."""
     people = [make(f"{package}/msg/Skeleton3D", id=int(s.id), score=float(s.score),
-                   layout=s.layout, joints=[_point(make, p) for p in s.joints],
-                   joint_scores=np.where(s.valid, s.joint_scores, 0.0).astype(np.float32))
+                   layout=s.layout, coasted=bool(s.extra.get("coasted", False)),
+                   joints=[_point(make, p) for p in s.joints],
+                   joint_scores=np.where(s.valid, s.joint_scores, 0.0).astype(np.float32),
+                   joint_sources=joint_sources(s))
               for s in skeletons]
     return make(f"{package}/msg/Skeleton3DArray", header=header(make, stamp_ns, frame_id),
-                skeletons=people)
+                num_cameras=int(num_cameras), skeletons=people)
 
 
 def skeletons_from_array(msg: Any) -> list[Skeleton3D]:
@@ -201,5 +218,7 @@ def skeletons_from_array(msg: Any) -> list[Skeleton3D]:
     for s in msg.skeletons:
         joints = np.array([[p.x, p.y, p.z] for p in s.joints], dtype=np.float64)
         out.append(Skeleton3D(joints, np.asarray(s.joint_scores, np.float64), float(s.score),
-                              int(s.id), str(s.layout)))
+                              int(s.id), str(s.layout),
+                              {"coasted": bool(s.coasted),
+                               "joint_sources": [int(v) for v in s.joint_sources]}))
     return out
