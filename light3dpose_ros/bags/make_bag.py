@@ -16,7 +16,7 @@ import sys
 from dataclasses import dataclass
 from decimal import Decimal
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import cv2
 import numpy as np
@@ -55,7 +55,7 @@ def scale_camera(cam: Camera, width: int, height: int) -> Camera:
     return cam.with_intrinsics(K, cam.dist, width, height)
 
 
-def camera_info_msg(cam: Camera, stamp_ns: int, frame_id: str):
+def camera_info_msg(cam: Camera, stamp_ns: int, frame_id: str) -> Any:
     """sensor_msgs/CameraInfo (rosbags type) for a calibrated camera."""
     t = typestore().types
     P = np.hstack([cam.K, np.zeros((3, 1))])
@@ -69,7 +69,7 @@ def camera_info_msg(cam: Camera, stamp_ns: int, frame_id: str):
 
 
 def image_msg(bgr: np.ndarray, stamp_ns: int, frame_id: str, compressed: bool,
-              jpeg_quality: int = 90):
+              jpeg_quality: int = 90) -> Any:
     """sensor_msgs/CompressedImage (JPEG) or sensor_msgs/Image (bgr8) of a BGR uint8 image."""
     t = typestore().types
     if compressed:
