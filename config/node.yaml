@@ -65,3 +65,5 @@ light3dpose:
     stats_period: 1.0
     # a kind of warning repeats at most once per this many seconds per topic
     warn_interval: 5.0
+    # the 2D stage of the next set runs while the volumetric half of the current one does (two threads); false = one after the other
+    pipelined: true

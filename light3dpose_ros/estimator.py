@@ -77,12 +77,13 @@ class Estimator:
 
     cfg: EstimatorConfig; cameras: name -> Camera; net / net_cfg: a VolumetricNet and its
     VolumetricConfig (None: load cfg.model); views2d: a ready 2D stage (None: built from
-    cfg.views2d on first use of `views`, so a fusion-only process never loads it).
+    cfg.views2d on first use of `views`, so a fusion-only process never loads it);
+    volumetric=False: the 2D half only (a view node): no volumetric model is loaded and `fuse`
+    is an error.
     """
 
     def __init__(self, cfg: EstimatorConfig, cameras: Mapping[str, Camera], net: Any = None,
-                 net_cfg: Any = None, views2d: Any = None) -> None:
-        from .model.voxels import VoxelGrid
+                 net_cfg: Any = None, views2d: Any = None, volumetric: bool = True) -> None:
         self.cfg = cfg
         try:
             self.device = torch.device(cfg.device)
@@ -102,6 +103,29 @@ class Estimator:
                 raise EstimatorError("estimator.backend 'onnxruntime' runs fp32 only; use "
                                      "precision fp32 or auto, or backend openvino for bf16")
             self.precision = "fp32"
+        self.net: Any = None
+        self.net_cfg: Any = None
+        self._net_runner: Any = None
+        self.model_source = "none (2D half only)"
+        if volumetric:
+            self._load_volumetric(net, net_cfg)
+        self.cameras: dict[str, Camera] = dict(cameras)
+        self._scaled: dict[tuple[str, int, int], Camera] = {}
+        self._tensors: OrderedDict[tuple, dict[str, torch.Tensor]] = OrderedDict()
+        self._views2d = views2d
+        self.tracker = None
+        if cfg.tracker.enabled and volumetric:
+            from .tracker import Tracker
+            self.tracker = Tracker(cfg.tracker)
+        self.timing: dict[str, float] = {}
+        LOG.info("%s", self.describe())
+
+    def _load_volumetric(self, net: Any, net_cfg: Any) -> None:
+        """The volumetric network (given, or cfg.model), the voxel grid it runs on and, for a
+        backend other than torch, its compiled runner."""
+        from .model.voxels import VoxelGrid
+        from .runtime.backends import BackendError
+        cfg = self.cfg
         if net is None:
             net, net_cfg, source = load_model(cfg.model, self.device)
         else:
@@ -126,7 +150,6 @@ class Estimator:
                         "network sees people at another scale", self.grid.voxel_size,
                         net_cfg.grid.voxel_size)
         self._points = self.grid.centers(self.device)[None]            # (1, X, Y, Z, 3)
-        self._net_runner = None
         if self.backend != "torch":
             from .runtime.backends import volumetric_runner
             try:
@@ -134,17 +157,7 @@ class Estimator:
                                                      self.precision, cfg.threads, self.device)
             except BackendError as exc:
                 raise EstimatorError(str(exc)) from exc
-        self.cameras: dict[str, Camera] = dict(cameras)
-        self._scaled: dict[tuple[str, int, int], Camera] = {}
-        self._tensors: OrderedDict[tuple, dict[str, torch.Tensor]] = OrderedDict()
-        self._views2d = views2d
-        self.tracker = None
-        if cfg.tracker.enabled:
-            from .tracker import Tracker
-            self.tracker = Tracker(cfg.tracker)
-        self.timing: dict[str, float] = {}
         self.model_source = source
-        LOG.info("%s", self.describe())
 
     # --- set-up -------------------------------------------------------------------------------
     def describe(self) -> str:
@@ -157,11 +170,14 @@ class Estimator:
                    " (auto: CPU has AMX bf16)" if self.precision == "bf16" else
                    " (auto: no AMX bf16 on this CPU)")
         runner = f": {self._net_runner.name}" if self._net_runner is not None else ""
-        g = self.grid
-        return (f"Estimator: device {self.device}, backend {self.backend}{runner} "
+        head = (f"Estimator: device {self.device}, backend {self.backend}{runner} "
                 f"({self.backend_why}), precision {self.precision}{why}; 2D "
                 f"{self.cfg.views2d.backbone} {self.cfg.views2d.input_width}x"
-                f"{self.cfg.views2d.input_height}; volumetric V2V{self.net_cfg.v2v_width} "
+                f"{self.cfg.views2d.input_height}")
+        if self.net is None:
+            return f"{head}; no volumetric half; {len(self.cameras)} cameras"
+        g = self.grid
+        return (f"{head}; volumetric V2V{self.net_cfg.v2v_width} "
                 f"{self.net_cfg.feature_mode} from {self.model_source}; grid "
                 f"{'x'.join(map(str, g.shape))} @ {g.voxel_size:.3f} m centred at "
                 f"({', '.join(f'{c:.2f}' for c in g.center)}); tracker "
@@ -180,10 +196,11 @@ class Estimator:
         return self._views2d
 
     def update_camera(self, name: str, camera: Camera) -> None:
-        """New intrinsics (from CameraInfo) or a new camera; cached tensors are rebuilt."""
+        """New intrinsics (from CameraInfo) or a new camera."""
         self.cameras[name] = camera
         self._scaled = {k: v for k, v in self._scaled.items() if k[0] != name}
-        self._tensors.clear()
+        # (the camera-tensor cache is keyed by the cameras' values: nothing stale to clear, and
+        # `fuse` may run in another thread than this, the pipelined node's 2D stage)
 
     def reset(self) -> None:
         """Forget the tracker's state (a new run: ids from 0)."""
@@ -234,6 +251,8 @@ class Estimator:
         from .decode.skeletons import decode
         from .model.features import view_features
         from .model.unproject import unproject_views
+        if self.net is None:
+            raise EstimatorError("fuse: this Estimator has the 2D half only (volumetric=False)")
         t0 = time.perf_counter()
         names = sorted(view_maps)
         if not names:

@@ -116,7 +116,7 @@ def test_update_camera_changes_the_result(calib, scene) -> None:
     moved = cam.with_intrinsics(cam.K * np.array([[1.3], [1.3], [1.0]]), cam.dist,
                                 cam.width, cam.height)
     est.update_camera("00_03", moved)
-    assert est.cameras["00_03"] is moved and not est._tensors
+    assert est.cameras["00_03"] is moved   # (cached camera tensors are keyed by the values)
     shifted = {n: (ViewMaps(moved, m.heatmaps, m.pafs, m.map_to_image) if n == "00_03" else m)
                for n, m in maps.items()}
     after = est.fuse(shifted, 0)

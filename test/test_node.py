@@ -242,38 +242,43 @@ def test_bad_inputs_are_counted_warned_once_and_never_kill_the_node(tmp_path: Pa
 def test_shipped_node_yaml_holds_the_declared_defaults() -> None:
     import yaml
 
-    from light3dpose_ros.ros.node import PARAMETERS, Settings
+    from light3dpose_ros.ros.node import PARAMETERS, NodeSettings
+    from light3dpose_ros.ros.params import settings
     params = yaml.safe_load((ROOT / "config" / "node.yaml").read_text())["light3dpose"][
         "ros__parameters"]
     assert params == {k: d for k, (d, _) in PARAMETERS.items()}
-    s = Settings.from_values(params)
+    s = settings(NodeSettings, params)
     assert s.cameras == [] and s.space_center == [] and s.min_cameras == 0
 
 
 def test_settings_parse_lists_and_reject_bad_values() -> None:
-    from light3dpose_ros.ros.node import PARAMETERS, NodeSetupError, Settings
+    from light3dpose_ros.config import ConfigError
+    from light3dpose_ros.ros.node import PARAMETERS, NodeSettings
+    from light3dpose_ros.ros.params import settings
     base = {k: d for k, (d, _) in PARAMETERS.items()}
-    s = Settings.from_values(dict(base, cameras="a, b,c", space_center=[0, 1, 2], slop=1))
+    s = settings(NodeSettings, dict(base, cameras="a, b,c", space_center=[0, 1, 2], slop=1))
     assert s.cameras == ["a", "b", "c"] and s.space_center == [0.0, 1.0, 2.0] and s.slop == 1.0
-    with pytest.raises(NodeSetupError, match="'space_size': expected 3 numbers"):
-        Settings.from_values(dict(base, space_size=[1.0, 2.0]))
-    with pytest.raises(NodeSetupError, match="'pose_array_missing'"):
-        Settings.from_values(dict(base, pose_array_missing="zero"))
+    with pytest.raises(ConfigError, match="'space_size': expected 3 numbers"):
+        settings(NodeSettings, dict(base, space_size=[1.0, 2.0]))
+    with pytest.raises(ConfigError, match="'pose_array_missing'"):
+        settings(NodeSettings, dict(base, pose_array_missing="zero"))
 
 
 def test_pose_array_missing_takes_a_yaml_nan_and_names_its_values() -> None:
     """An unquoted `nan` in a params file or after -p reaches the node as a float NaN."""
-    from light3dpose_ros.ros.node import PARAMETERS, NodeSetupError, Settings
+    from light3dpose_ros.config import ConfigError
+    from light3dpose_ros.ros.node import PARAMETERS, NodeSettings
+    from light3dpose_ros.ros.params import settings
     base = {k: d for k, (d, _) in PARAMETERS.items()}
-    assert Settings.from_values(dict(base, pose_array_missing=float("nan"))
-                                ).pose_array_missing == "nan"
+    assert settings(NodeSettings, dict(base, pose_array_missing=float("nan"))
+                    ).pose_array_missing == "nan"
     for value in ("skip", "nan"):
-        assert Settings.from_values(dict(base, pose_array_missing=value)).pose_array_missing \
+        assert settings(NodeSettings, dict(base, pose_array_missing=value)).pose_array_missing \
             == value
     for bad in (0.5, float("inf"), 1, True, "NaN", ""):
-        with pytest.raises(NodeSetupError,
+        with pytest.raises(ConfigError,
                            match="^parameter 'pose_array_missing': expected skip or nan, got "):
-            Settings.from_values(dict(base, pose_array_missing=bad))
+            settings(NodeSettings, dict(base, pose_array_missing=bad))
 
 
 @pytest.mark.integration
@@ -309,7 +314,8 @@ def test_command_line_options_become_ros_arguments() -> None:
 
 
 def test_throttle_and_topic_names() -> None:
-    from light3dpose_ros.ros.node import Throttle, default_namespace
+    from light3dpose_ros.node_core import Throttle
+    from light3dpose_ros.ros.node import default_namespace
     now = [0.0]
     throttle = Throttle(5.0, clock=lambda: now[0])
     assert throttle("a") == 0 and throttle("a") is None and throttle("b") == 0
@@ -324,7 +330,7 @@ def test_throttle_and_topic_names() -> None:
 @pytest.mark.parametrize("args, message", [
     (["--calibration", "/nonexistent/rig.yaml"], "/nonexistent/rig.yaml: calibration file not found"),
     (["--calibration", str(CALIB), "--ros-args", "-p", "slop:=fast"],
-     "parameter 'slop': expected float, got 'fast'"),
+     "key 'slop': expected float, got 'fast'"),
     (["--calibration", str(CALIB), "--cameras", "nope"], "none of the cameras ['nope'] is in"),
     (["--calibration", str(CALIB), "--ros-args", "-p", "pose_array_missing:=0.5"],
      "parameter 'pose_array_missing': expected skip or nan, got 0.5"),

@@ -10,73 +10,109 @@ tracker) in the worker thread on the newest set.
 It publishes exactly what the single node publishes, with the same builders: `~/markers`,
 `~/poses` and `/diagnostics`; its default node name is the single node's (`light3dpose`), so its
 outputs are `/light3dpose/markers` and `/light3dpose/poses` and it takes the same params file.
-It is the single node (`ros/node.py`) with the image front end swapped for the maps: parameters,
-thresholds, the detection space -> grid mapping, synchronizer, worker, throttled rejects and
-counters are that node's own code.
+Like the single node it is a thin shell over `node_core.NodeCore`, with the same parameter
+groups for the volumetric half (thresholds, the detection space -> grid rule, tracker, result
+topics) and the same input, synchronizer, throttled rejects and counters (`ros/common.py`).
 """
 from __future__ import annotations
 
 import argparse
 import time
 from collections import OrderedDict
+from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
+from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
-from ..geometry import Camera
+from ..config import ConfigError
 from ..mapcodec import COMPRESSIONS
-from ..sync import SyncSet
+from ..node_core import Job, Stage, TrackerTimeout
+from .common import (CameraInfoWatch, NodeSetupError, ResultPublisher, convert_input, load_rig,
+                     make_core, read_parameters, spin, subscribe)
+from .common import add_arguments as common_arguments
 from .convert import stamp_to_ns
-from .mapmsg import msgs_to_view_maps
-from .node import (NODE_NAME, Light3DPoseNode, NodeSetupError, Settings, _as_list,
-                   add_arguments as node_arguments, spin)
+from .mapmsg import maps_message_type, msgs_to_view_maps
+from .node import NODE_NAME, build_estimator
+from .params import (FUSE, INPUT, MARKERS, MODEL, REPORT, RESULTS, RUN, SYNC, FuseSettings,
+                     InputSettings, ModelSettings, Table, estimator_config)
 from .view_node import default_maps_topics
 
 ACCEPTS_ROS_ARGS = True
 
-FUSION_PARAMETERS: dict[str, tuple[Any, str]] = {
+FUSION_PARAMETERS: Table = {
     "maps_topics": ("", "maps topic per camera, same order as cameras; empty = "
                         "/<camera namespace>/maps"),
     "maps_info_topics": ("", "maps_info topic per camera; empty = /<camera namespace>/maps_info"),
     "maps_compression": ("png", "what the view nodes send: png (CompressedImage) or raw (Image)"),
 }
+PARAMETERS: Table = {**{k: INPUT[k] for k in ("calibration", "cameras", "use_camera_info")},
+                     **MODEL, **FUSE, **SYNC, **RESULTS, **RUN, **MARKERS, **REPORT,
+                     **FUSION_PARAMETERS}
 INFO_RING = 16   # maps_info messages kept per camera, to pair each maps message by its stamp
 
 
-class FusionNode(Light3DPoseNode):
+@dataclass
+class FusionSettings(InputSettings, ModelSettings, FuseSettings):
+    """The fusion node's parameters, read once and checked (params.py)."""
+
+    maps_topics: list[str] = field(default_factory=list)
+    maps_info_topics: list[str] = field(default_factory=list)
+    maps_compression: str = "png"
+
+    def __post_init__(self) -> None:
+        InputSettings.__post_init__(self)
+        FuseSettings.__post_init__(self)
+        if self.maps_compression not in COMPRESSIONS:
+            raise ConfigError(f"fusion_node: parameter 'maps_compression': expected one of "
+                              f"{COMPRESSIONS}, got {self.maps_compression!r}")
+
+
+class FusionNode(Node):
     """View maps of N cameras in, the single node's outputs out (see the module docstring)."""
 
-    USES_2D_STAGE = False   # maps in: the 2D network is never loaded here
-
     def __init__(self, node_name: str = NODE_NAME) -> None:
-        self._infos: dict[str, OrderedDict[int, CameraInfo]] = {}
-        self._waiting: dict[str, tuple[int, str, Any, float]] = {}   # maps before their info
         super().__init__(node_name)
-
-    # --- set-up (called by the single node's __init__, before any subscription) ---------------
-    def _cameras(self, s: Settings) -> tuple[dict[str, Camera], dict[str, tuple[str, str]]]:
-        extra = self._declare_extra(FUSION_PARAMETERS, lists=("maps_topics", "maps_info_topics"))
-        compression = str(extra["maps_compression"])
-        if compression not in COMPRESSIONS:
-            raise NodeSetupError(f"fusion_node: parameter 'maps_compression': expected one of "
-                                 f"{COMPRESSIONS}, got {compression!r}")
-        s.compressed = compression == "png"   # the single node then subscribes CompressedImage
-        maps_topics = [str(t) for t in _as_list(extra["maps_topics"], "maps_topics")]
-        info_topics = [str(t) for t in _as_list(extra["maps_info_topics"], "maps_info_topics")]
-        cameras, _ = super()._cameras(s)
-        wanted = s.cameras or list(self.calibration.cameras)
-        for key, given in (("maps_topics", maps_topics), ("maps_info_topics", info_topics)):
-            if given and len(given) != len(wanted):
-                raise NodeSetupError(f"parameter {key!r}: {len(given)} topics for {len(wanted)} "
-                                     f"cameras {wanted}")
+        self.settings = s = read_parameters(self, PARAMETERS, FusionSettings)
+        log = self.get_logger()
+        rig = load_rig(s, log)
+        for key, given in (("maps_topics", s.maps_topics),
+                           ("maps_info_topics", s.maps_info_topics)):
+            if given and len(given) != len(rig.wanted):
+                raise NodeSetupError(f"parameter {key!r}: {len(given)} topics for "
+                                     f"{len(rig.wanted)} cameras {rig.wanted}")
         topics: dict[str, tuple[str, str]] = {}
-        for i, name in enumerate(wanted):
-            if name in cameras:
+        for i, name in enumerate(rig.wanted):
+            if name in rig.cameras:
                 maps_topic, info_topic = default_maps_topics(name)
-                topics[name] = (maps_topics[i] if maps_topics else maps_topic,
-                                info_topics[i] if info_topics else info_topic)
-                self._infos[name] = OrderedDict()
-        return cameras, topics
+                topics[name] = (s.maps_topics[i] if s.maps_topics else maps_topic,
+                                s.maps_info_topics[i] if s.maps_info_topics else info_topic)
+        try:
+            cfg = estimator_config(s, None, s, rig.calibration.space)
+        except ConfigError as exc:
+            raise NodeSetupError(str(exc)) from exc
+        self.estimator = build_estimator(cfg, rig.cameras, views2d=False)
+        log.info(self.estimator.describe())
+        self.tracker_timeout = TrackerTimeout(self.estimator.tracker, s.track_timeout > 0,
+                                              log.info)
+        self.file_cameras = rig.cameras
+        self.publish = ResultPublisher(self, s)
+        self.core = make_core(self, rig, s, [Stage("fuse", self._fuse)])
+        self._watch = CameraInfoWatch(self.core, rig.cameras, s.calibration, log)
+        self._infos: dict[str, OrderedDict[int, CameraInfo]] = {n: OrderedDict() for n in topics}
+        self._waiting: dict[str, tuple[int, str, Any, float]] = {}   # maps before their info
+        maps_type = maps_message_type(s.maps_compression)
+        for name, (maps_topic, info_topic) in topics.items():
+            subscribe(self, maps_topic, maps_type, partial(self._maps_callback, name, maps_topic),
+                      name)
+            subscribe(self, info_topic, CameraInfo, partial(self._info_callback, name, info_topic),
+                      name)
+            log.info(f"camera {name}: {maps_type.__name__} on {maps_topic}, CameraInfo on "
+                     f"{info_topic}")
+        self.core.start()
+        log.info(f"{self.publish.describe()}; min cameras {self.core.min_cameras} of "
+                 f"{len(rig.cameras)}")
 
     # --- callbacks (executor thread) ----------------------------------------------------------
     # A maps message and its maps_info travel on two topics, so either may come first. Each maps
@@ -92,13 +128,13 @@ class FusionNode(Light3DPoseNode):
         while len(ring) > INFO_RING:
             ring.popitem(last=False)
         if self.settings.use_camera_info:
-            super()._info_callback(name, topic, msg)
+            self._watch(name, topic, msg)
         waiting = self._waiting.get(name)
         if waiting is not None and waiting[0] == stamp:
             del self._waiting[name]
             self._accept(name, *waiting, info=msg)
 
-    def _image_callback(self, name: str, topic: str, msg: Any) -> None:
+    def _maps_callback(self, name: str, topic: str, msg: Any) -> None:
         """A maps message: pair it with its maps_info (see above), then `_accept` it."""
         received = time.monotonic()
         stamp = stamp_to_ns(msg.header.stamp)
@@ -113,36 +149,40 @@ class FusionNode(Light3DPoseNode):
 
     def _accept(self, name: str, stamp: int, topic: str, msg: Any, received: float,
                 info: CameraInfo | None) -> None:
-        """Decode a maps message (info None: the camera's newest) into the synchronizer."""
+        """Decode a maps message (info None: the camera's newest) into the core."""
         ring = self._infos[name]
         if info is None:
             if not ring:
-                self._reject(topic, "maps_info", f"no maps_info received for camera {name!r}")
+                self.core.reject(topic, "maps_info", f"no maps_info received for camera "
+                                                     f"{name!r}")
                 return
             info = ring[next(reversed(ring))]
         camera = self.file_cameras[name]
-        self._add_input(name, topic, msg, received,
-                        lambda: msgs_to_view_maps(msg, info, camera), "maps")
+        convert_input(self.core, name, topic, stamp, received,
+                      lambda: msgs_to_view_maps(msg, info, camera), "maps")
 
-    # --- the worker thread --------------------------------------------------------------------
-    def _process(self, sync_set: SyncSet, updates: dict[str, Camera]) -> None:
+    # --- the stage (its own thread) -----------------------------------------------------------
+    def _fuse(self, job: Job) -> Job | None:
         from ..estimator import EstimatorError
-        view_maps = {name: maps for name, (maps, _) in sync_set.items.items()}
-        last_in = max(received for _, received in sync_set.items.values())
-        t0 = time.monotonic()
+        view_maps = {name: maps for name, (maps, _) in job.sync_set.items.items()}
+        self.tracker_timeout.update(job.stamp_ns)
+        t0 = time.perf_counter()
         try:
-            people = self.estimator.fuse(view_maps, sync_set.stamp_ns)
+            people = self.estimator.fuse(view_maps, job.stamp_ns)
         except EstimatorError as exc:   # e.g. view nodes with different map sizes
-            self._reject("fusion", "maps_set", str(exc))
-            return
-        t1 = time.monotonic()
-        self._publish(people, sync_set.stamp_ns)
-        self._record_set(sync_set, last_in, t1 - t0, len(people))
+            self.core.reject("fusion", "maps_set", str(exc))
+            return None
+        job.times["fuse"] = time.perf_counter() - t0
+        self.publish(people, job.stamp_ns)
+        job.people = len(people)
+        return job
+
+    def close(self) -> None:
+        self.core.close()
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    node_arguments(parser)
-    parser.epilog = (parser.epilog or "") + "; fusion_node also: " + ", ".join(FUSION_PARAMETERS)
+    common_arguments(parser, PARAMETERS)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,0 +1,123 @@
+"""Thread budget of the pipelined node's two stages, in process (no ROS): results per second.
+
+    .venv/bin/python bench/bench_pipeline.py [--views 4] [--seconds 15] [--budgets 2:2,2:1,1:1]
+
+Runs the node's own core (`node_core.NodeCore`) on the demo frame (Panoptic 00004500 at
+--size): a feeder offers a new synchronized set every 1/--rate s (the cameras), and the stages
+take the newest. Serial = one stage (views then fuse, the process's torch threads); each
+budget `A:B` = the pipelined node with A torch threads in the 2D stage and B in the volumetric
+half. Prints results/s, mean latency (set offered -> result) and each stage's mean time.
+The machine is shared: compare rows of one run, and run it more than once.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import threading
+import time
+from pathlib import Path
+
+import cv2
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
+CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]
+FRAME = "00004500"
+
+
+class _Log:
+    def info(self, message: str) -> None:
+        pass
+
+    warning = error = info
+
+
+def run(est, images: dict, budget: tuple[int, int] | None, seconds: float,
+        rate: float) -> dict[str, float]:
+    from light3dpose_ros.node_core import Job, NodeCore, Stage, torch_threads
+    latencies: list[float] = []
+
+    def views(job: Job) -> Job:
+        t0 = time.perf_counter()
+        job.data = est.views(images, job.stamp_ns)
+        job.times["views"] = time.perf_counter() - t0
+        return job
+
+    def fuse(job: Job) -> Job:
+        t0 = time.perf_counter()
+        est.fuse(job.data, job.stamp_ns)
+        job.times["fuse"] = time.perf_counter() - t0
+        latencies.append(time.monotonic() - job.last_in)
+        return job
+
+    def both(job: Job) -> Job:
+        return fuse(views(job))
+    stages = ([Stage("estimate", both)] if budget is None else
+              [Stage("views", views, torch_threads(budget[0])),
+               Stage("fuse", fuse, torch_threads(budget[1]))])
+    names = list(images)
+    core = NodeCore(names, stages, _Log(), slop=0.01)
+    core.start()
+    stop = threading.Event()
+
+    def feed() -> None:
+        k = 0
+        while not stop.is_set():
+            for n in names:
+                core.add(n, k * 10_000_000, None)
+            k += 1
+            stop.wait(1.0 / rate)
+    feeder = threading.Thread(target=feed, daemon=True)
+    feeder.start()
+    time.sleep(2.0)                      # warm-up (first calls, thread pools)
+    core.diagnostics()
+    latencies.clear()
+    time.sleep(seconds)
+    d = core.diagnostics()
+    stop.set()
+    core.close()
+    v = d.values
+    return {"fps": float(v["fps"]), "latency_ms": 1e3 * statistics.mean(latencies)
+            if latencies else float("nan"),
+            "views_ms": float(v.get("views_ms_mean", "nan")),
+            "fuse_ms": float(v.get("fuse_ms_mean", "nan"))}
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--views", type=int, default=4)
+    p.add_argument("--seconds", type=float, default=15.0)
+    p.add_argument("--rate", type=float, default=15.0, help="sets offered per second")
+    p.add_argument("--size", default="960x540")
+    p.add_argument("--budgets", default="2:2,2:1,1:1", help="A:B torch threads per stage")
+    p.add_argument("--model", default="", help="'' = shipped; 'identity'")
+    args = p.parse_args()
+    from light3dpose_ros.config import EstimatorConfig
+    from light3dpose_ros.estimator import Estimator
+    from light3dpose_ros.geometry import load_calibration
+    calib = load_calibration(DATA / "camera_parameters.json")
+    names = CAMERAS[:args.views]
+    size = tuple(int(x) for x in args.size.split("x"))
+    cfg = EstimatorConfig(model=args.model)
+    cfg.tracker.enabled = False
+    est = Estimator(cfg, {n: calib.cameras[n] for n in names})
+    images = {n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_{FRAME}.jpg")), size,
+                            interpolation=cv2.INTER_AREA) for n in names}
+    print(f"{args.views} views {args.size}, {len(os.sched_getaffinity(0))} cores, "
+          f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}; "
+          f"{est.describe()}")
+    rows = [("serial", None)] + [(b, tuple(int(x) for x in b.split(":")))
+                                 for b in args.budgets.split(",") if b]
+    print(f"{'stages':>8} {'results/s':>10} {'latency ms':>11} {'views ms':>9} {'fuse ms':>8}")
+    for label, budget in rows:
+        r = run(est, images, budget, args.seconds, args.rate)
+        print(f"{label:>8} {r['fps']:10.2f} {r['latency_ms']:11.0f} {r['views_ms']:9.0f} "
+              f"{r['fuse_ms']:8.0f}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

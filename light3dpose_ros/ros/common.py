@@ -1,0 +1,264 @@
+"""What the three nodes share on the ROS side: parameters in, the rig's cameras and topics,
+CameraInfo checks, result publishers, /diagnostics, the command line and `spin`.
+
+Each node composes these with a `node_core.NodeCore`; none of them subclasses another node.
+"""
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field
+from typing import Any, Callable, TypeVar
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import PoseArray
+from rclpy.exceptions import InvalidTopicNameException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rcl_interfaces.msg import ParameterDescriptor
+from sensor_msgs.msg import CameraInfo
+from visualization_msgs.msg import MarkerArray
+
+from ..config import ConfigError
+from ..geometry import CalibrationError, Camera, load_calibration
+from ..node_core import NodeCore
+from .convert import ConvertError, camera_from_info, intrinsics_disagreement
+from .markers import MarkerStyle, SkeletonMarkers, pose_array, rclpy_factory
+from .params import FuseSettings, InputSettings, Table, settings
+
+T = TypeVar("T")
+RESULT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class NodeSetupError(RuntimeError):
+    """A configuration the node cannot start with (calibration file, model, no cameras)."""
+
+
+def default_namespace(camera: str) -> str:
+    """The topic namespace of a camera without configured topics: its name, made a valid ROS
+    name token (`cam_` in front of a leading digit, other characters to `_`)."""
+    token = "".join(c if c.isalnum() or c == "_" else "_" for c in camera)
+    return f"cam_{token}" if not token or token[0].isdigit() else token
+
+
+def read_parameters(node: Node, table: Table, cls: type[T]) -> T:
+    """Declare the parameters of `table` on `node` (dynamic typing: `slop:=1` works) and read
+    them once into `cls` (params.settings: the one config loader checks them)."""
+    for name, (default, description) in table.items():
+        node.declare_parameter(name, default, ParameterDescriptor(
+            description=description, dynamic_typing=True))
+    try:
+        return settings(cls, {name: node.get_parameter(name).value for name in table})
+    except ConfigError as exc:
+        raise NodeSetupError(str(exc)) from exc
+
+
+@dataclass
+class Rig:
+    """The calibration and the cameras a node uses, with their image + CameraInfo topics."""
+
+    calibration: Any
+    cameras: dict[str, Camera]
+    topics: dict[str, tuple[str, str]]
+    wanted: list[str]
+    missing: list[str] = field(default_factory=list)   # asked for, not in the calibration
+
+
+def load_rig(s: InputSettings, log: Any) -> Rig:
+    """The calibration file's cameras named in `s.cameras` (all if empty) and their topics:
+    given ones, else the file's, else `/<namespace>/image_raw` (+ `/compressed`) and
+    `/<namespace>/camera_info`. A camera not in the file is an error in the log, not fatal."""
+    if not s.calibration:
+        raise NodeSetupError("parameter 'calibration' is required (a calibration file)")
+    try:
+        calib = load_calibration(s.calibration)
+    except CalibrationError as exc:
+        raise NodeSetupError(str(exc)) from exc
+    wanted = s.cameras or list(calib.cameras)
+    for key in ("image_topics", "camera_info_topics"):
+        given = getattr(s, key)
+        if given and len(given) != len(wanted):
+            raise NodeSetupError(f"parameter {key!r}: {len(given)} topics for {len(wanted)} "
+                                 f"cameras {wanted}")
+    rig = Rig(calib, {}, {}, wanted)
+    for i, name in enumerate(wanted):
+        if name not in calib.cameras:
+            rig.missing.append(name)
+            log.error(f"camera {name!r} is not in the calibration {s.calibration} (it has "
+                      f"{sorted(calib.cameras)}): running without it")
+            continue
+        rig.cameras[name] = calib.cameras[name]
+        ns = default_namespace(name)
+        default_image = f"/{ns}/image_raw" + ("/compressed" if s.compressed else "")
+        rig.topics[name] = (
+            s.image_topics[i] if s.image_topics else calib.image_topics.get(name, default_image),
+            s.camera_info_topics[i] if s.camera_info_topics else
+            calib.camera_info_topics.get(name, f"/{ns}/camera_info"))
+    if not rig.cameras:
+        raise NodeSetupError(f"none of the cameras {wanted} is in {s.calibration}")
+    return rig
+
+
+def make_core(node: Node, rig: Rig, s: InputSettings, stages: list) -> NodeCore:
+    """The node's NodeCore on the rig's cameras, logging through the node's logger; counts the
+    cameras missing from the calibration; /diagnostics every `stats_period`."""
+    try:
+        core = NodeCore(list(rig.cameras), stages, node.get_logger(), queue_size=s.queue_size,
+                        slop=s.slop, min_cameras=s.min_cameras, warn_interval=s.warn_interval,
+                        max_rate=s.max_rate, stopping=lambda: not node.context.ok())
+    except ValueError as exc:
+        raise NodeSetupError(str(exc)) from exc
+    if rig.missing:
+        core.count("cameras_missing_from_calibration", len(rig.missing))
+    DiagnosticsPublisher(node, core, s.stats_period)
+    return core
+
+
+def subscribe(node: Node, topic: str, msg_type: Any, callback: Callable[[Any], None],
+              camera: str) -> Any:
+    """A sensor-data subscription; a bad topic name is a setup error naming the camera."""
+    try:
+        return node.create_subscription(msg_type, topic, callback, qos_profile_sensor_data)
+    except InvalidTopicNameException as exc:
+        raise NodeSetupError(f"camera {camera!r}: {exc}") from exc
+
+
+def _same_intrinsics(a: Camera, b: Camera) -> bool:
+    return ((a.width, a.height) == (b.width, b.height) and np.array_equal(a.K, b.K)
+            and np.array_equal(a.dist, b.dist))
+
+
+class CameraInfoWatch:
+    """CameraInfo -> the camera's intrinsics for the core (`NodeCore.camera_update`) when they
+    change; a disagreement with the calibration file is counted and warned about (throttled)."""
+
+    def __init__(self, core: NodeCore, file_cameras: dict[str, Camera], calibration: str,
+                 log: Any) -> None:
+        self.core, self.file_cameras, self.calibration, self.log = (core, file_cameras,
+                                                                    calibration, log)
+        self.current: dict[str, Camera] = {}
+
+    def __call__(self, name: str, topic: str, msg: CameraInfo) -> None:
+        file_cam = self.file_cameras[name]
+        try:
+            cam = camera_from_info(msg, file_cam)
+        except ConvertError as exc:
+            self.core.reject(topic, exc.kind, str(exc))
+            return
+        current = self.current.get(name)
+        if current is not None and _same_intrinsics(current, cam):
+            return
+        self.current[name] = cam
+        why = intrinsics_disagreement(file_cam, cam)
+        if why:
+            self.core.count("camera_info_disagreements")
+            self.core.warn((topic, "disagree"), f"{topic}: CameraInfo intrinsics disagree with "
+                                                f"{self.calibration}: {why}; using CameraInfo's")
+        elif current is None:
+            self.log.info(f"{topic}: CameraInfo agrees with the calibration file")
+        self.core.camera_update(name, cam)
+
+
+def convert_input(core: NodeCore, name: str, topic: str, stamp_ns: int, received: float,
+                  convert: Callable[[], Any], counter: str) -> None:
+    """Convert one input message and hand it to the core at its stamp; a failed conversion is
+    a counted, throttled reject (`rejected_<kind>`)."""
+    try:
+        item = convert()
+    except ConvertError as exc:
+        core.reject(topic, exc.kind, str(exc))
+        return
+    except Exception as exc:  # a malformed message of another sort: same treatment
+        core.reject(topic, "other", f"{type(exc).__name__}: {exc}")
+        return
+    core.add(name, stamp_ns, item, received, counter)
+
+
+class ResultPublisher:
+    """`~/markers` (MarkerArray) and `~/poses` (PoseArray) of one set's people."""
+
+    def __init__(self, node: Node, s: FuseSettings) -> None:
+        self.frame_id, self.missing = s.frame_id, s.pose_array_missing
+        self.make = rclpy_factory()
+        self.markers = SkeletonMarkers(self.make, s.frame_id,
+                                       MarkerStyle(lifetime=s.marker_lifetime))
+        self.markers_pub = node.create_publisher(MarkerArray, "~/markers", RESULT_QOS)
+        self.poses_pub = node.create_publisher(PoseArray, "~/poses", RESULT_QOS)
+
+    def __call__(self, people: list, stamp_ns: int) -> None:
+        self.markers_pub.publish(self.markers.build(people, stamp_ns))
+        self.poses_pub.publish(pose_array(self.make, people, stamp_ns, self.frame_id,
+                                          self.missing))
+
+    def describe(self) -> str:
+        return (f"publishing {self.markers_pub.topic_name} and {self.poses_pub.topic_name} in "
+                f"frame {self.frame_id!r}")
+
+
+class DiagnosticsPublisher:
+    """/diagnostics every `period` seconds from `NodeCore.diagnostics()`."""
+
+    def __init__(self, node: Node, core: NodeCore, period: float) -> None:
+        self.node, self.core = node, core
+        self.pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        node.create_timer(period, self.callback)
+
+    def callback(self) -> None:
+        d = self.core.diagnostics()
+        status = DiagnosticStatus(
+            level=DiagnosticStatus.WARN if d.warn else DiagnosticStatus.OK,
+            name=f"{self.node.get_name()}: pipeline",
+            hardware_id=self.node.get_fully_qualified_name(), message=d.message,
+            values=[KeyValue(key=k, value=v) for k, v in d.values.items()])
+        out = DiagnosticArray(status=[status])
+        out.header.stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(out)
+
+
+# --- command line -----------------------------------------------------------------------------
+def add_arguments(parser: argparse.ArgumentParser, parameters: Table) -> None:
+    parser.add_argument("--calibration", help="calibration file (sets the 'calibration' parameter)")
+    parser.add_argument("--cameras", help="comma-separated camera names (the 'cameras' parameter)")
+    parser.add_argument("--model", help="volumetric checkpoint, or 'identity'")
+    parser.add_argument("--device", help="cpu, cuda, ...")
+    parser.add_argument("--params-file", help="a ROS 2 parameters YAML such as config/node.yaml "
+                        "(node name light3dpose)")
+    parser.epilog = ("Every node parameter can also be set with --ros-args -p NAME:=VALUE; "
+                     "parameters: " + ", ".join(parameters))
+
+
+def ros_arguments(args: argparse.Namespace) -> list[str]:
+    """rclpy.init arguments: the user's --ros-args plus our options as parameter overrides."""
+    out = ["light3dpose", *getattr(args, "ros_args", [])]
+    extra: list[str] = []
+    if args.params_file:
+        extra += ["--params-file", args.params_file]
+    for key in ("calibration", "cameras", "model", "device"):
+        value = getattr(args, key)
+        if value:
+            extra += ["-p", f"{key}:={value}"]
+    return out + (["--ros-args", *extra] if extra else [])
+
+
+def spin(factory: Callable[[], Any], args: argparse.Namespace, label: str) -> int:
+    """rclpy.init, build the node, spin until Ctrl-C / SIGTERM / shutdown; 2 on a setup error.
+    The node's `close()` (stop its stage threads) runs before `destroy_node()`."""
+    rclpy.init(args=ros_arguments(args))
+    node = None
+    status = 0
+    try:
+        node = factory()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except NodeSetupError as exc:
+        print(f"light3dpose {label}: {exc}", flush=True)
+        status = 2
+    finally:
+        if node is not None:
+            node.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return status

@@ -1,0 +1,227 @@
+"""The nodes' ROS-free core: latest-only stages, stamp order, counters, throttled warnings,
+diagnostics, the tracker timeout, parameters through the config loader (no rclpy here)."""
+from __future__ import annotations
+
+import threading
+import time
+
+import pytest
+
+from light3dpose_ros.config import ConfigError, TrackerConfig
+from light3dpose_ros.node_core import (Job, LatestWorker, NodeCore, Stage, Throttle,
+                                       TrackerTimeout, Warnings)
+
+
+class Log:
+    """Collects what the core logs (the nodes pass their rclpy logger)."""
+
+    def __init__(self) -> None:
+        self.lines: list[tuple[str, str]] = []
+
+    def info(self, message: str) -> None:
+        self.lines.append(("info", message))
+
+    def warning(self, message: str) -> None:
+        self.lines.append(("warning", message))
+
+    def error(self, message: str) -> None:
+        self.lines.append(("error", message))
+
+    def of(self, level: str) -> list[str]:
+        return [m for lv, m in self.lines if lv == level]
+
+
+def test_throttle_holds_back_and_counts_per_key() -> None:
+    now = [0.0]
+    throttle = Throttle(5.0, clock=lambda: now[0])
+    assert throttle("a") == 0 and throttle("a") is None and throttle("b") == 0
+    now[0] = 4.9
+    assert throttle("a") is None
+    now[0] = 5.1
+    assert throttle("a") == 2
+    out: list[str] = []
+    warn = Warnings(out.append, 5.0, clock=lambda: now[0])
+    assert warn("k", "first") and not warn("k", "second")
+    now[0] = 11.0
+    assert warn("k", "third") and out == ["first", "third (1 more since the last warning)"]
+
+
+def test_latest_worker_keeps_only_the_newest_item_and_survives_errors() -> None:
+    gate, started, seen, errors, drops = threading.Event(), threading.Event(), [], [], []
+
+    def work(item: int) -> None:
+        if item == 0:
+            started.set()
+            gate.wait(10)
+        if item == 3:
+            raise RuntimeError("boom")
+        seen.append(item)
+    worker = LatestWorker("t", work, lambda item, exc: errors.append((item, str(exc))),
+                          lambda: drops.append(1))
+    worker.start()
+    worker.put(0)
+    assert started.wait(10)
+    for i in (1, 2, 3):             # 0 runs; 1 and 2 are replaced while waiting, 3 stays
+        worker.put(i)
+    gate.set()
+    end = time.monotonic() + 10
+    while not (worker.idle() and errors) and time.monotonic() < end:
+        time.sleep(0.005)
+    worker.put(4)
+    while not (worker.idle() and 4 in seen) and time.monotonic() < end:
+        time.sleep(0.005)
+    worker.stop()
+    assert seen == [0, 4] and errors == [(3, "boom")] and len(drops) == 2
+
+
+def _core(stages: list[Stage], log: Log, **kw) -> NodeCore:
+    return NodeCore(["a", "b"], stages, log, slop=0.01, **kw)
+
+
+def _feed(core: NodeCore, stamps: list[int]) -> None:
+    for s in stamps:
+        core.add("a", s, f"a{s}")
+        core.add("b", s + 1000, f"b{s}")
+
+
+def test_two_stages_overlap_and_results_leave_in_stamp_order() -> None:
+    """While the second stage works on set k, the first works on set k+1; the second stage
+    never sees sets out of stamp order, and both stages' times reach the diagnostics."""
+    log, order, active, overlap = Log(), [], set(), []
+    lock = threading.Lock()
+
+    def stage(name: str, seconds: float):
+        def work(job: Job) -> Job:
+            with lock:
+                active.add(name)
+                if len(active) == 2:
+                    overlap.append(job.stamp_ns)
+            time.sleep(seconds)
+            with lock:
+                active.discard(name)
+            job.times[name] = seconds
+            if name == "fuse":
+                order.append(job.stamp_ns)
+                job.people = 2
+            return job
+        return work
+    core = _core([Stage("views", stage("views", 0.05)), Stage("fuse", stage("fuse", 0.05))], log)
+    core.start()
+    try:
+        for k in range(8):
+            _feed(core, [k * 100_000_000])
+            time.sleep(0.06)
+        assert core.flush(10)
+    finally:
+        core.close()
+    assert order == sorted(order) and len(order) >= 4, order
+    assert overlap, "the two stages never ran at the same time"
+    d = core.diagnostics()
+    assert d.values["sets_processed"] == str(len(order)) and d.values["people"] == "2"
+    assert float(d.values["views_ms_mean"]) == pytest.approx(50.0)
+    assert float(d.values["fuse_ms_mean"]) == pytest.approx(50.0)
+    assert float(d.values["inference_ms_mean"]) == pytest.approx(100.0)
+    assert d.values["images"] == "16" and d.values["sync_sets"] == "8"
+
+
+def test_a_busy_stage_drops_stale_sets_and_an_older_set_never_follows_a_newer() -> None:
+    log, done = Log(), []
+    gate = threading.Event()
+
+    def slow(job: Job) -> Job:
+        gate.wait(10)
+        done.append(job.stamp_ns)
+        return job
+    core = _core([Stage("only", slow)], log)
+    core.start()
+    try:
+        _feed(core, [100_000_000])           # runs, blocked on the gate
+        time.sleep(0.05)
+        _feed(core, [200_000_000, 300_000_000, 400_000_000])   # 2 of them replaced
+        gate.set()
+        assert core.flush(10)
+        _feed(core, [50_000_000])            # older than what went out: dropped
+        assert core.flush(10)
+    finally:
+        core.close()
+    values = core.diagnostics().values
+    assert done == [100_001_000, 400_001_000]          # a set's stamp: its newest
+    assert values["dropped_stale_sets"] == "2" and values["dropped_out_of_order_sets"] == "1"
+
+
+def test_rejects_errors_and_camera_updates() -> None:
+    log, updates = Log(), []
+
+    def work(job: Job) -> Job:
+        updates.append(dict(job.camera_updates))
+        if job.stamp_ns == 200_001_000:
+            raise ValueError("bad set")
+        return job
+    core = _core([Stage("only", work)], log, warn_interval=60.0, min_cameras=3)
+    assert log.of("warning") == ["min_cameras 3 > 2 usable cameras: using all"]
+    core.start()
+    try:
+        core.reject("/cam/image_raw", "encoding", "unsupported encoding 'yuv422'")
+        core.reject("/cam/image_raw", "encoding", "unsupported encoding 'yuv422'")
+        core.camera_update("a", "new intrinsics")
+        _feed(core, [100_000_000])
+        assert core.flush(10)
+        _feed(core, [200_000_000])
+        assert core.flush(10)
+    finally:
+        core.close()
+    assert updates == [{"a": "new intrinsics"}, {}]      # delivered once, to the next set
+    values = core.diagnostics().values
+    assert values["rejected_encoding"] == "2" and values["inference_errors"] == "1"
+    warnings = log.of("warning")
+    assert sum("/cam/image_raw: dropped a message: unsupported encoding" in w
+               for w in warnings) == 1
+    assert any("processing the set at 200001000 failed: bad set" in w for w in warnings)
+
+
+def test_diagnostics_name_silent_cameras_and_reset_the_period() -> None:
+    core = _core([Stage("only", lambda job: job)], Log())
+    core.add("a", 1, "x")
+    now = time.monotonic()
+    d = core.diagnostics(now)
+    assert d.warn and d.values["silent_cameras"] == "b" and "no images from b" in d.message
+    d = core.diagnostics(now + 5.0)
+    assert d.values["silent_cameras"] == "a,b" and d.values["fps"] == "0.00"
+    assert d.values["latency_ms_mean"] == "0.0" and d.values["images"] == "1"
+
+
+def test_tracker_timeout_follows_the_gap_on_a_copy_of_the_config() -> None:
+    from light3dpose_ros.tracker import Tracker
+    shared = TrackerConfig()
+    tracker, lines = Tracker(shared), []
+    auto = TrackerTimeout(tracker, fixed=False, log=lines.append)
+    for k in range(5):
+        auto.update(k * 2_000_000_000)            # a result every 2 s
+    assert tracker.cfg.max_missed_seconds == pytest.approx(6.0)
+    assert shared.max_missed_seconds == 1.0 and tracker.cfg is not shared
+    assert lines and "tracker timeout raised" in lines[0]
+    fixed = Tracker(TrackerConfig(max_missed_seconds=0.5))
+    keep = TrackerTimeout(fixed, fixed=True, log=lines.append)
+    for k in range(3):
+        keep.update(k * 2_000_000_000)
+    assert fixed.cfg.max_missed_seconds == 0.5
+
+
+def test_node_parameters_go_through_the_config_loader() -> None:
+    """params.settings (no rclpy): types by config.from_dict, ranges by the dataclasses."""
+    from light3dpose_ros.ros.params import FUSE, INPUT, FuseSettings, InputSettings, settings
+    base = {k: d for k, (d, _) in {**INPUT}.items()}
+    s = settings(InputSettings, dict(base, cameras="00_03, 00_06", queue_size=3))
+    assert s.cameras == ["00_03", "00_06"] and s.queue_size == 3
+    assert settings(InputSettings, dict(base, cameras=[3, 6])).cameras == ["3", "6"]
+    with pytest.raises(ConfigError, match="key 'queue_size': expected int, got 2.5"):
+        settings(InputSettings, dict(base, queue_size=2.5))
+    with pytest.raises(ConfigError, match="parameter 'queue_size': expected >= 1, got 0"):
+        settings(InputSettings, dict(base, queue_size=0))
+    with pytest.raises(ConfigError, match="unknown key"):
+        settings(InputSettings, dict(base, not_a_parameter=1))
+    fuse = {k: d for k, (d, _) in FUSE.items()}
+    fuse.update(frame_id="world", marker_lifetime=2.0, pose_array_missing="skip")
+    assert settings(FuseSettings, dict(fuse, space_size="1, 2, 3")).space_size == [1.0, 2.0, 3.0]
+    with pytest.raises(ConfigError, match="key 'refine': expected bool, got 'yes'"):
+        settings(FuseSettings, dict(fuse, refine="yes"))
