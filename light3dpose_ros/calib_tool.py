@@ -6,6 +6,7 @@ import sys
 
 from .calib_formats import UNITS
 from .geometry import CalibrationError, load_calibration, save_calibration
+from .outfiles import SameFileError, refuse_same
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,10 +26,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
+        refuse_same(args.output, [args.input])
         calib = load_calibration(args.input, units=args.units, up=args.up)
         if args.cameras:
             calib = calib.subset(args.cameras)
-    except CalibrationError as exc:
+    except (CalibrationError, SameFileError) as exc:
         print(f"convert-calib: {exc}", file=sys.stderr)
         return 2
     save_calibration(calib, args.output)

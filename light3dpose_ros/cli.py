@@ -3,6 +3,11 @@
 Each subcommand lives in the module that does the work; that module provides
 `add_arguments(parser)` and `run(args) -> int`. Modules are imported only when their command
 runs, so `light3dpose --help` stays fast and needs neither torch nor rclpy.
+
+No traceback reaches a user: an error that escapes a command becomes one line on stderr,
+rc 2 for bad input or usage (the package's error classes, ValueError, OSError) and 1 for
+anything else; Ctrl-C gives rc 130. `--debug` (anywhere before `--ros-args`) or
+LIGHT3DPOSE_DEBUG=1 shows the traceback instead.
 """
 from __future__ import annotations
 
@@ -41,12 +46,59 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+DEBUG_ENV = "LIGHT3DPOSE_DEBUG"
+INPUT_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError, LookupError)
+"""Bad input or usage (rc 2): every package error class derives from ValueError, or is one of
+the bag errors added in `_input_errors`."""
+
+
+def _input_errors() -> tuple[type[BaseException], ...]:
+    extra: list[type[BaseException]] = []
+    for module, name in (("light3dpose_ros.bags.reader", "BagError"),
+                         ("light3dpose_ros.bags.writer", "BagWriteError"),
+                         ("light3dpose_ros.ros.node", "NodeSetupError"),
+                         ("light3dpose_ros.model.tfpose_weights", "WeightsError")):
+        mod = sys.modules.get(module)  # only what the command imported: no import cost here
+        if mod is not None and hasattr(mod, name):
+            extra.append(getattr(mod, name))
+    return INPUT_ERRORS + tuple(extra)
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    if not isinstance(exc, _input_errors()) or isinstance(exc, (KeyError, IndexError)):
+        text = f"{type(exc).__name__}: {text}"
+    return text
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    end = argv.index("--ros-args") if "--ros-args" in argv else len(argv)
+    debug = "--debug" in argv[:end] or os.environ.get(DEBUG_ENV, "") not in ("", "0")
+    argv = [a for i, a in enumerate(argv) if not (i < end and a == "--debug")]
+    name = argv[0] if argv and argv[0] in COMMANDS else ""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        if debug:
+            raise
+        print(f"light3dpose {name}: interrupted".replace("  ", " "), file=sys.stderr)
+        return 130
+    except Exception as exc:  # the one place an unexpected error becomes a line, not a traceback
+        if debug:
+            raise
+        rc = 2 if isinstance(exc, _input_errors()) else 1
+        hint = "" if rc == 2 else f" (--debug or {DEBUG_ENV}=1 shows the traceback)"
+        print(f"light3dpose {name}: error: {_one_line(exc)}{hint}".replace("  ", " "),
+              file=sys.stderr)
+        return rc
+
+
+def _main(argv: list[str]) -> int:
     # torch's OpenMP threads spin-wait by default; beside ROS executor threads and other
     # processes that loses badly (measured: 2-thread 2D stage 3.8x slower than cv2.dnn on a busy
     # 2-core CPU, 0.6x with PASSIVE). Set before torch is imported; the user's value wins.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
-    argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] not in COMMANDS:
         parser = build_parser()
         if not argv or argv[0] in ("-h", "--help"):
@@ -58,6 +110,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     module = importlib.import_module(module_name)
     parser = argparse.ArgumentParser(prog=f"light3dpose {name}", description=help_text)
     module.add_arguments(parser)
+    parser.add_argument("--debug", action="store_true", default=False,
+                        help=f"show the traceback of an error (or {DEBUG_ENV}=1)")
     if getattr(module, "ACCEPTS_ROS_ARGS", False):  # ROS nodes take --ros-args ... verbatim
         args, ros_args = parser.parse_known_args(rest)
         args.ros_args = ros_args

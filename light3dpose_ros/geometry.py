@@ -45,9 +45,25 @@ class CalibrationError(ValueError):
     """A calibration file that cannot be read; the message names the file, camera and key."""
 
 
+def _numbers_only(value: Any) -> bool:
+    """True if `value` is a number or nested lists of numbers (no strings, no booleans)."""
+    if isinstance(value, np.ndarray):
+        return value.dtype.kind in "iuf" or (value.dtype.kind == "O" and all(
+            _numbers_only(v) for v in value.ravel()))
+    if isinstance(value, (list, tuple)):
+        return all(_numbers_only(v) for v in value)
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_))
+
+
 def _as_matrix(value: Any, shape: tuple[int, ...], what: str) -> np.ndarray:
+    if not _numbers_only(value):
+        raise CameraError(f"{what}: expected numbers of shape {shape} (not strings or "
+                          f"booleans), got {value!r}"[:300])
     try:
         arr = np.asarray(value, dtype=np.float64)
+    except OverflowError as exc:
+        raise CameraError(f"{what}: a number too large for a float64") from exc
     except (TypeError, ValueError) as exc:
         raise CameraError(f"{what}: expected numbers of shape {shape}, got {value!r}") from exc
     if arr.size != int(np.prod(shape)):
@@ -76,6 +92,9 @@ class Camera:
         if K[0, 0] <= 0 or K[1, 1] <= 0 or not np.allclose(K[2], [0, 0, 1]) or K[1, 0] != 0:
             raise CameraError(f"camera {self.name!r}: K must be [[fx, s, cx], [0, fy, cy], "
                               f"[0, 0, 1]] with fx, fy > 0, got {K.tolist()}")
+        if not np.linalg.cond(K) < 1e12:
+            raise CameraError(f"camera {self.name!r}: K is (nearly) singular: fx, fy too small "
+                              f"for its cx, cy? got {K.tolist()}")
         dist = np.asarray(self.dist, dtype=np.float64).ravel()
         if dist.size == 0:
             dist = np.zeros(5)
@@ -90,7 +109,8 @@ class Camera:
         t = _as_matrix(self.t, (3,), f"camera {self.name!r}: t")
         for key in ("width", "height"):
             value = getattr(self, key)
-            if isinstance(value, bool) or not float(value).is_integer() or int(value) <= 0:
+            if (not _numbers_only(value) or not math.isfinite(value)
+                    or not float(value).is_integer() or int(value) <= 0):
                 raise CameraError(f"camera {self.name!r}: {key} must be a positive integer, "
                                   f"got {value!r}")
         object.__setattr__(self, "K", K)
@@ -286,6 +306,78 @@ _INTRINSIC_KEYS = ("width", "height", "K", "dist")
 
 def load_calibration(path: str | Path, units: str | None = None,
                      up: str | None = None) -> Calibration:
+    """Read a calibration (a file, or EasyMocap's directory) into world metres, z up; see
+    `_load_calibration`. Every failure is a CalibrationError naming the file (no camera, a
+    duplicate camera name, text that is not UTF-8, a number no float holds)."""
+    try:
+        calib = _load_calibration(path, units, up)
+    except UnicodeDecodeError as exc:
+        raise CalibrationError(f"{path}: not UTF-8 text (byte {exc.start}: "
+                               f"{exc.object[exc.start:exc.start + 1]!r})") from exc
+    except OverflowError as exc:
+        raise CalibrationError(f"{path}: a number too large for a float64 ({exc})") from exc
+    except (OSError, RecursionError, MemoryError) as exc:
+        raise CalibrationError(f"{path}: cannot read: {type(exc).__name__}: {exc}") from exc
+    if not calib.cameras:
+        raise CalibrationError(f"{path}: no cameras (key 'cameras' is empty)")
+    return calib
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a key given twice in one mapping (YAML itself forbids it;
+    PyYAML keeps the last)."""
+
+
+def _unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool = False) -> Any:
+    seen: set[Any] = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        try:
+            dup = key in seen
+            seen.add(key)
+        except TypeError:
+            continue
+        if dup:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r} (a camera name given twice?)",
+                key_node.start_mark)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _unique_mapping)
+
+
+def _json_unique(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f"duplicate key {key!r} (a camera name given twice?)")
+        out[key] = value
+    return out
+
+
+def yaml_error_line(exc: yaml.YAMLError) -> str:
+    """A YAML error in one line: the problem and where (PyYAML's text spans several lines)."""
+    problem = getattr(exc, "problem", None)
+    mark = getattr(exc, "problem_mark", None)
+    if problem is None:
+        return " ".join(str(exc).split())
+    where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+    return f"{problem}{where}"
+
+
+def load_yaml_unique(text: str) -> Any:
+    """yaml.safe_load, refusing duplicate keys (yaml.YAMLError)."""
+    return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
+
+
+def load_json_unique(text: str) -> Any:
+    """json.loads, refusing duplicate keys (ValueError)."""
+    return json.loads(text, object_pairs_hook=_json_unique)
+
+
+def _load_calibration(path: str | Path, units: str | None = None,
+                      up: str | None = None) -> Calibration:
     """Read a calibration (a file, or EasyMocap's directory) into world metres, z up.
 
     `units` (m, cm, mm) and `up` (the file's up direction, calib_formats.parse_up) convert the
@@ -310,12 +402,12 @@ def load_calibration(path: str | Path, units: str | None = None,
                                "fixed units and axes")
     if not path.is_file():
         raise CalibrationError(f"{path}: calibration file not found")
-    text = path.read_text()
+    text = path.read_bytes().decode("utf-8")
     if path.suffix.lower() in (".yaml", ".yml"):
         try:
-            data = yaml.safe_load(text)
+            data = load_yaml_unique(text)
         except yaml.YAMLError as exc:
-            raise CalibrationError(f"{path}: not valid YAML: {exc}") from exc
+            raise CalibrationError(f"{path}: not valid YAML: {yaml_error_line(exc)}") from exc
         if cf.is_camera_info_yaml(data):
             raise CalibrationError(
                 f"{path}: a ROS camera_calibration file (one camera's intrinsics, no pose): "
@@ -323,8 +415,8 @@ def load_calibration(path: str | Path, units: str | None = None,
                 "`camera_info_file: <this file>` beside R and t")
         return _calibration_from_ours(data, path)
     try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
+        data = load_json_unique(text)
+    except ValueError as exc:  # JSONDecodeError, a duplicate key
         raise CalibrationError(f"{path}: not valid JSON: {exc}") from exc
     if isinstance(data, dict) and isinstance(data.get("cameras"), list):
         return _calibration_from_panoptic(data, path)
@@ -383,7 +475,8 @@ def _calibration_from_ours(data: Any, path: Path) -> Calibration:
             if key not in entry:
                 raise CalibrationError(f"{path}: camera {name!r}: missing key {key!r}")
         for key, n in (("K", 9), ("R", 9), ("t", 3), ("dist", 5)):
-            if key in entry and (not isinstance(entry[key], list) or len(entry[key]) != n):
+            if key in entry and (not isinstance(entry[key], list) or len(entry[key]) != n
+                                 or not _numbers_only(entry[key])):
                 raise CalibrationError(f"{path}: camera {name!r}: key {key!r}: expected a list "
                                        f"of {n} numbers, got {entry[key]!r}")
         cams[name] = _camera(path, name, lambda e=entry, n=name: Camera(
@@ -494,7 +587,8 @@ def calibration_to_dict(calib: Calibration) -> dict:
 
 def save_calibration(calib: Calibration, path: str | Path) -> None:
     """Write our YAML schema (full float precision)."""
-    Path(path).write_text(yaml.safe_dump(calibration_to_dict(calib), sort_keys=False))
+    from .outfiles import write_text_atomic
+    write_text_atomic(path, yaml.safe_dump(calibration_to_dict(calib), sort_keys=False))
 
 
 def camera_from_mapping(name: str, entry: Mapping[str, Any]) -> Camera:

@@ -40,7 +40,15 @@ LIFT_LAYOUTS = ("coco18", "coco17", "body25", "cmu14")
 
 
 class LineError(ValueError):
-    """A malformed input line (the message says what is wrong)."""
+    """A malformed input line (the message says what is wrong; `kind` and `camera` group it in
+    the summary)."""
+
+    def __init__(self, message: str, kind: str = "malformed", camera: str | None = None) -> None:
+        super().__init__(message)
+        self.kind, self.camera = kind, camera
+
+
+MAX_STAMP_NS = (1 << 63) - 1
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -74,33 +82,41 @@ def parse_line(text: str, cameras: dict[str, Any], min_score: float
     try:
         obj = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise LineError(f"not valid JSON ({exc.msg} at column {exc.colno})") from exc
+        if exc.pos >= len(text.rstrip()):
+            raise LineError(f"not valid JSON: the line ends early (cut short?) at column "
+                            f"{exc.colno}", "json") from exc
+        raise LineError(f"not valid JSON ({exc.msg} at column {exc.colno})", "json") from exc
+    except (RecursionError, ValueError) as exc:   # nesting too deep; an int of > 4300 digits
+        raise LineError(f"not valid JSON ({type(exc).__name__}: {str(exc)[:80]})",
+                        "json") from exc
     if not isinstance(obj, dict):
-        raise LineError(f"expected a JSON object, got {type(obj).__name__}")
+        raise LineError(f"expected a JSON object, got {type(obj).__name__}", "json")
     stamp = obj.get("stamp_ns")
-    if isinstance(stamp, bool) or not isinstance(stamp, int):
-        raise LineError(f"key 'stamp_ns': expected an integer, got {stamp!r}")
+    if isinstance(stamp, bool) or not isinstance(stamp, int) or not 0 <= stamp <= MAX_STAMP_NS:
+        raise LineError(f"key 'stamp_ns': expected an integer in 0..2^63-1 (nanoseconds), got "
+                        f"{stamp!r}"[:200], "stamp")
     views = obj.get("views")
     if not isinstance(views, dict):
         raise LineError(f"key 'views': expected an object camera -> list of people, got "
-                        f"{type(views).__name__}")
+                        f"{type(views).__name__}", "views")
     out: dict[str, list[np.ndarray]] = {}
     for name, people in views.items():
         if name not in cameras:
             raise LineError(f"views: camera {name!r} is not in the calibration (it has "
-                            f"{sorted(cameras)})")
+                            f"{sorted(cameras)})", "unknown camera", str(name)[:40])
         if not isinstance(people, list):
             raise LineError(f"views.{name}: expected a list of people, got "
-                            f"{type(people).__name__}")
+                            f"{type(people).__name__}", "views", name)
         out[name] = []
         for i, person in enumerate(people):
             where = f"views.{name}[{i}]"
             if not isinstance(person, dict):
-                raise LineError(f"{where}: expected an object with 'layout' and 'keypoints'")
+                raise LineError(f"{where}: expected an object with 'layout' and 'keypoints'",
+                                "person", name)
             layout = person.get("layout")
             if layout not in LIFT_LAYOUTS:
                 raise LineError(f"{where}.layout: expected one of {list(LIFT_LAYOUTS)}, got "
-                                f"{layout!r}")
+                                f"{layout!r}"[:200], "layout", name)
             kp = person.get("keypoints")
             n = LAYOUT_SIZES[layout]
             if (not isinstance(kp, list) or len(kp) != n
@@ -108,13 +124,19 @@ def parse_line(text: str, cameras: dict[str, Any], min_score: float
                     or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                                for k in kp for v in k)):
                 raise LineError(f"{where}.keypoints: expected {n} [x, y, score] number "
-                                f"triples for layout {layout!r}")
-            arr = np.asarray(kp, dtype=np.float64)
-            arr[arr[:, 2] < min_score, 2] = 0.0
+                                f"triples for layout {layout!r}", "keypoints", name)
+            try:
+                arr = np.asarray(kp, dtype=np.float64)
+            except OverflowError as exc:
+                raise LineError(f"{where}.keypoints: a number too large for a float64",
+                                "keypoints", name) from exc
+            bad = ~np.all(np.isfinite(arr), axis=1) | (np.abs(arr[:, :2]) > 1e7).any(axis=1)
+            arr[bad] = [0.0, 0.0, 0.0]                  # non-finite or absurd: a missing joint
+            arr[~(arr[:, 2] >= min_score), 2] = 0.0
             try:
                 out[name].append(to_cmu14(arr, layout))
             except LayoutError as exc:
-                raise LineError(f"{where}: {exc}") from exc
+                raise LineError(f"{where}: {exc}", "layout", name) from exc
     return int(stamp), out
 
 
@@ -148,8 +170,16 @@ def build_estimator(args: argparse.Namespace, calib: Any) -> Any:
     cfg.precision = args.precision or cfg.precision
     cfg.backend = args.backend or cfg.backend
     cfg.tracker.enabled = cfg.tracker.enabled and not args.no_track
-    if args.space_size is not None and min(args.space_size) <= 0:
-        raise ValueError(f"--space-size: sizes must be > 0, got {args.space_size}")
+    from .model.voxels import MAX_SPACE_SIZE
+    if args.space_center is not None and not all(math.isfinite(c) for c in args.space_center):
+        raise ValueError(f"--space-center: expected 3 finite numbers (metres), got "
+                         f"{args.space_center}")
+    if args.space_size is not None and not all(0 < x <= MAX_SPACE_SIZE
+                                               for x in args.space_size):
+        raise ValueError(f"--space-size: expected 3 numbers in (0, {MAX_SPACE_SIZE:g}] metres, "
+                         f"got {args.space_size}")
+    if not 0 <= args.min_score < math.inf:
+        raise ValueError(f"--min-score: expected a finite number >= 0, got {args.min_score}")
     net, net_cfg, source = load_model(cfg.model, cfg.device)
     cfg.grid = grid_for_space(cfg.grid, calib.space, args.space_center, args.space_size,
                               step=2 ** int(getattr(net_cfg, "v2v_depth", 2)))
@@ -158,15 +188,28 @@ def build_estimator(args: argparse.Namespace, calib: Any) -> Any:
     return est
 
 
+def _summary(rejected: dict[tuple[str, str | None], list[int]]) -> str:
+    """'3 malformed line(s) skipped: 4, 7, 9 (2 json, 1 keypoints on camera c1)'."""
+    lines = sorted(n for v in rejected.values() for n in v)
+    if not lines:
+        return "0 malformed line(s) skipped"
+    shown = ", ".join(map(str, lines[:20])) + (" ..." if len(lines) > 20 else "")
+    kinds = ", ".join(f"{len(v)} {kind}" + (f" on camera {camera}" if camera else "")
+                      for (kind, camera), v in sorted(rejected.items(), key=lambda kv: kv[1][0]))
+    return f"{len(lines)} malformed line(s) skipped: {shown} ({kinds})"
+
+
 def run(args: argparse.Namespace) -> int:
     from .config import ConfigError
     from .geometry import CalibrationError, load_calibration
     from .maps import ViewMaps
     from .model.volumetric import CheckpointError
+    from .outfiles import SameFileError, atomic_output, refuse_same
 
     try:
+        refuse_same(args.output, [args.detections, args.cameras], "--output")
         calib = load_calibration(args.cameras)
-    except CalibrationError as exc:
+    except (CalibrationError, SameFileError) as exc:
         print(f"lift: {exc}", file=sys.stderr)
         return 2
     src = Path(args.detections)
@@ -180,30 +223,38 @@ def run(args: argparse.Namespace) -> int:
         return 2
     print(est.describe(), file=sys.stderr)
     cams = calib.cameras
-    written, bad = 0, []
-    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-    with src.open() as fin, Path(args.output).open("w") as fout:
-        for number, line in enumerate(fin, start=1):
-            if not line.strip():
-                continue
-            try:
-                stamp, views = parse_line(line, cams, args.min_score)
-            except LineError as exc:
-                print(f"lift: {src}:{number}: {exc}; line skipped", file=sys.stderr)
-                bad.append(number)
-                continue
-            maps = {}
-            for name, people in views.items():
-                heat, paf, A = render_detections(cams[name], people)
-                maps[name] = ViewMaps(cams[name], heat, paf, A, stamp)
-            people3d = est.fuse(maps, stamp)
-            out = []
-            for i, person in enumerate(people3d):
-                rec = person.to_json()
-                rec["id"] = i if person.id < 0 else int(person.id)
-                out.append(rec)
-            fout.write(json.dumps({"stamp_ns": stamp, "people": out}) + "\n")
-            written += 1
-    print(f"lift: wrote {written} line(s) to {args.output}; {len(bad)} malformed line(s) "
-          f"skipped{': ' + ', '.join(map(str, bad)) if bad else ''}", file=sys.stderr)
-    return 0
+    written, interrupted = 0, False
+    rejected: dict[tuple[str, str | None], list[int]] = {}
+    with atomic_output(args.output) as tmp, src.open("rb") as fin, tmp.open("w") as fout:
+        try:
+            for number, raw in enumerate(fin, start=1):
+                try:
+                    line = raw.decode("utf-8")
+                    if not line.strip():
+                        continue
+                    stamp, views = parse_line(line, cams, args.min_score)
+                except (LineError, UnicodeDecodeError) as exc:
+                    if isinstance(exc, UnicodeDecodeError):
+                        exc = LineError(f"not UTF-8 text (byte {exc.start}: "
+                                        f"{exc.object[exc.start:exc.start + 1]!r})", "encoding")
+                    print(f"lift: {src}:{number}: {exc}; line skipped", file=sys.stderr)
+                    rejected.setdefault((exc.kind, exc.camera), []).append(number)
+                    continue
+                maps = {}
+                for name, people in views.items():
+                    heat, paf, A = render_detections(cams[name], people)
+                    maps[name] = ViewMaps(cams[name], heat, paf, A, stamp)
+                people3d = est.fuse(maps, stamp)
+                out = []
+                for i, person in enumerate(people3d):
+                    rec = person.to_json()
+                    rec["id"] = i if person.id < 0 else int(person.id)
+                    out.append(rec)
+                fout.write(json.dumps({"stamp_ns": stamp, "people": out}) + "\n")
+                written += 1
+        except KeyboardInterrupt:  # keep every finished line: the output is complete up to here
+            interrupted = True
+    print(f"lift: wrote {written} line(s) to {args.output}; {_summary(rejected)}"
+          + ("; interrupted (Ctrl-C): the output holds every line before it" if interrupted
+             else ""), file=sys.stderr)
+    return 130 if interrupted else 0

@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from ..geometry import Calibration, CalibrationError, Camera, load_calibration, save_calibration
+from ..outfiles import SameFileError, refuse_same
 from .types import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, header, typestore
 from .writer import STORAGES, BagWriteError, BagWriter
 
@@ -155,8 +156,9 @@ def make_bag(images: Path, out: Path, calibration: Calibration,
     if missing:
         raise SystemExit(f"make-bag: cameras {missing} are not in the calibration "
                          f"{calibration.source} (it has {sorted(calibration.cameras)})")
-    if o.rate <= 0 or o.scale <= 0:
-        raise SystemExit("make-bag: --rate and --scale must be > 0")
+    for key, value in (("--rate", o.rate), ("--scale", o.scale)):
+        if not 0 < value < 1e9:
+            raise SystemExit(f"make-bag: {key} must be a finite number > 0, got {value}")
     keys = frames.frames[:o.max_frames] if o.max_frames > 0 else frames.frames
     period = int(round(1e9 / o.rate))
     rng = np.random.default_rng(o.seed)
@@ -232,13 +234,24 @@ def run(args: argparse.Namespace) -> int:
         print(f"make-bag: {exc}", file=sys.stderr)
         return 2
     cameras = [c.strip() for c in args.cameras.split(",") if c.strip()] or None
+    if not (args.start.is_finite() and 0 <= args.start < 10**10):
+        print(f"make-bag: --start must be seconds in [0, 1e10), got {args.start}", file=sys.stderr)
+        return 2
     try:
+        refuse_same(args.output, [args.images, calib_path], "output bag")
+        if args.calib_out:
+            refuse_same(args.calib_out, [args.images, calib_path], "--calib-out")
         calib, stamps = make_bag(args.images, args.output, calibration, cameras, BagOptions(
             compressed=not args.raw, scale=args.scale, rate=args.rate,
             start_ns=int(args.start * 10**9), jitter_ms=args.jitter_ms, max_frames=args.frames,
             storage=args.storage, jpeg_quality=args.jpeg_quality, overwrite=args.overwrite))
-    except BagWriteError as exc:
+    except (BagWriteError, SameFileError) as exc:
         print(f"make-bag: {exc}", file=sys.stderr)
+        return 2
+    except SystemExit as exc:  # make_bag's input errors (the bag was not written)
+        if not isinstance(exc.code, str):
+            raise
+        print(exc.code, file=sys.stderr)
         return 2
     if args.calib_out:
         args.calib_out.parent.mkdir(parents=True, exist_ok=True)

@@ -100,6 +100,8 @@ def play(bag: str | Path, rate: float = 1.0, loop: bool = False,
                 pubs[topic] = node.create_publisher(cls, topic, qos)
                 sent[topic] = 0
             if not pubs:
+                if reader.damage is not None:
+                    raise BagError(f"{reader.damage}; nothing to play before the damage")
                 raise BagError(f"{reader.path}: nothing to play (no topic with an installed type)")
             if wait_subscribers > 0:
                 deadline = time.monotonic() + wait_subscribers

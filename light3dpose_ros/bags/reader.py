@@ -8,14 +8,12 @@ from the start with the `mcap` library, up to the last complete chunk.
 from __future__ import annotations
 
 import logging
-import sqlite3
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, BinaryIO, Iterable, Iterator
 
 import yaml
 from rosbags.rosbag2 import Reader
-from rosbags.rosbag2.errors import ReaderError
 
 from .types import register_msgdef
 
@@ -100,7 +98,7 @@ class BagReader:
             reader = Reader(target)
             reader.open()
             self._reader = reader
-        except (ReaderError, OSError, sqlite3.Error, ValueError, KeyError, EOFError) as exc:
+        except Exception as exc:  # rosbags raises many kinds (TypeError on an 8-byte MCAP)
             mcaps = [f for f in self.files if f.suffix == ".mcap" and f.is_file()]
             if not mcaps or len(mcaps) != len(self.files):
                 hint = ("; sqlite3 cannot read a .db3 that is cut short or corrupt (MCAP storage "
@@ -180,8 +178,7 @@ class BagReader:
             for conn, stamp, data in self._reader.messages(connections=conns):
                 count, last = count + 1, stamp
                 yield RawMessage(conn.topic, conn.msgtype, int(stamp), bytes(data))
-        except (ReaderError, OSError, sqlite3.Error, ValueError, EOFError, RuntimeError,
-                KeyError, IndexError) as exc:
+        except Exception as exc:  # any damage (sqlite3/apsw errors on a corrupt page, bad CDR)
             self.damage = BagDamage(self.files[0] if len(self.files) == 1 else self.path,
                                     f"{type(exc).__name__}: {exc}", count, last)
             LOG.error("%s", self.damage)

@@ -24,6 +24,7 @@ import numpy as np
 
 from ..config import BACKENDS, Config, ConfigError, load_config
 from ..geometry import Calibration, CalibrationError, Camera, load_calibration
+from ..outfiles import SameFileError, refuse_same
 from ..skeleton import Skeleton3D
 from .reader import BagDamage, BagError, BagReader
 from .topics import CameraTopics, find_camera_topics
@@ -149,13 +150,28 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
     if output.suffix != ".mcap":
         raise BagError(f"{output}: the replay output must be a .mcap file")
     result = ResultTopics(o.topic_prefix, o.frame_id)
+    for target, what in ((output, "output"), (png, "--png")):
+        if target is not None:
+            try:
+                refuse_same(target, [bag, calibration.source] if calibration.source else [bag],
+                            what)
+            except SameFileError as exc:
+                raise BagError(str(exc)) from exc
     with BagReader(bag) as reader:
-        names = list(cameras) if cameras else _cameras_in_bag(reader, calibration)
-        topics = find_camera_topics(reader.topics, names, calibration.subset(names),
-                                    str(reader.path))
+        try:
+            names = list(cameras) if cameras else _cameras_in_bag(reader, calibration)
+            topics = find_camera_topics(reader.topics, names, calibration.subset(names),
+                                        str(reader.path))
+        except BagError as exc:
+            if reader.damage is None:
+                raise
+            raise BagError(f"{reader.damage}; no camera topic before the damage") from exc
         cams, frame_ids = _intrinsics(reader, topics, calibration)
         if estimator is None:
-            apply_space(cfg, calibration.space)
+            try:
+                apply_space(cfg, calibration.space)
+            except ValueError as exc:
+                raise CalibrationError(f"{calibration.source}: key 'space': {exc}") from exc
         est = estimator if estimator is not None else Estimator(cfg.estimator, cams)
         image_topic = {t.image: name for name, t in topics.items()}
         msgtypes = {t.image: t.image_type for t in topics.values()}
@@ -171,7 +187,7 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
         sheets: dict[int, tuple[int, dict[str, np.ndarray], list[Skeleton3D], int]] = {}
         throttle = _Throttle()
 
-        with BagWriter(output, overwrite=True) as writer:
+        with BagWriter(output, overwrite=True, keep_on_interrupt=True) as writer:
             result.declare(writer)
             if o.include_inputs:
                 for t in wanted:

@@ -1,17 +1,22 @@
 """Writing bags: a single MCAP file (the `mcap` library) or a rosbag2 directory (rosbags).
 
 Both carry ros2msg schemas and CDR messages, so Foxglove, rosbags, the `mcap` tools and
-`ros2 bag` read them. Used as a context manager the writer is always finalized (summary, index,
-footer; metadata.yaml for directories), also when the code writing into it fails half-way.
+`ros2 bag` read them. The bag is written under a temporary name beside `path` and renamed into
+place when `close()` has finalized it (summary, index, footer; metadata.yaml for directories):
+an existing bag is replaced only by a complete one. Used as a context manager, a failure in the
+code writing into it leaves no output (`keep_on_interrupt`: Ctrl-C keeps what was written, as
+a finalized bag).
 """
 from __future__ import annotations
 
 import shutil
+import tempfile
 from pathlib import Path
 from typing import Any
 
 from rosbags.rosbag2 import StoragePlugin, Writer as Rosbag2Writer
 
+from ..outfiles import commit
 from .types import msgdef, serialize, typestore
 
 LIBRARY = "light3dpose"
@@ -27,31 +32,33 @@ class BagWriter:
     rosbag2 directory with `storage` ("mcap" or "sqlite3")."""
 
     def __init__(self, path: str | Path, storage: str = "mcap", overwrite: bool = False,
-                 chunk_size: int = 1 << 20) -> None:
+                 chunk_size: int = 1 << 20, keep_on_interrupt: bool = False) -> None:
         self.path = Path(path)
         if storage not in STORAGES:
             raise BagWriteError(f"{self.path}: unknown storage {storage!r}; expected one of "
                                 f"{', '.join(STORAGES)}")
         self.single_file = self.path.suffix == ".mcap"
-        if self.path.exists():
-            if not overwrite:
-                raise BagWriteError(f"{self.path}: exists already (pass --overwrite to replace it)")
-            shutil.rmtree(self.path) if self.path.is_dir() else self.path.unlink()
+        if self.path.exists() and not overwrite:
+            raise BagWriteError(f"{self.path}: exists already (pass --overwrite to replace it)")
+        self.keep_on_interrupt = keep_on_interrupt
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._tmpdir = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial",
+                                             dir=self.path.parent))
+        self._tmp = self._tmpdir / self.path.name
         self._topics: dict[str, Any] = {}
         self._types: dict[str, str] = {}
         self.counts: dict[str, int] = {}
         self._closed = False
         if self.single_file:
             from mcap.writer import CompressionType, Writer
-            self._stream = self.path.open("wb")
+            self._stream = self._tmp.open("wb")
             self._mcap = Writer(self._stream, chunk_size=chunk_size,
                                 compression=CompressionType.LZ4)
             self._mcap.start(profile="ros2", library=LIBRARY)
             self._schemas: dict[str, int] = {}
         else:
             plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
-            self._bag = Rosbag2Writer(self.path, version=9, storage_plugin=plugin)
+            self._bag = Rosbag2Writer(self._tmp, version=9, storage_plugin=plugin)
             self._bag.open()
 
     # --- topics ---------------------------------------------------------------------------------
@@ -103,20 +110,27 @@ class BagWriter:
         self.write(topic, log_time_ns, serialize(msg, self._types[topic]))
 
     # --- finalize -------------------------------------------------------------------------------
-    def close(self) -> None:
+    def close(self, keep: bool = True) -> None:
+        """Finalize the bag and move it onto `path` (`keep=False`: discard it)."""
         if self._closed:
             return
         self._closed = True
-        if self.single_file:
-            try:
-                self._mcap.finish()
-            finally:
-                self._stream.close()
-        else:
-            self._bag.close()
+        try:
+            if self.single_file:
+                try:
+                    self._mcap.finish()
+                finally:
+                    self._stream.close()
+            else:
+                self._bag.close()
+            if keep:
+                commit(self._tmp, self.path)
+        finally:
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
 
     def __enter__(self) -> "BagWriter":
         return self
 
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
+    def __exit__(self, exc_type: Any, *exc: Any) -> None:
+        self.close(keep=exc_type is None or (self.keep_on_interrupt
+                                             and issubclass(exc_type, KeyboardInterrupt)))

@@ -6,6 +6,8 @@ volumes are (..., Qx, Qy, Qz).
 """
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass, replace
 from typing import Any, Sequence
 
@@ -90,6 +92,12 @@ PAPER_GRID = VoxelGrid((64, 64, 32), 0.075, (0.0, 0.0, 1.2))
 """The paper's quantization: 64 x 64 x 32 voxels of 7.5 cm (4.8 x 4.8 x 2.4 m)."""
 
 
+MAX_SPACE_SIZE = 1000.0
+"""Metres per side of a detection space: larger is a units mistake (mm for m), not a rig."""
+MAX_VOXELS = 1 << 26
+"""Voxels of one grid (67 M, some GB of features): beyond that no machine runs the network."""
+
+
 def grid_for_space(grid: GridConfig, space: Any = None, center: Sequence[float] | None = None,
                    size: Sequence[float] | None = None, step: int = 4) -> GridConfig:
     """`grid` placed on a detection space (a calibration's `Space` or None): centred on `center`,
@@ -98,8 +106,17 @@ def grid_for_space(grid: GridConfig, space: Any = None, center: Sequence[float] 
     (V2V pools twice: 4), else it keeps its shape. The one rule of the node and of replay."""
     center = center or (space.center if space is not None else grid.center)
     size = size or (space.size if space is not None else None)
+    if not all(math.isfinite(c) for c in center):
+        raise ValueError(f"space center: expected 3 finite numbers (metres), got {list(center)}")
+    if size is not None and not all(0 < x <= MAX_SPACE_SIZE for x in size):
+        raise ValueError(f"space size: expected 3 numbers in (0, {MAX_SPACE_SIZE:g}] metres, "
+                         f"got {list(size)}")
     shape = grid.shape
     if size is not None:
         nx, ny, nz = (int(step * np.ceil(x / grid.voxel_size / step)) for x in size)
         shape = (nx, ny, nz)
+    if math.prod(shape) > MAX_VOXELS:
+        raise ValueError(f"space size {list(size or [])} m at {grid.voxel_size} m voxels needs "
+                         f"a grid of {shape} = {math.prod(shape):,} voxels, more than "
+                         f"{MAX_VOXELS:,}: a smaller space or larger voxels")
     return replace(grid, shape=shape, center=tuple(center))

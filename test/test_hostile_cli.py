@@ -1,0 +1,162 @@
+"""Hostile input at the command line: no command destroys its input or leaves a half-written
+output, and every error is one line with rc != 0 (rc 2 for bad input), never a traceback."""
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+from conftest import DEMO
+
+from light3dpose_ros.cli import main
+
+CAM = {"width": 640, "height": 480, "K": [500, 0, 320, 0, 500, 240, 0, 0, 1],
+       "R": [1, 0, 0, 0, 1, 0, 0, 0, 1], "t": [0, 0, 3]}
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _one_line_error(capsys, *names: str) -> str:
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err
+    assert len(err.splitlines()) == 1, err
+    for n in names:
+        assert n in err, err
+    return err
+
+
+@pytest.fixture()
+def calib(tmp_path: Path) -> Path:
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump({"cameras": {"c1": CAM, "c2": {**CAM, "t": [1, 0, 3]}}}))
+    return path
+
+
+def test_replay_onto_its_input_refuses_and_leaves_it_byte_identical(tmp_path, calib, capsys):
+    bag = tmp_path / "bag.mcap"
+    bag.write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)) * 40)
+    before = _digest(bag)
+    assert main(["replay", str(bag), "-o", str(bag), "--calibration", str(calib)]) == 2
+    _one_line_error(capsys, "refusing to overwrite", str(bag))
+    assert _digest(bag) == before
+
+
+def test_lift_onto_its_input_refuses_and_leaves_it_byte_identical(tmp_path, calib, capsys):
+    src = tmp_path / "v.jsonl"
+    src.write_text(json.dumps({"stamp_ns": 1, "views": {"c1": []}}) + "\n")
+    before = _digest(src)
+    rc = main(["lift", "--cameras", str(calib), "--detections", str(src), "--output", str(src)])
+    assert rc == 2
+    _one_line_error(capsys, "refusing to overwrite")
+    assert _digest(src) == before
+
+
+def test_convert_calib_onto_its_input_refuses(tmp_path, calib, capsys):
+    before = _digest(calib)
+    assert main(["convert-calib", str(calib), "-o", str(calib)]) == 2
+    _one_line_error(capsys, "refusing to overwrite")
+    assert _digest(calib) == before
+
+
+@pytest.mark.parametrize("text, key", [
+    ("cameras:\n  c1: {width: 640, height: 480, K: [1, 0, 0], R: [1,0,0,0,1,0,0,0,1], "
+     "t: [0, 0, 0]}\n", "'K'"),
+    ("cameras:\n  c1: {width: '640', height: 480, K: [500,0,320,0,500,240,0,0,1], "
+     "R: [1,0,0,0,1,0,0,0,1], t: [0, 0, 0]}\n", "width"),
+    ("cameras:\n  c1: {width: 640, height: 480, K: ['500',0,320,0,500,240,0,0,1], "
+     "R: [1,0,0,0,1,0,0,0,1], t: [0, 0, 0]}\n", "'K'"),
+    (f"cameras:\n  c1: {{width: 640, height: 480, K: [{10**400},0,320,0,500,240,0,0,1], "
+     "R: [1,0,0,0,1,0,0,0,1], t: [0, 0, 0]}\n", "float64"),
+    ("cameras:\n  c1: {width: 640, height: 480, K: [1.0e-300,0,320,0,500,240,0,0,1], "
+     "R: [1,0,0,0,1,0,0,0,1], t: [0, 0, 0]}\n", "singular"),
+    ("cameras: {}\n", "no cameras"),
+    ("cameras:\n  c1: {}\n  c1: {}\n", "duplicate key 'c1'"),
+    ("cameras:\n  c1: [\n", "not valid YAML"),
+])
+def test_convert_calib_invalid_file_is_one_line_naming_file_and_key(tmp_path, capsys, text,
+                                                                    key):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    assert main(["convert-calib", str(path), "-o", str(tmp_path / "out.yaml")]) == 2
+    _one_line_error(capsys, str(path), key)
+    assert not (tmp_path / "out.yaml").exists()
+
+
+@pytest.mark.parametrize("data, key", [
+    (b'{"cameras": {}, "cameras": {"c1": {}}}', "duplicate key 'cameras'"),
+    (b'{"cameras": {"c1": \xff}}', "not UTF-8"),
+    (b"", "not valid JSON"),
+])
+def test_bad_json_calibration(tmp_path, capsys, data, key):
+    path = tmp_path / "bad.json"
+    path.write_bytes(data)
+    assert main(["convert-calib", str(path), "-o", str(tmp_path / "out.yaml")]) == 2
+    _one_line_error(capsys, str(path), key)
+
+
+@pytest.mark.parametrize("command", ["replay", "play"])
+def test_magic_only_mcap_is_one_line_rc_2(tmp_path, calib, capsys, command):
+    bag = tmp_path / "magic.mcap"
+    bag.write_bytes(b"\x89MCAP0\r\n")
+    args = ([command, str(bag), "-o", str(tmp_path / "out.mcap"), "--calibration", str(calib)]
+            if command == "replay" else [command, str(bag)])
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "damaged bag" in err and str(bag) in err
+    assert not (tmp_path / "out.mcap").exists()
+
+
+def test_space_too_large_for_any_grid_is_refused(tmp_path, capsys):
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump({"cameras": {"c1": CAM},
+                                    "space": {"center": [0, 0, 1], "size": [1e6, 1e6, 1e6]}}))
+    bag = tmp_path / "bag.mcap"
+    bag.write_bytes(b"\x89MCAP0\r\n")
+    src = tmp_path / "v.jsonl"
+    src.write_text("")
+    rc = main(["lift", "--cameras", str(path), "--detections", str(src), "--output",
+               str(tmp_path / "o.jsonl")])
+    assert rc == 2
+    _one_line_error(capsys, "space size")
+    assert not (tmp_path / "o.jsonl").exists()
+
+
+@pytest.mark.parametrize("option, value", [("--space-size", "nan"), ("--space-center", "nan"),
+                                           ("--space-size", "-1")])
+def test_lift_space_options_must_be_finite(tmp_path, calib, capsys, option, value):
+    src = tmp_path / "v.jsonl"
+    src.write_text("")
+    rc = main(["lift", "--cameras", str(calib), "--detections", str(src), "--output",
+               str(tmp_path / "o.jsonl"), option, value, "1", "1"])
+    assert rc == 2
+    _one_line_error(capsys, option)
+
+
+@pytest.mark.skipif(not DEMO.is_dir(), reason="demo images not found")
+@pytest.mark.parametrize("option", ["--rate", "--scale"])
+def test_make_bag_bad_number_leaves_no_bag(tmp_path, capsys, option):
+    out = tmp_path / "out.mcap"
+    assert main(["make-bag", "--images", str(DEMO), "-o", str(out), "--frames", "1",
+                 option, "nan"]) == 2
+    _one_line_error(capsys, option)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_unexpected_error_is_one_line_and_debug_shows_the_traceback(calib, capsys,
+                                                                    monkeypatch):
+    import light3dpose_ros.calib_tool as tool
+
+    def broken(args):
+        raise ZeroDivisionError("a bug")
+    monkeypatch.setattr(tool, "run", broken)
+    assert main(["convert-calib", str(calib), "-o", "x.yaml"]) == 1
+    _one_line_error(capsys, "ZeroDivisionError: a bug", "--debug")
+    with pytest.raises(ZeroDivisionError):
+        main(["convert-calib", str(calib), "-o", "x.yaml", "--debug"])
+    monkeypatch.setenv("LIGHT3DPOSE_DEBUG", "1")
+    with pytest.raises(ZeroDivisionError):
+        main(["convert-calib", str(calib), "-o", "x.yaml"])
