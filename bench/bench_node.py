@@ -1,6 +1,7 @@
-"""End-to-end speed of the node on CPU (or --device cuda): 1, 4 and 5 views, same run.
+"""End-to-end speed of the node on CPU (or --device cuda): backends side by side, same run.
 
-    .venv/bin/python bench/bench_node.py [--device cpu] [--views 1,4,5] [--seconds 20]
+    .venv/bin/python bench/bench_node.py [--backends auto,torch] [--views 1,4,5,10]
+                                         [--seconds 20] [--json OUT.json]
 
 Two measurements per number of views, on the demo frame (Panoptic 00004500, resized to --size):
 - in process: `Estimator.estimate` wall time (median of --reps, after a warm-up), split into the
@@ -11,6 +12,10 @@ Two measurements per number of views, on the demo frame (Panoptic 00004500, resi
   always takes the newest set, so when it is slower than the cameras, latency = processing time
   plus the wait for the set in progress to finish.
 The model is --model (default: the shipped one if present, else the untrained 'identity').
+Every number of views runs each backend of --backends in turn (estimator.backend; `resolved` =
+what `auto` chose), so a busy machine slows all of them alike: compare ratios within one run.
+--json writes one row per (backend, views): backend, resolved, views, ros_fps, inproc_fps,
+latency_p50_ms, latency_p90_ms, views_ms, fuse_ms (and precision, people).
 In-process timing runs in a worker thread, as the node's inference does: measured here on a
 loaded 2-core machine, torch's 2-thread intra-op pool in the main thread was up to 20x slower
 (4 s vs 0.2 s per 1-view estimate) than the same call in a worker thread or with 1 thread.
@@ -19,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import statistics
 import subprocess
@@ -26,6 +32,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import cv2
 
@@ -36,6 +43,8 @@ CALIB = DATA / "camera_parameters.json"
 CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]   # 1 view = 00_12 (sees all 3 people)
 FRAME = "00004500"
 PROFILE = ROOT / "config" / "fastdds_large_images.xml"
+NO_ROS = {"fps": float("nan"), "lat_ms": float("nan"), "p90_ms": float("nan"),
+          "node_ms": float("nan"), "n": 0}
 
 
 def default_model() -> str:
@@ -46,19 +55,20 @@ def default_model() -> str:
         return "identity"
 
 
-def in_process(args: argparse.Namespace, views: int) -> dict[str, float]:
+def in_process(args: argparse.Namespace, views: int, backend: str) -> dict[str, Any]:
     from light3dpose_ros.config import EstimatorConfig
     from light3dpose_ros.estimator import Estimator
     from light3dpose_ros.geometry import load_calibration
     calib = load_calibration(CALIB)
     names = CAMERAS[:views]
-    cfg = EstimatorConfig(device=args.device, precision=args.precision, model=args.model)
+    cfg = EstimatorConfig(device=args.device, precision=args.precision, model=args.model,
+                          backend=backend)
     cfg.views2d.input_width, cfg.views2d.input_height = args.input
     cfg.tracker.enabled = False
     est = Estimator(cfg, {n: calib.cameras[n] for n in names})
     images = {n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_{FRAME}.jpg")), args.size,
                             interpolation=cv2.INTER_AREA) for n in names}
-    out: dict[str, float] = {}
+    out: dict[str, Any] = {}
 
     def measure() -> None:  # in a worker thread, as the node runs it (see the module doc)
         est.estimate(images, 0)
@@ -70,15 +80,18 @@ def in_process(args: argparse.Namespace, views: int) -> dict[str, float]:
             v_ms.append(est.timing["views_ms"])
             f_ms.append(est.timing["fuse_ms"])
         out.update(ms=statistics.median(total), views_ms=statistics.median(v_ms),
-                   fuse_ms=statistics.median(f_ms), people=people, precision=est.precision)
+                   fuse_ms=statistics.median(f_ms), people=people, precision=est.precision,
+                   resolved=est.backend)
     worker = threading.Thread(target=measure)
     worker.start()
     worker.join()
     return out
 
 
-def through_ros(args: argparse.Namespace, views: int, domain: int) -> dict[str, float]:
+def through_ros(args: argparse.Namespace, views: int, domain: int, backend: str
+                ) -> dict[str, float]:
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseArray
     from rclpy.executors import SingleThreadedExecutor
     names = CAMERAS[:views]
@@ -87,7 +100,8 @@ def through_ros(args: argparse.Namespace, views: int, domain: int) -> dict[str, 
     node = subprocess.Popen(
         [sys.executable, "-m", "light3dpose_ros.cli", "node", "--calibration", str(CALIB),
          "--cameras", ",".join(names), "--model", args.model, "--device", args.device,
-         "--ros-args", "-p", f"precision:={args.precision}", "-p", "tracking:=false",
+         "--ros-args", "-p", f"precision:={args.precision}", "-p", f"backend:={backend}",
+         "-p", "tracking:=false",
          "-p", f"input_width:={args.input[0]}", "-p", f"input_height:={args.input[1]}"],
         cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     cams = subprocess.Popen(
@@ -111,6 +125,14 @@ def through_ros(args: argparse.Namespace, views: int, domain: int) -> dict[str, 
     results: list[tuple[int, int]] = []   # (arrival ns, set stamp)
     listener.create_subscription(PoseArray, "/light3dpose/poses", lambda m: results.append(
         (time.time_ns(), m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)), 10)
+    infer: list[float] = []         # the node's own inference_ms_mean per diagnostics period
+
+    def diagnostics(msg: DiagnosticArray) -> None:
+        for status in msg.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if results and float(values.get("fps", 0)) > 0 and "inference_ms_mean" in values:
+                infer.append(float(values["inference_ms_mean"]))
+    listener.create_subscription(DiagnosticArray, "/diagnostics", diagnostics, 10)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(listener)
     try:
@@ -118,7 +140,7 @@ def through_ros(args: argparse.Namespace, views: int, domain: int) -> dict[str, 
         while not results and time.time() < deadline and node.poll() is None:
             ex.spin_once(timeout_sec=0.1)
         if not results:
-            return {"fps": float("nan"), "lat_ms": float("nan"), "p90_ms": float("nan"), "n": 0}
+            return dict(NO_ROS)
         start = time.time_ns()
         end = time.time() + args.seconds
         while time.time() < end:
@@ -126,6 +148,7 @@ def through_ros(args: argparse.Namespace, views: int, domain: int) -> dict[str, 
         window = [(t, s) for t, s in results if t >= start]
         lat = sorted(1e-6 * (t - sent[s]) for t, s in window if s in sent)
         return {"fps": len(window) / args.seconds, "n": len(window),
+                "node_ms": statistics.median(infer) if infer else float("nan"),
                 "lat_ms": statistics.median(lat) if lat else float("nan"),
                 "p90_ms": lat[int(0.9 * (len(lat) - 1))] if lat else float("nan")}
     finally:
@@ -145,6 +168,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--precision", default="auto")
+    parser.add_argument("--backends", default="auto,torch",
+                        help="estimator.backend values, measured side by side")
+    parser.add_argument("--json", default="", help="write the rows to this JSON file")
     parser.add_argument("--model", default=None, help="checkpoint, 'identity' or '' (shipped)")
     parser.add_argument("--views", default="1,4,5")
     parser.add_argument("--size", default="960x540", help="image size published / estimated")
@@ -159,19 +185,42 @@ def main() -> int:
     args.size = tuple(int(x) for x in args.size.lower().split("x"))
     args.input = tuple(int(x) for x in args.input.lower().split("x"))
     views = [int(v) for v in args.views.split(",")]
+    names = [b.strip() for b in args.backends.split(",") if b.strip()]
     print(f"model {args.model}; device {args.device}; images {args.size[0]}x{args.size[1]}; "
-          f"2D input {args.input[0]}x{args.input[1]}; cameras publish at {args.rate:g} Hz")
-    print(f"{'views':>5} | {'estimate ms':>11} {'2D ms':>8} {'3D ms':>8} {'max fps':>7} "
-          f"{'people':>6} | {'ROS fps':>7} {'latency ms':>10} {'p90 ms':>8} {'results':>7}")
+          f"2D input {args.input[0]}x{args.input[1]}; cameras publish at {args.rate:g} Hz; "
+          f"{os.cpu_count()} CPUs")
+    print(f"{'backend':>16} {'views':>5} | {'estimate ms':>11} {'2D ms':>8} {'3D ms':>8} "
+          f"{'max fps':>7} {'people':>6} | {'ROS fps':>7} {'latency ms':>10} {'p90 ms':>8} "
+          f"{'node ms':>7} {'results':>7}")
     domain = 1 + (os.getpid() * 11) % 100
+    rows: list[dict[str, Any]] = []
     for v in views:
-        a = in_process(args, v)
-        r = ({"fps": float("nan"), "lat_ms": float("nan"), "p90_ms": float("nan"), "n": 0}
-             if args.no_ros else through_ros(args, v, domain))
-        print(f"{v:>5} | {a['ms']:>11.0f} {a['views_ms']:>8.0f} {a['fuse_ms']:>8.0f} "
-              f"{1e3 / a['ms']:>7.2f} {a['people']:>6} | {r['fps']:>7.2f} {r['lat_ms']:>10.0f} "
-              f"{r['p90_ms']:>8.0f} {r['n']:>7}", flush=True)
-    print(f"precision path: {a['precision']}")
+        for backend in names:
+            a = in_process(args, v, backend)
+            r = (dict(NO_ROS)
+                 if args.no_ros else through_ros(args, v, domain, backend))
+            label = backend if backend != "auto" else f"auto={a['resolved']}"
+            print(f"{label:>16} {v:>5} | {a['ms']:>11.0f} {a['views_ms']:>8.0f} "
+                  f"{a['fuse_ms']:>8.0f} {1e3 / a['ms']:>7.2f} {a['people']:>6} | "
+                  f"{r['fps']:>7.2f} {r['lat_ms']:>10.0f} {r['p90_ms']:>8.0f} "
+                  f"{r['node_ms']:>7.0f} {r['n']:>7}",
+                  flush=True)
+            rows.append({"backend": backend, "resolved": a["resolved"], "views": v,
+                         "ros_fps": r["fps"], "inproc_fps": 1e3 / a["ms"],
+                         "latency_p50_ms": r["lat_ms"], "latency_p90_ms": r["p90_ms"],
+                         "views_ms": a["views_ms"], "fuse_ms": a["fuse_ms"],
+                         "precision": a["precision"], "people": a["people"]})
+        base = {row["backend"]: row for row in rows if row["views"] == v}
+        if "auto" in base and "torch" in base and len(base) > 1:
+            ratio = base["auto"]["ros_fps"] / base["torch"]["ros_fps"]
+            inproc = base["auto"]["inproc_fps"] / base["torch"]["inproc_fps"]
+            print(f"{'':>16} {v:>5} | auto / torch: {inproc:.2f}x in process, {ratio:.2f}x "
+                  "through ROS", flush=True)
+    if args.json:
+        clean = [{k: None if isinstance(x, float) and math.isnan(x) else x
+                  for k, x in row.items()} for row in rows]       # NaN (no result) -> null
+        Path(args.json).write_text(json.dumps(clean, indent=1) + "\n")
+        print(f"json: {args.json}")
     return 0
 
 

@@ -133,3 +133,16 @@ def test_compiled_models_are_cached_and_threads_follow_the_setting(tmp_path, mon
             == torch.get_num_threads())
     x = torch.rand(1, first.net_cfg.in_channels, *first.grid.shape)
     np.testing.assert_allclose(first._run_net(x).numpy(), second._run_net(x).numpy(), atol=1e-5)
+
+
+def test_the_split_2d_graph_computes_the_same_network() -> None:
+    from light3dpose_ros.model.tfpose_weights import load_mobilenet_thin
+    from light3dpose_ros.runtime.fast2d import SplitMobileNetThin, for_runtime
+    model = load_mobilenet_thin()
+    split = for_runtime(model)
+    assert isinstance(split, SplitMobileNetThin)
+    x = torch.rand(2, 3, 64, 96, generator=torch.Generator().manual_seed(0)) * 255
+    with torch.inference_mode():
+        a, b = model(x), split(x)
+    assert a.shape == b.shape == (2, 57, 8, 12)
+    assert float((a - b).abs().max()) < 1e-4

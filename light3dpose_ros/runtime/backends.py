@@ -165,10 +165,12 @@ def views2d_runner(backend: str, model: torch.nn.Module, cfg: Any, precision: st
                    threads: int, device: torch.device) -> Any:
     """Runner for the 2D network: (N, 3, H, W) BGR 0-255 -> (N, 57, H/8, W/8)."""
     from ..config import to_dict
+    from .fast2d import for_runtime
     size = (cfg.input_width, cfg.input_height)
-    key = weights_key(model, cfg.backbone, size)
+    graph = for_runtime(model)
+    key = weights_key(graph, cfg.backbone, size)
     path = cached_onnx(f"views2d_{cfg.backbone}_{size[0]}x{size[1]}", key,
-                       lambda: onnx_io.views2d_onnx(model, size, to_dict(cfg)))
+                       lambda: onnx_io.views2d_onnx(graph, size, to_dict(cfg)))
     return _runner(backend, path, precision, resolve_threads(threads), device)
 
 
