@@ -12,6 +12,7 @@ Used for the backends' ONNX; `light3dpose export` writes the network as it is.
 from __future__ import annotations
 
 import copy
+from typing import Any
 
 import torch
 import torch.nn.functional as F
@@ -23,14 +24,16 @@ from ..model.mobilenet_thin import MobileNetThin, SeparableConv
 class SplitSeparable(nn.Module):
     """A stride-1 SeparableConv on concat[small, feat], computed as a sum over the two parts."""
 
-    def __init__(self, layer: SeparableConv, n_small: int) -> None:
+    def __init__(self, layer: Any, n_small: int) -> None:
         super().__init__()
+        assert isinstance(layer, SeparableConv) and not layer.pre_pad
         dw, pw = layer.dw, layer.pw
-        assert isinstance(dw, nn.Conv2d) and not layer.pre_pad and pw.bias is not None
+        assert isinstance(dw, nn.Conv2d) and pw.bias is not None
         n_feat = pw.in_channels - n_small
+        kernel, pad = layer.kernel, layer.kernel // 2
 
         def depthwise(n: int) -> nn.Conv2d:
-            return nn.Conv2d(n, n, dw.kernel_size, 1, dw.padding, groups=n, bias=False)
+            return nn.Conv2d(n, n, kernel, 1, pad, groups=n, bias=False)
         self.dw_small, self.dw_feat = depthwise(n_small), depthwise(n_feat)
         self.pw_small = nn.Conv2d(n_small, pw.out_channels, 1)
         self.pw_feat = nn.Conv2d(n_feat, pw.out_channels, 1, bias=False)
@@ -39,7 +42,7 @@ class SplitSeparable(nn.Module):
             self.dw_feat.weight.copy_(dw.weight[n_small:])
             self.pw_small.weight.copy_(pw.weight[:, :n_small])
             self.pw_feat.weight.copy_(pw.weight[:, n_small:])
-            self.pw_small.bias.copy_(pw.bias)
+            self.pw_small.bias.copy_(pw.bias)  # type: ignore[union-attr]
         self.relu = layer.relu
 
     def forward(self, small: torch.Tensor, feat: torch.Tensor) -> torch.Tensor:
@@ -50,7 +53,7 @@ class SplitSeparable(nn.Module):
 class SplitBranch(nn.Module):
     """A stage branch whose first layer is split (SplitSeparable), the rest as it was."""
 
-    def __init__(self, layers: nn.Sequential, n_small: int) -> None:
+    def __init__(self, layers: Any, n_small: int) -> None:
         super().__init__()
         self.first = SplitSeparable(layers[0], n_small)
         self.rest = layers[1:]
@@ -67,8 +70,9 @@ class SplitMobileNetThin(nn.Module):
         net = copy.deepcopy(model).float().eval()
         n_small = net.cfg.num_pafs + net.cfg.num_heatmaps
         self.trunk, self.stage1 = net.trunk, net.stages[0]
-        self.pafs = nn.ModuleList(SplitBranch(s.paf.layers, n_small) for s in net.stages[1:])
-        self.heats = nn.ModuleList(SplitBranch(s.heat.layers, n_small) for s in net.stages[1:])
+        later: list[Any] = list(net.stages[1:])
+        self.pafs = nn.ModuleList(SplitBranch(s.paf.layers, n_small) for s in later)
+        self.heats = nn.ModuleList(SplitBranch(s.heat.layers, n_small) for s in later)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         feat = self.trunk(x)                                   # (N, 864, h, w)
