@@ -155,7 +155,9 @@ def render_detections(camera: Any, people: list[np.ndarray]
     present = np.all(np.isfinite(kp), axis=-1) & (np.nan_to_num(kp[..., 2]) > 0)
     uv = image_to_map(kp[..., :2], A)
     peaks = np.where(present, PEAK_MEDIAN[None, :], 0.0)
-    heat, paf = render_maps(uv, peaks, shape, paf_magnitude=PAF_MAGNITUDE)
+    # "weighted": copies of one person (a detector repeating itself) render as one person
+    heat, paf = render_maps(uv, peaks, shape, paf_magnitude=PAF_MAGNITUDE,
+                            paf_overlap="weighted")
     return heat, paf, A
 
 

@@ -324,3 +324,26 @@ class ApproximateTimeSynchronizer:
         keep = [v for v in heard
                 if v < heard[k] + gap or bisect.bisect_right(heard, v - gap) < self.min_cameras]
         return max(keep)
+
+
+class ClockWatch:
+    """Names a camera whose clock is off the rig's: one warning per camera and kind (ahead,
+    behind) when its latest stamp is more than `limit` seconds from the lower median of the
+    streams' latest stamps (`ApproximateTimeSynchronizer.clock_offsets`)."""
+
+    def __init__(self, limit: float = 1.0) -> None:
+        self.limit_ns = int(limit * 1e9)
+        self.warned: set[tuple[str, str]] = set()
+
+    def check(self, sync: ApproximateTimeSynchronizer) -> list[str]:
+        """Warnings not given before, one line each."""
+        lines = []
+        for camera, offset in sync.clock_offsets().items():
+            if abs(offset) <= self.limit_ns:
+                continue
+            kind = "ahead of" if offset > 0 else "behind"
+            if (camera, kind) not in self.warned:
+                self.warned.add((camera, kind))
+                lines.append(f"camera {camera}: stamps {abs(offset) / 1e9:.3f} s {kind} the "
+                             f"rig's (median camera); its images cannot join sets while so")
+        return lines

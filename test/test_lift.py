@@ -134,3 +134,37 @@ def test_lift_reports_a_bad_config(setup, capsys) -> None:
                "--output", str(tmp / "o.jsonl"), "--config", str(tmp / "bad.yaml")])
     err = capsys.readouterr().err
     assert rc == 2 and "bad.yaml" in err and "gate" in err
+
+
+@pytest.mark.parametrize("copies", [10, 100])
+def test_identical_copies_of_a_person_render_as_one(copies):
+    """Overlapping limbs average: N identical detections give the maps of one."""
+    from light3dpose_ros.geometry import Camera
+    from light3dpose_ros.lift import render_detections
+    cam = Camera("c", np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]), np.zeros(5),
+                 np.eye(3), np.array([0.0, 0, 3]), 640, 480)
+    kp = np.stack([np.linspace(200, 400, 14), np.linspace(100, 400, 14), np.ones(14)], axis=1)
+    one = render_detections(cam, [kp])
+    many = render_detections(cam, [kp] * copies)
+    np.testing.assert_allclose(many[0], one[0])
+    np.testing.assert_allclose(many[1], one[1], atol=1e-5)
+    assert np.abs(one[1]).max() > 0.1
+
+
+def test_lift_counts_one_person_however_often_a_view_repeats_it(setup, capsys) -> None:
+    """A detector that repeats one person 1, 10 or 100 times in a view: one person each."""
+    tmp, cams, pose = setup
+    lines = []
+    for k, copies in enumerate((1, 10, 100)):
+        views = _views(cams, pose, "cmu14")
+        views["c0"] = views["c0"] * copies
+        lines.append(json.dumps({"stamp_ns": k, "views": views}))
+    (tmp / "copies.jsonl").write_text("\n".join(lines) + "\n")
+    rc = main(["lift", "--cameras", str(tmp / "cams.yaml"), "--detections",
+               str(tmp / "copies.jsonl"), "--output", str(tmp / "copies_out.jsonl"),
+               "--no-track"])
+    assert rc == 0
+    out = [json.loads(x) for x in (tmp / "copies_out.jsonl").read_text().splitlines()]
+    assert [len(o["people"]) for o in out] == [1, 1, 1]
+    scores = [o["people"][0]["score"] for o in out]
+    assert max(scores) - min(scores) < 1e-3

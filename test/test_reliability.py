@@ -107,11 +107,55 @@ def test_replay_with_one_camera_years_ahead_keeps_every_set(tmp_path, demo_dir) 
     frames = _shift_camera(tmp_path / "base.mcap", bag, bag_calib.image_topics[CAMS[-1]], bad,
                            YEARS, repeat=5)
     assert len(frames) == 10
+    res = replay(bag, tmp_path / "out.mcap", bag_calib, _fast_config(4),
+                 ReplayOptions(progress=False))
+    assert sorted(res.stamps) == frames
+    assert len(bad) <= res.sync_stats["partial_sets"] <= len(bad) + 1
+
+
+def _fast_config(min_cameras: int = 0) -> Config:
     cfg = Config()
     cfg.estimator.model = "identity"
     cfg.estimator.tracker.enabled = False
     cfg.estimator.views2d.input_width, cfg.estimator.views2d.input_height = 328, 184
-    cfg.sync.min_cameras = 4
-    res = replay(bag, tmp_path / "out.mcap", bag_calib, cfg, ReplayOptions(progress=False))
-    assert sorted(res.stamps) == frames
-    assert len(bad) <= res.sync_stats["partial_sets"] <= len(bad) + 1
+    cfg.sync.min_cameras = min_cameras
+    return cfg
+
+
+def test_replay_rejects_only_the_bad_camera_image_and_says_so(tmp_path, demo_dir, capsys):
+    """One camera's image per frame is broken (a size that is no uniform rescale of its
+    calibration, a bad step, short data): the set goes on without it; the summary counts it."""
+    import numpy as np
+
+    from light3dpose_ros.bags.replay import rejected_summary
+    calib = load_calibration(demo_dir / "camera_parameters.json")
+    bag_calib, _ = make_bag(demo_dir, tmp_path / "base.mcap", calib, CAMS,
+                            BagOptions(scale=0.1, max_frames=3, compressed=False))
+    with BagReader(tmp_path / "base.mcap") as reader:
+        msgs = list(reader.messages())
+        types = dict(reader.topics)
+    frame = {t: i for i, t in enumerate(sorted({m.log_time_ns for m in msgs}))}
+    breaks = {0: ("00_06", "size"), 1: ("00_12", "step"), 2: ("00_13", "short")}
+    with BagWriter(tmp_path / "bad.mcap") as w:
+        for t, msgtype in types.items():
+            w.add_topic(t, msgtype)
+        for m in msgs:
+            msg = deserialize(m.data, m.msgtype)
+            cam, how = breaks[frame[m.log_time_ns]]
+            if m.topic == bag_calib.image_topics[cam]:
+                if how == "size":     # 1.5x wider only
+                    w2 = msg.width * 3 // 2
+                    msg.width, msg.step = w2, w2 * 3
+                    msg.data = np.zeros(w2 * 3 * msg.height, np.uint8)
+                elif how == "step":
+                    msg.step = 7
+                else:
+                    msg.data = msg.data[:100]
+            w.write(m.topic, m.log_time_ns, serialize(msg, m.msgtype))
+    res = replay(tmp_path / "bad.mcap", tmp_path / "out.mcap", bag_calib, _fast_config(),
+                 ReplayOptions(progress=False))
+    assert len(res.stamps) == 3 and res.skipped == 0
+    assert res.rejected == {("bad image", "00_06"): 1, ("bad image", "00_12"): 1,
+                            ("bad image", "00_13"): 1}
+    assert rejected_summary(res.rejected) == ("rejected 3: bad image 3 (00_06 1, 00_12 1, "
+                                              "00_13 1)")

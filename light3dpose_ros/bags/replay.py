@@ -41,6 +41,7 @@ class ReplayResult:
     stamps: list[int] = field(default_factory=list)     # one per processed set, in order
     people: list[int] = field(default_factory=list)     # people per set
     skipped: int = 0                                    # sets with no decodable image
+    rejected: dict[tuple[str, str], int] = field(default_factory=dict)  # (kind, camera) -> n
     damage: BagDamage | None = None
     png: Path | None = None
     sync_stats: dict[str, int] = field(default_factory=dict)
@@ -106,17 +107,31 @@ def decode_image(msg: Any, msgtype: str) -> np.ndarray:
 
 
 class _Throttle:
-    """At most one warning per key and interval (seconds of wall time)."""
+    """At most one warning per kind and interval (seconds of wall time), whatever the camera;
+    every occurrence is counted by (kind, camera) for the summary."""
 
-    def __init__(self, interval: float = 5.0) -> None:
-        self.interval = interval
+    def __init__(self, counts: dict[tuple[str, str], int], interval: float = 5.0) -> None:
+        self.interval, self.counts = interval, counts
         self.last: dict[str, float] = {}
 
-    def warn(self, key: str, text: str, *args: Any) -> None:
+    def warn(self, kind: str, camera: str, text: str, *args: Any) -> None:
+        self.counts[(kind, camera)] = self.counts.get((kind, camera), 0) + 1
         now = time.monotonic()
-        if now - self.last.get(key, -1e9) >= self.interval:
-            self.last[key] = now
+        if now - self.last.get(kind, -1e9) >= self.interval:
+            self.last[kind] = now
             LOG.warning(text, *args)
+
+
+def rejected_summary(counts: dict[tuple[str, str], int]) -> str:
+    """'rejected 4: bad image 3 (c1 2, c2 1); bad stamp 1 (c3 1)' or 'rejected 0'."""
+    if not counts:
+        return "rejected 0"
+    kinds: dict[str, dict[str, int]] = {}
+    for (kind, camera), n in sorted(counts.items()):
+        kinds.setdefault(kind, {})[camera] = n
+    parts = [f"{kind} {sum(c.values())} ({', '.join(f'{k} {v}' for k, v in c.items())})"
+             for kind, c in kinds.items()]
+    return f"rejected {sum(counts.values())}: {'; '.join(parts)}"
 
 
 @dataclass
@@ -141,7 +156,7 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
     from tqdm import tqdm
 
     from ..estimator import Estimator
-    from ..sync import ApproximateTimeSynchronizer, SyncSet
+    from ..sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet
     from .outputs import ResultTopics
 
     t0 = time.monotonic()
@@ -185,7 +200,8 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
                                            cfg.sync.min_cameras, pending.append)
         # contact sheet candidates: the first set of each people count (or the one asked for)
         sheets: dict[int, tuple[int, dict[str, np.ndarray], list[Skeleton3D], int]] = {}
-        throttle = _Throttle()
+        throttle = _Throttle(out.rejected)
+        clocks = ClockWatch()
 
         with BagWriter(output, overwrite=True, keep_on_interrupt=True) as writer:
             result.declare(writer)
@@ -198,18 +214,21 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
                 images: dict[str, np.ndarray] = {}
                 for name, (msgtype, msg) in s.items.items():
                     try:
-                        images[name] = decode_image(msg, msgtype)
-                    except ValueError as exc:
-                        throttle.warn(name, "camera %s: image on %s rejected: %s", name,
-                                      topics[name].image, exc)
+                        image = decode_image(msg, msgtype)
+                        est.camera_for_image(name, image.shape[1], image.shape[0])
+                    except ValueError as exc:  # ConvertError, EstimatorError: this camera only
+                        throttle.warn("bad image", name, "camera %s: image on %s rejected: %s",
+                                      name, topics[name].image, exc)
+                        continue
+                    images[name] = image
                 if not images:
                     out.skipped += 1
                     return
                 try:
                     skeletons = list(est.estimate(images, s.stamp_ns))
-                except ValueError as exc:  # EstimatorError: e.g. an image of the wrong size
-                    throttle.warn("estimate", "set at t = %.6f s skipped: %s", s.stamp_ns / 1e9,
-                                  exc)
+                except ValueError as exc:  # EstimatorError
+                    throttle.warn("set skipped", "-", "set at t = %.6f s skipped: %s",
+                                  s.stamp_ns / 1e9, exc)
                     out.skipped += 1
                     return
                 result.write(writer, s.stamp_ns, skeletons, len(images))
@@ -237,10 +256,17 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
                     try:
                         msg = deserialize(raw.data, msgtypes[raw.topic])
                     except Exception as exc:  # a corrupt message: skip it, the stream goes on
-                        throttle.warn(raw.topic, "%s: undecodable message at t = %.6f s: %s",
+                        throttle.warn("undecodable", name, "%s: undecodable message at t = "
+                                      "%.6f s: %s", raw.topic, raw.log_time_ns / 1e9, exc)
+                        continue
+                    try:
+                        sync.add(name, stamp_ns(msg.header.stamp), (msgtypes[raw.topic], msg))
+                        for line in clocks.check(sync):
+                            LOG.warning("%s", line)
+                    except ValueError as exc:  # a stamp outside int64 nanoseconds
+                        throttle.warn("bad stamp", name, "%s: message at t = %.6f s: %s",
                                       raw.topic, raw.log_time_ns / 1e9, exc)
                         continue
-                    sync.add(name, stamp_ns(msg.header.stamp), (msgtypes[raw.topic], msg))
                     drain()
                     bar.set_postfix(sets=len(out.stamps), people=out.people[-1] if out.people
                                     else 0, refresh=False)
@@ -249,6 +275,12 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
             finally:
                 out.damage = reader.damage
                 out.sync_stats = sync.stats()
+                for cam, st in sync.stream_stats().items():
+                    if st["received"] and not st["used"]:
+                        LOG.warning("camera %s: none of its %d images made it into a set (its "
+                                    "clock is %.3f s off the rig's at the end)", cam,
+                                    st["received"], sync.clock_offsets().get(cam, 0) / 1e9)
+                        out.rejected[("never in a set", cam)] = st["received"]
         if png is not None and sheets:
             from .contact_sheet import contact_sheet, save_contact_sheet
             # a typical set: the most frequent people count (ties: more people), its first set
@@ -346,7 +378,8 @@ def run(args: argparse.Namespace) -> int:
         return 2
     people = ", ".join(str(p) for p in res.people[:20]) + (" ..." if len(res.people) > 20 else "")
     print(f"replay: {len(res.stamps)} synchronized sets in {res.seconds:.1f} s; people per set: "
-          f"[{people}]; sync {res.sync_stats}")
+          f"[{people}]; {res.skipped} sets skipped; {rejected_summary(res.rejected)}; "
+          f"sync {res.sync_stats}")
     print(f"MCAP: {res.output.resolve()}")
     if res.png:
         print(f"PNG:  {res.png.resolve()}")

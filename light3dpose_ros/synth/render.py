@@ -57,19 +57,27 @@ def image_to_map(points: np.ndarray, map_to_image: np.ndarray) -> np.ndarray:
 
 def render_maps(uv: np.ndarray, peaks: np.ndarray, map_shape: tuple[int, int],
                 sigma: float | np.ndarray = HEAT_SIGMA, paf_magnitude: np.ndarray | float = PAF_MAGNITUDE,
-                paf_width: float = PAF_WIDTH) -> tuple[np.ndarray, np.ndarray]:
+                paf_width: float = PAF_WIDTH, paf_overlap: str = "count"
+                ) -> tuple[np.ndarray, np.ndarray]:
     """Heatmaps (14, h, w) and PAFs (13, 2, h, w) from keypoints in map pixels.
 
     uv (P, 14, 2) map pixels; peaks (P, 14) peak height (0 = joint missing); sigma scalar or
     (P, 14); paf_magnitude scalar or (P, 13). Heatmaps are the max over people of Gaussians;
     a PAF is the unit limb direction times the magnitude and a Gaussian profile across the limb,
     averaged where limbs of several people overlap (OpenPose's construction). A limb is drawn
-    only where both its joints are present.
+    only where both its joints are present. `paf_overlap`: "count" divides the sum by the
+    number of limbs over 0.1 of their profile at a pixel (the training data's rule; their
+    weaker tails still add up), "weighted" takes the profile-weighted mean direction times the
+    strongest profile: one limb renders the same, and N identical copies render exactly as one
+    (lift, where a detector may repeat a person).
     """
+    if paf_overlap not in ("count", "weighted"):
+        raise ValueError(f"paf_overlap: expected 'count' or 'weighted', got {paf_overlap!r}")
     h, w = map_shape
     heat = np.zeros((NUM_JOINTS, h, w), np.float32)
     paf = np.zeros((NUM_LIMBS, 2, h, w), np.float32)
     count = np.zeros((NUM_LIMBS, h, w), np.float32)
+    wmax = np.zeros((NUM_LIMBS, h, w), np.float32) if paf_overlap == "weighted" else None
     uv = np.asarray(uv, dtype=np.float64).reshape(-1, NUM_JOINTS, 2)
     peaks = np.asarray(peaks, dtype=np.float64).reshape(-1, NUM_JOINTS)
     P = uv.shape[0]
@@ -113,8 +121,16 @@ def render_maps(uv: np.ndarray, peaks: np.ndarray, map_shape: tuple[int, int],
             wgt = np.exp(-(across ** 2 + beyond ** 2) / (2 * paf_width ** 2))
             paf[k, 0, y0:y1, x0:x1] += (wgt * mag[p, k] * e[0]).astype(np.float32)
             paf[k, 1, y0:y1, x0:x1] += (wgt * mag[p, k] * e[1]).astype(np.float32)
-            count[k, y0:y1, x0:x1] += wgt > 0.1
-    paf /= np.maximum(count, 1.0)[:, None]
+            if wmax is None:
+                count[k, y0:y1, x0:x1] += wgt > 0.1
+            else:
+                count[k, y0:y1, x0:x1] += wgt.astype(np.float32)
+                np.maximum(wmax[k, y0:y1, x0:x1], wgt.astype(np.float32),
+                           out=wmax[k, y0:y1, x0:x1])
+    if wmax is None:
+        paf /= np.maximum(count, 1.0)[:, None]
+    else:
+        paf *= (wmax / np.maximum(count, 1e-12))[:, None]
     return heat, paf
 
 
