@@ -1,27 +1,36 @@
-"""Cost of the joint refinement on the 2D heatmaps (decode/refine.py) inside `Estimator.fuse`.
+"""Cost of the decoder (decode/skeletons.py, peaks.py) and of the refinement (decode/refine.py).
 
-    .venv/bin/python bench/bench_refine.py [--device cpu|cuda] [--threads 1] [--reps 5]
+    .venv/bin/python bench/bench_refine.py [--against main] [--people 3,10] [--views 4]
+                                           [--reps 15] [--threads 1] [--device cpu]
 
-The shipped model's volumetric half on rendered noisy maps (synth/) of 1, 3 and 10 people seen by
-4 and 10 random cameras, five ways taking turns in every repetition: the decoder alone
-(refine off), refinement without and with the volume prior, + completion on the 2D heatmaps,
-and the default (+ completion from the volume). Prints
-the best and median ms and the ratio of each to the decoder alone, measured side by side.
+The shipped model's volumetric half on rendered noisy maps (synth/) of synthetic people seen by
+random cameras: one `Estimator.fuse` per scene records the inputs of the decoder and of the
+refinement, then each step runs alone `--reps` times. With `--against REV` the decode/ modules
+of that git revision are loaded beside this tree's and each repetition runs both, one after the
+other, so the two are measured side by side under the same load (on a shared machine compare
+ratios, not absolute times). Prints the median and best ms of each, the ratio of the medians
+and the largest joint difference between the two outputs.
 """
 from __future__ import annotations
 
 import argparse
-import dataclasses
+import importlib.util
 import statistics
+import subprocess
 import sys
 import time
+import types
 from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
+import light3dpose_ros.decode.refine as refine_mod  # noqa: E402
+import light3dpose_ros.decode.skeletons as skeletons_mod  # noqa: E402
 from light3dpose_ros.eval import fuse_sample, make_estimator  # noqa: E402
 from light3dpose_ros.synth.poses import sample_scene  # noqa: E402
 from light3dpose_ros.synth.render import NoiseConfig  # noqa: E402
@@ -29,46 +38,124 @@ from light3dpose_ros.synth.rigs import random_rig  # noqa: E402
 from light3dpose_ros.synth.scenes import render_sample  # noqa: E402
 
 
+def load_revision(rev: str) -> dict[str, types.ModuleType]:
+    """decode/*.py of git revision `rev` as modules light3dpose_ros.decode._rev_<name> (their
+    relative imports of each other redirected), the rest of the package shared."""
+    def git(*a: str) -> str:
+        return subprocess.run(["git", "-C", str(ROOT), *a], check=True, capture_output=True,
+                              text=True).stdout
+    names = [Path(p).stem for p in git("ls-tree", "--name-only", rev,
+                                       "light3dpose_ros/decode/").split()
+             if p.endswith(".py") and not p.endswith("__init__.py")]
+    sources = {n: git("show", f"{rev}:light3dpose_ros/decode/{n}.py") for n in names}
+    for n in names:
+        for m in names:
+            sources[n] = sources[n].replace(f"from .{m} import", f"from ._rev_{m} import")
+    loaded: dict[str, types.ModuleType] = {}
+    while len(loaded) < len(names):
+        progress = False
+        for n in names:
+            if n in loaded:
+                continue
+            full = f"light3dpose_ros.decode._rev_{n}"
+            spec = importlib.util.spec_from_loader(full, loader=None)
+            mod = importlib.util.module_from_spec(spec)  # type: ignore[arg-type]
+            mod.__package__ = "light3dpose_ros.decode"
+            sys.modules[full] = mod
+            try:
+                exec(compile(sources[n], f"{rev}:decode/{n}.py", "exec"), mod.__dict__)
+            except ImportError:
+                del sys.modules[full]
+                continue
+            loaded[n], progress = mod, True
+        if not progress:
+            raise SystemExit(f"bench_refine: cannot load decode/ of {rev}")
+    return loaded
+
+
+def record(est: Any, sample: Any, views: int) -> tuple[tuple, tuple]:
+    """The (args of decode, args of refine_joints) of one fuse of `sample`."""
+    seen: dict[str, tuple] = {}
+    real_decode, real_refine = skeletons_mod.decode, refine_mod.refine_joints
+
+    def decode(*a: Any) -> Any:
+        seen["decode"] = a
+        return real_decode(*a)
+
+    def refine(*a: Any) -> Any:
+        seen["refine"] = a
+        return real_refine(*a)
+    skeletons_mod.decode, refine_mod.refine_joints = decode, refine
+    try:
+        fuse_sample(est, sample, range(views))
+    finally:
+        skeletons_mod.decode, refine_mod.refine_joints = real_decode, real_refine
+    return seen["decode"], seen["refine"]
+
+
+def joint_difference(a: list, b: list) -> float:
+    """Largest joint distance (mm) between two outputs of as many people; inf otherwise."""
+    if len(a) != len(b):
+        return float("inf")
+    if not a:
+        return 0.0
+    ja, jb = np.stack([p.joints for p in a]), np.stack([p.joints for p in b])
+    if not np.array_equal(np.isnan(ja), np.isnan(jb)):
+        return float("inf")
+    return float(np.nan_to_num(1e3 * np.abs(ja - jb)).max())
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--device", default="cpu")
+    p.add_argument("--against", default="", help="git revision to compare with (e.g. main)")
+    p.add_argument("--people", default="3,10")
+    p.add_argument("--views", default="4")
+    p.add_argument("--reps", type=int, default=15)
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--reps", type=int, default=5)
+    p.add_argument("--device", default="cpu")
     args = p.parse_args()
     torch.set_num_threads(args.threads)
     est = make_estimator("", args.device, "auto")
-    base = est.cfg.decode
-    variants = {"decoder only": dataclasses.replace(base, refine=False),
-                "+ refine": dataclasses.replace(base, complete=False, refine_prior=0.0),
-                "+ refine (volume prior)": dataclasses.replace(base, complete=False),
-                "+ refine + complete (2D)": dataclasses.replace(base, complete_volume=False),
-                "default (+ volume)": base}
-    print(f"{est.describe()}\ntorch threads {args.threads}, {args.reps} repetitions\n")
-    print("| people | views | variant | best ms | median ms | x decoder only (median) |")
-    print("|---:|---:|---|---:|---:|---:|")
+    rev = load_revision(args.against) if args.against else {}
+    print(f"{est.describe()}\ntorch threads {args.threads}, {args.reps} repetitions"
+          + (f", against {args.against}" if rev else "") + "\n")
+    print("| people | views | decoded | step | median ms | best ms |"
+          + (f" {args.against} median ms | {args.against} best ms | x faster | max diff mm |"
+             if rev else ""))
+    print("|---:|---:|---:|---|---:|---:|" + ("---:|---:|---:|---:|" if rev else ""))
     rng = np.random.default_rng(0)
-    for people in (1, 3, 10):
-        for views in (4, 10):
+    sync = torch.cuda.synchronize if args.device.startswith("cuda") else (lambda: None)
+    for people in (int(x) for x in args.people.split(",")):
+        for views in (int(x) for x in args.views.split(",")):
             gt = sample_scene(rng, people, (0.0, 0.0), (1.8, 1.8))
             sample = render_sample(rng, gt, random_rig(rng, views), NoiseConfig())
-            times: dict[str, list[float]] = {k: [] for k in variants}
-            for rep in range(args.reps + 1):
-                for name, cfg in variants.items():
-                    est.cfg.decode = cfg
-                    if args.device.startswith("cuda"):
-                        torch.cuda.synchronize()
-                    t0 = time.perf_counter()
-                    fuse_sample(est, sample, range(views))
-                    if args.device.startswith("cuda"):
-                        torch.cuda.synchronize()
-                    if rep:
-                        times[name].append(1e3 * (time.perf_counter() - t0))
-            ref = statistics.median(times["decoder only"])
-            for name, t in times.items():
-                med = statistics.median(t)
-                print(f"| {people} | {views} | {name} | {min(t):.0f} | {med:.0f} | "
-                      f"{med / ref:.2f} |", flush=True)
-    est.cfg.decode = base
+            dec_args, ref_args = record(est, sample, views)
+            steps: dict[str, tuple[Callable, Callable | None]] = {
+                "decoder": (lambda: skeletons_mod.decode(*dec_args),
+                            (lambda: rev["skeletons"].decode(*dec_args)) if rev else None),
+                "refine": (lambda: refine_mod.refine_joints(*ref_args),
+                           (lambda: rev["refine"].refine_joints(*ref_args)) if rev else None)}
+            for name, (new, old) in steps.items():
+                times: dict[str, list[float]] = {"new": [], "old": []}
+                outs: dict[str, Any] = {}
+                for rep in range(args.reps + 1):                       # the first: warm-up
+                    for key, fn in (("new", new), ("old", old)):
+                        if fn is None:
+                            continue
+                        sync()
+                        t0 = time.perf_counter()
+                        outs[key] = fn()
+                        sync()
+                        if rep:
+                            times[key].append(1e3 * (time.perf_counter() - t0))
+                med = statistics.median(times["new"])
+                row = (f"| {people} | {views} | {len(ref_args[0])} | {name} | {med:.2f} | "
+                       f"{min(times['new']):.2f} |")
+                if old is not None:
+                    old_med = statistics.median(times["old"])
+                    row += (f" {old_med:.2f} | {min(times['old']):.2f} | {old_med / med:.2f} | "
+                            f"{joint_difference(outs['new'], outs['old']):.3f} |")
+                print(row, flush=True)
     return 0
 
 

@@ -68,9 +68,17 @@ class DecodeConfig:
     refine_max_unsupported: float = 0.5  # drop a person whose share of such joints is larger
     refine_prior: float = 0.8       # weight of the network's 3D heatmap in the vote, / views seeing
     refine_paf: float = 1.0         # weight of the 2D PAF score of the limb to the parent/anchor
+    refine_candidates: int = 8      # distinct coarse maxima per decoded joint ranked with the PAFs
+    refine_candidate_spacing: float = 1.2  # ... at least this x the coarse step apart
+    refine_prior_views: int = 3     # the prior's weight is divided by max(views seeing, this)
+    refine_paf_samples: int = 6     # points along a limb's 2D segment for its PAF score
     complete: bool = True           # search missing joints near their limb-tree neighbours
     complete_exclusion: float = 0.15  # metres: not where another person has that joint
+    complete_shell: tuple[float, float] = (0.5, 1.5)  # shell radii, x the limb's nominal length
+    complete_shell_step: float = 0.06  # metres between the shell's radii
+    complete_shell_directions: int = 200  # points per radius (Fibonacci sphere)
     complete_candidates: int = 40   # best shell points (by heatmap vote) ranked with the PAFs
+    complete_candidate_spacing: float = 0.08  # metres: the least distance between those points
     complete_volume: bool = True    # then still-missing joints from the network's 3D heatmap
     complete_volume_min_heat: float = 0.05  # ... where its maximum on the shell is at least this
 

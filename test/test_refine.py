@@ -138,7 +138,8 @@ def test_the_volume_prior_adds_the_networks_heatmap_but_does_not_bias_a_sharp_vo
     """refine_prior adds the network's 3D heatmap / (views seeing the point) to the vote. With
     8 clean views and a network heatmap 10 cm off, the refined joints stay on the 2D peaks;
     the vote itself rises by exactly the prior term."""
-    from light3dpose_ros.decode.refine import _VolumeHeat, _Votes
+    from light3dpose_ros.decode.refine import _Vote
+    from light3dpose_ros.decode.sampling import MapProjector, ViewHeat, VolumeHeat
     from light3dpose_ros.model.targets import make_heatmaps
     from light3dpose_ros.model.voxels import CPU_GRID
     rng, gt, heat, cams = _scene(3, 2, 8)
@@ -149,13 +150,16 @@ def test_the_volume_prior_adds_the_networks_heatmap_but_does_not_bias_a_sharp_vo
     out = refine_joints(people, heat, cams, DecodeConfig(), volume, CPU_GRID)
     err = np.linalg.norm(np.stack([p.joints for p in out]) - gt, axis=-1)
     assert np.median(err) < 0.015, np.round(100 * err, 1)
-    vol = _VolumeHeat(volume, CPU_GRID)
+    vol = VolumeHeat(volume, CPU_GRID)
+    views = ViewHeat(heat, MapProjector(cams))
     pts = torch.as_tensor(gt[:, None, 0] + 0.1, dtype=torch.float32)   # (2, 1, 3) necks + 10 cm
     joint = torch.zeros(2, dtype=torch.long)
-    plain, with_prior = _Votes(heat, cams), _Votes(heat, cams, vol, 0.8)
-    seen = plain.per_view(joint, pts)[1].sum(0).float()
-    expected = plain.vote(joint, pts) + 0.8 / seen.clamp_min(3) * vol.at(joint, pts)
-    assert torch.allclose(with_prior.vote(joint, pts), expected)
+    cfg = DecodeConfig()
+    plain = _Vote(views, None, cfg)
+    with_prior = _Vote(views, vol, cfg)
+    seen = views.per_view(joint, pts)[1].sum(0).float()
+    expected = plain(joint, pts) + 0.8 / seen.clamp_min(3) * vol.at(joint, pts)
+    assert torch.allclose(with_prior(joint, pts), expected)
     assert torch.all(vol.at(joint, pts) > 0.4)         # near the volume peak (trilinear)
 
 

@@ -40,190 +40,179 @@ sampling puts every maximum on a map pixel centre, several centimetres at the pe
   `refine_max_unsupported` of whose joints lack support where >= `refine_drop_views` views look
   is removed, and so is one left with fewer than `min_joints` joints.
 
-All joints of all people are searched together (one grid_sample per stage); the volume is only
-sampled at the search points, so the cost grows with people x joints x views, not with the grid.
+All joints of all people are searched together (one projection and one grid_sample per stage,
+decode/sampling.py); completion computes, per phase (outwards, inwards), every row whose anchor
+is found in one batch and accepts them level by level, so the results equal the level-by-level
+search. The volume is only sampled at the search points, so the cost grows with people x joints
+x views, not with the grid. The numbers of the search (candidates, spacings, shells) are
+DecodeConfig fields.
 """
 from __future__ import annotations
 
-from typing import Sequence
+from functools import lru_cache
+from typing import Callable, Sequence
 
 import numpy as np
 import torch
-import torch.nn.functional as F
+from scipy.spatial import cKDTree
 
 from ..config import DecodeConfig
 from ..layout import CMU14_LIMBS, NOMINAL_LIMB_LENGTH, NUM_JOINTS
-from ..model.unproject import PAD, map_grid, pad_maps
 from ..model.voxels import VoxelGrid
 from ..skeleton import Skeleton3D
+from .sampling import MapProjector, ViewHeat, ViewPafs, VolumeHeat
 
-_SHELL_DIRECTIONS = 200
-_SHELL_STEP = 0.06           # metres between shell radii
-_CANDIDATE_SPACING = 0.08    # metres between the shell points ranked with the PAFs
+_LOG_FLOOR = 1e-6    # log-parabola: samples are clamped to this before the log
+_CURVED = -1e-9      # ... and give an offset only where the log-curvature is below this (a peak)
 
-
-class _VolumeHeat:
-    """Samples the network's 3D joint heatmaps (14, X, Y, Z) at world points (trilinear)."""
-
-    def __init__(self, heat: torch.Tensor, grid: VoxelGrid) -> None:
-        self.heat = heat[:NUM_JOINTS].float()[None]                    # (1, 14, X, Y, Z)
-        dev = heat.device
-        self.origin = torch.as_tensor(grid.origin, dtype=torch.float32, device=dev)
-        self.scale = 2.0 / (grid.voxel_size * (torch.tensor(grid.shape, dtype=torch.float32,
-                                                               device=dev) - 1))
-
-    def at(self, joint: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-        """Heatmap of joint[k] at points[k] (K, M, 3) -> (K, M); 0 outside the grid."""
-        K, M, _ = points.shape
-        g = (points - self.origin) * self.scale - 1.0                  # align_corners=True
-        # grid_sample's last axis is (W, H, D) = the volume's (Z, Y, X): reverse the order.
-        out = F.grid_sample(self.heat, g.flip(-1).reshape(1, 1, 1, K * M, 3),
-                            mode="bilinear", padding_mode="zeros", align_corners=True)
-        out = out.reshape(NUM_JOINTS, K, M)
-        return out[joint, torch.arange(K, device=points.device)]
+Row = tuple[int, int, int, int]
+"""A completion row: (person, anchor joint, target joint, limb)."""
 
 
-class _Votes:
-    """Samples the views' heatmaps of given joint types at given world points."""
+class _Vote:
+    """The searched score of rows of one joint type each: U_j(x) + w / max(n(x), floor) H_j(x)."""
 
-    def __init__(self, heat: torch.Tensor, cams: dict[str, torch.Tensor],
-                 prior: _VolumeHeat | None = None, prior_weight: float = 0.0) -> None:
-        V, (h, w) = heat.shape[1], heat.shape[-2:]
-        self.prior = prior if prior_weight > 0 else None
-        self.prior_weight = float(prior_weight)
-        self.hw = (h, w)
-        self.padded = pad_maps(heat[0].float()).reshape(V * NUM_JOINTS, 1, h + 2 * PAD,
-                                                        w + 2 * PAD)
-        self.cams = {k: x.float() for k, x in cams.items()}
-        self.V = V
+    def __init__(self, views: ViewHeat, prior: VolumeHeat | None, cfg: DecodeConfig) -> None:
+        self.views = views
+        self.prior = prior if cfg.refine_prior > 0 else None
+        self.weight = float(cfg.refine_prior)
+        self.floor = int(cfg.refine_prior_views)
 
-    def per_view(self, joint: torch.Tensor, points: torch.Tensor
-                 ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Heatmap of joint[k] at points[k] (K, M, 3) per view -> values (V, K, M), 0 where
-        unseen, and the seen mask (V, K, M). One bicubic grid_sample: each view's heatmaps are
-        separate images and row k goes to its own slot of its joint type's image."""
-        K, M, _ = points.shape
-        c = self.cams
-        grid, seen = map_grid(points.reshape(1, 1, -1, 3), c["K"], c["dist"], c["R"], c["t"],
-                              c["map_to_image"], c["image_size"], self.hw)
-        grid = grid.reshape(self.V, K, M, 2)
-        jt = joint.cpu().numpy()
-        types, tix = np.unique(jt, return_inverse=True)               # only the types asked for
-        slot_np = np.zeros(K, dtype=np.int64)                          # rank among its type
-        for t in range(len(types)):
-            slot_np[tix == t] = np.arange(int((tix == t).sum()))
-        slots = int(slot_np.max()) + 1 if K else 1
-        slot = torch.as_tensor(slot_np, device=points.device)
-        tix_t = torch.as_tensor(tix, device=points.device)
-        U = len(types)
-        images = self.padded.reshape(self.V, NUM_JOINTS, *self.padded.shape[1:])[
-            :, torch.as_tensor(types, device=points.device)].reshape(self.V * U,
-                                                                     *self.padded.shape[1:])
-        batch = torch.full((self.V, U, slots, M, 2), -1e4, dtype=grid.dtype, device=grid.device)
-        batch[:, tix_t, slot] = grid
-        out = F.grid_sample(images, batch.reshape(self.V * U, 1, slots * M, 2), mode="bicubic",
-                            padding_mode="zeros", align_corners=False)
-        out = out.reshape(self.V, U, slots, M)[:, tix_t, slot]
-        seen = seen.reshape(self.V, K, M)
-        return out * seen, seen
-
-    def vote(self, joint: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-        """Mean over the seeing views (K, M), plus the network's 3D heatmap as a prior weighted
-        by prior_weight / (views seeing the point, at least 3) when a prior is given."""
-        values, seen = self.per_view(joint, points)
+    def __call__(self, types: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """Points (K, M, 3), row k of joint type types[k] -> score (K, M)."""
+        values, seen = self.views.per_view(types, points)
         n = seen.sum(0).float()
         mean = values.sum(0) / n.clamp_min(1)
         if self.prior is None:
             return mean
-        return mean + self.prior_weight / n.clamp_min(3) * self.prior.at(joint, points).clamp_min(0)
+        return mean + self.weight / n.clamp_min(self.floor) * self.prior.at(types, points).clamp_min(0)
 
 
-class _Pafs:
-    """Scores candidate limbs on the views' 2D part-affinity fields (OpenPose's line integral)."""
-
-    SAMPLES = 6                                                        # points along a segment
-
-    def __init__(self, paf: torch.Tensor, cams: dict[str, torch.Tensor]) -> None:
-        V, L, _, h, w = paf.shape[1:]
-        self.hw, self.V, self.L = (h, w), V, L
-        self.padded = pad_maps(paf[0].float().reshape(V, 2 * L, h, w))
-        self.cams = {k: x.float() for k, x in cams.items()}
-
-    def limb(self, limb: torch.Tensor, a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-        """Limb type limb[k] from a[k] to b[k] (K, T, 3) -> (K, T): the mean over the views that
-        see both ends of the mean PAF . unit(proj b - proj a) along the segment."""
-        K, T, _ = a.shape
-        n, S, c = K * T, self.SAMPLES, self.cams
-        s = torch.linspace(0.0, 1.0, S, device=a.device)
-        q = a[:, :, None] + s[None, None, :, None] * (b - a)[:, :, None]   # (K, T, S, 3)
-        pts = torch.cat([a.reshape(-1, 3), b.reshape(-1, 3), q.reshape(-1, 3)])
-        g, seen = map_grid(pts.reshape(1, 1, -1, 3), c["K"], c["dist"], c["R"], c["t"],
-                           c["map_to_image"], c["image_size"], self.hw)
-        g, seen = g.reshape(self.V, -1, 2), seen.reshape(self.V, -1)
-        h, w = self.hw
-        px = torch.tensor([(w + 2 * PAD) / 2, (h + 2 * PAD) / 2], device=a.device)
-        d = (g[:, n:2 * n] - g[:, :n]) * px                              # map pixels (V, n, 2)
-        u = d / d.norm(dim=-1, keepdim=True).clamp_min(1e-6)
-        out = F.grid_sample(self.padded, g[:, 2 * n:].reshape(self.V, 1, n * S, 2),
-                            mode="bilinear", padding_mode="zeros", align_corners=False)
-        out = out.reshape(self.V, 2 * self.L, n, S)
-        lt, rows = limb.repeat_interleave(T), torch.arange(n, device=a.device)
-        dot = (out[:, 2 * lt, rows] * u[..., :1] + out[:, 2 * lt + 1, rows] * u[..., 1:]).mean(-1)
-        both = (seen[:, :n] & seen[:, n:2 * n]).float()
-        return ((dot * both).sum(0) / both.sum(0).clamp_min(1)).reshape(K, T)
-
-
-def _cube(points: int, step: float, device: torch.device) -> torch.Tensor:
+@lru_cache(maxsize=16)
+def _cube_offsets(points: int, step: float) -> np.ndarray:
     """(points^3, 3) offsets of a cube of `points` per side, `step` apart, centred at 0."""
-    r = (torch.arange(points, device=device, dtype=torch.float32) - (points - 1) / 2) * step
-    return torch.stack(torch.meshgrid(r, r, r, indexing="ij"), -1).reshape(-1, 3)
+    r = (np.arange(points, dtype=np.float32) - np.float32((points - 1) / 2)) * np.float32(step)
+    return np.stack(np.meshgrid(r, r, r, indexing="ij"), -1).reshape(-1, 3)
 
 
-def _shell(length: float, device: torch.device) -> torch.Tensor:
-    """(M, 3) offsets on spheres of 0.5-1.5 x length (Fibonacci directions)."""
-    i = np.arange(_SHELL_DIRECTIONS) + 0.5
-    z = 1 - 2 * i / _SHELL_DIRECTIONS
+@lru_cache(maxsize=64)
+def _shell_offsets(length: float, radii: tuple[float, float], step: float, directions: int
+                   ) -> np.ndarray:
+    """(M, 3) offsets on spheres of radii[0]-radii[1] x length, `step` apart (Fibonacci
+    directions)."""
+    i = np.arange(directions) + 0.5
+    z = 1 - 2 * i / directions
     phi = np.pi * (1 + 5 ** 0.5) * i
     d = np.stack([np.sqrt(1 - z ** 2) * np.cos(phi), np.sqrt(1 - z ** 2) * np.sin(phi), z], -1)
-    radii = np.arange(0.5 * length, 1.5 * length + 1e-9, _SHELL_STEP)
-    return torch.as_tensor((radii[:, None, None] * d[None]).reshape(-1, 3), dtype=torch.float32,
-                           device=device)
+    r = np.arange(radii[0] * length, radii[1] * length + 1e-9, step)
+    return (r[:, None, None] * d[None]).reshape(-1, 3).astype(np.float32)
+
+
+def _neighbours(offsets: np.ndarray, spacing: float, width: int) -> np.ndarray:
+    """(width, Q) indices of the points closer than `spacing` to each point (itself included),
+    padded with `width` (a column that is never a candidate); rows past len(offsets) empty."""
+    n = len(offsets)
+    pairs = cKDTree(offsets.astype(np.float64)).query_pairs(spacing, output_type="ndarray")
+    d = np.linalg.norm(offsets[pairs[:, 0]].astype(np.float64) - offsets[pairs[:, 1]], axis=-1)
+    pairs = pairs[d < spacing].reshape(-1, 2)
+    i = np.concatenate([np.arange(n), pairs[:, 0], pairs[:, 1]])
+    j = np.concatenate([np.arange(n), pairs[:, 1], pairs[:, 0]])
+    order = np.lexsort((j, i))
+    i, j = i[order], j[order]
+    counts = np.bincount(i, minlength=n)
+    out = np.full((width, int(counts.max())), width, dtype=np.int64)
+    out[i, np.arange(len(i)) - np.repeat(np.cumsum(counts) - counts, counts)] = j
+    return out
+
+
+@lru_cache(maxsize=8)
+def _shell_tables(radii: tuple[float, float], step: float, directions: int, spacing: float
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every limb's shell offsets (13, M, 3), padded by repeating their points, their sizes
+    (13,) and their neighbour tables (13, M, Q) for `spacing`."""
+    shells = [_shell_offsets(length, radii, step, directions) for length in NOMINAL_LIMB_LENGTH]
+    size = np.array([len(s) for s in shells])
+    M = int(size.max())
+    tabs = [_neighbours(s, spacing, M) for s in shells]
+    table = np.full((len(tabs), M, max(t.shape[1] for t in tabs)), M, dtype=np.int64)
+    for k, t in enumerate(tabs):
+        table[k, :, :t.shape[1]] = t
+    return np.stack([s[np.arange(M) % len(s)] for s in shells]), size, table
+
+
+class _Shells:
+    """The shells of `_shell_tables` for a config, as tensors on a device."""
+
+    def __init__(self, cfg: DecodeConfig, device: torch.device) -> None:
+        offsets, self.size, table = _shell_tables(
+            (float(cfg.complete_shell[0]), float(cfg.complete_shell[1])),
+            float(cfg.complete_shell_step), int(cfg.complete_shell_directions),
+            float(cfg.complete_candidate_spacing))
+        self.offsets = torch.as_tensor(offsets, device=device)            # (13, M, 3)
+        self.table = torch.as_tensor(table, device=device)                # (13, M, Q)
+        self.device = device
+
+
+@lru_cache(maxsize=16)
+def _cube_neighbours(points: int, step: float, spacing: float) -> np.ndarray:
+    off = _cube_offsets(points, step)
+    return _neighbours(off, spacing, len(off))
+
+
+def _distinct_maxima(score: torch.Tensor, table: torch.Tensor, count: int,
+                     which: torch.Tensor | None = None) -> torch.Tensor:
+    """Indices (K, count) of the best points per row (K, M) that are no neighbours of a better
+    pick, in order (greedy non-maximum suppression), so that one strong peak does not fill
+    every slot. table (M', Q) (or (T, M', Q) with `which` (K,) picking each row's), M' >= M:
+    each point's neighbours (itself included), padded with an index >= M. -inf scores are never
+    picked; a row with fewer picks repeats index 0 (as argmax over nothing left does)."""
+    K, M = score.shape
+    s = torch.cat([score, score.new_full((K, 1), float("-inf"))], 1)   # M: the padding column
+    rows = torch.arange(K, device=score.device)[:, None]
+    out = []
+    for _ in range(min(count, M)):
+        k = s[:, :M].max(1).indices                                    # first maximum
+        out.append(k)
+        near = table[k] if which is None else table[which, k]          # (K, Q)
+        s[rows, near.clamp_max(M)] = float("-inf")
+    return torch.stack(out, 1)
 
 
 def _parabola(lo: torch.Tensor, mid: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
     """Sub-step offset in [-0.5, 0.5] of a log-parabola through three samples."""
-    eps = 1e-6
-    a, b, c = (torch.log(x.clamp_min(eps)) for x in (lo, mid, hi))
+    a, b, c = (torch.log(x.clamp_min(_LOG_FLOOR)) for x in (lo, mid, hi))
     den = a - 2 * b + c
-    off = torch.where(den < -1e-9, 0.5 * (a - c) / den, torch.zeros_like(den))
+    off = torch.where(den < _CURVED, 0.5 * (a - c) / den, torch.zeros_like(den))
     return off.clamp(-0.5, 0.5)
 
 
-def _search(votes: _Votes, joint: torch.Tensor, start: torch.Tensor, cfg: DecodeConfig,
+def _search(vote: _Vote, types: torch.Tensor, start: torch.Tensor, cfg: DecodeConfig,
             steps: Sequence[float] | None = None) -> torch.Tensor:
-    """Coarse-to-fine maximum of the vote of joint[k] from start[k] (K, 3) -> (K, 3)."""
-    rows = torch.arange(len(start), device=start.device)
+    """Coarse-to-fine maximum of each row's vote from start[k] (K, 3) -> (K, 3)."""
+    idx = torch.arange(len(start), device=start.device)
     best, score, step = start, torch.zeros(len(start), device=start.device), 0.0
     for step in (cfg.refine_steps if steps is None else steps):
-        cand = best[:, None] + _cube(int(cfg.refine_points), float(step), start.device)[None]
-        s = votes.vote(joint, cand)
+        cube = torch.as_tensor(_cube_offsets(int(cfg.refine_points), float(step)),
+                               device=start.device)
+        cand = best[:, None] + cube[None]
+        s = vote(types, cand)
         k = s.argmax(1)
-        best, score = cand[rows, k], s[rows, k]
+        best, score = cand[idx, k], s[idx, k]
     if step > 0:                                                       # log-parabola per axis
         eye = torch.eye(3, device=start.device) * float(step)
         around = torch.cat([best[:, None] - eye[None], best[:, None] + eye[None]], 1)
-        s = votes.vote(joint, around)                                  # (K, 6)
+        s = vote(types, around)                                         # (K, 6)
         offset = torch.stack([_parabola(s[:, a], score, s[:, 3 + a]) for a in range(3)], -1)
         best = best + offset * float(step)
     return best
 
 
-def _support(votes: _Votes, joint: torch.Tensor, points: torch.Tensor, cfg: DecodeConfig
+def _support(views: ViewHeat, types: torch.Tensor, points: torch.Tensor, cfg: DecodeConfig
              ) -> tuple[np.ndarray, np.ndarray]:
     """Per point (K, 3), as bool arrays: supported (>= refine_min_views views show the joint)
     and looked at (>= refine_drop_views views see the point: enough views that a missing second
     one is evidence against the joint, not an occlusion)."""
-    values, seen = votes.per_view(joint, points[:, None])
+    values, seen = views.per_view(types, points[:, None])
     shows = values[..., 0] >= cfg.refine_min_heat
     looked = seen[..., 0].sum(0) >= max(cfg.refine_min_views, cfg.refine_drop_views)
     return (shows.sum(0) >= cfg.refine_min_views).cpu().numpy(), looked.cpu().numpy()
@@ -242,56 +231,45 @@ def _tree_levels() -> list[list[int]]:
 
 
 _LEVELS = _tree_levels()
+_PHASES = (([lv for lv in _LEVELS], False), ([lv for lv in reversed(_LEVELS)], True))
+_PARENT_LIMB = np.full(NUM_JOINTS, -1)                     # joint -> limb to it
+for _limb, (_, _b) in enumerate(CMU14_LIMBS):
+    _PARENT_LIMB[_b] = _limb
+_LIMB_FIRST = np.array([a for a, _ in CMU14_LIMBS])
 
 
-def _distinct_maxima(score: torch.Tensor, points: torch.Tensor, count: int, spacing: float
-                     ) -> torch.Tensor:
-    """Indices (K, count) of the best points per row (K, M) that lie at least `spacing` apart
-    (greedy non-maximum suppression), so that one strong peak does not fill every slot."""
-    s = score.clone()
-    out = []
-    rows = torch.arange(len(s), device=s.device)
-    for _ in range(min(count, s.shape[1])):
-        k = s.argmax(1)
-        out.append(k)
-        near = (points - points[rows, k][:, None]).norm(dim=-1) < spacing
-        s = s.masked_fill(near, float("-inf"))
-    return torch.stack(out, 1)
-
-
-_PARENT_LIMB = {b: limb for limb, (_, b) in enumerate(CMU14_LIMBS)}   # joint -> limb to it
-_REFINE_CANDIDATES = 8       # distinct coarse maxima per decoded joint ranked with the PAFs
-
-
-def _search_with_parent(votes: _Votes, pafs: _Pafs, joint: torch.Tensor, start: torch.Tensor,
-                        bodies: np.ndarray, cfg: DecodeConfig) -> torch.Tensor:
-    """`_search` whose coarse stage keeps `_REFINE_CANDIDATES` distinct maxima of the vote and
+def _search_with_parent(vote: _Vote, pafs: ViewPafs, types: torch.Tensor, joint: np.ndarray,
+                        start: torch.Tensor, bodies: np.ndarray, cfg: DecodeConfig
+                        ) -> torch.Tensor:
+    """`_search` whose coarse stage keeps `refine_candidates` distinct maxima of the vote and
     picks among them by vote + refine_paf * the 2D PAF score of the limb from the joint's
     parent (bodies (K, 14, 3): each row's decoded person); then the fine stages from there."""
-    rows = torch.arange(len(start), device=start.device)
-    step = float(cfg.refine_steps[0])
-    cand = start[:, None] + _cube(int(cfg.refine_points), step, start.device)[None]
-    v = votes.vote(joint, cand)
-    idx = _distinct_maxima(v, cand, _REFINE_CANDIDATES, 1.2 * step)
-    top, score = cand[rows[:, None], idx], v[rows[:, None], idx]
-    limb = np.array([_PARENT_LIMB.get(int(j), -1) for j in joint.cpu().numpy()])
-    parent = bodies[np.arange(len(limb)), [CMU14_LIMBS[k][0] if k >= 0 else 0 for k in limb]]
+    dev = start.device
+    idx = torch.arange(len(start), device=dev)
+    points, step = int(cfg.refine_points), float(cfg.refine_steps[0])
+    cand = start[:, None] + torch.as_tensor(_cube_offsets(points, step), device=dev)[None]
+    v = vote(types, cand)
+    table = torch.as_tensor(_cube_neighbours(points, step, cfg.refine_candidate_spacing * step),
+                            device=dev)
+    top_k = _distinct_maxima(v, table, int(cfg.refine_candidates))
+    top, score = cand[idx[:, None], top_k], v[idx[:, None], top_k]
+    limb = _PARENT_LIMB[joint]
+    parent = bodies[np.arange(len(limb)), np.where(limb >= 0, _LIMB_FIRST[limb], 0)]
     has = (limb >= 0) & np.isfinite(parent).all(-1)
     if has.any():
-        h = torch.as_tensor(np.nonzero(has)[0], device=start.device)
-        a_pts = torch.as_tensor(parent[has], dtype=torch.float32, device=start.device)
-        ls = pafs.limb(torch.as_tensor(limb[has], device=start.device),
-                       a_pts[:, None].expand(-1, idx.shape[1], 3), top[h])
+        h = torch.as_tensor(np.nonzero(has)[0], device=dev)
+        a_pts = torch.as_tensor(parent[has], dtype=torch.float32, device=dev)
+        ls = pafs.limb(torch.as_tensor(limb[has], device=dev), a_pts[:, None].expand(-1, top_k.shape[1], 3),
+                       top[h], int(cfg.refine_paf_samples))
         score = score.index_add(0, h, cfg.refine_paf * ls)
-    best = top[rows, score.argmax(1)]
-    return _search(votes, joint, best, cfg, tuple(cfg.refine_steps[1:]))
+    best = top[idx, score.argmax(1)]
+    return _search(vote, types, best, cfg, tuple(cfg.refine_steps[1:]))
 
 
-def _missing_rows(joints: np.ndarray, level: list[int], inwards: bool
-                  ) -> list[tuple[int, int, int, int]]:
+def _missing_rows(joints: np.ndarray, level: list[int], inwards: bool) -> list[Row]:
     """(person, anchor, target, limb) for every limb of `level` whose anchor joint is found and
     whose target is missing (anchor = the limb's first joint outwards, its second inwards)."""
-    rows = []
+    rows: list[Row] = []
     for limb in level:
         a, b = CMU14_LIMBS[limb]
         anchor, target = (b, a) if inwards else (a, b)
@@ -300,84 +278,103 @@ def _missing_rows(joints: np.ndarray, level: list[int], inwards: bool
     return rows
 
 
-def _shell_candidates(shells: list[torch.Tensor], rows: list[tuple[int, int, int, int]],
-                      joints: np.ndarray, device: torch.device
-                      ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Anchor points (K, 3) and the shell points around them (K, M, 3) of each row's limb
-    (shorter shells padded by repeating their points)."""
-    M = max(len(shells[r[3]]) for r in rows)
-    offs = torch.stack([shells[r[3]][torch.arange(M, device=device) % len(shells[r[3]])]
-                        for r in rows])
-    start = torch.as_tensor(np.stack([joints[r[0], r[1]] for r in rows]), dtype=torch.float32,
-                            device=device)
-    return start, start[:, None] + offs
+def _by_levels(joints: np.ndarray, compute: Callable[[list[Row], bool], list],
+               accept: Callable[[list[Row], list], None]) -> None:
+    """The completion order: outwards from the neck level by level, then inwards (a wrist finds
+    its elbow). A row's result depends only on its anchor, which no later level changes, so
+    every row of the phase whose anchor is found is computed in one batch (`compute(rows,
+    inwards)` -> one result per row) and the rows are accepted level by level in the same
+    order as a level-by-level search (`accept(rows, results)` writes `joints`)."""
+    for levels, inwards in _PHASES:
+        done: dict[Row, object] = {}
+        for i, level in enumerate(levels):
+            rows = _missing_rows(joints, level, inwards)
+            if not rows:
+                continue
+            if any(r not in done for r in rows):
+                todo = [r for lv in levels[i:] for r in _missing_rows(joints, lv, inwards)
+                        if r not in done]
+                done.update(zip(todo, compute(todo, inwards)))
+            accept(rows, [done[r] for r in rows])
 
 
-def _complete(votes: _Votes, joints: np.ndarray, scores: np.ndarray, cfg: DecodeConfig,
-              device: torch.device, pafs: _Pafs | None = None) -> None:
-    """Fill missing joints (in place) from found limb-tree neighbours: outwards from the neck
-    level by level, then inwards (a wrist finds its elbow), all people and limbs of a level in
-    one search. With `pafs`, the `complete_candidates` best shell points by vote are re-ranked
-    by vote + refine_paf * the limb's 2D PAF score to the neighbour (which of two wrists
-    belongs to this elbow)."""
-    shells = [_shell(length, device) for length in NOMINAL_LIMB_LENGTH]
-    order = [(lv, False) for lv in _LEVELS] + [(lv, True) for lv in reversed(_LEVELS)]
-    for level, inwards in order:
-        missing = _missing_rows(joints, level, inwards)
-        if not missing:
-            continue
-        start, cand = _shell_candidates(shells, missing, joints, device)
-        people = [r[0] for r in missing]
-        targets = [r[2] for r in missing]
-        limbs = [r[3] for r in missing]
-        jt = torch.as_tensor(targets, device=device)
-        rows = torch.arange(len(people), device=device)
-        v = votes.vote(jt, cand)
+def _shell_candidates(shells: _Shells, rows: list[Row], joints: np.ndarray
+                      ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Anchor points (K, 3), the shell points around them (K, M, 3) of each row's limb (shorter
+    shells padded by repeating their points), the rows' limbs (K,) and the padding mask (K, M)."""
+    r = np.asarray(rows)
+    limbs = torch.as_tensor(r[:, 3], device=shells.device)
+    M = int(shells.size[r[:, 3]].max())
+    start = torch.as_tensor(joints[r[:, 0], r[:, 1]], dtype=torch.float32, device=shells.device)
+    size = torch.as_tensor(shells.size[r[:, 3]], device=shells.device)
+    pad = torch.arange(M, device=shells.device)[None] >= size[:, None]
+    return start, start[:, None] + shells.offsets[limbs, :M], limbs, pad
+
+
+def _complete(vote: _Vote, views: ViewHeat, joints: np.ndarray, scores: np.ndarray,
+              cfg: DecodeConfig, device: torch.device, pafs: ViewPafs | None = None) -> None:
+    """Fill missing joints (in place) from found limb-tree neighbours, in `_by_levels` order.
+    With `pafs`, the `complete_candidates` best shell points by vote are re-ranked by vote +
+    refine_paf * the limb's 2D PAF score to the neighbour (which of two wrists belongs to this
+    elbow)."""
+    shells = _Shells(cfg, device)
+
+    def compute(rows: list[Row], inwards: bool) -> list:
+        start, cand, limbs, pad = _shell_candidates(shells, rows, joints)
+        targets = torch.as_tensor([r[2] for r in rows], device=device)
+        idx = torch.arange(len(rows), device=device)
+        v = vote(targets, cand).masked_fill(pad, float("-inf"))       # copies never win
         if pafs is not None and cfg.refine_paf > 0:
-            top = _distinct_maxima(v, cand, int(cfg.complete_candidates), _CANDIDATE_SPACING)
-            tc = cand[rows[:, None], top]
+            top = _distinct_maxima(v, shells.table, int(cfg.complete_candidates), limbs)
+            tc = cand[idx[:, None], top]
             anchor_pts = start[:, None].expand_as(tc)
             a_pts, b_pts = (tc, anchor_pts) if inwards else (anchor_pts, tc)
-            ls = pafs.limb(torch.as_tensor(limbs, device=device), a_pts, b_pts)
-            k = top[rows, (v[rows[:, None], top] + cfg.refine_paf * ls).argmax(1)]
-            steps = tuple(cfg.refine_steps[1:])    # stay at the chosen peak: fine stages only
+            ls = pafs.limb(limbs, a_pts, b_pts,
+                           int(cfg.refine_paf_samples))
+            k = top[idx, (v[idx[:, None], top] + cfg.refine_paf * ls).argmax(1)]
+            steps: tuple[float, ...] | None = tuple(cfg.refine_steps[1:])  # fine stages only
         else:
             k = v.argmax(1)
             steps = None
-        found = _search(votes, jt, cand[rows, k], cfg, steps)
-        ok, _ = _support(votes, jt, found, cfg)
-        found_np = found.double().cpu().numpy()
-        for row, (p, target) in enumerate(zip(people, targets)):
-            if not ok[row]:
+        found = _search(vote, targets, cand[idx, k], cfg, steps)
+        ok, _ = _support(views, targets, found, cfg)
+        return list(zip(found.double().cpu().numpy(), ok))
+
+    def accept(rows: list[Row], results: list) -> None:
+        for (p, _, target, _), (found, ok) in zip(rows, results):
+            if not ok:
                 continue
             others = np.delete(joints[:, target], p, axis=0)
-            dist = np.linalg.norm(others - found_np[row], axis=-1)
+            dist = np.linalg.norm(others - found, axis=-1)
             if np.any(dist[np.isfinite(dist)] < cfg.complete_exclusion):
                 continue
-            joints[p, target] = found_np[row]
+            joints[p, target] = found
             scores[p, target] = float(cfg.refine_min_heat)
 
+    _by_levels(joints, compute, accept)
 
-def _complete_from_volume(volume: _VolumeHeat, joints: np.ndarray, scores: np.ndarray,
+
+def _complete_from_volume(volume: VolumeHeat, joints: np.ndarray, scores: np.ndarray,
                           cfg: DecodeConfig, device: torch.device) -> None:
     """Fill joints still missing (in place) at the volume heatmap's maximum on the shell around
-    a found limb-tree neighbour, in the same level order as `_complete`."""
-    shells = [_shell(length, device) for length in NOMINAL_LIMB_LENGTH]
-    order = [(lv, False) for lv in _LEVELS] + [(lv, True) for lv in reversed(_LEVELS)]
+    a found limb-tree neighbour, in `_by_levels` order."""
+    shells = _Shells(cfg, device)
     cap = np.nextafter(float(cfg.refine_min_heat), 0.0)
-    for level, inwards in order:
-        rows = _missing_rows(joints, level, inwards)
-        if not rows:
-            continue
-        start, cand = _shell_candidates(shells, rows, joints, device)
-        jt = torch.as_tensor([r[2] for r in rows], device=device)
-        value, k = volume.at(jt, cand).max(1)
+
+    def compute(rows: list[Row], inwards: bool) -> list:
+        _, cand, _, pad = _shell_candidates(shells, rows, joints)
+        targets = torch.as_tensor([r[2] for r in rows], device=device)
+        value, k = volume.at(targets, cand).masked_fill(pad, float("-inf")).max(1)
         found = cand[torch.arange(len(rows), device=device), k].double().cpu().numpy()
-        value_np = value.cpu().numpy()
-        for row, (p, _, target, _) in enumerate(rows):
-            if value_np[row] >= cfg.complete_volume_min_heat:
-                joints[p, target] = found[row]
-                scores[p, target] = min(float(value_np[row]), cap)
+        return list(zip(found, value.cpu().numpy()))
+
+    def accept(rows: list[Row], results: list) -> None:
+        for (p, _, target, _), (found, value) in zip(rows, results):
+            if value >= cfg.complete_volume_min_heat:
+                joints[p, target] = found
+                scores[p, target] = min(float(value), cap)
+
+    _by_levels(joints, compute, accept)
 
 
 def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
@@ -397,44 +394,45 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
     if not people or not cfg.refine or heat.shape[1] == 0:
         return people
     dev = heat.device
-    vol = _VolumeHeat(volume, grid) if volume is not None and grid is not None else None
-    pafs_obj = _Pafs(paf, cams) if paf is not None else None
-    votes = _Votes(heat, cams, vol, cfg.refine_prior)
+    project = MapProjector(cams)
+    vol = VolumeHeat(volume, grid) if volume is not None and grid is not None else None
+    pafs = ViewPafs(paf, project) if paf is not None else None
+    views = ViewHeat(heat, project)
+    vote = _Vote(views, vol, cfg)
     joints = np.stack([p.joints for p in people])                      # (P, 14, 3)
     scores = np.stack([p.joint_scores for p in people])
+    P = len(people)
     pi, ji = np.nonzero(np.isfinite(joints).all(-1))
-    keep = np.ones(len(people), bool)
-    refined = np.zeros(len(people), int)
-    dropped = np.zeros(len(people), int)
+    keep = np.ones(P, bool)
+    refined = np.zeros(P, int)
+    dropped = np.zeros(P, int)
     if len(pi):
         start = torch.as_tensor(joints[pi, ji], dtype=torch.float32, device=dev)
-        jt = torch.as_tensor(ji, device=dev)
-        if pafs_obj is not None and cfg.refine_paf > 0:
-            best = _search_with_parent(votes, pafs_obj, jt, start, joints[pi], cfg)
+        types = torch.as_tensor(ji, device=dev)
+        if pafs is not None and cfg.refine_paf > 0:
+            best = _search_with_parent(vote, pafs, types, ji, start, joints[pi], cfg)
         else:
-            best = _search(votes, jt, start, cfg)
-        ok, looked = _support(votes, jt, best, cfg)
+            best = _search(vote, types, start, cfg)
+        ok, looked = _support(views, types, best, cfg)
         near = ((best - start).norm(dim=-1) <= cfg.refine_radius).cpu().numpy()
         accept = ok & near
         drop = (looked & ~accept) if cfg.refine_drop else np.zeros_like(accept)
-        unsupported = looked & ~ok
+        if cfg.refine_max_unsupported < 1.0:               # most joints lack multi-view support
+            count = np.bincount(pi, minlength=P)
+            share = np.bincount(pi, weights=looked & ~ok, minlength=P) / np.maximum(count, 1)
+            keep = ~((count > 0) & (share > cfg.refine_max_unsupported))
         moved = best.double().cpu().numpy()
-        for p in range(len(people)):
-            mine = pi == p
-            if cfg.refine_max_unsupported < 1.0 and \
-                    unsupported[mine].mean() > cfg.refine_max_unsupported:
-                keep[p] = False                    # most joints lack multi-view 2D support
-            joints[p, ji[mine & accept]] = moved[mine & accept]
-            gone = ji[mine & drop]
-            joints[p, gone], scores[p, gone] = np.nan, 0.0
-            refined[p], dropped[p] = int((mine & accept).sum()), len(gone)
+        joints[pi[accept], ji[accept]] = moved[accept]
+        joints[pi[drop], ji[drop]], scores[pi[drop], ji[drop]] = np.nan, 0.0
+        refined = np.bincount(pi[accept], minlength=P)
+        dropped = np.bincount(pi[drop], minlength=P)
     before = np.isfinite(joints[..., 0]).sum(-1)
     supported = before
     from_volume = np.zeros(joints.shape[:2], bool)                    # (P, 14)
     if cfg.complete:
         sub = np.nonzero(keep)[0]
         j_sub, s_sub = joints[sub], scores[sub]
-        _complete(votes, j_sub, s_sub, cfg, dev, pafs_obj)
+        _complete(vote, views, j_sub, s_sub, cfg, dev, pafs)
         joints[sub] = j_sub
         supported = np.isfinite(joints[..., 0]).sum(-1)
         if cfg.complete_volume and vol is not None:

@@ -1,0 +1,209 @@
+"""The views' 2D maps and the network's 3D heatmaps sampled at world points, for the refinement.
+
+The refinement (decode/refine.py) scores tens of thousands of search points per frame (every
+joint of every person, hundreds of points each), each against the maps of one joint or limb type.
+Two things keep that cheap:
+
+- `MapProjector` projects points into the views' padded maps by the rule of
+  `model/unproject.map_grid` (in front of the camera, within the distortion trust radius, inside
+  the image), with the camera constants worked out once per frame (the inverse map affine
+  computed once, zero distortion terms skipped): a few times fewer tensor operations per point
+  than the general function.
+- `Atlas` stacks the maps of all views and types in one image (one volume for the 3D
+  heatmaps), with zero rows between them wider than the interpolation's reach, so each point is
+  sampled on its own view's and type's map by shifting its row: one grid_sample per call for
+  every row of every type in every view, and every point is sampled on one map only (not on all
+  14 heatmaps or 26 PAF channels). Coordinates are first clamped to just outside the map, where
+  its value is already 0, so no point reaches a neighbouring map.
+"""
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+from ..layout import NUM_JOINTS
+from ..model.unproject import PAD, pad_maps, r2_limit_torch
+from ..model.voxels import VoxelGrid
+
+
+class MapProjector:
+    """World points -> pixel coordinates in the views' maps padded by PAD (map_grid's rule).
+
+    cams: the camera tensors of `unproject_views` (batch of 1)."""
+
+    def __init__(self, cams: dict[str, torch.Tensor]) -> None:
+        K, R, t = (cams[k][0].float() for k in ("K", "R", "t"))             # (V, 3, 3), (V, 3)
+        dist = cams["dist"][0].float()                                     # (V, 5)
+        A = cams["map_to_image"][0].float()                                # (V, 2, 3)
+        size = cams["image_size"][0].float()                               # (V, 2) [w, h]
+        self.V = K.shape[0]
+        self.R, self.t = R.reshape(-1, 3), t.reshape(-1, 1)                # (3V, 3), (3V, 1)
+        self.r2_limit = r2_limit_torch(K, size)[:, None]                   # (V, 1)
+        col = dist[:, :, None]                                             # (V, 5, 1)
+        self.k1, self.k2, self.p1, self.p2, self.k3 = col.unbind(1)
+        self.radial = bool((dist[:, [0, 1, 4]] != 0).any())
+        self.tangential = bool((dist[:, 2:4] != 0).any())
+        self.K = K
+        self.skew = bool((K[:, 0, 1] != 0).any())
+        # image pixel (u, v) -> padded map pixel: A^-1 ((u, v) - b) + PAD
+        self.Ainv = torch.linalg.inv(A[:, :, :2])                          # (V, 2, 2)
+        self.m0 = PAD - (self.Ainv @ A[:, :, 2:])[..., 0]                  # (V, 2)
+        self.diagonal = bool((self.Ainv[:, 0, 1] == 0).all() and (self.Ainv[:, 1, 0] == 0).all())
+        self.width, self.height = size[:, :1], size[:, 1:]                # (V, 1)
+
+    def __call__(self, points: torch.Tensor
+                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """points (N, 3) -> padded map pixels x, y (V, N) each and seen (V, N) bool. An unseen
+        point's pixels are arbitrary: multiply what is sampled there by `seen`."""
+        V, N = self.V, points.shape[0]
+        pc = torch.addmm(self.t, self.R, points.T.float()).reshape(V, 3, N)  # camera coordinates
+        z = pc[:, 2]
+        x, y = pc[:, 0] / z, pc[:, 1] / z
+        r2 = torch.addcmul(x * x, y, y)
+        xd, yd = x, y
+        if self.radial:                                                    # 1 + k1 r2 + k2 r2^2 + k3 r2^3
+            radial = torch.addcmul(self.k2, r2, self.k3)
+            radial = torch.addcmul(self.k1, r2, radial)
+            radial = torch.addcmul(torch.ones_like(r2), r2, radial)
+            xd, yd = x * radial, y * radial
+        if self.tangential:
+            xy2 = 2 * x * y
+            xd = xd + self.p1 * xy2 + self.p2 * (r2 + 2 * x * x)
+            yd = yd + self.p1 * (r2 + 2 * y * y) + self.p2 * xy2
+        K = self.K
+        u = torch.addcmul(K[:, 0, 2, None], xd, K[:, 0, 0, None])          # image pixels
+        if self.skew:
+            u = u + K[:, 0, 1, None] * yd
+        v = torch.addcmul(K[:, 1, 2, None], yd, K[:, 1, 1, None])
+        seen = (z > 1e-6) & (r2 <= self.r2_limit)
+        seen &= (u >= -0.5) & (u <= self.width - 0.5) & (v >= -0.5) & (v <= self.height - 0.5)
+        Ai, m0 = self.Ainv, self.m0
+        mx = torch.addcmul(m0[:, 0, None], u, Ai[:, 0, 0, None])
+        my = torch.addcmul(m0[:, 1, None], v, Ai[:, 1, 1, None])
+        if not self.diagonal:
+            mx = mx + Ai[:, 0, 1, None] * v
+            my = my + Ai[:, 1, 0, None] * u
+        return mx, my, seen
+
+
+_GAP = 5        # zero entries after each map of an atlas: more than bicubic's reach (2) + 2
+_OUT = 3.0      # coordinates clamp to this far outside a map (where its value is 0 already)
+
+
+class Atlas:
+    """Maps of T types (B, T, *S) stacked along their first axis with `_GAP` zero entries after
+    each, as a (B, 1, T (S[0] + _GAP), *S[1:]) array for grid_sample."""
+
+    def __init__(self, maps: torch.Tensor) -> None:
+        B, T, first, *rest = maps.shape
+        pad = [0, 0] * len(rest) + [0, _GAP]
+        self.image = F.pad(maps, pad).reshape(B, 1, T * (first + _GAP), *rest)
+        self.first, self.length = first, T * (first + _GAP)
+
+    def along(self, x: torch.Tensor, types: torch.Tensor) -> torch.Tensor:
+        """Coordinates x (..., K, M) along the first axis of each row's own map (row k of type
+        types[k]) -> along the atlas: clamped to just outside the map (NaN and inf too), then
+        shifted onto it. Exact: beyond the clamp every interpolation weight falls on zeros."""
+        return clamp_out(x, self.first) + ((self.first + _GAP) * types).to(x.dtype)[:, None]
+
+
+def clamp_out(x: torch.Tensor, size: int) -> torch.Tensor:
+    """Map coordinates (pixel or voxel units) clamped to [-_OUT, size - 1 + _OUT], NaN too."""
+    return torch.nan_to_num(x, nan=-_OUT, posinf=size + _OUT, neginf=-_OUT).clamp_(
+        -_OUT, size - 1 + _OUT)
+
+
+class VolumeHeat:
+    """The network's 3D joint heatmaps (>= 14, X, Y, Z) at world points (trilinear, 0 outside)."""
+
+    def __init__(self, heat: torch.Tensor, grid: VoxelGrid) -> None:
+        self.atlas = Atlas(heat[None, :NUM_JOINTS].float())                # along X
+        dev = heat.device
+        self.origin = torch.as_tensor(grid.origin, dtype=torch.float32, device=dev)
+        self.scale = 2.0 / (grid.voxel_size * (torch.tensor(grid.shape, dtype=torch.float32,
+                                                               device=dev) - 1))
+        self.voxel = float(grid.voxel_size)
+
+    def at(self, types: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """Heatmap of each row's joint type types[k] at its points (K, M, 3) -> (K, M)."""
+        K, M, _ = points.shape
+        g = torch.empty((K, M, 3), dtype=torch.float32, device=points.device)  # (z, y, x)
+        torch.sub(points[..., 2], self.origin[2], out=g[..., 0]).mul_(self.scale[2]).sub_(1.0)
+        torch.sub(points[..., 1], self.origin[1], out=g[..., 1]).mul_(self.scale[1]).sub_(1.0)
+        x = self.atlas.along((points[..., 0] - self.origin[0]) / self.voxel, types)
+        torch.mul(x, 2.0 / (self.atlas.length - 1), out=g[..., 2]).sub_(1.0)  # align_corners
+        out = F.grid_sample(self.atlas.image, g.reshape(1, 1, 1, -1, 3), mode="bilinear",
+                            padding_mode="zeros", align_corners=True)
+        return out.reshape(K, M)
+
+
+def _grid2d(atlas: Atlas, width: int, mx: torch.Tensor, my: torch.Tensor,
+            types: torch.Tensor) -> torch.Tensor:
+    """grid_sample coordinates (B, 1, N, 2) on a (B, 1, ., width) atlas of padded map pixels
+    mx, my (B, N) of K rows (row k on the map of type types[k] of each batch item)."""
+    B, N = mx.shape
+    grid = torch.empty((B, 1, N, 2), dtype=torch.float32, device=mx.device)
+    x = clamp_out(mx, width)
+    torch.mul(x, 2.0 / width, out=grid[:, 0, :, 0]).add_(1.0 / width - 1.0)
+    y = atlas.along(my.reshape(B, len(types), -1), types).reshape(B, N)
+    torch.mul(y, 2.0 / atlas.length, out=grid[:, 0, :, 1]).add_(1.0 / atlas.length - 1.0)
+    return grid
+
+
+class ViewHeat:
+    """The views' 2D joint heatmaps at world points (bicubic; the projection rule of map_grid)."""
+
+    def __init__(self, heat: torch.Tensor, project: MapProjector) -> None:
+        self.project, self.V = project, heat.shape[1]
+        padded = pad_maps(heat[0].float())                                 # (V, 14, h', w')
+        self.width = padded.shape[-1]
+        self.atlas = Atlas(padded)                                         # (V, 1, ., w')
+
+    def per_view(self, types: torch.Tensor, points: torch.Tensor
+                 ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Heatmap of each row's joint type types[k] at its points (K, M, 3) per view ->
+        values (V, K, M), 0 where unseen, and the seen mask (V, K, M)."""
+        K, M, _ = points.shape
+        V = self.V
+        mx, my, seen = self.project(points.reshape(-1, 3))                 # (V, K M) each
+        grid = _grid2d(self.atlas, self.width, mx, my, types)
+        out = F.grid_sample(self.atlas.image, grid, mode="bicubic", padding_mode="zeros",
+                            align_corners=False)                           # (V, 1, 1, K M)
+        seen = seen.reshape(V, K, M)
+        return out.reshape(V, K, M) * seen, seen
+
+
+class ViewPafs:
+    """The views' 2D part-affinity fields along world segments (bilinear, map_grid's rule)."""
+
+    def __init__(self, paf: torch.Tensor, project: MapProjector) -> None:
+        V, L, _, h, w = paf.shape[1:]
+        self.project, self.V, self.L = project, V, L
+        padded = pad_maps(paf[0].float().reshape(V, 2 * L, h, w))         # (V, 2L, h', w')
+        self.width = padded.shape[-1]
+        self.atlas = Atlas(padded)                                         # (V, 1, ., w')
+
+    def limb(self, types: torch.Tensor, a: torch.Tensor, b: torch.Tensor, samples: int
+             ) -> torch.Tensor:
+        """Each row's limb type types[k] from a[k] to b[k] (K, T, 3) -> (K, T): the mean over
+        the views that see both ends of the mean PAF . unit(proj b - proj a) at `samples`
+        points along the segment (OpenPose's limb score)."""
+        K, T, _ = a.shape
+        n, S, V = K * T, samples, self.V
+        s = torch.linspace(0.0, 1.0, S, device=a.device)
+        q = a[:, :, None] + s[None, None, :, None] * (b - a)[:, :, None]   # (K, T, S, 3)
+        pts = torch.cat([a.reshape(-1, 3), b.reshape(-1, 3), q.reshape(-1, 3)])
+        mx, my, seen = self.project(pts)                                   # (V, 2n + n S) each
+        d = torch.stack([mx[:, n:2 * n] - mx[:, :n], my[:, n:2 * n] - my[:, :n]], -1)
+        u = torch.nan_to_num(d / d.norm(dim=-1, keepdim=True).clamp_min(1e-6))
+        u = u.reshape(V, K, T, 1, 2)
+        qx = mx[:, 2 * n:].repeat(1, 2)                                    # (V, 2 n S): x, y
+        qy = my[:, 2 * n:].repeat(1, 2)
+        maps = torch.cat([2 * types, 2 * types + 1])                       # channel x, y
+        grid = _grid2d(self.atlas, self.width, qx, qy, maps)
+        out = F.grid_sample(self.atlas.image, grid, mode="bilinear", padding_mode="zeros",
+                            align_corners=False).reshape(V, 2, K, T, S)
+        out = out * seen[:, 2 * n:].reshape(V, 1, K, T, S)
+        dot = (out[:, 0] * u[..., 0] + out[:, 1] * u[..., 1]).mean(-1)   # (V, K, T)
+        both = (seen[:, :n] & seen[:, n:2 * n]).float().reshape(V, K, T)
+        return (dot * both).sum(0) / both.sum(0).clamp_min(1)
