@@ -130,12 +130,12 @@ def main() -> int:
             gt = sample_scene(rng, people, (0.0, 0.0), (1.8, 1.8))
             sample = render_sample(rng, gt, random_rig(rng, views), NoiseConfig())
             dec_args, ref_args = record(est, sample, views)
-            steps: dict[str, tuple[Callable, Callable | None]] = {
-                "decoder": (lambda: skeletons_mod.decode(*dec_args),
-                            (lambda: rev["skeletons"].decode(*dec_args)) if rev else None),
-                "refine": (lambda: refine_mod.refine_joints(*ref_args),
-                           (lambda: rev["refine"].refine_joints(*ref_args)) if rev else None)}
-            for name, (new, old) in steps.items():
+            steps: dict[str, tuple[Callable, Callable | None, tuple]] = {
+                "decoder": (skeletons_mod.decode,
+                            rev["skeletons"].decode if rev else None, dec_args),
+                "refine": (refine_mod.refine_joints,
+                           rev["refine"].refine_joints if rev else None, ref_args)}
+            for name, (new, old, step_args) in steps.items():
                 times: dict[str, list[float]] = {"new": [], "old": []}
                 outs: dict[str, Any] = {}
                 for rep in range(args.reps + 1):                       # the first: warm-up
@@ -144,7 +144,7 @@ def main() -> int:
                             continue
                         sync()
                         t0 = time.perf_counter()
-                        outs[key] = fn()
+                        outs[key] = fn(*step_args)
                         sync()
                         if rep:
                             times[key].append(1e3 * (time.perf_counter() - t0))
