@@ -4,7 +4,7 @@ estimator:
   precision: auto
   model: ''
   backend: auto        # auto | torch | openvino | onnxruntime (the 2D net and the V2V)
-  threads: 0           # the backend's threads per network; 0 = torch's thread count
+  threads: 0           # backend threads per network; 0 = torch's count in the calling thread
   grid:
     shape: [32, 32, 16]
     voxel_size: 0.15

@@ -110,7 +110,7 @@ class EstimatorConfig:
     model: str = ""                   # volumetric checkpoint; "" = the shipped model
     backend: str = "auto"             # runs the 2D net + V2V: auto (OpenVINO on CPUs, torch on
                                       # CUDA), torch, openvino, onnxruntime (runtime/backends.py)
-    threads: int = 0                  # the backend's threads per network; 0 = torch's count
+    threads: int = 0                  # backend threads per network; 0 = torch's in the calling thread
     grid: GridConfig = field(default_factory=GridConfig)
     views2d: Views2DConfig = field(default_factory=Views2DConfig)
     decode: DecodeConfig = field(default_factory=DecodeConfig)

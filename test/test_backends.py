@@ -3,6 +3,7 @@ on skeletons; auto's choice, the compiled-model cache, threads, a missing packag
 from __future__ import annotations
 
 import importlib
+import threading
 from pathlib import Path
 
 import cv2
@@ -133,6 +134,18 @@ def test_compiled_models_are_cached_and_threads_follow_the_setting(tmp_path, mon
             == torch.get_num_threads())
     x = torch.rand(1, first.net_cfg.in_channels, *first.grid.shape)
     np.testing.assert_allclose(first._run_net(x).numpy(), second._run_net(x).numpy(), atol=1e-5)
+    # threads 0 follows torch's count in the calling thread (the node's stage threads set it)
+    seen = {}
+
+    def stage() -> None:
+        torch.set_num_threads(1)
+        seen["out"] = second._run_net(x).numpy()
+        seen["threads"] = second._net_runner.compiled.get_property("INFERENCE_NUM_THREADS")
+    worker = threading.Thread(target=stage)
+    worker.start()
+    worker.join()
+    assert seen["threads"] == 1
+    np.testing.assert_allclose(seen["out"], first._run_net(x).numpy(), atol=1e-5)
 
 
 def test_the_split_2d_graph_computes_the_same_network() -> None:

@@ -33,6 +33,7 @@ LOG = logging.getLogger(__name__)
 
 PACKAGES = {"openvino": "openvino", "onnxruntime": "onnxruntime"}
 _KEY_VERSION = "light3dpose-onnx-1"   # bump when the export changes
+CACHE_KEEP = 24                       # newest ONNX files (and OpenVINO blobs) kept
 
 
 class BackendError(ValueError):
@@ -76,7 +77,7 @@ def resolve_backend(backend: str, device: torch.device) -> tuple[str, str]:
 
 
 def resolve_threads(threads: int) -> int:
-    """estimator.threads: 0 = torch's current intra-op thread count."""
+    """estimator.threads: 0 = torch's intra-op thread count in the calling thread."""
     return int(threads) if threads > 0 else max(1, torch.get_num_threads())
 
 
@@ -102,52 +103,112 @@ def cached_onnx(name: str, key: str, build: Callable[[], bytes]) -> Path:
     if not path.is_file():
         LOG.info("exporting %s to %s (once; later starts reuse it)", name, path)
         onnx_io.write_atomic(path, build())
+        prune(compiled_dir())
     return path
 
 
-class OpenVINORunner:
-    """One compiled OpenVINO model on the CPU and its reused infer request."""
+def prune(folder: Path, keep: int = CACHE_KEEP) -> None:
+    """Keep the `keep` newest ONNX files of `folder` and OpenVINO blobs of folder/openvino
+    (every new checkpoint or untrained network adds files; nothing else bounds them)."""
+    for sub, pattern in ((folder, "*.onnx"), (folder / "openvino", "*.blob")):
+        try:
+            files = sorted(sub.glob(pattern), key=lambda p: p.stat().st_mtime, reverse=True)
+            for old in files[keep:]:
+                old.unlink(missing_ok=True)
+        except OSError:                        # another process pruned it first: fine
+            pass
 
-    def __init__(self, onnx_path: Path, precision: str, threads: int) -> None:
-        ov = import_runtime("openvino")
-        core = ov.Core()
-        core.set_property({"CACHE_DIR": str(compiled_dir() / "openvino")})
-        config = {"PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": 1,
-                  "INFERENCE_NUM_THREADS": threads, "ENABLE_CPU_PINNING": False,
-                  "INFERENCE_PRECISION_HINT": "bf16" if precision == "bf16" else "f32"}
-        self.compiled = core.compile_model(str(onnx_path), "CPU", config)
-        self.request = self.compiled.create_infer_request()
+
+class _PerThreadCount:
+    """A runner compiled once per thread count: `threads` > 0 fixes it; 0 follows torch's
+    thread count in the calling thread (what the node's stage threads set), so a stage that
+    gives torch 1 thread runs its network on 1 thread too. Thread-safe (one call at a time)."""
+
+    def __init__(self, threads: int) -> None:
+        self.fixed = int(threads)
+        self._built: dict[int, Any] = {}
         self._lock = threading.Lock()
-        self.name = f"OpenVINO {ov.__version__.split('-')[0]} {config['INFERENCE_PRECISION_HINT']}"
+        self._get(self.threads())            # compile now: errors at start, not at 1st call
+
+    def threads(self) -> int:
+        return resolve_threads(self.fixed)
+
+    def _build(self, threads: int) -> Any:
+        raise NotImplementedError
+
+    def _get(self, threads: int) -> Any:
+        hit = self._built.get(threads)
+        if hit is None:
+            hit = self._built[threads] = self._build(threads)
+        return hit
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         x = np.ascontiguousarray(x, dtype=np.float32)
+        n = self.threads()
         with self._lock:
-            self.request.infer({0: x}, share_inputs=True)
-            return self.request.get_output_tensor(0).data.copy()
+            return self._run(self._get(n), x)
+
+    def _run(self, built: Any, x: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
 
 
-class OnnxRuntimeRunner:
-    """One onnxruntime session (CPU, or CUDA where onnxruntime-gpu is installed)."""
+class OpenVINORunner(_PerThreadCount):
+    """OpenVINO on the CPU: LATENCY hint, one stream, no core pinning (the CPU is shared with
+    torch and ROS threads), one reused infer request per compiled model, inputs not copied."""
+
+    def __init__(self, onnx_path: Path, precision: str, threads: int) -> None:
+        ov = import_runtime("openvino")
+        self.core = ov.Core()
+        self.core.set_property({"CACHE_DIR": str(compiled_dir() / "openvino")})
+        self.path = str(onnx_path)
+        self.hint = "bf16" if precision == "bf16" else "f32"
+        self.name = f"OpenVINO {ov.__version__.split('-')[0]} {self.hint}"
+        super().__init__(threads)
+
+    def _build(self, threads: int) -> Any:
+        config = {"PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": 1,
+                  "INFERENCE_NUM_THREADS": threads, "ENABLE_CPU_PINNING": False,
+                  "INFERENCE_PRECISION_HINT": self.hint}
+        compiled = self.core.compile_model(self.path, "CPU", config)
+        return compiled, compiled.create_infer_request()
+
+    @property
+    def compiled(self) -> Any:
+        """The compiled model for the current thread count."""
+        return self._get(self.threads())[0]
+
+    def _run(self, built: Any, x: np.ndarray) -> np.ndarray:
+        request = built[1]
+        request.infer({0: x}, share_inputs=True)
+        return request.get_output_tensor(0).data.copy()
+
+
+class OnnxRuntimeRunner(_PerThreadCount):
+    """An onnxruntime session (CPU, or CUDA where onnxruntime-gpu is installed)."""
 
     def __init__(self, onnx_path: Path, device: torch.device, threads: int) -> None:
-        ort = import_runtime("onnxruntime")
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
-        opts.inter_op_num_threads = 1
-        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")  # shared CPUs
-        providers: list[Any] = ["CPUExecutionProvider"]
+        self.ort = ort = import_runtime("onnxruntime")
+        self.providers: list[Any] = ["CPUExecutionProvider"]
         if device.type == "cuda":
             if "CUDAExecutionProvider" not in ort.get_available_providers():
                 raise BackendError("estimator.backend 'onnxruntime' on CUDA needs "
                                    "onnxruntime-gpu: pip install onnxruntime-gpu")
-            providers = [("CUDAExecutionProvider", {"device_id": device.index or 0})]
-        self.session = ort.InferenceSession(str(onnx_path), opts, providers=providers)
-        self.input = self.session.get_inputs()[0].name
-        self.name = f"onnxruntime {ort.__version__} fp32 ({self.session.get_providers()[0]})"
+            self.providers = [("CUDAExecutionProvider", {"device_id": device.index or 0})]
+        self.path = str(onnx_path)
+        self.name = f"onnxruntime {ort.__version__} fp32"
+        super().__init__(threads)
 
-    def __call__(self, x: np.ndarray) -> np.ndarray:
-        return self.session.run(None, {self.input: np.ascontiguousarray(x, np.float32)})[0]
+    def _build(self, threads: int) -> Any:
+        opts = self.ort.SessionOptions()
+        opts.intra_op_num_threads = threads
+        opts.inter_op_num_threads = 1
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")  # shared CPUs
+        session = self.ort.InferenceSession(self.path, opts, providers=self.providers)
+        return session, session.get_inputs()[0].name
+
+    def _run(self, built: Any, x: np.ndarray) -> np.ndarray:
+        session, name = built
+        return session.run(None, {name: x})[0]
 
 
 Runner = Callable[[np.ndarray], np.ndarray]
@@ -171,7 +232,7 @@ def views2d_runner(backend: str, model: torch.nn.Module, cfg: Any, precision: st
     key = weights_key(graph, cfg.backbone, size)
     path = cached_onnx(f"views2d_{cfg.backbone}_{size[0]}x{size[1]}", key,
                        lambda: onnx_io.views2d_onnx(graph, size, to_dict(cfg)))
-    return _runner(backend, path, precision, resolve_threads(threads), device)
+    return _runner(backend, path, precision, threads, device)
 
 
 def volumetric_runner(backend: str, net: torch.nn.Module, net_cfg: Any, grid: Any,
@@ -183,4 +244,4 @@ def volumetric_runner(backend: str, net: torch.nn.Module, net_cfg: Any, grid: An
     key = weights_key(net, to_dict(net_cfg), shape)
     path = cached_onnx(f"volumetric_v2v{net_cfg.v2v_width}_{'x'.join(map(str, shape))}", key,
                        lambda: onnx_io.volumetric_onnx(net, net_cfg, shape, to_dict(grid)))
-    return _runner(backend, path, precision, resolve_threads(threads), device)
+    return _runner(backend, path, precision, threads, device)
