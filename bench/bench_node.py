@@ -88,8 +88,8 @@ def in_process(args: argparse.Namespace, views: int, backend: str) -> dict[str, 
     return out
 
 
-def through_ros(args: argparse.Namespace, views: int, domain: int, backend: str
-                ) -> dict[str, float]:
+def through_ros(args: argparse.Namespace, views: int, domain: int, backend: str,
+                pipelined: bool = True) -> dict[str, float]:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseArray
@@ -102,7 +102,8 @@ def through_ros(args: argparse.Namespace, views: int, domain: int, backend: str
          "--cameras", ",".join(names), "--model", args.model, "--device", args.device,
          "--ros-args", "-p", f"precision:={args.precision}", "-p", f"backend:={backend}",
          "-p", "tracking:=false",
-         "-p", f"input_width:={args.input[0]}", "-p", f"input_height:={args.input[1]}"],
+         "-p", f"input_width:={args.input[0]}", "-p", f"input_height:={args.input[1]}",
+         "-p", f"pipelined:={str(pipelined).lower()}"],
         cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     cams = subprocess.Popen(
         [sys.executable, "-m", "light3dpose_ros.ros.fake_cameras", "--calibration", str(CALIB),
@@ -180,12 +181,15 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=20.0, help="ROS measuring window")
     parser.add_argument("--startup", type=float, default=240.0, help="max wait for a 1st result")
     parser.add_argument("--no-ros", action="store_true", help="in-process numbers only")
+    parser.add_argument("--pipelined", default="on", help="the node's pipelined parameter: on, "
+                        "off, or on,off (one ROS row each, side by side in one run)")
     args = parser.parse_args()
     args.model = default_model() if args.model is None else args.model
     args.size = tuple(int(x) for x in args.size.lower().split("x"))
     args.input = tuple(int(x) for x in args.input.lower().split("x"))
     views = [int(v) for v in args.views.split(",")]
     names = [b.strip() for b in args.backends.split(",") if b.strip()]
+    pipes = [p.strip() == "on" for p in args.pipelined.split(",") if p.strip()]
     print(f"model {args.model}; device {args.device}; images {args.size[0]}x{args.size[1]}; "
           f"2D input {args.input[0]}x{args.input[1]}; cameras publish at {args.rate:g} Hz; "
           f"{os.cpu_count()} CPUs")
@@ -197,20 +201,29 @@ def main() -> int:
     for v in views:
         for backend in names:
             a = in_process(args, v, backend)
-            r = (dict(NO_ROS)
-                 if args.no_ros else through_ros(args, v, domain, backend))
-            label = backend if backend != "auto" else f"auto={a['resolved']}"
-            print(f"{label:>16} {v:>5} | {a['ms']:>11.0f} {a['views_ms']:>8.0f} "
-                  f"{a['fuse_ms']:>8.0f} {1e3 / a['ms']:>7.2f} {a['people']:>6} | "
-                  f"{r['fps']:>7.2f} {r['lat_ms']:>10.0f} {r['p90_ms']:>8.0f} "
-                  f"{r['node_ms']:>7.0f} {r['n']:>7}",
-                  flush=True)
-            rows.append({"backend": backend, "resolved": a["resolved"], "views": v,
-                         "ros_fps": r["fps"], "inproc_fps": 1e3 / a["ms"],
-                         "latency_p50_ms": r["lat_ms"], "latency_p90_ms": r["p90_ms"],
-                         "views_ms": a["views_ms"], "fuse_ms": a["fuse_ms"],
-                         "precision": a["precision"], "people": a["people"]})
-        base = {row["backend"]: row for row in rows if row["views"] == v}
+            for pipe in pipes:
+                r = (dict(NO_ROS)
+                     if args.no_ros else through_ros(args, v, domain, backend, pipe))
+                label = backend if backend != "auto" else f"auto={a['resolved']}"
+                label += "" if pipes == [True] else f" pipe {'on' if pipe else 'off'}"
+                print(f"{label:>16} {v:>5} | {a['ms']:>11.0f} {a['views_ms']:>8.0f} "
+                      f"{a['fuse_ms']:>8.0f} {1e3 / a['ms']:>7.2f} {a['people']:>6} | "
+                      f"{r['fps']:>7.2f} {r['lat_ms']:>10.0f} {r['p90_ms']:>8.0f} "
+                      f"{r['node_ms']:>7.0f} {r['n']:>7}",
+                      flush=True)
+                rows.append({"backend": backend, "resolved": a["resolved"], "views": v,
+                             "pipelined": pipe, "ros_fps": r["fps"],
+                             "inproc_fps": 1e3 / a["ms"],
+                             "latency_p50_ms": r["lat_ms"], "latency_p90_ms": r["p90_ms"],
+                             "views_ms": a["views_ms"], "fuse_ms": a["fuse_ms"],
+                             "precision": a["precision"], "people": a["people"]})
+            ons = [row for row in rows if row["views"] == v and row["backend"] == backend]
+            if len(ons) == 2 and ons[0]["pipelined"] != ons[1]["pipelined"]:
+                on, off = sorted(ons, key=lambda row: not row["pipelined"])
+                print(f"{'':>16} {v:>5} | pipelined / serial through ROS: "
+                      f"{on['ros_fps'] / off['ros_fps']:.2f}x", flush=True)
+        base = {row["backend"]: row for row in rows if row["views"] == v and row["pipelined"]
+                == pipes[0]}
         if "auto" in base and "torch" in base and len(base) > 1:
             ratio = base["auto"]["ros_fps"] / base["torch"]["ros_fps"]
             inproc = base["auto"]["inproc_fps"] / base["torch"]["inproc_fps"]

@@ -6,7 +6,7 @@ Runs the node's own core (`node_core.NodeCore`) on the demo frame (Panoptic 0000
 --size): a feeder offers a new synchronized set every 1/--rate s (the cameras), and the stages
 take the newest. Serial = one stage (views then fuse, the process's torch threads); each
 budget `A:B` = the pipelined node with A torch threads in the 2D stage and B in the volumetric
-half. Prints results/s, mean latency (set offered -> result) and each stage's mean time.
+half (and estimator.threads = the larger, the backend's threads per network). Prints results/s, mean latency (set offered -> result) and each stage's mean time.
 The machine is shared: compare rows of one run, and run it more than once.
 """
 from __future__ import annotations
@@ -94,6 +94,8 @@ def main() -> int:
     p.add_argument("--size", default="960x540")
     p.add_argument("--budgets", default="2:2,2:1,1:1", help="A:B torch threads per stage")
     p.add_argument("--model", default="", help="'' = shipped; 'identity'")
+    p.add_argument("--backend", default="auto", help="estimator.backend")
+    p.add_argument("--repeat", type=int, default=1, help="rounds of all rows (noisy machine)")
     args = p.parse_args()
     from light3dpose_ros.config import EstimatorConfig
     from light3dpose_ros.estimator import Estimator
@@ -101,21 +103,28 @@ def main() -> int:
     calib = load_calibration(DATA / "camera_parameters.json")
     names = CAMERAS[:args.views]
     size = tuple(int(x) for x in args.size.split("x"))
-    cfg = EstimatorConfig(model=args.model)
-    cfg.tracker.enabled = False
-    est = Estimator(cfg, {n: calib.cameras[n] for n in names})
     images = {n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_{FRAME}.jpg")), size,
                             interpolation=cv2.INTER_AREA) for n in names}
-    print(f"{args.views} views {args.size}, {len(os.sched_getaffinity(0))} cores, "
-          f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}; "
-          f"{est.describe()}")
+
+    def estimator(threads: int) -> Estimator:
+        """estimator.threads = the backend's threads per network (0: torch's count)."""
+        cfg = EstimatorConfig(model=args.model, backend=args.backend, threads=threads)
+        cfg.tracker.enabled = False
+        est = Estimator(cfg, {n: calib.cameras[n] for n in names})
+        est.estimate(images, 0)          # compile / load caches before timing
+        return est
     rows = [("serial", None)] + [(b, tuple(int(x) for x in b.split(":")))
                                  for b in args.budgets.split(",") if b]
+    print(f"{args.views} views {args.size}, {len(os.sched_getaffinity(0))} cores, "
+          f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}; "
+          f"{estimator(0).describe()}")
     print(f"{'stages':>8} {'results/s':>10} {'latency ms':>11} {'views ms':>9} {'fuse ms':>8}")
-    for label, budget in rows:
-        r = run(est, images, budget, args.seconds, args.rate)
-        print(f"{label:>8} {r['fps']:10.2f} {r['latency_ms']:11.0f} {r['views_ms']:9.0f} "
-              f"{r['fuse_ms']:8.0f}", flush=True)
+    for _ in range(args.repeat):
+        for label, budget in rows:
+            est = estimator(0 if budget is None else max(budget))
+            r = run(est, images, budget, args.seconds, args.rate)
+            print(f"{label:>8} {r['fps']:10.2f} {r['latency_ms']:11.0f} {r['views_ms']:9.0f} "
+                  f"{r['fuse_ms']:8.0f}", flush=True)
     return 0
 
 

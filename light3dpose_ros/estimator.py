@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 import time
 from collections import OrderedDict
+from dataclasses import replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -42,6 +43,10 @@ _SCALE_TOL = 0.01           # relative: an image this close to a uniform rescale
 
 class EstimatorError(ValueError):
     """Bad estimator input or setup; the message names the camera, file or key."""
+
+
+class SpaceError(EstimatorError):
+    """A detection space (centre, size) that gives no usable voxel grid."""
 
 
 def shipped_model_path() -> Path:
@@ -79,11 +84,14 @@ class Estimator:
     VolumetricConfig (None: load cfg.model); views2d: a ready 2D stage (None: built from
     cfg.views2d on first use of `views`, so a fusion-only process never loads it);
     volumetric=False: the 2D half only (a view node): no volumetric model is loaded and `fuse`
-    is an error.
+    is an error. space / space_center / space_size: place cfg.grid on a detection space
+    (`model.voxels.grid_for_space` with the model's divisor; `self.cfg` is then a copy).
     """
 
     def __init__(self, cfg: EstimatorConfig, cameras: Mapping[str, Camera], net: Any = None,
-                 net_cfg: Any = None, views2d: Any = None, volumetric: bool = True) -> None:
+                 net_cfg: Any = None, views2d: Any = None, volumetric: bool = True,
+                 space: Any = None, space_center: Sequence[float] | None = None,
+                 space_size: Sequence[float] | None = None) -> None:
         self.cfg = cfg
         try:
             self.device = torch.device(cfg.device)
@@ -108,7 +116,7 @@ class Estimator:
         self._net_runner: Any = None
         self.model_source = "none (2D half only)"
         if volumetric:
-            self._load_volumetric(net, net_cfg)
+            self._load_volumetric(net, net_cfg, space, space_center, space_size)
         self.cameras: dict[str, Camera] = dict(cameras)
         self._scaled: dict[tuple[str, int, int], Camera] = {}
         self._tensors: OrderedDict[tuple, dict[str, torch.Tensor]] = OrderedDict()
@@ -120,10 +128,28 @@ class Estimator:
         self.timing: dict[str, float] = {}
         LOG.info("%s", self.describe())
 
-    def _load_volumetric(self, net: Any, net_cfg: Any) -> None:
-        """The volumetric network (given, or cfg.model), the voxel grid it runs on and, for a
-        backend other than torch, its compiled runner."""
-        from .model.voxels import VoxelGrid
+    @classmethod
+    def for_maps(cls, cfg: EstimatorConfig, cameras: Mapping[str, Camera] | None = None, *,
+                 model_grid: bool = False, space: Any = None,
+                 space_center: Sequence[float] | None = None,
+                 space_size: Sequence[float] | None = None) -> "Estimator":
+        """An Estimator for ready maps (lift, eval, the fusion node): the 2D stage is never
+        built; the checkpoint cfg.model is loaded once; `model_grid`: start from the model's own
+        grid instead of cfg.grid; then placed on the space as in `__init__`."""
+        net, net_cfg, source = load_model(cfg.model, cfg.device)
+        if model_grid:
+            cfg = replace(cfg, grid=net_cfg.grid)
+        est = cls(cfg, cameras or {}, net=net, net_cfg=net_cfg, space=space,
+                  space_center=space_center, space_size=space_size)
+        est.model_source = source
+        return est
+
+    def _load_volumetric(self, net: Any, net_cfg: Any, space: Any,
+                         center: Sequence[float] | None, size: Sequence[float] | None) -> None:
+        """The volumetric network (given, or cfg.model), the voxel grid it runs on (placed on
+        the detection space if given) and, for a backend other than torch, its compiled
+        runner."""
+        from .model.voxels import VoxelGrid, grid_for_space
         from .runtime.backends import BackendError
         cfg = self.cfg
         if net is None:
@@ -137,11 +163,17 @@ class Estimator:
             raise EstimatorError("Estimator: feature_mode 'learned' (Reduction features) is not "
                                  "supported by the map-based 2D stage; use a paf3d/heat model")
         self.net_cfg = net_cfg
+        if space is not None or center is not None or size is not None:
+            try:
+                grid = grid_for_space(cfg.grid, space, center, size, step=net_cfg.grid_divisor)
+            except ValueError as exc:
+                raise SpaceError(str(exc)) from exc
+            self.cfg = cfg = replace(cfg, grid=grid)
         self.net = net.to(self.device).eval()
         if self.precision == "bf16":
             self.net = self.net.to(memory_format=torch.channels_last_3d)
         self.grid = VoxelGrid.from_config(cfg.grid)
-        step = 2 ** int(getattr(net_cfg, "v2v_depth", 0))
+        step = net_cfg.grid_divisor
         if any(s % step for s in self.grid.shape):
             raise EstimatorError(f"estimator.grid.shape {self.grid.shape}: every size must be "
                                  f"divisible by {step} for this model (2 ** v2v_depth)")

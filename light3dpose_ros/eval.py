@@ -69,18 +69,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_tracking_arguments(p)
 
 
-def make_estimator(model: str, device: str, precision: str, grid: Any = None,
-                   backend: str = "auto") -> Any:
-    """An Estimator for fusing ready-made maps (no 2D network, no tracker)."""
-    from .config import DecodeConfig, EstimatorConfig, TrackerConfig
-    from .estimator import Estimator, load_model
-    net, net_cfg, source = load_model(model, device)
+def make_estimator(model: str, device: str, precision: str, backend: str = "auto") -> Any:
+    """The benchmark's Estimator for ready maps (`Estimator.for_maps`): the model's own grid,
+    default decoder, no tracker."""
+    from .config import EstimatorConfig, TrackerConfig
+    from .estimator import Estimator
     cfg = EstimatorConfig(device=device, precision=precision, model=model, backend=backend,
-                          grid=grid or net_cfg.grid, decode=DecodeConfig(),
                           tracker=TrackerConfig(enabled=False))
-    est = Estimator(cfg, {}, net=net, net_cfg=net_cfg)
-    est.model_source = source
-    return est
+    return Estimator.for_maps(cfg, model_grid=True)
 
 
 def fuse_sample(est: Any, sample: Any, idx: Iterable[int], stamp_ns: int = 0) -> list:

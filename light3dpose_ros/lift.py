@@ -164,8 +164,7 @@ def render_detections(camera: Any, people: list[np.ndarray]
 def build_estimator(args: argparse.Namespace, calib: Any) -> Any:
     """The Estimator of the config (CLI options override it), the checkpoint loaded once."""
     from .config import load_config
-    from .estimator import Estimator, load_model
-    from .model.voxels import grid_for_space
+    from .estimator import Estimator
 
     cfg = load_config(args.config).estimator
     cfg.model = cfg.model if args.model is None else args.model
@@ -183,12 +182,8 @@ def build_estimator(args: argparse.Namespace, calib: Any) -> Any:
                          f"got {args.space_size}")
     if not 0 <= args.min_score < math.inf:
         raise ValueError(f"--min-score: expected a finite number >= 0, got {args.min_score}")
-    net, net_cfg, source = load_model(cfg.model, cfg.device)
-    cfg.grid = grid_for_space(cfg.grid, calib.space, args.space_center, args.space_size,
-                              step=2 ** int(getattr(net_cfg, "v2v_depth", 2)))
-    est = Estimator(cfg, {}, net=net, net_cfg=net_cfg)
-    est.model_source = source
-    return est
+    return Estimator.for_maps(cfg, space=calib.space, space_center=args.space_center,
+                              space_size=args.space_size)
 
 
 def _summary(rejected: dict[tuple[str, str | None], list[int]]) -> str:

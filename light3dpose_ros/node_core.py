@@ -34,6 +34,10 @@ from .sync import ApproximateTimeSynchronizer, SyncSet
 
 T = TypeVar("T")
 
+NODE_NAME = "light3dpose"   # the single and the fusion node's name: results on /light3dpose/...
+WORLD_FRAME = "world"       # the frame of every result (nodes, replay)
+WARN_INTERVAL = 5.0         # seconds between two warnings of one kind (nodes' default, replay)
+
 
 class Logger(Protocol):
     """What the core logs through (an rclpy logger, or `logging.getLogger(...)`)."""

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from .config import GridConfig
+from .views2d import resolve_precision
 
 DEFAULT_OUT = "runs/train"
 
@@ -62,20 +63,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--init", default="", help="start from these weights (a checkpoint)")
     p.add_argument("--log-every", type=int, default=10)
     p.add_argument("--no-progress", action="store_true", help="no tqdm bar (log lines only)")
-
-
-def use_bf16(precision: str, device: str) -> bool:
-    """bf16 autocast: on CUDA, or on a CPU with AMX ('auto'), or when asked for."""
-    if precision == "fp32":
-        return False
-    if precision == "bf16":
-        return True
-    if device.startswith("cuda"):
-        return True
-    try:
-        return "amx_bf16" in Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
 
 
 class SyntheticBatches(torch.utils.data.IterableDataset):
@@ -157,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     device = torch.device(args.device)
-    bf16 = use_bf16(args.precision, args.device)
+    bf16 = resolve_precision(args.precision, args.device) == "bf16"   # the one rule
     grid_cfg = GridConfig(tuple(args.grid), args.voxel_size, (0.0, 0.0, 1.2))
     crop_cfg = GridConfig(tuple(args.crop), args.voxel_size, (0.0, 0.0, 1.2))
     net_cfg = VolumetricConfig(feature_mode=args.feature_mode, v2v_width=args.v2v_width,

@@ -246,17 +246,25 @@ def test_contact_sheet_draws_the_projection_in_the_person_colour():
     assert sheet.shape == (2 * 120 + 32, 2 * 160, 3)
 
 
-def test_replay_centres_the_grid_on_the_calibrations_space():
-    from light3dpose_ros.bags.replay import apply_space
-    from light3dpose_ros.config import Config
+def test_the_estimator_centres_the_grid_on_the_calibrations_space():
+    """What replay and the nodes do: Estimator(..., space=calibration.space)."""
+    from light3dpose_ros.config import EstimatorConfig
+    from light3dpose_ros.estimator import Estimator, EstimatorError
     from light3dpose_ros.geometry import Space
-    cfg = Config()
-    apply_space(cfg, None)
-    assert cfg.estimator.grid.center == (0.0, 0.0, 1.2) and cfg.estimator.grid.shape == (32, 32, 16)
-    apply_space(cfg, Space((1.0, 2.0, 1.0), (4.0, 4.0, 2.0)))
-    assert cfg.estimator.grid.center == (1.0, 2.0, 1.0)
+    cfg = EstimatorConfig(model="identity")
+    assert Estimator(cfg, {}, space=None).grid.shape == (32, 32, 16)
+    est = Estimator(cfg, {}, space=Space((1.0, 2.0, 1.0), (4.0, 4.0, 2.0)))
+    assert est.cfg.grid.center == (1.0, 2.0, 1.0) and cfg.grid.center == (0.0, 0.0, 1.2)
     # 4 m / 0.15 m = 26.7 voxels -> 28 (divisible by 4); 2 m -> 13.3 -> 16
-    assert cfg.estimator.grid.shape == (28, 28, 16)
+    assert est.grid.shape == (28, 28, 16)
+    # the model's divisor: a V2V pooling 3 times needs multiples of 8
+    from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet
+    deep = VolumetricConfig(v2v_depth=3)
+    est = Estimator(cfg, {}, net=VolumetricNet(deep), net_cfg=deep,
+                    space=Space((0.0, 0.0, 1.0), (4.0, 4.0, 2.0)))
+    assert est.grid.shape == (32, 32, 16)
+    with pytest.raises(EstimatorError, match="space size: expected 3 sizes > 0"):
+        Estimator(cfg, {}, space_size=[4.0, 0.0, 2.0])
 
 
 def test_truncated_zstd_compressed_mcap_recovers_too(tmp_path, demo_dir, calib):

@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Mapping, Sequence
 
 from ..geometry import Camera
+from ..node_core import NODE_NAME, WORLD_FRAME
 from ..ros.markers import SkeletonMarkers, pose_array, rosbags_factory, skeleton_array
 from ..skeleton import Skeleton3D
 from .types import MSG_PACKAGE, SKELETON_ARRAY, header, typestore
@@ -23,7 +24,7 @@ TF_MESSAGE = "tf2_msgs/msg/TFMessage"
 class ResultTopics:
     """Declares and writes the result topics under `prefix`."""
 
-    def __init__(self, prefix: str = "/light3dpose", frame_id: str = "world") -> None:
+    def __init__(self, prefix: str = f"/{NODE_NAME}", frame_id: str = WORLD_FRAME) -> None:
         prefix = "/" + prefix.strip("/")
         self.frame_id = frame_id
         self.markers = f"{prefix}/markers"

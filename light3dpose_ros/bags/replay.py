@@ -24,6 +24,7 @@ import numpy as np
 
 from ..config import BACKENDS, Config, ConfigError, load_config
 from ..geometry import Calibration, CalibrationError, Camera, load_calibration
+from ..node_core import NODE_NAME, WARN_INTERVAL, WORLD_FRAME, Warnings
 from ..outfiles import SameFileError, refuse_same
 from ..skeleton import Skeleton3D
 from .reader import BagDamage, BagError, BagReader
@@ -32,7 +33,7 @@ from .types import CAMERA_INFO, COMPRESSED_IMAGE, deserialize, stamp_ns
 from .writer import BagWriter
 
 LOG = logging.getLogger(__name__)
-DEFAULT_FRAME = "world"
+DEFAULT_FRAME = WORLD_FRAME
 
 
 @dataclass
@@ -95,31 +96,23 @@ def _intrinsics(reader: BagReader, topics: dict[str, CameraTopics],
     return cams, frame_ids
 
 
-def apply_space(cfg: Config, space: Any) -> None:
-    """Centre (and size) the voxel grid on the calibration's detection space, as the node does."""
-    from ..model.voxels import grid_for_space
-    cfg.estimator.grid = grid_for_space(cfg.estimator.grid, space)
-
-
 def decode_image(msg: Any, msgtype: str) -> np.ndarray:
     from ..ros.convert import compressed_to_bgr, image_to_bgr
     return compressed_to_bgr(msg) if msgtype == COMPRESSED_IMAGE else image_to_bgr(msg)
 
 
 class _Throttle:
-    """At most one warning per kind and interval (seconds of wall time), whatever the camera;
-    every occurrence is counted by (kind, camera) for the summary."""
+    """At most one warning per kind and interval (seconds of wall time), whatever the camera
+    (node_core.Warnings, the nodes' rule); every occurrence is counted by (kind, camera) for
+    the summary."""
 
-    def __init__(self, counts: dict[tuple[str, str], int], interval: float = 5.0) -> None:
-        self.interval, self.counts = interval, counts
-        self.last: dict[str, float] = {}
+    def __init__(self, counts: dict[tuple[str, str], int],
+                 interval: float = WARN_INTERVAL) -> None:
+        self.counts, self._warn = counts, Warnings(LOG.warning, interval)
 
     def warn(self, kind: str, camera: str, text: str, *args: Any) -> None:
         self.counts[(kind, camera)] = self.counts.get((kind, camera), 0) + 1
-        now = time.monotonic()
-        if now - self.last.get(kind, -1e9) >= self.interval:
-            self.last[kind] = now
-            LOG.warning(text, *args)
+        self._warn(kind, text % args)
 
 
 def rejected_summary(counts: dict[tuple[str, str], int]) -> str:
@@ -143,7 +136,7 @@ class ReplayOptions:
     png_index: int | None = None           # which set goes on it (None = most people)
     include_inputs: bool = False           # copy the camera topics + a /tf_static of the rig
     frame_id: str = DEFAULT_FRAME          # world frame of the results
-    topic_prefix: str = "/light3dpose"     # the node's name: results on <prefix>/markers ...
+    topic_prefix: str = f"/{NODE_NAME}"    # the node's name: results on <prefix>/markers ...
     progress: bool = True                  # tqdm bar on stderr
 
 
@@ -182,12 +175,13 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
                 raise
             raise BagError(f"{reader.damage}; no camera topic before the damage") from exc
         cams, frame_ids = _intrinsics(reader, topics, calibration)
-        if estimator is None:
+        if estimator is None:   # the grid on the calibration's space: the nodes' rule
+            from ..estimator import SpaceError
             try:
-                apply_space(cfg, calibration.space)
-            except ValueError as exc:
+                estimator = Estimator(cfg.estimator, cams, space=calibration.space)
+            except SpaceError as exc:
                 raise CalibrationError(f"{calibration.source}: key 'space': {exc}") from exc
-        est = estimator if estimator is not None else Estimator(cfg.estimator, cams)
+        est = estimator
         image_topic = {t.image: name for name, t in topics.items()}
         msgtypes = {t.image: t.image_type for t in topics.values()}
         wanted = list(image_topic) + [t.info for t in topics.values() if t.info]

@@ -44,6 +44,11 @@ class VolumetricConfig:
     residual: bool = True           # identity skip when in == out channels (see module doc)
     grid: GridConfig = field(default_factory=GridConfig)
 
+    @property
+    def grid_divisor(self) -> int:
+        """Every grid size must be a multiple of this (V2V pools 2x, v2v_depth times)."""
+        return 2 ** int(self.v2v_depth)
+
     def __post_init__(self) -> None:
         if self.in_channels == 0:
             if self.feature_mode == "learned":

@@ -103,12 +103,14 @@ def grid_for_space(grid: GridConfig, space: Any = None, center: Sequence[float] 
     """`grid` placed on a detection space (a calibration's `Space` or None): centred on `center`,
     else the space's centre, else its own; where a size is known (`size`, else the space's) its
     shape becomes the voxels of `grid.voxel_size` covering it, rounded up to a multiple of `step`
-    (V2V pools twice: 4), else it keeps its shape. The one rule of the node and of replay."""
+    (the model's divisor, `VolumetricConfig.grid_divisor`: 4 for V2V's two poolings), else it
+    keeps its shape. The one rule of the nodes, replay and lift (through `Estimator(...,
+    space=...)`); ValueError for a centre or sizes out of range."""
     center = center or (space.center if space is not None else grid.center)
     size = size or (space.size if space is not None else None)
-    if not all(math.isfinite(c) for c in center):
+    if len(center) != 3 or not all(math.isfinite(c) for c in center):
         raise ValueError(f"space center: expected 3 finite numbers (metres), got {list(center)}")
-    if size is not None and not all(0 < x <= MAX_SPACE_SIZE for x in size):
+    if size is not None and (len(size) != 3 or not all(0 < x <= MAX_SPACE_SIZE for x in size)):
         raise ValueError(f"space size: expected 3 numbers in (0, {MAX_SPACE_SIZE:g}] metres, "
                          f"got {list(size)}")
     shape = grid.shape

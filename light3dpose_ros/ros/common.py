@@ -23,7 +23,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ..config import ConfigError
 from ..geometry import CalibrationError, Camera, load_calibration
-from ..node_core import NodeCore
+from ..node_core import NODE_NAME, NodeCore
 from .convert import ConvertError, camera_from_info, intrinsics_disagreement
 from .markers import MarkerStyle, SkeletonMarkers, pose_array, rclpy_factory
 from .params import FuseSettings, InputSettings, Table, settings
@@ -231,7 +231,7 @@ def add_arguments(parser: argparse.ArgumentParser, parameters: Table) -> None:
 
 def ros_arguments(args: argparse.Namespace) -> list[str]:
     """rclpy.init arguments: the user's --ros-args plus our options as parameter overrides."""
-    out = ["light3dpose", *getattr(args, "ros_args", [])]
+    out = [NODE_NAME, *getattr(args, "ros_args", [])]
     extra: list[str] = []
     if args.params_file:
         extra += ["--params-file", args.params_file]

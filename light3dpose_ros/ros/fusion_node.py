@@ -36,7 +36,7 @@ from .convert import stamp_to_ns
 from .mapmsg import maps_message_type, msgs_to_view_maps
 from .node import NODE_NAME, build_estimator
 from .params import (FUSE, INPUT, MARKERS, MODEL, REPORT, RESULTS, RUN, SYNC, FuseSettings,
-                     InputSettings, ModelSettings, Table, estimator_config)
+                     InputSettings, ModelSettings, Table, estimator_config, placement)
 from .view_node import default_maps_topics
 
 ACCEPTS_ROS_ARGS = True
@@ -89,10 +89,11 @@ class FusionNode(Node):
                 topics[name] = (s.maps_topics[i] if s.maps_topics else maps_topic,
                                 s.maps_info_topics[i] if s.maps_info_topics else info_topic)
         try:
-            cfg = estimator_config(s, None, s, rig.calibration.space)
+            cfg = estimator_config(s, None, s)
         except ConfigError as exc:
             raise NodeSetupError(str(exc)) from exc
-        self.estimator = build_estimator(cfg, rig.cameras, views2d=False)
+        self.estimator = build_estimator(cfg, rig.cameras, views2d=False,
+                                         **placement(s, rig.calibration.space))
         log.info(self.estimator.describe())
         self.tracker_timeout = TrackerTimeout(self.estimator.tracker, s.track_timeout > 0,
                                               log.info)

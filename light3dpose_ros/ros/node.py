@@ -36,7 +36,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from ..config import ConfigError
-from ..node_core import Job, Stage, TrackerTimeout, stage_threads, torch_threads
+from ..node_core import NODE_NAME, Job, Stage, TrackerTimeout, stage_threads, torch_threads
 from .common import (CameraInfoWatch, NodeSetupError, ResultPublisher, convert_input,
                      default_namespace, load_rig, make_core, read_parameters, ros_arguments, spin,
                      subscribe)
@@ -44,10 +44,9 @@ from .common import add_arguments as common_arguments
 from .convert import compressed_to_bgr, image_to_bgr, stamp_to_ns
 from .params import (FUSE, INPUT, MARKERS, MODEL, REPORT, RESULTS, RUN, SYNC, VIEWS2D,
                      FuseSettings, InputSettings, ModelSettings, Table, Views2DSettings,
-                     estimator_config)
+                     estimator_config, placement)
 
 ACCEPTS_ROS_ARGS = True
-NODE_NAME = "light3dpose"
 __all__ = ["Light3DPoseNode", "NodeSetupError", "PARAMETERS", "NodeSettings", "add_arguments",
            "default_namespace", "ros_arguments", "run"]
 
@@ -70,14 +69,16 @@ class NodeSettings(InputSettings, ModelSettings, Views2DSettings, FuseSettings):
         FuseSettings.__post_init__(self)
 
 
-def build_estimator(cfg: Any, cameras: dict, volumetric: bool = True,
-                    views2d: bool = True) -> Any:
-    """The node's Estimator, its 2D stage loaded now (missing weights are a setup error, not a
-    failure on the first frame); every failure is a NodeSetupError."""
+def build_estimator(cfg: Any, cameras: dict, volumetric: bool = True, views2d: bool = True,
+                    **space: Any) -> Any:
+    """The node's Estimator (only its volumetric half without `views2d`: `Estimator.for_maps`;
+    only its 2D half without `volumetric`), its 2D stage loaded now (missing weights are a
+    setup error, not a failure on the first frame); every failure is a NodeSetupError."""
     from ..estimator import Estimator, EstimatorError
     from ..model.volumetric import CheckpointError
     try:
-        estimator = Estimator(cfg, cameras, volumetric=volumetric)
+        estimator = (Estimator(cfg, cameras, volumetric=volumetric, **space) if views2d else
+                     Estimator.for_maps(cfg, cameras, **space))
     except (EstimatorError, CheckpointError, ValueError) as exc:
         raise NodeSetupError(f"cannot build the estimator: {exc}") from exc
     if views2d:
@@ -114,10 +115,11 @@ class Light3DPoseNode(Node):
         log = self.get_logger()
         rig = load_rig(s, log)
         try:
-            cfg = estimator_config(s, s, s, rig.calibration.space)
+            cfg = estimator_config(s, s, s)
         except ConfigError as exc:
             raise NodeSetupError(str(exc)) from exc
-        self.estimator = build_estimator(cfg, rig.cameras)
+        self.estimator = build_estimator(cfg, rig.cameras,
+                                         **placement(s, rig.calibration.space))
         log.info(self.estimator.describe())
         self.tracker_timeout = TrackerTimeout(self.estimator.tracker, s.track_timeout > 0,
                                               log.info)

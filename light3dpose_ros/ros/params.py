@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from ..config import ConfigError, from_dict
+from ..node_core import WARN_INTERVAL, WORLD_FRAME
 
 T = TypeVar("T")
 Table = dict[str, tuple[Any, str]]   # name -> (default, description); "" for a list = empty
@@ -60,7 +61,7 @@ SYNC: Table = {
     "slop": (0.05, "synchronizer: max stamp spread within a set (seconds)"),
 }
 RESULTS: Table = {
-    "frame_id": ("world", "world frame of the outputs"),
+    "frame_id": (WORLD_FRAME, "world frame of the outputs"),
 }
 RUN: Table = {
     "max_rate": (0.0, "at most this many sets per second are processed (0 = as fast as possible)"),
@@ -72,7 +73,8 @@ MARKERS: Table = {
 }
 REPORT: Table = {
     "stats_period": (1.0, "seconds between diagnostics messages"),
-    "warn_interval": (5.0, "a kind of warning repeats at most once per this many seconds per topic"),
+    "warn_interval": (WARN_INTERVAL, "a kind of warning repeats at most once per this many "
+                                     "seconds per topic"),
 }
 POSE_ARRAY_MISSING = ("skip", "nan")   # pose_array_missing values (a float NaN = "nan")
 LIST_PARAMETERS = ("cameras", "image_topics", "camera_info_topics", "space_center", "space_size",
@@ -99,7 +101,7 @@ class InputSettings:
     slop: float = 0.05
     max_rate: float = 0.0
     stats_period: float = 1.0
-    warn_interval: float = 5.0
+    warn_interval: float = WARN_INTERVAL
 
     def __post_init__(self) -> None:
         _check(self.queue_size >= 1, "queue_size", ">= 1", self.queue_size)
@@ -143,7 +145,7 @@ class FuseSettings:
     refine: bool = True
     tracking: bool = True
     track_timeout: float = 0.0
-    frame_id: str = "world"
+    frame_id: str = WORLD_FRAME
     marker_lifetime: float = 2.0
     pose_array_missing: str = "skip"
 
@@ -194,12 +196,11 @@ def settings(cls: type[T], values: dict[str, Any]) -> T:
 
 
 def estimator_config(m: ModelSettings, views2d: Views2DSettings | None = None,
-                     fuse: FuseSettings | None = None, space: Any = None) -> Any:
-    """The EstimatorConfig of a node: `m.config` (or the defaults) with the parameters on top;
-    the grid placed on the detection space (model/voxels.grid_for_space: the parameters', else
-    the calibration's `space`). ConfigError names the file and key."""
+                     fuse: FuseSettings | None = None) -> Any:
+    """The EstimatorConfig of a node: `m.config` (or the defaults) with the parameters on top
+    (the grid is placed on the detection space by the Estimator: `placement`). ConfigError
+    names the file and key."""
     from ..config import Config, load_config
-    from ..model.voxels import grid_for_space
     cfg = load_config(m.config).estimator if m.config else Config().estimator
     cfg.device, cfg.precision, cfg.model = m.device, m.precision, m.model
     cfg.backend = m.backend
@@ -214,6 +215,11 @@ def estimator_config(m: ModelSettings, views2d: Views2DSettings | None = None,
         cfg.tracker.enabled = fuse.tracking
         if fuse.track_timeout > 0:
             cfg.tracker.max_missed_seconds = fuse.track_timeout
-        cfg.grid = grid_for_space(cfg.grid, space, fuse.space_center or None,
-                                  fuse.space_size or None)
     return cfg
+
+
+def placement(fuse: FuseSettings, space: Any) -> dict[str, Any]:
+    """The Estimator's detection-space arguments: the parameters', else the calibration's
+    `space` (model/voxels.grid_for_space, with the model's divisor)."""
+    return {"space": space, "space_center": fuse.space_center or None,
+            "space_size": fuse.space_size or None}
