@@ -263,7 +263,7 @@ def test_the_estimator_centres_the_grid_on_the_calibrations_space():
     est = Estimator(cfg, {}, net=VolumetricNet(deep), net_cfg=deep,
                     space=Space((0.0, 0.0, 1.0), (4.0, 4.0, 2.0)))
     assert est.grid.shape == (32, 32, 16)
-    with pytest.raises(EstimatorError, match="space size: expected 3 sizes > 0"):
+    with pytest.raises(EstimatorError, match="space size: expected 3 numbers in"):
         Estimator(cfg, {}, space_size=[4.0, 0.0, 2.0])
 
 

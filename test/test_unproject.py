@@ -134,7 +134,7 @@ def test_grid_for_space_takes_overrides_then_the_space_then_the_grid() -> None:
     assert got.center == (0.0, 0.5, 1.0) and got.shape == (28, 28, 16)
     got = grid_for_space(grid, space, size=[1.0, 1.0, 2.8])   # 6.7 -> 8, 18.7 -> 20
     assert got.center == (1.0, 2.0, 1.0) and got.shape == (8, 8, 20)
-    with pytest.raises(ValueError, match="space size: expected 3 sizes > 0"):
+    with pytest.raises(ValueError, match="space size: expected 3 numbers in"):
         grid_for_space(grid, None, size=[1.0, -1.0, 1.0])
     got = grid_for_space(grid, None, size=[1.0, 1.0, 1.0], step=2)
     assert got.shape == (8, 8, 8) and got.center == grid.center
