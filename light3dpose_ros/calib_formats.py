@@ -157,7 +157,7 @@ def _fs_open(path: Path) -> Any:
     import cv2
     try:
         fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-    except cv2.error as exc:
+    except (cv2.error, SystemError) as exc:  # SystemError: OpenCV's parser on damaged text
         raise CalibrationError(f"{path}: not a readable OpenCV FileStorage file: "
                                f"{str(exc).strip().splitlines()[-1]}") from exc
     if not fs.isOpened():
@@ -205,6 +205,15 @@ def _fs_int(fs: Any, key: str) -> int | None:
 
 def load_easymocap(path: Path) -> Calibration:
     """EasyMocap / ZJU-MoCap intri.yml + extri.yml (directory or either file), as written."""
+    import cv2
+    try:
+        return _load_easymocap(path)
+    except (cv2.error, SystemError) as exc:  # OpenCV on a damaged file: a node of a wrong kind
+        raise CalibrationError(f"{path}: damaged OpenCV FileStorage file: "
+                               f"{str(exc).strip().splitlines()[-1][:160]}") from exc
+
+
+def _load_easymocap(path: Path) -> Calibration:
     intri_p, extri_p = _easymocap_paths(Path(path))
     intri, extri = _fs_open(intri_p), _fs_open(extri_p)
     cams: dict[str, Camera] = {}

@@ -19,12 +19,12 @@ What differs, on purpose:
   stream time has moved `slop + wait` past its oldest message (stamps, not wall time, so a
   replay behaves like the live run). Partial sets assume each stream arrives roughly in order.
 - One bad clock costs only its own frames. "Stream time" is each stream's latest stamp, and the
-  reference for expiry is the newest of them less than slop + wait ahead of a robust order
-  statistic (the lower median, or the min_cameras-th newest if lower): a camera far ahead (or
-  one that sent a single stamp of 2038) is left out of it and cannot expire everyone else's
-  messages on arrival; one far behind only sees its own messages expire. A stream whose stamp jumps back by more than `max_jump`
-  drops its own queued later messages (they could never match again). For healthy streams
-  (all within slop + wait of that statistic) the reference is the plain newest stamp, as before.
+  reference for expiry is the newest of them, leaving out a stream that more streams trail by
+  slop + wait or more than run with it: a camera far ahead (or one that sent a single stamp of
+  2038) cannot expire everyone else's messages on arrival; one far behind only sees its own
+  messages expire. A stream whose stamp jumps back by more than `max_jump`, to the other
+  streams' time, drops its own queued later messages (they could never match again). For healthy streams
+  (all within slop + wait of each other) the reference is the plain newest stamp, as before.
 - Every dropped message is counted by reason (`stats()`), and per stream (`stream_stats()`);
   `clock_offsets()` gives each stream's latest stamp minus the rig's (the lower median).
 """
@@ -311,20 +311,21 @@ class ApproximateTimeSynchronizer:
                 ready.append(self._take(chosen, stamp))
 
     def _reference(self) -> int:
-        """Stream time for expiry: the newest latest stamp, leaving out streams that run ahead
-        of the rig: slop + wait past a robust order statistic of the streams heard from (the
-        lower median, or the min_cameras-th newest if lower) with at least min_cameras streams
-        that far behind them. One clock far ahead cannot move it; healthy streams give the plain
-        newest stamp, as message_filters' expiry would."""
+        """Stream time for expiry: the newest latest stamp of the streams heard from, leaving
+        out a stream that more streams trail by >= slop + wait than run with it (within slop +
+        wait): one clock far ahead cannot expire the others' messages; streams that run
+        together (healthy ones) give the plain newest stamp, as message_filters' expiry."""
         heard = sorted(v for v, h in zip(self._newest, self._heard) if h)
-        k = min((len(heard) - 1) // 2, len(heard) - self.min_cameras)
-        if k < 0:
+        if not heard:
             return max(self._newest)
         gap = self.slop_ns + self.wait_ns
-        keep = [v for v in heard
-                if v < heard[k] + gap or bisect.bisect_right(heard, v - gap) < self.min_cameras]
+        keep = []
+        for v in heard:
+            behind = bisect.bisect_right(heard, v - gap)
+            near = bisect.bisect_left(heard, v + gap) - behind
+            if behind <= near:
+                keep.append(v)
         return max(keep)
-
 
 class ClockWatch:
     """Names a camera whose clock is off the rig's: one warning per camera and kind (ahead,

@@ -1,0 +1,375 @@
+"""Property tests (hypothesis) over everything that parses outside input: calibration files of
+every format, lift lines, Image / CompressedImage / CameraInfo conversions, and synchronizer
+stamp sequences. Properties: nothing raises but the package's own error classes, nothing hangs,
+and the synchronizer keeps its invariants whatever one camera sends.
+
+Deterministic and bounded for CI: one fixed profile (derandomize, no deadline, no example
+database), 400 examples per property; the whole module runs in well under 2 minutes.
+"""
+from __future__ import annotations
+
+import json
+import math
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from light3dpose_ros.bags.types import typestore
+from light3dpose_ros.geometry import (Calibration, CalibrationError, Camera, look_at,
+                                      load_calibration, save_calibration)
+from light3dpose_ros.lift import LineError, parse_line
+from light3dpose_ros.ros.convert import (ConvertError, camera_from_info, compressed_to_bgr,
+                                         image_to_bgr)
+from light3dpose_ros.sync import ApproximateTimeSynchronizer
+
+settings.register_profile("light3dpose-fuzz", derandomize=True, deadline=None, database=None,
+                          print_blob=False, max_examples=400,
+                          suppress_health_check=[HealthCheck.too_slow,
+                                                 HealthCheck.filter_too_much,
+                                                 HealthCheck.data_too_large])
+FUZZ = settings.get_profile("light3dpose-fuzz")
+S = 1_000_000_000
+TMP = Path(tempfile.mkdtemp(prefix="light3dpose-fuzz-"))
+
+
+# --- valid samples of every calibration format, to mutate -------------------------------------
+def _camera(i: int) -> Camera:
+    R, t = look_at([4 * math.cos(i), 4 * math.sin(i), 2.0], [0, 0, 1.0])
+    K = np.array([[1000.0 + i, 0, 640], [0, 1000.0, 360], [0, 0, 1]])
+    return Camera(f"c{i}", K, np.array([-0.2, 0.05, 0.001, 0.0, 0.0]), R, t, 1280, 720)
+
+
+CAMS = {f"c{i}": _camera(i) for i in range(2)}
+
+
+def _samples() -> dict[str, bytes]:
+    out: dict[str, bytes] = {}
+    save_calibration(Calibration(dict(CAMS)), TMP / "ours.yaml")
+    out["ours.yaml"] = (TMP / "ours.yaml").read_bytes()
+    ours = yaml.safe_load(out["ours.yaml"])
+    out["ours.json"] = json.dumps(ours).encode()
+    out["panoptic.json"] = json.dumps({"cameras": [
+        {"name": n, "K": c.K.tolist(), "distCoef": c.dist.tolist(), "R": c.R.tolist(),
+         "t": (c.t * 100).reshape(3, 1).tolist(), "resolution": [c.width, c.height]}
+        for n, c in CAMS.items()]}).encode()
+    out["voxelpose.json"] = json.dumps({n: {
+        "R": c.R.tolist(), "T": (c.center * 1000).reshape(3, 1).tolist(), "fx": c.K[0, 0],
+        "fy": c.K[1, 1], "cx": c.K[0, 2], "cy": c.K[1, 2], "k": [[-0.2], [0.05], [0.0]],
+        "p": [[0.001], [0.0]]} for n, c in CAMS.items()}).encode()
+    out["calib.toml"] = "".join(
+        f'[cam_{i}]\nname = "{n}"\nsize = [ 1280.0, 720.0]\n'
+        f"matrix = {c.K.tolist()}\ndistortions = {c.dist[:4].tolist()}\n"
+        f"rotation = {cv2.Rodrigues(c.R)[0].ravel().tolist()}\n"
+        f"translation = {c.t.tolist()}\nfisheye = false\n\n"
+        for i, (n, c) in enumerate(CAMS.items())).encode()
+    for which in ("intri", "extri"):
+        fs = cv2.FileStorage(str(TMP / f"{which}.yml"), cv2.FILE_STORAGE_WRITE)
+        fs.write("names", list(CAMS))
+        for n, c in CAMS.items():
+            if which == "intri":
+                fs.write(f"K_{n}", c.K)
+                fs.write(f"dist_{n}", c.dist.reshape(1, 5))
+            else:
+                fs.write(f"Rot_{n}", c.R)
+                fs.write(f"T_{n}", c.t.reshape(3, 1))
+        fs.release()
+        out[f"{which}.yml"] = (TMP / f"{which}.yml").read_bytes()
+    out["caminfo.yaml"] = yaml.safe_dump({
+        "image_width": 1280, "image_height": 720, "camera_name": "c0",
+        "camera_matrix": {"rows": 3, "cols": 3, "data": CAMS["c0"].K.ravel().tolist()},
+        "distortion_model": "plumb_bob",
+        "distortion_coefficients": {"rows": 1, "cols": 5, "data": CAMS["c0"].dist.tolist()},
+        "rectification_matrix": {"rows": 3, "cols": 3, "data": np.eye(3).ravel().tolist()},
+        "projection_matrix": {"rows": 3, "cols": 4, "data": [0.0] * 12}}).encode()
+    out["rig_caminfo.yaml"] = yaml.safe_dump({"cameras": {"c0": {
+        "camera_info_file": "caminfo.yaml", "R": CAMS["c0"].R.ravel().tolist(),
+        "t": CAMS["c0"].t.tolist()}}}).encode()
+    return out
+
+
+SAMPLES = _samples()
+READS_OF = {"intri.yml": "intri.yml", "extri.yml": "intri.yml", "caminfo.yaml":
+            "rig_caminfo.yaml"}  # a fuzzed file -> the file load_calibration is given
+
+
+def test_every_sample_is_valid() -> None:
+    """The mutations below start from files that load."""
+    d = TMP / "valid"
+    d.mkdir(exist_ok=True)
+    for name, data in SAMPLES.items():
+        (d / name).write_bytes(data)
+    for name in SAMPLES:
+        if name != "caminfo.yaml":
+            assert load_calibration(d / READS_OF.get(name, name)).cameras, name
+
+
+def _load_mutated(name: str, data: bytes) -> None:
+    d = Path(tempfile.mkdtemp(dir=TMP))
+    for other, text in SAMPLES.items():
+        (d / other).write_bytes(text)
+    (d / name).write_bytes(data)
+    try:
+        calib = load_calibration(d / READS_OF.get(name, name))
+    except CalibrationError:
+        return
+    assert calib.cameras
+    for cam in calib.cameras.values():
+        assert np.all(np.isfinite(cam.K)) and cam.width > 0 and cam.height > 0
+
+
+@st.composite
+def _mutated_bytes(draw: Any, sample: bytes) -> bytes:
+    data = bytearray(sample)
+    for _ in range(draw(st.integers(1, 6))):
+        op = draw(st.sampled_from(["flip", "delete", "insert", "truncate", "dup"]))
+        if not data:
+            break
+        i = draw(st.integers(0, len(data) - 1))
+        if op == "flip":
+            data[i] ^= draw(st.integers(1, 255))
+        elif op == "delete":
+            del data[i:i + draw(st.integers(1, 16))]
+        elif op == "insert":
+            data[i:i] = draw(st.binary(min_size=1, max_size=8)) if draw(st.booleans()) else \
+                draw(st.sampled_from([b"nan", b"1e400", b"-", b'"', b"{", b"[", b"\n  ", b"\xff",
+                                      b"0" * 400, b": ", b"c0", b"10" * 200]))
+        elif op == "truncate":
+            del data[i:]
+        else:
+            j = draw(st.integers(i, min(len(data), i + 64)))
+            data[j:j] = data[i:j]
+    return bytes(data)
+
+
+@FUZZ
+@given(data=st.data(), name=st.sampled_from(sorted(SAMPLES)))
+def test_damaged_calibration_files_raise_only_calibration_errors(data: Any, name: str) -> None:
+    _load_mutated(name, data.draw(_mutated_bytes(SAMPLES[name])))
+
+
+JSONISH = st.recursive(
+    st.none() | st.booleans() | st.integers(-10**30, 10**30) | st.sampled_from([10**400, -1, 0])
+    | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=10) | st.dictionaries(st.text(max_size=6), inner,
+                                                                 max_size=5),
+    max_leaves=25)
+
+
+@st.composite
+def _replaced_values(draw: Any, sample: Any) -> Any:
+    """The sample's structure with a few values (at any depth) replaced by arbitrary ones."""
+    def paths(node: Any, prefix: tuple) -> list[tuple]:
+        out = [prefix]
+        if isinstance(node, dict):
+            for k, v in node.items():
+                out += paths(v, prefix + (k,))
+        elif isinstance(node, list):
+            for i, v in enumerate(node):
+                out += paths(v, prefix + (i,))
+        return out
+    obj = json.loads(json.dumps(sample))
+    for _ in range(draw(st.integers(1, 3))):
+        where = draw(st.sampled_from(paths(obj, ())))
+        value = draw(JSONISH)
+        if not where:
+            obj = value
+            continue
+        node = obj
+        try:
+            for key in where[:-1]:
+                node = node[key]
+            node[where[-1]] = value
+        except (KeyError, IndexError, TypeError):
+            pass
+    return obj
+
+
+@FUZZ
+@given(data=st.data(), name=st.sampled_from(["ours.yaml", "ours.json", "panoptic.json",
+                                             "voxelpose.json", "rig_caminfo.yaml",
+                                             "caminfo.yaml"]))
+def test_calibration_with_arbitrary_values_raises_only_calibration_errors(data: Any,
+                                                                          name: str) -> None:
+    obj = data.draw(_replaced_values(yaml.safe_load(SAMPLES[name])))
+    try:
+        text = (yaml.safe_dump(obj) if name.endswith(".yaml") else
+                json.dumps(obj, allow_nan=True)).encode()
+    except (ValueError, OverflowError, yaml.YAMLError):
+        return
+    _load_mutated(name, text)
+
+
+# --- lift lines ----------------------------------------------------------------------------------
+PERSON = {"layout": "cmu14", "keypoints": [[100.0 + j, 200.0 + j, 0.9] for j in range(14)]}
+LINE = {"stamp_ns": 1, "views": {"c0": [PERSON], "c1": []}}
+
+
+@FUZZ
+@given(data=st.data())
+def test_lift_lines_raise_only_line_errors(data: Any) -> None:
+    kind = data.draw(st.sampled_from(["values", "bytes", "json"]))
+    if kind == "values":
+        text = json.dumps(data.draw(_replaced_values(LINE)), allow_nan=True)
+    elif kind == "bytes":
+        text = data.draw(_mutated_bytes(json.dumps(LINE).encode())).decode("utf-8", "replace")
+    else:
+        text = json.dumps(data.draw(JSONISH), allow_nan=True)
+    try:
+        stamp, views = parse_line(text, CAMS, 0.05)
+    except LineError:
+        return
+    assert isinstance(stamp, int) and 0 <= stamp < 2 ** 63
+    for people in views.values():
+        for kp in people:
+            assert kp.shape == (14, 3)
+
+
+# --- live message conversions -------------------------------------------------------------------
+TYPES = typestore().types
+ENCODINGS = ["bgr8", "rgb8", "mono8", "bgra8", "rgba8", "mono16", "16UC1", "32FC1", "yuv422",
+             "bayer_rggb8", "", "BGR8", "8UC3", "nonsense"]
+
+
+@FUZZ
+@given(encoding=st.sampled_from(ENCODINGS), width=st.integers(-2, 2 ** 32),
+       height=st.integers(-2, 2 ** 32), step=st.integers(-2, 2 ** 32),
+       data=st.binary(max_size=512), bigendian=st.integers(0, 255), small=st.booleans())
+def test_image_messages_raise_only_convert_errors(encoding: str, width: int, height: int,
+                                                  step: int, data: bytes, bigendian: int,
+                                                  small: bool) -> None:
+    if small:   # sizes that can match the data, so the decoding itself runs
+        width, height, step = width % 9, height % 9, step % 40
+    msg = TYPES["sensor_msgs/msg/Image"](
+        header=TYPES["std_msgs/msg/Header"](stamp=TYPES["builtin_interfaces/msg/Time"](
+            sec=0, nanosec=0), frame_id=""), height=height, width=width, encoding=encoding,
+        is_bigendian=bigendian, step=step, data=np.frombuffer(data, np.uint8))
+    try:
+        img = image_to_bgr(msg)
+    except ConvertError:
+        return
+    assert img.ndim == 3 and img.shape[2] == 3 and img.dtype == np.uint8
+    assert img.shape[:2] == (height, width)
+
+
+_JPEG = cv2.imencode(".jpg", np.full((8, 8, 3), 99, np.uint8))[1].tobytes()
+_PNG = cv2.imencode(".png", np.full((8, 8, 3), 99, np.uint8))[1].tobytes()
+
+
+@FUZZ
+@given(data=st.data(), fmt=st.sampled_from(["jpeg", "png", "jpg", "bgr8; jpeg compressed bgr8",
+                                            "rgb8; png compressed", "tiff", "", "JPEG"]))
+def test_compressed_images_raise_only_convert_errors(data: Any, fmt: str) -> None:
+    raw = data.draw(st.sampled_from([_JPEG, _PNG, b""]) | st.binary(max_size=256))
+    if raw and data.draw(st.booleans()):
+        raw = data.draw(_mutated_bytes(raw))
+    msg = TYPES["sensor_msgs/msg/CompressedImage"](
+        header=TYPES["std_msgs/msg/Header"](stamp=TYPES["builtin_interfaces/msg/Time"](
+            sec=0, nanosec=0), frame_id=""), format=fmt, data=np.frombuffer(raw, np.uint8))
+    try:
+        img = compressed_to_bgr(msg)
+    except ConvertError:
+        return
+    assert img.ndim == 3 and img.shape[2] == 3
+
+
+FLOATS = st.floats(allow_nan=True, allow_infinity=True) | st.sampled_from([0.0, 1e-300, 1e300])
+
+
+@FUZZ
+@given(k=st.lists(FLOATS, max_size=12) | st.just([900.0, 0, 640, 0, 900, 360, 0, 0, 1]),
+       d=st.lists(FLOATS, max_size=9), model=st.sampled_from(
+           ["plumb_bob", "rational_polynomial", "equidistant", "none", "", "PLUMB_BOB"]),
+       width=st.integers(-1, 2 ** 32 - 1), height=st.integers(-1, 2 ** 32 - 1))
+def test_camera_info_raises_only_convert_errors(k: list, d: list, model: str, width: int,
+                                                height: int) -> None:
+    msg = TYPES["sensor_msgs/msg/CameraInfo"](
+        header=TYPES["std_msgs/msg/Header"](stamp=TYPES["builtin_interfaces/msg/Time"](
+            sec=0, nanosec=0), frame_id=""), height=height, width=width,
+        distortion_model=model, d=np.asarray(d, np.float64), k=np.asarray(k, np.float64),
+        r=np.eye(3).ravel(), p=np.zeros(12), binning_x=0, binning_y=0,
+        roi=TYPES["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
+                                                      do_rectify=False))
+    try:
+        cam = camera_from_info(msg, CAMS["c0"])
+    except ConvertError:
+        return
+    assert np.all(np.isfinite(cam.K)) and cam.width == width
+
+
+# --- synchronizer --------------------------------------------------------------------------------
+BAD_STAMP = st.one_of(
+    st.integers(-(2 ** 63) + 1, 2 ** 63 - 1),                        # anything
+    st.integers(0, 40).map(lambda k: 1000 * S + k * S // 5),          # a healthy frame's time
+    st.integers(-50, 50).map(lambda k: 1000 * S + k * 10 ** 7),       # near the healthy ones
+    st.sampled_from([0, 2 ** 63 - 1, 200 * 365 * 86400 * S, -(2 ** 62)]))  # far past / future
+
+
+@FUZZ
+@given(n=st.integers(2, 6), data=st.data())
+def test_a_healthy_subset_keeps_producing_sets_whatever_one_camera_sends(n: int,
+                                                                         data: Any) -> None:
+    """Cameras 0..n-2 send one stamp per frame (period 0.2 s, jitter <= 5 ms, shuffled within
+    the frame); camera n-1 sends arbitrary stamps at arbitrary moments, or stops. With
+    min_cameras <= n-1 every healthy frame comes out as one set holding all n-1 healthy
+    messages of that frame, every set spreads less than slop and has >= min_cameras cameras."""
+    names = [f"c{i}" for i in range(n)]
+    m = data.draw(st.integers(1, n - 1))
+    slop = 0.05
+    out: list = []
+    sync = ApproximateTimeSynchronizer(names, data.draw(st.integers(3, 12)), slop, m,
+                                       out.append)
+    frames = 40
+    bad = data.draw(st.lists(st.tuples(st.integers(0, frames - 1), BAD_STAMP), max_size=80))
+    bad_at: dict[int, list[int]] = {}
+    for k, stamp in bad:
+        bad_at.setdefault(k, []).append(stamp)
+    for k in range(frames):
+        order = data.draw(st.permutations(names[:-1]))
+        for i, name in enumerate(order):
+            jitter = data.draw(st.integers(-5, 5)) * 10 ** 6
+            sync.add(name, 1000 * S + k * S // 5 + jitter, (name, k))
+            if i == len(order) // 2:
+                for stamp in bad_at.get(k, []):
+                    sync.add(names[-1], stamp, (names[-1], -1))
+    sync.flush()
+    for s in out:
+        assert s.spread_ns < slop * S
+        assert len(s.items) >= m
+    healthy = [frozenset((nm, k) for nm, (_, k) in ((nm, v) for nm, v in s.items.items())
+                         if nm != names[-1]) for s in out]
+    for k in range(frames):
+        assert frozenset((nm, k) for nm in names[:-1]) in healthy, f"frame {k} lost"
+
+
+@FUZZ
+@given(n=st.integers(1, 5), data=st.data())
+def test_any_stamp_sequence_keeps_the_invariants(n: int, data: Any) -> None:
+    """Out of order, duplicates, far past and future, unknown cameras: sets spread < slop, hold
+    >= min_cameras distinct cameras, each message at most once; the queues stay bounded."""
+    names = [f"c{i}" for i in range(n)]
+    m = data.draw(st.integers(0, n))
+    q = data.draw(st.integers(1, 8))
+    slop = data.draw(st.sampled_from([0.001, 0.05, 1.0]))
+    out: list = []
+    sync = ApproximateTimeSynchronizer(names, q, slop, m, out.append)
+    msgs = data.draw(st.lists(st.tuples(st.sampled_from(names + ["zz"]), BAD_STAMP),
+                              max_size=120))
+    for i, (name, stamp) in enumerate(msgs):
+        sync.add(name, stamp, i)
+        assert sync.stats()["queued"] <= q * n
+    sync.flush()
+    used = [i for s in out for i in s.items.values()]
+    assert len(used) == len(set(used))
+    for s in out:
+        assert s.spread_ns < slop * S
+        assert len(s.items) >= (m or n)
+    stats = sync.stats()
+    assert stats["received"] == len(msgs) and stats["queued"] == 0
+    dropped = sum(v for k, v in stats.items() if k.startswith("drop_"))
+    assert len(used) + dropped == len(msgs)
