@@ -13,7 +13,7 @@ light3dpose:
     image_topics: ""
     # CameraInfo topic per camera; empty = the file's or /<camera>/camera_info
     camera_info_topics: ""
-    # subscribe to sensor_msgs/CompressedImage (JPEG/PNG) instead of Image
+    # subscribe to sensor_msgs/CompressedImage (JPEG/PNG) instead of Image (topics ending in /compressed always are; a topic published as the other type is followed, with a warning)
     compressed: false
     # intrinsics from CameraInfo (else the calibration file's)
     use_camera_info: true

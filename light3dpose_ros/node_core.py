@@ -30,7 +30,7 @@ import traceback
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Generic, Protocol, Sequence, TypeVar
 
-from .sync import ApproximateTimeSynchronizer, SyncSet
+from .sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet
 
 T = TypeVar("T")
 
@@ -236,6 +236,10 @@ class NodeCore:
         self.min_cameras = min_cameras or len(self.cameras)
         self.sync = ApproximateTimeSynchronizer(self.cameras, queue_size, slop, min_cameras,
                                                 self._set_callback)
+        self.clocks = ClockWatch()                         # names a camera whose clock is off
+        self._streams_before = self.sync.stream_stats()    # per-stream counts at the last report
+        self._drops_before = 0
+        self._sets_before = 0
         self.stages = list(stages)
         min_dt = 1.0 / max_rate if max_rate > 0 else 0.0
         self.workers = [
@@ -261,6 +265,8 @@ class NodeCore:
         self.count(counter)
         self._last_input[name] = received
         self.sync.add(name, stamp_ns, (item, received))
+        for line in self.clocks.check(self.sync):
+            self.log.warning(line)
 
     def reject(self, topic: str, kind: str, reason: str) -> None:
         """Count a rejected input (`rejected_<kind>`) and warn, throttled per (topic, kind)."""
@@ -358,7 +364,34 @@ class NodeCore:
             values.update(self.extra_values())
         message = f"{fps:.1f} fps, {latency:.0f} ms latency" + (
             f"; no images from {', '.join(silent)}" if silent else "")
-        return Diagnostics({k: str(v) for k, v in values.items()}, bool(silent), message)
+        problems = self._sync_problems()
+        if problems:
+            message += "; " + "; ".join(problems)
+        return Diagnostics({k: str(v) for k, v in values.items()}, bool(silent or problems),
+                           message)
+
+    def _sync_problems(self) -> list[str]:
+        """Since the last report: cameras whose images all were dropped by the synchronizer
+        (warned, throttled per camera), and drops while no set came out."""
+        streams, stats = self.sync.stream_stats(), self.sync.stats()
+        offsets = self.sync.clock_offsets()
+        problems = []
+        for cam, now in streams.items():
+            before = self._streams_before.get(cam, {"received": 0, "used": 0})
+            received = now["received"] - before["received"]
+            if received >= 3 and now["used"] == before["used"]:
+                text = (f"none of {received} images of camera {cam} joined a set (its stamps "
+                        f"are {offsets.get(cam, 0) / 1e9:+.3f} s off the rig's)")
+                problems.append(text)
+                self.warn(("never_in_set", cam), text)
+        drops = sum(v for k, v in stats.items() if k.startswith("drop_"))
+        if drops > self._drops_before and stats["sets"] + stats["partial_sets"] == \
+                self._sets_before:
+            problems.append(f"no set while {drops - self._drops_before} messages were dropped "
+                            "by the synchronizer")
+        self._streams_before, self._drops_before = streams, drops
+        self._sets_before = stats["sets"] + stats["partial_sets"]
+        return problems
 
 
 class TrackerTimeout:

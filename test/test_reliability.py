@@ -96,6 +96,7 @@ def _shift_camera(src: Path, dst: Path, topic: str, frames: range, offset: int,
     return frame_times
 
 
+@pytest.mark.slow
 def test_replay_with_one_camera_years_ahead_keeps_every_set(tmp_path, demo_dir) -> None:
     """5 cameras, the last one's clock jumps 12 years ahead for 4 of 10 frames: with
     min_cameras 4 every frame time the other four cover gives a set."""
@@ -122,6 +123,7 @@ def _fast_config(min_cameras: int = 0) -> Config:
     return cfg
 
 
+@pytest.mark.slow
 def test_replay_rejects_only_the_bad_camera_image_and_says_so(tmp_path, demo_dir, capsys):
     """One camera's image per frame is broken (a size that is no uniform rescale of its
     calibration, a bad step, short data): the set goes on without it; the summary counts it."""
@@ -159,3 +161,58 @@ def test_replay_rejects_only_the_bad_camera_image_and_says_so(tmp_path, demo_dir
                             ("bad image", "00_13"): 1}
     assert rejected_summary(res.rejected) == ("rejected 3: bad image 3 (00_06 1, 00_12 1, "
                                               "00_13 1)")
+
+
+class _Log:
+    def __init__(self) -> None:
+        self.warnings: list[str] = []
+
+    def info(self, message: str) -> None:
+        pass
+
+    def warning(self, message: str) -> None:
+        self.warnings.append(message)
+
+    def error(self, message: str) -> None:
+        self.warnings.append(message)
+
+
+def test_node_core_names_the_bad_clock_and_diagnostics_warn_while_sets_stop() -> None:
+    """The live path (NodeCore, no ROS graph): one of 3 cameras jumps 12 years ahead; the
+    other two keep producing sets (min_cameras 2); the node warns once naming the camera and
+    its offset, and /diagnostics is a warning naming the camera whose images all drop."""
+    from light3dpose_ros.node_core import Job, NodeCore, Stage
+    done: list[Job] = []
+
+    def work(job: Job) -> Job:
+        done.append(job)
+        return job
+    log = _Log()
+    core = NodeCore(["a", "b", "c"], [Stage("s", work)], log, slop=0.05, min_cameras=2)
+    core.start()
+    try:
+        for k in range(40):
+            for cam in "abc":
+                core.add(cam, 1000 * S + k * S // 10 + (YEARS if cam == "c" and k >= 10 else 0),
+                         k)
+            core.flush(5.0)
+            if k == 9:
+                assert not core.diagnostics().warn
+        d = core.diagnostics()
+    finally:
+        core.close()
+    clock = [w for w in log.warnings if "camera c: stamps" in w]
+    assert len(clock) == 1 and "ahead of" in clock[0] and f"{YEARS / 1e9:.3f} s" in clock[0]
+    assert d.warn and "camera c joined a set" in d.message and "+378432000" in d.message
+    assert sorted({j.sync_set.items["a"][0] for j in done}) == list(range(40))
+
+
+def test_node_core_diagnostics_warn_at_zero_sets_while_drops_climb() -> None:
+    from light3dpose_ros.node_core import NodeCore, Stage
+    core = NodeCore(["a", "b"], [Stage("s", lambda job: job)], _Log(), slop=0.05,
+                    min_cameras=0)
+    for k in range(20):                    # b always one slop late: nothing ever matches
+        core.add("a", k * S // 10, k)
+        core.add("b", k * S // 10 + S // 20, k)
+    d = core.diagnostics()
+    assert d.warn and "no set while" in d.message

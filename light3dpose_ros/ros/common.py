@@ -18,13 +18,14 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rcl_interfaces.msg import ParameterDescriptor
-from sensor_msgs.msg import CameraInfo
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from visualization_msgs.msg import MarkerArray
 
 from ..config import ConfigError
 from ..geometry import CalibrationError, Camera, load_calibration
 from ..node_core import NODE_NAME, NodeCore
-from .convert import ConvertError, camera_from_info, intrinsics_disagreement
+from .convert import (ConvertError, camera_from_info, compressed_to_bgr, image_to_bgr,
+                      intrinsics_disagreement)
 from .markers import MarkerStyle, SkeletonMarkers, pose_array, rclpy_factory
 from .params import FuseSettings, InputSettings, Table, settings
 
@@ -123,6 +124,70 @@ def subscribe(node: Node, topic: str, msg_type: Any, callback: Callable[[Any], N
         return node.create_subscription(msg_type, topic, callback, qos_profile_sensor_data)
     except InvalidTopicNameException as exc:
         raise NodeSetupError(f"camera {camera!r}: {exc}") from exc
+
+
+IMAGE_TYPES: dict[str, tuple[Any, Callable[[Any], np.ndarray]]] = {
+    "sensor_msgs/msg/Image": (Image, image_to_bgr),
+    "sensor_msgs/msg/CompressedImage": (CompressedImage, compressed_to_bgr)}
+
+
+def image_type_name(topic: str, compressed: bool) -> str:
+    """The image type to subscribe `topic` with before anyone publishes it: CompressedImage
+    when `compressed` or the name ends in /compressed (image_transport's name), else Image."""
+    return ("sensor_msgs/msg/CompressedImage"
+            if compressed or topic.rstrip("/").endswith("/compressed") else "sensor_msgs/msg/Image")
+
+
+class ImageSubscriptions:
+    """Camera image subscriptions that follow the type each topic is published with.
+
+    A subscription of the wrong type never matches its publisher and nothing says so; every
+    `period` seconds the graph's types are compared, and a topic published only as the other
+    image type is warned about (naming topic and both types) and subscribed again with it.
+    `callback(decode, msg)` gets the decoder of the type in use.
+    """
+
+    def __init__(self, node: Node, period: float = 2.0) -> None:
+        self.node = node
+        self._subs: dict[str, tuple[str, str, Callable[[Any, Any], None], Any]] = {}
+        self._warned: set[tuple[str, str]] = set()
+        node.create_timer(period, self.check)
+
+    def add(self, camera: str, topic: str, compressed: bool,
+            callback: Callable[[Callable[[Any], np.ndarray], Any], None]) -> str:
+        """Subscribe `topic` (see image_type_name); returns the type name used."""
+        name = image_type_name(topic, compressed)
+        self._subscribe(camera, topic, name, callback)
+        return name
+
+    def _subscribe(self, camera: str, topic: str, type_name: str,
+                   callback: Callable[[Callable[[Any], np.ndarray], Any], None]) -> None:
+        msg_type, decode = IMAGE_TYPES[type_name]
+        sub = subscribe(self.node, topic, msg_type, lambda msg: callback(decode, msg), camera)
+        self._subs[topic] = (camera, type_name, callback, sub)
+
+    def check(self) -> None:
+        """Compare each topic's published types with the subscribed one (timer)."""
+        for topic, (camera, ours, callback, sub) in list(self._subs.items()):
+            published = sorted({i.topic_type for i in
+                                self.node.get_publishers_info_by_topic(topic)})
+            types = [t for t in published if t != ours]
+            if not types or ours in published:
+                continue
+            usable = [t for t in types if t in IMAGE_TYPES]
+            if (topic, types[0]) in self._warned:
+                continue
+            self._warned.add((topic, types[0]))
+            if not usable:
+                self.node.get_logger().warning(
+                    f"camera {camera}: {topic} is published as {', '.join(types)}, not as "
+                    f"{ours}: no image of it can arrive")
+                continue
+            self.node.get_logger().warning(
+                f"camera {camera}: {topic} is published as {usable[0]} but was subscribed as "
+                f"{ours}; subscribing as {usable[0]}")
+            self.node.destroy_subscription(sub)
+            self._subscribe(camera, topic, usable[0], callback)
 
 
 def _same_intrinsics(a: Camera, b: Camera) -> bool:

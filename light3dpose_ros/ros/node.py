@@ -33,15 +33,15 @@ from functools import partial
 from typing import Any
 
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+from sensor_msgs.msg import CameraInfo
 
 from ..config import ConfigError
 from ..node_core import NODE_NAME, Job, Stage, TrackerTimeout, stage_threads, torch_threads
-from .common import (CameraInfoWatch, NodeSetupError, ResultPublisher, convert_input,
-                     default_namespace, load_rig, make_core, read_parameters, ros_arguments, spin,
-                     subscribe)
+from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, ResultPublisher,
+                     convert_input, default_namespace, load_rig, make_core, read_parameters,
+                     ros_arguments, spin, subscribe)
 from .common import add_arguments as common_arguments
-from .convert import compressed_to_bgr, image_to_bgr, stamp_to_ns
+from .convert import stamp_to_ns
 from .params import (FUSE, INPUT, MARKERS, MODEL, REPORT, RESULTS, RUN, SYNC, VIEWS2D,
                      FuseSettings, InputSettings, ModelSettings, Table, Views2DSettings,
                      estimator_config, placement)
@@ -130,14 +130,13 @@ class Light3DPoseNode(Node):
                   if s.pipelined else [Stage("estimate", self._estimate)])
         self.core = make_core(self, rig, s, stages)
         watch = CameraInfoWatch(self.core, rig.cameras, s.calibration, log)
-        image_type = CompressedImage if s.compressed else Image
-        decode = compressed_to_bgr if s.compressed else image_to_bgr
+        images = ImageSubscriptions(self)      # follows the type each topic is published with
         for name, (image_topic, info_topic) in rig.topics.items():
-            subscribe(self, image_topic, image_type,
-                      partial(self._image_callback, decode, name, image_topic), name)
+            image_type = images.add(name, image_topic, s.compressed, partial(
+                self._image_callback, name, image_topic))
             if s.use_camera_info:
                 subscribe(self, info_topic, CameraInfo, partial(watch, name, info_topic), name)
-            log.info(f"camera {name}: {image_type.__name__} on {image_topic}, CameraInfo on "
+            log.info(f"camera {name}: {image_type} on {image_topic}, CameraInfo on "
                      f"{info_topic}")
         self.core.start()
         log.info(f"{self.publish.describe()}; min cameras {self.core.min_cameras} of "
@@ -145,7 +144,7 @@ class Light3DPoseNode(Node):
                      f"pipelined: 2D stage ({views_threads} threads) beside the volumetric "
                      f"half ({fuse_threads})" if s.pipelined else "not pipelined"))
 
-    def _image_callback(self, decode: Any, name: str, topic: str, msg: Any) -> None:
+    def _image_callback(self, name: str, topic: str, decode: Any, msg: Any) -> None:
         received = time.monotonic()
         convert_input(self.core, name, topic, stamp_to_ns(msg.header.stamp), received,
                       lambda: decode(msg), "images")

@@ -25,7 +25,9 @@ INPUT: Table = {
                          "starting with a digit gets cam_ in front: /cam_00_03/image_raw)"),
     "camera_info_topics": ("", "CameraInfo topic per camera; empty = the file's or "
                                "/<camera>/camera_info"),
-    "compressed": (False, "subscribe to sensor_msgs/CompressedImage (JPEG/PNG) instead of Image"),
+    "compressed": (False, "subscribe to sensor_msgs/CompressedImage (JPEG/PNG) instead of Image "
+                   "(topics ending in /compressed always are; a topic published as the other "
+                   "type is followed, with a warning)"),
     "use_camera_info": (True, "intrinsics from CameraInfo (else the calibration file's)"),
 }
 MODEL: Table = {

@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import time
 from dataclasses import dataclass
+from typing import Any
 
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -29,10 +30,10 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from ..config import ConfigError
 from ..mapcodec import MapCodec, MapCodecError
 from ..node_core import Job, Stage
-from .common import (CameraInfoWatch, NodeSetupError, convert_input, default_namespace,
-                     load_rig, make_core, read_parameters, spin, subscribe)
+from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, convert_input,
+                     default_namespace, load_rig, make_core, read_parameters, spin, subscribe)
 from .common import add_arguments as common_arguments
-from .convert import compressed_to_bgr, image_to_bgr, stamp_to_ns
+from .convert import stamp_to_ns
 from .mapmsg import maps_message_type, view_maps_to_msgs
 from .node import build_estimator, usable_images
 from .params import (INPUT, MODEL, REPORT, RUN, SYNC, VIEWS2D, InputSettings, ModelSettings,
@@ -104,19 +105,18 @@ class ViewNode(Node):
         self._frame_id = self.camera
         self.core = make_core(self, rig, s, [Stage("views", self._views)])
         watch = CameraInfoWatch(self.core, rig.cameras, s.calibration, log)
-        image_type = CompressedImage if s.compressed else Image
-        decode = compressed_to_bgr if s.compressed else image_to_bgr
         image_topic, camera_info_topic = rig.topics[self.camera]
 
-        def image_callback(msg: Image | CompressedImage) -> None:
+        def image_callback(decode: Any, msg: Image | CompressedImage) -> None:
             self._frame_id = str(msg.header.frame_id) or self.camera
             convert_input(self.core, self.camera, image_topic, stamp_to_ns(msg.header.stamp),
                           time.monotonic(), lambda: decode(msg), "images")
-        subscribe(self, image_topic, image_type, image_callback, self.camera)
+        image_type = ImageSubscriptions(self).add(self.camera, image_topic, s.compressed,
+                                                  image_callback)
         if s.use_camera_info:
             subscribe(self, camera_info_topic, CameraInfo,
                       lambda msg: watch(self.camera, camera_info_topic, msg), self.camera)
-        log.info(f"camera {self.camera}: {image_type.__name__} on {image_topic}, CameraInfo on "
+        log.info(f"camera {self.camera}: {image_type} on {image_topic}, CameraInfo on "
                  f"{camera_info_topic}")
         self.core.start()
         log.info(f"2D stage: {cfg.views2d.backbone} {cfg.views2d.input_width}x"
