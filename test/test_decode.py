@@ -145,3 +145,23 @@ def test_decoder_on_noise_is_bounded_and_finds_nobody_real() -> None:
     people_found = decode(vol, CPU_GRID, cfg)
     assert all(p.num_joints >= 8 for p in people_found)
     assert len(people_found) <= 40
+
+
+def test_peak_voxels_equal_the_max_filter_definition() -> None:
+    """The candidate check (voxels over the threshold against their neighbours) finds exactly
+    the voxels equal to their neighbourhood's maximum (max_pool3d's rule, -inf beyond the
+    faces), in row-major order, with plateaus, faces and every kernel size."""
+    import torch.nn.functional as F
+    from light3dpose_ros.decode.peaks import peak_voxels
+    gen = torch.Generator().manual_seed(0)
+    for trial in range(30):
+        heat = torch.rand(4, 9, 8, 7, generator=gen)
+        if trial % 3 == 0:
+            heat = (heat * 3).round() / 3                               # flat tops: ties
+        if trial % 4 == 0:
+            heat = heat * (torch.rand(heat.shape, generator=gen) > 0.9)  # sparse, like a net
+        for threshold in (0.0, 0.3, 0.9):
+            for k in (1, 3, 5):
+                pooled = F.max_pool3d(heat[None], k, stride=1, padding=k // 2)[0]
+                ref = torch.nonzero((heat == pooled) & (heat >= threshold)).numpy()
+                np.testing.assert_array_equal(peak_voxels(heat.numpy(), threshold, k), ref)

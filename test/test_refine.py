@@ -192,3 +192,79 @@ def test_the_2d_pafs_tell_which_wrist_belongs_to_the_elbow() -> None:
     assert np.linalg.norm(with_paf.joints[4] - a[4]) < 0.1, with_paf.joints[4] - a[4]
     assert np.linalg.norm(with_paf.joints[4] - b[4]) > 0.15
     assert with_paf.extra["completed"] == 1
+
+
+def test_distinct_maxima_equal_greedy_suppression_by_distance() -> None:
+    """The neighbour-table NMS picks exactly what greedy suppression by distance picks (best
+    point, drop all within the spacing, repeat), ties by index, rows that run short repeat 0:
+    on the search cube and on the completion shells (rows of different limbs, padded)."""
+    from light3dpose_ros.decode.refine import (_cube_neighbours, _cube_offsets,
+                                               _distinct_maxima, _shell_tables)
+
+    def greedy(score: torch.Tensor, points: torch.Tensor, count: int, spacing: float):
+        s, out, rows = score.clone(), [], torch.arange(len(score))
+        for _ in range(min(count, s.shape[1])):
+            k = s.argmax(1)
+            out.append(k)
+            near = (points - points[rows, k][:, None]).norm(dim=-1) < spacing
+            s = s.masked_fill(near, float("-inf"))
+        return torch.stack(out, 1)
+
+    gen = torch.Generator().manual_seed(0)
+    cube = torch.as_tensor(_cube_offsets(7, 0.05))
+    table = torch.as_tensor(_cube_neighbours(7, 0.05, 0.06))
+    for trial in range(20):
+        score = torch.rand(5, len(cube), generator=gen)
+        if trial % 3 == 0:
+            score = (score * 4).round()                                 # many ties
+        if trial % 5 == 0:
+            score[:, 30:] = float("-inf")                               # rows run short
+        points = torch.rand(5, 1, 3, generator=gen) + cube[None]
+        for count in (1, 8, 60):
+            assert torch.equal(_distinct_maxima(score, table, count),
+                               greedy(score, points, count, 0.06))
+    offsets, size, tables = _shell_tables((0.5, 1.5), 0.06, 200, 0.08)
+    offsets, tables = torch.as_tensor(offsets), torch.as_tensor(tables)
+    for trial in range(10):
+        limbs = torch.randint(0, 13, (6,), generator=gen)
+        M = int(size[limbs.numpy()].max())
+        points = offsets[limbs, :M]
+        score = torch.exp(-((points - points[:, :1]) ** 2).sum(-1) / 0.02)  # one smooth peak
+        if trial % 2:
+            score = torch.rand(6, M, generator=gen)
+        pad = torch.arange(M)[None] >= torch.as_tensor(size[limbs.numpy()])[:, None]
+        score = score.masked_fill(pad, float("-inf"))                   # shorter shells
+        assert torch.equal(_distinct_maxima(score, tables, 40, limbs),
+                           greedy(score, points, 40, 0.08))
+
+
+def test_batched_sampling_equals_map_grid_and_per_joint_sampling() -> None:
+    """MapProjector sees what model/unproject.map_grid sees; ViewHeat (every row on its own
+    joint's map of the atlas) gives what sampling that joint's padded map alone gives; the
+    volume atlas gives what trilinear sampling of that joint's volume alone gives."""
+    import torch.nn.functional as F
+    from light3dpose_ros.decode.sampling import MapProjector, ViewHeat, VolumeHeat
+    from light3dpose_ros.model.unproject import map_grid, pad_maps
+    from light3dpose_ros.model.voxels import CPU_GRID
+    rng, gt, heat, cams = _scene(3, 2, 4)
+    gen = torch.Generator().manual_seed(1)
+    points = torch.as_tensor(gt.reshape(-1, 1, 3), dtype=torch.float32) \
+        + 1.5 * torch.randn(28, 50, 3, generator=gen)                    # some leave the views
+    joint = torch.arange(14).repeat(2)
+    project = MapProjector(cams)
+    grid, seen = map_grid(points.reshape(1, 1, -1, 3), cams["K"], cams["dist"], cams["R"],
+                          cams["t"], cams["map_to_image"], cams["image_size"], heat.shape[-2:])
+    _, _, mine = project(points.reshape(-1, 3))
+    assert torch.equal(mine, seen[0]) and 0.2 < seen.float().mean() < 0.9
+    values, vseen = ViewHeat(heat, project).per_view(joint, points)
+    padded = pad_maps(heat[0])                                           # (V, 14, h', w')
+    for k in range(0, 28, 5):
+        ref = F.grid_sample(padded[:, joint[k], None], grid[0].reshape(4, 28, 50, 2)[:, k, None],
+                            mode="bicubic", padding_mode="zeros", align_corners=False)
+        assert torch.allclose(values[:, k], ref[:, 0, 0] * vseen[:, k], atol=1e-4)  # float32 rows
+    volume = torch.rand(53, *CPU_GRID.shape, generator=gen)
+    got = VolumeHeat(volume, CPU_GRID).at(joint, points)
+    from light3dpose_ros.decode.skeletons import sample_volume
+    for k in range(0, 28, 5):
+        ref = sample_volume(volume[joint[k], None], CPU_GRID, points[k].double().numpy())
+        np.testing.assert_allclose(got[k].numpy(), ref[0], atol=1e-4)
