@@ -15,7 +15,10 @@ The model is --model (default: the shipped one if present, else the untrained 'i
 Every number of views runs each backend of --backends in turn (estimator.backend; `resolved` =
 what `auto` chose), so a busy machine slows all of them alike: compare ratios within one run.
 --json writes one row per (backend, views): backend, resolved, views, ros_fps, inproc_fps,
-latency_p50_ms, latency_p90_ms, views_ms, fuse_ms (and precision, people).
+latency_p50_ms, latency_p90_ms, views_ms, fuse_ms (and pipelined, precision, people,
+inproc_cpu_ms = this process's CPU time per estimate, all threads). "node 2D / 3D" are the
+node's own stage times from /diagnostics. Views 6-10 reuse the 5 demo images on 5 more cameras
+of the rig (work of 10 views; the people found are not meaningful there).
 In-process timing runs in a worker thread, as the node's inference does: measured here on a
 loaded 2-core machine, torch's 2-thread intra-op pool in the main thread was up to 20x slower
 (4 s vs 0.2 s per 1-view estimate) than the same call in a worker thread or with 1 thread.
@@ -27,7 +30,9 @@ import json
 import math
 import os
 import statistics
+import resource
 import subprocess
+import tempfile
 import sys
 import threading
 import time
@@ -41,10 +46,36 @@ sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
 CALIB = DATA / "camera_parameters.json"
 CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]   # 1 view = 00_12 (sees all 3 people)
+# Views 6-10: other HD cameras of the rig showing the 5 real views' images again (the demo has
+# images of 5 cameras only): the work per set is that of 10 views, the people found are not.
+EXTRA_CAMERAS = ["00_01", "00_09", "00_16", "00_20", "00_27"]
 FRAME = "00004500"
 PROFILE = ROOT / "config" / "fastdds_large_images.xml"
 NO_ROS = {"fps": float("nan"), "lat_ms": float("nan"), "p90_ms": float("nan"),
-          "node_ms": float("nan"), "n": 0}
+          "node_views_ms": float("nan"), "node_fuse_ms": float("nan"), "n": 0}
+
+
+def cpu_seconds() -> float:
+    """CPU time of this process, all threads (steadier than wall time on a shared machine)."""
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def camera_names(views: int) -> list[str]:
+    names = (CAMERAS + EXTRA_CAMERAS)[:views]
+    if len(names) < views:
+        raise SystemExit(f"--views {views}: at most {len(names)} views here")
+    return names
+
+
+def image_folder(tmp: Path) -> Path:
+    """The demo's images, plus links for EXTRA_CAMERAS to the 5 real views' files."""
+    for real, extra in zip(CAMERAS, EXTRA_CAMERAS):
+        (tmp / extra).mkdir(parents=True, exist_ok=True)
+        (tmp / extra / f"{extra}_{FRAME}.jpg").symlink_to(DATA / real / f"{real}_{FRAME}.jpg")
+    for real in CAMERAS:
+        (tmp / real).symlink_to(DATA / real)
+    return tmp
 
 
 def default_model() -> str:
@@ -60,26 +91,28 @@ def in_process(args: argparse.Namespace, views: int, backend: str) -> dict[str, 
     from light3dpose_ros.estimator import Estimator
     from light3dpose_ros.geometry import load_calibration
     calib = load_calibration(CALIB)
-    names = CAMERAS[:views]
+    names = camera_names(views)
     cfg = EstimatorConfig(device=args.device, precision=args.precision, model=args.model,
                           backend=backend)
     cfg.views2d.input_width, cfg.views2d.input_height = args.input
     cfg.tracker.enabled = False
     est = Estimator(cfg, {n: calib.cameras[n] for n in names})
-    images = {n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_{FRAME}.jpg")), args.size,
+    images = {n: cv2.resize(cv2.imread(str(args.images / n / f"{n}_{FRAME}.jpg")), args.size,
                             interpolation=cv2.INTER_AREA) for n in names}
     out: dict[str, Any] = {}
 
     def measure() -> None:  # in a worker thread, as the node runs it (see the module doc)
         est.estimate(images, 0)
-        total, v_ms, f_ms, people = [], [], [], 0
+        total, cpu, v_ms, f_ms, people = [], [], [], [], 0
         for _ in range(args.reps):
-            t0 = time.perf_counter()
+            c0, t0 = cpu_seconds(), time.perf_counter()
             people = len(est.estimate(images, 0))
             total.append(1e3 * (time.perf_counter() - t0))
+            cpu.append(1e3 * (cpu_seconds() - c0))
             v_ms.append(est.timing["views_ms"])
             f_ms.append(est.timing["fuse_ms"])
-        out.update(ms=statistics.median(total), views_ms=statistics.median(v_ms),
+        out.update(ms=statistics.median(total), cpu_ms=statistics.median(cpu),
+                   views_ms=statistics.median(v_ms),
                    fuse_ms=statistics.median(f_ms), people=people, precision=est.precision,
                    resolved=est.backend)
     worker = threading.Thread(target=measure)
@@ -94,7 +127,7 @@ def through_ros(args: argparse.Namespace, views: int, domain: int, backend: str,
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseArray
     from rclpy.executors import SingleThreadedExecutor
-    names = CAMERAS[:views]
+    names = camera_names(views)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE), PYTHONUNBUFFERED="1")
     node = subprocess.Popen(
@@ -104,10 +137,11 @@ def through_ros(args: argparse.Namespace, views: int, domain: int, backend: str,
          "-p", "tracking:=false",
          "-p", f"input_width:={args.input[0]}", "-p", f"input_height:={args.input[1]}",
          "-p", f"pipelined:={str(pipelined).lower()}"],
-        cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
+        stderr=open(args.node_log, "a") if args.node_log else subprocess.DEVNULL)
     cams = subprocess.Popen(
         [sys.executable, "-m", "light3dpose_ros.ros.fake_cameras", "--calibration", str(CALIB),
-         "--images", str(DATA), "--cameras", ",".join(names), "--frame", FRAME,
+         "--images", str(args.images), "--cameras", ",".join(names), "--frame", FRAME,
          "--size", f"{args.size[0]}x{args.size[1]}", "--rate", str(args.rate)],
         cwd=ROOT, env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
         stderr=subprocess.DEVNULL, text=True)
@@ -126,13 +160,16 @@ def through_ros(args: argparse.Namespace, views: int, domain: int, backend: str,
     results: list[tuple[int, int]] = []   # (arrival ns, set stamp)
     listener.create_subscription(PoseArray, "/light3dpose/poses", lambda m: results.append(
         (time.time_ns(), m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)), 10)
-    infer: list[float] = []         # the node's own inference_ms_mean per diagnostics period
+    stage_ms: dict[str, list[float]] = {"views": [], "fuse": []}   # the node's own, per period
 
     def diagnostics(msg: DiagnosticArray) -> None:
         for status in msg.status:
             values = {kv.key: kv.value for kv in status.values}
-            if results and float(values.get("fps", 0)) > 0 and "inference_ms_mean" in values:
-                infer.append(float(values["inference_ms_mean"]))
+            if not results or float(values.get("fps", 0)) <= 0:
+                continue
+            for key, times in stage_ms.items():
+                if f"{key}_ms_mean" in values:
+                    times.append(float(values[f"{key}_ms_mean"]))
     listener.create_subscription(DiagnosticArray, "/diagnostics", diagnostics, 10)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(listener)
@@ -149,7 +186,8 @@ def through_ros(args: argparse.Namespace, views: int, domain: int, backend: str,
         window = [(t, s) for t, s in results if t >= start]
         lat = sorted(1e-6 * (t - sent[s]) for t, s in window if s in sent)
         return {"fps": len(window) / args.seconds, "n": len(window),
-                "node_ms": statistics.median(infer) if infer else float("nan"),
+                **{f"node_{k}_ms": statistics.median(v) if v else float("nan")
+                   for k, v in stage_ms.items()},
                 "lat_ms": statistics.median(lat) if lat else float("nan"),
                 "p90_ms": lat[int(0.9 * (len(lat) - 1))] if lat else float("nan")}
     finally:
@@ -172,6 +210,7 @@ def main() -> int:
     parser.add_argument("--backends", default="auto,torch",
                         help="estimator.backend values, measured side by side")
     parser.add_argument("--json", default="", help="write the rows to this JSON file")
+    parser.add_argument("--node-log", default="", help="append the node's stderr to this file")
     parser.add_argument("--model", default=None, help="checkpoint, 'identity' or '' (shipped)")
     parser.add_argument("--views", default="1,4,5")
     parser.add_argument("--size", default="960x540", help="image size published / estimated")
@@ -184,6 +223,8 @@ def main() -> int:
     parser.add_argument("--pipelined", default="on", help="the node's pipelined parameter: on, "
                         "off, or on,off (one ROS row each, side by side in one run)")
     args = parser.parse_args()
+    tmp = tempfile.TemporaryDirectory(prefix="bench_node_")
+    args.images = image_folder(Path(tmp.name))
     args.model = default_model() if args.model is None else args.model
     args.size = tuple(int(x) for x in args.size.lower().split("x"))
     args.input = tuple(int(x) for x in args.input.lower().split("x"))
@@ -193,9 +234,10 @@ def main() -> int:
     print(f"model {args.model}; device {args.device}; images {args.size[0]}x{args.size[1]}; "
           f"2D input {args.input[0]}x{args.input[1]}; cameras publish at {args.rate:g} Hz; "
           f"{os.cpu_count()} CPUs")
-    print(f"{'backend':>16} {'views':>5} | {'estimate ms':>11} {'2D ms':>8} {'3D ms':>8} "
+    print(f"{'backend':>16} {'views':>5} | {'estimate ms':>11} {'CPU ms':>7} {'2D ms':>8} "
+          f"{'3D ms':>8} "
           f"{'max fps':>7} {'people':>6} | {'ROS fps':>7} {'latency ms':>10} {'p90 ms':>8} "
-          f"{'node ms':>7} {'results':>7}")
+          f"{'node 2D':>7} {'node 3D':>7} {'results':>7}")
     domain = 1 + (os.getpid() * 11) % 100
     rows: list[dict[str, Any]] = []
     for v in views:
@@ -206,17 +248,19 @@ def main() -> int:
                      if args.no_ros else through_ros(args, v, domain, backend, pipe))
                 label = backend if backend != "auto" else f"auto={a['resolved']}"
                 label += "" if pipes == [True] else f" pipe {'on' if pipe else 'off'}"
-                print(f"{label:>16} {v:>5} | {a['ms']:>11.0f} {a['views_ms']:>8.0f} "
+                print(f"{label:>16} {v:>5} | {a['ms']:>11.0f} {a['cpu_ms']:>7.0f} "
+                      f"{a['views_ms']:>8.0f} "
                       f"{a['fuse_ms']:>8.0f} {1e3 / a['ms']:>7.2f} {a['people']:>6} | "
                       f"{r['fps']:>7.2f} {r['lat_ms']:>10.0f} {r['p90_ms']:>8.0f} "
-                      f"{r['node_ms']:>7.0f} {r['n']:>7}",
+                      f"{r['node_views_ms']:>7.0f} {r['node_fuse_ms']:>7.0f} {r['n']:>7}",
                       flush=True)
                 rows.append({"backend": backend, "resolved": a["resolved"], "views": v,
                              "pipelined": pipe, "ros_fps": r["fps"],
                              "inproc_fps": 1e3 / a["ms"],
                              "latency_p50_ms": r["lat_ms"], "latency_p90_ms": r["p90_ms"],
                              "views_ms": a["views_ms"], "fuse_ms": a["fuse_ms"],
-                             "precision": a["precision"], "people": a["people"]})
+                             "precision": a["precision"], "people": a["people"],
+                             "inproc_cpu_ms": a["cpu_ms"]})
             ons = [row for row in rows if row["views"] == v and row["backend"] == backend]
             if len(ons) == 2 and ons[0]["pipelined"] != ons[1]["pipelined"]:
                 on, off = sorted(ons, key=lambda row: not row["pipelined"])
@@ -227,8 +271,9 @@ def main() -> int:
         if "auto" in base and "torch" in base and len(base) > 1:
             ratio = base["auto"]["ros_fps"] / base["torch"]["ros_fps"]
             inproc = base["auto"]["inproc_fps"] / base["torch"]["inproc_fps"]
-            print(f"{'':>16} {v:>5} | auto / torch: {inproc:.2f}x in process, {ratio:.2f}x "
-                  "through ROS", flush=True)
+            cpu = base["torch"]["inproc_cpu_ms"] / base["auto"]["inproc_cpu_ms"]
+            print(f"{'':>16} {v:>5} | auto / torch: {inproc:.2f}x in process ({cpu:.2f}x by "
+                  f"CPU time), {ratio:.2f}x through ROS", flush=True)
     if args.json:
         clean = [{k: None if isinstance(x, float) and math.isnan(x) else x
                   for k, x in row.items()} for row in rows]       # NaN (no result) -> null
