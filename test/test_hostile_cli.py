@@ -160,3 +160,42 @@ def test_unexpected_error_is_one_line_and_debug_shows_the_traceback(calib, capsy
     monkeypatch.setenv("LIGHT3DPOSE_DEBUG", "1")
     with pytest.raises(ZeroDivisionError):
         main(["convert-calib", str(calib), "-o", "x.yaml"])
+
+
+@pytest.mark.slow
+def test_ctrl_c_in_lift_keeps_every_finished_line(tmp_path, calib):
+    """SIGINT half-way: rc 130, no traceback, the output holds complete lines only."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet, save_checkpoint
+    save_checkpoint(tmp_path / "identity.pt", VolumetricNet(VolumetricConfig()))
+    person = {"layout": "cmu14", "keypoints": [[300.0 + j, 100.0 + 20 * j, 0.9]
+                                               for j in range(14)]}
+    line = {"views": {"c1": [person], "c2": [person]}}
+    src = tmp_path / "v.jsonl"
+    src.write_text("".join(json.dumps({"stamp_ns": k, **line}) + "\n" for k in range(5000)))
+    out = tmp_path / "out.jsonl"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "light3dpose_ros.cli", "lift", "--cameras", str(calib),
+         "--detections", str(src), "--output", str(out), "--model", str(tmp_path / "identity.pt"),
+         "--precision", "fp32", "--no-track"],
+        cwd=Path(__file__).resolve().parents[1], stderr=subprocess.PIPE, text=True,
+        env=dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1])))
+    end = time.time() + 240
+    while time.time() < end and proc.poll() is None:
+        partial = list(tmp_path.glob(".out.jsonl.*.partial/out.jsonl"))
+        if partial and partial[0].read_text().count("\n") >= 3:
+            break
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted (Ctrl-C)" in err
+    lines = out.read_text().splitlines()
+    assert 3 <= len(lines) < 5000
+    assert [json.loads(x)["stamp_ns"] for x in lines] == list(range(len(lines)))
+    assert not list(tmp_path.glob("*.partial"))
