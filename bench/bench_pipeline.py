@@ -6,7 +6,9 @@ Runs the node's own core (`node_core.NodeCore`) on the demo frame (Panoptic 0000
 --size): a feeder offers a new synchronized set every 1/--rate s (the cameras), and the stages
 take the newest. Serial = one stage (views then fuse, the process's torch threads); each
 budget `A:B` = the pipelined node with A torch threads in the 2D stage and B in the volumetric
-half (and estimator.threads = the larger, the backend's threads per network). Prints results/s, mean latency (set offered -> result) and each stage's mean time.
+half (the backends follow each stage thread's torch count). Prints results/s, mean latency (set
+offered -> result), each stage's mean time, and the process's CPU time per result and cores
+kept busy (less sensitive to a loaded machine than results/s).
 The machine is shared: compare rows of one run, and run it more than once.
 """
 from __future__ import annotations
@@ -36,7 +38,7 @@ class _Log:
 
 
 def run(est, images: dict, budget: tuple[int, int] | None, seconds: float,
-        rate: float) -> dict[str, float]:
+        rate: float, warmup: float = 4.0) -> dict[str, float]:
     from light3dpose_ros.node_core import Job, NodeCore, Stage, torch_threads
     latencies: list[float] = []
 
@@ -55,7 +57,8 @@ def run(est, images: dict, budget: tuple[int, int] | None, seconds: float,
 
     def both(job: Job) -> Job:
         return fuse(views(job))
-    stages = ([Stage("estimate", both)] if budget is None else
+    stages = ([Stage("estimate", both, torch_threads(len(os.sched_getaffinity(0))))]
+              if budget is None else
               [Stage("views", views, torch_threads(budget[0])),
                Stage("fuse", fuse, torch_threads(budget[1]))])
     names = list(images)
@@ -72,15 +75,19 @@ def run(est, images: dict, budget: tuple[int, int] | None, seconds: float,
             stop.wait(1.0 / rate)
     feeder = threading.Thread(target=feed, daemon=True)
     feeder.start()
-    time.sleep(2.0)                      # warm-up (first calls, thread pools)
+    time.sleep(warmup)                   # first calls per thread count compile / load
     core.diagnostics()
     latencies.clear()
+    cpu0, wall0 = time.process_time(), time.monotonic()
     time.sleep(seconds)
     d = core.diagnostics()
+    cpu, wall = time.process_time() - cpu0, time.monotonic() - wall0
     stop.set()
     core.close()
     v = d.values
-    return {"fps": float(v["fps"]), "latency_ms": 1e3 * statistics.mean(latencies)
+    n = int(float(v["fps"]) * wall + 0.5)
+    return {"fps": float(v["fps"]), "cpu_ms": 1e3 * cpu / n if n else float("nan"),
+            "busy": cpu / wall, "latency_ms": 1e3 * statistics.mean(latencies)
             if latencies else float("nan"),
             "views_ms": float(v.get("views_ms_mean", "nan")),
             "fuse_ms": float(v.get("fuse_ms_mean", "nan"))}
@@ -118,13 +125,14 @@ def main() -> int:
     print(f"{args.views} views {args.size}, {len(os.sched_getaffinity(0))} cores, "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}; "
           f"{estimator(0).describe()}")
-    print(f"{'stages':>8} {'results/s':>10} {'latency ms':>11} {'views ms':>9} {'fuse ms':>8}")
+    print(f"{'stages':>8} {'results/s':>10} {'latency ms':>11} {'views ms':>9} {'fuse ms':>8} "
+          f"{'CPU ms/result':>13} {'cores busy':>10}")
     for _ in range(args.repeat):
         for label, budget in rows:
-            est = estimator(0 if budget is None else max(budget))
+            est = estimator(0)           # the backends follow each stage thread's torch count
             r = run(est, images, budget, args.seconds, args.rate)
             print(f"{label:>8} {r['fps']:10.2f} {r['latency_ms']:11.0f} {r['views_ms']:9.0f} "
-                  f"{r['fuse_ms']:8.0f}", flush=True)
+                  f"{r['fuse_ms']:8.0f} {r['cpu_ms']:13.0f} {r['busy']:10.2f}", flush=True)
     return 0
 
 

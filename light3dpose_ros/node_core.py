@@ -421,22 +421,28 @@ class TrackerTimeout:
         tracker.cfg = replace(tracker.cfg, max_missed_seconds=timeout)
 
 
-# Thread budget of the pipelined node's two stages on this machine's cores (bench/bench_node.py
-# --pipelined; docs/architecture.md): the 2D network takes most of the time, so it gets the
-# larger share; torch's intra-op thread count is per calling thread (OpenMP), so each stage sets
-# its own in its thread (`torch_threads`).
+# Thread budget of the pipelined node's two stages (bench/bench_pipeline.py, bench/bench_node.py
+# --pipelined on,off; docs/architecture.md). The 2D stage is ~3/4 of the CPU time of a set (4
+# views: ~290 of ~380 CPU ms), so it may use every core, filling what the volumetric half leaves;
+# the volumetric half gets a quarter of them (1 of 2), so the two never ask for much more than
+# the machine has. torch's intra-op count is per calling thread (OpenMP) and the backends follow
+# it, so each stage sets its own in its thread (`torch_threads`).
 def stage_threads(pipelined: bool, cores: int | None = None) -> tuple[int, int]:
-    """(2D stage, volumetric half) torch threads."""
+    """(2D stage, volumetric half) torch threads; serial: both run on all cores."""
     import os
     cores = cores or len(os.sched_getaffinity(0))
     if not pipelined:
         return cores, cores
-    return max(1, cores - 1) if cores > 2 else cores, max(1, cores // 2)
+    return cores, max(1, cores // 4)
 
 
 def torch_threads(n: int) -> Callable[[], None]:
-    """A Stage.setup giving the stage's thread `n` torch intra-op threads."""
+    """A Stage.setup giving the stage's thread `n` torch intra-op threads (and so `n` threads to
+    the backends, which follow torch's count in the calling thread)."""
     def setup() -> None:
         import torch
+        # torch sets a thread's OpenMP count lazily, from the process-wide value last set, at its
+        # first parallel call: make that happen now, or the other stage's setting wins later
+        torch.get_num_threads()
         torch.set_num_threads(n)
     return setup

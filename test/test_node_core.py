@@ -225,3 +225,31 @@ def test_node_parameters_go_through_the_config_loader() -> None:
     assert settings(FuseSettings, dict(fuse, space_size="1, 2, 3")).space_size == [1.0, 2.0, 3.0]
     with pytest.raises(ConfigError, match="key 'refine': expected bool, got 'yes'"):
         settings(FuseSettings, dict(fuse, refine="yes"))
+
+
+def test_each_stage_thread_keeps_its_own_torch_thread_count() -> None:
+    """torch.set_num_threads is per OpenMP thread but lazily re-read from the process-wide value:
+    a stage's count must survive the other stage setting another one afterwards."""
+    import torch
+
+    from light3dpose_ros.node_core import torch_threads
+    seen: dict[str, int] = {}
+    first_set, second_set = threading.Event(), threading.Event()
+
+    def a() -> None:
+        torch_threads(2)()
+        first_set.set()
+        second_set.wait(10)
+        seen["a"] = torch.get_num_threads()
+
+    def b() -> None:
+        first_set.wait(10)
+        torch_threads(1)()
+        second_set.set()
+        seen["b"] = torch.get_num_threads()
+    threads = [threading.Thread(target=f) for f in (a, b)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join(10)
+    assert seen == {"a": 2, "b": 1}

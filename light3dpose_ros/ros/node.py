@@ -127,7 +127,8 @@ class Light3DPoseNode(Node):
         views_threads, fuse_threads = stage_threads(s.pipelined)
         stages = ([Stage("views", self._views, torch_threads(views_threads)),
                    Stage("fuse", self._fuse, torch_threads(fuse_threads))]
-                  if s.pipelined else [Stage("estimate", self._estimate)])
+                  if s.pipelined else [Stage("estimate", self._estimate,
+                                             torch_threads(views_threads))])
         self.core = make_core(self, rig, s, stages)
         watch = CameraInfoWatch(self.core, rig.cameras, s.calibration, log)
         images = ImageSubscriptions(self)      # follows the type each topic is published with
