@@ -212,7 +212,7 @@ def test_distinct_maxima_equal_greedy_suppression_by_distance() -> None:
 
     gen = torch.Generator().manual_seed(0)
     cube = torch.as_tensor(_cube_offsets(7, 0.05))
-    table = torch.as_tensor(_cube_neighbours(7, 0.05, 0.06))
+    table = _cube_neighbours(7, 0.05, 0.06)
     for trial in range(20):
         score = torch.rand(5, len(cube), generator=gen)
         if trial % 3 == 0:
@@ -224,7 +224,7 @@ def test_distinct_maxima_equal_greedy_suppression_by_distance() -> None:
             assert torch.equal(_distinct_maxima(score, table, count),
                                greedy(score, points, count, 0.06))
     offsets, size, tables = _shell_tables((0.5, 1.5), 0.06, 200, 0.08)
-    offsets, tables = torch.as_tensor(offsets), torch.as_tensor(tables)
+    offsets = torch.as_tensor(offsets)
     for trial in range(10):
         limbs = torch.randint(0, 13, (6,), generator=gen)
         M = int(size[limbs.numpy()].max())
@@ -234,7 +234,7 @@ def test_distinct_maxima_equal_greedy_suppression_by_distance() -> None:
             score = torch.rand(6, M, generator=gen)
         pad = torch.arange(M)[None] >= torch.as_tensor(size[limbs.numpy()])[:, None]
         score = score.masked_fill(pad, float("-inf"))                   # shorter shells
-        assert torch.equal(_distinct_maxima(score, tables, 40, limbs),
+        assert torch.equal(_distinct_maxima(score, tables, 40, limbs.numpy()),
                            greedy(score, points, 40, 0.08))
 
 

@@ -149,7 +149,7 @@ class _Shells:
             float(cfg.complete_shell_step), int(cfg.complete_shell_directions),
             float(cfg.complete_candidate_spacing))
         self.offsets = torch.as_tensor(offsets, device=device)            # (13, M, 3)
-        self.table = torch.as_tensor(table, device=device)                # (13, M, Q)
+        self.table = table                                                 # (13, M, Q) numpy
         self.device = device
 
 
@@ -159,23 +159,24 @@ def _cube_neighbours(points: int, step: float, spacing: float) -> np.ndarray:
     return _neighbours(off, spacing, len(off))
 
 
-def _distinct_maxima(score: torch.Tensor, table: torch.Tensor, count: int,
-                     which: torch.Tensor | None = None) -> torch.Tensor:
+def _distinct_maxima(score: torch.Tensor, table: np.ndarray, count: int,
+                     which: np.ndarray | None = None) -> torch.Tensor:
     """Indices (K, count) of the best points per row (K, M) that are no neighbours of a better
     pick, in order (greedy non-maximum suppression), so that one strong peak does not fill
     every slot. table (M', Q) (or (T, M', Q) with `which` (K,) picking each row's), M' >= M:
     each point's neighbours (itself included), padded with an index >= M. -inf scores are never
-    picked; a row with fewer picks repeats index 0 (as argmax over nothing left does)."""
+    picked; a row with fewer picks repeats index 0 (as argmax over nothing left does). In numpy:
+    a few small operations per pick for all rows."""
     K, M = score.shape
-    s = torch.cat([score, score.new_full((K, 1), float("-inf"))], 1)   # M: the padding column
-    rows = torch.arange(K, device=score.device)[:, None]
-    out = []
-    for _ in range(min(count, M)):
-        k = s[:, :M].max(1).indices                                    # first maximum
-        out.append(k)
+    s = np.concatenate([score.cpu().numpy(), np.full((K, 1), -np.inf, np.float32)], 1)
+    rows = np.arange(K)[:, None]
+    out = np.empty((K, min(count, M)), dtype=np.int64)
+    for i in range(out.shape[1]):
+        k = s[:, :M].argmax(1)                                         # first maximum
+        out[:, i] = k
         near = table[k] if which is None else table[which, k]          # (K, Q)
-        s[rows, near.clamp_max(M)] = float("-inf")
-    return torch.stack(out, 1)
+        s[rows, np.minimum(near, M)] = -np.inf
+    return torch.as_tensor(out, device=score.device)
 
 
 def _parabola(lo: torch.Tensor, mid: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
@@ -202,7 +203,7 @@ def _search(vote: _Vote, types: torch.Tensor, start: torch.Tensor, cfg: DecodeCo
         eye = torch.eye(3, device=start.device) * float(step)
         around = torch.cat([best[:, None] - eye[None], best[:, None] + eye[None]], 1)
         s = vote(types, around)                                         # (K, 6)
-        offset = torch.stack([_parabola(s[:, a], score, s[:, 3 + a]) for a in range(3)], -1)
+        offset = _parabola(s[:, :3], score[:, None], s[:, 3:])         # (K, 3)
         best = best + offset * float(step)
     return best
 
@@ -249,8 +250,7 @@ def _search_with_parent(vote: _Vote, pafs: ViewPafs, types: torch.Tensor, joint:
     points, step = int(cfg.refine_points), float(cfg.refine_steps[0])
     cand = start[:, None] + torch.as_tensor(_cube_offsets(points, step), device=dev)[None]
     v = vote(types, cand)
-    table = torch.as_tensor(_cube_neighbours(points, step, cfg.refine_candidate_spacing * step),
-                            device=dev)
+    table = _cube_neighbours(points, step, cfg.refine_candidate_spacing * step)
     top_k = _distinct_maxima(v, table, int(cfg.refine_candidates))
     top, score = cand[idx[:, None], top_k], v[idx[:, None], top_k]
     limb = _PARENT_LIMB[joint]
@@ -278,23 +278,27 @@ def _missing_rows(joints: np.ndarray, level: list[int], inwards: bool) -> list[R
     return rows
 
 
-def _by_levels(joints: np.ndarray, compute: Callable[[list[Row], bool], list],
+def _by_levels(joints: np.ndarray, compute: Callable[[list[Row]], list],
                accept: Callable[[list[Row], list], None]) -> None:
     """The completion order: outwards from the neck level by level, then inwards (a wrist finds
-    its elbow). A row's result depends only on its anchor, which no later level changes, so
-    every row of the phase whose anchor is found is computed in one batch (`compute(rows,
-    inwards)` -> one result per row) and the rows are accepted level by level in the same
-    order as a level-by-level search (`accept(rows, results)` writes `joints`)."""
-    for levels, inwards in _PHASES:
-        done: dict[Row, object] = {}
+    its elbow). A row's result depends only on its anchor, which nothing later changes (rows
+    only fill missing joints), so whenever a level has rows not computed yet, every row still
+    to come whose anchor is found now (later levels of this phase, and while going outwards the
+    whole inward phase) is computed in one batch (`compute(rows)` -> one result per row); the
+    rows are accepted level by level in the order of a level-by-level search (`accept(rows,
+    results)` writes `joints`), so the results are the same."""
+    done: dict[Row, object] = {}
+    for phase, (levels, inwards) in enumerate(_PHASES):
         for i, level in enumerate(levels):
             rows = _missing_rows(joints, level, inwards)
             if not rows:
                 continue
             if any(r not in done for r in rows):
-                todo = [r for lv in levels[i:] for r in _missing_rows(joints, lv, inwards)
+                later = [(lv, inwards) for lv in levels[i:]] + [
+                    (lv, True) for lv in _PHASES[1][0] if phase == 0]
+                todo = [r for lv, inw in later for r in _missing_rows(joints, lv, inw)
                         if r not in done]
-                done.update(zip(todo, compute(todo, inwards)))
+                done.update(zip(todo, compute(todo)))
             accept(rows, [done[r] for r in rows])
 
 
@@ -311,6 +315,16 @@ def _shell_candidates(shells: _Shells, rows: list[Row], joints: np.ndarray
     return start, start[:, None] + shells.offsets[limbs, :M], limbs, pad
 
 
+def _ragged_vote(vote: _Vote, types: torch.Tensor, points: torch.Tensor, valid: torch.Tensor
+                 ) -> torch.Tensor:
+    """The vote of rows (K, M, 3) at their valid points only (K, M) (shells of different
+    sizes), -inf elsewhere: each valid point is scored as a row of its own."""
+    rows, cols = torch.nonzero(valid, as_tuple=True)
+    out = torch.full(valid.shape, float("-inf"), device=points.device)
+    out[rows, cols] = vote(types[rows], points[rows, cols][:, None])[:, 0]
+    return out
+
+
 def _complete(vote: _Vote, views: ViewHeat, joints: np.ndarray, scores: np.ndarray,
               cfg: DecodeConfig, device: torch.device, pafs: ViewPafs | None = None) -> None:
     """Fill missing joints (in place) from found limb-tree neighbours, in `_by_levels` order.
@@ -319,18 +333,21 @@ def _complete(vote: _Vote, views: ViewHeat, joints: np.ndarray, scores: np.ndarr
     elbow)."""
     shells = _Shells(cfg, device)
 
-    def compute(rows: list[Row], inwards: bool) -> list:
+    def compute(rows: list[Row]) -> list:
         start, cand, limbs, pad = _shell_candidates(shells, rows, joints)
         targets = torch.as_tensor([r[2] for r in rows], device=device)
         idx = torch.arange(len(rows), device=device)
-        v = vote(targets, cand).masked_fill(pad, float("-inf"))       # copies never win
+        v = _ragged_vote(vote, targets, cand, ~pad)                    # padding: -inf
         if pafs is not None and cfg.refine_paf > 0:
-            top = _distinct_maxima(v, shells.table, int(cfg.complete_candidates), limbs)
+            top = _distinct_maxima(v, shells.table, int(cfg.complete_candidates),
+                                   limbs.cpu().numpy())
             tc = cand[idx[:, None], top]
             anchor_pts = start[:, None].expand_as(tc)
-            a_pts, b_pts = (tc, anchor_pts) if inwards else (anchor_pts, tc)
-            ls = pafs.limb(limbs, a_pts, b_pts,
-                           int(cfg.refine_paf_samples))
+            inwards = torch.as_tensor([r[1] == CMU14_LIMBS[r[3]][1] for r in rows],
+                                      device=device)[:, None, None]   # anchor = 2nd joint
+            a_pts = torch.where(inwards, tc, anchor_pts)
+            b_pts = torch.where(inwards, anchor_pts, tc)
+            ls = pafs.limb(limbs, a_pts, b_pts, int(cfg.refine_paf_samples))
             k = top[idx, (v[idx[:, None], top] + cfg.refine_paf * ls).argmax(1)]
             steps: tuple[float, ...] | None = tuple(cfg.refine_steps[1:])  # fine stages only
         else:
@@ -361,7 +378,7 @@ def _complete_from_volume(volume: VolumeHeat, joints: np.ndarray, scores: np.nda
     shells = _Shells(cfg, device)
     cap = np.nextafter(float(cfg.refine_min_heat), 0.0)
 
-    def compute(rows: list[Row], inwards: bool) -> list:
+    def compute(rows: list[Row]) -> list:
         _, cand, _, pad = _shell_candidates(shells, rows, joints)
         targets = torch.as_tensor([r[2] for r in rows], device=device)
         value, k = volume.at(targets, cand).masked_fill(pad, float("-inf")).max(1)

@@ -18,6 +18,7 @@ Two things keep that cheap:
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 
@@ -29,27 +30,39 @@ from ..model.voxels import VoxelGrid
 class MapProjector:
     """World points -> pixel coordinates in the views' maps padded by PAD (map_grid's rule).
 
-    cams: the camera tensors of `unproject_views` (batch of 1)."""
+    cams: the camera tensors of `unproject_views` (batch of 1). Where the map is a scaled (and
+    shifted) image and K has no skew (every rig here), K and the map affine fold into one scale
+    and offset per axis and the image bounds become map bounds: a few tensor operations fewer."""
 
     def __init__(self, cams: dict[str, torch.Tensor]) -> None:
-        K, R, t = (cams[k][0].float() for k in ("K", "R", "t"))             # (V, 3, 3), (V, 3)
-        dist = cams["dist"][0].float()                                     # (V, 5)
-        A = cams["map_to_image"][0].float()                                # (V, 2, 3)
-        size = cams["image_size"][0].float()                               # (V, 2) [w, h]
-        self.V = K.shape[0]
-        self.R, self.t = R.reshape(-1, 3), t.reshape(-1, 1)                # (3V, 3), (3V, 1)
-        self.r2_limit = r2_limit_torch(K, size)[:, None]                   # (V, 1)
-        col = dist[:, :, None]                                             # (V, 5, 1)
-        self.k1, self.k2, self.p1, self.p2, self.k3 = col.unbind(1)
-        self.radial = bool((dist[:, [0, 1, 4]] != 0).any())
+        dev = cams["K"].device
+        K, R, t, dist, A, size = (cams[k][0].double().cpu().numpy() for k in
+                                  ("K", "R", "t", "dist", "map_to_image", "image_size"))
+        V = self.V = len(K)
+
+        def col(x: np.ndarray) -> torch.Tensor:                            # (V,) -> (V, 1)
+            return torch.as_tensor(np.asarray(x).reshape(V, 1), dtype=torch.float32, device=dev)
+        self.R = torch.as_tensor(R.reshape(-1, 3), dtype=torch.float32, device=dev)  # (3V, 3)
+        self.t = torch.as_tensor(t.reshape(-1, 1), dtype=torch.float32, device=dev)  # (3V, 1)
+        self.r2_limit = r2_limit_torch(cams["K"][0].float(), cams["image_size"][0].float())[:, None]
+        self.k1, self.k2, self.p1, self.p2, self.k3 = (col(dist[:, i]) for i in range(5))
+        self.radial, self.cubic = bool((dist[:, [0, 1, 4]] != 0).any()), bool((dist[:, 4] != 0).any())
         self.tangential = bool((dist[:, 2:4] != 0).any())
-        self.K = K
-        self.skew = bool((K[:, 0, 1] != 0).any())
-        # image pixel (u, v) -> padded map pixel: A^-1 ((u, v) - b) + PAD
-        self.Ainv = torch.linalg.inv(A[:, :, :2])                          # (V, 2, 2)
-        self.m0 = PAD - (self.Ainv @ A[:, :, 2:])[..., 0]                  # (V, 2)
-        self.diagonal = bool((self.Ainv[:, 0, 1] == 0).all() and (self.Ainv[:, 1, 0] == 0).all())
-        self.width, self.height = size[:, :1], size[:, 1:]                # (V, 1)
+        Ainv = np.linalg.inv(A[:, :, :2])                                  # image -> map pixels
+        m0 = PAD - (Ainv @ A[:, :, 2:])[..., 0]                            # (V, 2)
+        self.simple = bool((K[:, 0, 1] == 0).all() and (Ainv[:, 0, 1] == 0).all()
+                           and (Ainv[:, 1, 0] == 0).all() and (np.diagonal(Ainv, 0, 1, 2) > 0).all())
+        if self.simple:                         # map pixel = scale * distorted coordinate + offset
+            self.scale = (col(Ainv[:, 0, 0] * K[:, 0, 0]), col(Ainv[:, 1, 1] * K[:, 1, 1]))
+            self.offset = (col(Ainv[:, 0, 0] * K[:, 0, 2] + m0[:, 0]),
+                           col(Ainv[:, 1, 1] * K[:, 1, 2] + m0[:, 1]))
+            self.low = (col(-0.5 * Ainv[:, 0, 0] + m0[:, 0]), col(-0.5 * Ainv[:, 1, 1] + m0[:, 1]))
+            self.high = (col((size[:, 0] - 0.5) * Ainv[:, 0, 0] + m0[:, 0]),
+                         col((size[:, 1] - 0.5) * Ainv[:, 1, 1] + m0[:, 1]))
+        self.K = torch.as_tensor(K, dtype=torch.float32, device=dev)
+        self.Ainv = torch.as_tensor(Ainv, dtype=torch.float32, device=dev)
+        self.m0 = torch.as_tensor(m0, dtype=torch.float32, device=dev)
+        self.width, self.height = col(size[:, 0]), col(size[:, 1])
 
     def __call__(self, points: torch.Tensor
                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -62,7 +75,7 @@ class MapProjector:
         r2 = torch.addcmul(x * x, y, y)
         xd, yd = x, y
         if self.radial:                                                    # 1 + k1 r2 + k2 r2^2 + k3 r2^3
-            radial = torch.addcmul(self.k2, r2, self.k3)
+            radial = torch.addcmul(self.k2, r2, self.k3) if self.cubic else self.k2
             radial = torch.addcmul(self.k1, r2, radial)
             radial = torch.addcmul(torch.ones_like(r2), r2, radial)
             xd, yd = x * radial, y * radial
@@ -70,19 +83,19 @@ class MapProjector:
             xy2 = 2 * x * y
             xd = xd + self.p1 * xy2 + self.p2 * (r2 + 2 * x * x)
             yd = yd + self.p1 * (r2 + 2 * y * y) + self.p2 * xy2
-        K = self.K
-        u = torch.addcmul(K[:, 0, 2, None], xd, K[:, 0, 0, None])          # image pixels
-        if self.skew:
-            u = u + K[:, 0, 1, None] * yd
-        v = torch.addcmul(K[:, 1, 2, None], yd, K[:, 1, 1, None])
         seen = (z > 1e-6) & (r2 <= self.r2_limit)
+        if self.simple:
+            mx = torch.addcmul(self.offset[0], xd, self.scale[0])
+            my = torch.addcmul(self.offset[1], yd, self.scale[1])
+            seen &= (mx >= self.low[0]) & (mx <= self.high[0]) & (my >= self.low[1]) \
+                & (my <= self.high[1])
+            return mx, my, seen
+        K, Ai, m0 = self.K, self.Ainv, self.m0
+        u = torch.addcmul(K[:, 0, 2, None], xd, K[:, 0, 0, None]) + K[:, 0, 1, None] * yd
+        v = torch.addcmul(K[:, 1, 2, None], yd, K[:, 1, 1, None])          # image pixels
         seen &= (u >= -0.5) & (u <= self.width - 0.5) & (v >= -0.5) & (v <= self.height - 0.5)
-        Ai, m0 = self.Ainv, self.m0
-        mx = torch.addcmul(m0[:, 0, None], u, Ai[:, 0, 0, None])
-        my = torch.addcmul(m0[:, 1, None], v, Ai[:, 1, 1, None])
-        if not self.diagonal:
-            mx = mx + Ai[:, 0, 1, None] * v
-            my = my + Ai[:, 1, 0, None] * u
+        mx = torch.addcmul(m0[:, 0, None], u, Ai[:, 0, 0, None]) + Ai[:, 0, 1, None] * v
+        my = torch.addcmul(m0[:, 1, None], v, Ai[:, 1, 1, None]) + Ai[:, 1, 0, None] * u
         return mx, my, seen
 
 
@@ -114,27 +127,40 @@ def clamp_out(x: torch.Tensor, size: int) -> torch.Tensor:
 
 
 class VolumeHeat:
-    """The network's 3D joint heatmaps (>= 14, X, Y, Z) at world points (trilinear, 0 outside)."""
+    """The network's 3D joint heatmaps (>= 14, X, Y, Z) at world points (trilinear, 0 outside).
+
+    Trilinear is the mix of the bilinear samples of the two Z slices around a point: every
+    (joint, Z) slice (X, Y) is a tile of one 2D atlas (joints down, slices across, zero tiles
+    for the slices just outside the grid, `_GAP` zeros between tiles), so a call is one bilinear
+    grid_sample of two samples per point (CPU grid_sample is vectorized in 2D, not in 3D)."""
 
     def __init__(self, heat: torch.Tensor, grid: VoxelGrid) -> None:
-        self.atlas = Atlas(heat[None, :NUM_JOINTS].float())                # along X
-        dev = heat.device
-        self.origin = torch.as_tensor(grid.origin, dtype=torch.float32, device=dev)
-        self.scale = 2.0 / (grid.voxel_size * (torch.tensor(grid.shape, dtype=torch.float32,
-                                                               device=dev) - 1))
+        h = heat[:NUM_JOINTS].float()                                      # (J, X, Y, Z)
+        J, X, Y, Z = h.shape
+        tiles = h.new_zeros(J, X + _GAP, Z + 3, Y + _GAP)                 # slices -1 .. Z + 1
+        tiles[:, :X, 1:Z + 1, :Y] = h.permute(0, 1, 3, 2)
+        self.image = tiles.reshape(1, 1, J * (X + _GAP), (Z + 3) * (Y + _GAP))
+        self.shape, self.Y = (X, Y, Z), Y
+        self.origin = torch.as_tensor(grid.origin, dtype=torch.float32, device=heat.device)
         self.voxel = float(grid.voxel_size)
 
     def at(self, types: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
         """Heatmap of each row's joint type types[k] at its points (K, M, 3) -> (K, M)."""
         K, M, _ = points.shape
-        g = torch.empty((K, M, 3), dtype=torch.float32, device=points.device)  # (z, y, x)
-        torch.sub(points[..., 2], self.origin[2], out=g[..., 0]).mul_(self.scale[2]).sub_(1.0)
-        torch.sub(points[..., 1], self.origin[1], out=g[..., 1]).mul_(self.scale[1]).sub_(1.0)
-        x = self.atlas.along((points[..., 0] - self.origin[0]) / self.voxel, types)
-        torch.mul(x, 2.0 / (self.atlas.length - 1), out=g[..., 2]).sub_(1.0)  # align_corners
-        out = F.grid_sample(self.atlas.image, g.reshape(1, 1, 1, -1, 3), mode="bilinear",
-                            padding_mode="zeros", align_corners=True)
-        return out.reshape(K, M)
+        X, Y, Z = self.shape
+        H, W = self.image.shape[-2:]
+        v = (points - self.origin) / self.voxel                            # voxel indices
+        row = clamp_out(v[..., 0], X) + ((X + _GAP) * types).to(v.dtype)[:, None]
+        z = torch.nan_to_num(v[..., 2], nan=-1.0).clamp_(-1.0, float(Z))
+        z0 = z.floor()
+        col = clamp_out(v[..., 1], Y).add_(z0 + 1, alpha=Y + _GAP)         # slice z0's tile
+        g = torch.empty((1, 2, K * M, 2), dtype=torch.float32, device=points.device)
+        g[0, :, :, 1] = (2 * row.reshape(-1) + 1) / H - 1                  # align_corners=False
+        torch.mul(col.reshape(-1), 2.0 / W, out=g[0, 0, :, 0]).add_(1.0 / W - 1.0)
+        torch.add(g[0, 0, :, 0], 2.0 * (Y + _GAP) / W, out=g[0, 1, :, 0])  # slice z0 + 1
+        out = F.grid_sample(self.image, g, mode="bilinear", padding_mode="zeros",
+                            align_corners=False).reshape(2, K, M)
+        return torch.lerp(out[0], out[1], z - z0)
 
 
 def _grid2d(atlas: Atlas, width: int, mx: torch.Tensor, my: torch.Tensor,
