@@ -159,3 +159,12 @@ def test_the_split_2d_graph_computes_the_same_network() -> None:
         a, b = model(x), split(x)
     assert a.shape == b.shape == (2, 57, 8, 12)
     assert float((a - b).abs().max()) < 1e-4
+
+
+def test_an_unwritable_cache_is_one_line_naming_the_remedy(tmp_path, monkeypatch) -> None:
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("")
+    monkeypatch.setenv("LIGHT3DPOSE_CACHE", str(blocker))
+    with pytest.raises(EstimatorError) as info:
+        Estimator(config(model="identity", backend="openvino"), {})
+    assert "LIGHT3DPOSE_CACHE" in str(info.value) and "\n" not in str(info.value)

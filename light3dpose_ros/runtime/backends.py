@@ -3,8 +3,8 @@ ONNX Runtime (here). Unprojection, decoding and refinement always stay in torch.
 
 `resolve_backend("auto", device)` picks the path measured fastest on the machine kind
 (docs/performance.md): torch on CUDA; OpenVINO on a CPU (bf16 where the CPU has AMX: 2D net
-about 2x, V2V about 1.7x torch bf16; f32 elsewhere: 2D 79 vs 172 ms per view for torch fp32);
-torch when openvino is not installed.
+about 1.8-2x, V2V about 1.6x torch bf16; f32 elsewhere: 2D 79 vs 172 ms per view for torch
+fp32); torch when openvino is not installed.
 
 A runner is built from the torch module: its ONNX export is cached on disk next to the 2D
 weights (`<cache>/compiled/`, keyed by a hash of the weights, the input shape and the export
@@ -100,10 +100,16 @@ def weights_key(model: torch.nn.Module, *extra: Any) -> str:
 def cached_onnx(name: str, key: str, build: Callable[[], bytes]) -> Path:
     """`<compiled>/<name>-<key>.onnx`, exported with `build` when it is not there yet."""
     path = compiled_dir() / f"{name}-{key}.onnx"
-    if not path.is_file():
+    try:
+        if path.is_file():
+            path.touch()                       # newest use first: prune() drops the unused
+            return path
         LOG.info("exporting %s to %s (once; later starts reuse it)", name, path)
         onnx_io.write_atomic(path, build())
-        prune(compiled_dir())
+    except OSError as exc:
+        raise BackendError(f"cannot write the compiled-model cache {path}: {exc}; set "
+                           "LIGHT3DPOSE_CACHE to a writable folder (or use backend torch)") from exc
+    prune(compiled_dir())
     return path
 
 
@@ -209,9 +215,6 @@ class OnnxRuntimeRunner(_PerThreadCount):
     def _run(self, built: Any, x: np.ndarray) -> np.ndarray:
         session, name = built
         return session.run(None, {name: x})[0]
-
-
-Runner = Callable[[np.ndarray], np.ndarray]
 
 
 def _runner(backend: str, path: Path, precision: str, threads: int, device: torch.device) -> Any:
