@@ -27,6 +27,7 @@ from ..node_core import NODE_NAME, NodeCore
 from .convert import (ConvertError, camera_from_info, compressed_to_bgr, image_to_bgr,
                       intrinsics_disagreement)
 from .markers import MarkerStyle, SkeletonMarkers, pose_array, rclpy_factory
+from .skeleton_topic import SkeletonTopic
 from .params import FuseSettings, InputSettings, Table, settings
 
 T = TypeVar("T")
@@ -242,7 +243,8 @@ def convert_input(core: NodeCore, name: str, topic: str, stamp_ns: int, received
 
 
 class ResultPublisher:
-    """`~/markers` (MarkerArray) and `~/poses` (PoseArray) of one set's people."""
+    """`~/markers` (MarkerArray), `~/poses` (PoseArray) and `~/skeletons` (Skeleton3DArray, where
+    light3dpose_msgs is built: ros/skeleton_topic.py) of one set's people, one stamp and frame."""
 
     def __init__(self, node: Node, s: FuseSettings) -> None:
         self.frame_id, self.missing = s.frame_id, s.pose_array_missing
@@ -251,15 +253,17 @@ class ResultPublisher:
                                        MarkerStyle(lifetime=s.marker_lifetime))
         self.markers_pub = node.create_publisher(MarkerArray, "~/markers", RESULT_QOS)
         self.poses_pub = node.create_publisher(PoseArray, "~/poses", RESULT_QOS)
+        self.skeletons = SkeletonTopic(node, RESULT_QOS, self.make, s.frame_id)
 
-    def __call__(self, people: list, stamp_ns: int) -> None:
+    def __call__(self, people: list, stamp_ns: int, num_cameras: int = 0) -> None:
         self.markers_pub.publish(self.markers.build(people, stamp_ns))
         self.poses_pub.publish(pose_array(self.make, people, stamp_ns, self.frame_id,
                                           self.missing))
+        self.skeletons.publish(people, stamp_ns, num_cameras)
 
     def describe(self) -> str:
-        return (f"publishing {self.markers_pub.topic_name} and {self.poses_pub.topic_name} in "
-                f"frame {self.frame_id!r}")
+        return (f"publishing {self.markers_pub.topic_name}, {self.poses_pub.topic_name} and "
+                f"{self.skeletons.topic_name} in frame {self.frame_id!r}")
 
 
 class DiagnosticsPublisher:

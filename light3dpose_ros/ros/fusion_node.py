@@ -8,8 +8,9 @@ node, and runs the Estimator's volumetric half (`Estimator.fuse`: unprojection, 
 tracker) in the worker thread on the newest set.
 
 It publishes exactly what the single node publishes, with the same builders: `~/markers`,
-`~/poses` and `/diagnostics`; its default node name is the single node's (`light3dpose`), so its
-outputs are `/light3dpose/markers` and `/light3dpose/poses` and it takes the same params file.
+`~/poses`, `~/skeletons` and `/diagnostics`; its default node name is the single node's
+(`light3dpose`), so its outputs are `/light3dpose/markers`, `/light3dpose/poses` and
+`/light3dpose/skeletons` and it takes the same params file.
 Like the single node it is a thin shell over `node_core.NodeCore`, with the same parameter
 groups for the volumetric half (thresholds, the detection space -> grid rule, tracker, result
 topics) and the same input, synchronizer, throttled rejects and counters (`ros/common.py`).
@@ -174,7 +175,7 @@ class FusionNode(Node):
             self.core.reject("fusion", "maps_set", str(exc))
             return None
         job.times["fuse"] = time.perf_counter() - t0
-        self.publish(people, job.stamp_ns)
+        self.publish(people, job.stamp_ns, len(view_maps))
         job.people = len(people)
         return job
 

@@ -9,16 +9,17 @@ default) the 2D stage (`Estimator.views`) of the next set overlaps the volumetri
 threads; results leave in stamp order. Publishes
 
 - `~/markers` visualization_msgs/MarkerArray (per person: joints, limbs, id label; DELETEALL when
-  people vanish), `~/poses` geometry_msgs/PoseArray (all joints, CMU14 order per person), both
-  stamped with the synchronized set's stamp (its newest image) in the world frame `frame_id`;
+  people vanish), `~/poses` geometry_msgs/PoseArray (all joints, CMU14 order per person),
+  `~/skeletons` light3dpose_msgs/Skeleton3DArray (ids, joints, joint scores and sources; off,
+  said once, where that package is not built: ros/skeleton_topic.py), all stamped with the
+  synchronized set's stamp (its newest image) in the world frame `frame_id`;
 - `/diagnostics` diagnostic_msgs/DiagnosticArray at `stats_period`: fps, latency (last image in
   -> skeletons out), both stages' times, and a counter for every drop and every rejected input.
 
 Intrinsics come from CameraInfo (extrinsics always from the calibration file); a CameraInfo that
 disagrees with the file is warned about. Bad input never stops the node: each kind of problem
 is counted and warned about at most once per `warn_interval` per topic.
-The Skeleton3DArray type (msg_defs/) is written to bags by `light3dpose replay`; live it needs an
-interface package, which this pure-Python package does not build.
+`light3dpose replay` writes the same Skeleton3DArray messages to bags.
 
 Parameters (defaults below; the same values ship in config/node.yaml) are declared up front and
 read once; list-valued ones accept a YAML list or a comma-separated string. The node is a thin
@@ -165,7 +166,7 @@ class Light3DPoseNode(Node):
         t0 = time.perf_counter()
         people = self.estimator.fuse(job.data, job.stamp_ns)
         job.times["fuse"] = time.perf_counter() - t0
-        self.publish(people, job.stamp_ns)
+        self.publish(people, job.stamp_ns, len(job.data))
         job.people = len(people)
         return job
 
