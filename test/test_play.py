@@ -118,14 +118,16 @@ def test_play_loop_repeats_until_sigterm_and_skips_types_without_python_package(
     results = ResultTopics()
     with BagWriter(bag) as w:
         results.declare(w)
+        w.add_topic("/other", "nopkg_msgs/msg/Thing", ("ros2msg", "int32 x"))
         for k in range(3):
             person = Skeleton3D(np.random.default_rng(k).normal(size=(14, 3)), np.ones(14), 1.0, k)
             results.write(w, 1_000_000_000 + k * 100_000_000, [person])
+            w.write("/other", 1_000_000_000 + k * 100_000_000, b"\x00\x01\x00\x00" + bytes(4))
     domain = ros_domain
     lis = listener(domain)
     lis.listen("/light3dpose/markers", MarkerArray)
     proc = _play(domain, str(bag), "--loop", "--wait-for-subscribers", "20",
-                 "--topics", "/light3dpose/markers", "/light3dpose/skeletons")
+                 "--topics", "/light3dpose/markers", "/other")
     lis.spin_until(lambda: len(lis.got["/light3dpose/markers"]) >= 7, timeout=60)
     proc.send_signal(signal.SIGTERM)
     out, _ = proc.communicate(timeout=30)
@@ -135,9 +137,8 @@ def test_play_loop_repeats_until_sigterm_and_skips_types_without_python_package(
     stamps = [_stamp(m.markers[0]) for _, m in got]
     assert stamps[:6] == [1_000_000_000 + k * 100_000_000 for k in range(3)] * 2
     assert got[0][1].markers[0].ns == "person_0"
-    # Skeleton3DArray has no installed Python package: skipped with a warning, not a crash
-    assert "/light3dpose/skeletons: type light3dpose_msgs/msg/Skeleton3DArray has no installed" \
-        in out
+    # a type without an installed Python package: skipped with a warning, not a crash
+    assert "/other: type nopkg_msgs/msg/Thing has no installed" in out
 
 
 def test_the_node_answers_the_played_sample_bag(listener, tmp_path, ros_domain):

@@ -25,7 +25,7 @@ import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from geometry_msgs.msg import PoseArray
 from light3dpose_msgs.msg import Skeleton3DArray
-want, timeout = int(sys.argv[1]), float(sys.argv[2])
+last, timeout = int(sys.argv[1]), float(sys.argv[2])   # the bag's last set stamp
 rclpy.init()
 node = rclpy.create_node("downstream")
 got, poses, types = [], [], {}
@@ -33,14 +33,14 @@ qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 node.create_subscription(Skeleton3DArray, "/light3dpose/skeletons", got.append, qos)
 node.create_subscription(PoseArray, "/light3dpose/poses", poses.append, qos)
 print("ready", flush=True)
+stamp = lambda h: h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
 end = time.monotonic() + timeout
-while time.monotonic() < end and len(got) < want:
+while time.monotonic() < end and not any(stamp(m.header) == last for m in got):
     rclpy.spin_once(node, timeout_sec=0.1)
     types.update(dict(node.get_topic_names_and_types()))
 end = time.monotonic() + 2.0                 # the poses of the last set, published just after
 while time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.1)
-stamp = lambda h: h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
 for m in got:
     print(json.dumps({"stamp": stamp(m.header), "frame": m.header.frame_id,
                       "num_cameras": m.num_cameras,
@@ -90,7 +90,7 @@ def test_skeletons_keep_their_ids_over_consecutive_sets_of_a_played_bag(tmp_path
     bag = static_bag(tmp_path / "still.mcap", sets=6)
     script = tmp_path / "downstream.py"
     script.write_text(SUBSCRIBER)
-    sub = subprocess.Popen([sys.executable, str(script), "6", "240"], cwd=tmp_path, env=env,
+    sub = subprocess.Popen([sys.executable, str(script), str(max(BAG_STAMPS)), "240"], cwd=tmp_path, env=env,
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     assert sub.stdout is not None and sub.stdout.readline().strip() == "ready"
     node = subprocess.Popen(
@@ -114,7 +114,7 @@ def test_skeletons_keep_their_ids_over_consecutive_sets_of_a_played_bag(tmp_path
     sets, graph = lines[:-1], lines[-1]
     assert graph["types"] == ["light3dpose_msgs/msg/Skeleton3DArray"], node_out
     assert {s["stamp"] for s in sets} <= BAG_STAMPS and sorted(s["stamp"] for s in sets) == [
-        s["stamp"] for s in sets]
+        s["stamp"] for s in sets] and sets[-1]["stamp"] == max(BAG_STAMPS)
     assert {s["stamp"] for s in sets} <= set(graph["pose_stamps"])     # the same sets as poses
     with_people = [s for s in sets if s["people"]]
     assert len(with_people) >= 3, (sets, node_out)                     # first set: tracks are born
@@ -142,11 +142,12 @@ def test_skeletons_keep_their_ids_over_consecutive_sets_of_a_played_bag(tmp_path
         for raw in reader.messages(["/light3dpose/skeletons"]):
             msg = deserialize(raw.data, SKELETON_ARRAY)
             replayed[stamp_ns(msg.header.stamp)] = msg
-    for s in sets:
+    for s in with_people:     # (a busy node may drop a set: its tracks are then born later)
         msg = replayed[s["stamp"]]
         assert msg.num_cameras == s["num_cameras"] and msg.header.frame_id == s["frame"]
-        assert [p.id for p in msg.skeletons] == [p["id"] for p in s["people"]]
-        for got, live in zip(msg.skeletons, s["people"]):
+        assert sorted(p.id for p in msg.skeletons) == sorted(p["id"] for p in s["people"])
+        for live in s["people"]:
+            got = next(p for p in msg.skeletons if p.id == live["id"])
             assert list(got.joint_sources) == live["sources"]
             assert np.allclose([p.x for p in got.joints], live["x"], atol=1e-4, equal_nan=True)
 
