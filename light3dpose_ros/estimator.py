@@ -119,7 +119,7 @@ class Estimator:
             self._load_volumetric(net, net_cfg, space, space_center, space_size)
         self.cameras: dict[str, Camera] = dict(cameras)
         self._scaled: dict[tuple[str, int, int], Camera] = {}
-        self._tensors: OrderedDict[tuple, dict[str, torch.Tensor]] = OrderedDict()
+        self._tensors: OrderedDict[tuple, Any] = OrderedDict()   # -> CameraTensors
         self._views2d = views2d
         self.tracker = None
         if cfg.tracker.enabled and volumetric:
@@ -300,7 +300,7 @@ class Estimator:
             paf = paf.to(self.device, torch.float32)                   # (1, V, 13, 2, h, w)
             cams = self._camera_tensors(names, [view_maps[n] for n in names])
             with torch.inference_mode():
-                feats = view_features(heat, paf, cams["R"], self.net_cfg.feature_mode)
+                feats = view_features(heat, paf, cams.R, self.net_cfg.feature_mode)
                 volume = unproject_views(feats, cams, self._points)    # (1, C, X, Y, Z)
                 out = self._run_net(volume)                            # (1, 53, X, Y, Z)
                 people = decode(out[0], self.grid, self.cfg.decode)
@@ -326,9 +326,9 @@ class Estimator:
                 return self.net(volume).float()
         return self.net(volume)
 
-    def _camera_tensors(self, names: Sequence[str], maps: Sequence[ViewMaps]
-                        ) -> dict[str, torch.Tensor]:
-        """K, dist, R, t, map_to_image, image_size as (1, V, ...) tensors, cached per view set."""
+    def _camera_tensors(self, names: Sequence[str], maps: Sequence[ViewMaps]) -> Any:
+        """The views' CameraTensors (model/unproject.stack_cameras), cached per view set."""
+        from .model.unproject import stack_cameras
         key = tuple((n, m.camera.K.tobytes(), m.camera.dist.tobytes(), m.camera.R.tobytes(),
                      m.camera.t.tobytes(), m.camera.width, m.camera.height,
                      m.map_to_image.tobytes()) for n, m in zip(names, maps))
@@ -336,15 +336,8 @@ class Estimator:
         if hit is not None:
             self._tensors.move_to_end(key)
             return hit
-        cams = [m.camera for m in maps]
-        f32 = torch.float32
-
-        def stack(values: list[np.ndarray]) -> torch.Tensor:
-            return torch.as_tensor(np.stack(values)[None], dtype=f32, device=self.device)
-        out = {"K": stack([c.K for c in cams]), "dist": stack([c.dist for c in cams]),
-               "R": stack([c.R for c in cams]), "t": stack([c.t for c in cams]),
-               "map_to_image": stack([m.map_to_image for m in maps]),
-               "image_size": stack([np.array([c.width, c.height], float) for c in cams])}
+        out = stack_cameras([m.camera for m in maps], [m.map_to_image for m in maps],
+                            self.device, torch.float32)
         self._tensors[key] = out
         while len(self._tensors) > _CAMERA_CACHE:
             self._tensors.popitem(last=False)

@@ -252,8 +252,8 @@ def test_batched_sampling_equals_map_grid_and_per_joint_sampling() -> None:
         + 1.5 * torch.randn(28, 50, 3, generator=gen)                    # some leave the views
     joint = torch.arange(14).repeat(2)
     project = MapProjector(cams)
-    grid, seen = map_grid(points.reshape(1, 1, -1, 3), cams["K"], cams["dist"], cams["R"],
-                          cams["t"], cams["map_to_image"], cams["image_size"], heat.shape[-2:])
+    grid, seen = map_grid(points.reshape(1, 1, -1, 3), cams.K, cams.dist, cams.R,
+                          cams.t, cams.map_to_image, cams.image_size, heat.shape[-2:])
     _, _, mine = project(points.reshape(-1, 3))
     assert torch.equal(mine, seen[0]) and 0.2 < seen.float().mean() < 0.9
     values, vseen = ViewHeat(heat, project).per_view(joint, points)

@@ -149,7 +149,7 @@ def test_stack_cameras_and_bf16_maps() -> None:
     cam = stack_cameras(cams, A)
     ref = batch_tensors(cams, np.stack(A), torch.float32)
     for k, v in ref.items():
-        torch.testing.assert_close(cam[k], v)
+        torch.testing.assert_close(getattr(cam, k), v)
     maps = torch.rand(1, 3, 4, h, w)
     pts = CPU_GRID.centers()[::4, ::4, ::4][None]
     full = unproject_views(maps, cam, pts)

@@ -58,6 +58,7 @@ from scipy.spatial import cKDTree
 
 from ..config import DecodeConfig
 from ..layout import CMU14_LIMBS, NOMINAL_LIMB_LENGTH, NUM_JOINTS
+from ..model.unproject import CameraTensors
 from ..model.voxels import VoxelGrid
 from ..skeleton import Skeleton3D
 from .sampling import MapProjector, ViewHeat, ViewPafs, VolumeHeat
@@ -395,12 +396,12 @@ def _complete_from_volume(volume: VolumeHeat, joints: np.ndarray, scores: np.nda
 
 
 def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
-                  cams: dict[str, torch.Tensor], cfg: DecodeConfig,
+                  cams: CameraTensors, cfg: DecodeConfig,
                   volume: torch.Tensor | None = None, grid: VoxelGrid | None = None,
                   paf: torch.Tensor | None = None) -> list[Skeleton3D]:
     """People with joints refined on (and completed from) the 2D heatmaps; see the module doc.
 
-    heat (1, V, 14, h, w) the views' heatmaps; cams the camera tensors of `unproject_views`;
+    heat (1, V, 14, h, w) the views' heatmaps; cams the views' CameraTensors;
     volume (>= 14, X, Y, Z) the network output on `grid` (for the prior and `complete_volume`;
     without it they are skipped); paf (1, V, 13, 2, h, w) the views' PAFs (for `refine_paf`).
     Returns new Skeleton3D objects (person scores kept; `extra` counts "refined", "completed",

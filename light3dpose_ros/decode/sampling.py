@@ -23,28 +23,29 @@ import torch
 import torch.nn.functional as F
 
 from ..layout import NUM_JOINTS
-from ..model.unproject import PAD, pad_maps, r2_limit_torch
+from ..model.unproject import PAD, CameraTensors, pad_maps, r2_limit_torch
 from ..model.voxels import VoxelGrid
 
 
 class MapProjector:
     """World points -> pixel coordinates in the views' maps padded by PAD (map_grid's rule).
 
-    cams: the camera tensors of `unproject_views` (batch of 1). Where the map is a scaled (and
+    cams: the views' CameraTensors (batch of 1). Where the map is a scaled (and
     shifted) image and K has no skew (every rig here), K and the map affine fold into one scale
     and offset per axis and the image bounds become map bounds: a few tensor operations fewer."""
 
-    def __init__(self, cams: dict[str, torch.Tensor]) -> None:
-        dev = cams["K"].device
-        K, R, t, dist, A, size = (cams[k][0].double().cpu().numpy() for k in
-                                  ("K", "R", "t", "dist", "map_to_image", "image_size"))
+    def __init__(self, cams: CameraTensors) -> None:
+        dev = cams.K.device
+        K, R, t, dist, A, size = (x[0].double().cpu().numpy() for x in
+                                  (cams.K, cams.R, cams.t, cams.dist, cams.map_to_image,
+                                   cams.image_size))
         V = self.V = len(K)
 
         def col(x: np.ndarray) -> torch.Tensor:                            # (V,) -> (V, 1)
             return torch.as_tensor(np.asarray(x).reshape(V, 1), dtype=torch.float32, device=dev)
         self.R = torch.as_tensor(R.reshape(-1, 3), dtype=torch.float32, device=dev)  # (3V, 3)
         self.t = torch.as_tensor(t.reshape(-1, 1), dtype=torch.float32, device=dev)  # (3V, 1)
-        self.r2_limit = r2_limit_torch(cams["K"][0].float(), cams["image_size"][0].float())[:, None]
+        self.r2_limit = r2_limit_torch(cams.K[0].float(), cams.image_size[0].float())[:, None]
         self.k1, self.k2, self.p1, self.p2, self.k3 = (col(dist[:, i]) for i in range(5))
         self.radial, self.cubic = bool((dist[:, [0, 1, 4]] != 0).any()), bool((dist[:, 4] != 0).any())
         self.tangential = bool((dist[:, 2:4] != 0).any())

@@ -20,6 +20,7 @@ the result has the maps' dtype (bf16 maps give a bf16 volume, not bf16 projectio
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Sequence
 
 import numpy as np
@@ -124,23 +125,34 @@ def unproject(maps: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.
     return (total / count).reshape(B, C, *grid_shape).to(out_dtype)
 
 
+@dataclass(frozen=True)
+class CameraTensors:
+    """The views' cameras as tensors, batch first (what unprojection and refinement sample
+    with); built by `stack_cameras`."""
+
+    K: torch.Tensor             # (B, V, 3, 3)
+    dist: torch.Tensor          # (B, V, 5)
+    R: torch.Tensor             # (B, V, 3, 3)
+    t: torch.Tensor             # (B, V, 3)
+    map_to_image: torch.Tensor  # (B, V, 2, 3)
+    image_size: torch.Tensor    # (B, V, 2) [width, height]
+
+
 def stack_cameras(cameras: Sequence[Camera], map_to_image: Sequence[np.ndarray] | np.ndarray,
-                  device: Any = "cpu", dtype: torch.dtype = torch.float32
-                  ) -> dict[str, torch.Tensor]:
-    """The camera tensors `unproject_views` takes, batch of 1: K (1, V, 3, 3), dist (1, V, 5),
-    R, t, map_to_image (1, V, 2, 3), image_size (1, V, 2) [width, height]."""
+                  device: Any = "cpu", dtype: torch.dtype = torch.float32) -> CameraTensors:
+    """The CameraTensors of V views, batch of 1 (the values rounded once from float64)."""
     A = np.asarray(map_to_image, dtype=np.float64).reshape(len(cameras), 2, 3)
 
     def t(x: Any) -> torch.Tensor:
         return torch.as_tensor(np.asarray(x, dtype=np.float64), dtype=dtype, device=device)[None]
-    return {"K": t([c.K for c in cameras]), "dist": t([c.dist for c in cameras]),
-            "R": t([c.R for c in cameras]), "t": t([c.t for c in cameras]),
-            "map_to_image": t(A), "image_size": t([[c.width, c.height] for c in cameras])}
+    return CameraTensors(K=t([c.K for c in cameras]), dist=t([c.dist for c in cameras]),
+                         R=t([c.R for c in cameras]), t=t([c.t for c in cameras]),
+                         map_to_image=t(A),
+                         image_size=t([[c.width, c.height] for c in cameras]))
 
 
-def unproject_views(maps: torch.Tensor, cameras: dict[str, torch.Tensor],
+def unproject_views(maps: torch.Tensor, cameras: CameraTensors,
                     points: torch.Tensor, view_mask: torch.Tensor | None = None) -> torch.Tensor:
-    """`unproject` with the camera tensors in a dict (keys K, dist, R, t, map_to_image,
-    image_size), as a data loader or the estimator batches them."""
-    return unproject(maps, cameras["K"], cameras["dist"], cameras["R"], cameras["t"],
-                     cameras["map_to_image"], cameras["image_size"], view_mask, points)
+    """`unproject` with the views' CameraTensors, as the estimator batches them."""
+    return unproject(maps, cameras.K, cameras.dist, cameras.R, cameras.t,
+                     cameras.map_to_image, cameras.image_size, view_mask, points)
