@@ -182,8 +182,13 @@ def build_estimator(args: argparse.Namespace, calib: Any) -> Any:
                          f"got {args.space_size}")
     if not 0 <= args.min_score < math.inf:
         raise ValueError(f"--min-score: expected a finite number >= 0, got {args.min_score}")
-    return Estimator.for_maps(cfg, space=calib.space, space_center=args.space_center,
-                              space_size=args.space_size)
+    try:
+        return Estimator.for_maps(cfg, space=calib.space, space_center=args.space_center,
+                                  space_size=args.space_size)
+    except ValueError as exc:
+        if args.space_size is None and calib.space is not None:  # the file's space
+            raise ValueError(f"{calib.source}: key 'space': {exc}") from exc
+        raise
 
 
 def _summary(rejected: dict[tuple[str, str | None], list[int]]) -> str:

@@ -98,6 +98,8 @@ def refine(heat: np.ndarray, idx: np.ndarray, window: int, padded: _Padded | Non
     """Heatmap-weighted mean voxel index (n, 3) float64 over the window around each peak."""
     if window % 2 != 1:
         raise ValueError(f"window must be odd, got {window}")
+    if len(idx) == 0:                      # no peak (e.g. views that see nobody)
+        return np.zeros((0, 3))
     r = window // 2
     pad = padded if padded is not None and padded.r >= r else _Padded(heat, r)
     dims = np.array(heat.shape[1:])
