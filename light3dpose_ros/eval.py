@@ -26,6 +26,7 @@ from typing import Any, Iterable, Sequence
 import numpy as np
 
 from .config import BACKENDS
+from .outfiles import write_text_atomic
 
 PANOPTIC_VIEWS = ("00_03", "00_06", "00_12", "00_13", "00_23", "00_01", "00_09", "00_16",
                   "00_20", "00_27")
@@ -269,7 +270,7 @@ def run(args: argparse.Namespace) -> int:
         def slim(r: dict) -> dict:
             return {k: slim(x) if k == "oracle" else x for k, x in r.items() if k != "persons"}
         results = {name: {str(v): slim(r) for v, r in c.items()} for name, c in curves.items()}
-        Path(args.json).write_text(json.dumps(
+        write_text_atomic(args.json, json.dumps(
             {"model": est.model_source, "refine": est.cfg.decode.refine,
              "complete": completion, "complete_volume": from_volume, "results": results},
             indent=1))

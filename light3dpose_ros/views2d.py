@@ -371,9 +371,13 @@ def run(args: argparse.Namespace) -> int:
         panels.append(panel)
     width = max(p.shape[1] for p in panels)
     sheet = np.concatenate([np.pad(p, ((0, 0), (0, width - p.shape[1]), (0, 0))) for p in panels])
-    args.output.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(args.output), sheet):
-        print(f"detect2d: could not write {args.output}", file=sys.stderr)
+    from .outfiles import atomic_output
+    try:
+        with atomic_output(args.output) as tmp:
+            if not cv2.imwrite(str(tmp), sheet):
+                raise OSError("OpenCV could not write it (is the suffix .png or .jpg?)")
+    except OSError as exc:
+        print(f"detect2d: could not write {args.output}: {exc}", file=sys.stderr)
         return 1
     print(f"wrote {args.output} ({sheet.shape[1]}x{sheet.shape[0]}), precision {views.precision}")
     return 0

@@ -76,8 +76,9 @@ def contact_sheet(images: Mapping[str, np.ndarray], cameras: Mapping[str, Camera
 
 
 def save_contact_sheet(path: str | Path, sheet: np.ndarray) -> Path:
+    from ..outfiles import atomic_output
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), sheet):
-        raise OSError(f"{path}: could not write the contact sheet (is the suffix .png?)")
+    with atomic_output(path) as tmp:     # renamed into place once written
+        if not cv2.imwrite(str(tmp), sheet):
+            raise OSError(f"{path}: could not write the contact sheet (is the suffix .png?)")
     return path

@@ -99,9 +99,10 @@ def save_checkpoint(path: str | Path, net: VolumetricNet, cfg: VolumetricConfig 
     """Write weights + config (+ plain-data `extra`: step, metrics, ...) to one file."""
     cfg = cfg or net.cfg
     state = {k: v.detach().cpu() for k, v in net.state_dict().items()}
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"format": CHECKPOINT_FORMAT, "config": to_dict(cfg), "state_dict": state,
-                "extra": dict(extra or {})}, str(path))
+    from ..outfiles import atomic_output
+    with atomic_output(path) as tmp:     # an existing checkpoint is replaced only by a whole one
+        torch.save({"format": CHECKPOINT_FORMAT, "config": to_dict(cfg), "state_dict": state,
+                    "extra": dict(extra or {})}, str(tmp))
 
 
 def load_checkpoint(path: str | Path, device: Any = "cpu"
