@@ -124,6 +124,7 @@ def test_joints_no_view_shows_come_from_the_volume_heatmap_with_a_low_score() ->
     assert np.isnan(without.joints[4]).all()
     out = refine_joints([person], heat, cams, cfg, volume, CPU_GRID)[0]
     assert out.extra["from_volume"] == 1 and out.extra["completed"] == 0
+    assert out.extra["volume_joints"] == [4]                 # Skeleton3D.msg's SOURCE_VOLUME
     assert np.linalg.norm(out.joints[4] - gt[0, 4]) < 0.08
     assert 0.0 < out.joint_scores[4] < cfg.refine_min_heat
     off = refine_joints([person], heat, cams, dataclasses.replace(cfg, complete_volume=False),
