@@ -32,6 +32,8 @@ def export_all(cfg: object, out_dir: Path, tolerance: float = onnx_io.PARITY_TOL
     """Export both networks of EstimatorConfig `cfg` into `out_dir` (see the module docstring)."""
     from ..config import to_dict
     from ..estimator import Estimator
+    import dataclasses
+    cfg = dataclasses.replace(cfg, backend="torch")  # type: ignore[type-var]  # the torch nets
     est = Estimator(cfg, {})                       # type: ignore[arg-type]
     views = est.views2d
     w, h = views.input_size
