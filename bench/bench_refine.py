@@ -1,15 +1,16 @@
 """Cost of the decoder (decode/skeletons.py, peaks.py) and of the refinement (decode/refine.py).
 
     .venv/bin/python bench/bench_refine.py [--against main] [--people 3,10] [--views 4]
-                                           [--reps 15] [--threads 1] [--device cpu]
+                                           [--reps 15] [--threads 1] [--device cpu] [--clock cpu]
 
 The shipped model's volumetric half on rendered noisy maps (synth/) of synthetic people seen by
 random cameras: one `Estimator.fuse` per scene records the inputs of the decoder and of the
 refinement, then each step runs alone `--reps` times. With `--against REV` the decode/ modules
 of that git revision are loaded beside this tree's and each repetition runs both, one after the
 other, so the two are measured side by side under the same load (on a shared machine compare
-ratios, not absolute times). Prints the median and best ms of each, the ratio of the medians
-and the largest joint difference between the two outputs.
+ratios, not absolute times; `--clock cpu` counts the thread's CPU time, which other processes
+disturb less than the wall clock). Prints the median and best ms of each, the ratio of the
+medians and the largest joint difference between the two outputs.
 """
 from __future__ import annotations
 
@@ -113,11 +114,15 @@ def main() -> int:
     p.add_argument("--reps", type=int, default=15)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                   help="wall: perf_counter; cpu: this thread's CPU time (CPU devices)")
     args = p.parse_args()
+    clock = time.thread_time if args.clock == "cpu" else time.perf_counter
     torch.set_num_threads(args.threads)
     est = make_estimator("", args.device, "auto")
     rev = load_revision(args.against) if args.against else {}
-    print(f"{est.describe()}\ntorch threads {args.threads}, {args.reps} repetitions"
+    print(f"{est.describe()}\ntorch threads {args.threads}, {args.reps} repetitions, "
+          f"{args.clock} clock"
           + (f", against {args.against}" if rev else "") + "\n")
     print("| people | views | decoded | step | median ms | best ms |"
           + (f" {args.against} median ms | {args.against} best ms | x faster | max diff mm |"
@@ -143,11 +148,11 @@ def main() -> int:
                         if fn is None:
                             continue
                         sync()
-                        t0 = time.perf_counter()
+                        t0 = clock()
                         outs[key] = fn(*step_args)
                         sync()
                         if rep:
-                            times[key].append(1e3 * (time.perf_counter() - t0))
+                            times[key].append(1e3 * (clock() - t0))
                 med = statistics.median(times["new"])
                 row = (f"| {people} | {views} | {len(ref_args[0])} | {name} | {med:.2f} | "
                        f"{min(times['new']):.2f} |")

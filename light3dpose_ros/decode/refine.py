@@ -190,22 +190,32 @@ def _parabola(lo: torch.Tensor, mid: torch.Tensor, hi: torch.Tensor) -> torch.Te
 
 def _search(vote: _Vote, types: torch.Tensor, start: torch.Tensor, cfg: DecodeConfig,
             steps: Sequence[float] | None = None) -> torch.Tensor:
-    """Coarse-to-fine maximum of each row's vote from start[k] (K, 3) -> (K, 3)."""
-    idx = torch.arange(len(start), device=start.device)
-    best, score, step = start, torch.zeros(len(start), device=start.device), 0.0
+    """Coarse-to-fine maximum of each row's vote from start[k] (K, 3) -> (K, 3). The
+    log-parabola through the best point and its two neighbours per axis takes them from the
+    last cube where the best point is inside it (only rows on its faces are sampled again)."""
+    dev = start.device
+    idx = torch.arange(len(start), device=dev)
+    best, score, step = start, torch.zeros(len(start), device=dev), 0.0
+    P = int(cfg.refine_points)
+    s = k = None
     for step in (cfg.refine_steps if steps is None else steps):
-        cube = torch.as_tensor(_cube_offsets(int(cfg.refine_points), float(step)),
-                               device=start.device)
-        cand = best[:, None] + cube[None]
+        cand = best[:, None] + torch.as_tensor(_cube_offsets(P, float(step)), device=dev)[None]
         s = vote(types, cand)
         k = s.argmax(1)
         best, score = cand[idx, k], s[idx, k]
-    if step > 0:                                                       # log-parabola per axis
-        eye = torch.eye(3, device=start.device) * float(step)
-        around = torch.cat([best[:, None] - eye[None], best[:, None] + eye[None]], 1)
-        s = vote(types, around)                                         # (K, 6)
-        offset = _parabola(s[:, :3], score[:, None], s[:, 3:])         # (K, 3)
-        best = best + offset * float(step)
+    if step > 0 and s is not None and k is not None:                  # log-parabola per axis
+        stride = torch.tensor([P * P, P, 1], device=dev)
+        at = torch.stack([k // (P * P), (k // P) % P, k % P], 1)       # (K, 3) cube position
+        inner = ((at > 0) & (at < P - 1)).all(1)
+        lo = s.gather(1, (k[:, None] - stride).clamp_min(0))            # (K, 3) best - step
+        hi = s.gather(1, (k[:, None] + stride).clamp_max(s.shape[1] - 1))  # best + step
+        if not bool(inner.all()):
+            out = torch.nonzero(~inner)[:, 0]
+            eye = torch.eye(3, device=dev) * float(step)
+            around = torch.cat([best[out, None] - eye[None], best[out, None] + eye[None]], 1)
+            sa = vote(types[out], around)                              # (K', 6)
+            lo[out], hi[out] = sa[:, :3], sa[:, 3:]
+        best = best + _parabola(lo, score[:, None], hi) * float(step)
     return best
 
 

@@ -23,7 +23,7 @@ import torch
 import torch.nn.functional as F
 
 from ..layout import NUM_JOINTS
-from ..model.unproject import PAD, CameraTensors, pad_maps, r2_limit_torch
+from ..model.unproject import PAD, CameraTensors, r2_limit_torch
 from ..model.voxels import VoxelGrid
 
 
@@ -105,14 +105,21 @@ _OUT = 3.0      # coordinates clamp to this far outside a map (where its value i
 
 
 class Atlas:
-    """Maps of T types (B, T, *S) stacked along their first axis with `_GAP` zero entries after
-    each, as a (B, 1, T (S[0] + _GAP), *S[1:]) array for grid_sample."""
+    """2D maps of T types (B, T, h, w), each padded by PAD replicated border pixels (the rule
+    of `model/unproject.pad_maps`) and followed by `_GAP` zero rows, stacked as one
+    (B, 1, T (h + 2 PAD + _GAP), w + 2 PAD) array for grid_sample (built in one allocation)."""
 
     def __init__(self, maps: torch.Tensor) -> None:
-        B, T, first, *rest = maps.shape
-        pad = [0, 0] * len(rest) + [0, _GAP]
-        self.image = F.pad(maps, pad).reshape(B, 1, T * (first + _GAP), *rest)
-        self.first, self.length = first, T * (first + _GAP)
+        B, T, h, w = maps.shape
+        first, width = h + 2 * PAD, w + 2 * PAD
+        out = maps.new_zeros(B, T, first + _GAP, width)
+        out[:, :, PAD:PAD + h, PAD:PAD + w] = maps
+        out[:, :, :PAD, PAD:PAD + w] = maps[:, :, :1]                      # replicate: rows
+        out[:, :, PAD + h:first, PAD:PAD + w] = maps[:, :, -1:]
+        out[:, :, :first, :PAD] = out[:, :, :first, PAD:PAD + 1]           # then columns
+        out[:, :, :first, PAD + w:] = out[:, :, :first, PAD + w - 1:PAD + w]
+        self.image = out.reshape(B, 1, T * (first + _GAP), width)
+        self.first, self.width, self.length = first, width, T * (first + _GAP)
 
     def along(self, x: torch.Tensor, types: torch.Tensor) -> torch.Tensor:
         """Coordinates x (..., K, M) along the first axis of each row's own map (row k of type
@@ -150,13 +157,14 @@ class VolumeHeat:
         K, M, _ = points.shape
         X, Y, Z = self.shape
         H, W = self.image.shape[-2:]
-        v = (points - self.origin) / self.voxel                            # voxel indices
-        row = clamp_out(v[..., 0], X) + ((X + _GAP) * types).to(v.dtype)[:, None]
-        z = torch.nan_to_num(v[..., 2], nan=-1.0).clamp_(-1.0, float(Z))
+        v = (points - self.origin) / self.voxel                            # voxel indices (finite)
+        row = v[..., 0].clamp(-_OUT, X - 1 + _OUT) + ((X + _GAP) * types).to(v.dtype)[:, None]
+        z = v[..., 2].clamp(-1.0, float(Z))
         z0 = z.floor()
-        col = clamp_out(v[..., 1], Y).add_(z0 + 1, alpha=Y + _GAP)         # slice z0's tile
+        col = v[..., 1].clamp(-_OUT, Y - 1 + _OUT).add_(z0 + 1, alpha=Y + _GAP)  # z0's tile
         g = torch.empty((1, 2, K * M, 2), dtype=torch.float32, device=points.device)
-        g[0, :, :, 1] = (2 * row.reshape(-1) + 1) / H - 1                  # align_corners=False
+        torch.mul(row.reshape(-1), 2.0 / H, out=g[0, 0, :, 1]).add_(1.0 / H - 1.0)
+        g[0, 1, :, 1] = g[0, 0, :, 1]                                      # align_corners=False
         torch.mul(col.reshape(-1), 2.0 / W, out=g[0, 0, :, 0]).add_(1.0 / W - 1.0)
         torch.add(g[0, 0, :, 0], 2.0 * (Y + _GAP) / W, out=g[0, 1, :, 0])  # slice z0 + 1
         out = F.grid_sample(self.image, g, mode="bilinear", padding_mode="zeros",
@@ -182,9 +190,8 @@ class ViewHeat:
 
     def __init__(self, heat: torch.Tensor, project: MapProjector) -> None:
         self.project, self.V = project, heat.shape[1]
-        padded = pad_maps(heat[0].float())                                 # (V, 14, h', w')
-        self.width = padded.shape[-1]
-        self.atlas = Atlas(padded)                                         # (V, 1, ., w')
+        self.atlas = Atlas(heat[0].float())                                # (V, 1, ., w')
+        self.width = self.atlas.width
 
     def per_view(self, types: torch.Tensor, points: torch.Tensor
                  ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -206,9 +213,8 @@ class ViewPafs:
     def __init__(self, paf: torch.Tensor, project: MapProjector) -> None:
         V, L, _, h, w = paf.shape[1:]
         self.project, self.V, self.L = project, V, L
-        padded = pad_maps(paf[0].float().reshape(V, 2 * L, h, w))         # (V, 2L, h', w')
-        self.width = padded.shape[-1]
-        self.atlas = Atlas(padded)                                         # (V, 1, ., w')
+        self.atlas = Atlas(paf[0].float().reshape(V, 2 * L, h, w))        # (V, 1, ., w')
+        self.width = self.atlas.width
 
     def limb(self, types: torch.Tensor, a: torch.Tensor, b: torch.Tensor, samples: int
              ) -> torch.Tensor:
