@@ -2,19 +2,22 @@
 
     .venv/bin/python bench/bench_refine.py [--against main] [--people 3,10] [--views 4]
                                            [--reps 15] [--threads 1] [--device cpu] [--clock cpu]
+                                           [--bag sample/panoptic_demo] [--bag-sets 3]
 
 The shipped model's volumetric half on rendered noisy maps (synth/) of synthetic people seen by
 random cameras: one `Estimator.fuse` per scene records the inputs of the decoder and of the
-refinement, then each step runs alone `--reps` times. With `--against REV` the decode/ modules
-of that git revision are loaded beside this tree's and each repetition runs both, one after the
-other, so the two are measured side by side under the same load (on a shared machine compare
-ratios, not absolute times; `--clock cpu` counts the thread's CPU time, which other processes
-disturb less than the wall clock). Prints the median and best ms of each, the ratio of the
-medians and the largest joint difference between the two outputs.
+refinement (with `--bag`, also the first sets of a recorded bag through `light3dpose replay`:
+real images, the real 2D network), then each step runs alone `--reps` times. With
+`--against REV` the decode/ modules of that git revision are loaded beside this tree's and each
+repetition runs both, one after the other, so the two are measured side by side under the same
+load (on a shared machine compare ratios, not absolute times; `--clock cpu` counts the thread's
+CPU time, which other processes disturb less than the wall clock). Prints the median and best
+ms of each, the ratio of the medians and the largest joint difference between the outputs.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib.util
 import statistics
 import subprocess
@@ -74,6 +77,24 @@ def load_revision(rev: str) -> dict[str, types.ModuleType]:
     return loaded
 
 
+class _AnyCameras(dict):
+    """Camera tensors readable both ways, by key (older revisions) and by attribute."""
+
+    def __getattr__(self, name: str) -> Any:
+        try:
+            return self[name]
+        except KeyError as e:
+            raise AttributeError(name) from e
+
+
+def for_any_revision(args: tuple) -> tuple:
+    """refine_joints arguments whose camera tensors (args[2]) any revision can read."""
+    cams = args[2]
+    if dataclasses.is_dataclass(cams):
+        cams = _AnyCameras({f.name: getattr(cams, f.name) for f in dataclasses.fields(cams)})
+    return (*args[:2], cams, *args[3:])
+
+
 def record(est: Any, sample: Any, views: int) -> tuple[tuple, tuple]:
     """The (args of decode, args of refine_joints) of one fuse of `sample`."""
     seen: dict[str, tuple] = {}
@@ -92,6 +113,38 @@ def record(est: Any, sample: Any, views: int) -> tuple[tuple, tuple]:
     finally:
         skeletons_mod.decode, refine_mod.refine_joints = real_decode, real_refine
     return seen["decode"], seen["refine"]
+
+
+def record_bag(bag: str, sets: int) -> list[tuple[str, tuple, tuple]]:
+    """(label, args of decode, args of refine_joints) of the first `sets` sets of a recorded
+    bag, through `light3dpose replay` (the real 2D network on its images)."""
+    import contextlib
+    import io
+    import tempfile
+
+    from light3dpose_ros.bags import replay
+    seen: list[dict[str, tuple]] = []
+    real_decode, real_refine = skeletons_mod.decode, refine_mod.refine_joints
+
+    def decode(*a: Any) -> Any:
+        seen.append({"decode": a})
+        return real_decode(*a)
+
+    def refine(*a: Any) -> Any:
+        seen[-1]["refine"] = a
+        return real_refine(*a)
+    parser = argparse.ArgumentParser()
+    replay.add_arguments(parser)
+    with tempfile.TemporaryDirectory() as tmp:
+        args = parser.parse_args([bag, "-o", f"{tmp}/out.mcap", "--no-track", "--no-progress"])
+        skeletons_mod.decode, refine_mod.refine_joints = decode, refine
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                replay.run(args)
+        finally:
+            skeletons_mod.decode, refine_mod.refine_joints = real_decode, real_refine
+    return [(f"{Path(bag).name} set {i}", d["decode"], d["refine"])
+            for i, d in enumerate(seen[:sets]) if "refine" in d]
 
 
 def joint_difference(a: list, b: list) -> float:
@@ -114,6 +167,9 @@ def main() -> int:
     p.add_argument("--reps", type=int, default=15)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--device", default="cpu")
+    p.add_argument("--bag", default="", help="also time the maps of a recorded bag's first sets "
+                   "(e.g. sample/panoptic_demo: real images through the 2D network)")
+    p.add_argument("--bag-sets", type=int, default=3)
     p.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                    help="wall: perf_counter; cpu: this thread's CPU time (CPU devices)")
     args = p.parse_args()
@@ -124,43 +180,49 @@ def main() -> int:
     print(f"{est.describe()}\ntorch threads {args.threads}, {args.reps} repetitions, "
           f"{args.clock} clock"
           + (f", against {args.against}" if rev else "") + "\n")
-    print("| people | views | decoded | step | median ms | best ms |"
+    print("| maps | views | decoded | step | median ms | best ms |"
           + (f" {args.against} median ms | {args.against} best ms | x faster | max diff mm |"
              if rev else ""))
     print("|---:|---:|---:|---|---:|---:|" + ("---:|---:|---:|---:|" if rev else ""))
     rng = np.random.default_rng(0)
-    sync = torch.cuda.synchronize if args.device.startswith("cuda") else (lambda: None)
+    cases: list[tuple[str, tuple, tuple]] = []
     for people in (int(x) for x in args.people.split(",")):
         for views in (int(x) for x in args.views.split(",")):
             gt = sample_scene(rng, people, (0.0, 0.0), (1.8, 1.8))
             sample = render_sample(rng, gt, random_rig(rng, views), NoiseConfig())
-            dec_args, ref_args = record(est, sample, views)
-            steps: dict[str, tuple[Callable, Callable | None, tuple]] = {
-                "decoder": (skeletons_mod.decode,
-                            rev["skeletons"].decode if rev else None, dec_args),
-                "refine": (refine_mod.refine_joints,
-                           rev["refine"].refine_joints if rev else None, ref_args)}
-            for name, (new, old, step_args) in steps.items():
-                times: dict[str, list[float]] = {"new": [], "old": []}
-                outs: dict[str, Any] = {}
-                for rep in range(args.reps + 1):                       # the first: warm-up
-                    for key, fn in (("new", new), ("old", old)):
-                        if fn is None:
-                            continue
-                        sync()
-                        t0 = clock()
-                        outs[key] = fn(*step_args)
-                        sync()
-                        if rep:
-                            times[key].append(1e3 * (clock() - t0))
-                med = statistics.median(times["new"])
-                row = (f"| {people} | {views} | {len(ref_args[0])} | {name} | {med:.2f} | "
-                       f"{min(times['new']):.2f} |")
-                if old is not None:
-                    old_med = statistics.median(times["old"])
-                    row += (f" {old_med:.2f} | {min(times['old']):.2f} | {old_med / med:.2f} | "
-                            f"{joint_difference(outs['new'], outs['old']):.3f} |")
-                print(row, flush=True)
+            cases.append((f"synthetic, {people} people", *record(est, sample, views)))
+    if args.bag:
+        cases += record_bag(args.bag, args.bag_sets)
+        torch.set_num_threads(args.threads)                            # replay sets its own
+    sync = torch.cuda.synchronize if args.device.startswith("cuda") else (lambda: None)
+    for label, dec_args, ref_args in cases:
+        ref_args = for_any_revision(ref_args)
+        views = ref_args[1].shape[1]
+        steps: dict[str, tuple[Callable, Callable | None, tuple]] = {
+            "decoder": (skeletons_mod.decode, rev["skeletons"].decode if rev else None, dec_args),
+            "refine": (refine_mod.refine_joints,
+                       rev["refine"].refine_joints if rev else None, ref_args)}
+        for name, (new, old, step_args) in steps.items():
+            times: dict[str, list[float]] = {"new": [], "old": []}
+            outs: dict[str, Any] = {}
+            for rep in range(args.reps + 1):                           # the first: warm-up
+                for key, fn in (("new", new), ("old", old)):
+                    if fn is None:
+                        continue
+                    sync()
+                    t0 = clock()
+                    outs[key] = fn(*step_args)
+                    sync()
+                    if rep:
+                        times[key].append(1e3 * (clock() - t0))
+            med = statistics.median(times["new"])
+            row = (f"| {label} | {views} | {len(ref_args[0])} | {name} | {med:.2f} | "
+                   f"{min(times['new']):.2f} |")
+            if old is not None:
+                old_med = statistics.median(times["old"])
+                row += (f" {old_med:.2f} | {min(times['old']):.2f} | {old_med / med:.2f} | "
+                        f"{joint_difference(outs['new'], outs['old']):.3f} |")
+            print(row, flush=True)
     return 0
 
 
