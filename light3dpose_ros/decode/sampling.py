@@ -100,6 +100,27 @@ class MapProjector:
         return mx, my, seen
 
 
+_WORKSPACE: dict[tuple, np.ndarray] = {}
+
+
+def _zeroed(key: str, shape: tuple[int, ...], like: torch.Tensor) -> torch.Tensor:
+    """A zero-initialized float32 buffer of `shape` on like's device. On the CPU it is kept per
+    thread and handed out again to the next call with the same key and shape (fresh multi-MB
+    buffers cost more in page faults than the sampling that reads them); callers overwrite the
+    same region every time, so what they leave at zero stays zero. Kept as numpy memory and
+    wrapped anew per call, so inference-mode and normal calls can share it."""
+    if like.device.type != "cpu":
+        return torch.zeros(shape, dtype=torch.float32, device=like.device)
+    import threading
+    key_t = (threading.get_ident(), key, tuple(shape))
+    buf = _WORKSPACE.get(key_t)
+    if buf is None:
+        if len(_WORKSPACE) > 32:                   # many shapes or threads: start again
+            _WORKSPACE.clear()
+        buf = _WORKSPACE[key_t] = np.zeros(shape, dtype=np.float32)
+    return torch.from_numpy(buf)
+
+
 _GAP = 5        # zero entries after each map of an atlas: more than bicubic's reach (2) + 2
 _OUT = 3.0      # coordinates clamp to this far outside a map (where its value is 0 already)
 
@@ -109,10 +130,10 @@ class Atlas:
     of `model/unproject.pad_maps`) and followed by `_GAP` zero rows, stacked as one
     (B, 1, T (h + 2 PAD + _GAP), w + 2 PAD) array for grid_sample (built in one allocation)."""
 
-    def __init__(self, maps: torch.Tensor) -> None:
+    def __init__(self, maps: torch.Tensor, key: str) -> None:
         B, T, h, w = maps.shape
         first, width = h + 2 * PAD, w + 2 * PAD
-        out = maps.new_zeros(B, T, first + _GAP, width)
+        out = _zeroed(key, (B, T, first + _GAP, width), maps)
         out[:, :, PAD:PAD + h, PAD:PAD + w] = maps
         out[:, :, :PAD, PAD:PAD + w] = maps[:, :, :1]                      # replicate: rows
         out[:, :, PAD + h:first, PAD:PAD + w] = maps[:, :, -1:]
@@ -145,8 +166,11 @@ class VolumeHeat:
     def __init__(self, heat: torch.Tensor, grid: VoxelGrid) -> None:
         h = heat[:NUM_JOINTS].float()                                      # (J, X, Y, Z)
         J, X, Y, Z = h.shape
-        tiles = h.new_zeros(J, X + _GAP, Z + 3, Y + _GAP)                 # slices -1 .. Z + 1
-        tiles[:, :X, 1:Z + 1, :Y] = h.permute(0, 1, 3, 2)
+        tiles = _zeroed("volume", (J, X + _GAP, Z + 3, Y + _GAP), h)      # slices -1 .. Z + 1
+        if h.device.type == "cpu":               # numpy copies a channels-last volume faster
+            tiles.numpy()[:, :X, 1:Z + 1, :Y] = h.numpy().transpose(0, 1, 3, 2)
+        else:
+            tiles[:, :X, 1:Z + 1, :Y] = h.permute(0, 1, 3, 2)
         self.image = tiles.reshape(1, 1, J * (X + _GAP), (Z + 3) * (Y + _GAP))
         self.shape, self.Y = (X, Y, Z), Y
         self.origin = torch.as_tensor(grid.origin, dtype=torch.float32, device=heat.device)
@@ -190,7 +214,7 @@ class ViewHeat:
 
     def __init__(self, heat: torch.Tensor, project: MapProjector) -> None:
         self.project, self.V = project, heat.shape[1]
-        self.atlas = Atlas(heat[0].float())                                # (V, 1, ., w')
+        self.atlas = Atlas(heat[0].float(), "heat")                        # (V, 1, ., w')
         self.width = self.atlas.width
 
     def per_view(self, types: torch.Tensor, points: torch.Tensor
@@ -213,7 +237,7 @@ class ViewPafs:
     def __init__(self, paf: torch.Tensor, project: MapProjector) -> None:
         V, L, _, h, w = paf.shape[1:]
         self.project, self.V, self.L = project, V, L
-        self.atlas = Atlas(paf[0].float().reshape(V, 2 * L, h, w))        # (V, 1, ., w')
+        self.atlas = Atlas(paf[0].float().reshape(V, 2 * L, h, w), "paf")  # (V, 1, ., w')
         self.width = self.atlas.width
 
     def limb(self, types: torch.Tensor, a: torch.Tensor, b: torch.Tensor, samples: int
