@@ -72,24 +72,36 @@ class MapProjector:
         V, N = self.V, points.shape[0]
         pc = torch.addmm(self.t, self.R, points.T.float()).reshape(V, 3, N)  # camera coordinates
         z = pc[:, 2]
-        x, y = pc[:, 0] / z, pc[:, 1] / z
-        r2 = torch.addcmul(x * x, y, y)
-        xd, yd = x, y
+        x, y = torch.div(pc[:, 0], z), torch.div(pc[:, 1], z)
+        r2 = (x * x).addcmul_(y, y)
+        # (in place where it can be: on the CPU every fresh (V, N) buffer costs page faults)
         if self.radial:                                                    # 1 + k1 r2 + k2 r2^2 + k3 r2^3
-            radial = torch.addcmul(self.k2, r2, self.k3) if self.cubic else self.k2
-            radial = torch.addcmul(self.k1, r2, radial)
-            radial = torch.addcmul(torch.ones_like(r2), r2, radial)
-            xd, yd = x * radial, y * radial
-        if self.tangential:
+            if self.cubic:
+                radial = torch.addcmul(self.k2, r2, self.k3).mul_(r2).add_(self.k1)
+            else:
+                radial = torch.addcmul(self.k1, r2, self.k2)
+            radial.mul_(r2).add_(1.0)
+            if self.tangential:
+                xy2 = 2 * x * y
+                xd = x * radial + self.p1 * xy2 + self.p2 * (r2 + 2 * x * x)
+                yd = y * radial + self.p1 * (r2 + 2 * y * y) + self.p2 * xy2
+            else:
+                xd, yd = x.mul_(radial), y.mul_(radial)
+        elif self.tangential:
             xy2 = 2 * x * y
-            xd = xd + self.p1 * xy2 + self.p2 * (r2 + 2 * x * x)
-            yd = yd + self.p1 * (r2 + 2 * y * y) + self.p2 * xy2
-        seen = (z > 1e-6) & (r2 <= self.r2_limit)
+            xd = x + self.p1 * xy2 + self.p2 * (r2 + 2 * x * x)
+            yd = y + self.p1 * (r2 + 2 * y * y) + self.p2 * xy2
+        else:
+            xd, yd = x, y
+        seen = z > 1e-6
+        seen &= r2 <= self.r2_limit
         if self.simple:
-            mx = torch.addcmul(self.offset[0], xd, self.scale[0])
-            my = torch.addcmul(self.offset[1], yd, self.scale[1])
-            seen &= (mx >= self.low[0]) & (mx <= self.high[0]) & (my >= self.low[1]) \
-                & (my <= self.high[1])
+            mx = xd.mul_(self.scale[0]).add_(self.offset[0])
+            my = yd.mul_(self.scale[1]).add_(self.offset[1])
+            seen &= mx >= self.low[0]
+            seen &= mx <= self.high[0]
+            seen &= my >= self.low[1]
+            seen &= my <= self.high[1]
             return mx, my, seen
         K, Ai, m0 = self.K, self.Ainv, self.m0
         u = torch.addcmul(K[:, 0, 2, None], xd, K[:, 0, 0, None]) + K[:, 0, 1, None] * yd
@@ -181,11 +193,11 @@ class VolumeHeat:
         K, M, _ = points.shape
         X, Y, Z = self.shape
         H, W = self.image.shape[-2:]
-        v = (points - self.origin) / self.voxel                            # voxel indices (finite)
-        row = v[..., 0].clamp(-_OUT, X - 1 + _OUT) + ((X + _GAP) * types).to(v.dtype)[:, None]
+        v = (points - self.origin).div_(self.voxel)                        # voxel indices (finite)
+        row = v[..., 0].clamp(-_OUT, X - 1 + _OUT).add_(((X + _GAP) * types).to(v.dtype)[:, None])
         z = v[..., 2].clamp(-1.0, float(Z))
         z0 = z.floor()
-        col = v[..., 1].clamp(-_OUT, Y - 1 + _OUT).add_(z0 + 1, alpha=Y + _GAP)  # z0's tile
+        col = v[..., 1].clamp(-_OUT, Y - 1 + _OUT).add_(z0, alpha=Y + _GAP).add_(Y + _GAP)
         g = torch.empty((1, 2, K * M, 2), dtype=torch.float32, device=points.device)
         torch.mul(row.reshape(-1), 2.0 / H, out=g[0, 0, :, 1]).add_(1.0 / H - 1.0)
         g[0, 1, :, 1] = g[0, 0, :, 1]                                      # align_corners=False
@@ -193,20 +205,29 @@ class VolumeHeat:
         torch.add(g[0, 0, :, 0], 2.0 * (Y + _GAP) / W, out=g[0, 1, :, 0])  # slice z0 + 1
         out = F.grid_sample(self.image, g, mode="bilinear", padding_mode="zeros",
                             align_corners=False).reshape(2, K, M)
-        return torch.lerp(out[0], out[1], z - z0)
+        return torch.lerp(out[0], out[1], z.sub_(z0))
 
 
 def _grid2d(atlas: Atlas, width: int, mx: torch.Tensor, my: torch.Tensor,
             types: torch.Tensor) -> torch.Tensor:
     """grid_sample coordinates (B, 1, N, 2) on a (B, 1, ., width) atlas of padded map pixels
-    mx, my (B, N) of K rows (row k on the map of type types[k] of each batch item)."""
+    mx, my (B, N) (contiguous; overwritten) of K rows (row k on the map of type types[k] of
+    each batch item)."""
     B, N = mx.shape
     grid = torch.empty((B, 1, N, 2), dtype=torch.float32, device=mx.device)
-    x = clamp_out(mx, width)
+    x = _clamp_out_(mx, width)
     torch.mul(x, 2.0 / width, out=grid[:, 0, :, 0]).add_(1.0 / width - 1.0)
-    y = atlas.along(my.reshape(B, len(types), -1), types).reshape(B, N)
-    torch.mul(y, 2.0 / atlas.length, out=grid[:, 0, :, 1]).add_(1.0 / atlas.length - 1.0)
+    y = _clamp_out_(my, atlas.first).reshape(B, len(types), -1)
+    y.add_(((atlas.first + _GAP) * types).to(y.dtype)[:, None])       # onto its type's map
+    torch.mul(y.reshape(B, N), 2.0 / atlas.length, out=grid[:, 0, :, 1]).add_(
+        1.0 / atlas.length - 1.0)
     return grid
+
+
+def _clamp_out_(x: torch.Tensor, size: int) -> torch.Tensor:
+    """`clamp_out` in place."""
+    return torch.nan_to_num_(x, nan=-_OUT, posinf=size + _OUT, neginf=-_OUT).clamp_(
+        -_OUT, size - 1 + _OUT)
 
 
 class ViewHeat:
