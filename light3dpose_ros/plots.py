@@ -6,8 +6,6 @@ eval_tracking computes. Both take results only, so a figure can be redrawn from 
 """
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +16,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from .layout import person_color
+from .outfiles import atomic_output
 
 DPI = 100
 VIEWS_SIZE = (9.0, 3.8)            # inches: 900 x 380 pixels at DPI
@@ -26,19 +25,11 @@ GT_GREY = "0.75"
 
 
 def save_png(fig: Figure, path: str | Path) -> Path:
-    """Write `fig` as PNG to `path` through a temporary file beside it (readers never see half a
-    file; a failed write leaves an older file as it was)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            FigureCanvasAgg(fig).print_png(f)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-    return path
+    """Write `fig` as PNG to `path` through a temporary file beside it (outfiles.atomic_output:
+    readers never see half a file; a failed write leaves an older file as it was)."""
+    with atomic_output(path) as tmp, open(tmp, "wb") as f:
+        FigureCanvasAgg(fig).print_png(f)
+    return Path(path)
 
 
 # -- accuracy against views -------------------------------------------------------------------
