@@ -82,11 +82,12 @@ class _Vote:
     def __call__(self, types: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
         """Points (K, M, 3), row k of joint type types[k] -> score (K, M)."""
         values, seen = self.views.per_view(types, points)
-        n = seen.sum(0).float()
-        mean = values.sum(0) / n.clamp_min(1)
+        n = seen.sum(0, dtype=torch.float32)
+        mean = values.sum(0).div_(n.clamp_min(1))
         if self.prior is None:
             return mean
-        return mean + self.weight / n.clamp_min(self.floor) * self.prior.at(types, points).clamp_min(0)
+        prior = self.prior.at(types, points).clamp_min_(0)
+        return mean.add_((self.weight / n.clamp_min_(self.floor)).mul_(prior))
 
 
 @lru_cache(maxsize=16)

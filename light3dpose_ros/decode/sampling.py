@@ -249,7 +249,7 @@ class ViewHeat:
         out = F.grid_sample(self.atlas.image, grid, mode="bicubic", padding_mode="zeros",
                             align_corners=False)                           # (V, 1, 1, K M)
         seen = seen.reshape(V, K, M)
-        return out.reshape(V, K, M) * seen, seen
+        return out.reshape(V, K, M).mul_(seen), seen
 
 
 class ViewPafs:
