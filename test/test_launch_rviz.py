@@ -23,13 +23,9 @@ SOURCES = ("setup.py", "setup.cfg", "package.xml", "resource", "config", "launch
 
 
 def _node_name() -> str:
-    """NODE_NAME of ros/node.py, read without importing rclpy."""
-    tree = ast.parse((REPO / "light3dpose_ros" / "ros" / "node.py").read_text())
-    for node in tree.body:
-        if (isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "NODE_NAME"
-                                                 for t in node.targets)):
-            return ast.literal_eval(node.value)
-    raise AssertionError("ros/node.py defines no NODE_NAME")
+    """The node's name (node_core.NODE_NAME: ROS-free, so importing it loads no rclpy)."""
+    from light3dpose_ros.node_core import NODE_NAME
+    return NODE_NAME
 
 
 def _displays() -> dict[str, dict]:
