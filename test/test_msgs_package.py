@@ -73,3 +73,24 @@ def test_colcon_workspace_builds_it_beside_light3dpose(tmp_path: Path) -> None:
     assert out.stdout.split()[3].startswith(str(tmp_path / "install"))   # the workspace's
     lib = tmp_path / "install" / "light3dpose_msgs" / "lib"
     assert (lib / "liblight3dpose_msgs__rosidl_typesupport_c.so").is_file()
+
+
+def test_the_built_type_hash_is_the_one_bags_carry(ros_domain: int) -> None:
+    """rosbag2 metadata and the live graph name the type by its RIHS01 hash: the built package
+    and the bag tools' typestore (registered from the same .msg text) must agree."""
+    msgs = pytest.importorskip("light3dpose_msgs.msg", reason="light3dpose_msgs not built")
+    import rclpy
+
+    from light3dpose_ros.bags.types import SKELETON, SKELETON_ARRAY, typestore
+    context = rclpy.Context()
+    rclpy.init(context=context, domain_id=ros_domain)
+    node = rclpy.create_node("type_hash", context=context)
+    try:
+        for cls, name in ((msgs.Skeleton3DArray, SKELETON_ARRAY), (msgs.Skeleton3D, SKELETON)):
+            topic = f"/type_hash/{cls.__name__}"
+            node.create_publisher(cls, topic, 1)
+            live = str(node.get_publishers_info_by_topic(topic)[0].topic_type_hash)
+            assert live == typestore().hash_rihs01(name)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
