@@ -158,14 +158,28 @@ class _PerThreadCount:
         raise NotImplementedError
 
 
+_OV_CORE: list[Any] = []
+_OV_CORE_LOCK = threading.Lock()
+
+
+def openvino_core() -> Any:
+    """The process's one ov.Core. Runners on separate Cores that infer at the same time (the
+    pipelined node's 2D and 3D stages) fight over their thread pools: measured here 851 ms
+    for a 2D and a V2V loop side by side on two Cores, against 499 ms on one (654 one after
+    the other)."""
+    with _OV_CORE_LOCK:
+        if not _OV_CORE:
+            _OV_CORE.append(import_runtime("openvino").Core())
+        return _OV_CORE[0]
+
+
 class OpenVINORunner(_PerThreadCount):
     """OpenVINO on the CPU: LATENCY hint, one stream, no core pinning (the CPU is shared with
     torch and ROS threads), one reused infer request per compiled model, inputs not copied."""
 
     def __init__(self, onnx_path: Path, precision: str, threads: int) -> None:
         ov = import_runtime("openvino")
-        self.core = ov.Core()
-        self.core.set_property({"CACHE_DIR": str(compiled_dir() / "openvino")})
+        self.core = openvino_core()
         self.path = str(onnx_path)
         self.hint = "bf16" if precision == "bf16" else "f32"
         self.name = f"OpenVINO {ov.__version__.split('-')[0]} {self.hint}"
@@ -174,7 +188,8 @@ class OpenVINORunner(_PerThreadCount):
     def _build(self, threads: int) -> Any:
         config = {"PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": 1,
                   "INFERENCE_NUM_THREADS": threads, "ENABLE_CPU_PINNING": False,
-                  "INFERENCE_PRECISION_HINT": self.hint}
+                  "INFERENCE_PRECISION_HINT": self.hint,
+                  "CACHE_DIR": str(compiled_dir() / "openvino")}
         compiled = self.core.compile_model(self.path, "CPU", config)
         return compiled, compiled.create_infer_request()
 
