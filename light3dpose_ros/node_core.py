@@ -12,7 +12,9 @@ publish step. Everything else lives here and is tested without rclpy (test/test_
   thread that keeps only the newest job waiting (older ones are dropped and counted in
   `dropped_stale_sets`), so memory stays bounded and the output never lags; with two stages the
   first works on the next set while the second finishes the current one (the pipelined node),
-  and results still leave in stamp order (an older set reaching the last stage is dropped);
+  and results still leave in stamp order (an older set reaching the last stage is dropped,
+  unless the stamps jumped back by more than `RESTART_JUMP_S`: a looping or restarted bag,
+  a new run that is warned about and counted in `stamp_restarts`);
 - `diagnostics()`: the values of the `/diagnostics` message (fps, latency, per-stage times,
   counters, synchronizer stats, silent cameras), counted per period.
 
@@ -33,6 +35,11 @@ from typing import Any, Callable, Generic, Protocol, Sequence, TypeVar
 from .sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet
 
 T = TypeVar("T")
+
+RESTART_JUMP_S = 1.0
+"""A set this many seconds older than the last result is a new run (a bag looping, a player
+restarted: every stamp jumps back), not a late set: it is processed, never dropped. The tracker
+drops its tracks on such a jump by its own rule."""
 
 NODE_NAME = "light3dpose"   # the single and the fusion node's name: results on /light3dpose/...
 WORLD_FRAME = "world"       # the frame of every result (nodes, replay)
@@ -304,8 +311,13 @@ class NodeCore:
                 with self._lock:
                     job.camera_updates, self._camera_updates = self._camera_updates, {}
             if last and self._last_out is not None and job.stamp_ns <= self._last_out:
-                self.count("dropped_out_of_order_sets")   # results leave in stamp order
-                return
+                back = (self._last_out - job.stamp_ns) * 1e-9
+                if back <= RESTART_JUMP_S:
+                    self.count("dropped_out_of_order_sets")   # results leave in stamp order
+                    return
+                self.count("stamp_restarts")
+                self.warn(("stamps", "restart"), f"stamps jumped back by {back:.1f} s (a bag "
+                          "looping or restarted?): a new run starts at this set")
             out = stage.work(job)
             if out is None:
                 return

@@ -149,6 +149,28 @@ def test_a_busy_stage_drops_stale_sets_and_an_older_set_never_follows_a_newer() 
     assert values["dropped_stale_sets"] == "2" and values["dropped_out_of_order_sets"] == "1"
 
 
+def test_stamps_jumping_back_by_seconds_start_a_new_run() -> None:
+    """A looping bag: every stamp jumps back by more than RESTART_JUMP_S. Those sets are a new
+    run (processed, warned about once, counted), unlike a set a little older than the last."""
+    log, done = Log(), []
+
+    def only(job: Job) -> Job:
+        done.append(job.stamp_ns)
+        return job
+    core = _core([Stage("only", only)], log)
+    core.start()
+    try:
+        for s in (5_000_000_000, 5_100_000_000, 200_000_000, 300_000_000, 250_000_000):
+            _feed(core, [s])
+            assert core.flush(10)
+    finally:
+        core.close()
+    values = core.diagnostics().values
+    assert done == [5_000_001_000, 5_100_001_000, 200_001_000, 300_001_000]
+    assert values["stamp_restarts"] == "1" and values["dropped_out_of_order_sets"] == "1"
+    assert sum("jumped back by 4.9 s" in m for _, m in log.lines) == 1
+
+
 def test_rejects_errors_and_camera_updates() -> None:
     log, updates = Log(), []
 
