@@ -26,54 +26,75 @@ def _offsets(window: int) -> np.ndarray:
     return np.stack(np.meshgrid(r, r, r, indexing="ij"), -1).reshape(-1, 3)  # (W^3, 3)
 
 
-class _Padded:
-    """Heatmaps (J, X, Y, Z) padded by r voxels of -inf on every spatial face, flattened: the
-    neighbourhood of any voxel within r is then a fixed set of linear offsets (no bounds
-    checks, one gather; the padding never passes a threshold and weighs 0 once clamped)."""
+class _Grid:
+    """Heatmaps (J, X, Y, Z) as one flat array whose neighbourhoods are gathered at indices
+    clipped to the grid: a clipped neighbour lies between the voxel and the one beyond the face,
+    so it is inside the neighbourhood too, and the maximum over the clipped neighbourhood is the
+    maximum over its voxels inside the grid (no padded copy of the whole grid to build)."""
 
-    def __init__(self, heat: np.ndarray, r: int) -> None:
-        J, X, Y, Z = heat.shape
-        self.grid = np.full((J, X + 2 * r, Y + 2 * r, Z + 2 * r), -np.inf, dtype=np.float32)
-        self.grid[:, r:r + X, r:r + Y, r:r + Z] = heat
-        self.flat, self.r = self.grid.reshape(-1), r
-        self.strides = np.array(self.grid.strides) // self.grid.itemsize
-
-    def offsets(self, window: int) -> np.ndarray:
-        """Linear offsets (window^3,) of the `_offsets` neighbourhood (window // 2 <= r)."""
-        return _offsets(window) @ self.strides[1:]
+    def __init__(self, heat: np.ndarray) -> None:
+        self.heat = np.ascontiguousarray(heat, dtype=np.float32)
+        self.flat, self.shape = self.heat.reshape(-1), self.heat.shape
+        self.high = np.array(self.shape[1:]) - 1
 
     def linear(self, idx: np.ndarray) -> np.ndarray:
-        """Voxels (n, 4) [joint, ix, iy, iz] -> their linear indices (n,) in the padded grid."""
-        return (idx + np.array([0, self.r, self.r, self.r])) @ self.strides
+        """Voxels (..., 4) [joint, ix, iy, iz] -> their linear indices (...)."""
+        _, X, Y, Z = self.shape
+        return ((idx[..., 0] * X + idx[..., 1]) * Y + idx[..., 2]) * Z + idx[..., 3]
 
     def voxels(self, flat: np.ndarray) -> np.ndarray:
-        """Linear indices (n,) in the padded grid -> voxels (n, 4) [joint, ix, iy, iz]."""
-        idx = np.stack(np.unravel_index(flat, self.grid.shape), 1)
-        return idx - np.array([0, self.r, self.r, self.r])
+        """Linear indices (n,) -> voxels (n, 4) [joint, ix, iy, iz]."""
+        return np.stack(np.unravel_index(flat, self.shape), 1)
+
+    def axis_maxima(self, flat: np.ndarray) -> np.ndarray:
+        """The voxels of linear indices flat (n,) at least equal to their two neighbours along
+        each axis inside the grid (a necessary condition of a local maximum, few operations)."""
+        value = self.flat[flat]
+        keep = np.ones(len(flat), bool)
+        stride = 1
+        for n in self.shape[:0:-1]:                                      # Z, Y, X
+            at = (flat // stride) % n
+            keep &= value >= self.flat[np.where(at > 0, flat - stride, flat)]
+            keep &= value >= self.flat[np.where(at < n - 1, flat + stride, flat)]
+            stride *= n
+        return flat[keep]
+
+    def around(self, idx: np.ndarray, window: int) -> np.ndarray:
+        """Values (window^3, n) of the `_offsets` neighbourhood of voxels idx (n, 4), indices
+        clipped to the grid (only for the voxels near a face: fixed linear offsets elsewhere).
+        Neighbours first, so reductions over them run along contiguous rows."""
+        off = _offsets(window)
+        _, X, Y, Z = self.shape
+        lin = (off @ np.array([Y * Z, Z, 1]))[:, None] + self.linear(idx)[None]
+        r = window // 2
+        edge = np.flatnonzero(((idx[:, 1:] < r) | (idx[:, 1:] > self.high - r)).any(1))
+        if len(edge):
+            xyz = np.clip(idx[None, edge, 1:] + off[:, None], 0, self.high)
+            lin[:, edge] = ((idx[edge, 0] * X + xyz[..., 0]) * Y + xyz[..., 1]) * Z + xyz[..., 2]
+        return self.flat[lin]
 
 
 def peak_voxels(heat: np.ndarray, threshold: float, nms_kernel: int,
-                padded: _Padded | None = None) -> np.ndarray:
+                grid: _Grid | None = None) -> np.ndarray:
     """Local maxima of heat (J, X, Y, Z) at or above threshold -> (n, 4) [joint, ix, iy, iz],
     row-major order: voxels equal to the maximum of their nms_kernel^3 neighbourhood (-inf
     beyond the faces).
 
     Only voxels at or above the threshold can be peaks, and on a trained network's output they
     are a few per cent of the grid: those are compared with their neighbours directly (one
-    gather from the grid padded with -inf); the whole grid is max-filtered only when most of it
+    gather at indices clipped to the grid, `_Grid`); the whole grid is max-filtered only when most of it
     passes the threshold."""
     if nms_kernel % 2 != 1:
         raise ValueError(f"nms_kernel must be odd, got {nms_kernel}")
-    pad = padded if padded is not None and padded.r >= nms_kernel // 2 \
-        else _Padded(heat, nms_kernel // 2)
-    cand = np.flatnonzero(pad.flat >= threshold) if threshold > -np.inf else None
+    g = grid if grid is not None else _Grid(heat)
+    cand = np.flatnonzero(g.flat >= threshold) if threshold > -np.inf else None
     if cand is None or len(cand) * nms_kernel ** 3 > 2 * heat.size:  # dense: filter the grid
         t = torch.from_numpy(np.ascontiguousarray(heat, dtype=np.float32))
         return torch.nonzero((t == max_filter(t, nms_kernel)) & (t >= threshold)).numpy()
     if nms_kernel > 1 and len(cand):
-        around = pad.flat[pad.offsets(nms_kernel)[:, None] + cand]     # (k^3, n)
-        cand = cand[around.max(0) == pad.flat[cand]]
-    return pad.voxels(cand)
+        cand = g.axis_maxima(cand)                                     # cheap first cut
+        cand = cand[g.around(g.voxels(cand), nms_kernel).max(0) == g.flat[cand]]
+    return g.voxels(cand)
 
 
 def max_filter(heat: torch.Tensor, kernel: int) -> torch.Tensor:
@@ -93,7 +114,7 @@ def max_filter(heat: torch.Tensor, kernel: int) -> torch.Tensor:
     return out
 
 
-def refine(heat: np.ndarray, idx: np.ndarray, window: int, padded: _Padded | None = None
+def refine(heat: np.ndarray, idx: np.ndarray, window: int, grid: _Grid | None = None
            ) -> np.ndarray:
     """Heatmap-weighted mean voxel index (n, 3) float64 over the window around each peak."""
     if window % 2 != 1:
@@ -101,15 +122,14 @@ def refine(heat: np.ndarray, idx: np.ndarray, window: int, padded: _Padded | Non
     if len(idx) == 0:                      # no peak (e.g. views that see nobody)
         return np.zeros((0, 3))
     r = window // 2
-    pad = padded if padded is not None and padded.r >= r else _Padded(heat, r)
     dims = np.array(heat.shape[1:])
     radius = np.minimum(np.minimum(idx[:, 1:], dims - 1 - idx[:, 1:]), r)   # (n, 3)
     ok = np.abs(np.arange(-r, r + 1))[None, None] <= radius[:, :, None]  # (n, 3, W) centred
     centred = ok[:, 0, :, None, None] & ok[:, 1, None, :, None] & ok[:, 2, None, None, :]
-    values = pad.flat[pad.linear(idx)[:, None] + pad.offsets(window)]  # (n, W^3)
-    w = (np.maximum(values, 0) * centred.reshape(len(idx), -1)).astype(np.float64)
-    total = w.sum(1, keepdims=True)
-    mean = idx[:, 1:] + (w @ _offsets(window)) / np.maximum(total, 1e-12)
+    values = (grid if grid is not None else _Grid(heat)).around(idx, window)  # (W^3, n)
+    w = (np.maximum(values, 0) * centred.reshape(len(idx), -1).T).astype(np.float64)
+    total = w.sum(0)[:, None]
+    mean = idx[:, 1:] + (w.T @ _offsets(window)) / np.maximum(total, 1e-12)
     return np.where(total > 0, mean, idx[:, 1:].astype(np.float64))
 
 
@@ -119,10 +139,10 @@ def find_peaks(heat: torch.Tensor, grid: VoxelGrid, cfg: DecodeConfig | None = N
     `subvoxel=False` gives plain voxel centres (the paper's ablation baseline)."""
     cfg = cfg or DecodeConfig()
     h = heat.detach().float().cpu().numpy()                            # any strides
-    padded = _Padded(h, max(cfg.nms_kernel // 2, cfg.window // 2 if subvoxel else 0))
-    idx = peak_voxels(h, cfg.peak_threshold, cfg.nms_kernel, padded)
-    scores = padded.flat[padded.linear(idx)].astype(np.float64)
-    pos = refine(h, idx, cfg.window, padded) if subvoxel else idx[:, 1:].astype(np.float64)
+    g = _Grid(h)
+    idx = peak_voxels(h, cfg.peak_threshold, cfg.nms_kernel, g)
+    scores = g.flat[g.linear(idx)].astype(np.float64)
+    pos = refine(h, idx, cfg.window, g) if subvoxel else idx[:, 1:].astype(np.float64)
     world = grid.index_to_world(pos)
     joint = idx[:, 0]
     order = np.lexsort((-scores, joint))              # by joint, strongest first, ties in order

@@ -39,28 +39,39 @@ def sample_volume(volume: torch.Tensor, grid: VoxelGrid, points: np.ndarray) -> 
     return out.reshape(volume.shape[0], -1).double().cpu().numpy()
 
 
+_LIMB_A = np.array([a for a, _ in CMU14_LIMBS])
+_LIMB_B = np.array([b for _, b in CMU14_LIMBS])
+
+
 def limb_scores(paf: torch.Tensor, grid: VoxelGrid, peaks: Peaks, cfg: DecodeConfig
                 ) -> list[np.ndarray]:
     """Per limb an (n_a, n_b) matrix of PAF line integrals (-inf where too long or degenerate).
 
     Only pairs within max_limb_length are sampled, in one grid_sample for all limbs: the PAF
-    volume as 13 batch items of 3 channels, each at its own limb's points (padded)."""
+    volume as 13 batch items of 3 channels, each at its own limb's points (padded). The pairs
+    of all limbs are found at once on the peaks padded to the largest count (NaN: never near)."""
     t = np.linspace(0.0, 1.0, cfg.paf_samples)
-    scores, pairs, segs, units = [], [], [], []
-    for ja, jb in CMU14_LIMBS:
-        a, b = peaks[ja][0], peaks[jb][0]
-        d = b[None] - a[:, None]                                        # (n_a, n_b, 3)
-        length = np.linalg.norm(d, axis=-1)
-        ia, ib = np.nonzero((length <= cfg.max_limb_length) & (length > 1e-9))
-        dk = d[ia, ib]                                                  # (k, 3) candidates
-        units.append(dk / length[ia, ib, None])
-        segs.append((a[ia, None] + t[None, :, None] * dk[:, None]).reshape(-1, 3))
-        pairs.append((ia, ib))
-        scores.append(np.full(length.shape, -np.inf))
-    m = max(1, max(len(s) for s in segs))
+    S = len(t)
+    counts = np.array([len(p[0]) for p in peaks])
+    N = max(1, int(counts.max()))
+    pos = np.full((NUM_JOINTS, N, 3), np.nan)
+    for j, (p, _) in enumerate(peaks):
+        pos[j, :len(p)] = p
+    a, b = pos[_LIMB_A], pos[_LIMB_B]                                   # (13, N, 3)
+    d = b[:, None] - a[:, :, None]                                      # (13, N_a, N_b, 3)
+    length = np.sqrt(np.einsum("lijk,lijk->lij", d, d))
+    with np.errstate(invalid="ignore"):
+        near = (length <= cfg.max_limb_length) & (length > 1e-9)
+    li, ia, ib = np.nonzero(near)                                       # sorted by limb
+    dk = d[li, ia, ib]                                                  # (k, 3) candidates
+    unit = dk / length[li, ia, ib, None]
+    per = np.bincount(li, minlength=NUM_LIMBS)
+    slot = np.arange(len(li)) - np.repeat(np.cumsum(per) - per, per)   # index within its limb
+    m = max(1, int(per.max()) * S)
     pts = np.zeros((NUM_LIMBS, m, 3))
-    for l, s in enumerate(segs):
-        pts[l, :len(s)] = s
+    seg = a[li, ia][:, None] + t[None, :, None] * dk[:, None]           # (k, S, 3)
+    col = (slot[:, None] * S + np.arange(S)[None]).reshape(-1)
+    pts[np.repeat(li, S), col] = seg.reshape(-1, 3)
     idx = torch.as_tensor(grid.world_to_index(pts), dtype=torch.float32, device=paf.device)
     dims = torch.tensor(paf.shape[1:], dtype=torch.float32, device=paf.device)
     norm = (2.0 * idx / (dims - 1).clamp_min(1) - 1.0).flip(-1)          # align_corners=True
@@ -68,11 +79,10 @@ def limb_scores(paf: torch.Tensor, grid: VoxelGrid, peaks: Peaks, cfg: DecodeCon
     sampled = F.grid_sample(vol, norm.reshape(NUM_LIMBS, 1, 1, m, 3), mode="bilinear",
                             padding_mode="zeros", align_corners=True)    # (13, 3, 1, 1, m)
     vals = sampled.reshape(NUM_LIMBS, 3, m).permute(0, 2, 1).double().cpu().numpy()
-    for l in range(NUM_LIMBS):
-        ia, ib = pairs[l]
-        v = vals[l, :len(ia) * len(t)].reshape(len(ia), len(t), 3)
-        scores[l][ia, ib] = (v * units[l][:, None]).sum(-1).mean(-1)
-    return scores
+    v = vals[np.repeat(li, S), col].reshape(-1, S, 3)                   # (k, S, 3)
+    score = np.full((NUM_LIMBS, N, N), -np.inf)
+    score[li, ia, ib] = (v * unit[:, None]).sum(-1).mean(-1)
+    return [score[l, :counts[ja], :counts[jb]] for l, (ja, jb) in enumerate(CMU14_LIMBS)]
 
 
 def greedy_pairs(score: np.ndarray, threshold: float) -> list[tuple[int, int, float]]:
