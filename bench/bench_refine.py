@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 import light3dpose_ros.decode.refine as refine_mod  # noqa: E402
 import light3dpose_ros.decode.skeletons as skeletons_mod  # noqa: E402
-from light3dpose_ros.eval import fuse_sample, make_estimator  # noqa: E402
+from light3dpose_ros.eval.views import fuse_sample, make_estimator  # noqa: E402
 from light3dpose_ros.synth.poses import sample_scene  # noqa: E402
 from light3dpose_ros.synth.render import NoiseConfig  # noqa: E402
 from light3dpose_ros.synth.rigs import random_rig  # noqa: E402

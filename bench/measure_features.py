@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from light3dpose_ros.geometry import Camera, look_at  # noqa: E402
 from light3dpose_ros.layout import CMU14_LIMBS  # noqa: E402
 from light3dpose_ros.decode.skeletons import decode  # noqa: E402
-from light3dpose_ros.metrics import evaluate  # noqa: E402
+from light3dpose_ros.eval.metrics import evaluate  # noqa: E402
 from light3dpose_ros.model.features import view_features  # noqa: E402
 from light3dpose_ros.model.targets import make_targets  # noqa: E402
 from light3dpose_ros.model.unproject import unproject  # noqa: E402

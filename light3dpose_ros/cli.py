@@ -26,13 +26,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "play": ("light3dpose_ros.bags.play", "publish a bag into the live ROS graph with its timing"),
     "make-bag": ("light3dpose_ros.bags.make_bag", "build a bag from per-camera image folders"),
     "detect2d": ("light3dpose_ros.views2d", "2D heatmap/PAF overlay of images, for a quick look"),
-    "lift": ("light3dpose_ros.lift", "3D skeletons from any 2D detector's keypoints (JSONL)"),
+    "lift": ("light3dpose_ros.tools.lift", "3D skeletons from any 2D detector's keypoints (JSONL)"),
     "train": ("light3dpose_ros.train", "train the volumetric network on synthetic scenes"),
-    "eval": ("light3dpose_ros.eval", "evaluate the model: synthetic benchmark, Panoptic GT, tracking"),
-    "export": ("light3dpose_ros.runtime.export", "write the 2D and volumetric networks as ONNX"),
-    "bench": ("light3dpose_ros.bench", "speed benchmarks (prints tables)"),
+    "eval": ("light3dpose_ros.eval.views", "evaluate the model: synthetic benchmark, Panoptic GT, tracking"),
+    "export": ("light3dpose_ros.tools.export", "write the 2D and volumetric networks as ONNX"),
+    "bench": ("light3dpose_ros.tools.bench", "speed benchmarks (prints tables)"),
     "setup-weights": ("light3dpose_ros.model.tfpose_weights", "fetch + convert the pretrained 2D weights"),
-    "convert-calib": ("light3dpose_ros.calib_tool", "convert a calibration file to our YAML"),
+    "convert-calib": ("light3dpose_ros.tools.convert_calib", "convert a calibration file to our YAML"),
 }
 
 

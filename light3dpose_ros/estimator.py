@@ -28,8 +28,8 @@ import torch
 
 from .config import EstimatorConfig
 from .geometry import Camera
-from .maps import ViewMaps
-from .skeleton import Skeleton3D
+from .types import ViewMaps
+from .types import Skeleton3D
 
 LOG = logging.getLogger(__name__)
 

@@ -31,7 +31,7 @@ from scipy.optimize import linear_sum_assignment
 
 from .config import TrackerConfig
 from .layout import NUM_JOINTS
-from .skeleton import Skeleton3D
+from .types import Skeleton3D
 
 LOG = logging.getLogger(__name__)
 

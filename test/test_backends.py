@@ -14,7 +14,7 @@ import torch
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.estimator import Estimator, EstimatorError
 from light3dpose_ros.geometry import load_calibration
-from light3dpose_ros.maps import ViewMaps
+from light3dpose_ros.types import ViewMaps
 from light3dpose_ros.runtime import backends
 from light3dpose_ros.synth.poses import sample_scene
 from light3dpose_ros.synth.render import CLEAN, render_view

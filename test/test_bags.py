@@ -21,7 +21,7 @@ from light3dpose_ros.bags.writer import BagWriteError, BagWriter
 from light3dpose_ros.geometry import Calibration, load_calibration, look_at
 from light3dpose_ros.layout import person_color
 from light3dpose_ros.ros.markers import skeletons_from_array
-from light3dpose_ros.skeleton import Skeleton3D
+from light3dpose_ros.types import Skeleton3D
 
 CAMS = ["00_03", "00_06", "00_12"]
 

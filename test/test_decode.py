@@ -8,7 +8,7 @@ import torch
 from light3dpose_ros.config import DecodeConfig
 from light3dpose_ros.decode.peaks import find_peaks
 from light3dpose_ros.decode.skeletons import decode
-from light3dpose_ros.metrics import evaluate, match
+from light3dpose_ros.eval.metrics import evaluate, match
 from light3dpose_ros.model.targets import make_targets
 from light3dpose_ros.model.voxels import CPU_GRID, VoxelGrid
 from light3dpose_ros.layout import STANDING_TEMPLATE as TEMPLATE

@@ -13,7 +13,7 @@ from conftest import DEMO as DATA
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.estimator import Estimator, EstimatorError, shipped_model_path
 from light3dpose_ros.geometry import load_calibration
-from light3dpose_ros.maps import ViewMaps
+from light3dpose_ros.types import ViewMaps
 from light3dpose_ros.synth.poses import sample_scene
 from light3dpose_ros.synth.render import CLEAN, render_view
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from light3dpose_ros.cli import main
-from light3dpose_ros.eval import panoptic_frames
+from light3dpose_ros.eval.views import panoptic_frames
 from light3dpose_ros.synth.rigs import data_dir
 
 pytestmark = pytest.mark.slow
@@ -67,8 +67,8 @@ def test_refinement_on_the_2d_heatmaps_lowers_the_shipped_models_error(tmp_path)
 def test_the_oracle_triangulates_the_renderers_keypoints() -> None:
     """Clean maps: the oracle is exact wherever two views report a joint; with noise it has the
     error of the jitter and it loses the joints that fewer than two views report."""
-    from light3dpose_ros.eval import oracle_sample
-    from light3dpose_ros.metrics import evaluate
+    from light3dpose_ros.eval.views import oracle_sample
+    from light3dpose_ros.eval.metrics import evaluate
     from light3dpose_ros.synth.poses import sample_scene
     from light3dpose_ros.synth.render import CLEAN, NoiseConfig
     from light3dpose_ros.synth.rigs import random_rig

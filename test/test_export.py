@@ -13,7 +13,7 @@ from light3dpose_ros.config import from_dict
 from light3dpose_ros.estimator import Estimator
 from light3dpose_ros.model.volumetric import VolumetricConfig
 from light3dpose_ros.runtime import onnx_io
-from light3dpose_ros.runtime.export import export_all
+from light3dpose_ros.tools.export import export_all
 
 SMALL = """estimator:
   model: identity

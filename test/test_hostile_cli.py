@@ -148,7 +148,7 @@ def test_make_bag_bad_number_leaves_no_bag(tmp_path, capsys, option):
 
 def test_unexpected_error_is_one_line_and_debug_shows_the_traceback(calib, capsys,
                                                                     monkeypatch):
-    import light3dpose_ros.calib_tool as tool
+    import light3dpose_ros.tools.convert_calib as tool
 
     def broken(args):
         raise ZeroDivisionError("a bug")

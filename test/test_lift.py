@@ -89,7 +89,7 @@ def test_lift_reports_a_missing_detections_file(setup, capsys) -> None:
 def test_lift_tracks_walkers_with_stable_ids(setup, capsys) -> None:
     """Two people walking past each other for 0.8 s at 10 Hz: from the tracker's birth on, every
     line has both, each walker keeps one id, the ids differ; --config is the replay config."""
-    from light3dpose_ros.eval_tracking import Walker
+    from light3dpose_ros.synth.walkers import Walker
     tmp, cams, _ = setup
     walkers = [Walker([(-1.2, -0.5), (1.2, -0.5)], 1.3, 1.80),
                Walker([(1.2, 0.6), (-1.2, 0.6)], 1.1, 1.65, phase0=1.0)]
@@ -140,7 +140,7 @@ def test_lift_reports_a_bad_config(setup, capsys) -> None:
 def test_identical_copies_of_a_person_render_as_one(copies):
     """Overlapping limbs average: N identical detections give the maps of one."""
     from light3dpose_ros.geometry import Camera
-    from light3dpose_ros.lift import render_detections
+    from light3dpose_ros.tools.lift import render_detections
     cam = Camera("c", np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]), np.zeros(5),
                  np.eye(3), np.array([0.0, 0, 3]), 640, 480)
     kp = np.stack([np.linspace(200, 400, 14), np.linspace(100, 400, 14), np.ones(14)], axis=1)

@@ -14,7 +14,7 @@ from light3dpose_ros.layout import CMU14_LIMBS, person_color
 from light3dpose_ros.ros.markers import (
     DELETEALL, LINE_LIST, SPHERE_LIST, MarkerStyle, SkeletonMarkers, pose_array, rclpy_factory,
     rosbags_factory, skeleton_array, skeletons_from_array)
-from light3dpose_ros.skeleton import Skeleton3D
+from light3dpose_ros.types import Skeleton3D
 
 ROOT = Path(__file__).resolve().parents[1]
 

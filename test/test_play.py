@@ -113,7 +113,7 @@ def test_play_loop_repeats_until_sigterm_and_skips_types_without_python_package(
 
     from light3dpose_ros.bags.outputs import ResultTopics
     from light3dpose_ros.bags.writer import BagWriter
-    from light3dpose_ros.skeleton import Skeleton3D
+    from light3dpose_ros.types import Skeleton3D
     bag = tmp_path / "results.mcap"
     results = ResultTopics()
     with BagWriter(bag) as w:

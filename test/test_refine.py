@@ -9,7 +9,7 @@ import torch
 from light3dpose_ros.config import DecodeConfig
 from light3dpose_ros.decode.refine import refine_joints
 from light3dpose_ros.model.unproject import stack_cameras
-from light3dpose_ros.skeleton import Skeleton3D
+from light3dpose_ros.types import Skeleton3D
 from light3dpose_ros.synth.poses import sample_scene
 from light3dpose_ros.synth.render import CLEAN
 from light3dpose_ros.synth.rigs import random_rig

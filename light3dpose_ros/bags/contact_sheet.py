@@ -14,7 +14,7 @@ import numpy as np
 
 from ..geometry import Camera
 from ..layout import CMU14_LIMBS, person_color
-from ..skeleton import Skeleton3D
+from ..types import Skeleton3D
 
 
 def _bgr(rgb: Sequence[float]) -> tuple[int, int, int]:

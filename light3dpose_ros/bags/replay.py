@@ -26,7 +26,7 @@ from ..config import BACKENDS, Config, ConfigError, load_config
 from ..geometry import Calibration, CalibrationError, Camera, load_calibration
 from ..node_core import NODE_NAME, WARN_INTERVAL, WORLD_FRAME, Warnings
 from ..outfiles import SameFileError, refuse_same
-from ..skeleton import Skeleton3D
+from ..types import Skeleton3D
 from .reader import BagDamage, BagError, BagReader
 from .topics import CameraTopics, find_camera_topics
 from .types import CAMERA_INFO, COMPRESSED_IMAGE, deserialize, stamp_ns

@@ -60,7 +60,7 @@ from ..config import DecodeConfig
 from ..layout import CMU14_LIMBS, NOMINAL_LIMB_LENGTH, NUM_JOINTS
 from ..model.unproject import CameraTensors
 from ..model.voxels import VoxelGrid
-from ..skeleton import Skeleton3D
+from ..types import Skeleton3D
 from .sampling import MapProjector, ViewHeat, ViewPafs, VolumeHeat
 
 _LOG_FLOOR = 1e-6    # log-parabola: samples are clamped to this before the log

@@ -22,7 +22,7 @@ import torch.nn.functional as F
 from ..config import DecodeConfig
 from ..layout import CMU14_LIMBS, NUM_JOINTS, NUM_LIMBS
 from ..model.voxels import VoxelGrid
-from ..skeleton import Skeleton3D
+from ..types import Skeleton3D
 from .peaks import Peaks, find_peaks
 
 

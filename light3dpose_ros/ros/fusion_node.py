@@ -28,7 +28,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
 from ..config import ConfigError
-from ..mapcodec import COMPRESSIONS
+from ..split.mapcodec import COMPRESSIONS
 from ..node_core import Job, Stage, TrackerTimeout
 from .common import (CameraInfoWatch, NodeSetupError, ResultPublisher, convert_input, load_rig,
                      make_core, read_parameters, spin, subscribe)

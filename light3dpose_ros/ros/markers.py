@@ -15,7 +15,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from ..layout import CMU14_LIMBS, person_color
-from ..skeleton import Skeleton3D
+from ..types import Skeleton3D
 
 Make = Callable[..., Any]
 """make(msgtype: str, **fields) -> message; msgtype like "geometry_msgs/msg/Point"."""

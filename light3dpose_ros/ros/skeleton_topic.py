@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-from ..skeleton import Skeleton3D
+from ..types import Skeleton3D
 from .markers import Make, skeleton_array
 
 TOPIC = "~/skeletons"

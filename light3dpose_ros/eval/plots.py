@@ -15,8 +15,8 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from .layout import person_color
-from .outfiles import atomic_output
+from ..layout import person_color
+from ..outfiles import atomic_output
 
 DPI = 100
 VIEWS_SIZE = (9.0, 3.8)            # inches: 900 x 380 pixels at DPI

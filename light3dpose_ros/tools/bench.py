@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(prog="python -m light3dpose_ros.bench")
+    parser = argparse.ArgumentParser(prog="python -m light3dpose_ros.tools.bench")
     add_arguments(parser)
     return run(parser.parse_args())
 

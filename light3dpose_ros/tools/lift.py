@@ -34,8 +34,8 @@ from typing import Any
 
 import numpy as np
 
-from .config import BACKENDS
-from .layout import LAYOUT_SIZES, LayoutError, to_cmu14
+from ..config import BACKENDS
+from ..layout import LAYOUT_SIZES, LayoutError, to_cmu14
 
 LIFT_LAYOUTS = ("coco18", "coco17", "body25", "cmu14")
 
@@ -145,7 +145,7 @@ def render_detections(camera: Any, people: list[np.ndarray]
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """CMU14 keypoints (x, y, score) of one view -> heatmaps, PAFs, map_to_image (the map
     contract), drawn with the real 2D network's typical peak heights and widths."""
-    from .synth.render import (PAF_MAGNITUDE, PEAK_MEDIAN, image_to_map, letterbox_map_to_image,
+    from ..synth.render import (PAF_MAGNITUDE, PEAK_MEDIAN, image_to_map, letterbox_map_to_image,
                                render_maps)
     A, shape = letterbox_map_to_image(camera.width, camera.height)
     if people:
@@ -163,8 +163,8 @@ def render_detections(camera: Any, people: list[np.ndarray]
 
 def build_estimator(args: argparse.Namespace, calib: Any) -> Any:
     """The Estimator of the config (CLI options override it), the checkpoint loaded once."""
-    from .config import load_config
-    from .estimator import Estimator
+    from ..config import load_config
+    from ..estimator import Estimator
 
     cfg = load_config(args.config).estimator
     cfg.model = cfg.model if args.model is None else args.model
@@ -172,7 +172,7 @@ def build_estimator(args: argparse.Namespace, calib: Any) -> Any:
     cfg.precision = args.precision or cfg.precision
     cfg.backend = args.backend or cfg.backend
     cfg.tracker.enabled = cfg.tracker.enabled and not args.no_track
-    from .model.voxels import MAX_SPACE_SIZE
+    from ..model.voxels import MAX_SPACE_SIZE
     if args.space_center is not None and not all(math.isfinite(c) for c in args.space_center):
         raise ValueError(f"--space-center: expected 3 finite numbers (metres), got "
                          f"{args.space_center}")
@@ -203,11 +203,11 @@ def _summary(rejected: dict[tuple[str, str | None], list[int]]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from .config import ConfigError
-    from .geometry import CalibrationError, load_calibration
-    from .maps import ViewMaps
-    from .model.volumetric import CheckpointError
-    from .outfiles import SameFileError, atomic_output, refuse_same
+    from ..config import ConfigError
+    from ..geometry import CalibrationError, load_calibration
+    from ..types import ViewMaps
+    from ..model.volumetric import CheckpointError
+    from ..outfiles import SameFileError, atomic_output, refuse_same
 
     try:
         refuse_same(args.output, [args.detections, args.cameras], "--output")

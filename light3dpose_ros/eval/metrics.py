@@ -17,8 +17,8 @@ from typing import Sequence
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .layout import CMU14_JOINTS, CMU14_LIMBS, PCP_PARTS
-from .skeleton import Skeleton3D
+from ..layout import CMU14_JOINTS, CMU14_LIMBS, PCP_PARTS
+from ..types import Skeleton3D
 
 UNMATCHABLE = 1e6
 

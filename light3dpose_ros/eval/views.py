@@ -12,7 +12,7 @@ measures the volumetric stage and decoder, not the 2D network. Prints MPJPE (cm,
 per joint of matched people) and PCP (%) per number of views as Markdown tables, writes a PNG
 plot (the paper's figure 3: accuracy against views) and optionally JSON.
 
-`--tracking` runs the tracking benchmark instead (light3dpose_ros.eval_tracking).
+`--tracking` runs the tracking benchmark instead (light3dpose_ros.eval.tracking).
 """
 from __future__ import annotations
 
@@ -25,8 +25,8 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from .config import BACKENDS
-from .outfiles import write_text_atomic
+from ..config import BACKENDS
+from ..outfiles import write_text_atomic
 
 PANOPTIC_VIEWS = ("00_03", "00_06", "00_12", "00_13", "00_23", "00_01", "00_09", "00_16",
                   "00_20", "00_27")
@@ -62,9 +62,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--replot", default="", metavar="JSON",
                    help="only redraw --plot from the JSON of an earlier --json run")
     p.add_argument("--tracking", action="store_true",
-                   help="run the tracking benchmark (light3dpose_ros.eval_tracking) instead")
+                   help="run the tracking benchmark (light3dpose_ros.eval.tracking) instead")
     try:
-        from .eval_tracking import add_tracking_arguments
+        from .tracking import add_tracking_arguments
     except ImportError:  # the tracking benchmark is optional
         return
     add_tracking_arguments(p)
@@ -73,8 +73,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def make_estimator(model: str, device: str, precision: str, backend: str = "auto") -> Any:
     """The benchmark's Estimator for ready maps (`Estimator.for_maps`): the model's own grid,
     default decoder, no tracker."""
-    from .config import EstimatorConfig, TrackerConfig
-    from .estimator import Estimator
+    from ..config import EstimatorConfig, TrackerConfig
+    from ..estimator import Estimator
     cfg = EstimatorConfig(device=device, precision=precision, model=model, backend=backend,
                           tracker=TrackerConfig(enabled=False))
     return Estimator.for_maps(cfg, model_grid=True)
@@ -82,7 +82,7 @@ def make_estimator(model: str, device: str, precision: str, backend: str = "auto
 
 def fuse_sample(est: Any, sample: Any, idx: Iterable[int], stamp_ns: int = 0) -> list:
     """The estimator's volumetric half on views `idx` of a rendered synth Sample."""
-    from .maps import ViewMaps
+    from ..types import ViewMaps
     maps = {f"{i:02d}_{sample.cameras[i].name}": ViewMaps(
         sample.cameras[i], sample.heatmaps[i], sample.pafs[i], sample.map_to_image[i], stamp_ns)
         for i in idx}
@@ -96,8 +96,8 @@ def oracle_sample(sample: Any, idx: Iterable[int]) -> np.ndarray:
     simulated detector reported for that very person in the views that report it: identities
     known, no map quantization, no false positives. Joints reported in fewer than two views are
     missing. What any method that needs two views of a joint can reach on the same maps."""
-    from .geometry import triangulate
-    from .layout import NUM_JOINTS
+    from ..geometry import triangulate
+    from ..layout import NUM_JOINTS
     idx = list(idx)
     P = len(sample.joints)
     uv = sample.keypoints[idx].reshape(len(idx), P * NUM_JOINTS, 2)
@@ -109,9 +109,9 @@ def synthetic_benchmark(est: Any, views: Sequence[int], samples: int, seed: int,
                         noise: Any) -> dict[int, dict]:
     """Metrics per number of views on the fixed synthetic scenes."""
     from .metrics import evaluate
-    from .synth.poses import sample_scene
-    from .synth.rigs import random_rig
-    from .synth.scenes import render_sample
+    from ..synth.poses import sample_scene
+    from ..synth.rigs import random_rig
+    from ..synth.scenes import render_sample
     c = est.grid.center
     preds: dict[int, list] = {v: [] for v in views}
     oracle: dict[int, list] = {v: [] for v in views}
@@ -132,8 +132,8 @@ def synthetic_benchmark(est: Any, views: Sequence[int], samples: int, seed: int,
 
 def panoptic_frames(data: Path, count: int) -> list[tuple[str, int, np.ndarray]]:
     """(sequence, frame, GT (P, 14, 3) world metres, NaN = missing) spread over the sequences."""
-    from .geometry import PANOPTIC_TO_WORLD
-    from .layout import to_cmu14
+    from ..geometry import PANOPTIC_TO_WORLD
+    from ..layout import to_cmu14
     out = []
     for seq_dir in sorted((data / "panoptic_band_gt").glob("*")):
         for f in sorted((seq_dir / "hdPose3d_stage1_coco19").glob("body3DScene_*.json")):
@@ -154,9 +154,9 @@ def panoptic_frames(data: Path, count: int) -> list[tuple[str, int, np.ndarray]]
 def panoptic_benchmark(est: Any, views: Sequence[int], data: Path, frames: int, seed: int,
                        noise: Any) -> dict[int, dict]:
     """Metrics per number of views on the real Panoptic poses through the real HD cameras."""
-    from .geometry import load_calibration
+    from ..geometry import load_calibration
     from .metrics import evaluate
-    from .synth.scenes import render_sample
+    from ..synth.scenes import render_sample
     views = [v for v in views if v <= len(PANOPTIC_VIEWS)]
     calibs: dict[str, Any] = {}
     preds: dict[int, list] = {v: [] for v in views}
@@ -218,7 +218,7 @@ def curves_from_json(path: Path) -> dict[str, dict[int, dict]]:
 
 def run(args: argparse.Namespace) -> int:
     if args.tracking:
-        from .eval_tracking import run_tracking_eval
+        from .tracking import run_tracking_eval
         return run_tracking_eval(args)
     if args.replot:
         try:
@@ -230,8 +230,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     import torch
 
-    from .synth.render import CLEAN, NoiseConfig
-    from .synth.rigs import data_dir
+    from ..synth.render import CLEAN, NoiseConfig
+    from ..synth.rigs import data_dir
     if args.threads:
         torch.set_num_threads(args.threads)
     est = make_estimator(args.model, args.device, args.precision, backend=args.backend)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import onnx_io
+from ..runtime import onnx_io
 
 
 @dataclass

@@ -4,9 +4,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .calib_formats import UNITS
-from .geometry import CalibrationError, load_calibration, save_calibration
-from .outfiles import SameFileError, refuse_same
+from ..calib_formats import UNITS
+from ..geometry import CalibrationError, load_calibration, save_calibration
+from ..outfiles import SameFileError, refuse_same
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

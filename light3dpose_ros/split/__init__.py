@@ -1,0 +1,1 @@
+"""The view/fusion split: the compact wire format of one view's maps (docs/split.md)."""

@@ -1,0 +1,1 @@
+"""Command-line tools around the Estimator: lift, convert-calib, export, bench."""
