@@ -93,9 +93,9 @@ class TrackerConfig:
     max_missed_frames: int = 5       # a track dies after this many frames without a match...
     max_missed_seconds: float = 1.0  # ...or this long (stamps, not wall time)
     smoothing: bool = True
-    min_cutoff: float = 0.5          # One Euro filter: Hz (eval_tracking)
-    beta: float = 2.0                # One Euro filter: Hz of cut-off per m/s of speed (eval_tracking)
-    d_cutoff: float = 4.0            # One Euro filter: Hz for the derivative (eval_tracking)
+    min_cutoff: float = 0.5          # One Euro filter: Hz (eval/tracking.py)
+    beta: float = 2.0                # One Euro filter: Hz of cut-off per m/s of speed (eval/tracking.py)
+    d_cutoff: float = 4.0            # One Euro filter: Hz for the derivative (eval/tracking.py)
     joint_hold_frames: int = 2       # a missing joint is filled from its filter this many frames
     predict: bool = True             # filter relative to the body's constant velocity: no walking lag
     coast_frames: int = 2            # a missed confirmed track is still reported (predicted) this long

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from light3dpose_ros import calib_tool
+from light3dpose_ros.tools import convert_calib as calib_tool
 from light3dpose_ros.calib_formats import parse_up, up_rotation
 from light3dpose_ros.geometry import CalibrationError, load_calibration, look_at
 

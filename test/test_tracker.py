@@ -269,7 +269,7 @@ def test_tracker_imports_no_ros():
     assert not names & {"rclpy", "sensor_msgs", "geometry_msgs", "visualization_msgs"}
 
 
-# -- the tracking benchmark (eval_tracking) -------------------------------------------------------
+# -- the tracking benchmark (eval/tracking.py) -------------------------------------------------------
 
 def _seq_two_people(frames: int):
     from light3dpose_ros.eval.tracking import Sequence
