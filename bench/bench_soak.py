@@ -6,9 +6,9 @@
 The node runs in its own process with the demo rig (Panoptic frame 00004500 resized to --size,
 published at --rate Hz by `ros.fake_cameras`); this process listens to /diagnostics and the
 results and reads the node's RSS from /proc every --sample seconds. Half-way through
-(--bad-camera-after, fraction of the run; 0 = never) one camera is fed bad input (wrong
-encoding, short data, NaN CameraInfo: the fake rig's `bad` command) and then stopped, so the
-soak also covers the recovery paths. Prints: RSS first/last/max and its slope in MB per hour
+(--bad-camera-after, fraction of the run; 0 = never) one camera's clock jumps 10 years ahead
+for 10 s, then it is fed bad input (wrong encoding, short data, NaN CameraInfo: the fake rig's
+`clock` and `bad` commands) and stopped, so the soak also covers the recovery paths. Prints: RSS first/last/max and its slope in MB per hour
 (least squares over the samples after the first --warmup seconds), results per second,
 sets per second from the node's own count, and every drop / rejection counter by reason.
 """
@@ -91,6 +91,14 @@ def soak(args: argparse.Namespace) -> dict:
         while time.time() < t0 + 60 * args.minutes and node.poll() is None:
             ex.spin_once(timeout_sec=0.1)
             if bad_at is not None and time.time() >= bad_at:
+                cams.stdin.write(f"clock {names[-1]} {10 * 365 * 86400}\n")
+                cams.stdin.flush()
+                t_clock = time.time() + 10.0
+                while time.time() < t_clock:
+                    ex.spin_once(timeout_sec=0.1)
+                cams.stdin.write(f"clock {names[-1]} 0\n")
+                cams.stdin.flush()
+                time.sleep(3.0)
                 cams.stdin.write(f"bad {names[-1]} 5\n")
                 cams.stdin.flush()
                 time.sleep(2.0)
@@ -135,7 +143,8 @@ def report(args: argparse.Namespace, run: dict) -> dict:
            "results_per_s": len(run["results"]) / (60 * args.minutes),
            "sets_per_s": sets / dt if dt == dt and dt > 0 else float("nan"),
            "diagnostics": len(diags), "diagnostics_warn": warn, "drops": counters,
-           "node_rc": run["node_rc"]}
+           "node_rc": run["node_rc"],
+           "rss_mb_by_s": [(round(t - run["t0"], 1), round(v, 1)) for t, v in run["samples"]]}
     print(f"soak {args.minutes:g} min, {args.cameras} cameras at {args.rate:g} Hz "
           f"({args.size}); node rc {run['node_rc']}")
     print(f"  RSS MB: first {out['rss_mb_first']:.0f}, last {out['rss_mb_last']:.0f}, max "

@@ -9,7 +9,8 @@ Each camera's image `DIR/<camera>/<camera>_<frame>.jpg` (the panoptic_demo layou
 its own stamp jittered by up to +-jitter seconds, and CameraInfo scaled to the published size.
 After each frame one JSON line goes to stdout: {"frame", "stamps": {camera: ns}, "sent_ns"}.
 Commands on stdin: `stop CAMERA` (that camera goes silent), `bad CAMERA N` (N of each bad input
-on its topics: wrong encoding, step too small, width 0, truncated data, NaN in CameraInfo K).
+on its topics: wrong encoding, step too small, width 0, truncated data, NaN in CameraInfo K),
+`clock CAMERA SECONDS` (that camera's stamps shifted by SECONDS from now on; 0 = back).
 For trying the node without cameras, its tests and bench/bench_node.py.
 """
 from __future__ import annotations
@@ -102,6 +103,7 @@ def run(args: argparse.Namespace) -> int:
     rng = random.Random(args.seed)
     jitter = int(args.jitter * 1e9)
     stopped: set[str] = set()
+    clock: dict[str, int] = {}          # camera -> stamp offset (ns)
     frame = 0
     try:
         next_t = time.monotonic()
@@ -113,12 +115,14 @@ def run(args: argparse.Namespace) -> int:
                     stopped.add(cmd[1])
                 elif len(cmd) == 3 and cmd[0] == "bad":
                     bad.append((cmd[1], int(cmd[2])))
+                elif len(cmd) == 3 and cmd[0] == "clock":
+                    clock[cmd[1]] = int(float(cmd[2]) * 1e9)
             base = time.time_ns()
             stamps = {}
             for name in cams:
                 if name in stopped:
                     continue
-                stamps[name] = stamp = base + rng.randint(-jitter, jitter)
+                stamps[name] = stamp = base + rng.randint(-jitter, jitter) + clock.get(name, 0)
                 infos[name].header.stamp = ns_to_stamp(stamp)
                 pubs[name][1].publish(infos[name])
                 pubs[name][0].publish(bgr_to_image(images[name], stamp, name))
