@@ -124,10 +124,13 @@ def refine(heat: np.ndarray, idx: np.ndarray, window: int, grid: _Grid | None = 
     r = window // 2
     dims = np.array(heat.shape[1:])
     radius = np.minimum(np.minimum(idx[:, 1:], dims - 1 - idx[:, 1:]), r)   # (n, 3)
-    ok = np.abs(np.arange(-r, r + 1))[None, None] <= radius[:, :, None]  # (n, 3, W) centred
-    centred = ok[:, 0, :, None, None] & ok[:, 1, None, :, None] & ok[:, 2, None, None, :]
     values = (grid if grid is not None else _Grid(heat)).around(idx, window)  # (W^3, n)
-    w = (np.maximum(values, 0) * centred.reshape(len(idx), -1).T).astype(np.float64)
+    w = np.maximum(values, 0).astype(np.float64)
+    edge = np.flatnonzero((radius < r).any(1))                         # windows to shrink
+    if len(edge):
+        ok = np.abs(np.arange(-r, r + 1))[None, None] <= radius[edge, :, None]  # (e, 3, W)
+        centred = ok[:, 0, :, None, None] & ok[:, 1, None, :, None] & ok[:, 2, None, None, :]
+        w[:, edge] *= centred.reshape(len(edge), -1).T
     total = w.sum(0)[:, None]
     mean = idx[:, 1:] + (w.T @ _offsets(window)) / np.maximum(total, 1e-12)
     return np.where(total > 0, mean, idx[:, 1:].astype(np.float64))
@@ -146,7 +149,9 @@ def find_peaks(heat: torch.Tensor, grid: VoxelGrid, cfg: DecodeConfig | None = N
     world = grid.index_to_world(pos)
     joint = idx[:, 0]
     order = np.lexsort((-scores, joint))              # by joint, strongest first, ties in order
-    order = order[_break_plateaus(joint[order], idx[order, 1:], cfg.nms_kernel // 2)]
+    j, sc = joint[order], scores[order]
+    if np.any((j[1:] == j[:-1]) & (sc[1:] == sc[:-1])):  # maxima within the NMS radius are equal
+        order = order[_break_plateaus(j, idx[order, 1:], cfg.nms_kernel // 2)]
     cuts = np.searchsorted(joint[order], np.arange(1, heat.shape[0]))
     return [(world[sel].reshape(-1, 3), scores[sel]) for sel in np.split(order, cuts)]
 

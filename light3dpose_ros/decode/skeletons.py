@@ -43,13 +43,36 @@ _LIMB_A = np.array([a for a, _ in CMU14_LIMBS])
 _LIMB_B = np.array([b for _, b in CMU14_LIMBS])
 
 
+def trilinear(volume: np.ndarray, channel: np.ndarray, index: np.ndarray, count: int
+              ) -> np.ndarray:
+    """Trilinear samples of channels channel[i] .. channel[i] + count - 1 of volume (C, X, Y,
+    Z) at voxel indices index (n, 3) -> (n, count); 0 beyond the grid (grid_sample's zeros
+    padding, align_corners=True). In numpy on the points' own channels (CPU grid_sample is not
+    vectorized in 3D and samples every channel of a batch item), axis by axis on (2, n) arrays."""
+    lo = np.floor(index).astype(np.int64).T                              # (3, n)
+    frac = index.T - lo
+    w, at = [], []
+    for axis, size in enumerate(volume.shape[1:]):
+        pos = lo[axis] + np.arange(2)[:, None]                            # (2, n) corners
+        wa = np.stack([1.0 - frac[axis], frac[axis]])
+        wa *= (pos >= 0) & (pos < size)
+        w.append(wa)
+        at.append(np.clip(pos, 0, size - 1))
+    _, _, Y, Z = volume.shape
+    weight = (w[0][:, None, None] * w[1][None, :, None] * w[2][None, None]).reshape(8, -1)
+    lin = ((at[0][:, None, None] * Y + at[1][None, :, None]) * Z + at[2][None, None]).reshape(8, -1)
+    ch = (channel[None] + np.arange(count)[:, None]) * (volume[0].size)  # (count, n)
+    values = volume.reshape(-1)[ch[:, None] + lin[None]]                 # (count, 8, n)
+    return np.einsum("ckn,kn->nc", values, weight)
+
+
 def limb_scores(paf: torch.Tensor, grid: VoxelGrid, peaks: Peaks, cfg: DecodeConfig
                 ) -> list[np.ndarray]:
     """Per limb an (n_a, n_b) matrix of PAF line integrals (-inf where too long or degenerate).
 
-    Only pairs within max_limb_length are sampled, in one grid_sample for all limbs: the PAF
-    volume as 13 batch items of 3 channels, each at its own limb's points (padded). The pairs
-    of all limbs are found at once on the peaks padded to the largest count (NaN: never near)."""
+    Only pairs within max_limb_length are sampled, all limbs at once (each point on its own
+    limb's 3 channels, `trilinear`). The pairs of all limbs are found at once on the peaks
+    padded to the largest count (NaN: never near)."""
     t = np.linspace(0.0, 1.0, cfg.paf_samples)
     S = len(t)
     counts = np.array([len(p[0]) for p in peaks])
@@ -65,21 +88,9 @@ def limb_scores(paf: torch.Tensor, grid: VoxelGrid, peaks: Peaks, cfg: DecodeCon
     li, ia, ib = np.nonzero(near)                                       # sorted by limb
     dk = d[li, ia, ib]                                                  # (k, 3) candidates
     unit = dk / length[li, ia, ib, None]
-    per = np.bincount(li, minlength=NUM_LIMBS)
-    slot = np.arange(len(li)) - np.repeat(np.cumsum(per) - per, per)   # index within its limb
-    m = max(1, int(per.max()) * S)
-    pts = np.zeros((NUM_LIMBS, m, 3))
-    seg = a[li, ia][:, None] + t[None, :, None] * dk[:, None]           # (k, S, 3)
-    col = (slot[:, None] * S + np.arange(S)[None]).reshape(-1)
-    pts[np.repeat(li, S), col] = seg.reshape(-1, 3)
-    idx = torch.as_tensor(grid.world_to_index(pts), dtype=torch.float32, device=paf.device)
-    dims = torch.tensor(paf.shape[1:], dtype=torch.float32, device=paf.device)
-    norm = (2.0 * idx / (dims - 1).clamp_min(1) - 1.0).flip(-1)          # align_corners=True
-    vol = paf.float().reshape(NUM_LIMBS, 3, *paf.shape[1:])
-    sampled = F.grid_sample(vol, norm.reshape(NUM_LIMBS, 1, 1, m, 3), mode="bilinear",
-                            padding_mode="zeros", align_corners=True)    # (13, 3, 1, 1, m)
-    vals = sampled.reshape(NUM_LIMBS, 3, m).permute(0, 2, 1).double().cpu().numpy()
-    v = vals[np.repeat(li, S), col].reshape(-1, S, 3)                   # (k, S, 3)
+    seg = (a[li, ia][:, None] + t[None, :, None] * dk[:, None]).reshape(-1, 3)  # (k S, 3)
+    vol = paf.detach().float().cpu().numpy()
+    v = trilinear(vol, np.repeat(3 * li, S), grid.world_to_index(seg), 3).reshape(-1, S, 3)
     score = np.full((NUM_LIMBS, N, N), -np.inf)
     score[li, ia, ib] = (v * unit[:, None]).sum(-1).mean(-1)
     return [score[l, :counts[ja], :counts[jb]] for l, (ja, jb) in enumerate(CMU14_LIMBS)]
