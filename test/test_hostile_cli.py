@@ -199,3 +199,21 @@ def test_ctrl_c_in_lift_keeps_every_finished_line(tmp_path, calib):
     assert 3 <= len(lines) < 5000
     assert [json.loads(x)["stamp_ns"] for x in lines] == list(range(len(lines)))
     assert not list(tmp_path.glob("*.partial"))
+
+
+@pytest.mark.skipif(not DEMO.is_dir(), reason="demo images not found")
+def test_make_bag_failing_half_way_leaves_no_bag(tmp_path, capsys):
+    """The second camera's image is unreadable: rc 2, one line, no bag, no temporary left."""
+    import shutil
+    images = tmp_path / "images"
+    for cam in ("00_03", "00_06"):
+        (images / cam).mkdir(parents=True)
+        first = sorted((DEMO / cam).glob("*.jpg"))[0]
+        shutil.copy(first, images / cam / first.name)
+    bad = next((images / "00_06").glob("*.jpg"))
+    bad.write_bytes(b"not a jpeg")
+    out = tmp_path / "out.mcap"
+    assert main(["make-bag", "--images", str(images), "--calibration",
+                 str(DEMO / "camera_parameters.json"), "-o", str(out), "--scale", "0.1"]) == 2
+    _one_line_error(capsys, str(bad), "not a readable image")
+    assert not out.exists() and not list(tmp_path.glob(".*partial"))
