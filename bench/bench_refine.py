@@ -42,6 +42,10 @@ from light3dpose_ros.synth.rigs import random_rig  # noqa: E402
 from light3dpose_ros.synth.scenes import render_sample  # noqa: E402
 
 
+_MOVED = {"skeleton": "types"}
+"""Package modules that older decode/ revisions import under a former name."""
+
+
 def load_revision(rev: str) -> dict[str, types.ModuleType]:
     """decode/*.py of git revision `rev` as modules light3dpose_ros.decode._rev_<name> (their
     relative imports of each other redirected), the rest of the package shared."""
@@ -55,6 +59,8 @@ def load_revision(rev: str) -> dict[str, types.ModuleType]:
     for n in names:
         for m in names:
             sources[n] = sources[n].replace(f"from .{m} import", f"from ._rev_{m} import")
+        for was, now in _MOVED.items():                                # modules moved since
+            sources[n] = sources[n].replace(f"from ..{was} import", f"from ..{now} import")
     loaded: dict[str, types.ModuleType] = {}
     while len(loaded) < len(names):
         progress = False

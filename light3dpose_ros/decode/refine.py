@@ -61,7 +61,7 @@ from ..layout import CMU14_LIMBS, NOMINAL_LIMB_LENGTH, NUM_JOINTS
 from ..model.unproject import CameraTensors
 from ..model.voxels import VoxelGrid
 from ..types import Skeleton3D
-from .sampling import MapProjector, ViewHeat, ViewPafs, VolumeHeat
+from .sampling import ViewHeat, ViewPafs, VolumeHeat, projector_for
 
 _LOG_FLOOR = 1e-6    # log-parabola: samples are clamped to this before the log
 _CURVED = -1e-9      # ... and give an offset only where the log-curvature is below this (a peak)
@@ -423,7 +423,7 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
     if not people or not cfg.refine or heat.shape[1] == 0:
         return people
     dev = heat.device
-    project = MapProjector(cams)
+    project = projector_for(cams)
     vol = VolumeHeat(volume, grid) if volume is not None and grid is not None else None
     pafs = ViewPafs(paf, project) if paf is not None else None
     views = ViewHeat(heat, project)

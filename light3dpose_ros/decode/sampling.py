@@ -112,6 +112,24 @@ class MapProjector:
         return mx, my, seen
 
 
+_PROJECTORS: dict[tuple, MapProjector] = {}
+
+
+def projector_for(cams: CameraTensors) -> MapProjector:
+    """The MapProjector of cams, kept for the next frame of the same rig (the node's cameras
+    rarely change; its constants cost about as much as a frame's smallest refinement stage).
+    Keyed by the cameras' values and device; read-only once built, so threads may share it."""
+    parts = (cams.K, cams.R, cams.t, cams.dist, cams.map_to_image, cams.image_size)
+    key = (str(cams.K.device),) + tuple(
+        (tuple(x.shape), str(x.dtype), x.detach().cpu().numpy().tobytes()) for x in parts)
+    project = _PROJECTORS.get(key)
+    if project is None:
+        if len(_PROJECTORS) >= 8:
+            _PROJECTORS.clear()
+        project = _PROJECTORS[key] = MapProjector(cams)
+    return project
+
+
 _WORKSPACE: dict[tuple, np.ndarray] = {}
 
 

@@ -129,20 +129,22 @@ def assemble(peaks: Peaks, scores: list[np.ndarray], cfg: DecodeConfig) -> list[
             people[p][jb] = b
             owner[jb][b] = p
             limb_sum[p] += s
+    if not people:
+        return []
+    sel = np.stack(people)                                              # (P, 14)
+    found = sel >= 0
+    start = np.cumsum([0] + [len(pk[1]) for pk in peaks[:-1]])          # each joint's first peak
+    at = np.where(found, start + sel, 0)
+    pos = np.concatenate([pk[0].reshape(-1, 3) for pk in peaks] + [np.zeros((1, 3))])
+    val = np.concatenate([pk[1] for pk in peaks] + [np.zeros(1)])
+    joints_all = np.where(found[..., None], pos[at], np.nan)
+    scores_all = np.where(found, val[at], 0.0)
     out = []
-    for p, sel in enumerate(people):
-        found = sel >= 0
-        if found.sum() < cfg.min_joints:
-            continue
-        joints = np.full((NUM_JOINTS, 3), np.nan)
-        jscore = np.zeros(NUM_JOINTS)
-        for j in np.nonzero(found)[0]:
-            joints[j] = peaks[j][0][sel[j]]
-            jscore[j] = peaks[j][1][sel[j]]
-        score = (jscore.sum() + limb_sum[p]) / (NUM_JOINTS + NUM_LIMBS)
+    for i in np.flatnonzero(found.sum(1) >= cfg.min_joints):
+        score = (scores_all[i].sum() + limb_sum[i]) / (NUM_JOINTS + NUM_LIMBS)
         if score < cfg.min_score:
             continue
-        out.append(Skeleton3D(joints, jscore, float(score)))
+        out.append(Skeleton3D(joints_all[i], scores_all[i], float(score)))
     out.sort(key=lambda s: -s.score)
     return out
 
