@@ -10,6 +10,8 @@ inwards by about half a voxel.
 """
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -21,9 +23,20 @@ Peaks = list[tuple[np.ndarray, np.ndarray]]
 """Per joint type: (world positions (n, 3), scores (n,)), strongest first."""
 
 
+@lru_cache(maxsize=8)
 def _offsets(window: int) -> np.ndarray:
     r = np.arange(window) - window // 2
-    return np.stack(np.meshgrid(r, r, r, indexing="ij"), -1).reshape(-1, 3)  # (W^3, 3)
+    out = np.stack(np.meshgrid(r, r, r, indexing="ij"), -1).reshape(-1, 3)  # (W^3, 3)
+    out.flags.writeable = False
+    return out
+
+
+@lru_cache(maxsize=16)
+def _linear_offsets(window: int, Y: int, Z: int) -> np.ndarray:
+    """`_offsets` as linear offsets (W^3, 1) in a grid of Y x Z columns."""
+    out = (_offsets(window) @ np.array([Y * Z, Z, 1]))[:, None]
+    out.flags.writeable = False
+    return out
 
 
 class _Grid:
@@ -63,13 +76,13 @@ class _Grid:
         """Values (window^3, n) of the `_offsets` neighbourhood of voxels idx (n, 4), indices
         clipped to the grid (only for the voxels near a face: fixed linear offsets elsewhere).
         Neighbours first, so reductions over them run along contiguous rows."""
-        off = _offsets(window)
         _, X, Y, Z = self.shape
-        lin = (off @ np.array([Y * Z, Z, 1]))[:, None] + self.linear(idx)[None]
+        lin = _linear_offsets(window, Y, Z) + self.linear(idx)[None]
         r = window // 2
         edge = np.flatnonzero(((idx[:, 1:] < r) | (idx[:, 1:] > self.high - r)).any(1))
         if len(edge):
-            xyz = np.clip(idx[None, edge, 1:] + off[:, None], 0, self.high)
+            xyz = np.minimum(np.maximum(idx[None, edge, 1:] + _offsets(window)[:, None], 0),
+                             self.high)
             lin[:, edge] = ((idx[edge, 0] * X + xyz[..., 0]) * Y + xyz[..., 1]) * Z + xyz[..., 2]
         return self.flat[lin]
 

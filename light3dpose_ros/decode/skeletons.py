@@ -53,11 +53,12 @@ def trilinear(volume: np.ndarray, channel: np.ndarray, index: np.ndarray, count:
     frac = index.T - lo
     w, at = [], []
     for axis, size in enumerate(volume.shape[1:]):
-        pos = lo[axis] + np.arange(2)[:, None]                            # (2, n) corners
-        wa = np.stack([1.0 - frac[axis], frac[axis]])
+        pos = lo[axis] + np.array([[0], [1]])                            # (2, n) corners
+        wa = np.empty(pos.shape)
+        wa[0], wa[1] = 1.0 - frac[axis], frac[axis]
         wa *= (pos >= 0) & (pos < size)
         w.append(wa)
-        at.append(np.clip(pos, 0, size - 1))
+        at.append(np.minimum(np.maximum(pos, 0), size - 1))
     _, _, Y, Z = volume.shape
     weight = (w[0][:, None, None] * w[1][None, :, None] * w[2][None, None]).reshape(8, -1)
     lin = ((at[0][:, None, None] * Y + at[1][None, :, None]) * Z + at[2][None, None]).reshape(8, -1)
@@ -92,7 +93,7 @@ def limb_scores(paf: torch.Tensor, grid: VoxelGrid, peaks: Peaks, cfg: DecodeCon
     vol = paf.detach().float().cpu().numpy()
     v = trilinear(vol, np.repeat(3 * li, S), grid.world_to_index(seg), 3).reshape(-1, S, 3)
     score = np.full((NUM_LIMBS, N, N), -np.inf)
-    score[li, ia, ib] = (v * unit[:, None]).sum(-1).mean(-1)
+    score[li, ia, ib] = np.einsum("ksc,kc->k", v, unit) / S
     return [score[l, :counts[ja], :counts[jb]] for l, (ja, jb) in enumerate(CMU14_LIMBS)]
 
 
