@@ -10,7 +10,8 @@ Two measurements per number of views, on the demo frame (Panoptic 00004500, resi
   this process listening: throughput (results per second) and end-to-end latency = time a
   result arrives here - time the last image of its set was published (median and p90). The node
   always takes the newest set, so when it is slower than the cameras, latency = processing time
-  plus the wait for the set in progress to finish.
+  plus the wait for the set in progress to finish. The cameras default to 10 Hz: at 5 Hz a
+  node that keeps up shows 5 results/s whatever its headroom (the camera rate is the ceiling).
 The model is --model (default: the shipped one if present, else the untrained 'identity').
 Every number of views runs each backend of --backends in turn (estimator.backend; `resolved` =
 what `auto` chose), so a busy machine slows all of them alike: compare ratios within one run.
@@ -216,7 +217,9 @@ def main() -> int:
     parser.add_argument("--size", default="960x540", help="image size published / estimated")
     parser.add_argument("--input", default="656x368", help="2D network input WxH")
     parser.add_argument("--reps", type=int, default=5)
-    parser.add_argument("--rate", type=float, default=5.0, help="camera rate (Hz) for ROS runs")
+    parser.add_argument("--rate", type=float, default=10.0,
+                        help="camera rate (Hz) for ROS runs; above the node's rate, so that the "
+                             "results per second measure the node, not the cameras")
     parser.add_argument("--seconds", type=float, default=20.0, help="ROS measuring window")
     parser.add_argument("--startup", type=float, default=240.0, help="max wait for a 1st result")
     parser.add_argument("--no-ros", action="store_true", help="in-process numbers only")
