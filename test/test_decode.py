@@ -127,6 +127,25 @@ def test_sample_volume_trilinear() -> None:
                                atol=1e-6)
 
 
+def test_limb_trilinear_equals_grid_sample_on_own_channels() -> None:
+    """skeletons.trilinear (each point on its own 3 channels) = grid_sample of those channels
+    (align_corners=True, zeros beyond the grid), points inside, on the faces and outside."""
+    import torch.nn.functional as F
+    from light3dpose_ros.decode.skeletons import trilinear
+    rng = np.random.default_rng(3)
+    vol = rng.normal(size=(39, 5, 6, 4)).astype(np.float32)
+    index = np.concatenate([rng.uniform(-1.5, [5.5, 6.5, 4.5], (200, 3)),
+                            [[0, 0, 0], [4, 5, 3], [4.0, 2.5, 1.5], [-0.5, 3.0, 2.0]]])
+    channel = 3 * rng.integers(0, 13, len(index))
+    got = trilinear(vol, channel, index, 3)
+    norm = torch.as_tensor(2 * index / (np.array(vol.shape[1:]) - 1) - 1, dtype=torch.float32)
+    ref = F.grid_sample(torch.from_numpy(vol)[None], norm.flip(-1).reshape(1, 1, 1, -1, 3),
+                        mode="bilinear", padding_mode="zeros", align_corners=True)[0, :, 0, 0]
+    want = np.stack([ref[channel + c, np.arange(len(index))].numpy() for c in range(3)], 1)
+    np.testing.assert_allclose(got, want, atol=1e-5)
+    assert np.abs(want).max() > 0.5 and np.all(got[-1] != 0) and np.all(want[-1] != 0)
+
+
 def test_max_filter_equals_max_pool3d() -> None:
     import torch.nn.functional as F
     from light3dpose_ros.decode.peaks import max_filter

@@ -239,6 +239,19 @@ def test_distinct_maxima_equal_greedy_suppression_by_distance() -> None:
                            greedy(score, points, 40, 0.08))
 
 
+def test_projector_kept_per_rig() -> None:
+    """The MapProjector is reused for the same camera values and rebuilt when they change."""
+    import dataclasses
+    from light3dpose_ros.decode.sampling import projector_for
+    _, _, _, cams = _scene(3, 1, 2)
+    first = projector_for(cams)
+    assert projector_for(dataclasses.replace(cams, t=cams.t.clone())) is first
+    moved = projector_for(dataclasses.replace(cams, t=cams.t + 0.1))
+    assert moved is not first
+    p = torch.tensor([[0.1, 0.2, 1.0]])
+    assert not torch.equal(moved(p)[0], first(p)[0])
+
+
 def test_batched_sampling_equals_map_grid_and_per_joint_sampling() -> None:
     """MapProjector sees what model/unproject.map_grid sees; ViewHeat (every row on its own
     joint's map of the atlas) gives what sampling that joint's padded map alone gives; the
