@@ -13,8 +13,8 @@ publish step. Everything else lives here and is tested without rclpy (test/test_
   `dropped_stale_sets`), so memory stays bounded and the output never lags; with two stages the
   first works on the next set while the second finishes the current one (the pipelined node),
   and results still leave in stamp order (an older set reaching the last stage is dropped,
-  unless the stamps jumped back by more than `RESTART_JUMP_S`: a looping or restarted bag,
-  a new run that is warned about and counted in `stamp_restarts`);
+  unless the stamps jumped back by more than `RESTART_JUMP_S` or two sets in a row are older:
+  a looping or restarted bag, a new run that is warned about and counted in `stamp_restarts`);
 - `diagnostics()`: the values of the `/diagnostics` message (fps, latency, per-stage times,
   counters, synchronizer stats, silent cameras), counted per period.
 
@@ -37,9 +37,11 @@ from .sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet
 T = TypeVar("T")
 
 RESTART_JUMP_S = 1.0
-"""A set this many seconds older than the last result is a new run (a bag looping, a player
-restarted: every stamp jumps back), not a late set: it is processed, never dropped. The tracker
-drops its tracks on such a jump by its own rule."""
+"""A set this many seconds older than the last result, or a second set in a row older than it,
+is a new run (a bag looping, a player restarted: every stamp jumps back), not a late set: it is
+processed, not dropped. A single set a little older (a partial set that expired after a newer
+full one) is dropped, so results leave in stamp order. The tracker drops its tracks on such a
+jump by its own rule."""
 
 NODE_NAME = "light3dpose"   # the single and the fusion node's name: results on /light3dpose/...
 WORLD_FRAME = "world"       # the frame of every result (nodes, replay)
@@ -236,6 +238,7 @@ class NodeCore:
         self._last_input: dict[str, float] = {}
         self._camera_updates: dict[str, Any] = {}
         self._last_out: int | None = None                  # stamp of the newest result
+        self._behind = 0                                   # sets in a row older than it
         if min_cameras > len(self.cameras):
             log.warning(f"min_cameras {min_cameras} > {len(self.cameras)} usable cameras: "
                         "using all")
@@ -312,12 +315,16 @@ class NodeCore:
                     job.camera_updates, self._camera_updates = self._camera_updates, {}
             if last and self._last_out is not None and job.stamp_ns <= self._last_out:
                 back = (self._last_out - job.stamp_ns) * 1e-9
-                if back <= RESTART_JUMP_S:
+                self._behind += 1
+                if back <= RESTART_JUMP_S and self._behind < 2:
                     self.count("dropped_out_of_order_sets")   # results leave in stamp order
                     return
+                self._behind = 0
                 self.count("stamp_restarts")
                 self.warn(("stamps", "restart"), f"stamps jumped back by {back:.1f} s (a bag "
                           "looping or restarted?): a new run starts at this set")
+            elif last:
+                self._behind = 0
             out = stage.work(job)
             if out is None:
                 return

@@ -171,6 +171,27 @@ def test_stamps_jumping_back_by_seconds_start_a_new_run() -> None:
     assert sum("jumped back by 4.9 s" in m for _, m in log.lines) == 1
 
 
+def test_a_short_bag_looping_restarts_on_the_second_older_set() -> None:
+    """A 1 s bag played with --loop jumps back by less than RESTART_JUMP_S: its first older set
+    is dropped like a late one, the second in a row starts the new run."""
+    log, done = Log(), []
+
+    def only(job: Job) -> Job:
+        done.append(job.stamp_ns // 1_000_000)
+        return job
+    core = _core([Stage("only", only)], log)
+    core.start()
+    try:
+        for ms in (1000, 1200, 1400, 1600, 1800, 1000, 1200, 1400, 1300, 1600):
+            _feed(core, [ms * 1_000_000])
+            assert core.flush(10)
+    finally:
+        core.close()
+    values = core.diagnostics().values
+    assert done == [1000, 1200, 1400, 1600, 1800, 1200, 1400, 1600]
+    assert values["stamp_restarts"] == "1" and values["dropped_out_of_order_sets"] == "2"
+
+
 def test_rejects_errors_and_camera_updates() -> None:
     log, updates = Log(), []
 
