@@ -44,6 +44,7 @@ import cv2
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from rosgraph import stop_graph  # noqa: E402  (bench/, beside this script)
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
 CALIB = DATA / "camera_parameters.json"
 CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]   # 1 view = 00_12 (sees all 3 people)
@@ -192,16 +193,7 @@ def through_ros(args: argparse.Namespace, views: int, domain: int, backend: str,
                 "lat_ms": statistics.median(lat) if lat else float("nan"),
                 "p90_ms": lat[int(0.9 * (len(lat) - 1))] if lat else float("nan")}
     finally:
-        for proc in (cams, node):
-            proc.send_signal(2)
-        for proc in (cams, node):
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-        ex.shutdown()
-        listener.destroy_node()
-        ctx.try_shutdown()
+        stop_graph((cams, node), ex, listener, ctx)
 
 
 def main() -> int:

@@ -27,6 +27,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from rosgraph import stop_graph  # noqa: E402  (bench/, beside this script)
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
 CALIB = DATA / "camera_parameters.json"
 CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]
@@ -107,16 +108,7 @@ def soak(args: argparse.Namespace) -> dict:
                 bad_at = None
     finally:
         stop.set()
-        for proc in (cams, node):
-            proc.send_signal(2)
-        for proc in (cams, node):
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-        ex.shutdown()
-        listener.destroy_node()
-        ctx.try_shutdown()
+        stop_graph((cams, node), ex, listener, ctx)
     return {"t0": t0, "samples": samples, "results": results, "diags": diags,
             "node_rc": node.returncode}
 

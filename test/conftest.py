@@ -11,6 +11,7 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -77,3 +78,11 @@ def demo_dir() -> Path:
     if not DEMO.is_dir():
         pytest.skip(f"real demo data not found at {DEMO}")
     return DEMO
+
+
+@pytest.fixture(scope="session")
+def calib(demo_dir: Path) -> Any:
+    """The demo rig's calibration (5 HD cameras, world metres, z up)."""
+    from light3dpose_ros.geometry import load_calibration
+    return load_calibration(demo_dir / "camera_parameters.json")
+

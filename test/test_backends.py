@@ -4,23 +4,22 @@ from __future__ import annotations
 
 import importlib
 import threading
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 import torch
 
+from conftest import DEMO as DATA
+
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.estimator import Estimator, EstimatorError
-from light3dpose_ros.geometry import load_calibration
 from light3dpose_ros.types import ViewMaps
 from light3dpose_ros.runtime import backends
 from light3dpose_ros.synth.poses import sample_scene
 from light3dpose_ros.synth.render import CLEAN, render_view
 from light3dpose_ros.views2d import Views2D
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
 CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
 
 
@@ -31,11 +30,6 @@ def config(**kw) -> EstimatorConfig:
     for k, v in kw.items():
         setattr(cfg, k, v)
     return cfg
-
-
-@pytest.fixture(scope="module")
-def calib():
-    return load_calibration(DATA / "camera_parameters.json")
 
 
 @pytest.fixture(scope="module")

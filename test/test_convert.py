@@ -8,7 +8,6 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from conftest import DEMO as DATA
 
-from light3dpose_ros.geometry import load_calibration
 from light3dpose_ros.ros.convert import (
     ENCODINGS, ConvertError, bgr_to_compressed, bgr_to_image, camera_from_info,
     camera_info_intrinsics, camera_to_info, compressed_to_bgr, image_to_bgr,
@@ -20,11 +19,6 @@ def frame() -> np.ndarray:
     img = cv2.imread(str(DATA / "00_03" / "00_03_00004500.jpg"))
     assert img is not None
     return cv2.resize(img, (96, 54), interpolation=cv2.INTER_AREA)
-
-
-@pytest.fixture(scope="module")
-def calib():
-    return load_calibration(DATA / "camera_parameters.json")
 
 
 def padded(msg: Image, pad: int) -> Image:

@@ -12,7 +12,6 @@ from conftest import DEMO as DATA
 
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.estimator import Estimator, EstimatorError, shipped_model_path
-from light3dpose_ros.geometry import load_calibration
 from light3dpose_ros.types import ViewMaps
 from light3dpose_ros.synth.poses import sample_scene
 from light3dpose_ros.synth.render import CLEAN, render_view
@@ -28,11 +27,6 @@ def config(**kw) -> EstimatorConfig:
     for k, v in kw.items():
         setattr(cfg, k, v)
     return cfg
-
-
-@pytest.fixture(scope="module")
-def calib():
-    return load_calibration(DATA / "camera_parameters.json")
 
 
 @pytest.fixture(scope="module")
