@@ -86,3 +86,41 @@ def calib(demo_dir: Path) -> Any:
     from light3dpose_ros.geometry import load_calibration
     return load_calibration(demo_dir / "camera_parameters.json")
 
+
+def clean_scene(calib: Any, seed: int, cameras: tuple[str, ...] = DEMO_CAMERAS) -> tuple:
+    """(people (3, 14, 3), {camera: ViewMaps}): 3 people in the middle of the Panoptic dome and
+    the noise-free maps the demo cameras see of them (seeded)."""
+    import numpy as np
+
+    from light3dpose_ros.synth.poses import sample_scene
+    from light3dpose_ros.synth.render import CLEAN, render_view
+    from light3dpose_ros.types import ViewMaps
+    rng = np.random.default_rng(seed)
+    people = sample_scene(rng, 3, (0.0, 0.0), (1.0, 1.0), min_gap=0.6)
+    maps = {}
+    for name in cameras:
+        cam = calib.cameras[name]
+        heat, paf, A = render_view(rng, cam, people, CLEAN)
+        maps[name] = ViewMaps(cam, heat, paf, A)
+    return people, maps
+
+
+PACKAGE_SOURCES = ("setup.py", "setup.cfg", "package.xml", "resource", "config", "launch",
+                   "msg_defs", "light3dpose_ros", "requirements-msgs.txt")
+"""What colcon needs to build the package (big model files are left out where it is copied)."""
+
+
+def copy_package(dst: Path) -> Path:
+    """A copy of the package's sources (PACKAGE_SOURCES, without caches and weights) at `dst`,
+    the way it sits in a colcon workspace's src/; returns `dst`."""
+    import shutil
+    dst.mkdir(parents=True)
+    for name in PACKAGE_SOURCES:
+        path = REPO / name
+        if path.is_dir():
+            shutil.copytree(path, dst / name,
+                            ignore=shutil.ignore_patterns("__pycache__", "*.pt", "*.pth"))
+        else:
+            shutil.copy2(path, dst / name)
+    return dst
+

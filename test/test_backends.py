@@ -10,14 +10,11 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import DEMO as DATA
+from conftest import DEMO as DATA, clean_scene
 
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.estimator import Estimator, EstimatorError
-from light3dpose_ros.types import ViewMaps
 from light3dpose_ros.runtime import backends
-from light3dpose_ros.synth.poses import sample_scene
-from light3dpose_ros.synth.render import CLEAN, render_view
 from light3dpose_ros.views2d import Views2D
 
 CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
@@ -67,13 +64,7 @@ def mean_error(skel, gt: np.ndarray) -> float:
 
 
 def test_openvino_bf16_skeletons_agree_with_torch_fp32(calib) -> None:
-    rng = np.random.default_rng(7)
-    people = sample_scene(rng, 3, (0.0, 0.0), (1.0, 1.0), min_gap=0.6)
-    maps = {}
-    for name in CAMERAS:
-        cam = calib.cameras[name]
-        heat, paf, A = render_view(rng, cam, people, CLEAN)
-        maps[name] = ViewMaps(cam, heat, paf, A)
+    _, maps = clean_scene(calib, 7, tuple(CAMERAS))
     cams = {n: calib.cameras[n] for n in CAMERAS}
     fp32 = Estimator(config(), cams).fuse(maps, 0)
     bf16_est = Estimator(config(backend="openvino", precision="bf16"), cams)

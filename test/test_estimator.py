@@ -8,13 +8,11 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import DEMO as DATA
+from conftest import DEMO as DATA, clean_scene
 
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.estimator import Estimator, EstimatorError, shipped_model_path
 from light3dpose_ros.types import ViewMaps
-from light3dpose_ros.synth.poses import sample_scene
-from light3dpose_ros.synth.render import CLEAN, render_view
 
 CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
 
@@ -32,14 +30,7 @@ def config(**kw) -> EstimatorConfig:
 @pytest.fixture(scope="module")
 def scene(calib):
     """3 people in the middle of the Panoptic dome and the clean maps the 5 demo cameras see."""
-    rng = np.random.default_rng(4)
-    people = sample_scene(rng, 3, (0.0, 0.0), (1.0, 1.0), min_gap=0.6)
-    maps = {}
-    for name in CAMERAS:
-        cam = calib.cameras[name]
-        heat, paf, A = render_view(rng, cam, people, CLEAN)
-        maps[name] = ViewMaps(cam, heat, paf, A)
-    return people, maps
+    return clean_scene(calib, 4, tuple(CAMERAS))
 
 
 @pytest.fixture(scope="module")

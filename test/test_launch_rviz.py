@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import copy_package
 import yaml
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
@@ -17,9 +18,6 @@ REPO = Path(__file__).resolve().parents[1]
 LAUNCH = REPO / "launch" / "light3dpose.launch.py"
 RVIZ = REPO / "config" / "light3dpose.rviz"
 NODE_YAML = REPO / "config" / "node.yaml"
-# What setup.py needs to build the package (big model files are left out: not under test here).
-SOURCES = ("setup.py", "setup.cfg", "package.xml", "resource", "config", "launch", "msg_defs",
-           "light3dpose_ros")
 
 
 def _node_name() -> str:
@@ -37,15 +35,7 @@ def _displays() -> dict[str, dict]:
 def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """`colcon build` of a copy of the package into a temp dir; returns its install prefix."""
     root = tmp_path_factory.mktemp("colcon")
-    src = root / "src" / "light3dpose"
-    src.mkdir(parents=True)
-    for name in SOURCES:
-        path = REPO / name
-        if path.is_dir():
-            shutil.copytree(path, src / name,
-                            ignore=shutil.ignore_patterns("__pycache__", "*.pt", "*.pth"))
-        else:
-            shutil.copy2(path, src / name)
+    copy_package(root / "src" / "light3dpose")
     colcon = Path(sys.executable).with_name("colcon")
     exe = str(colcon) if colcon.exists() else shutil.which("colcon")
     assert exe, "colcon not found (it is in requirements.txt: colcon-core, colcon-ros)"

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import copy_package
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
@@ -45,16 +46,7 @@ def test_importable_from_the_venv_without_sourcing(tmp_path: Path) -> None:
 def test_colcon_workspace_builds_it_beside_light3dpose(tmp_path: Path) -> None:
     """The README's workspace layout: the repository in src/light3dpose and a link
     src/light3dpose_msgs -> light3dpose/msg_defs; one plain `colcon build` builds both."""
-    src = tmp_path / "src" / "light3dpose"
-    src.mkdir(parents=True)
-    for name in ("setup.py", "setup.cfg", "package.xml", "resource", "config", "launch",
-                 "msg_defs", "light3dpose_ros", "requirements-msgs.txt"):
-        path = REPO / name
-        if path.is_dir():
-            shutil.copytree(path, src / name,
-                            ignore=shutil.ignore_patterns("__pycache__", "*.pt", "*.pth"))
-        else:
-            shutil.copy2(path, src / name)
+    copy_package(tmp_path / "src" / "light3dpose")
     (tmp_path / "src" / "light3dpose_msgs").symlink_to("light3dpose/msg_defs")
     venv = VENV_BIN.parent
     env = {**_clean_env(), "PATH": f"{VENV_BIN}{os.pathsep}{os.environ['PATH']}",

@@ -313,16 +313,10 @@ def test_command_line_options_become_ros_arguments() -> None:
                                    "-p", "calibration:=c.yaml", "-p", "model:=identity"]
 
 
-def test_throttle_and_topic_names() -> None:
-    from light3dpose_ros.node_core import Throttle
+def test_topic_names() -> None:
+    """(The throttle, which this test also checked before it moved to node_core, is checked in
+    test_node_core.test_throttle_holds_back_and_counts_per_key.)"""
     from light3dpose_ros.ros.node import default_namespace
-    now = [0.0]
-    throttle = Throttle(5.0, clock=lambda: now[0])
-    assert throttle("a") == 0 and throttle("a") is None and throttle("b") == 0
-    now[0] = 4.9
-    assert throttle("a") is None
-    now[0] = 5.1
-    assert throttle("a") == 2                    # two held back since the last warning
     assert default_namespace("00_03") == "cam_00_03"
     assert default_namespace("left-cam") == "left_cam"
 
