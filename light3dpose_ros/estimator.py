@@ -28,8 +28,7 @@ import torch
 
 from .config import EstimatorConfig
 from .geometry import Camera
-from .types import ViewMaps
-from .types import Skeleton3D
+from .types import Skeleton3D, ViewMaps
 
 LOG = logging.getLogger(__name__)
 
