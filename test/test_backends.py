@@ -48,6 +48,29 @@ def test_openvino_and_onnxruntime_fp32_maps_match_torch(images) -> None:
         assert h0.max() > 0.3                 # people are there
 
 
+def test_the_openvino_2d_runner_infers_view_by_view_with_the_batched_result(images) -> None:
+    views = Views2D(config().views2d, "cpu", "bf16", "openvino")
+    runner = views.runner
+    assert runner.per_item                    # one plan for any number of views
+    x = np.stack([views.preprocess(im)[0] for im in images])
+    shapes: list[tuple] = []
+    request = runner._get(runner.threads())[1]
+    real_infer = request.infer
+
+    def infer(inputs, **kw):
+        shapes.append(tuple(inputs[0].shape))
+        return real_infer(inputs, **kw)
+    runner._built[runner.threads()] = (runner.compiled, type("R", (), {
+        "infer": staticmethod(infer), "get_output_tensor": request.get_output_tensor})())
+    per_view = runner(x)
+    assert shapes == [(1, *x.shape[1:])] * len(images)
+    runner.per_item = False
+    batched = runner(x)
+    assert shapes[-1] == x.shape
+    np.testing.assert_array_equal(per_view, batched)
+    assert per_view.shape == (len(images), 57, 23, 41) and per_view.max() > 0.3
+
+
 def test_openvino_fp32_volume_matches_torch() -> None:
     torch_est = Estimator(config(), {})
     ov_est = Estimator(config(backend="openvino"), {})

@@ -12,7 +12,7 @@ format), and OpenVINO keeps its compiled blobs in `<cache>/compiled/openvino` (i
 keyed by OpenVINO on the ONNX file's hash, the precision and the thread count), so a second
 start skips both the export and the compilation. Each runner holds one infer request / session,
 reused for every call (inputs are passed without a copy); the 2D net's batch is dynamic (any
-number of views in one call).
+number of views; OpenVINO runs it view by view, `OpenVINORunner.per_item`).
 """
 from __future__ import annotations
 
@@ -175,14 +175,22 @@ def openvino_core() -> Any:
 
 class OpenVINORunner(_PerThreadCount):
     """OpenVINO on the CPU: LATENCY hint, one stream, no core pinning (the CPU is shared with
-    torch and ROS threads), one reused infer request per compiled model, inputs not copied."""
+    torch and ROS threads), one reused infer request per compiled model, inputs not copied.
 
-    def __init__(self, onnx_path: Path, precision: str, threads: int) -> None:
+    `per_item`: a batch runs as one inference per item. For the 2D net that is both faster
+    (4 views of 656x368, 2 threads: 90 ms as 4 calls of one view, 107 ms as one call of 4) and
+    steady: every new batch size costs OpenVINO a new plan at its first call (40 ms for 1
+    view, 100-130 ms more for 4-5), which a camera that drops out of the set and comes back
+    would pay each time."""
+
+    def __init__(self, onnx_path: Path, precision: str, threads: int,
+                 per_item: bool = False) -> None:
         ov = import_runtime("openvino")
         self.core = openvino_core()
         self.path = str(onnx_path)
         self.hint = "bf16" if precision == "bf16" else "f32"
         self.name = f"OpenVINO {ov.__version__.split('-')[0]} {self.hint}"
+        self.per_item = per_item
         super().__init__(threads)
 
     def _build(self, threads: int) -> Any:
@@ -200,8 +208,18 @@ class OpenVINORunner(_PerThreadCount):
 
     def _run(self, built: Any, x: np.ndarray) -> np.ndarray:
         request = built[1]
-        request.infer({0: x}, share_inputs=True)
-        return request.get_output_tensor(0).data.copy()
+        if not self.per_item or len(x) <= 1:
+            request.infer({0: x}, share_inputs=True)
+            return request.get_output_tensor(0).data.copy()
+        out: np.ndarray | None = None
+        for i in range(len(x)):
+            request.infer({0: x[i:i + 1]}, share_inputs=True)
+            item = request.get_output_tensor(0).data
+            if out is None:
+                out = np.empty((len(x), *item.shape[1:]), item.dtype)
+            out[i] = item[0]
+        assert out is not None
+        return out
 
 
 class OnnxRuntimeRunner(_PerThreadCount):
@@ -232,9 +250,10 @@ class OnnxRuntimeRunner(_PerThreadCount):
         return session.run(None, {name: x})[0]
 
 
-def _runner(backend: str, path: Path, precision: str, threads: int, device: torch.device) -> Any:
+def _runner(backend: str, path: Path, precision: str, threads: int, device: torch.device,
+            per_item: bool = False) -> Any:
     if backend == "openvino":
-        return OpenVINORunner(path, precision, threads)
+        return OpenVINORunner(path, precision, threads, per_item)
     if backend == "onnxruntime":
         return OnnxRuntimeRunner(path, device, threads)
     raise BackendError(f"no runner for backend {backend!r}")
@@ -250,7 +269,7 @@ def views2d_runner(backend: str, model: torch.nn.Module, cfg: Any, precision: st
     key = weights_key(graph, cfg.backbone, size)
     path = cached_onnx(f"views2d_{cfg.backbone}_{size[0]}x{size[1]}", key,
                        lambda: onnx_io.views2d_onnx(graph, size, to_dict(cfg)))
-    return _runner(backend, path, precision, threads, device)
+    return _runner(backend, path, precision, threads, device, per_item=True)
 
 
 def volumetric_runner(backend: str, net: torch.nn.Module, net_cfg: Any, grid: Any,
