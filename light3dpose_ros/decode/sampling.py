@@ -172,18 +172,6 @@ class Atlas:
         self.image = out.reshape(B, 1, T * (first + _GAP), width)
         self.first, self.width, self.length = first, width, T * (first + _GAP)
 
-    def along(self, x: torch.Tensor, types: torch.Tensor) -> torch.Tensor:
-        """Coordinates x (..., K, M) along the first axis of each row's own map (row k of type
-        types[k]) -> along the atlas: clamped to just outside the map (NaN and inf too), then
-        shifted onto it. Exact: beyond the clamp every interpolation weight falls on zeros."""
-        return clamp_out(x, self.first) + ((self.first + _GAP) * types).to(x.dtype)[:, None]
-
-
-def clamp_out(x: torch.Tensor, size: int) -> torch.Tensor:
-    """Map coordinates (pixel or voxel units) clamped to [-_OUT, size - 1 + _OUT], NaN too."""
-    return torch.nan_to_num(x, nan=-_OUT, posinf=size + _OUT, neginf=-_OUT).clamp_(
-        -_OUT, size - 1 + _OUT)
-
 
 class VolumeHeat:
     """The network's 3D joint heatmaps (>= 14, X, Y, Z) at world points (trilinear, 0 outside).
@@ -243,7 +231,8 @@ def _grid2d(atlas: Atlas, width: int, mx: torch.Tensor, my: torch.Tensor,
 
 
 def _clamp_out_(x: torch.Tensor, size: int) -> torch.Tensor:
-    """`clamp_out` in place."""
+    """Map coordinates (pixel units, in place) clamped to [-_OUT, size - 1 + _OUT], NaN and inf
+    too. Exact: beyond the clamp every interpolation weight falls on zeros."""
     return torch.nan_to_num_(x, nan=-_OUT, posinf=size + _OUT, neginf=-_OUT).clamp_(
         -_OUT, size - 1 + _OUT)
 
