@@ -300,6 +300,52 @@ def test_node_starts_with_pose_array_missing_nan_from_a_params_file(
     assert "Traceback" not in out
 
 
+_SPIN_SCRIPT = """
+import argparse, sys, time
+from rclpy.node import Node
+from std_msgs.msg import String
+from light3dpose_ros.ros.common import spin
+
+class Busy(Node):
+    def __init__(self):
+        super().__init__("spin_test")
+        self.pub = self.create_publisher(String, "spin_test", 1)
+        self.create_timer(0.05, self.tick)
+    def close(self):
+        pass
+    def tick(self):
+        if sys.argv[1] == "raise":
+            raise ValueError("a callback failed")
+        print("in the callback", flush=True)
+        time.sleep(1.0)                       # the signal comes now
+        self.pub.publish(String(data="late"))
+        time.sleep(30.0)
+
+args = argparse.Namespace(params_file="", calibration="", cameras="", model="", device="",
+                          ros_args=[])
+sys.exit(spin(Busy, args, "test"))
+"""
+
+
+@pytest.mark.integration
+def test_sigterm_during_a_publishing_callback_is_a_clean_exit(ros_domain: int) -> None:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-c", _SPIN_SCRIPT, "publish"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        assert proc.stdout is not None and "in the callback" in proc.stdout.readline()
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, out          # was RCLError "publisher's context is invalid"
+    assert "Traceback" not in out
+    # an error while the node runs still reaches the caller
+    failed = subprocess.run([sys.executable, "-c", _SPIN_SCRIPT, "raise"], env=env,
+                            capture_output=True, text=True, timeout=60)
+    assert failed.returncode != 0 and "a callback failed" in failed.stderr
+
+
 def test_command_line_options_become_ros_arguments() -> None:
     import argparse
 

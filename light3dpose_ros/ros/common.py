@@ -313,7 +313,12 @@ def ros_arguments(args: argparse.Namespace) -> list[str]:
 
 def spin(factory: Callable[[], Any], args: argparse.Namespace, label: str) -> int:
     """rclpy.init, build the node, spin until Ctrl-C / SIGTERM / shutdown; 2 on a setup error.
-    The node's `close()` (stop its stage threads) runs before `destroy_node()`."""
+    The node's `close()` (stop its stage threads) runs before `destroy_node()`.
+
+    A signal shuts the context down at once, also while a callback runs: one that publishes
+    after that (the /diagnostics timer) raises RCLError "publisher's context is invalid" out
+    of rclpy.spin. An error raised once the context is down is part of the shutdown, not a
+    failure of the node (exit status 0); before that it goes on to the caller."""
     rclpy.init(args=ros_arguments(args))
     node = None
     status = 0
@@ -325,6 +330,9 @@ def spin(factory: Callable[[], Any], args: argparse.Namespace, label: str) -> in
     except NodeSetupError as exc:
         print(f"light3dpose {label}: {exc}", flush=True)
         status = 2
+    except Exception:
+        if node is None or rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.close()
