@@ -26,6 +26,22 @@ DOMAIN_IDS = (*range(1, 102), *range(215, 233))
 DOMAIN_LOCKS = Path(tempfile.gettempdir()) / "light3dpose-ros-domains"
 
 
+_TORCH_THREADS: int | None = None
+
+
+@pytest.fixture(autouse=True)
+def torch_threads() -> Iterator[None]:
+    """Every test leaves torch's thread count as the session started with it, so no test's
+    result depends on the order the tests run in (a fixture setting 1 thread used to leak)."""
+    global _TORCH_THREADS
+    import torch
+    if _TORCH_THREADS is None:
+        _TORCH_THREADS = torch.get_num_threads()
+    yield
+    if torch.get_num_threads() != _TORCH_THREADS:
+        torch.set_num_threads(_TORCH_THREADS)
+
+
 def shipped_model() -> Path | None:
     """The shipped volumetric model, or None while there is none (tests then run the untrained
     "identity" vote or skip)."""

@@ -67,7 +67,8 @@ def test_the_openvino_2d_runner_infers_view_by_view_with_the_batched_result(imag
     runner.per_item = False
     batched = runner(x)
     assert shapes[-1] == x.shape
-    np.testing.assert_array_equal(per_view, batched)
+    # equal to float rounding: OpenVINO may pick other kernels per batch size on some CPUs
+    np.testing.assert_allclose(per_view, batched, rtol=0, atol=1e-4)
     assert per_view.shape == (len(images), 57, 23, 41) and per_view.max() > 0.3
 
 

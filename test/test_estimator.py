@@ -18,7 +18,9 @@ CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
 
 
 def config(**kw) -> EstimatorConfig:
-    cfg = EstimatorConfig(model="identity", precision="auto")  # bf16 where AMX makes it fast
+    # one pinned path (torch fp32) on every CPU: `auto` would make these tests test another
+    # backend and precision on a CPU with AMX than on one without; tests of a path name it
+    cfg = EstimatorConfig(model="identity", backend="torch", precision="fp32")
     cfg.tracker.enabled = False
     cfg.decode.min_score = 0.0        # the vote-only identity net scores its people under 0.5
     cfg.views2d.input_width, cfg.views2d.input_height = 328, 184
@@ -127,9 +129,14 @@ def test_bf16_path_agrees_with_fp32(calib, scene) -> None:
     _, maps = scene
     cams = {n: calib.cameras[n] for n in CAMERAS}
     fp32 = Estimator(config(precision="fp32"), cams)
-    bf16 = Estimator(config(precision="bf16"), cams)
+    bf16 = Estimator(config(precision="bf16"), cams)   # torch bf16 autocast: bf16 on any CPU
     assert bf16.precision == "bf16" and "precision bf16" in bf16.describe()
     assert "precision fp32" in fp32.describe()
+    x = torch.rand(1, fp32.net_cfg.in_channels, *fp32.grid.shape,
+                   generator=torch.Generator().manual_seed(0))
+    with torch.inference_mode():
+        rounding = float((fp32._run_net(x) - bf16._run_net(x)).abs().max())
+    assert 0 < rounding < 0.1                          # the bf16 path did run in bf16
     a, b = fp32.fuse(maps, 0), bf16.fuse(maps, 0)
     assert len(a) == len(b)
     for sa in a:

@@ -79,7 +79,7 @@ def test_the_oracle_triangulates_the_renderers_keypoints() -> None:
     clean = oracle_sample(render_sample(rng, people, rig, CLEAN), range(6))
     ok = np.isfinite(clean).all(-1)
     assert ok.mean() > 0.9
-    assert np.abs(clean[ok] - people[ok]).max() < 1e-6
+    assert np.abs(clean[ok] - people[ok]).max() < 1e-5   # 10 um: iterative undistortion + SVD
     noisy = render_sample(rng, people, rig, NoiseConfig())
     r6 = evaluate([oracle_sample(noisy, range(6))], [people])
     r2 = evaluate([oracle_sample(noisy, range(2))], [people])

@@ -22,6 +22,15 @@ def _raw_panoptic(demo_dir: Path) -> dict:
     return {c["name"]: c for c in data["cameras"]}
 
 
+def _trusted(cam: Camera, pts: np.ndarray) -> np.ndarray:
+    """Points in front of `cam` inside its distortion trust region (r^2 < cam.r2_limit): far
+    outside it pixels reach 1e10 and two correct implementations differ in the 14th digit."""
+    pc = pts @ cam.R.T + cam.t
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r2 = (pc[:, 0] ** 2 + pc[:, 1] ** 2) / pc[:, 2] ** 2
+    return (pc[:, 2] > 0) & (r2 < cam.r2_limit)
+
+
 def _world_points(n: int = 400, seed: int = 0) -> np.ndarray:
     """Points in our world (metres, z up) around the Panoptic stage, people height."""
     rng = np.random.default_rng(seed)
@@ -70,7 +79,9 @@ def test_torch_projection_matches_numpy_batched(demo_dir):
     for i, cam in enumerate(cams):
         ref, front = cam.project(pts)
         np.testing.assert_array_equal((z[i] > 0).numpy(), front)
-        assert np.abs(uv[i].numpy()[front] - ref[front]).max() < 1e-6
+        trusted = _trusted(cam, pts)
+        assert trusted.sum() > 50
+        assert np.abs(uv[i].numpy()[trusted] - ref[trusted]).max() < 1e-6
 
 
 def test_triangulation_inverts_the_distorted_projection(demo_dir):
@@ -86,7 +97,9 @@ def test_triangulation_inverts_the_distorted_projection(demo_dir):
     out = triangulate(cams, uv, valid)
     two = valid.sum(0) >= 2
     assert np.isnan(out[:5]).all() and two[5:].mean() > 0.7
-    assert np.abs(out[two] - pts[two]).max() < 1e-6
+    # 10 um: the undistortion is iterative and the DLT an SVD, so the last digits depend on the
+    # CPU's kernels (FMA, vector width); noise of 2 px below gives errors 10x to 1000x larger
+    assert np.abs(out[two] - pts[two]).max() < 1e-5
     noisy = triangulate(cams, uv + np.random.default_rng(1).normal(0, 2.0, uv.shape), valid)
     err = np.linalg.norm(noisy[two] - pts[two], axis=-1)
     assert 1e-4 < np.median(err) < 0.02                                  # 2 px at ~4 m: mm-cm
@@ -172,6 +185,8 @@ def test_voxelpose_json(tmp_path):
     assert (cam.width, cam.height) == (1032, 776)
     pts = _world_points(50)
     uv, front = cam.project(pts)
-    ref, _ = cv2.projectPoints(pts[front], cv2.Rodrigues(R)[0], t, cam.K,
+    trusted = _trusted(cam, pts)
+    assert trusted.sum() > 20
+    ref, _ = cv2.projectPoints(pts[trusted], cv2.Rodrigues(R)[0], t, cam.K,
                                np.array([0.01, -0.002, 0.0001, 0.0002, 0.0]))
-    assert np.abs(uv[front] - ref.reshape(-1, 2)).max() < 1e-6
+    assert np.abs(uv[trusted] - ref.reshape(-1, 2)).max() < 1e-6
