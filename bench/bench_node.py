@@ -45,6 +45,7 @@ import cv2
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from rosgraph import stop_graph  # noqa: E402  (bench/, beside this script)
+from machine import estimator_info, machine_info, machine_line  # noqa: E402
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
 CALIB = DATA / "camera_parameters.json"
 CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]   # 1 view = 00_12 (sees all 3 people)
@@ -95,7 +96,7 @@ def in_process(args: argparse.Namespace, views: int, backend: str) -> dict[str, 
     calib = load_calibration(CALIB)
     names = camera_names(views)
     cfg = EstimatorConfig(device=args.device, precision=args.precision, model=args.model,
-                          backend=backend)
+                          backend=backend, speed=args.speed)
     cfg.views2d.input_width, cfg.views2d.input_height = args.input
     cfg.tracker.enabled = False
     est = Estimator(cfg, {n: calib.cameras[n] for n in names})
@@ -116,7 +117,7 @@ def in_process(args: argparse.Namespace, views: int, backend: str) -> dict[str, 
         out.update(ms=statistics.median(total), cpu_ms=statistics.median(cpu),
                    views_ms=statistics.median(v_ms),
                    fuse_ms=statistics.median(f_ms), people=people, precision=est.precision,
-                   resolved=est.backend)
+                   resolved=est.backend, path=estimator_info(est))
     worker = threading.Thread(target=measure)
     worker.start()
     worker.join()
@@ -138,6 +139,7 @@ def through_ros(args: argparse.Namespace, views: int, domain: int, backend: str,
          "--ros-args", "-p", f"precision:={args.precision}", "-p", f"backend:={backend}",
          "-p", "tracking:=false",
          "-p", f"input_width:={args.input[0]}", "-p", f"input_height:={args.input[1]}",
+         "-p", f"speed:={args.speed}",
          "-p", f"pipelined:={str(pipelined).lower()}"],
         cwd=ROOT, env=env, stdout=subprocess.DEVNULL,
         stderr=open(args.node_log, "a") if args.node_log else subprocess.DEVNULL)
@@ -207,7 +209,10 @@ def main() -> int:
     parser.add_argument("--model", default=None, help="checkpoint, 'identity' or '' (shipped)")
     parser.add_argument("--views", default="1,4,5")
     parser.add_argument("--size", default="960x540", help="image size published / estimated")
-    parser.add_argument("--input", default="656x368", help="2D network input WxH")
+    parser.add_argument("--input", default="0x0",
+                        help="2D network input WxH (0x0 = from the speed profile)")
+    parser.add_argument("--speed", default="auto",
+                        help="estimator.speed: auto, full, balanced, fast (runtime/speed.py)")
     parser.add_argument("--reps", type=int, default=5)
     parser.add_argument("--rate", type=float, default=10.0,
                         help="camera rate (Hz) for ROS runs; above the node's rate, so that the "
@@ -226,9 +231,11 @@ def main() -> int:
     views = [int(v) for v in args.views.split(",")]
     names = [b.strip() for b in args.backends.split(",") if b.strip()]
     pipes = [p.strip() == "on" for p in args.pipelined.split(",") if p.strip()]
+    machine = machine_info()
+    print(machine_line(machine))
     print(f"model {args.model}; device {args.device}; images {args.size[0]}x{args.size[1]}; "
-          f"2D input {args.input[0]}x{args.input[1]}; cameras publish at {args.rate:g} Hz; "
-          f"{os.cpu_count()} CPUs")
+          f"speed {args.speed}; 2D input {'x'.join(map(str, args.input))} (0x0 = from the "
+          f"speed profile); cameras publish at {args.rate:g} Hz; {os.cpu_count()} CPUs")
     print(f"{'backend':>16} {'views':>5} | {'estimate ms':>11} {'CPU ms':>7} {'2D ms':>8} "
           f"{'3D ms':>8} "
           f"{'max fps':>7} {'people':>6} | {'ROS fps':>7} {'latency ms':>10} {'p90 ms':>8} "
@@ -238,6 +245,10 @@ def main() -> int:
     for v in views:
         for backend in names:
             a = in_process(args, v, backend)
+            path = a["path"]
+            print(f"{'':>16} {v:>5} | path: {path['backend']} {path['precision']}, V2V "
+                  f"{path['v2v_precision']}, speed {path['speed']} ({path['speed_why']}), 2D "
+                  f"input {path['input']}, {path['stages'] or 'all'} stages", flush=True)
             for pipe in pipes:
                 r = (dict(NO_ROS)
                      if args.no_ros else through_ros(args, v, domain, backend, pipe))
@@ -255,7 +266,7 @@ def main() -> int:
                              "latency_p50_ms": r["lat_ms"], "latency_p90_ms": r["p90_ms"],
                              "views_ms": a["views_ms"], "fuse_ms": a["fuse_ms"],
                              "precision": a["precision"], "people": a["people"],
-                             "inproc_cpu_ms": a["cpu_ms"]})
+                             "inproc_cpu_ms": a["cpu_ms"], **path, "machine": machine})
             ons = [row for row in rows if row["views"] == v and row["backend"] == backend]
             if len(ons) == 2 and ons[0]["pipelined"] != ons[1]["pipelined"]:
                 on, off = sorted(ons, key=lambda row: not row["pipelined"])

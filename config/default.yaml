@@ -5,11 +5,12 @@ estimator:
   model: ''
   backend: auto        # auto | torch | openvino | onnxruntime (the 2D net and the V2V)
   threads: 0           # backend threads per network; 0 = torch's count in the calling thread
+  speed: auto          # auto | full | balanced | fast (docs/performance.md "Speed profiles")
   grid:
     shape: [32, 32, 16]
     voxel_size: 0.15
     center: [0.0, 0.0, 1.2]
-  views2d: {backbone: mobilenet_thin, input_height: 368, input_width: 656, weights: ''}
+  views2d: {backbone: mobilenet_thin, input_height: 0, input_width: 0, weights: ''}  # 0 = from speed
   decode: {peak_threshold: 0.3, nms_kernel: 3, window: 5, paf_threshold: 0.2, paf_samples: 10,
     min_joints: 8, min_score: 0.5, max_limb_length: 1.0, max_peaks: 100,
     # joints refined on / completed from the 2D heatmaps (light3dpose_ros/decode/refine.py)

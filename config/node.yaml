@@ -27,10 +27,12 @@ light3dpose:
     precision: "auto"
     # runs the 2D net + V2V: auto (OpenVINO on CPUs, torch on CUDA), torch, openvino, onnxruntime
     backend: "auto"
-    # 2D network input width in pixels (multiple of 8)
-    input_width: 656
-    # 2D network input height in pixels (multiple of 8)
-    input_height: 368
+    # auto (full on CUDA / CPUs with AMX, else balanced), full, balanced, fast (int8 V2V; opt-in): 2D input size and stages, V2V precision
+    speed: "auto"
+    # 2D network input width in pixels (multiple of 8); 0 = from speed
+    input_width: 0
+    # 2D network input height in pixels (multiple of 8); 0 = from speed
+    input_height: 0
     # centre of the detection space [x, y, z] m; empty = the file's space or the config grid
     space_center: ""
     # size of the detection space [sx, sy, sz] m; empty = the file's space or the config grid

@@ -101,6 +101,11 @@ class Estimator:
                                  "(use device: cpu)")
         self.precision = resolve_precision(cfg.precision, self.device)
         from .runtime.backends import BackendError, resolve_backend
+        from .runtime.speed import SpeedError, plan, resolve_speed_name
+        try:
+            speed_name, _ = resolve_speed_name(cfg.speed, self.device.type)
+        except SpeedError as exc:
+            raise EstimatorError(str(exc)) from exc
         try:
             self.backend, self.backend_why = resolve_backend(cfg.backend, self.device)
         except BackendError as exc:
@@ -110,6 +115,14 @@ class Estimator:
                 raise EstimatorError("estimator.backend 'onnxruntime' runs fp32 only; use "
                                      "precision fp32 or auto, or backend openvino for bf16")
             self.precision = "fp32"
+        # the V2V's own precision: int8 in the `fast` profile where OpenVINO runs it
+        self.v2v_precision = self.precision
+        if speed_name == "fast":
+            if self.backend == "openvino":
+                self.v2v_precision = "int8"
+            else:
+                LOG.warning("estimator.speed fast: the int8 V2V needs backend openvino; the V2V "
+                            "runs in %s on %s", self.precision, self.backend)
         self.net: Any = None
         self.net_cfg: Any = None
         self._net_runner: Any = None
@@ -117,6 +130,16 @@ class Estimator:
         if volumetric:
             self._load_volumetric(net, net_cfg, space, space_center, space_size)
         self.cameras: dict[str, Camera] = dict(cameras)
+        v2d, grid_cfg = self.cfg.views2d, self.cfg.grid
+        try:
+            self.speed = plan(cfg.speed, self.device.type, (v2d.input_width, v2d.input_height),
+                              self.cameras.values(), grid_cfg.center, grid_cfg.voxel_size,
+                              v2d.stages)
+        except SpeedError as exc:
+            raise EstimatorError(str(exc)) from exc
+        w, h = self.speed.input_size
+        self.cfg = replace(self.cfg, views2d=replace(v2d, input_width=w, input_height=h,
+                                                     stages=self.speed.stages))
         self._scaled: dict[tuple[str, int, int], Camera] = {}
         self._tensors: OrderedDict[tuple, Any] = OrderedDict()   # -> CameraTensors
         self._views2d = views2d
@@ -185,7 +208,7 @@ class Estimator:
             from .runtime.backends import volumetric_runner
             try:
                 self._net_runner = volumetric_runner(self.backend, self.net, net_cfg, cfg.grid,
-                                                     self.precision, cfg.threads, self.device)
+                                                     self.v2v_precision, cfg.threads, self.device)
             except BackendError as exc:
                 raise EstimatorError(str(exc)) from exc
         self.model_source = source
@@ -201,14 +224,17 @@ class Estimator:
                    " (auto: CPU has AMX bf16)" if self.precision == "bf16" else
                    " (auto: no AMX bf16 on this CPU)")
         runner = f": {self._net_runner.name}" if self._net_runner is not None else ""
+        sp = self.speed
         head = (f"Estimator: device {self.device}, backend {self.backend}{runner} "
-                f"({self.backend_why}), precision {self.precision}{why}; 2D "
-                f"{self.cfg.views2d.backbone} {self.cfg.views2d.input_width}x"
-                f"{self.cfg.views2d.input_height}")
+                f"({self.backend_why}), precision {self.precision}{why}; speed {sp.name} "
+                f"({sp.why}); 2D {self.cfg.views2d.backbone} {self.cfg.views2d.input_width}x"
+                f"{self.cfg.views2d.input_height} ({sp.input_why}), "
+                f"{f'{sp.stages} stages' if sp.stages else 'all stages'}")
         if self.net is None:
             return f"{head}; no volumetric half; {len(self.cameras)} cameras"
         g = self.grid
-        return (f"{head}; volumetric V2V{self.net_cfg.v2v_width} "
+        v2v = f" {self.v2v_precision}" if self.v2v_precision != self.precision else ""
+        return (f"{head}; volumetric V2V{self.net_cfg.v2v_width}{v2v} "
                 f"{self.net_cfg.feature_mode} from {self.model_source}; grid "
                 f"{'x'.join(map(str, g.shape))} @ {g.voxel_size:.3f} m centred at "
                 f"({', '.join(f'{c:.2f}' for c in g.center)}); tracker "

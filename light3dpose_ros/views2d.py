@@ -62,11 +62,9 @@ PRECISIONS = ("fp32", "bf16", "auto")
 
 
 def cpu_has_amx() -> bool:
-    """True where the CPU advertises AMX bf16 (Linux /proc/cpuinfo), where bf16 pays off."""
-    try:
-        return "amx_bf16" in Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
+    """True where the CPU has AMX bf16 (not capped by ONEDNN_MAX_CPU_ISA): bf16 pays off there."""
+    from .runtime.cpu import has_amx
+    return has_amx()
 
 
 def resolve_precision(precision: str, device: str | torch.device) -> str:
@@ -120,7 +118,12 @@ class Views2D:
     def __init__(self, cfg: Views2DConfig, device: str = "cpu", precision: str = "fp32",
                  backend: str = "torch", threads: int = 0):
         """backend: "torch", or "openvino" / "onnxruntime" (runtime/backends.py) for the
-        network itself; threads: that backend's threads (0 = torch's)."""
+        network itself; threads: that backend's threads (0 = torch's). An input size of 0 x 0
+        (chosen by the Estimator's speed profile) is the full 656x368 here."""
+        if not (cfg.input_width or cfg.input_height):
+            from dataclasses import replace
+            from .runtime.speed import FULL_INPUT
+            cfg = replace(cfg, input_width=FULL_INPUT[0], input_height=FULL_INPUT[1])
         if cfg.input_width % STRIDE or cfg.input_height % STRIDE:
             raise ValueError(f"views2d.input_width/input_height must be multiples of {STRIDE}, "
                              f"got {cfg.input_width}x{cfg.input_height}")
@@ -144,7 +147,13 @@ class Views2D:
     def _build(self, cfg: Views2DConfig) -> tuple[MobileNetThin | LightweightOpenPose, float]:
         if cfg.backbone == "mobilenet_thin":
             from .model.tfpose_weights import load_mobilenet_thin
-            return load_mobilenet_thin(self.device, cfg.weights or None), 0.0
+            net = load_mobilenet_thin(self.device, cfg.weights or None)
+            if not 0 <= cfg.stages <= len(net.stages):
+                raise ValueError(f"views2d.stages: expected 0 (all) to {len(net.stages)}, got "
+                                 f"{cfg.stages}")
+            if cfg.stages:          # every stage was trained to output the maps (OpenPose)
+                net.stages = net.stages[:cfg.stages]
+            return net, 0.0
         if cfg.backbone == "lightweight_openpose":
             from .model.lightweight_openpose import LightweightOpenPose, load_osokin_checkpoint
             if not cfg.weights:

@@ -37,10 +37,12 @@ MODEL: Table = {
     "precision": ("auto", "auto (bf16 on CUDA / CPUs with AMX), fp32, bf16"),
     "backend": ("auto", "runs the 2D net + V2V: auto (OpenVINO on CPUs, torch on CUDA), torch, "
                         "openvino, onnxruntime"),
+    "speed": ("auto", "auto (full on CUDA / CPUs with AMX, else balanced), full, balanced, fast "
+                      "(int8 V2V; opt-in): 2D input size and stages, V2V precision"),
 }
 VIEWS2D: Table = {
-    "input_width": (656, "2D network input width in pixels (multiple of 8)"),
-    "input_height": (368, "2D network input height in pixels (multiple of 8)"),
+    "input_width": (0, "2D network input width in pixels (multiple of 8); 0 = from speed"),
+    "input_height": (0, "2D network input height in pixels (multiple of 8); 0 = from speed"),
 }
 FUSE: Table = {
     "space_center": ("", "centre of the detection space [x, y, z] m; empty = the file's space "
@@ -121,18 +123,19 @@ class ModelSettings:
     device: str = "cpu"
     precision: str = "auto"
     backend: str = "auto"
+    speed: str = "auto"
 
 
 @dataclass
 class Views2DSettings:
     """The 2D stage's input size."""
 
-    input_width: int = 656
-    input_height: int = 368
+    input_width: int = 0
+    input_height: int = 0
 
     def __post_init__(self) -> None:
         for key in ("input_width", "input_height"):
-            _check(getattr(self, key) >= 1, key, ">= 1", getattr(self, key))
+            _check(getattr(self, key) >= 0, key, ">= 0 (0 = from speed)", getattr(self, key))
 
 
 @dataclass
@@ -205,8 +208,8 @@ def estimator_config(m: ModelSettings, views2d: Views2DSettings | None = None,
     from ..config import Config, load_config
     cfg = load_config(m.config).estimator if m.config else Config().estimator
     cfg.device, cfg.precision, cfg.model = m.device, m.precision, m.model
-    cfg.backend = m.backend
-    if views2d is not None:
+    cfg.backend, cfg.speed = m.backend, m.speed
+    if views2d is not None and (views2d.input_width or views2d.input_height):
         cfg.views2d.input_width, cfg.views2d.input_height = (views2d.input_width,
                                                              views2d.input_height)
     if fuse is not None:

@@ -116,7 +116,8 @@ def cached_onnx(name: str, key: str, build: Callable[[], bytes]) -> Path:
 def prune(folder: Path, keep: int = CACHE_KEEP) -> None:
     """Keep the `keep` newest ONNX files of `folder` and OpenVINO blobs of folder/openvino
     (every new checkpoint or untrained network adds files; nothing else bounds them)."""
-    for sub, pattern in ((folder, "*.onnx"), (folder / "openvino", "*.blob")):
+    for sub, pattern in ((folder, "*.onnx"), (folder, "*-int8.xml"), (folder, "*-int8.bin"),
+                         (folder / "openvino", "*.blob")):
         try:
             files = sorted(sub.glob(pattern), key=lambda p: p.stat().st_mtime, reverse=True)
             for old in files[keep:]:
@@ -281,4 +282,16 @@ def volumetric_runner(backend: str, net: torch.nn.Module, net_cfg: Any, grid: An
     key = weights_key(net, to_dict(net_cfg), shape)
     path = cached_onnx(f"volumetric_v2v{net_cfg.v2v_width}_{'x'.join(map(str, shape))}", key,
                        lambda: onnx_io.volumetric_onnx(net, net_cfg, shape, to_dict(grid)))
+    if precision == "int8":
+        if backend != "openvino":
+            raise BackendError(f"an int8 V2V runs on backend openvino only, not {backend!r}")
+        from .int8 import Int8Error, quantized_ir
+        try:
+            xml = quantized_ir(path, net_cfg, grid)
+        except (Int8Error, OSError) as exc:
+            LOG.warning("%s; the V2V runs in f32", exc)
+            return _runner(backend, path, "fp32", threads, device)
+        runner = OpenVINORunner(xml, "fp32", threads)
+        runner.name = runner.name.replace(" f32", " int8")
+        return runner
     return _runner(backend, path, precision, threads, device)
