@@ -23,6 +23,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "view_node": ("light3dpose_ros.ros.view_node", "ROS 2 node: one camera's 2D stage -> compact maps"),
     "fusion_node": ("light3dpose_ros.ros.fusion_node", "ROS 2 node: view maps of N cameras -> 3D skeletons"),
     "replay": ("light3dpose_ros.bags.replay", "run a recorded bag offline, write results to MCAP + PNG"),
+    "video": ("light3dpose_ros.standalone.video", "synchronized videos -> MCAP, JSONL, TRC, C3D (no ROS)"),
+    "live": ("light3dpose_ros.standalone.live", "cameras or streams grabbed live, Foxglove view (no ROS)"),
     "play": ("light3dpose_ros.bags.play", "publish a bag into the live ROS graph with its timing"),
     "make-bag": ("light3dpose_ros.bags.make_bag", "build a bag from per-camera image folders"),
     "detect2d": ("light3dpose_ros.views2d", "2D heatmap/PAF overlay of images, for a quick look"),

@@ -16,9 +16,9 @@ ROOT = Path(__file__).resolve().parents[1] / PKG
 LAYERS: dict[str, tuple[str, ...]] = {
     "base": ("types", "layout", "geometry", "calib_formats", "config", "outfiles", "models"),
     "method": ("model", "decode", "synth", "split"),
-    "inference": ("views2d", "runtime", "estimator", "sync", "tracker", "node_core"),
-    "tools": ("tools", "eval", "train"),
-    "shells": ("ros", "bags", "cli"),
+    "inference": ("views2d", "runtime", "estimator", "sync", "tracker", "node_core", "media"),
+    "tools": ("tools", "eval", "train", "mocap"),
+    "shells": ("ros", "bags", "standalone", "cli"),
 }
 ORDER = list(LAYERS)
 ROS_ROOTS = {"rclpy", "rosidl_runtime_py", "builtin_interfaces", "std_msgs", "sensor_msgs",
