@@ -39,9 +39,25 @@ class Frame:
     def image(self) -> np.ndarray:
         if self._bgr is None:
             src = self.source
-            self._bgr = src if isinstance(src, np.ndarray) else src.to_ndarray(format="bgr24")
+            self._bgr = src if isinstance(src, np.ndarray) else to_bgr(src)
             self.source = None
         return self._bgr
+
+
+BT709, FULL_RANGE = 1, 2    # AVColorSpace / AVColorRange values (libavutil/pixfmt.h)
+
+
+def to_bgr(frame: Any) -> np.ndarray:
+    """A decoded frame as BGR uint8. Plain limited-range BT.601 yuv420p (what cameras and
+    encoders mostly write when untagged) goes through OpenCV's exact conversion: swscale's
+    default one (PyAV's and cv2.VideoCapture's) darkens by 1-3 grey levels; anything else
+    through swscale, with the frame's own colour space."""
+    import cv2
+    if (frame.format.name == "yuv420p" and frame.width % 2 == 0 and frame.height % 2 == 0
+            and getattr(frame, "color_range", 0) != FULL_RANGE
+            and getattr(frame, "colorspace", 0) != BT709):
+        return cv2.cvtColor(frame.to_ndarray(), cv2.COLOR_YUV2BGR_I420)
+    return frame.to_ndarray(format="bgr24")
 
 
 def parse_assignments(values: Sequence[str], what: str) -> dict[str, str]:
