@@ -99,12 +99,13 @@ class Terminated(KeyboardInterrupt):
 
 
 @contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """Within the block SIGTERM raises `Terminated` (a KeyboardInterrupt) in the main thread."""
+def sigterm_as_interrupt(ignore: bool = False) -> Iterator[None]:
+    """Within the block SIGTERM raises `Terminated` (a KeyboardInterrupt) in the main thread;
+    `ignore`: SIGTERM is ignored (while outputs are being closed)."""
     def handler(signum: int, frame: Any) -> None:
         raise Terminated()
     try:
-        old = signal.signal(signal.SIGTERM, handler)
+        old = signal.signal(signal.SIGTERM, signal.SIG_IGN if ignore else handler)
     except ValueError:        # not the main thread: leave the signal alone
         yield
         return

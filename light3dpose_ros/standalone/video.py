@@ -229,7 +229,7 @@ def run(args: argparse.Namespace) -> int:
         outputs.close(keep=False)            # an unexpected failure: no half outputs
         raise
     try:
-        with sigterm_as_interrupt():
+        with sigterm_as_interrupt(ignore=True):      # a second SIGTERM may not cut it short
             written = outputs.close(keep=True)
     except OutputError as exc:
         print(f"video: {exc}", file=sys.stderr)
