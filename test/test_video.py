@@ -311,3 +311,76 @@ def test_bad_input_is_one_line_and_rc_2(tmp_path, demo_dir, videos, capsys, monk
     assert rc == 2
     assert message in err and "Traceback" not in err
     assert not (tmp_path / "o.jsonl").exists()
+
+
+FAST = {"estimator": {"model": "identity", "views2d": {"input_width": 328, "input_height": 184}}}
+"""The untrained "identity" vote on small 2D inputs: sets are counted, not people."""
+
+
+def test_every_nth_set(tmp_path, demo_dir, videos):
+    import yaml
+    (tmp_path / "fast.yaml").write_text(yaml.safe_dump(FAST))
+    _video(demo_dir, videos, tmp_path, "--every", "2", "--config", str(tmp_path / "fast.yaml"),
+           "--jsonl", "OUT/every.jsonl", "--cameras", "00_03,00_06,00_12")
+    stamps = [s for s, _ in _jsonl_people(tmp_path / "every.jsonl")]
+    assert stamps == [0, 400_000_000]                 # sets 0 and 2 of 3
+
+
+@pytest.mark.integration
+@pytest.mark.skipif(not shipped_model(), reason="no shipped volumetric model")
+def test_sigterm_mid_run_keeps_complete_outputs_and_foxglove_shows_the_run(tmp_path, demo_dir):
+    """`video --foxglove`: a WebSocket client sees the first set; SIGTERM then stops the run:
+    rc 130, and the JSONL and TRC hold every set before it, complete."""
+    import os
+    import re
+    import signal
+    import struct
+    import subprocess
+    import sys
+
+    from conftest import REPO
+    from websockets.sync.client import connect
+    cams = ("00_03", "00_06", "00_12")
+    for cam in cams:                                   # 12 frames: far longer than the test
+        write_video(tmp_path / f"{cam}.mp4", demo_frames(demo_dir, cam) * 4)
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "light3dpose_ros.cli", "video", "--calibration",
+         str(demo_dir / "camera_parameters.json"), "--videos", str(tmp_path), "--no-track",
+         "--foxglove", "127.0.0.1:0", "--jsonl", str(tmp_path / "out.jsonl"), "--trc",
+         str(tmp_path / "out.trc"), "--person", "0", "--no-progress"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        url = None
+        while url is None:
+            line = proc.stderr.readline()
+            assert line, "video ended early"
+            m = re.search(r"Foxglove live view on (ws://127\.0\.0\.1:\d+)", line)
+            url = m.group(1) if m else None
+        with connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
+            topic_id = None
+            while topic_id is None:
+                msg = json.loads(ws.recv(timeout=60))
+                topic_id = next((c["id"] for c in msg.get("channels", [])
+                                 if c["topic"] == "/light3dpose/skeletons"), None)
+            ws.send(json.dumps({"op": "subscribe",
+                                "subscriptions": [{"id": 7, "channelId": topic_id}]}))
+            while True:
+                msg = ws.recv(timeout=120)
+                if isinstance(msg, bytes) and msg[0] == 1:
+                    assert struct.unpack_from("<I", msg, 1)[0] == 7
+                    first = json.loads(msg[13:])
+                    break
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert "interrupted: the outputs hold every set before it" in err and "Traceback" not in err
+    lines = (tmp_path / "out.jsonl").read_text().splitlines()
+    assert 1 <= len(lines) < 12 and json.loads(lines[0])["stamp_ns"] == first["stamp_ns"]
+    _, head, _, values, _ = _read_trc(tmp_path / "out.trc")
+    assert int(head["NumFrames"]) == len(values) == len(lines)
+    assert not list(tmp_path.glob(".*partial"))

@@ -138,6 +138,7 @@ class ReplayOptions:
     frame_id: str = DEFAULT_FRAME          # world frame of the results
     topic_prefix: str = f"/{NODE_NAME}"    # the node's name: results on <prefix>/markers ...
     progress: bool = True                  # tqdm bar on stderr
+    foxglove: str | None = None            # [HOST:]PORT: a live Foxglove view of the run
 
 
 def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: Config,
@@ -197,6 +198,11 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
         throttle = _Throttle(out.rejected)
         clocks = ClockWatch()
 
+        view = None
+        if o.foxglove is not None:   # the live view of the run (standalone/foxglove_view.py)
+            from ..standalone.foxglove_view import FoxgloveView, parse_endpoint
+            view = FoxgloveView(*parse_endpoint(o.foxglove), cams, o.frame_id)
+            LOG.info("Foxglove live view on %s", view.url)
         with BagWriter(output, overwrite=True, keep_on_interrupt=True) as writer:
             result.declare(writer)
             if o.include_inputs:
@@ -226,6 +232,8 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
                     out.skipped += 1
                     return
                 result.write(writer, s.stamp_ns, skeletons, len(images))
+                if view is not None:
+                    view.publish(s.stamp_ns, skeletons, len(images), images)
                 index = len(out.stamps)
                 out.stamps.append(s.stamp_ns)
                 out.people.append(len(skeletons))
@@ -267,6 +275,8 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
                 sync.flush()
                 drain()
             finally:
+                if view is not None:
+                    view.close()
                 out.damage = reader.damage
                 out.sync_stats = sync.stats()
                 for cam, st in sync.stream_stats().items():
@@ -337,6 +347,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="copy the camera topics into the output (+ /tf_static of the rig)")
     parser.add_argument("--frame-id", default=DEFAULT_FRAME, help="world frame id of the results")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--foxglove", default=None, metavar="[HOST:]PORT",
+                        help="serve a live Foxglove view of the run on ws://HOST:PORT (default "
+                             "host 127.0.0.1; port 0 picks a free one)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -366,7 +379,7 @@ def run(args: argparse.Namespace) -> int:
         res = replay(args.bag, args.output, calib, cfg, ReplayOptions(
             cameras=cameras, png=args.png, png_index=args.png_set,
             include_inputs=args.include_inputs, frame_id=args.frame_id,
-            progress=not args.no_progress))
+            progress=not args.no_progress, foxglove=args.foxglove))
     except (BagError, CalibrationError, EstimatorError, CheckpointError) as exc:
         print(f"replay: {exc}", file=sys.stderr)
         return 2
