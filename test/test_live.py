@@ -22,8 +22,6 @@ import pytest
 from conftest import REPO, shipped_model
 from test_video import demo_frames, write_video
 
-pytestmark = pytest.mark.integration
-
 CAMS = ("00_03", "00_06", "00_12")
 DEAD = "00_13"                        # a stream nobody serves: never delivers
 TIMEOUT = 120.0
@@ -45,6 +43,7 @@ def _lines(stream, out: queue.Queue) -> None:
     out.put(None)
 
 
+@pytest.mark.integration
 @pytest.mark.skipif(not shipped_model(), reason="no shipped volumetric model: nobody to see")
 def test_live_files_to_foxglove_websocket(tmp_path, demo_dir):
     from websockets.sync.client import connect
@@ -130,3 +129,27 @@ def test_live_files_to_foxglove_websocket(tmp_path, demo_dir):
               for c, n in summary.statistics.channel_message_counts.items()}
     assert counts["/light3dpose/skeletons"] == len(records)
     assert not list(Path(tmp_path).glob(".*partial"))
+
+
+@pytest.mark.parametrize("sources, message", [
+    (["00_03={a}"], "give at least 2 cameras"),
+    (["00_03={a}", "cam9={a}"], "camera(s) ['cam9'] not in the calibration"),
+    (["00_03={a}", "00_06={b}"], "camera 00_06: {b}: cannot open as a video"),
+    (["00_03={a}", "00_06=ftp://host/x"], "--source 00_06=ftp://host/x: unknown scheme ftp://"),
+    (["00_03={a}", "00_06=nothing.mp4"], "not a device (/dev/videoN or N), a stream URL or an "
+                                         "existing video file"),
+])
+def test_bad_sources_are_one_line_and_rc_2(tmp_path, demo_dir, capsys, monkeypatch, sources,
+                                           message):
+    from light3dpose_ros.cli import main
+    monkeypatch.chdir(tmp_path)
+    write_video(tmp_path / "a.mp4", demo_frames(demo_dir, "00_03", 1))
+    (tmp_path / "b.mp4").write_text("not a video")
+    files = {"a": tmp_path / "a.mp4", "b": tmp_path / "b.mp4"}    # a video, and a text file
+    args = [a for s in sources for a in ("--source", s.format(**files))]
+    rc = main(["live", "--calibration", str(demo_dir / "camera_parameters.json"), *args,
+               "--jsonl", "o.jsonl"])
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert message.format(**files) in err and "Traceback" not in err
+    assert not (tmp_path / "o.jsonl").exists()

@@ -384,3 +384,19 @@ def test_sigterm_mid_run_keeps_complete_outputs_and_foxglove_shows_the_run(tmp_p
     _, head, _, values, _ = _read_trc(tmp_path / "out.trc")
     assert int(head["NumFrames"]) == len(values) == len(lines)
     assert not list(tmp_path.glob(".*partial"))
+
+
+def test_video_of_a_size_no_camera_has_is_one_line(tmp_path, demo_dir, capsys):
+    """Frames that are no uniform rescale of the calibrated size: refused at the start, naming
+    the file (not a warning per frame)."""
+    import yaml
+    (tmp_path / "fast.yaml").write_text(yaml.safe_dump(FAST))
+    frames = [np.zeros((400, 400, 3), np.uint8)]
+    for cam in ("00_03", "00_06"):
+        write_video(tmp_path / f"{cam}.mp4", frames)
+    rc = main(["video", "--calibration", str(demo_dir / "camera_parameters.json"), "--videos",
+               str(tmp_path), "--config", str(tmp_path / "fast.yaml"), "--jsonl",
+               str(tmp_path / "o.jsonl")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "00_03.mp4: 400x400 frames: camera '00_03'" in err
+    assert "not a uniform rescale" in err and not (tmp_path / "o.jsonl").exists()

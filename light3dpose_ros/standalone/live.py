@@ -26,7 +26,7 @@ from typing import Any
 
 from ..geometry import CalibrationError, load_calibration
 from ..media.grab import Grabber, SourceSpec, parse_source
-from ..media.video import MediaError, parse_assignments
+from ..media.video import MediaError, VideoFile, parse_assignments
 from ..node_core import Job, NodeCore, Stage, TrackerTimeout, stage_threads, torch_threads
 from .common import (add_estimator_arguments, add_output_arguments, build_estimator,
                      load_config_with_overrides, output_options, sigterm_as_interrupt)
@@ -157,7 +157,11 @@ def _specs(args: argparse.Namespace, cameras: Any) -> list[SourceSpec]:
     if unknown:
         raise MediaError(f"--source: camera(s) {unknown} not in the calibration (it has "
                          f"{sorted(cameras)})")
-    return [parse_source(cam, spec) for cam, spec in sources.items()]
+    specs = [parse_source(cam, spec) for cam, spec in sources.items()]
+    for s in specs:                  # a file that is no video: one line now, not a dead camera
+        if s.kind == "file":
+            VideoFile(s.camera, str(s.target)).close()
+    return specs
 
 
 def run(args: argparse.Namespace) -> int:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import threading
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
@@ -169,6 +170,7 @@ class Outputs:
         self.view: Any = None
         self._tf_done = False
         self._closed = False
+        self._lock = threading.Lock()      # live: the last stage writes, the main thread closes
         try:
             self._open()
         except BaseException:
@@ -210,8 +212,15 @@ class Outputs:
     def write(self, stamp_ns: int, skeletons: Sequence[Skeleton3D], num_cameras: int,
               images: Mapping[str, np.ndarray] | None = None,
               views: Mapping[str, Camera] | None = None, caption: str = "") -> None:
-        """One set's results (and its images, for the outputs that show them)."""
-        skeletons = list(skeletons)
+        """One set's results (and its images, for the outputs that show them); ignored once
+        the outputs are closed."""
+        with self._lock:
+            if not self._closed:
+                self._write(stamp_ns, list(skeletons), num_cameras, images, views, caption)
+
+    def _write(self, stamp_ns: int, skeletons: list[Skeleton3D], num_cameras: int,
+               images: Mapping[str, np.ndarray] | None, views: Mapping[str, Camera] | None,
+               caption: str) -> None:
         self.people.add(stamp_ns, skeletons)
         if self._mcap is not None:
             if not self._tf_done:
@@ -249,9 +258,13 @@ class Outputs:
 
     def close(self, keep: bool = True) -> list[Path]:
         """Finalize every output (`keep=False`: remove them); returns the files written."""
-        if self._closed:
-            return self.written
-        self._closed = True
+        with self._lock:
+            if self._closed:
+                return self.written
+            self._closed = True
+        return self._close(keep)
+
+    def _close(self, keep: bool) -> list[Path]:
         errors: list[str] = []
 
         def attempt(what: str, fn: Any) -> None:

@@ -78,6 +78,8 @@ def run_videos(videos: Mapping[str, VideoFile], estimator: Any, cfg: Any, output
     from tqdm import tqdm
 
     from ..estimator import EstimatorError
+    from ..node_core import WARN_INTERVAL, Warnings
+    warn = Warnings(LOG.warning, WARN_INTERVAL)      # at most one per kind and interval
     t0 = time.monotonic()
     out = VideoResult()
     total = sum(v.estimated_frames() for v in videos.values()) or None
@@ -99,7 +101,7 @@ def run_videos(videos: Mapping[str, VideoFile], estimator: Any, cfg: Any, output
                     image = frame.image()
                     estimator.camera_for_image(name, image.shape[1], image.shape[0])
                 except (ValueError, MemoryError) as exc:
-                    LOG.warning("camera %s: frame %d left out: %s", name, frame.index, exc)
+                    warn(("frame", name), f"camera {name}: frame {frame.index} left out: {exc}")
                     continue
                 images[name] = image
             try:
@@ -107,7 +109,7 @@ def run_videos(videos: Mapping[str, VideoFile], estimator: Any, cfg: Any, output
                     raise EstimatorError("no usable image")
                 skeletons = estimator.estimate(images, s.stamp_ns)
             except EstimatorError as exc:
-                LOG.warning("set at t = %.3f s skipped: %s", s.stamp_ns / 1e9, exc)
+                warn("set", f"set at t = {s.stamp_ns / 1e9:.3f} s skipped: {exc}")
                 out.skipped += 1
                 continue
             views = {n: estimator.camera_for_image(n, im.shape[1], im.shape[0])
@@ -210,6 +212,11 @@ def run(args: argparse.Namespace) -> int:
         inputs = [args.calibration, *[v.path for v in videos.values()]]
         options.check(inputs)
         est = build_estimator(cfg, calib, calib.subset(list(videos)).cameras)
+        for cam, v in videos.items():          # a size that fits no calibrated camera: now
+            try:
+                est.camera_for_image(cam, v.width, v.height)
+            except EstimatorError as exc:
+                raise MediaError(f"{v.path}: {v.width}x{v.height} frames: {exc}") from exc
         outputs = Outputs(options, calib.subset(list(videos)).cameras, inputs)
     except (CalibrationError, ConfigError, MediaError, OutputError, EstimatorError,
             CheckpointError) as exc:
