@@ -153,3 +153,19 @@ def test_bad_sources_are_one_line_and_rc_2(tmp_path, demo_dir, capsys, monkeypat
     assert rc == 2, err
     assert message.format(**files) in err and "Traceback" not in err
     assert not (tmp_path / "o.jsonl").exists()
+
+
+def test_video_and_live_import_no_ros():
+    """The commands and everything they write with import neither rclpy nor a message
+    package (a pip user has no ROS graph)."""
+    code = ("import sys\n"
+            "import light3dpose_ros.standalone.video, light3dpose_ros.standalone.live\n"
+            "from light3dpose_ros.standalone.outputs import Outputs\n"
+            "from light3dpose_ros.standalone.foxglove_view import FoxgloveView\n"
+            "import light3dpose_ros.bags.outputs, light3dpose_ros.bags.make_bag\n"
+            "roots = {'rclpy', 'rosidl_runtime_py', 'sensor_msgs', 'light3dpose_msgs'}\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in roots))\n")
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         timeout=120, check=True)
+    assert out.stdout.strip() == "[]"

@@ -11,8 +11,8 @@ from ..types import Skeleton3D
 
 UNITS = {"m": 1.0, "mm": 1000.0}
 AXES = ("opensim", "world")
-"""opensim: Y up, (X, Y, Z) = (y, z, x) of our z-up world (a rotation, right-handed, the axis
-change Pose2Sim applies for OpenSim); world: our frame as it is (x, y, z; z up)."""
+"""opensim: Y up, (X, Y, Z) = (y, z, x) of our z-up world: a rotation, never a mirror (swapping
+y and z alone would put left markers on the right); world: our frame as it is (x, y, z; z up)."""
 
 
 def person_id(person: Skeleton3D, index: int) -> int:
