@@ -157,8 +157,10 @@ def test_h264_video_within_2_cm_but_for_ambiguous_joints(runs, demo_dir, videos,
     """Lossy H.264 (yuv420p, crf 12) changes pixels: the same people, nearly every joint within
     2 cm; a few ambiguous joints move further, as they do between raw and JPEG q90 images."""
     replayed, _ = runs
-    _video(demo_dir, videos, tmp_path, "--jsonl", "OUT/h264.jsonl")
+    _video(demo_dir, videos, tmp_path, "--jsonl", "OUT/h264.jsonl", "--duration", "0.3")
     video = _jsonl_people(tmp_path / "h264.jsonl")
+    assert [s for s, _ in video] == [0, 200_000_000]          # --duration 0.3: two sets
+    replayed = replayed[:2]
     assert [len(p) for _, p in video] == [len(p) for p in replayed]
     d = np.concatenate(_matched(video, replayed))
     assert np.median(d) < 0.01 and np.mean(d < 0.02) >= 0.85
@@ -299,6 +301,10 @@ def test_writers_units_axes_person_and_missing_joints(tmp_path):
      "camera(s) ['cam9'] not in"),
     (["--videos", "VIDEOS", "--jsonl", "VIDEOS/00_03.mp4"], "the --jsonl is the input"),
     (["--videos", "VIDEOS"], "nothing to write"),
+    (["--videos", "VIDEOS", "--jsonl", "o.jsonl", "--include-images"],
+     "--include-images: the images go into the MCAP"),
+    (["--videos", "VIDEOS", "--jsonl", "o.jsonl", "--person", "1"], "--person 1: picks the "
+                                                                    "person of --trc"),
     (["--videos", "VIDEOS", "--offset", "00_03=soon", "--jsonl", "o.jsonl"],
      "--offset 00_03: expected seconds, got 'soon'"),
 ])
@@ -329,8 +335,9 @@ def test_every_nth_set(tmp_path, demo_dir, videos):
 @pytest.mark.integration
 @pytest.mark.skipif(not shipped_model(), reason="no shipped volumetric model")
 def test_sigterm_mid_run_keeps_complete_outputs_and_foxglove_shows_the_run(tmp_path, demo_dir):
-    """`video --foxglove`: a WebSocket client sees the first set; SIGTERM then stops the run:
-    rc 130, and the JSONL and TRC hold every set before it, complete."""
+    """`video --foxglove` of a still scene, tracked: a WebSocket client sees the tracked people;
+    SIGTERM then stops the run: rc 130, and the JSONL and the TRC of person 0 hold every set
+    before it, complete, with the same ids from the set where the tracks are born."""
     import os
     import re
     import signal
@@ -342,11 +349,11 @@ def test_sigterm_mid_run_keeps_complete_outputs_and_foxglove_shows_the_run(tmp_p
     from websockets.sync.client import connect
     cams = ("00_03", "00_06", "00_12")
     for cam in cams:                                   # 12 frames: far longer than the test
-        write_video(tmp_path / f"{cam}.mp4", demo_frames(demo_dir, cam) * 4)
+        write_video(tmp_path / f"{cam}.mp4", demo_frames(demo_dir, cam, 1) * 12)
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen(
         [sys.executable, "-m", "light3dpose_ros.cli", "video", "--calibration",
-         str(demo_dir / "camera_parameters.json"), "--videos", str(tmp_path), "--no-track",
+         str(demo_dir / "camera_parameters.json"), "--videos", str(tmp_path),
          "--foxglove", "127.0.0.1:0", "--jsonl", str(tmp_path / "out.jsonl"), "--trc",
          str(tmp_path / "out.trc"), "--person", "0", "--no-progress"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
@@ -365,12 +372,12 @@ def test_sigterm_mid_run_keeps_complete_outputs_and_foxglove_shows_the_run(tmp_p
                                  if c["topic"] == "/light3dpose/skeletons"), None)
             ws.send(json.dumps({"op": "subscribe",
                                 "subscriptions": [{"id": 7, "channelId": topic_id}]}))
-            while True:
+            seen = None
+            while seen is None:
                 msg = ws.recv(timeout=120)
                 if isinstance(msg, bytes) and msg[0] == 1:
                     assert struct.unpack_from("<I", msg, 1)[0] == 7
-                    first = json.loads(msg[13:])
-                    break
+                    seen = json.loads(msg[13:])["people"] or None
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=60)
     finally:
@@ -379,10 +386,15 @@ def test_sigterm_mid_run_keeps_complete_outputs_and_foxglove_shows_the_run(tmp_p
             proc.wait()
     assert proc.returncode == 130, err
     assert "interrupted: the outputs hold every set before it" in err and "Traceback" not in err
-    lines = (tmp_path / "out.jsonl").read_text().splitlines()
-    assert 1 <= len(lines) < 12 and json.loads(lines[0])["stamp_ns"] == first["stamp_ns"]
+    lines = [json.loads(line) for line in (tmp_path / "out.jsonl").read_text().splitlines()]
+    assert 2 <= len(lines) < 12
+    ids = [sorted(p["id"] for p in rec["people"]) for rec in lines]
+    born = next(i for i, x in enumerate(ids) if x)
+    assert ids[:born] == [[]] * born and born >= 1            # birth_frames: reported later
+    assert all(x == ids[born] for x in ids[born:]) and 0 in ids[born]   # still scene, same ids
     _, head, _, values, _ = _read_trc(tmp_path / "out.trc")
     assert int(head["NumFrames"]) == len(values) == len(lines)
+    assert np.isnan(values[:born]).all() and np.isfinite(values[born:]).any(axis=1).all()
     assert not list(tmp_path.glob(".*partial"))
 
 

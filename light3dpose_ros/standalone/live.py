@@ -172,6 +172,10 @@ def run(args: argparse.Namespace) -> int:
     from ..model.volumetric import CheckpointError
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     options = output_options(args)
+    if options.nothing():
+        print("live: nothing to show or write: give --foxglove [HOST:]PORT, -o OUT.mcap, "
+              "--jsonl, --trc, --c3d or --overlay", file=sys.stderr)
+        return 2
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         print(f"live: --duration {args.duration}: expected seconds > 0", file=sys.stderr)
         return 2

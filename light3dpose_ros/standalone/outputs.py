@@ -50,6 +50,10 @@ class OutputOptions:
     foxglove: str | None = None       # [HOST:]PORT of the live view
     time_origin_ns: int | None = None  # TRC Time 0 (None: the first set's stamp)
 
+    def nothing(self) -> bool:
+        """No file and no view: a run would be lost."""
+        return not self.paths() and self.foxglove is None
+
     def paths(self) -> list[tuple[Path, str]]:
         return [(p, what) for p, what in ((self.mcap, "-o"), (self.jsonl, "--jsonl"),
                                           (self.trc, "--trc"), (self.c3d, "--c3d"),
@@ -67,6 +71,10 @@ class OutputOptions:
             if key in seen:
                 raise OutputError(f"{path}: given to both {seen[key]} and {what}")
             seen[key] = what
+        if self.include_images and self.mcap is None:
+            raise OutputError("--include-images: the images go into the MCAP: give -o OUT.mcap")
+        if self.person is not None and self.trc is None:
+            raise OutputError(f"--person {self.person}: picks the person of --trc: give --trc")
         if self.mcap is not None and self.mcap.suffix != ".mcap":
             raise OutputError(f"-o {self.mcap}: the output must be a .mcap file")
         if self.c3d is not None and self.c3d.suffix.lower() != ".c3d":

@@ -78,8 +78,10 @@ def run_videos(videos: Mapping[str, VideoFile], estimator: Any, cfg: Any, output
     from tqdm import tqdm
 
     from ..estimator import EstimatorError
-    from ..node_core import WARN_INTERVAL, Warnings
+    from ..node_core import WARN_INTERVAL, TrackerTimeout, Warnings
     warn = Warnings(LOG.warning, WARN_INTERVAL)      # at most one per kind and interval
+    # every Nth set: the tracker's timeout follows the wider gap between results (the nodes' rule)
+    timeout = TrackerTimeout(estimator.tracker, every == 1, LOG.info)
     t0 = time.monotonic()
     out = VideoResult()
     total = sum(v.estimated_frames() for v in videos.values()) or None
@@ -107,6 +109,7 @@ def run_videos(videos: Mapping[str, VideoFile], estimator: Any, cfg: Any, output
             try:
                 if len(images) < 1:
                     raise EstimatorError("no usable image")
+                timeout.update(s.stamp_ns)
                 skeletons = estimator.estimate(images, s.stamp_ns)
             except EstimatorError as exc:
                 warn("set", f"set at t = {s.stamp_ns / 1e9:.3f} s skipped: {exc}")
@@ -197,7 +200,7 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     options = output_options(args)
     options.time_origin_ns = 0                 # TRC Time = rig time (video time + offset)
-    if not options.paths() and options.foxglove is None:
+    if options.nothing():
         print("video: nothing to write: give -o OUT.mcap, --jsonl, --trc, --c3d, --overlay "
               "or --foxglove", file=sys.stderr)
         return 2
