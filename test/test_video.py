@@ -255,6 +255,15 @@ def test_start_duration_and_stamps_from_pts(tmp_path, demo_dir):
                                                            (4, 1_400_000_000)]
 
 
+def test_start_far_into_a_file_seeks_and_keeps_frame_numbers(tmp_path):
+    """--start past 2 s seeks to a keyframe before it; frames keep their numbers in the file."""
+    frames = [np.full((108, 192, 3), 4 * k, np.uint8) for k in range(40)]   # 4 s at 10 fps
+    path = write_video(tmp_path / "long.mp4", frames, rate=10)
+    got = [(f.index, f.stamp_ns, int(f.image().mean() + 0.5))
+           for f in open_videos({"a": path}, start_s=2.5, end_s=2.8)["a"]]
+    assert got == [(k, k * 100_000_000, 4 * k) for k in (25, 26, 27)]
+
+
 def _person(pid: int, shift: float, missing: tuple[int, ...] = ()) -> Skeleton3D:
     joints = np.arange(42, dtype=float).reshape(14, 3) / 10 + shift
     joints[list(missing)] = np.nan

@@ -62,8 +62,10 @@ class Grabber:
     """The grabbing thread of one source: `on_frame(camera, stamp_ns, bgr)` for every frame."""
 
     def __init__(self, spec: SourceSpec, on_frame: OnFrame, loop: bool = False,
-                 retry_s: float = 2.0, origin: float | None = None) -> None:
+                 retry_s: float = 2.0, origin: float | None = None,
+                 size: tuple[int, int] | None = None) -> None:
         self.spec, self.on_frame, self.loop, self.retry_s = spec, on_frame, loop, retry_s
+        self.size = size                  # (width, height) asked of a device: the calibrated one
         self.origin = origin              # monotonic time of a file's first frame
         self.frames = 0
         self.last_frame: float | None = None   # monotonic time of the last frame
@@ -115,6 +117,10 @@ class Grabber:
         if not cap.isOpened():
             cap.release()
             return None
+        if self.spec.kind == "device" and self.size is not None:
+            # a webcam starts at its default mode (often 640x480): ask for the calibrated size
+            cap.set(cv2.CAP_PROP_FRAME_WIDTH, self.size[0])
+            cap.set(cv2.CAP_PROP_FRAME_HEIGHT, self.size[1])
         return cap
 
     def _capture(self) -> None:

@@ -146,21 +146,24 @@ class VideoFile:
             min(total / self.fps, (self.end_ns - self.offset_ns) / 1e9)
         return max(0, int(round((last - first) * self.fps)))
 
-    def _seek(self) -> None:
-        """Jump near `start` (a keyframe before it) when it is far into the file."""
+    def _seek(self) -> bool:
+        """Jump near `start` (a keyframe before it) when it is far into the file; True if it
+        did."""
         video_start = (self.start_ns - self.offset_ns) / 1e9
         if video_start < 2.0:
-            return
+            return False
         target = int((video_start - 1.0) / self.time_base) + (self._t0 or 0)
         try:
             self._container.seek(target, stream=self._stream, backward=True, any_frame=False)
         except Exception as exc:  # an unseekable file: decode from the start instead
             LOG.info("camera %s: %s: cannot seek (%s); decoding from the start", self.camera,
                      self.path, exc)
+            return False
+        return True
 
     def __iter__(self) -> Iterator[Frame]:
         import av
-        self._seek()
+        seeked = self._seek()      # frame numbers then come from the timestamps
         step = Fraction(1) / Fraction(self.fps).limit_denominator(100000) if self.fps else \
             Fraction(1, 30)
         last_t: Fraction | None = None
@@ -180,6 +183,8 @@ class VideoFile:
                                 index, float(t), float(last_t))
                     continue
                 last_t = t
+                if seeked and self.fps:
+                    index = int(round(float(t) * self.fps))
                 stamp = int(round(t * 1_000_000_000)) + self.offset_ns
                 if stamp < 0 or stamp < self.start_ns:
                     continue

@@ -51,7 +51,10 @@ class LivePipeline:
                              queue_size=cfg.sync.queue_size, slop=cfg.sync.slop,
                              min_cameras=cfg.sync.min_cameras, max_rate=max_rate)
         origin = time.monotonic() + 0.5           # files of the run start together
-        self.grabbers = [Grabber(s, self._frame, loop=loop, origin=origin) for s in specs]
+        cams = estimator.cameras
+        self.grabbers = [Grabber(s, self._frame, loop=loop, origin=origin,
+                                 size=(cams[s.camera].width, cams[s.camera].height))
+                         for s in specs]
         self.people = 0
 
     def _frame(self, camera: str, stamp_ns: int, bgr: Any) -> None:
