@@ -121,9 +121,9 @@ def runs(tmp_path_factory, demo_dir, lossless_videos):
     cfg = Config()
     cfg.estimator.tracker.enabled = False            # the demo frames are unrelated moments
     replay(tmp / "bag", tmp / "replay.mcap", bag_calib, cfg, ReplayOptions(progress=False))
-    _video(demo_dir, lossless_videos, tmp / "out", "-o", "OUT/res.mcap", "--jsonl",
-           "OUT/res.jsonl", "--trc", "OUT/res.trc", "--c3d", "OUT/res.c3d", "--overlay",
-           "OUT/sheets.mp4")
+    _video(demo_dir, lossless_videos, tmp / "out", "-o", "OUT/res.mcap", "--include-images",
+           "--jsonl", "OUT/res.jsonl", "--trc", "OUT/res.trc", "--c3d", "OUT/res.c3d",
+           "--overlay", "OUT/sheets.mp4")
     return _replay_people(tmp / "replay.mcap"), tmp / "out"
 
 
@@ -223,6 +223,7 @@ def test_mcap_and_overlay_hold_every_set(runs):
               for c, n in summary.statistics.channel_message_counts.items()}
     assert counts["/light3dpose/skeletons"] == counts["/light3dpose/markers"] == FRAMES
     assert counts["/tf_static"] == 1
+    assert all(counts[f"/cam_{c}/image_raw/compressed"] == FRAMES for c in DEMO_CAMERAS)
     with av.open(str(out / "sheets.mp4")) as c:
         frames = list(c.decode(c.streams.video[0]))
     assert [round(float(f.time), 3) for f in frames] == [k / RATE for k in range(FRAMES)]
