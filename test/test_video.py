@@ -223,7 +223,8 @@ def test_mcap_and_overlay_hold_every_set(runs):
               for c, n in summary.statistics.channel_message_counts.items()}
     assert counts["/light3dpose/skeletons"] == counts["/light3dpose/markers"] == FRAMES
     assert counts["/tf_static"] == 1
-    assert all(counts[f"/cam_{c}/image_raw/compressed"] == FRAMES for c in DEMO_CAMERAS)
+    assert all(counts[f"/cam_{c}/image_raw/compressed"] == counts[f"/cam_{c}/camera_info"]
+               == FRAMES for c in DEMO_CAMERAS)
     with av.open(str(out / "sheets.mp4")) as c:
         frames = list(c.decode(c.streams.video[0]))
     assert [round(float(f.time), 3) for f in frames] == [k / RATE for k in range(FRAMES)]

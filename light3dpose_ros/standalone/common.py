@@ -36,7 +36,8 @@ def add_output_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--overlay", type=Path, default=None,
                    help="the contact sheet of every set as a video (.mp4)")
     g.add_argument("--include-images", action="store_true",
-                   help="the MCAP also holds every camera's images (JPEG) of each set")
+                   help="the MCAP also holds every camera's images (JPEG) and CameraInfo of "
+                        "each set")
     g.add_argument("--foxglove", default=None, metavar="[HOST:]PORT",
                    help="serve a live Foxglove view on ws://HOST:PORT (default host 127.0.0.1; "
                         "port 0 picks a free one)")

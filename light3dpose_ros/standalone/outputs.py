@@ -195,8 +195,9 @@ class Outputs:
             self._topics.declare(self._mcap)
             if o.include_images:
                 for name in self.cameras:
-                    self._mcap.add_topic(self._image_topic(name),
-                                         "sensor_msgs/msg/CompressedImage")
+                    image_topic, info_topic = self._camera_topics(name)
+                    self._mcap.add_topic(image_topic, "sensor_msgs/msg/CompressedImage")
+                    self._mcap.add_topic(info_topic, "sensor_msgs/msg/CameraInfo")
         if o.jsonl is not None:
             self._jsonl = _Streamed(o.jsonl)
             self._jsonl_file = self._jsonl.tmp.open("w")
@@ -208,9 +209,10 @@ class Outputs:
             self.view = FoxgloveView(host, port, self.cameras, o.frame_id)
 
     @staticmethod
-    def _image_topic(name: str) -> str:
+    def _camera_topics(name: str) -> tuple[str, str]:
+        """make-bag's (image, camera_info) topics of a camera."""
         from ..bags.make_bag import camera_topics
-        return camera_topics(name, compressed=True)[0]
+        return camera_topics(name, compressed=True)
 
     @property
     def needs_images(self) -> bool:
@@ -237,10 +239,14 @@ class Outputs:
                 self._tf_done = True
             self._topics.write(self._mcap, stamp_ns, skeletons, num_cameras)
             if self.o.include_images and images:
-                from ..bags.make_bag import image_msg
-                for name, image in images.items():
-                    self._mcap.write_msg(self._image_topic(name), stamp_ns,
+                from ..bags.make_bag import camera_info_msg, image_msg
+                for name, image in images.items():  # + CameraInfo: Foxglove projects the scene
+                    image_topic, info_topic = self._camera_topics(name)
+                    cam = (views or {}).get(name, self.cameras[name])
+                    self._mcap.write_msg(image_topic, stamp_ns,
                                          image_msg(image, stamp_ns, name, compressed=True))
+                    self._mcap.write_msg(info_topic, stamp_ns,
+                                         camera_info_msg(cam, stamp_ns, name))
         if self._jsonl_file is not None:
             people = []
             for i, person in enumerate(skeletons):
