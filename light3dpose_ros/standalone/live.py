@@ -30,6 +30,7 @@ from ..media.video import MediaError, VideoFile, parse_assignments
 from ..node_core import Job, NodeCore, Stage, TrackerTimeout, stage_threads, torch_threads
 from .common import (add_estimator_arguments, add_output_arguments, build_estimator,
                      load_config_with_overrides, output_options, sigterm_as_interrupt)
+from .foxglove_view import FoxgloveError
 from .outputs import OutputError, Outputs
 
 LOG = logging.getLogger(__name__)
@@ -193,8 +194,8 @@ def run(args: argparse.Namespace) -> int:
         options.check(inputs)
         est = build_estimator(cfg, calib, cams)
         outputs = Outputs(options, cams, inputs)
-    except (CalibrationError, ConfigError, MediaError, OutputError, EstimatorError,
-            CheckpointError) as exc:
+    except (CalibrationError, ConfigError, MediaError, OutputError, FoxgloveError,
+            EstimatorError, CheckpointError) as exc:
         print(f"live: {exc}", file=sys.stderr)
         return 2
     if outputs.view is not None:

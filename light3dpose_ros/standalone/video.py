@@ -28,6 +28,7 @@ from ..media.video import MediaError, VideoFile, merged, open_videos, parse_assi
 from ..sync import ApproximateTimeSynchronizer, SyncSet
 from .common import (add_estimator_arguments, add_output_arguments, build_estimator,
                      load_config_with_overrides, output_options, sigterm_as_interrupt)
+from .foxglove_view import FoxgloveError
 from .outputs import OutputError, Outputs
 
 LOG = logging.getLogger(__name__)
@@ -221,8 +222,8 @@ def run(args: argparse.Namespace) -> int:
             except EstimatorError as exc:
                 raise MediaError(f"{v.path}: {v.width}x{v.height} frames: {exc}") from exc
         outputs = Outputs(options, calib.subset(list(videos)).cameras, inputs)
-    except (CalibrationError, ConfigError, MediaError, OutputError, EstimatorError,
-            CheckpointError) as exc:
+    except (CalibrationError, ConfigError, MediaError, OutputError, FoxgloveError,
+            EstimatorError, CheckpointError) as exc:
         for v in videos.values():
             v.close()
         print(f"video: {exc}", file=sys.stderr)
