@@ -103,7 +103,11 @@ def main() -> int:
     p.add_argument("--model", default="", help="'' = shipped; 'identity'")
     p.add_argument("--backend", default="auto", help="estimator.backend")
     p.add_argument("--repeat", type=int, default=1, help="rounds of all rows (noisy machine)")
+    p.add_argument("--speed", default="auto", help="estimator.speed (runtime/speed.py)")
+    p.add_argument("--device", default="cpu")
     args = p.parse_args()
+    from machine import machine_line
+    print(machine_line())
     from light3dpose_ros.config import EstimatorConfig
     from light3dpose_ros.estimator import Estimator
     from light3dpose_ros.geometry import load_calibration
@@ -115,7 +119,8 @@ def main() -> int:
 
     def estimator(threads: int) -> Estimator:
         """estimator.threads = the backend's threads per network (0: torch's count)."""
-        cfg = EstimatorConfig(model=args.model, backend=args.backend, threads=threads)
+        cfg = EstimatorConfig(model=args.model, backend=args.backend, threads=threads,
+                              speed=args.speed, device=args.device)
         cfg.tracker.enabled = False
         est = Estimator(cfg, {n: calib.cameras[n] for n in names})
         est.estimate(images, 0)          # compile / load caches before timing

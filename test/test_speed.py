@@ -57,7 +57,7 @@ def test_input_for_rig_grows_with_the_distance(calib) -> None:
     centre, voxel = (0.0, 0.0, 1.2), 0.15
     size, why = speed.input_for_rig(cams, centre, voxel)
     assert size == (432, 240) and "from the rig" in why
-    limit = speed.CELL_PER_VOXEL * voxel
+    limit = speed.CELL_PER_VOXEL["balanced"] * voxel
     assert max(speed.cell_footprint(c, size, centre) for c in cams) <= limit
     smaller = speed.INPUT_LADDER[speed.INPUT_LADDER.index(size) - 1]
     assert max(speed.cell_footprint(c, smaller, centre) for c in cams) > limit
@@ -65,6 +65,7 @@ def test_input_for_rig_grows_with_the_distance(calib) -> None:
     far = [replace(c, t=c.t * 2.0) for c in cams]
     assert speed.input_for_rig(far, centre, voxel)[0] > size
     assert speed.input_for_rig([], centre, voxel)[0] == speed.FULL_INPUT
+    assert speed.input_for_rig(cams, centre, voxel, speed.CELL_PER_VOXEL["fast"])[0] < size
 
 
 def test_plan_settings_in_the_config_win() -> None:

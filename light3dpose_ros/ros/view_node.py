@@ -119,8 +119,10 @@ class ViewNode(Node):
         log.info(f"camera {self.camera}: {image_type} on {image_topic}, CameraInfo on "
                  f"{camera_info_topic}")
         self.core.start()
-        log.info(f"2D stage: {cfg.views2d.backbone} {cfg.views2d.input_width}x"
-                 f"{cfg.views2d.input_height} on {est.device}, {est.precision}")
+        v2d = est.cfg.views2d       # as the speed profile resolved it
+        log.info(f"2D stage: {v2d.backbone} {v2d.input_width}x{v2d.input_height} "
+                 f"({est.speed.input_why}), {v2d.stages or 'all'} stages, on {est.device}, "
+                 f"{est.precision}")
         log.info(f"camera {self.camera}: publishing maps on {self.maps_pub.topic_name} "
                  f"({self.codec.heat_bits} bit heatmaps, {self.codec.paf_bits} bit PAFs, "
                  f"{self.codec.compression}) and {self.info_pub.topic_name}")

@@ -4,9 +4,11 @@ the exported f32 network, calibrated on volumes of synthetic scenes, cached as O
 Calibration data: `CALIB_SCENES` scenes of 1-10 synthetic people (synth/) on random rigs around
 the grid, their detector-like maps unprojected into the estimator's own grid with 1, 3 and 5
 views, the volumes the network sees at run time. The seeds are not the eval's (its scenes stay
-unseen). NNCF's default preset (per-channel int8 weights, asymmetric u8 activations) with its
-bias correction; measured in docs/performance.md ("Speed profiles"): 1.9x faster than f32 on
-1 AVX2 thread, about 1 PCP point of `light3dpose eval` lost at 4 views, hence opt-in.
+unseen). NNCF's default preset (per-channel int8 weights, asymmetric u8 activations, bias
+correction) with its overflow fix on every layer: weights in 7 bits, so that AVX2 CPUs without
+VNNI (whose u8 x s8 pair sums saturate at 16 bits) compute what AVX-512 VNNI and AMX CPUs do.
+Measured in docs/performance.md ("Speed profiles"): 1.9x faster than f32 on 1 AVX2 thread,
+about 1 PCP point of `light3dpose eval` lost at 4 views, hence opt-in.
 Quantizing takes about 20 s on 2 cores, once per model and grid: later starts read the IR.
 """
 from __future__ import annotations
@@ -23,7 +25,7 @@ import torch
 
 LOG = logging.getLogger(__name__)
 
-INT8_VERSION = "light3dpose-int8-1"      # bump when the calibration or the recipe changes
+INT8_VERSION = "light3dpose-int8-2"      # bump when the calibration or the recipe changes
 CALIB_SCENES = 12
 CALIB_VIEWS = (1, 3, 5)
 CALIB_SEED = 7919
@@ -83,7 +85,10 @@ def quantized_ir(onnx_path: Path, net_cfg: Any, grid_cfg: Any) -> Path:
     core = ov.Core()
     model = core.read_model(str(onnx_path))
     try:
-        quantized = nncf.quantize(model, nncf.Dataset(volumes), subset_size=len(volumes))
+        quantized = nncf.quantize(
+            model, nncf.Dataset(volumes), subset_size=len(volumes),
+            advanced_parameters=nncf.AdvancedQuantizationParameters(
+                overflow_fix=nncf.OverflowFix.ENABLE))
     except Exception as exc:   # nncf raises many kinds; the run goes on in f32 (caller)
         raise Int8Error(f"NNCF could not quantize {onnx_path.name}: {exc}") from exc
     tmp = Path(tempfile.mkdtemp(prefix=".int8-", dir=xml.parent))

@@ -9,8 +9,9 @@ CPU can do (runtime/cpu.py) unless the config names one. docs/performance.md has
   stage (OpenPose trains every stage to output the maps; stages 4-6 refine them), V2V as in
   `full`. Within the accuracy bands of `full` (eval unchanged: it runs the volumetric half;
   demo joints within 3 cm median, same people); what `auto` picks on CPUs without AMX.
-- `fast`: `balanced` with the 2D network's 2nd stage and the V2V in int8 (OpenVINO,
-  runtime/int8.py). Costs about 1 PCP point at 4 views in `light3dpose eval`: opt-in only.
+- `fast`: a smaller 2D input from the rig (cells up to 0.75 voxel), the 2D network's 2nd stage
+  and the V2V in int8 (OpenVINO, runtime/int8.py). Costs about 1 PCP point at 4 views in
+  `light3dpose eval` and puts demo joints about 3 cm (median) from `full`'s: opt-in only.
 
 Settings in the config always win: an input size (`views2d.input_width/input_height` not 0),
 `views2d.stages` not 0, an explicit `precision`.
@@ -26,10 +27,10 @@ FULL_INPUT = (656, 368)
 # 2D inputs tried by `input_for_rig`, smallest first (multiples of 8, about 16:9 like cameras)
 INPUT_LADDER: tuple[tuple[int, int], ...] = ((368, 208), (432, 240), (496, 280), (576, 320),
                                              FULL_INPUT)
-# a map cell's footprint at the grid centre / the voxel size, at most. Set on the Panoptic demo
-# rig (docs/performance.md): 368x208 (8.7 cm cells) put joints 3.0 cm (median) from the 656x368
-# path's, 432x240 (7.5 cm) 2.1 cm; the limit takes the second.
-CELL_PER_VOXEL = 0.55
+# a map cell's footprint at the grid centre / the voxel size, at most, per profile. Set on the
+# Panoptic demo rig (docs/performance.md): 368x208 (8.7 cm cells) put joints 3.0 cm (median)
+# from the 656x368 path's, 432x240 (7.5 cm) 2.1 cm; balanced takes the second, fast the first.
+CELL_PER_VOXEL = {"balanced": 0.55, "fast": 0.75}
 STRIDE = 8                # the 2D maps' stride in input pixels
 
 
@@ -76,19 +77,20 @@ def cell_footprint(camera: Any, input_size: tuple[int, int], point: Sequence[flo
     return STRIDE / scale * depth / focal
 
 
-def input_for_rig(cameras: Iterable[Any], center: Sequence[float], voxel_size: float
+def input_for_rig(cameras: Iterable[Any], center: Sequence[float], voxel_size: float,
+                  cell_per_voxel: float = CELL_PER_VOXEL["balanced"]
                   ) -> tuple[tuple[int, int], str]:
-    """The smallest INPUT_LADDER size whose map cells span at most CELL_PER_VOXEL voxels at the
-    grid centre in every camera (the farthest camera decides); FULL_INPUT without cameras."""
+    """The smallest INPUT_LADDER size whose map cells span at most `cell_per_voxel` voxels at
+    the grid centre in every camera (the farthest camera decides); FULL_INPUT without cameras."""
     cams = list(cameras)
     if not cams:
         return FULL_INPUT, "no cameras known yet: the full input"
-    limit = CELL_PER_VOXEL * voxel_size
+    limit = cell_per_voxel * voxel_size
     for size in INPUT_LADDER:
         worst = max(cell_footprint(c, size, center) for c in cams)
         if worst <= limit:
             return size, (f"from the rig: map cells <= {worst * 100:.1f} cm at the grid centre "
-                          f"(limit {CELL_PER_VOXEL:g} x {voxel_size * 100:.0f} cm voxels)")
+                          f"(limit {cell_per_voxel:g} x {voxel_size * 100:.0f} cm voxels)")
     return FULL_INPUT, "from the rig: far cameras need the full input"
 
 
@@ -107,6 +109,6 @@ def plan(speed: str, device_type: str, configured_input: tuple[int, int], camera
     elif name == "full":
         size, input_why = FULL_INPUT, "full profile"
     else:
-        size, input_why = input_for_rig(cameras, center, voxel_size)
+        size, input_why = input_for_rig(cameras, center, voxel_size, CELL_PER_VOXEL[name])
     stages = configured_stages or PROFILE_STAGES[name]
     return SpeedPlan(name, why, size, input_why, stages, "int8" if name == "fast" else "")

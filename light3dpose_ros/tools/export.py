@@ -33,7 +33,9 @@ def export_all(cfg: object, out_dir: Path, tolerance: float = onnx_io.PARITY_TOL
     from ..config import to_dict
     from ..estimator import Estimator
     import dataclasses
-    cfg = dataclasses.replace(cfg, backend="torch")  # type: ignore[type-var]  # the torch nets
+    # the torch nets, whole: `speed: auto` would drop 2D stages on CPUs without AMX
+    speed = "full" if cfg.speed == "auto" else cfg.speed           # type: ignore[attr-defined]
+    cfg = dataclasses.replace(cfg, backend="torch", speed=speed)  # type: ignore[type-var]
     est = Estimator(cfg, {})                       # type: ignore[arg-type]
     views = est.views2d
     w, h = views.input_size
