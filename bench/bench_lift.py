@@ -10,10 +10,14 @@ the image missing; written as lift's JSONL input (cmu14 layout, people shuffled 
 identities across views). Then, timed per frame over the whole recording:
 - lift: the command's own code (`tools/lift.py`: parse, render the maps, Estimator.fuse with
   the tracker) with each --speed profile;
-- DLT: per person, every joint triangulated (geometry.triangulate, the undistorted DLT) from
-  the views that see it, identities given by the generator (an oracle association: the
-  cheapest a triangulation pipeline can be; a real one also has to match people across views).
-Prints ms per frame, the lift / DLT ratio, and the MPJPE of both against the walkers' truth.
+- triangulation: the plain geometric pipeline on the same lines: parse (lift's own parser),
+  match people across views (each person of the view with the most people starts a group; a
+  person of another view joins the group whose two-view DLT reprojects its joints best, under
+  --match-px), then per group every joint triangulated (geometry.triangulate, the undistorted
+  DLT) from the views that see it;
+- DLT only: the last step alone with the generator's identities (an oracle association: the
+  least any triangulation pipeline costs).
+Prints ms per frame, the lift / triangulation ratios, and the MPJPE of all against the truth.
 """
 from __future__ import annotations
 
@@ -79,6 +83,47 @@ def time_dlt(cams: list[Any], px: np.ndarray, seen: np.ndarray) -> tuple[float, 
     return 1e3 * (time.perf_counter() - t0) / F, out
 
 
+def triangulation_pipeline(texts: list[str], cams: dict[str, Any], match_px: float
+                           ) -> tuple[float, list[np.ndarray]]:
+    """ms per frame of parse + cross-view matching + DLT (see the module doc), and the people
+    (P, 14, 3) of every frame."""
+    from light3dpose_ros.geometry import triangulate
+    from light3dpose_ros.tools.lift import parse_line
+    out = []
+    t0 = time.perf_counter()
+    for text in texts:
+        _, views = parse_line(text, cams, 0.0)
+        names = sorted(views, key=lambda n: -len(views[n]))
+        groups = [[(names[0], kp)] for kp in views[names[0]]]
+        for name in names[1:]:
+            for kp in views[name]:
+                best, best_err = None, match_px
+                for g in groups:
+                    ref_name, ref = g[0]
+                    pair = [cams[ref_name], cams[name]]
+                    uv = np.stack([ref[:, :2], kp[:, :2]])
+                    ok = np.stack([ref[:, 2] > 0, kp[:, 2] > 0])
+                    X = triangulate(pair, uv, ok)
+                    good = np.isfinite(X).all(1)
+                    if good.sum() < 4:
+                        continue
+                    err = np.mean([np.linalg.norm(c.project(X[good])[0] - u[good], axis=1).mean()
+                                   for c, u in zip(pair, uv)])
+                    if err < best_err:
+                        best, best_err = g, err
+                if best is not None and all(n != name for n, _ in best):
+                    best.append((name, kp))
+        people = []
+        for g in groups:
+            if len(g) < 2:
+                continue
+            uv = np.stack([kp[:, :2] for _, kp in g])
+            ok = np.stack([kp[:, 2] > 0 for _, kp in g])
+            people.append(triangulate([cams[n] for n, _ in g], uv, ok))
+        out.append(np.asarray(people).reshape(-1, 14, 3))
+    return 1e3 * (time.perf_counter() - t0) / len(texts), out
+
+
 def time_lift(calib_path: Path, lines_path: Path, speed: str, calib: Any
               ) -> tuple[float, dict[str, Any], list[list[Any]]]:
     """ms per frame of lift's loop (the Estimator built before the clock starts)."""
@@ -109,13 +154,16 @@ def time_lift(calib_path: Path, lines_path: Path, speed: str, calib: Any
 
 
 def mpjpe(truth: np.ndarray, pred: list[list[Any]]) -> float:
-    """Mean joint error (m) of each true person's nearest predicted person, where both exist."""
+    """Mean joint error (m) of each true person's nearest predicted person, where both exist
+    (a prediction: a Skeleton3D or a (14, 3) array with NaN for missing joints)."""
     errs = []
     for gt, people in zip(truth, pred):
         for g in gt:
             best = None
             for s in people:
-                j = np.where(s.valid[:, None], s.joints, np.nan)
+                j = np.where(s.valid[:, None], s.joints, np.nan) if hasattr(s, "valid") else s
+                if not np.isfinite(j).any():
+                    continue
                 d = np.nanmean(np.linalg.norm(j - g, axis=1))
                 best = d if best is None or d < best else best
             if best is not None and np.isfinite(best):
@@ -129,6 +177,8 @@ def main() -> int:
     p.add_argument("--people", type=int, default=3)
     p.add_argument("--noise", type=float, default=3.0)
     p.add_argument("--speed", default="auto,fast")
+    p.add_argument("--match-px", type=float, default=25.0,
+                   help="largest mean reprojection error (px) of a cross-view match")
     p.add_argument("--json", default="")
     p.add_argument("--device", default="cpu")
     args = p.parse_args()
@@ -144,19 +194,28 @@ def main() -> int:
         lines_path.write_text("\n".join(json.dumps(line) for line in lines) + "\n")
         dlt_ms, dlt = time_dlt(cams, px, seen)
         dlt_err = float(np.nanmean(np.linalg.norm(dlt - truth, axis=-1)))
+        texts = lines_path.read_text().splitlines()
+        tri_ms, tri = triangulation_pipeline(texts, calib.cameras, args.match_px)
+        tri_err = mpjpe(truth, [list(t) for t in tri])
         print(f"{args.frames} frames, {args.people} people, {len(cams)} views, noise "
               f"{args.noise:g} px")
-        print(f"DLT per person (oracle identities): {dlt_ms:7.2f} ms/frame, MPJPE "
+        print(f"triangulation pipeline (parse, match, DLT): {tri_ms:7.2f} ms/frame, MPJPE "
+              f"{100 * tri_err:.1f} cm, median people "
+              f"{statistics.median(len(t) for t in tri):g}")
+        print(f"DLT only (oracle identities):               {dlt_ms:7.2f} ms/frame, MPJPE "
               f"{100 * dlt_err:.1f} cm")
         for speed in args.speed.split(","):
             ms, path, pred = time_lift(calib_path, lines_path, speed, calib)
             err = mpjpe(truth, pred)
             found = statistics.median(len(r) for r in pred)
             print(f"lift speed {speed:>8} ({path['speed']}, V2V {path['v2v_precision']}): "
-                  f"{ms:7.1f} ms/frame = {ms / dlt_ms:5.1f}x DLT; MPJPE {100 * err:.1f} cm; "
-                  f"median people {found:g}", flush=True)
-            rows.append({"speed": speed, **path, "lift_ms": ms, "dlt_ms": dlt_ms,
-                         "ratio": ms / dlt_ms, "mpjpe_m": err, "dlt_mpjpe_m": dlt_err})
+                  f"{ms:7.1f} ms/frame = {ms / tri_ms:5.1f}x the triangulation pipeline, "
+                  f"{ms / dlt_ms:5.1f}x DLT only; MPJPE {100 * err:.1f} cm; median people "
+                  f"{found:g}", flush=True)
+            rows.append({"speed": speed, **path, "lift_ms": ms, "triangulation_ms": tri_ms,
+                         "dlt_ms": dlt_ms, "ratio": ms / tri_ms, "ratio_dlt": ms / dlt_ms,
+                         "mpjpe_m": err, "triangulation_mpjpe_m": tri_err,
+                         "dlt_mpjpe_m": dlt_err})
     if args.json:
         Path(args.json).write_text(json.dumps({"machine": machine_info(), "rows": rows},
                                               indent=1))

@@ -37,8 +37,11 @@ def test_export_writes_both_files_that_match_torch(tmp_path, capsys) -> None:
     assert printed.count("max abs diff") == 2
     files = sorted(p.name for p in out.iterdir())
     assert files == ["views2d_mobilenet_thin_96x64.onnx", "volumetric_v2v32_8x8x8.onnx"]
-    # the 2D file takes any number of views; compare 3 views with torch here too
+    # the 2D file takes any number of views; compare 3 views with torch here too. It is the
+    # whole network (6 stages) on every CPU: `speed: auto` would run 3 of them without AMX
+    cfg.speed = "full"
     est = Estimator(cfg, {})
+    assert len(est.views2d.model.stages) == 6
     x = np.random.default_rng(1).uniform(0, 255, (3, 3, 64, 96)).astype(np.float32)
     got = ort.InferenceSession(str(out / files[0])).run(None, {"image": x})[0]
     with torch.inference_mode():
