@@ -23,7 +23,7 @@ light3dpose:
     model: ""
     # cpu, cuda, cuda:1, ...
     device: "cpu"
-    # auto (bf16 on CUDA / CPUs with AMX), fp32, bf16
+    # auto (bf16 on CUDA / CPUs with AMX or AVX-512 BF16), fp32, bf16
     precision: "auto"
     # runs the 2D net + V2V: auto (OpenVINO on CPUs, torch on CUDA), torch, openvino, onnxruntime
     backend: "auto"

@@ -107,7 +107,7 @@ class EstimatorConfig:
     """Everything inference needs besides the cameras."""
 
     device: str = "cpu"               # "cpu", "cuda", "cuda:1", ...
-    precision: str = "auto"           # "auto" (bf16 where the CPU has AMX / on CUDA), "fp32", "bf16"
+    precision: str = "auto"           # "auto" (bf16 on CUDA / CPUs with native bf16), "fp32", "bf16"
     model: str = ""                   # volumetric checkpoint; "" = the shipped model
     backend: str = "auto"             # runs the 2D net + V2V: auto (OpenVINO on CPUs, torch on
                                       # CUDA), torch, openvino, onnxruntime (runtime/backends.py)

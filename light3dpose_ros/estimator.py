@@ -220,9 +220,11 @@ class Estimator:
         if self.backend == "onnxruntime":
             why = " (onnxruntime: fp32 only)"
         elif self.cfg.precision == "auto":
+            from .runtime.cpu import has_amx
             why = (" (auto: CUDA)" if self.device.type == "cuda" else
-                   " (auto: CPU has AMX bf16)" if self.precision == "bf16" else
-                   " (auto: no AMX bf16 on this CPU)")
+                   " (auto: CPU has AMX bf16)" if self.precision == "bf16" and has_amx() else
+                   " (auto: CPU has AVX-512 bf16)" if self.precision == "bf16" else
+                   " (auto: no native bf16 on this CPU)")
         runner = f": {self._net_runner.name}" if self._net_runner is not None else ""
         sp = self.speed
         head = (f"Estimator: device {self.device}, backend {self.backend}{runner} "

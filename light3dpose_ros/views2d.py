@@ -68,7 +68,8 @@ def cpu_has_amx() -> bool:
 
 
 def resolve_precision(precision: str, device: str | torch.device) -> str:
-    """'fp32' or 'bf16'; 'auto' = bf16 on CUDA with bf16 support or on CPUs with AMX."""
+    """'fp32' or 'bf16'; 'auto' = bf16 on CUDA with bf16 support or on CPUs with native bf16
+    (AMX or AVX-512 BF16: runtime/cpu.py)."""
     if precision not in PRECISIONS:
         raise ValueError(f"precision: expected one of {PRECISIONS}, got {precision!r}")
     if precision != "auto":
@@ -76,7 +77,8 @@ def resolve_precision(precision: str, device: str | torch.device) -> str:
     dev = torch.device(device)
     if dev.type == "cuda":
         return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
-    return "bf16" if cpu_has_amx() else "fp32"
+    from .runtime.cpu import has_bf16
+    return "bf16" if has_bf16() else "fp32"
 
 
 def letterbox_affine(image_size: tuple[int, int], input_size: tuple[int, int]

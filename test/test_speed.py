@@ -28,6 +28,12 @@ def test_isa_tiers_from_flags_and_the_onednn_cap() -> None:
     assert cpu.cap_isa("amx", "avx512_core_bf16") == "avx512"
     assert cpu.cap_isa("avx2", "AVX512_CORE_AMX") == "avx2"     # a cap never raises the tier
     assert cpu.cap_isa("avx512", "no-such-isa") == "avx512"
+    # native bf16: AMX or AVX-512 BF16, unless the cap takes it away
+    assert cpu.has_native_bf16(FLAGS_AMX, "amx", "")
+    assert cpu.has_native_bf16(FLAGS_ZEN4, "avx512", "")
+    assert not cpu.has_native_bf16(FLAGS_ZEN4, "avx512", "AVX512_CORE")
+    assert not cpu.has_native_bf16(FLAGS_ZEN4, "avx2", "AVX2")
+    assert not cpu.has_native_bf16(FLAGS_ZEN3, "avx2", "")
 
 
 def test_cap_from_the_environment_is_reported_as_emulated(monkeypatch) -> None:
@@ -36,7 +42,9 @@ def test_cap_from_the_environment_is_reported_as_emulated(monkeypatch) -> None:
     info = cpu.cpu_info()
     assert info.isa == ("avx2" if hardware != "other" else "other")
     assert info.emulated == (hardware in ("avx512", "amx"))
-    assert not cpu.has_amx()
+    assert not cpu.has_amx() and not cpu.has_bf16()
+    from light3dpose_ros.views2d import resolve_precision
+    assert resolve_precision("auto", "cpu") == "fp32"          # the AVX2 path is f32
     assert info.cores >= 1 and info.model
     if info.emulated:
         assert "emulated" in info.describe()

@@ -34,7 +34,7 @@ MODEL: Table = {
     "config": ("", "optional light3dpose config YAML for keys these parameters do not cover"),
     "model": ("", "volumetric checkpoint; empty = the shipped model; 'identity' = untrained vote"),
     "device": ("cpu", "cpu, cuda, cuda:1, ..."),
-    "precision": ("auto", "auto (bf16 on CUDA / CPUs with AMX), fp32, bf16"),
+    "precision": ("auto", "auto (bf16 on CUDA / CPUs with AMX or AVX-512 BF16), fp32, bf16"),
     "backend": ("auto", "runs the 2D net + V2V: auto (OpenVINO on CPUs, torch on CUDA), torch, "
                         "openvino, onnxruntime"),
     "speed": ("auto", "auto (full on CUDA / CPUs with AMX, else balanced), full, balanced, fast "

@@ -1,8 +1,10 @@
 """What the CPU can do fast: its model, cores and vector ISA, the one source for every choice
 that depends on it (`precision: auto`, `speed: auto`) and for what the benchmarks report.
 
-The ISA tiers, best first: `amx` (AMX bf16 tiles: bf16 pays off), `avx512`, `avx2` (with FMA),
-`other`. `ONEDNN_MAX_CPU_ISA` caps the tier as it caps oneDNN's kernels in torch and in
+The ISA tiers, best first: `amx` (AMX bf16 tiles), `avx512`, `avx2` (with FMA), `other`; and
+`bf16`: native bf16 dot products (AMX, or AVX-512 BF16 as on AMD Zen 4 and Intel Cooper Lake),
+where bf16 inference pays off (measured on a Zen 4 without AMX, OpenVINO, 1 thread: the V2V 101
+vs 184 ms in f32, the 2D network at 432x240 29 vs 60 ms, with the AMX path's bf16 rounding). `ONEDNN_MAX_CPU_ISA` caps the tier as it caps oneDNN's kernels in torch and in
 OpenVINO's CPU plugin (both honour it: measured, OpenVINO's convolutions then run its
 `brgconv_avx2` kernels), so `ONEDNN_MAX_CPU_ISA=AVX2` on an AMX machine runs, and reports, the
 AVX2 path. Emulated: real AVX2 hardware stays the reference for speed.
@@ -33,6 +35,7 @@ class CpuInfo:
     hardware_isa: str       # the best tier the CPU has
     isa: str                # the tier used: hardware_isa capped by ONEDNN_MAX_CPU_ISA
     cap: str                # ONEDNN_MAX_CPU_ISA as set ("" = none)
+    bf16: bool = False      # native bf16 (AMX or AVX-512 BF16), not capped away
 
     @property
     def emulated(self) -> bool:
@@ -42,7 +45,8 @@ class CpuInfo:
     def describe(self) -> str:
         cap = (f", capped to {self.isa} by ONEDNN_MAX_CPU_ISA={self.cap} (emulated)"
                if self.emulated else "")
-        return f"{self.model}, {self.cores} cores, {self.hardware_isa}{cap}"
+        bf16 = " + bf16" if self.bf16 else ""
+        return f"{self.model}, {self.cores} cores, {self.hardware_isa}{bf16}{cap}"
 
 
 def isa_from_flags(flags: set[str]) -> str:
@@ -54,6 +58,17 @@ def isa_from_flags(flags: set[str]) -> str:
     if {"avx2", "fma"} <= flags:
         return "avx2"
     return "other"
+
+
+_CAPS_WITHOUT_BF16 = ("avx512_core", "avx512_core_vnni")
+
+
+def has_native_bf16(flags: set[str], isa: str, cap: str) -> bool:
+    """AMX or AVX-512 BF16 in the flags, and usable under the cap (tier avx512 or above and not
+    an AVX-512 cap below AVX512_CORE_BF16)."""
+    if not ({"amx_bf16", "avx512_bf16"} & flags) or isa not in ("avx512", "amx"):
+        return False
+    return cap.strip().lower() not in _CAPS_WITHOUT_BF16
 
 
 def cap_isa(isa: str, cap: str) -> str:
@@ -90,9 +105,15 @@ def cpu_info() -> CpuInfo:
         cores = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         cores = os.cpu_count() or 1
-    return CpuInfo(model, cores, hardware, cap_isa(hardware, cap), cap)
+    isa = cap_isa(hardware, cap)
+    return CpuInfo(model, cores, hardware, isa, cap, has_native_bf16(set(flags), isa, cap))
 
 
 def has_amx() -> bool:
-    """AMX bf16 usable (and not capped away): where bf16 inference pays off on a CPU."""
+    """AMX bf16 usable (and not capped away)."""
     return cpu_info().isa == "amx"
+
+
+def has_bf16() -> bool:
+    """Native bf16 usable (AMX or AVX-512 BF16, not capped away): where bf16 inference pays."""
+    return cpu_info().bf16
