@@ -13,6 +13,8 @@ default 3.80 (b=1) / 1.38 (b=5); PASSIVE 0.63 / 0.54. With 1 thread: 0.55 / 0.77
 """
 from __future__ import annotations
 
+import sys
+
 import argparse
 import functools
 import itertools
@@ -183,6 +185,9 @@ def main() -> None:
     parser.add_argument("--views", type=int, default=5)
     parser.add_argument("--stats", action="store_true", help="also print the map statistics")
     args = parser.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from machine import machine_line  # bench/: the CPU and its ISA first
+    print(machine_line(), flush=True)
     tw.ensure_weights()
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(args.threads)

@@ -84,6 +84,9 @@ def main() -> int:
     parser.add_argument("--peak-tmacs", type=float, default=2 * 512 * 2.6e9 / 1e12,
                         help="assumed bf16 peak in 10^12 MAC/s (default: 2 cores, AMX, 2.6 GHz)")
     args = parser.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from machine import machine_line  # bench/: the CPU and its ISA first
+    print(machine_line(), flush=True)
     torch.set_num_threads(args.threads)
     fns = build(args)
     model2d, v2v, batch, volume = args.models

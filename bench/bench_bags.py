@@ -11,6 +11,8 @@ Prints, for the built-in sample bag (50 messages: 960x540 JPEG CompressedImage +
 """
 from __future__ import annotations
 
+import sys
+
 import argparse
 import os
 import statistics
@@ -40,6 +42,9 @@ def main() -> int:
     parser.add_argument("--reps", type=int, default=5)
     parser.add_argument("--device", default="cpu", help="ignored (no torch here)")
     args = parser.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from machine import machine_line  # bench/: the CPU and its ISA first
+    print(machine_line(), flush=True)
 
     from light3dpose_ros.bags.reader import BagReader, _McapScan
     size_mb = sum(p.stat().st_size for p in SAMPLE.glob("*.mcap")) / 1e6

@@ -179,6 +179,9 @@ def main() -> int:
     p.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                    help="wall: perf_counter; cpu: this thread's CPU time (CPU devices)")
     args = p.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from machine import machine_line  # bench/: the CPU and its ISA first
+    print(machine_line(), flush=True)
     clock = time.thread_time if args.clock == "cpu" else time.perf_counter
     torch.set_num_threads(args.threads)
     est = make_estimator("", args.device, "auto")

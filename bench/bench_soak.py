@@ -164,8 +164,12 @@ def main() -> int:
     p.add_argument("--domain", type=int, default=90 + os.getpid() % 100)
     p.add_argument("--json", default="", help="write the figures to this JSON file")
     args = p.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from machine import machine_info, machine_line  # bench/: the CPU and its ISA first
+    print(machine_line(), flush=True)
     out = report(args, soak(args))
     if args.json:
+        out = {**out, "machine": machine_info()} if isinstance(out, dict) else out
         Path(args.json).write_text(json.dumps(out, indent=1))
     return 0
 

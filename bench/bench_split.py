@@ -358,6 +358,9 @@ def main() -> int:
     parser.add_argument("--warmup", type=int, default=2, help="unmeasured frames first")
     parser.add_argument("--skip", nargs="*", default=[], choices=["bytes", "accuracy", "latency"])
     args = parser.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from machine import machine_line  # bench/: the CPU and its ISA first
+    print(machine_line(), flush=True)
     model = args.model or default_model()
     if "bytes" not in args.skip or "accuracy" not in args.skip:
         import torch

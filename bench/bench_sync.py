@@ -136,6 +136,9 @@ def main() -> int:
     parser.add_argument("--scenario", choices=[*SCENARIOS, "all"], default="all")
     parser.add_argument("--device", default="cpu", help="unused (pure Python)")
     args = parser.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from machine import machine_line  # bench/: the CPU and its ISA first
+    print(machine_line(), flush=True)
     for name in SCENARIOS if args.scenario == "all" else [args.scenario]:
         print(f"[{name}]")
         bench(args.cameras, args.queue, args.slop, **SCENARIOS[name])

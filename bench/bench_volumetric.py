@@ -90,6 +90,9 @@ def main() -> None:
     ap.add_argument("--no-paper-fp32", action="store_true",
                     help="skip V2V64 fp32 on the paper grid (seconds per run on 2 cores)")
     args = ap.parse_args()
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from machine import machine_line  # bench/: the CPU and its ISA first
+    print(machine_line(), flush=True)
     torch.set_num_threads(args.threads)
     dev = torch.device(args.device)
     sync = (lambda: torch.cuda.synchronize(dev)) if dev.type == "cuda" else (lambda: None)

@@ -14,7 +14,7 @@ def machine_info() -> dict[str, Any]:
     import torch
     cpu = cpu_info()
     info: dict[str, Any] = {"cpu": cpu.model, "isa": cpu.isa, "hardware_isa": cpu.hardware_isa,
-                            "isa_emulated": cpu.emulated, "onednn_max_cpu_isa": cpu.cap,
+                            "isa_emulated": cpu.emulated, "onednn_max_cpu_isa": cpu.cap, "bf16": cpu.bf16,
                             "cores": cpu.cores, "load_1min": round(os.getloadavg()[0], 2),
                             "python": platform.python_version(), "torch": torch.__version__,
                             "torch_cpu_capability": torch.backends.cpu.get_cpu_capability()}
@@ -31,7 +31,8 @@ def machine_line(info: dict[str, Any] | None = None) -> str:
     emulated = (f" capped to {i['isa']} by ONEDNN_MAX_CPU_ISA={i['onednn_max_cpu_isa']} "
                 f"(EMULATED: real {i['isa']} hardware is the reference)" if i["isa_emulated"]
                 else "")
-    return (f"machine: {i['cpu']}, {i['cores']} cores, ISA {i['hardware_isa']}{emulated}; "
+    bf16 = " + native bf16" if i["bf16"] else ""
+    return (f"machine: {i['cpu']}, {i['cores']} cores, ISA {i['hardware_isa']}{emulated}{bf16}; "
             f"load {i['load_1min']}; torch {i['torch']} ({i['torch_cpu_capability']}), "
             f"OpenVINO {i['openvino']}")
 
