@@ -2,7 +2,8 @@
 
 Every command writes its output into a temporary name beside the target and renames it into
 place only when it is complete (`atomic_output`); a failure removes the temporary. Commands
-refuse an output that is one of their inputs (`refuse_same`) before anything is opened.
+refuse an output that resolves to anything they read (`refuse_same`: symlinks, hard links,
+`..`, a file inside an input directory) before anything is opened.
 """
 from __future__ import annotations
 
@@ -18,24 +19,58 @@ class SameFileError(ValueError):
     """An output path that is (or holds) one of the command's inputs."""
 
 
-def _same(a: Path, b: Path) -> bool:
+MAX_FILES_CHECKED = 100_000
+"""Files of an input directory compared by inode with an output (a bag, an image folder)."""
+
+
+def _identity(path: Path) -> tuple[int, int] | None:
+    """(device, inode) of the file `path` names after every link, None if there is none."""
     try:
-        if a.exists() and b.exists():
-            return os.path.samefile(a, b)
-    except OSError:
-        pass
-    return a.resolve() == b.resolve()
+        st = path.stat()
+    except (OSError, ValueError):
+        return None
+    return st.st_dev, st.st_ino
 
 
-def refuse_same(output: str | Path, inputs: Iterable[str | Path], what: str = "output") -> None:
-    """Raise SameFileError if `output` is an input or a directory holding one."""
-    out = Path(output)
+def _files_under(folder: Path) -> Iterator[Path]:
+    for k, p in enumerate(folder.rglob("*")):
+        if k >= MAX_FILES_CHECKED:
+            return
+        yield p
+
+
+def _inputs(inputs: Iterable[str | Path | None]) -> Iterator[Path]:
     for i in inputs:
-        src = Path(i)
-        if _same(out, src):
+        if i is None or str(i) in ("", "-"):   # none, or stdin
+            continue
+        yield Path(i)
+
+
+def refuse_same(output: str | Path, inputs: Iterable[str | Path | None],
+                what: str = "output") -> None:
+    """Raise SameFileError if `output`, followed through symlinks, hard links and `..`, is
+    one of the files the command reads: an input file, a file inside an input directory (a bag
+    is a directory of files), anywhere inside an input directory, or a directory that holds an
+    input. `None`, '' and '-' (stdin) in `inputs` are skipped."""
+    out = Path(output)
+    out_real, out_id = out.resolve(), _identity(out)
+    for src in _inputs(inputs):
+        src_real = src.resolve()
+        if out_real == src_real or (out_id is not None and out_id == _identity(src)):
             raise SameFileError(f"{out}: the {what} is the input {src}; refusing to overwrite "
                                 "it (choose another output path)")
-        if out.is_dir() and src.resolve().is_relative_to(out.resolve()):
+        if src_real.is_dir():
+            if out_real.is_relative_to(src_real):
+                raise SameFileError(f"{out}: the {what} is inside the input directory {src}; "
+                                    "refusing to write into an input (choose another output "
+                                    "path)")
+            if out_id is not None:
+                for f in _files_under(src_real):
+                    if _identity(f) == out_id:
+                        raise SameFileError(f"{out}: the {what} is the input file {f} (a link "
+                                            "to it); refusing to overwrite it (choose another "
+                                            "output path)")
+        if out_real.is_dir() and src_real.is_relative_to(out_real):
             raise SameFileError(f"{out}: the {what} directory holds the input {src}; refusing "
                                 "to replace it")
 

@@ -142,6 +142,14 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
+    if args.init and not args.resume:   # the run writes these two: never over its own input
+        from .outfiles import SameFileError, refuse_same
+        try:
+            for written in (out / "last.pt", out / "state.pt", out / "last.pt.part"):
+                refuse_same(written, [args.init], "checkpoint")
+        except SameFileError as exc:
+            print(f"train: --init: {exc} (use --resume to continue a run)", file=sys.stderr)
+            return 2
     out.mkdir(parents=True, exist_ok=True)
     device = torch.device(args.device)
     bf16 = resolve_precision(args.precision, args.device) == "bf16"   # the one rule

@@ -346,6 +346,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .outfiles import SameFileError, refuse_same
+    try:
+        refuse_same(args.output, [*args.images, args.weights], "output")
+    except SameFileError as exc:
+        print(f"detect2d: {exc}", file=sys.stderr)
+        return 2
     images = []
     for path in args.images:
         image = cv2.imread(str(path), cv2.IMREAD_COLOR)

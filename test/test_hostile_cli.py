@@ -217,3 +217,60 @@ def test_make_bag_failing_half_way_leaves_no_bag(tmp_path, capsys):
                  str(DEMO / "camera_parameters.json"), "-o", str(out), "--scale", "0.1"]) == 2
     _one_line_error(capsys, str(bad), "not a readable image")
     assert not out.exists() and not list(tmp_path.glob(".*partial"))
+
+
+def _digests(folder: Path) -> dict[str, str]:
+    return {str(p.relative_to(folder)): _digest(p) for p in sorted(folder.rglob("*"))
+            if p.is_file()}
+
+
+@pytest.mark.skipif(not DEMO.is_dir(), reason="demo images not found")
+def test_replay_into_the_bags_own_files_refuses_every_alias(tmp_path, capsys):
+    """`replay BAG -o BAG/<its .mcap>` once replaced the recording (rc 0): the file itself, a
+    `..` path to it, a symlink and a hard link to it, a new file inside the bag directory and
+    the calibration are all refused with rc 2 and every file of the bag stays byte-identical."""
+    import os
+
+    from light3dpose_ros.bags.make_bag import BagOptions, make_bag
+    from light3dpose_ros.geometry import load_calibration, save_calibration
+    bag = tmp_path / "bag"
+    calib, _ = make_bag(DEMO, bag, load_calibration(DEMO / "camera_parameters.json"),
+                        ["00_03", "00_06"], BagOptions(scale=0.1, max_frames=1))
+    save_calibration(calib, tmp_path / "rig.yaml")
+    (mcap,) = bag.glob("*.mcap")
+    os.symlink(mcap, tmp_path / "link.mcap")
+    os.link(mcap, tmp_path / "hard.mcap")
+    before = _digests(tmp_path)
+    aliases = [mcap, bag / ".." / "bag" / mcap.name, tmp_path / "link.mcap",
+               tmp_path / "hard.mcap", bag / "results.mcap"]
+    for out in aliases:
+        rc = main(["replay", str(bag), "-o", str(out), "--calibration", str(tmp_path / "rig.yaml")])
+        assert rc == 2, out
+        _one_line_error(capsys, "refusing", str(out))
+    rc = main(["replay", str(bag), "-o", str(tmp_path / "x.mcap"), "--png",
+               str(tmp_path / "rig.yaml"), "--calibration", str(tmp_path / "rig.yaml")])
+    assert rc == 2
+    _one_line_error(capsys, "refusing to overwrite")
+    assert _digests(tmp_path) == before
+    assert not (bag / "results.mcap").exists() and not (tmp_path / "x.mcap").exists()
+
+
+@pytest.mark.parametrize("command", ["lift", "detect2d", "eval", "train"])
+def test_other_commands_refuse_an_output_linked_to_an_input(tmp_path, calib, capsys, command):
+    """A symlink to an input as the output of lift (detections), detect2d (an image), eval
+    (--replot's JSON) and train (--init as OUT/last.pt) is refused, the input left as it was."""
+    import os
+    src = tmp_path / "input.bin"
+    src.write_bytes(b"{}\n")
+    os.symlink(src, tmp_path / "alias")
+    argv = {"lift": ["lift", "--cameras", str(calib), "--detections", str(src),
+                     "--output", str(tmp_path / "alias")],
+            "detect2d": ["detect2d", str(src), "-o", str(tmp_path / "alias")],
+            "eval": ["eval", "--replot", str(src), "--plot", str(tmp_path / "alias")],
+            "train": ["train", "--init", str(src), "--out", str(tmp_path)]}[command]
+    if command == "train":
+        os.replace(tmp_path / "alias", tmp_path / "last.pt")
+    before = _digest(src)
+    assert main(argv) == 2
+    _one_line_error(capsys, "refusing")
+    assert _digest(src) == before

@@ -138,6 +138,7 @@ class ReplayOptions:
     frame_id: str = DEFAULT_FRAME          # world frame of the results
     topic_prefix: str = f"/{NODE_NAME}"    # the node's name: results on <prefix>/markers ...
     progress: bool = True                  # tqdm bar on stderr
+    inputs: tuple[str | Path, ...] = ()    # other files read (config, model): never written
 
 
 def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: Config,
@@ -161,8 +162,7 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
     for target, what in ((output, "output"), (png, "--png")):
         if target is not None:
             try:
-                refuse_same(target, [bag, calibration.source] if calibration.source else [bag],
-                            what)
+                refuse_same(target, [bag, calibration.source, *o.inputs], what)
             except SameFileError as exc:
                 raise BagError(str(exc)) from exc
     with BagReader(bag) as reader:
@@ -339,6 +339,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _read_files(args: argparse.Namespace) -> tuple[str | Path, ...]:
+    """The files besides bag and calibration that replay reads (no output may be one)."""
+    return tuple(p for p in (args.config, args.model) if p)
+
+
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -366,7 +371,7 @@ def run(args: argparse.Namespace) -> int:
         res = replay(args.bag, args.output, calib, cfg, ReplayOptions(
             cameras=cameras, png=args.png, png_index=args.png_set,
             include_inputs=args.include_inputs, frame_id=args.frame_id,
-            progress=not args.no_progress))
+            progress=not args.no_progress, inputs=_read_files(args)))
     except (BagError, CalibrationError, EstimatorError, CheckpointError) as exc:
         print(f"replay: {exc}", file=sys.stderr)
         return 2

@@ -217,6 +217,14 @@ def curves_from_json(path: Path) -> dict[str, dict[int, dict]]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..outfiles import SameFileError, refuse_same
+    try:
+        for out, what in ((args.plot, "--plot"), (args.json, "--json")):
+            if out:
+                refuse_same(out, [args.replot, args.model], what)
+    except SameFileError as exc:
+        print(f"eval: {exc}", file=sys.stderr)
+        return 2
     if args.tracking:
         from .tracking import run_tracking_eval
         return run_tracking_eval(args)

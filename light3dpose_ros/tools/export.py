@@ -27,9 +27,11 @@ class Exported:
     what: str
 
 
-def export_all(cfg: object, out_dir: Path, tolerance: float = onnx_io.PARITY_TOLERANCE
-               ) -> list[Exported]:
-    """Export both networks of EstimatorConfig `cfg` into `out_dir` (see the module docstring)."""
+def export_all(cfg: object, out_dir: Path, tolerance: float = onnx_io.PARITY_TOLERANCE,
+               inputs: tuple[str | Path | None, ...] = ()) -> list[Exported]:
+    """Export both networks of EstimatorConfig `cfg` into `out_dir` (see the module docstring);
+    a file to write that is one of `inputs` (or the model) is refused before anything runs."""
+    from ..outfiles import refuse_same
     from ..config import to_dict
     from ..estimator import Estimator
     import dataclasses
@@ -50,6 +52,8 @@ def export_all(cfg: object, out_dir: Path, tolerance: float = onnx_io.PARITY_TOL
          f"volumetric V2V{est.net_cfg.v2v_width} {est.net_cfg.feature_mode} from "
          f"{est.model_source}, grid {'x'.join(map(str, est.grid.shape))}"),
     ]
+    for name, *_ in jobs:
+        refuse_same(out_dir / name, [*inputs, getattr(cfg, "model", None)], "export")
     done = []
     for name, build, model, example, what in jobs:
         path = out_dir / name
@@ -80,14 +84,17 @@ def run(args: argparse.Namespace) -> int:
         cfg = load_config(args.config).estimator
     except ConfigError as exc:
         print(f"export: {exc}", file=sys.stderr)
-        return 1
+        return 2
     if args.model is not None:
         cfg.model = args.model
     cfg.device, cfg.precision = "cpu", "fp32"
     try:
         with torch.inference_mode(False):
-            files = export_all(cfg, args.output)
-    except (onnx_io.ExportError, EstimatorError, CheckpointError, ValueError, OSError) as exc:
+            files = export_all(cfg, args.output, inputs=(args.config,))
+    except (EstimatorError, CheckpointError, ValueError, OSError) as exc:  # bad input: rc 2
+        print(f"export: {exc}", file=sys.stderr)
+        return 2
+    except onnx_io.ExportError as exc:   # the check failed: not the user's input
         print(f"export: {exc}", file=sys.stderr)
         return 1
     except Exception as exc:  # the 2D weights loader and the exporter have their own errors

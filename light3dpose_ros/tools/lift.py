@@ -210,7 +210,8 @@ def run(args: argparse.Namespace) -> int:
     from ..outfiles import SameFileError, atomic_output, refuse_same
 
     try:
-        refuse_same(args.output, [args.detections, args.cameras], "--output")
+        refuse_same(args.output, [args.detections, args.cameras, args.config, args.model],
+                    "--output")
         calib = load_calibration(args.cameras)
     except (CalibrationError, SameFileError) as exc:
         print(f"lift: {exc}", file=sys.stderr)
