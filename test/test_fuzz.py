@@ -9,6 +9,7 @@ database), 400 examples per property; the whole module runs in well under 2 minu
 from __future__ import annotations
 
 import json
+import os
 import math
 import tempfile
 from pathlib import Path
@@ -373,3 +374,105 @@ def test_any_stamp_sequence_keeps_the_invariants(n: int, data: Any) -> None:
     assert stats["received"] == len(msgs) and stats["queued"] == 0
     dropped = sum(v for k, v in stats.items() if k.startswith("drop_"))
     assert len(used) + dropped == len(msgs)
+
+
+# --- no output onto an input, for every command --------------------------------------------------
+def _tree(folder: Path) -> dict[str, bytes]:
+    """Every entry under `folder` (links as their target's text) and every file's bytes."""
+    out: dict[str, bytes] = {}
+    for p in sorted(folder.rglob("*")):
+        key = str(p.relative_to(folder))
+        out[key] = (b"-> " + str(os.readlink(p)).encode() if p.is_symlink()
+                    else p.read_bytes() if p.is_file() else b"<dir>")
+    return out
+
+
+def _inputs(d: Path) -> dict[str, Path]:
+    """Small input files of every kind the commands read (the refusal comes before parsing)."""
+    save_calibration(Calibration(dict(CAMS)), d / "rig.yaml")
+    (d / "cfg.yaml").write_text("sync: {slop: 0.05}\n")
+    (d / "bag.mcap").write_bytes(b"\x89MCAP0\r\n" + bytes(range(256)))
+    (d / "v.jsonl").write_text(json.dumps(LINE) + "\n")
+    cv2.imwrite(str(d / "a.png"), np.zeros((8, 8, 3), np.uint8))
+    (d / "r.json").write_text("{}")
+    (d / "images" / "c0").mkdir(parents=True)
+    cv2.imwrite(str(d / "images" / "c0" / "000.png"), np.zeros((8, 8, 3), np.uint8))
+    (d / "init.pt").write_bytes(b"PK\x03\x04 not a checkpoint")
+    (d / "sub").mkdir()
+    return {p: d / p for p in ("rig.yaml", "cfg.yaml", "bag.mcap", "v.jsonl", "a.png", "r.json",
+                               "images", "images/c0/000.png", "init.pt")}
+
+
+# command -> (the inputs it reads, argv builder from (inputs, output path))
+COMMANDS = {
+    "replay": (["bag.mcap", "rig.yaml", "cfg.yaml"], lambda i, o: [
+        "replay", str(i["bag.mcap"]), "-o", o, "--calibration", str(i["rig.yaml"]),
+        "--config", str(i["cfg.yaml"])]),
+    "replay --png": (["bag.mcap", "rig.yaml"], lambda i, o: [
+        "replay", str(i["bag.mcap"]), "-o", str(i["bag.mcap"].parent / "new.mcap"), "--png", o,
+        "--calibration", str(i["rig.yaml"])]),
+    "lift": (["v.jsonl", "rig.yaml", "cfg.yaml"], lambda i, o: [
+        "lift", "--cameras", str(i["rig.yaml"]), "--detections", str(i["v.jsonl"]),
+        "--output", o, "--config", str(i["cfg.yaml"])]),
+    "convert-calib": (["rig.yaml"], lambda i, o: ["convert-calib", str(i["rig.yaml"]), "-o", o]),
+    "make-bag": (["images", "images/c0/000.png", "rig.yaml"], lambda i, o: [
+        "make-bag", "--images", str(i["images"]), "--calibration", str(i["rig.yaml"]), "-o", o]),
+    "make-bag --calib-out": (["images", "images/c0/000.png", "rig.yaml"], lambda i, o: [
+        "make-bag", "--images", str(i["images"]), "--calibration", str(i["rig.yaml"]),
+        "-o", str(i["images"].parent / "new_bag"), "--calib-out", o]),
+    "detect2d": (["a.png"], lambda i, o: ["detect2d", str(i["a.png"]), "-o", o]),
+    "eval --plot": (["r.json"], lambda i, o: ["eval", "--replot", str(i["r.json"]), "--plot", o]),
+    "eval --json": (["r.json"], lambda i, o: [
+        "eval", "--replot", str(i["r.json"]), "--plot", str(i["r.json"].parent / "p.png"),
+        "--json", o]),
+}
+ALIASES = ["same", "dotdot", "symlink", "hardlink", "dirlink", "parent", "inside"]
+
+
+def _alias(kind: str, target: Path, d: Path) -> Path | None:
+    """A path that names `target` (or something a command reads there) another way."""
+    if kind == "same":
+        return target
+    if kind == "dotdot":
+        return d / "sub" / ".." / target.relative_to(d)
+    if kind == "symlink":
+        os.symlink(target, d / f"alias{target.suffix}")
+        return d / f"alias{target.suffix}"
+    if kind == "hardlink":
+        if target.is_dir():
+            return None
+        os.link(target, d / f"hard{target.suffix}")
+        return d / f"hard{target.suffix}"
+    if kind == "dirlink":
+        os.symlink(d, d / "dl")
+        return d / "dl" / target.relative_to(d)
+    if kind == "parent":
+        return target.parent
+    return target / "new.mcap" if target.is_dir() else None     # inside an input directory
+
+
+@FUZZ
+@given(command=st.sampled_from(sorted(COMMANDS)), data=st.data(),
+       kind=st.sampled_from(ALIASES))
+def test_no_command_writes_an_output_that_resolves_to_an_input(command: str, data: Any,
+                                                               kind: str) -> None:
+    """Whatever way the output names an input (itself, `..`, a symlink, a hard link, a linked
+    directory, the directory holding it, a file inside an input directory), the command refuses
+    with rc 2 before writing and every file stays as it was."""
+    import contextlib
+    import io
+
+    from light3dpose_ros.cli import main
+    reads, argv = COMMANDS[command]
+    with tempfile.TemporaryDirectory(dir=TMP) as tmp:
+        d = Path(tmp)
+        inputs = _inputs(d)
+        output = _alias(kind, inputs[data.draw(st.sampled_from(reads))], d)
+        if output is None:
+            return
+        before = _tree(d)
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            rc = main(argv(inputs, str(output)))
+        assert rc == 2 and "refusing" in err.getvalue(), (rc, err.getvalue())
+        assert _tree(d) == before

@@ -156,15 +156,15 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
     t0 = time.monotonic()
     cfg = copy.deepcopy(cfg)
     output = Path(output)
-    if output.suffix != ".mcap":
-        raise BagError(f"{output}: the replay output must be a .mcap file")
-    result = ResultTopics(o.topic_prefix, o.frame_id)
     for target, what in ((output, "output"), (png, "--png")):
         if target is not None:
             try:
                 refuse_same(target, [bag, calibration.source, *o.inputs], what)
             except SameFileError as exc:
                 raise BagError(str(exc)) from exc
+    if output.suffix != ".mcap":
+        raise BagError(f"{output}: the replay output must be a .mcap file")
+    result = ResultTopics(o.topic_prefix, o.frame_id)
     with BagReader(bag) as reader:
         try:
             names = list(cameras) if cameras else _cameras_in_bag(reader, calibration)
