@@ -6,7 +6,8 @@ runs, so `light3dpose --help` stays fast and needs neither torch nor rclpy.
 
 No traceback reaches a user: an error that escapes a command becomes one line on stderr,
 rc 2 for bad input or usage (the package's error classes, ValueError, OSError) and 1 for
-anything else; Ctrl-C gives rc 130. `--debug` (anywhere before `--ros-args`) or
+anything else; Ctrl-C gives rc 130, SIGTERM (`timeout`, systemd, docker) the same cleanup and
+rc 143 (interrupts.py; the ROS nodes leave SIGTERM to rclpy). `--debug` (anywhere before `--ros-args`) or
 LIGHT3DPOSE_DEBUG=1 shows the traceback instead.
 """
 from __future__ import annotations
@@ -16,6 +17,8 @@ import importlib
 import os
 import sys
 from typing import Sequence
+
+from .interrupts import handle_sigterm, stop_rc, stop_words
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -34,6 +37,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "setup-weights": ("light3dpose_ros.model.tfpose_weights", "fetch + convert the pretrained 2D weights"),
     "convert-calib": ("light3dpose_ros.tools.convert_calib", "convert a calibration file to our YAML"),
 }
+ROS_NODES = frozenset({"node", "view_node", "fusion_node"})
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -77,13 +81,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     debug = "--debug" in argv[:end] or os.environ.get(DEBUG_ENV, "") not in ("", "0")
     argv = [a for i, a in enumerate(argv) if not (i < end and a == "--debug")]
     name = argv[0] if argv and argv[0] in COMMANDS else ""
+    if name not in ROS_NODES:   # rclpy handles SIGTERM in the nodes (ros/common.spin)
+        handle_sigterm()
     try:
         return _main(argv)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
         if debug:
             raise
-        print(f"light3dpose {name}: interrupted".replace("  ", " "), file=sys.stderr)
-        return 130
+        print(f"light3dpose {name}: {stop_words(exc)}".replace("  ", " "), file=sys.stderr)
+        return stop_rc(exc)
     except Exception as exc:  # the one place an unexpected error becomes a line, not a traceback
         if debug:
             raise

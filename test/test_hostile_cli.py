@@ -3,6 +3,7 @@ output, and every error is one line with rc != 0 (rc 2 for bad input), never a t
 from __future__ import annotations
 
 import hashlib
+import os
 import json
 from pathlib import Path
 
@@ -274,3 +275,90 @@ def test_other_commands_refuse_an_output_linked_to_an_input(tmp_path, calib, cap
     assert main(argv) == 2
     _one_line_error(capsys, "refusing")
     assert _digest(src) == before
+
+
+def _cli(*args: str) -> list[str]:
+    import sys
+    return [sys.executable, "-m", "light3dpose_ros.cli", *args]
+
+
+def _env() -> dict[str, str]:
+    import os
+    return dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]))
+
+
+def _wait_for(predicate, proc, seconds: float = 120.0) -> None:
+    import time
+    end = time.time() + seconds
+    while time.time() < end and proc.poll() is None and not predicate():
+        time.sleep(0.05)
+    assert proc.poll() is None, "the command ended before the signal"
+    assert predicate(), "timed out"
+
+
+def test_sigterm_in_lift_keeps_every_finished_line_and_prints_the_summary(tmp_path, calib):
+    """SIGTERM (timeout, systemd, docker) as Ctrl-C: rc 143, one line saying so with the
+    closing summary, the output renamed into place with its finished lines, no temporary."""
+    import signal
+    import subprocess
+
+    from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet, save_checkpoint
+    save_checkpoint(tmp_path / "identity.pt", VolumetricNet(VolumetricConfig()))
+    person = {"layout": "cmu14", "keypoints": [[300.0 + j, 100.0 + 20 * j, 0.9]
+                                               for j in range(14)]}
+    out = tmp_path / "out.jsonl"
+    proc = subprocess.Popen(_cli("lift", "--cameras", str(calib), "--detections", "-",
+                                 "--output", str(out), "--model", str(tmp_path / "identity.pt"),
+                                 "--precision", "fp32", "--no-track"),
+                            stdin=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    assert proc.stdin is not None
+    for k in range(3):   # the input stays open: lift waits for more when the signal comes
+        proc.stdin.write(json.dumps({"stamp_ns": k, "views": {"c1": [person], "c2": [person]}})
+                         + "\n")
+    proc.stdin.flush()
+
+    def three_done() -> bool:
+        partial = list(tmp_path.glob(".out.jsonl.*.partial/out.jsonl"))
+        return bool(partial) and partial[0].read_text().count("\n") >= 3
+    _wait_for(three_done, proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err
+    assert "lift: wrote 3 line(s)" in err and "terminated (SIGTERM)" in err
+    assert [json.loads(x)["stamp_ns"] for x in out.read_text().splitlines()] == [0, 1, 2]
+    assert not list(tmp_path.glob(".*partial*"))
+
+
+@pytest.mark.skipif(not DEMO.is_dir(), reason="demo images not found")
+def test_sigterm_in_replay_is_one_line_rc_143_and_leaves_no_temporary(tmp_path):
+    """SIGTERM while replay writes: rc 143, one line saying so, no `.NAME.*.partial` file or
+    directory left beside the output (it once died with rc -15 and left both)."""
+    import signal
+    import subprocess
+
+    from light3dpose_ros.bags.make_bag import BagOptions, make_bag
+    from light3dpose_ros.geometry import load_calibration, save_calibration
+    from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet, save_checkpoint
+    images = tmp_path / "images"           # 40 frames of 2 cameras: replay runs for a while
+    for cam in ("00_03", "00_06"):
+        (images / cam).mkdir(parents=True)
+        frames = sorted((DEMO / cam).glob("*.jpg"))
+        for k in range(40):
+            os.symlink(frames[k % len(frames)], images / cam / f"{k:03d}.jpg")
+    calib, _ = make_bag(images, tmp_path / "bag", load_calibration(DEMO / "camera_parameters.json"),
+                        ["00_03", "00_06"], BagOptions(scale=0.1))
+    save_calibration(calib, tmp_path / "rig.yaml")
+    save_checkpoint(tmp_path / "identity.pt", VolumetricNet(VolumetricConfig()))
+    out = tmp_path / "out.mcap"
+    proc = subprocess.Popen(_cli("replay", str(tmp_path / "bag"), "-o", str(out),
+                                 "--calibration", str(tmp_path / "rig.yaml"), "--model",
+                                 str(tmp_path / "identity.pt"), "--no-progress", "--no-track"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    _wait_for(lambda: bool(list(tmp_path.glob(".out.mcap.*.partial*"))), proc)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err
+    assert err.splitlines()[-1] == "light3dpose replay: terminated (SIGTERM)"
+    assert not list(tmp_path.glob(".*partial*"))
