@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import stat
 import tempfile
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
@@ -24,10 +25,13 @@ MAX_FILES_CHECKED = 100_000
 
 
 def _identity(path: Path) -> tuple[int, int] | None:
-    """(device, inode) of the file `path` names after every link, None if there is none."""
+    """(device, inode) of the file `path` names after every link, None if there is none (or
+    it is a character device)."""
     try:
         st = path.stat()
     except (OSError, ValueError):
+        return None
+    if stat.S_ISCHR(st.st_mode):   # a terminal, /dev/null: nothing there to overwrite
         return None
     return st.st_dev, st.st_ino
 

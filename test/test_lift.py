@@ -162,9 +162,112 @@ def test_lift_counts_one_person_however_often_a_view_repeats_it(setup, capsys) -
     (tmp / "copies.jsonl").write_text("\n".join(lines) + "\n")
     rc = main(["lift", "--cameras", str(tmp / "cams.yaml"), "--detections",
                str(tmp / "copies.jsonl"), "--output", str(tmp / "copies_out.jsonl"),
-               "--no-track"])
+               "--no-track", "--max-people", "100"])
     assert rc == 0
     out = [json.loads(x) for x in (tmp / "copies_out.jsonl").read_text().splitlines()]
     assert [len(o["people"]) for o in out] == [1, 1, 1]
     scores = [o["people"][0]["score"] for o in out]
     assert max(scores) - min(scores) < 1e-3
+
+
+def _lift_cmd(tmp, detections: str, output: str) -> list[str]:
+    import sys
+    return [sys.executable, "-m", "light3dpose_ros.cli", "lift", "--cameras",
+            str(tmp / "cams.yaml"), "--detections", detections, "--output", output,
+            "--model", str(tmp / "identity.pt"), "--precision", "fp32", "--no-track"]
+
+
+def _env() -> dict[str, str]:
+    import os
+    from pathlib import Path
+    root = str(Path(__file__).resolve().parents[1])
+    return dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
+
+
+def test_lift_streams_stdin_to_stdout_line_by_line(setup) -> None:
+    """`--detections - --output -`: each result line comes out while the input is still open
+    (a detector upstream keeps running), and the closing summary goes to stderr."""
+    import subprocess
+    tmp, cams, pose = setup
+    proc = subprocess.Popen(_lift_cmd(tmp, "-", "-"), stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    try:
+        assert proc.stdin is not None and proc.stdout is not None
+        for k in range(2):
+            proc.stdin.write(json.dumps({"stamp_ns": k, "views": _views(cams, pose, "cmu14")})
+                             + "\n")
+            proc.stdin.flush()
+            got = json.loads(proc.stdout.readline())     # before stdin is closed
+            assert got["stamp_ns"] == k and len(got["people"]) == 1
+        proc.stdin.close()
+        assert proc.wait(timeout=60) == 0
+        assert "wrote 2 line(s) to stdout" in proc.stderr.read()  # type: ignore[union-attr]
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def test_lift_reads_a_fifo(setup, tmp_path, capsys) -> None:
+    """A FIFO (a detector writing into a named pipe) is read, not "not found"."""
+    import os
+    import threading
+    tmp, cams, pose = setup
+    fifo = tmp_path / "det.fifo"
+    os.mkfifo(fifo)
+    line = json.dumps({"stamp_ns": 5, "views": _views(cams, pose, "cmu14")}) + "\n"
+    writer = threading.Thread(target=lambda: fifo.write_text(line * 2))
+    writer.start()
+    rc = main(["lift", "--cameras", str(tmp / "cams.yaml"), "--detections", str(fifo),
+               "--output", str(tmp_path / "out.jsonl"), "--model", str(tmp / "identity.pt"),
+               "--precision", "fp32", "--no-track"])
+    writer.join(timeout=30)
+    assert rc == 0, capsys.readouterr().err
+    assert len((tmp_path / "out.jsonl").read_text().splitlines()) == 2
+
+
+def test_lift_counts_ignored_joints_by_kind(setup, tmp_path, capsys) -> None:
+    """Keypoints all 1e30, all NaN or all negative-score give 0 people, and the summary says
+    how many joints were ignored for which reason and how many people had none left."""
+    tmp, cams, _ = setup
+    people = [[[1e30, 1e30, 0.9]] * 14, [[float("nan"), 1.0, 0.9]] * 14, [[5.0, 5.0, -1.0]] * 14]
+    (tmp_path / "in.jsonl").write_text(json.dumps({"stamp_ns": 1, "views": {"c0": [
+        {"layout": "cmu14", "keypoints": kp} for kp in people]}}, allow_nan=True) + "\n")
+    rc = main(["lift", "--cameras", str(tmp / "cams.yaml"), "--detections",
+               str(tmp_path / "in.jsonl"), "--output", str(tmp_path / "out.jsonl"),
+               "--model", str(tmp / "identity.pt"), "--precision", "fp32", "--no-track"])
+    err = capsys.readouterr().err
+    assert rc == 0
+    assert ("joints ignored: 14 non-finite, 14 beyond 1e+07 px, 14 score below --min-score; "
+            "3 people with no usable joint") in err
+    assert json.loads((tmp_path / "out.jsonl").read_text())["people"] == []
+
+
+def test_lift_fails_when_every_line_is_malformed(setup, tmp_path, capsys) -> None:
+    tmp, _, _ = setup
+    (tmp_path / "in.jsonl").write_text("{not json\n[]\n")
+    rc = main(["lift", "--cameras", str(tmp / "cams.yaml"), "--detections",
+               str(tmp_path / "in.jsonl"), "--output", str(tmp_path / "out.jsonl"),
+               "--model", str(tmp / "identity.pt")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "all 2 line(s) malformed" in err and "Traceback" not in err
+    assert not (tmp_path / "out.jsonl").exists() and not list(tmp_path.glob(".*partial"))
+
+
+def test_lift_caps_people_per_view(setup, tmp_path, capsys) -> None:
+    """A line of 75,000 people (once 173 s) is skipped at once, naming --max-people; the
+    lines around it are lifted."""
+    import time
+    tmp, cams, pose = setup
+    crowd = {"layout": "cmu14", "keypoints": [[1.0, 1.0, 0.9]] * 14}
+    good = json.dumps({"stamp_ns": 1, "views": _views(cams, pose, "cmu14")})
+    (tmp_path / "in.jsonl").write_text("\n".join([
+        good, json.dumps({"stamp_ns": 2, "views": {"c0": [crowd] * 75_000}}), good]) + "\n")
+    t0 = time.monotonic()
+    rc = main(["lift", "--cameras", str(tmp / "cams.yaml"), "--detections",
+               str(tmp_path / "in.jsonl"), "--output", str(tmp_path / "out.jsonl"),
+               "--model", str(tmp / "identity.pt"), "--precision", "fp32", "--no-track"])
+    err = capsys.readouterr().err
+    assert rc == 0 and time.monotonic() - t0 < 30
+    assert "75000 people, more than --max-people 50" in err
+    assert "1 malformed line(s) skipped: 2 (1 too many people on camera c0)" in err
+    assert len((tmp_path / "out.jsonl").read_text().splitlines()) == 2

@@ -2,7 +2,7 @@
 
     light3dpose lift --cameras CAMS.yaml --detections IN.jsonl --output OUT.jsonl
         [--config FILE] [--no-track] [--space-center X Y Z] [--space-size SX SY SZ]
-        [--model PATH] [--device cpu|cuda]
+        [--model PATH] [--device cpu|cuda] [--max-people N]      (IN, OUT may be '-')
 
 Input, one JSON object per line:
     {"stamp_ns": int, "views": {"<camera>": [{"layout": "coco18" | "coco17" | "body25" | "cmu14",
@@ -20,8 +20,13 @@ volumetric stage and decoder run (the Estimator's `fuse`), with the config YAML 
 (`--config`: estimator decode, grid, tracker). Lines are one sequence in stamp order: the tracker
 (on by default, `--no-track` for unrelated frames) gives every person a stable id and smoothed
 joints; a person is reported from its `tracker.birth_frames`-th frame on. Without tracking `id`
-is the person's index in the line. Malformed lines are reported on stderr with their line number
-and skipped; the run goes on.
+is the person's index in the line. Malformed lines (and lines with more than `--max-people`
+people in a view) are reported on stderr with their line number and skipped; the run goes on,
+and the closing summary counts them by kind, and the joints ignored (non-finite, beyond 1e7 px,
+score below --min-score). When every line is malformed the command fails (rc 2, no output).
+`-` reads stdin / writes stdout; to stdout or a FIFO each line is flushed when it is done, so a
+process downstream reads skeletons while the detector still runs. Ctrl-C and SIGTERM keep every
+finished line and print the summary (rc 130 / 143).
 """
 from __future__ import annotations
 
@@ -29,8 +34,10 @@ import argparse
 import json
 import math
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO, TextIO
 
 import numpy as np
 
@@ -50,13 +57,20 @@ class LineError(ValueError):
 
 
 MAX_STAMP_NS = (1 << 63) - 1
+DEFAULT_MAX_PEOPLE = 50     # per view and line: 75,000 people in one line took 173 s
+MAX_PIXELS = 1e7            # |x| or |y| beyond this is no pixel of any camera
+# kinds of ignored joints, in the order the summary names them
+JOINT_KINDS = ("non-finite", f"beyond {MAX_PIXELS:.0e} px", "score below --min-score")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cameras", required=True, help="calibration (our YAML, Panoptic or "
                    "VoxelPose JSON)")
-    p.add_argument("--detections", required=True, help="input JSONL")
-    p.add_argument("--output", required=True, help="output JSONL")
+    p.add_argument("--detections", required=True, help="input JSONL ('-' = stdin; a FIFO "
+                   "or /dev/stdin is read as it is written)")
+    p.add_argument("--output", required=True, help="output JSONL ('-' = stdout; to stdout or "
+                   "a FIFO each line is flushed as it is done, a file is renamed into place "
+                   "when complete)")
     p.add_argument("--space-center", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
                    help="centre of the voxel grid (default: the calibration's space, else the "
                    "model's grid centre)")
@@ -75,11 +89,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="runs the V2V (default: the config's, auto = OpenVINO on CPUs)")
     p.add_argument("--min-score", type=float, default=0.05,
                    help="keypoints with a lower score are missing (default 0.05)")
+    p.add_argument("--max-people", type=int, default=DEFAULT_MAX_PEOPLE,
+                   help="a line with more people in one view is skipped as malformed "
+                   f"(default {DEFAULT_MAX_PEOPLE}; the cost grows with the people)")
 
 
-def parse_line(text: str, cameras: dict[str, Any], min_score: float
+def parse_line(text: str, cameras: dict[str, Any], min_score: float,
+               max_people: int = DEFAULT_MAX_PEOPLE, ignored: dict[str, int] | None = None
                ) -> tuple[int, dict[str, list[np.ndarray]]]:
-    """One input line -> (stamp_ns, {camera: [CMU14 (14, 3) x, y, score; NaN = missing]})."""
+    """One input line -> (stamp_ns, {camera: [CMU14 (14, 3) x, y, score; NaN = missing]}).
+    Joints that are non-finite, absurdly far or below `min_score` count as missing; `ignored`
+    (if given) adds up how many of each kind (JOINT_KINDS, and "people with no joint")."""
     try:
         obj = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -108,6 +128,9 @@ def parse_line(text: str, cameras: dict[str, Any], min_score: float
         if not isinstance(people, list):
             raise LineError(f"views.{name}: expected a list of people, got "
                             f"{type(people).__name__}", "views", name)
+        if len(people) > max_people:
+            raise LineError(f"views.{name}: {len(people)} people, more than --max-people "
+                            f"{max_people}", "too many people", name)
         out[name] = []
         for i, person in enumerate(people):
             where = f"views.{name}[{i}]"
@@ -131,9 +154,16 @@ def parse_line(text: str, cameras: dict[str, Any], min_score: float
             except OverflowError as exc:
                 raise LineError(f"{where}.keypoints: a number too large for a float64",
                                 "keypoints", name) from exc
-            bad = ~np.all(np.isfinite(arr), axis=1) | (np.abs(arr[:, :2]) > 1e7).any(axis=1)
-            arr[bad] = [0.0, 0.0, 0.0]                  # non-finite or absurd: a missing joint
+            nonfinite = ~np.all(np.isfinite(arr), axis=1)
+            far = ~nonfinite & (np.abs(arr[:, :2]) > MAX_PIXELS).any(axis=1)
+            arr[nonfinite | far] = [0.0, 0.0, 0.0]     # non-finite or absurd: a missing joint
+            low = ~(nonfinite | far) & ~(arr[:, 2] >= min_score) & (arr[:, 2] != 0)
             arr[~(arr[:, 2] >= min_score), 2] = 0.0
+            if ignored is not None:
+                for kind, mask in zip(JOINT_KINDS, (nonfinite, far, low)):
+                    ignored[kind] = ignored.get(kind, 0) + int(mask.sum())
+                if not (arr[:, 2] > 0).any():
+                    ignored["people with no joint"] = ignored.get("people with no joint", 0) + 1
             try:
                 out[name].append(to_cmu14(arr, layout))
             except LayoutError as exc:
@@ -202,12 +232,60 @@ def _summary(rejected: dict[tuple[str, str | None], list[int]]) -> str:
     return f"{len(lines)} malformed line(s) skipped: {shown} ({kinds})"
 
 
+def _ignored_summary(ignored: dict[str, int]) -> str:
+    """'joints ignored: 14 non-finite, 28 score below --min-score; 2 people with no joint'."""
+    joints = ", ".join(f"{ignored[k]} {k}" for k in JOINT_KINDS if ignored.get(k))
+    people = ignored.get("people with no joint", 0)
+    return (f"; joints ignored: {joints or 'none'}" if joints else "") + (
+        f"; {people} people with no usable joint" if people else "")
+
+
+def _is_stream(path: str) -> bool:
+    """Stdout ('-') or an existing non-regular file (a FIFO, /dev/stdout, a terminal): written
+    in place line by line, since renaming a file onto it would replace the pipe."""
+    if path == "-":
+        return True
+    try:
+        return Path(path).exists() and not Path(path).is_file()
+    except OSError:
+        return False
+
+
+@contextmanager
+def _open_output(path: str) -> Iterator[TextIO]:
+    """The output as text: stdout / a FIFO as is; a file through outfiles.atomic_output."""
+    from ..outfiles import atomic_output
+    if path == "-":
+        yield sys.stdout
+        sys.stdout.flush()
+    elif _is_stream(path):
+        with open(path, "w") as f:
+            yield f
+    else:
+        with atomic_output(path) as tmp, tmp.open("w") as f:
+            yield f
+
+
+@contextmanager
+def _open_input(path: str) -> Iterator[BinaryIO]:
+    if path == "-":
+        yield sys.stdin.buffer
+    else:
+        with open(path, "rb") as f:
+            yield f
+
+
+class AllMalformed(ValueError):
+    """Every line of the input was malformed: nothing to lift (rc 2, no output written)."""
+
+
 def run(args: argparse.Namespace) -> int:
     from ..config import ConfigError
     from ..geometry import CalibrationError, load_calibration
+    from ..interrupts import stop_rc, stop_words
     from ..types import ViewMaps
     from ..model.volumetric import CheckpointError
-    from ..outfiles import SameFileError, atomic_output, refuse_same
+    from ..outfiles import SameFileError, refuse_same
 
     try:
         refuse_same(args.output, [args.detections, args.cameras, args.config, args.model],
@@ -216,9 +294,14 @@ def run(args: argparse.Namespace) -> int:
     except (CalibrationError, SameFileError) as exc:
         print(f"lift: {exc}", file=sys.stderr)
         return 2
-    src = Path(args.detections)
-    if not src.is_file():
-        print(f"lift: {src}: detections file not found", file=sys.stderr)
+    name = "stdin" if args.detections == "-" else args.detections
+    if args.detections != "-" and (not Path(args.detections).exists()
+                                   or Path(args.detections).is_dir()):
+        print(f"lift: {name}: detections file not found", file=sys.stderr)
+        return 2
+    if args.max_people < 1:
+        print(f"lift: --max-people: expected an integer >= 1, got {args.max_people}",
+              file=sys.stderr)
         return 2
     try:
         est = build_estimator(args, calib)
@@ -227,38 +310,52 @@ def run(args: argparse.Namespace) -> int:
         return 2
     print(est.describe(), file=sys.stderr)
     cams = calib.cameras
-    written, interrupted = 0, False
+    written, stopped, total = 0, None, 0
     rejected: dict[tuple[str, str | None], list[int]] = {}
-    with atomic_output(args.output) as tmp, src.open("rb") as fin, tmp.open("w") as fout:
-        try:
-            for number, raw in enumerate(fin, start=1):
-                try:
-                    line = raw.decode("utf-8")
-                    if not line.strip():
+    ignored: dict[str, int] = {}
+    try:
+        with _open_output(args.output) as fout, _open_input(args.detections) as fin:
+            try:
+                for number, raw in enumerate(fin, start=1):
+                    try:
+                        line = raw.decode("utf-8")
+                        if not line.strip():
+                            continue
+                        total += 1
+                        stamp, views = parse_line(line, cams, args.min_score, args.max_people,
+                                                  ignored)
+                    except (LineError, UnicodeDecodeError) as exc:
+                        if isinstance(exc, UnicodeDecodeError):
+                            exc = LineError(f"not UTF-8 text (byte {exc.start}: "
+                                            f"{exc.object[exc.start:exc.start + 1]!r})",
+                                            "encoding")
+                        print(f"lift: {name}:{number}: {exc}; line skipped", file=sys.stderr)
+                        rejected.setdefault((exc.kind, exc.camera), []).append(number)
                         continue
-                    stamp, views = parse_line(line, cams, args.min_score)
-                except (LineError, UnicodeDecodeError) as exc:
-                    if isinstance(exc, UnicodeDecodeError):
-                        exc = LineError(f"not UTF-8 text (byte {exc.start}: "
-                                        f"{exc.object[exc.start:exc.start + 1]!r})", "encoding")
-                    print(f"lift: {src}:{number}: {exc}; line skipped", file=sys.stderr)
-                    rejected.setdefault((exc.kind, exc.camera), []).append(number)
-                    continue
-                maps = {}
-                for name, people in views.items():
-                    heat, paf, A = render_detections(cams[name], people)
-                    maps[name] = ViewMaps(cams[name], heat, paf, A, stamp)
-                people3d = est.fuse(maps, stamp)
-                out = []
-                for i, person in enumerate(people3d):
-                    rec = person.to_json()
-                    rec["id"] = i if person.id < 0 else int(person.id)
-                    out.append(rec)
-                fout.write(json.dumps({"stamp_ns": stamp, "people": out}) + "\n")
-                written += 1
-        except KeyboardInterrupt:  # keep every finished line: the output is complete up to here
-            interrupted = True
-    print(f"lift: wrote {written} line(s) to {args.output}; {_summary(rejected)}"
-          + ("; interrupted (Ctrl-C): the output holds every line before it" if interrupted
-             else ""), file=sys.stderr)
-    return 130 if interrupted else 0
+                    maps = {}
+                    for cam, people in views.items():
+                        heat, paf, A = render_detections(cams[cam], people)
+                        maps[cam] = ViewMaps(cams[cam], heat, paf, A, stamp)
+                    people3d = est.fuse(maps, stamp)
+                    out = []
+                    for i, person in enumerate(people3d):
+                        rec = person.to_json()
+                        rec["id"] = i if person.id < 0 else int(person.id)
+                        out.append(rec)
+                    fout.write(json.dumps({"stamp_ns": stamp, "people": out}) + "\n")
+                    fout.flush()       # a reader downstream gets each line as it is done
+                    written += 1
+            except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM: keep every finished line
+                stopped = exc
+            if total and not written and stopped is None:
+                raise AllMalformed(f"{name}: all {total} line(s) malformed; nothing written")
+    except AllMalformed as exc:
+        print(f"lift: {_summary(rejected)}{_ignored_summary(ignored)}", file=sys.stderr)
+        print(f"lift: error: {exc}", file=sys.stderr)
+        return 2
+    where = "stdout" if args.output == "-" else args.output
+    print(f"lift: wrote {written} line(s) to {where}; {_summary(rejected)}"
+          f"{_ignored_summary(ignored)}"
+          + (f"; {stop_words(stopped)}: the output holds every line before it"
+             if stopped is not None else ""), file=sys.stderr)
+    return 0 if stopped is None else stop_rc(stopped)
