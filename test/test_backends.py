@@ -169,10 +169,147 @@ def test_the_split_2d_graph_computes_the_same_network() -> None:
     assert float((a - b).abs().max()) < 1e-4
 
 
-def test_an_unwritable_cache_is_one_line_naming_the_remedy(tmp_path, monkeypatch) -> None:
+def test_an_unwritable_cache_falls_back_to_a_temporary_one_with_one_warning(
+        tmp_path, monkeypatch, caplog) -> None:
+    """A cache that cannot be written (here a file where the folder should be) no longer fails
+    the run: the models go to a private temporary cache, and one warning names the remedy."""
+    import tempfile
     blocker = tmp_path / "not_a_folder"
     blocker.write_text("")
     monkeypatch.setenv("LIGHT3DPOSE_CACHE", str(blocker))
-    with pytest.raises(EstimatorError) as info:
-        Estimator(config(model="identity", backend="openvino"), {})
-    assert "LIGHT3DPOSE_CACHE" in str(info.value) and "\n" not in str(info.value)
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setattr(backends, "_FALLBACK_WARNED", set())
+    with caplog.at_level("WARNING", logger="light3dpose_ros.runtime.backends"):
+        Estimator(config(model=str(_checkpoint(tmp_path)), backend="openvino"), {})
+        Estimator(config(model=str(_checkpoint(tmp_path)), backend="openvino"), {})
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(warnings) == 1 and "LIGHT3DPOSE_CACHE" in warnings[0], warnings
+    assert list((tmp_path / "tmp").glob("light3dpose-*/compiled/volumetric_*.onnx"))
+
+
+def _checkpoint(tmp_path):
+    """A volumetric checkpoint with fixed weights ("identity" draws new ones per process)."""
+    from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet, save_checkpoint
+    path = tmp_path / "net.pt"
+    if not path.exists():
+        torch.manual_seed(0)
+        save_checkpoint(path, VolumetricNet(VolumetricConfig()))
+    return path
+
+
+def _cache_with_2d_weights(tmp_path):
+    """A cache of this test's own holding a copy of the converted 2D weights."""
+    import shutil
+
+    from light3dpose_ros.model.tfpose_weights import converted_path
+    cache = tmp_path / "cache"
+    cache.mkdir()
+    shutil.copy(converted_path(), cache / "mobilenet_thin.pt")   # a copy: the real cache is read
+    return cache
+
+
+@pytest.mark.parametrize("network, record", [("views2d", True), ("volumetric", True),
+                                             ("volumetric", False)])
+def test_a_truncated_cache_entry_is_rebuilt_once_with_a_warning(tmp_path, monkeypatch, caplog,
+                                                                network, record) -> None:
+    """A cached ONNX cut to half its size (it once broke every later run with OpenVINO's parse
+    error): the next start warns naming the file, rebuilds it and gives the same output; the
+    start after that is silent. Without its size + sha256 record (an entry written before
+    records) the runtime's failure to load it triggers the same rebuild."""
+    from light3dpose_ros.model.tfpose_weights import converted_path
+    if network == "views2d" and not converted_path().exists():
+        pytest.skip("converted 2D weights not found (light3dpose setup-weights)")
+    monkeypatch.setenv("LIGHT3DPOSE_CACHE", str(_cache_with_2d_weights(tmp_path)))
+    ckpt = _checkpoint(tmp_path)
+
+    def run() -> np.ndarray:
+        if network == "views2d":
+            cfg = config().views2d
+            views = Views2D(cfg, "cpu", "fp32", backend="openvino")
+            return views.runner(rng.uniform(0, 255, (1, 3, 184, 328)).astype(np.float32))
+        est = Estimator(config(model=str(ckpt), backend="openvino"), {})
+        x = torch.rand(1, est.net_cfg.in_channels, *est.grid.shape,
+                       generator=torch.Generator().manual_seed(0))
+        return est._run_net(x).numpy()
+    rng = np.random.default_rng(0)
+    before = run()
+    (entry,) = (tmp_path / "cache" / "compiled").glob(f"{network}_*.onnx")
+    size = entry.stat().st_size
+    if not record:
+        entry.with_name(entry.name + ".sha256").unlink()
+    entry.write_bytes(entry.read_bytes()[:size // 2])
+    for blob in (tmp_path / "cache" / "compiled" / "openvino").glob("*.blob"):
+        blob.unlink()                        # what OpenVINO compiled from the whole file
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="light3dpose_ros.runtime.backends"):
+        rng = np.random.default_rng(0)
+        again = run()
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(warnings) == 1 and str(entry) in warnings[0] and "rebuilding" in warnings[0]
+    np.testing.assert_allclose(again, before, atol=1e-5)
+    assert entry.stat().st_size == size and entry.with_name(entry.name + ".sha256").exists()
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="light3dpose_ros.runtime.backends"):
+        run()
+    assert not [r for r in caplog.records if r.levelname == "WARNING"]
+
+
+def _read_only(cache, *command: str) -> list[str]:
+    """`command` in a user + mount namespace where `cache` is a read-only bind mount."""
+    import shlex
+    return ["unshare", "-rm", "sh", "-c",
+            f"mount --bind {shlex.quote(str(cache))} {shlex.quote(str(cache))} && "
+            f"mount -o remount,bind,ro {shlex.quote(str(cache))} && "
+            f"exec {' '.join(shlex.quote(c) for c in command)}"]
+
+
+PROBE = """
+import logging, sys, torch
+logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(message)s")
+from light3dpose_ros.config import EstimatorConfig
+from light3dpose_ros.estimator import Estimator
+cfg = EstimatorConfig(model=sys.argv[1], precision="fp32", backend="openvino")
+est = Estimator(cfg, {})
+x = torch.rand(1, est.net_cfg.in_channels, *est.grid.shape,
+               generator=torch.Generator().manual_seed(0))
+print(repr(float(est._run_net(x).double().sum())))
+"""
+
+
+def test_a_read_only_cache_is_used_as_it_is(tmp_path) -> None:
+    """A cache on a read-only mount (a container image, a system install) that holds every
+    model runs with no warning and writes nothing anywhere; an empty read-only cache runs too,
+    from a temporary cache, with one warning."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+    if subprocess.run(["unshare", "-rm", "true"], capture_output=True).returncode != 0:
+        pytest.skip("no user namespaces here for a read-only bind mount")
+    cache, empty, tmp = tmp_path / "cache", tmp_path / "empty", tmp_path / "tmp"
+    for d in (cache, empty, tmp):
+        d.mkdir()
+    ckpt = _checkpoint(tmp_path)
+    env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]),
+               LIGHT3DPOSE_CACHE=str(cache), TMPDIR=str(tmp))
+    cmd = [sys.executable, "-c", PROBE, str(ckpt)]
+    filled = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert filled.returncode == 0, filled.stderr
+    files = sorted(p.relative_to(cache) for p in cache.rglob("*"))
+    assert any(p.suffix == ".blob" for p in files)
+    ro = subprocess.run(_read_only(cache, *cmd), env=env, capture_output=True, text=True,
+                        timeout=300)
+    assert ro.returncode == 0, ro.stderr
+    assert "WARNING" not in ro.stderr and "Traceback" not in ro.stderr, ro.stderr
+    assert ro.stdout == filled.stdout
+    assert sorted(p.relative_to(cache) for p in cache.rglob("*")) == files
+    assert not list(tmp.iterdir())                      # no fallback was needed
+    env["LIGHT3DPOSE_CACHE"] = str(empty)
+    bare = subprocess.run(_read_only(empty, *cmd), env=env, capture_output=True, text=True,
+                          timeout=300)
+    assert bare.returncode == 0, bare.stderr
+    warnings = [line for line in bare.stderr.splitlines() if line.startswith("WARNING")]
+    assert len(warnings) == 1 and "cannot be written" in warnings[0], bare.stderr
+    assert bare.stdout == filled.stdout
+    assert not list(empty.iterdir()) and list(tmp.glob("light3dpose-*/compiled/*.onnx"))

@@ -10,7 +10,11 @@ A runner is built from the torch module: its ONNX export is cached on disk next 
 weights (`<cache>/compiled/`, keyed by a hash of the weights, the input shape and the export
 format), and OpenVINO keeps its compiled blobs in `<cache>/compiled/openvino` (its CACHE_DIR,
 keyed by OpenVINO on the ONNX file's hash, the precision and the thread count), so a second
-start skips both the export and the compilation. Each runner holds one infer request / session,
+start skips both the export and the compilation. Each ONNX entry is written with a record of its
+size and sha256 (`NAME.onnx.sha256`) that is checked when it is read: a damaged entry (or one
+the runtime cannot load) is rebuilt once with a warning naming it. Reading needs no write
+access: a read-only cache is used as it is, and a run that must write where it cannot uses a
+private temporary cache instead (`fallback_dir`, one warning). Each runner holds one infer request / session,
 reused for every call (inputs are passed without a copy); the 2D net's batch is dynamic (any
 number of views; OpenVINO runs it view by view, `OpenVINORunner.per_item`).
 """
@@ -97,32 +101,161 @@ def weights_key(model: torch.nn.Module, *extra: Any) -> str:
     return digest.hexdigest()[:16]
 
 
-def cached_onnx(name: str, key: str, build: Callable[[], bytes]) -> Path:
-    """`<compiled>/<name>-<key>.onnx`, exported with `build` when it is not there yet."""
-    path = compiled_dir() / f"{name}-{key}.onnx"
+def _record_path(path: Path) -> Path:
+    return path.with_name(path.name + ".sha256")
+
+
+def _fingerprint(path: Path) -> str:
+    """'<size> <sha256>' of a file: what the record beside a cache entry holds."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            digest.update(chunk)
+    return f"{path.stat().st_size} {digest.hexdigest()}"
+
+
+def _damage(path: Path) -> str | None:
+    """Why the cache entry `path` cannot be used as it is (None: it matches its record, or it
+    predates records and the runtime's load decides)."""
     try:
-        if path.is_file():
+        if not path.is_file():
+            return "missing"
+        record = _record_path(path).read_text().split()
+        if len(record) != 2:
+            return f"its record {_record_path(path).name} is unreadable"
+        size, digest = _fingerprint(path).split()
+    except FileNotFoundError:                  # no record: an entry from before records
+        return None
+    except (OSError, UnicodeDecodeError) as exc:
+        return f"unreadable ({exc})"
+    if size != record[0]:
+        return f"{size} bytes where its record says {record[0]} (cut short or altered?)"
+    if digest != record[1]:
+        return "its sha256 differs from its record (altered?)"
+    return None
+
+
+def _write_entry(path: Path, data: bytes) -> None:
+    """The entry and its record, each renamed into place when complete."""
+    onnx_io.write_atomic(path, data)
+    record = f"{len(data)} {hashlib.sha256(data).hexdigest()}\n".encode()
+    onnx_io.write_atomic(_record_path(path), record)
+
+
+_FALLBACK_WARNED: set[str] = set()
+
+
+def fallback_dir() -> Path:
+    """A per-user temporary cache for a run whose cache cannot be written: `<tmp>/light3dpose-
+    <uid>/compiled`, created private (mode 0700), or a fresh temporary folder where that name is
+    someone else's."""
+    import os
+    import stat
+    import tempfile
+    root = Path(tempfile.gettempdir()) / f"light3dpose-{os.getuid()}"
+    try:
+        root.mkdir(mode=0o700, exist_ok=True)
+        st = root.lstat()
+        if (stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid()
+                and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH)):
+            return root / "compiled"
+    except OSError:
+        pass
+    return Path(tempfile.mkdtemp(prefix="light3dpose-")) / "compiled"
+
+
+def cache_writable(folder: Path) -> bool:
+    """Whether files can be created in `folder` (created if need be): a real try, since a
+    read-only mount passes os.access for root."""
+    import tempfile
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe-"):
+            pass
+    except OSError:
+        return False
+    return True
+
+
+def cached_onnx(name: str, key: str, build: Callable[[], bytes], rebuild: bool = False) -> Path:
+    """`<compiled>/<name>-<key>.onnx`, exported with `build` when it is missing or does not
+    match the size + sha256 recorded with it (rebuilt once, with a warning naming the file).
+    Reading needs no write access: a read-only cache that holds the entry is used as it is;
+    one that must be written to is replaced for this run by `fallback_dir()` (one warning)."""
+    path = compiled_dir() / f"{name}-{key}.onnx"
+    damage = "the runtime could not load it" if rebuild else _damage(path)
+    if damage is None:
+        try:
             path.touch()                       # newest use first: prune() drops the unused
+        except OSError:                        # a read-only cache: LRU order is best effort
+            pass
+        return path
+    if damage != "missing" and not rebuild:      # (load_cached warned about its rebuild)
+        LOG.warning("compiled-model cache entry %s is damaged: %s; rebuilding it", path, damage)
+    folder = path.parent
+    if not cache_writable(folder):
+        fallback = fallback_dir()
+        if str(folder) not in _FALLBACK_WARNED:
+            _FALLBACK_WARNED.add(str(folder))
+            LOG.warning("the compiled-model cache %s cannot be written; using %s for this run "
+                        "(set LIGHT3DPOSE_CACHE to a writable folder to keep the models)",
+                        folder, fallback)
+        path = fallback / path.name
+        if not rebuild and _damage(path) is None:
             return path
-        LOG.info("exporting %s to %s (once; later starts reuse it)", name, path)
-        onnx_io.write_atomic(path, build())
+        folder = fallback
+    LOG.info("exporting %s to %s (once; later starts reuse it)", name, path)
+    try:
+        _write_entry(path, build())
     except OSError as exc:
         raise BackendError(f"cannot write the compiled-model cache {path}: {exc}; set "
                            "LIGHT3DPOSE_CACHE to a writable folder (or use backend torch)") from exc
-    prune(compiled_dir())
+    prune(folder)
     return path
 
 
 def prune(folder: Path, keep: int = CACHE_KEEP) -> None:
-    """Keep the `keep` newest ONNX files of `folder` and OpenVINO blobs of folder/openvino
-    (every new checkpoint or untrained network adds files; nothing else bounds them)."""
+    """Keep the `keep` newest ONNX files of `folder` (and their records) and OpenVINO blobs of
+    folder/openvino (every new checkpoint or untrained network adds files; nothing else bounds
+    them)."""
     for sub, pattern in ((folder, "*.onnx"), (folder / "openvino", "*.blob")):
         try:
             files = sorted(sub.glob(pattern), key=lambda p: p.stat().st_mtime, reverse=True)
             for old in files[keep:]:
                 old.unlink(missing_ok=True)
+                _record_path(old).unlink(missing_ok=True)
         except OSError:                        # another process pruned it first: fine
             pass
+
+
+def openvino_cache(onnx_path: Path) -> Path:
+    """OpenVINO's CACHE_DIR beside an ONNX entry. OpenVINO reads its blobs from a read-only
+    folder (and compiles without caching where none fits), so one that holds blobs is used as it
+    is; one that can neither be written nor holds any gives way to the fallback cache."""
+    folder = onnx_path.parent / "openvino"
+    if cache_writable(folder) or any(folder.glob("*.blob")):
+        return folder
+    return fallback_dir() / "openvino"
+
+
+def load_cached(name: str, key: str, build: Callable[[], bytes],
+                make: Callable[[Path], Any]) -> Any:
+    """`make(path)` of the cached ONNX; when the runtime cannot read an entry that was there
+    already (one from before records, damaged in a way they miss), it is rebuilt once."""
+    path = compiled_dir() / f"{name}-{key}.onnx"
+    existed = path.is_file()
+    path = cached_onnx(name, key, build)
+    try:
+        return make(path)
+    except BackendError:
+        raise
+    except Exception as exc:  # the runtime's own errors (OpenVINO, onnxruntime): rebuild once
+        if not existed:
+            raise
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        LOG.warning("compiled-model cache entry %s cannot be loaded (%s); rebuilding it",
+                    path, first[:200])
+        return make(cached_onnx(name, key, build, rebuild=True))
 
 
 class _PerThreadCount:
@@ -197,7 +330,7 @@ class OpenVINORunner(_PerThreadCount):
         config = {"PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": 1,
                   "INFERENCE_NUM_THREADS": threads, "ENABLE_CPU_PINNING": False,
                   "INFERENCE_PRECISION_HINT": self.hint,
-                  "CACHE_DIR": str(compiled_dir() / "openvino")}
+                  "CACHE_DIR": str(openvino_cache(Path(self.path)))}
         compiled = self.core.compile_model(self.path, "CPU", config)
         return compiled, compiled.create_infer_request()
 
@@ -267,9 +400,10 @@ def views2d_runner(backend: str, model: torch.nn.Module, cfg: Any, precision: st
     size = (cfg.input_width, cfg.input_height)
     graph = for_runtime(model)
     key = weights_key(graph, cfg.backbone, size)
-    path = cached_onnx(f"views2d_{cfg.backbone}_{size[0]}x{size[1]}", key,
-                       lambda: onnx_io.views2d_onnx(graph, size, to_dict(cfg)))
-    return _runner(backend, path, precision, threads, device, per_item=True)
+    return load_cached(f"views2d_{cfg.backbone}_{size[0]}x{size[1]}", key,
+                       lambda: onnx_io.views2d_onnx(graph, size, to_dict(cfg)),
+                       lambda path: _runner(backend, path, precision, threads, device,
+                                            per_item=True))
 
 
 def volumetric_runner(backend: str, net: torch.nn.Module, net_cfg: Any, grid: Any,
@@ -279,6 +413,6 @@ def volumetric_runner(backend: str, net: torch.nn.Module, net_cfg: Any, grid: An
     x, y, z = (int(s) for s in grid.shape)
     shape = (x, y, z)
     key = weights_key(net, to_dict(net_cfg), shape)
-    path = cached_onnx(f"volumetric_v2v{net_cfg.v2v_width}_{'x'.join(map(str, shape))}", key,
-                       lambda: onnx_io.volumetric_onnx(net, net_cfg, shape, to_dict(grid)))
-    return _runner(backend, path, precision, threads, device)
+    return load_cached(f"volumetric_v2v{net_cfg.v2v_width}_{'x'.join(map(str, shape))}", key,
+                       lambda: onnx_io.volumetric_onnx(net, net_cfg, shape, to_dict(grid)),
+                       lambda path: _runner(backend, path, precision, threads, device))
