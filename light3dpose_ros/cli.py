@@ -19,6 +19,7 @@ import sys
 from typing import Sequence
 
 from .interrupts import handle_sigterm, stop_rc, stop_words
+from .outfiles import remove_leftovers
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -86,11 +87,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _main(argv)
     except KeyboardInterrupt as exc:
+        remove_leftovers()
         if debug:
             raise
         print(f"light3dpose {name}: {stop_words(exc)}".replace("  ", " "), file=sys.stderr)
         return stop_rc(exc)
     except Exception as exc:  # the one place an unexpected error becomes a line, not a traceback
+        remove_leftovers()
         if debug:
             raise
         rc = 2 if isinstance(exc, _input_errors()) else 1

@@ -7,6 +7,7 @@ refuse an output that resolves to anything they read (`refuse_same`: symlinks, h
 """
 from __future__ import annotations
 
+import glob
 import os
 import shutil
 import stat
@@ -79,6 +80,30 @@ def refuse_same(output: str | Path, inputs: Iterable[str | Path | None],
                                 "to replace it")
 
 
+_PENDING: set[Path] = set()
+"""Outputs this process made temporaries for (`temp_dir_beside`), for `remove_leftovers`."""
+
+
+def temp_dir_beside(target: Path) -> Path:
+    """A new hidden `.NAME.<pid>.XXXX.partial` directory beside `target` for its temporary
+    (the pid lets `remove_leftovers` find this process's own, never another's)."""
+    _PENDING.add(target)
+    return Path(tempfile.mkdtemp(prefix=f".{target.name}.{os.getpid()}.", suffix=".partial",
+                                 dir=target.parent))
+
+
+def remove_leftovers() -> None:
+    """Remove the temporaries of this process still beside its outputs: what a signal
+    arriving between creating one and the code that removes it leaves (cli.main calls it when
+    a command is interrupted or fails)."""
+    for target in list(_PENDING):
+        try:
+            for p in target.parent.glob(f".{glob.escape(target.name)}.{os.getpid()}.*.partial"):
+                _remove(p)
+        except OSError:
+            pass
+
+
 def _remove(path: Path) -> None:
     if path.is_dir() and not path.is_symlink():
         shutil.rmtree(path)
@@ -87,19 +112,26 @@ def _remove(path: Path) -> None:
 
 
 @contextmanager
-def atomic_output(path: str | Path, overwrite: bool = True) -> Iterator[Path]:
-    """Yield a temporary path beside `path` (same name, in a hidden `.NAME.*.partial`
+def atomic_output(path: str | Path, overwrite: bool = True,
+                  keep_on_interrupt: bool = False) -> Iterator[Path]:
+    """Yield a temporary path beside `path` (same name, in a hidden `.NAME.<pid>.*.partial`
     directory); on success it replaces `path`, on any exception it is removed.
-    `overwrite=False` refuses an existing `path` (FileExistsError) before writing."""
+    `overwrite=False` refuses an existing `path` (FileExistsError) before writing;
+    `keep_on_interrupt`: Ctrl-C / SIGTERM still moves what was written into place (an output
+    of complete records, such as lift's lines), then goes on to the caller."""
     target = Path(path)
     if target.exists() and not overwrite:
         raise FileExistsError(f"{target}: exists already (pass --overwrite to replace it)")
     target.parent.mkdir(parents=True, exist_ok=True)
-    tmpdir = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".partial",
-                                   dir=target.parent))
+    tmpdir = temp_dir_beside(target)
     tmp = tmpdir / target.name
     try:
-        yield tmp
+        try:
+            yield tmp
+        except KeyboardInterrupt:
+            if keep_on_interrupt and tmp.exists():
+                commit(tmp, target)
+            raise
         commit(tmp, target)
     finally:
         shutil.rmtree(tmpdir, ignore_errors=True)

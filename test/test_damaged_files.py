@@ -138,10 +138,13 @@ def test_damaged_jsonl_reports_lines_and_keeps_the_good_ones(tmp_path, capsys, l
     rc = main(["lift", "--cameras", str(cams), "--detections", str(src), "--output", str(out),
                "--model", str(model), "--precision", "fp32", "--no-track"])
     err = capsys.readouterr().err
+    kept = [k for k, line in enumerate(lines) if line.encode() + b"\n" in src.read_bytes()]
+    if not kept and src.read_bytes().strip():  # every line malformed: a failure, no output
+        assert rc == 2 and "line(s) malformed; nothing written" in err and not out.exists()
+        return
     assert rc == 0 and "Traceback" not in err
     written = out.read_text().splitlines()
     stamps = [json.loads(x)["stamp_ns"] for x in written]
-    kept = [k for k, line in enumerate(lines) if line.encode() + b"\n" in src.read_bytes()]
     assert set(kept) <= set(stamps)           # every intact line is lifted
     assert f"wrote {len(written)} line(s)" in err
     if how == "empty":

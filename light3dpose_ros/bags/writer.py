@@ -10,13 +10,12 @@ a finalized bag).
 from __future__ import annotations
 
 import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
 from rosbags.rosbag2 import StoragePlugin, Writer as Rosbag2Writer
 
-from ..outfiles import commit
+from ..outfiles import commit, temp_dir_beside
 from .types import msgdef, serialize, typestore
 
 LIBRARY = "light3dpose"
@@ -42,13 +41,19 @@ class BagWriter:
             raise BagWriteError(f"{self.path}: exists already (pass --overwrite to replace it)")
         self.keep_on_interrupt = keep_on_interrupt
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._tmpdir = Path(tempfile.mkdtemp(prefix=f".{self.path.name}.", suffix=".partial",
-                                             dir=self.path.parent))
+        self._tmpdir = temp_dir_beside(self.path)
         self._tmp = self._tmpdir / self.path.name
         self._topics: dict[str, Any] = {}
         self._types: dict[str, str] = {}
         self.counts: dict[str, int] = {}
         self._closed = False
+        try:
+            self._open(storage, chunk_size)
+        except BaseException:          # also Ctrl-C / SIGTERM: no temporary left behind
+            shutil.rmtree(self._tmpdir, ignore_errors=True)
+            raise
+
+    def _open(self, storage: str, chunk_size: int) -> None:
         if self.single_file:
             from mcap.writer import CompressionType, Writer
             self._stream = self._tmp.open("wb")

@@ -262,7 +262,7 @@ def _open_output(path: str) -> Iterator[TextIO]:
         with open(path, "w") as f:
             yield f
     else:
-        with atomic_output(path) as tmp, tmp.open("w") as f:
+        with atomic_output(path, keep_on_interrupt=True) as tmp, tmp.open("w") as f:
             yield f
 
 
@@ -275,6 +275,22 @@ def _open_input(path: str) -> Iterator[BinaryIO]:
             yield f
 
 
+def _lift(est: Any, cams: dict[str, Any], views: dict[str, list[np.ndarray]], stamp: int
+          ) -> list[dict[str, Any]]:
+    """One line's people: the detections rendered into maps, fused, as output records."""
+    from ..types import ViewMaps
+    maps = {}
+    for cam, people in views.items():
+        heat, paf, A = render_detections(cams[cam], people)
+        maps[cam] = ViewMaps(cams[cam], heat, paf, A, stamp)
+    out = []
+    for i, person in enumerate(est.fuse(maps, stamp)):
+        rec = person.to_json()
+        rec["id"] = i if person.id < 0 else int(person.id)
+        out.append(rec)
+    return out
+
+
 class AllMalformed(ValueError):
     """Every line of the input was malformed: nothing to lift (rc 2, no output written)."""
 
@@ -283,7 +299,6 @@ def run(args: argparse.Namespace) -> int:
     from ..config import ConfigError
     from ..geometry import CalibrationError, load_calibration
     from ..interrupts import stop_rc, stop_words
-    from ..types import ViewMaps
     from ..model.volumetric import CheckpointError
     from ..outfiles import SameFileError, refuse_same
 
@@ -332,30 +347,25 @@ def run(args: argparse.Namespace) -> int:
                         print(f"lift: {name}:{number}: {exc}; line skipped", file=sys.stderr)
                         rejected.setdefault((exc.kind, exc.camera), []).append(number)
                         continue
-                    maps = {}
-                    for cam, people in views.items():
-                        heat, paf, A = render_detections(cams[cam], people)
-                        maps[cam] = ViewMaps(cams[cam], heat, paf, A, stamp)
-                    people3d = est.fuse(maps, stamp)
-                    out = []
-                    for i, person in enumerate(people3d):
-                        rec = person.to_json()
-                        rec["id"] = i if person.id < 0 else int(person.id)
-                        out.append(rec)
-                    fout.write(json.dumps({"stamp_ns": stamp, "people": out}) + "\n")
+                    fout.write(json.dumps({"stamp_ns": stamp, "people": _lift(
+                        est, cams, views, stamp)}) + "\n")
                     fout.flush()       # a reader downstream gets each line as it is done
                     written += 1
+                if total and not written:
+                    raise AllMalformed(f"{name}: all {total} line(s) malformed; nothing written")
             except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM: keep every finished line
                 stopped = exc
-            if total and not written and stopped is None:
-                raise AllMalformed(f"{name}: all {total} line(s) malformed; nothing written")
     except AllMalformed as exc:
         print(f"lift: {_summary(rejected)}{_ignored_summary(ignored)}", file=sys.stderr)
         print(f"lift: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt as exc:  # while the output was opened or renamed into place
+        stopped = exc
     where = "stdout" if args.output == "-" else args.output
+    kept = args.output == "-" or Path(args.output).exists()
     print(f"lift: wrote {written} line(s) to {where}; {_summary(rejected)}"
           f"{_ignored_summary(ignored)}"
-          + (f"; {stop_words(stopped)}: the output holds every line before it"
+          + (f"; {stop_words(stopped)}: " + ("the output holds every line before it" if kept
+                                             else "no output written")
              if stopped is not None else ""), file=sys.stderr)
     return 0 if stopped is None else stop_rc(stopped)
