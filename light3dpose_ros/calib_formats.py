@@ -219,6 +219,9 @@ def _load_easymocap(path: Path) -> Calibration:
     cams: dict[str, Camera] = {}
     extri_names = set(_fs_names(extri, extri_p))
     for name in _fs_names(intri, intri_p):
+        if name in cams:
+            raise CalibrationError(f"{intri_p}: camera {name!r}: key 'names': listed twice; "
+                                   "names must be unique")
         if name not in extri_names:
             raise CalibrationError(f"{extri_p}: camera {name!r} (listed in {intri_p.name}) is "
                                    "not in its 'names'")
@@ -257,6 +260,9 @@ def load_calib_toml(path: Path, units: str = "m") -> Calibration:
             continue
         name = str(entry.get("name", section))
         where = f"{path}: camera {name!r} (table [{section}])"
+        if name in cams:
+            raise CalibrationError(f"{where}: key 'name': a second camera of that name; names "
+                                   "must be unique")
         for key in ("size", "matrix", "distortions", "rotation", "translation"):
             if key not in entry:
                 raise CalibrationError(f"{where}: missing key {key!r}")

@@ -45,6 +45,16 @@ class CalibrationError(ValueError):
     """A calibration file that cannot be read; the message names the file, camera and key."""
 
 
+# Physical bounds every camera must meet, whatever format it came from (Camera.__post_init__,
+# check_physical): far beyond any real camera, near enough that a wrong unit or a stray
+# exponent (t = 1e308, width = 10**12, k1 = 1e308) is refused instead of lifted silently.
+MAX_IMAGE_SIDE = 100_000        # pixels (the largest sensors have ~15,000)
+MAX_FOCAL_PX = 1e6              # fx, fy in pixels (a 1000 mm lens on 1 um pixels)
+MAX_RADIAL = 1e3                # |k1|, |k2|, |k3| (plumb_bob fits of wide lenses stay < ~50)
+MAX_TANGENTIAL = 1.0            # |p1|, |p2| (real lenses: < 0.01)
+MAX_WORLD_M = 10_000.0          # a camera centre this far from the world origin: not metres
+
+
 def _numbers_only(value: Any) -> bool:
     """True if `value` is a number or nested lists of numbers (no strings, no booleans)."""
     if isinstance(value, np.ndarray):
@@ -95,12 +105,23 @@ class Camera:
         if not np.linalg.cond(K) < 1e12:
             raise CameraError(f"camera {self.name!r}: K is (nearly) singular: fx, fy too small "
                               f"for its cx, cy? got {K.tolist()}")
+        if max(K[0, 0], K[1, 1]) > MAX_FOCAL_PX or abs(K[0, 1]) > max(K[0, 0], K[1, 1]):
+            raise CameraError(f"camera {self.name!r}: key 'K': fx = {K[0, 0]:.6g}, fy = "
+                              f"{K[1, 1]:.6g}, skew = {K[0, 1]:.6g}: expected 0 < fx, fy <= "
+                              f"{MAX_FOCAL_PX:.0e} px and |skew| <= fx")
         dist = np.asarray(self.dist, dtype=np.float64).ravel()
         if dist.size == 0:
             dist = np.zeros(5)
         elif dist.size == 4:
             dist = np.concatenate([dist, [0.0]])
         dist = _as_matrix(dist, (5,), f"camera {self.name!r}: dist (k1 k2 p1 p2 k3)")
+        for i, (coef, bound) in enumerate(zip(("k1", "k2", "p1", "p2", "k3"),
+                                              (MAX_RADIAL, MAX_RADIAL, MAX_TANGENTIAL,
+                                               MAX_TANGENTIAL, MAX_RADIAL))):
+            if not abs(dist[i]) <= bound:
+                raise CameraError(f"camera {self.name!r}: key 'dist' (k1 k2 p1 p2 k3): {coef} = "
+                                  f"{dist[i]:.6g}: expected |{coef}| <= {bound:g} (no real "
+                                  "lens's plumb_bob model is near that)")
         R = _as_matrix(self.R, (3, 3), f"camera {self.name!r}: R")
         err = float(np.abs(R @ R.T - np.eye(3)).max())
         if err > 1e-5 or np.linalg.det(R) < 0:
@@ -113,6 +134,14 @@ class Camera:
                     or not float(value).is_integer() or int(value) <= 0):
                 raise CameraError(f"camera {self.name!r}: {key} must be a positive integer, "
                                   f"got {value!r}")
+            if int(value) > MAX_IMAGE_SIDE:
+                raise CameraError(f"camera {self.name!r}: key {key!r}: {int(value)} px: expected "
+                                  f"1..{MAX_IMAGE_SIDE} (no image sensor is that large)")
+        for axis, c, side in (("cx", K[0, 2], int(self.width)), ("cy", K[1, 2], int(self.height))):
+            if not -side <= c <= 2 * side:
+                raise CameraError(f"camera {self.name!r}: key 'K': {axis} = {c:.6g} px is far "
+                                  f"outside the {int(self.width)}x{int(self.height)} image "
+                                  f"(expected {-side}..{2 * side})")
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "dist", dist)
         object.__setattr__(self, "R", R)
@@ -320,7 +349,19 @@ def load_calibration(path: str | Path, units: str | None = None,
         raise CalibrationError(f"{path}: cannot read: {type(exc).__name__}: {exc}") from exc
     if not calib.cameras:
         raise CalibrationError(f"{path}: no cameras (key 'cameras' is empty)")
+    check_physical(calib, path)
     return calib
+
+
+def check_physical(calib: Calibration, path: str | Path) -> None:
+    """The bounds that depend on the world's unit, checked once it is metres: every camera
+    centre within MAX_WORLD_M of the origin (Camera itself checks the rest, in every format)."""
+    for name, cam in calib.cameras.items():
+        distance = float(np.linalg.norm(cam.center))
+        if not distance <= MAX_WORLD_M:
+            raise CalibrationError(f"{path}: camera {name!r}: key 't': the camera centre is "
+                                   f"{distance:.3g} m from the world origin; expected within "
+                                   f"{MAX_WORLD_M:.0f} m (translations in another unit?)")
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
@@ -532,6 +573,10 @@ def _calibration_from_panoptic(data: dict, path: Path) -> Calibration:
     cams: dict[str, Camera] = {}
     for i, entry in enumerate(data["cameras"]):
         name = str(entry.get("name", i)) if isinstance(entry, dict) else str(i)
+
+        if name in cams:
+            raise CalibrationError(f"{path}: camera {name!r}: key 'name': a second camera of "
+                                   f"that name (entry {i} of 'cameras'); names must be unique")
 
         def build(e: dict = entry, n: str = name) -> Camera:
             R_pan = _as_matrix(e["R"], (3, 3), f"camera {n!r}: R")

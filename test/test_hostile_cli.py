@@ -362,3 +362,73 @@ def test_sigterm_in_replay_is_one_line_rc_143_and_leaves_no_temporary(tmp_path):
     assert "Traceback" not in err
     assert err.splitlines()[-1] == "light3dpose replay: terminated (SIGTERM)"
     assert not list(tmp_path.glob(".*partial*"))
+
+
+def _panoptic(**override) -> dict:
+    cam = {"name": "00_01", "K": [[500, 0, 320], [0, 500, 240], [0, 0, 1]],
+           "distCoef": [0, 0, 0, 0, 0], "R": [[1, 0, 0], [0, 0, -1], [0, 1, 0]],
+           "t": [[0], [0], [300]], "resolution": [640, 480]}
+    return {**cam, **override}
+
+
+def _ours(**override) -> dict:
+    return {"cameras": {"c1": {**CAM, **override}, "c2": {**CAM, "t": [1, 0, 3]}}}
+
+
+@pytest.mark.parametrize("name, data, words", [
+    ("dup.json", {"cameras": [_panoptic(), _panoptic(), _panoptic(name="00_02")]},
+     ["camera '00_01'", "key 'name'", "second camera of that name"]),
+    ("far.yaml", _ours(t=[0, 0, 1e308]), ["camera 'c1'", "key 't'", "from the world origin"]),
+    ("far.json", {"cameras": [_panoptic(t=[[0], [0], [1e308]])]}, ["camera '00_01'", "key 't'"]),
+    ("k1.yaml", _ours(dist=[1e308, 0, 0, 0, 0]), ["camera 'c1'", "key 'dist'", "k1 = 1e+308"]),
+    ("p2.yaml", _ours(dist=[0, 0, 0, 5, 0]), ["camera 'c1'", "key 'dist'", "p2 = 5"]),
+    ("width.yaml", _ours(width=10**12), ["camera 'c1'", "key 'width'", "1..100000"]),
+    ("res.json", {"cameras": [_panoptic(resolution=[640, 10**12])]},
+     ["camera '00_01'", "key 'height'"]),
+    ("fx.yaml", _ours(K=[1e9, 0, 320, 0, 500, 240, 0, 0, 1]), ["camera 'c1'", "key 'K'", "fx"]),
+    ("cx.yaml", _ours(K=[500, 0, 1e6, 0, 500, 240, 0, 0, 1]), ["camera 'c1'", "key 'K'", "cx"]),
+    ("skew.yaml", _ours(K=[500, 1e5, 320, 0, 500, 240, 0, 0, 1]), ["camera 'c1'", "skew"]),
+])
+def test_absurd_calibration_values_are_refused_naming_file_camera_and_key(tmp_path, capsys,
+                                                                          name, data, words):
+    """Values that parse but no real camera has (a camera 1e306 m away, k1 = 1e308, a width
+    of 10**12 px) and a Panoptic camera name given twice (once merged silently): rc 2, one
+    line naming the file, the camera and the key, in every format and every command."""
+    path = tmp_path / name
+    path.write_text(json.dumps(data) if name.endswith(".json") else yaml.safe_dump(data))
+    assert main(["convert-calib", str(path), "-o", str(tmp_path / "out.yaml")]) == 2
+    _one_line_error(capsys, str(path), *words)
+    assert main(["lift", "--cameras", str(path), "--detections", str(tmp_path / "x.jsonl"),
+                 "--output", str(tmp_path / "o.jsonl")]) == 2
+    _one_line_error(capsys, str(path), *words)
+
+
+def test_duplicate_camera_names_in_calib_toml_are_refused(tmp_path, capsys):
+    table = ('size = [640, 480]\nmatrix = [[500, 0, 320], [0, 500, 240], [0, 0, 1]]\n'
+             'distortions = [0, 0, 0, 0]\nrotation = [0, 0, 0]\ntranslation = [0, 0, 3]\n')
+    path = tmp_path / "Calib.toml"
+    path.write_text(f'[cam_1]\nname = "a"\n{table}\n[cam_2]\nname = "a"\n{table}')
+    assert main(["convert-calib", str(path), "--up=-y", "-o", str(tmp_path / "o.yaml")]) == 2
+    _one_line_error(capsys, str(path), "camera 'a'", "key 'name'")
+
+
+def test_camera_info_with_an_absurd_width_is_refused() -> None:
+    """The same bounds hold for a live CameraInfo (it builds its Camera the same way)."""
+    import numpy as np
+
+    from light3dpose_ros.bags.types import typestore
+    from light3dpose_ros.geometry import Camera
+    from light3dpose_ros.ros.convert import ConvertError, camera_from_info
+    T = typestore().types
+    msg = T["sensor_msgs/msg/CameraInfo"](
+        header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0),
+                                        frame_id=""), height=480, width=10**12,
+        distortion_model="plumb_bob", d=np.zeros(5), k=np.array([500.0, 0, 320, 0, 500, 240,
+                                                                 0, 0, 1]),
+        r=np.eye(3).ravel(), p=np.zeros(12), binning_x=0, binning_y=0,
+        roi=T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
+                                                  do_rectify=False))
+    file_cam = Camera("c1", np.array(CAM["K"], float).reshape(3, 3), np.zeros(5), np.eye(3),
+                      np.array([0, 0, 3.0]), 640, 480)
+    with pytest.raises(ConvertError, match="image size 1000000000000x480"):
+        camera_from_info(msg, file_cam)
