@@ -67,8 +67,8 @@ def test_compressed_jpeg_and_png(frame: np.ndarray) -> None:
 
 
 @pytest.mark.parametrize("mutate, kind, reason", [
-    (lambda m: setattr(m, "encoding", "yuv422"), "encoding", "unsupported encoding 'yuv422'"),
-    (lambda m: setattr(m, "encoding", "16UC1"), "encoding", "unsupported encoding"),
+    (lambda m: setattr(m, "encoding", "32FC1"), "encoding", "unsupported encoding '32FC1'"),
+    (lambda m: setattr(m, "encoding", "bayer_rggb16"), "encoding", "unsupported encoding"),
     (lambda m: setattr(m, "step", 100), "step", "step 100 too small"),
     (lambda m: setattr(m, "width", 0), "size", "bad image size 0x54"),
     (lambda m: setattr(m, "height", 100000), "size", "bad image size"),
@@ -162,3 +162,85 @@ def test_readers_take_rosbags_messages(frame: np.ndarray) -> None:
                 roi=store.types["sensor_msgs/msg/RegionOfInterest"](0, 0, 0, 0, False))
     K, dist, width, height = camera_info_intrinsics(info)
     assert (width, height) == (96, 54) and K[0, 2] == 48 and dist.shape == (5,)
+
+
+def _raw(data: np.ndarray, encoding: str, bigendian: int = 0, pad: int = 0) -> Image:
+    """An Image of `data` (H, W[, C]) bytes as a driver publishes it, rows padded by `pad`."""
+    h, w = data.shape[:2]
+    rows = np.ascontiguousarray(data).view(np.uint8).reshape(h, -1)
+    rows = np.concatenate([rows, np.full((h, pad), 7, np.uint8)], axis=1)
+    msg = Image(height=h, width=w, encoding=encoding, is_bigendian=bigendian,
+                step=rows.shape[1])
+    msg.data = rows.tobytes()
+    return msg
+
+
+@pytest.mark.parametrize("encoding, code", [("yuv422", cv2.COLOR_YUV2BGR_UYVY),
+                                            ("yuv422_yuy2", cv2.COLOR_YUV2BGR_YUY2)])
+def test_yuv422_as_usb_cam_publishes_it(encoding: str, code: int) -> None:
+    """YUV 4:2:2 (usb_cam's and UVC drivers' default; sensor_msgs' "yuv422" is UYVY): the
+    same pixels as cv2.cvtColor, and a grey picture (U = V = 128) comes out grey (so luma and
+    chroma are not swapped)."""
+    rng = np.random.default_rng(0)
+    data = rng.integers(0, 256, (54, 96, 2), dtype=np.uint8)
+    out = image_to_bgr(_raw(data, encoding, pad=4))
+    assert np.array_equal(out, cv2.cvtColor(data, code))
+    grey = np.empty((54, 96, 2), np.uint8)
+    luma, chroma = (1, 0) if encoding == "yuv422" else (0, 1)   # UYVY: chroma first
+    grey[..., luma], grey[..., chroma] = 90, 128
+    out = image_to_bgr(_raw(grey, encoding)).astype(int)   # BT.601, luma 16..235
+    assert np.abs(out - round((90 - 16) * 255 / 219)).max() <= 1
+    with pytest.raises(ConvertError, match="even width"):
+        image_to_bgr(_raw(data[:, :95], encoding))
+
+
+# pattern -> (its first two rows' colours as BGR channel indices)
+BAYER = {"bayer_rggb8": ((2, 1), (1, 0)), "bayer_bggr8": ((0, 1), (1, 2)),
+         "bayer_gbrg8": ((1, 0), (2, 1)), "bayer_grbg8": ((1, 2), (0, 1))}
+
+
+@pytest.mark.parametrize("encoding", sorted(BAYER))
+def test_bayer_mosaics_of_industrial_cameras(frame: np.ndarray, encoding: str) -> None:
+    """A mosaic made from a real frame with the pattern's own layout: the conversion equals
+    cv2.cvtColor with cv_bridge's code, and a plain colour comes back as that colour (the
+    pattern is not read as another one)."""
+    codes = {"bayer_rggb8": cv2.COLOR_BayerBG2BGR, "bayer_bggr8": cv2.COLOR_BayerRG2BGR,
+             "bayer_gbrg8": cv2.COLOR_BayerGR2BGR, "bayer_grbg8": cv2.COLOR_BayerGB2BGR}
+
+    def mosaic(bgr: np.ndarray) -> np.ndarray:
+        out = np.empty(bgr.shape[:2], np.uint8)
+        for dy, row in enumerate(BAYER[encoding]):
+            for dx, channel in enumerate(row):
+                out[dy::2, dx::2] = bgr[dy::2, dx::2, channel]
+        return out
+    raw = mosaic(frame)
+    assert np.array_equal(image_to_bgr(_raw(raw, encoding, pad=3)),
+                          cv2.cvtColor(raw, codes[encoding]))
+    plain = np.empty((20, 20, 3), np.uint8)
+    plain[:] = (20, 120, 220)
+    out = image_to_bgr(_raw(mosaic(plain), encoding))
+    assert np.abs(out[2:-2, 2:-2].astype(int) - (20, 120, 220)).max() <= 2
+
+
+@pytest.mark.parametrize("encoding", ["mono16", "16UC1"])
+@pytest.mark.parametrize("bigendian", [0, 1])
+def test_sixteen_bit_mono_both_byte_orders(encoding: str, bigendian: int) -> None:
+    """16-bit images scaled to 8 bits as cv_bridge does (255 / 65535), in the byte order the
+    message says: the same as OpenCV's conversion of the 16-bit values."""
+    rng = np.random.default_rng(1)
+    values = rng.integers(0, 65536, (54, 96), dtype=np.uint16)
+    data = values.astype(">u2" if bigendian else "<u2")
+    expected = cv2.cvtColor(cv2.convertScaleAbs(values, alpha=255.0 / 65535.0),
+                            cv2.COLOR_GRAY2BGR)
+    assert np.array_equal(image_to_bgr(_raw(data, encoding, bigendian, pad=2)), expected)
+    with pytest.raises(ConvertError, match="truncated"):
+        msg = _raw(data, encoding, bigendian)
+        msg.data = bytes(msg.data)[:-1]
+        image_to_bgr(msg)
+
+
+def test_depth_float_stays_refused() -> None:
+    msg = _raw(np.zeros((4, 4), np.float32), "32FC1")
+    with pytest.raises(ConvertError, match="unsupported encoding '32FC1'") as info:
+        image_to_bgr(msg)
+    assert info.value.kind == "encoding"

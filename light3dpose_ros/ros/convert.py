@@ -15,7 +15,7 @@ import numpy as np
 
 from ..geometry import Camera, CameraError
 
-# encoding -> (channels, the cv2 conversion to BGR or None)
+# encoding -> (channels, the cv2 conversion to BGR or None); 8 bits per channel
 ENCODINGS: dict[str, tuple[int, int | None]] = {
     "bgr8": (3, None), "8UC3": (3, None),
     "rgb8": (3, cv2.COLOR_RGB2BGR),
@@ -23,6 +23,23 @@ ENCODINGS: dict[str, tuple[int, int | None]] = {
     "bgra8": (4, cv2.COLOR_BGRA2BGR), "8UC4": (4, cv2.COLOR_BGRA2BGR),
     "rgba8": (4, cv2.COLOR_RGBA2BGR),
 }
+# What camera drivers publish besides (read only): usb_cam's and UVC drivers' YUV 4:2:2
+# ("yuv422" is UYVY in sensor_msgs' image_encodings, "yuv422_yuy2" YUYV), industrial cameras'
+# raw Bayer mosaics (OpenCV names a pattern by its second row: the codes cv_bridge uses) and 16-bit
+# images (scaled to 8 bits as cv_bridge does, 255 / 65535; `is_bigendian` honoured).
+READ_ENCODINGS: dict[str, tuple[int, int | None]] = {
+    "yuv422": (2, cv2.COLOR_YUV2BGR_UYVY), "uyvy": (2, cv2.COLOR_YUV2BGR_UYVY),
+    "yuv422_yuy2": (2, cv2.COLOR_YUV2BGR_YUY2), "yuyv": (2, cv2.COLOR_YUV2BGR_YUY2),
+    "bayer_rggb8": (1, cv2.COLOR_BayerBG2BGR), "bayer_bggr8": (1, cv2.COLOR_BayerRG2BGR),
+    "bayer_gbrg8": (1, cv2.COLOR_BayerGR2BGR), "bayer_grbg8": (1, cv2.COLOR_BayerGB2BGR),
+}
+SIXTEEN_BIT: dict[str, tuple[int, int | None]] = {
+    "mono16": (1, cv2.COLOR_GRAY2BGR), "16UC1": (1, cv2.COLOR_GRAY2BGR),
+    "bgr16": (3, None), "16UC3": (3, None), "rgb16": (3, cv2.COLOR_RGB2BGR),
+    "bgra16": (4, cv2.COLOR_BGRA2BGR), "rgba16": (4, cv2.COLOR_RGBA2BGR),
+}
+SUPPORTED = sorted({**ENCODINGS, **READ_ENCODINGS, **SIXTEEN_BIT})
+EVEN_WIDTH = ("yuv422", "uyvy", "yuv422_yuy2", "yuyv")   # two pixels share their chroma
 COMPRESSED_FORMATS = ("jpeg", "jpg", "png")
 MAX_SIDE = 16384  # pixels: larger claims are treated as corrupt headers
 
@@ -58,16 +75,25 @@ def _buffer(data: Any) -> np.ndarray:
 
 
 def image_to_bgr(msg: Any) -> np.ndarray:
-    """sensor_msgs/Image -> BGR uint8 (H, W, 3), honouring `step` row padding."""
+    """sensor_msgs/Image -> BGR uint8 (H, W, 3), honouring `step` row padding and, for
+    16-bit encodings, `is_bigendian`."""
     encoding = str(msg.encoding)
-    if encoding not in ENCODINGS:
+    table = {**ENCODINGS, **READ_ENCODINGS, **SIXTEEN_BIT}
+    if encoding not in table:
         raise ConvertError("encoding", f"unsupported encoding {encoding!r} (supported: "
-                           f"{', '.join(sorted(ENCODINGS))})")
-    channels, code = ENCODINGS[encoding]
+                           f"{', '.join(SUPPORTED)})")
+    channels, code = table[encoding]
+    depth = 2 if encoding in SIXTEEN_BIT else 1
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
     if not (0 < height <= MAX_SIDE and 0 < width <= MAX_SIDE):
         raise ConvertError("size", f"bad image size {width}x{height}")
-    row = width * channels
+    if encoding in EVEN_WIDTH and width % 2:
+        raise ConvertError("size", f"bad image size {width}x{height}: {encoding} needs an even "
+                           "width (two pixels share their chroma)")
+    if encoding.startswith("bayer_") and (width < 2 or height < 2):
+        raise ConvertError("size", f"bad image size {width}x{height}: a Bayer mosaic needs at "
+                           "least 2x2 pixels")
+    row = width * channels * depth
     if step < row:
         raise ConvertError("step", f"step {step} too small for {width} px of {encoding} ({row} bytes)")
     data = _buffer(msg.data)
@@ -76,10 +102,16 @@ def image_to_bgr(msg: Any) -> np.ndarray:
         raise ConvertError("truncated", f"truncated data: {data.size} bytes, {width}x{height} {encoding} "
                            f"with step {step} needs {needed}")
     rows = np.lib.stride_tricks.as_strided(data, shape=(height, row), strides=(step, 1))
-    img = rows.reshape(height, width, channels)
+    if depth == 2:
+        order = ">" if int(getattr(msg, "is_bigendian", 0)) else "<"
+        img16 = np.ascontiguousarray(rows).view(f"{order}u2").reshape(height, width, channels)
+        img = cv2.convertScaleAbs(img16.astype(np.uint16), alpha=255.0 / 65535.0)
+        img = img.reshape(height, width, channels)
+    else:
+        img = rows.reshape(height, width, channels)
     if code is None:
         return np.ascontiguousarray(img)
-    return cv2.cvtColor(img if channels > 1 else img[:, :, 0], code)
+    return cv2.cvtColor(np.ascontiguousarray(img if channels > 1 else img[:, :, 0]), code)
 
 
 def compressed_to_bgr(msg: Any) -> np.ndarray:
@@ -100,7 +132,8 @@ def bgr_to_image(img: np.ndarray, stamp_ns: int, frame_id: str, encoding: str = 
     """BGR uint8 (H, W, 3) -> rclpy sensor_msgs/Image of `encoding` (bgr8, rgb8, mono8, ...)."""
     from sensor_msgs.msg import Image
     if encoding not in ENCODINGS:
-        raise ConvertError("encoding", f"unsupported encoding {encoding!r}")
+        raise ConvertError("encoding", f"unsupported encoding {encoding!r} for a message we "
+                           f"publish (supported: {', '.join(sorted(ENCODINGS))})")
     channels, code = ENCODINGS[encoding]
     inverse = {None: None, cv2.COLOR_RGB2BGR: cv2.COLOR_BGR2RGB,
                cv2.COLOR_GRAY2BGR: cv2.COLOR_BGR2GRAY, cv2.COLOR_BGRA2BGR: cv2.COLOR_BGR2BGRA,
