@@ -226,7 +226,8 @@ def to_dict(obj: Any) -> Any:
 
 
 def load_yaml(path: str | Path) -> dict:
-    """Read a YAML mapping; errors name the file."""
+    """Read a YAML mapping; errors name the file (also nesting too deep to read, text that is
+    not UTF-8, a folder)."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
@@ -234,6 +235,13 @@ def load_yaml(path: str | Path) -> dict:
         raise ConfigError(f"{path}: config file not found") from exc
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: not valid YAML: {exc}") from exc
+    except RecursionError as exc:
+        raise ConfigError(f"{path}: not a config: nested too deeply to read "
+                          "(RecursionError)") from exc
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{path}: not UTF-8 text (byte {exc.start})") from exc
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read the config: {exc.strerror or exc}") from exc
     if data is None:
         return {}
     if not isinstance(data, dict):

@@ -165,7 +165,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"train: --resume: {last} or {state_path} not found", file=sys.stderr)
             return 2
         net, net_cfg, extra = load_checkpoint(last, device)
-        state = torch.load(str(state_path), map_location="cpu", weights_only=True)
+        from .model.checkpoints import load_weights_only
+        state = load_weights_only(state_path)
         start, history = int(state["step"]), list(state.get("history", []))
     elif args.init:
         net, net_cfg, _ = load_checkpoint(args.init, device)

@@ -357,15 +357,16 @@ def run(args: argparse.Namespace) -> int:
         image = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if image is None:
             print(f"detect2d: {path}: not readable as an image", file=sys.stderr)
-            return 1
+            return 2
         images.append(image)
     cfg = Views2DConfig(backbone=args.backbone, input_height=args.height, input_width=args.width,
                         weights=args.weights)
+    from .model.tfpose_weights import WeightsError
     try:
         views = Views2D(cfg, args.device, args.precision)
-    except Exception as exc:  # missing weights, bad size: say it plainly
+    except (ValueError, OSError, WeightsError) as exc:  # missing weights, bad size: rc 2
         print(f"detect2d: {exc}", file=sys.stderr)
-        return 1
+        return 2
     panels = []
     for path, image, (heat, paf, a) in zip(args.images, images, views(images)):
         people = group_skeletons_2d(heat, paf, args.threshold)
@@ -384,7 +385,7 @@ def run(args: argparse.Namespace) -> int:
                 raise OSError("OpenCV could not write it (is the suffix .png or .jpg?)")
     except OSError as exc:
         print(f"detect2d: could not write {args.output}: {exc}", file=sys.stderr)
-        return 1
+        return 2
     print(f"wrote {args.output} ({sheet.shape[1]}x{sheet.shape[0]}), precision {views.precision}")
     return 0
 

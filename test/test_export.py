@@ -62,6 +62,6 @@ def test_export_writes_nothing_that_fails_its_check(tmp_path) -> None:
 
 
 def test_export_errors_are_one_line(tmp_path, capsys) -> None:
-    assert main(["export", "-o", str(tmp_path), "--model", str(tmp_path / "nope.pt")]) == 1
+    assert main(["export", "-o", str(tmp_path), "--model", str(tmp_path / "nope.pt")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("export: ") and "nope.pt" in err and "\n" not in err

@@ -432,3 +432,49 @@ def test_camera_info_with_an_absurd_width_is_refused() -> None:
                       np.array([0, 0, 3.0]), 640, 480)
     with pytest.raises(ConvertError, match="image size 1000000000000x480"):
         camera_from_info(msg, file_cam)
+
+
+@pytest.fixture()
+def pickled_object(tmp_path: Path) -> Path:
+    """A torch file whose loading would build an arbitrary Python object (run code)."""
+    import argparse
+
+    import torch
+    path = tmp_path / "evil.pt"
+    torch.save({"format": "light3dpose.volumetric/1", "payload": argparse.Namespace(x=1)}, path)
+    return path
+
+
+def test_a_refused_checkpoint_is_one_line_without_torchs_advice(tmp_path, calib, capsys,
+                                                                pickled_object):
+    """Not 7 lines of torch text advising weights_only=False: one line, rc 2, for the
+    volumetric model (lift) and the Lightweight OpenPose weights (detect2d)."""
+    import cv2
+    import numpy as np
+    (tmp_path / "v.jsonl").write_text("")
+    assert main(["lift", "--cameras", str(calib), "--detections", str(tmp_path / "v.jsonl"),
+                 "--output", str(tmp_path / "o.jsonl"), "--model", str(pickled_object)]) == 2
+    err = _one_line_error(capsys, str(pickled_object), "not a plain weights file",
+                          "refused for safety")
+    assert "weights_only" not in err
+    cv2.imwrite(str(tmp_path / "a.png"), np.zeros((16, 16, 3), np.uint8))
+    assert main(["detect2d", str(tmp_path / "a.png"), "-o", str(tmp_path / "o.png"),
+                 "--backbone", "lightweight_openpose", "--weights", str(pickled_object)]) == 2
+    err = _one_line_error(capsys, "refused for safety")
+    assert "weights_only" not in err
+    assert main(["detect2d", str(tmp_path / "a.png"), "-o", str(tmp_path / "o.png"),
+                 "--backbone", "lightweight_openpose"]) == 2     # no weights given
+    _one_line_error(capsys, "views2d.weights")
+
+
+@pytest.mark.parametrize("command", ["export", "lift", "replay"])
+def test_a_config_nested_100k_deep_names_the_file(tmp_path, calib, capsys, command):
+    deep = tmp_path / "deep.yaml"
+    deep.write_text("a: " + "[" * 100_000 + "]" * 100_000 + "\n")
+    argv = {"export": ["export", "-o", str(tmp_path / "onnx")],
+            "lift": ["lift", "--cameras", str(calib), "--detections", str(calib),
+                     "--output", str(tmp_path / "o.jsonl")],
+            "replay": ["replay", str(tmp_path / "bag.mcap"), "-o", str(tmp_path / "o.mcap"),
+                       "--calibration", str(calib)]}[command]
+    assert main([*argv, "--config", str(deep)]) == 2
+    _one_line_error(capsys, str(deep), "nested too deeply")

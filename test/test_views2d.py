@@ -171,5 +171,5 @@ def test_detect2d_writes_an_overlay(views: Views2D, tmp_path: Path, capsys: pyte
     assert sheet is not None and sheet.shape == (270, 960, 3)
     assert sheet[:, :480].std() > 10 and not np.array_equal(sheet[:, :480], sheet[:, 480:])
     assert "3 people, 3 neck peaks" in capsys.readouterr().out
-    assert cli.main(["detect2d", str(tmp_path / "absent.jpg"), "-o", str(out)]) == 1
+    assert cli.main(["detect2d", str(tmp_path / "absent.jpg"), "-o", str(out)]) == 2
     assert "not readable" in capsys.readouterr().err

@@ -184,8 +184,11 @@ def load_osokin_checkpoint(model: LightweightOpenPose, source: str | Path | dict
     `num_batches_tracked` counters may be absent (older files lack them; they do nothing in eval).
     """
     where = str(source) if not isinstance(source, dict) else "<checkpoint dict>"
-    ckpt = source if isinstance(source, dict) else torch.load(source, map_location="cpu",
-                                                              weights_only=True)
+    from .checkpoints import UnreadableCheckpoint, load_weights_only
+    try:
+        ckpt = source if isinstance(source, dict) else load_weights_only(source)
+    except UnreadableCheckpoint as exc:
+        raise WeightsError(str(exc)) from exc
     if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
         found = sorted(ckpt)[:8] if isinstance(ckpt, dict) else type(ckpt).__name__
         raise WeightsError(f"{where}: expected Osokin's checkpoint with key 'state_dict', found {found}")

@@ -111,10 +111,11 @@ def load_checkpoint(path: str | Path, device: Any = "cpu"
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint file not found")
+    from .checkpoints import UnreadableCheckpoint, load_weights_only
     try:
-        blob = torch.load(str(path), map_location="cpu", weights_only=True)
-    except Exception as exc:  # unpickling errors come in many types
-        raise CheckpointError(f"{path}: not a readable torch checkpoint: {exc}") from exc
+        blob = load_weights_only(path)
+    except UnreadableCheckpoint as exc:
+        raise CheckpointError(str(exc)) from exc
     if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
         got = blob.get("format") if isinstance(blob, dict) else type(blob).__name__
         raise CheckpointError(f"{path}: expected format {CHECKPOINT_FORMAT!r}, got {got!r}")
