@@ -16,7 +16,9 @@ publish step. Everything else lives here and is tested without rclpy (test/test_
   unless the stamps jumped back by more than `RESTART_JUMP_S` or two sets in a row are older:
   a looping or restarted bag, a new run that is warned about and counted in `stamp_restarts`);
 - `diagnostics()`: the values of the `/diagnostics` message (fps, latency, per-stage times,
-  counters, synchronizer stats, silent cameras), counted per period.
+  counters, synchronizer stats, silent cameras), counted per period; a warning while a camera
+  is silent, the synchronizer drops everything of a camera, or inputs were rejected in the
+  period (a CameraInfo refused keeps it WARN as long as it comes).
 
 How to add to a node: a publisher is the node's own (create it in the node's `__init__`, publish
 from its last stage's `work`, which runs in that stage's thread); a new warning is
@@ -46,6 +48,12 @@ jump by its own rule."""
 NODE_NAME = "light3dpose"   # the single and the fusion node's name: results on /light3dpose/...
 WORLD_FRAME = "world"       # the frame of every result (nodes, replay)
 WARN_INTERVAL = 5.0         # seconds between two warnings of one kind (nodes' default, replay)
+SILENT_S = 3.0              # a camera with no image for this long (and two periods) is silent
+
+
+def _duration(seconds: float) -> str:
+    """'40 ms' under a second (a jump of 0.04 s is no '0.0 s'), else '4.9 s'."""
+    return f"{seconds * 1e3:.0f} ms" if seconds < 1.0 else f"{seconds:.1f} s"
 
 
 class Logger(Protocol):
@@ -236,6 +244,9 @@ class NodeCore:
         self._period = _Period()
         self._people_last = 0
         self._last_input: dict[str, float] = {}
+        self._rejects: dict[tuple[str, str], str] = {}     # (topic, kind) -> last reason
+        self._prev_elapsed = 0.0                           # length of the previous period
+        self._said_once: set[tuple[str, str]] = set()
         self._camera_updates: dict[str, Any] = {}
         self._last_out: int | None = None                  # stamp of the newest result
         self._behind = 0                                   # sets in a row older than it
@@ -279,8 +290,19 @@ class NodeCore:
             self.log.warning(line)
 
     def reject(self, topic: str, kind: str, reason: str) -> None:
-        """Count a rejected input (`rejected_<kind>`) and warn, throttled per (topic, kind)."""
+        """Count a rejected input (`rejected_<kind>`) and warn, throttled per (topic, kind); an
+        unsupported encoding is warned once per topic and encoding (it will not change)."""
         self.count(f"rejected_{kind}")
+        with self._lock:
+            self._rejects[(topic, kind)] = reason
+            if kind == "encoding":
+                if (topic, reason) in self._said_once:
+                    return
+                self._said_once.add((topic, reason))
+        if kind == "encoding":
+            self.log.warning(f"{topic}: dropped a message: {reason} (said once per topic and "
+                             "encoding; all are counted in rejected_encoding)")
+            return
         self.warn((topic, kind), f"{topic}: dropped a message: {reason}")
 
     def count(self, key: str, n: int = 1) -> None:
@@ -321,8 +343,8 @@ class NodeCore:
                     return
                 self._behind = 0
                 self.count("stamp_restarts")
-                self.warn(("stamps", "restart"), f"stamps jumped back by {back:.1f} s (a bag "
-                          "looping or restarted?): a new run starts at this set")
+                self.warn(("stamps", "restart"), f"stamps jumped back by {_duration(back)} (a "
+                          "bag looping or restarted?): a new run starts at this set")
             elif last:
                 self._behind = 0
             out = stage.work(job)
@@ -366,12 +388,16 @@ class NodeCore:
         with self._lock:
             period, self._period = self._period, _Period(start=now)
             values: dict[str, Any] = dict(self.counters)
+            rejects, self._rejects = self._rejects, {}
         elapsed = max(now - period.start, 1e-9)
         n = period.sets
         fps = n / elapsed
         latency = 1e3 * period.latency_sum / n if n else 0.0
-        silent = sorted(c for c in self.cameras
-                        if now - self._last_input.get(c, -1e9) > max(elapsed, 1.0))
+        # silent: nothing in this period and the one before (and SILENT_S): an executor starved
+        # under load runs the subscriptions in bursts, which is no camera's silence
+        quiet = max(elapsed + self._prev_elapsed, SILENT_S)
+        self._prev_elapsed = elapsed
+        silent = sorted(c for c in self.cameras if now - self._last_input.get(c, -1e9) > quiet)
         values.update({
             "fps": f"{fps:.2f}", "latency_ms_mean": f"{latency:.1f}",
             "latency_ms_max": f"{1e3 * period.latency_max:.1f}",
@@ -383,7 +409,9 @@ class NodeCore:
             values.update(self.extra_values())
         message = f"{fps:.1f} fps, {latency:.0f} ms latency" + (
             f"; no images from {', '.join(silent)}" if silent else "")
-        problems = self._sync_problems()
+        problems = self._sync_problems() + [
+            f"{topic}: rejecting {kind.replace('_', ' ')} messages ({reason})"[:300]
+            for (topic, kind), reason in sorted(rejects.items())]
         if problems:
             message += "; " + "; ".join(problems)
         return Diagnostics({k: str(v) for k, v in values.items()}, bool(silent or problems),

@@ -160,6 +160,11 @@ class ApproximateTimeSynchronizer:
         with self._lock:
             return {n: dict(v) for n, v in self._per_stream.items()}
 
+    def latest_stamps(self) -> dict[str, int]:
+        """Per stream heard from: its latest stamp (ns); {} before every stream was heard."""
+        with self._lock:
+            return dict(zip(self.names, self._newest)) if self._started else {}
+
     def clock_offsets(self) -> dict[str, int]:
         """Per stream heard from: its latest stamp minus the lower median of all latest (ns)."""
         with self._lock:
@@ -330,17 +335,58 @@ class ApproximateTimeSynchronizer:
 class ClockWatch:
     """Names a camera whose clock is off the rig's: one warning per camera and kind (ahead,
     behind) when its latest stamp is more than `limit` seconds from the lower median of the
-    streams' latest stamps (`ApproximateTimeSynchronizer.clock_offsets`)."""
+    streams' latest stamps (`ApproximateTimeSynchronizer.clock_offsets`) and its images do not
+    join sets meanwhile. The second condition tells stamps from arrival: under load one
+    camera's messages may arrive seconds before the others' with the same stamps (its latest
+    stamp then leads), yet they join sets once the others' arrive. A camera is named when none
+    of its images joined a set since it was first seen off, although the rig's stamps have
+    since passed its stamp of then (plus `limit`), or it sent 2 x queue_size more images (its
+    queue turned over: a clock years off, which the rig never reaches)."""
 
     def __init__(self, limit: float = 1.0) -> None:
         self.limit_ns = int(limit * 1e9)
         self.warned: set[tuple[str, str]] = set()
+        self._since: dict[str, tuple[int, int, int]] = {}   # used, received, stamp: when seen
 
     def check(self, sync: ApproximateTimeSynchronizer) -> list[str]:
         """Warnings not given before, one line each."""
-        lines = []
-        for camera, offset in sync.clock_offsets().items():
+        lines: list[str] = []
+        offsets = sync.clock_offsets()
+        if not offsets:
+            return lines
+        streams, latest = sync.stream_stats(), sync.latest_stamps()
+        for camera, offset in offsets.items():
             if abs(offset) <= self.limit_ns:
+                self._since.pop(camera, None)
+                continue
+            st = streams[camera]
+            first = self._since.setdefault(camera, (st["used"], st["received"], latest[camera]))
+            if st["used"] > first[0]:             # it still joins sets: arrival, not its clock
+                self._since[camera] = (st["used"], st["received"], latest[camera])
+                continue
+            rig = latest[camera] - offset         # the median stream's latest stamp
+            passed = offset > 0 and rig > first[2] + self.limit_ns   # (behind: never)
+            if not passed and st["received"] - first[1] < 2 * sync.queue_size:
+                continue
+            kind = "ahead of" if offset > 0 else "behind"
+            if (camera, kind) not in self.warned:
+                self.warned.add((camera, kind))
+                lines.append(f"camera {camera}: stamps {abs(offset) / 1e9:.3f} s {kind} the "
+                             f"rig's (median camera); its images cannot join sets while so")
+        return lines
+        streams = sync.stream_stats()
+        for camera, offset in offsets.items():
+            if abs(offset) <= self.limit_ns:
+                self._since.pop(camera, None)
+                continue
+            st = streams[camera]
+            others = sum(v["used"] for n, v in streams.items() if n != camera)
+            first = self._since.setdefault(camera, (st["used"], st["received"], others))
+            if st["used"] > first[0]:             # it still joins sets: arrival, not its clock
+                self._since[camera] = (st["used"], st["received"], others)
+                continue
+            if (others - first[2] < self.confirm
+                    and st["received"] - first[1] < 2 * sync.queue_size):
                 continue
             kind = "ahead of" if offset > 0 else "behind"
             if (camera, kind) not in self.warned:

@@ -229,8 +229,61 @@ def test_diagnostics_name_silent_cameras_and_reset_the_period() -> None:
     d = core.diagnostics(now)
     assert d.warn and d.values["silent_cameras"] == "b" and "no images from b" in d.message
     d = core.diagnostics(now + 5.0)
-    assert d.values["silent_cameras"] == "a,b" and d.values["fps"] == "0.00"
+    assert d.values["fps"] == "0.00"
     assert d.values["latency_ms_mean"] == "0.0" and d.values["images"] == "1"
+    d = core.diagnostics(now + 20.0)       # nothing from a in this period and the one before
+    assert d.values["silent_cameras"] == "a,b"
+
+
+def test_a_camera_is_not_silent_for_a_burst_gap_under_load() -> None:
+    """Under load the executor runs image callbacks in bursts; a gap of 1.5 s between two
+    bursts, with reports every second, is no silence (it once said "no images from" every
+    camera while results flowed). Three seconds of nothing is."""
+    core = _core([Stage("only", lambda job: job)], Log())
+    t0 = time.monotonic()
+    core.add("a", 1, "x", received=t0)
+    core.add("b", 1, "x", received=t0)
+    assert not core.diagnostics(t0 + 1.0).values["silent_cameras"]
+    assert not core.diagnostics(t0 + 1.5).values["silent_cameras"]
+    assert core.diagnostics(t0 + 3.5).values["silent_cameras"] == "a,b"
+
+
+def test_jumps_under_a_second_are_said_in_ms_and_encodings_once() -> None:
+    """'stamps jumped back by 0.0 s' said nothing: under a second the jump is in ms. An
+    unsupported encoding is warned once per topic and encoding, however long it goes on."""
+    log = Log()
+    core = _core([Stage("only", lambda job: job)], log, warn_interval=0.0)
+    core.start()
+    try:
+        for s in (5_000_000_000, 5_100_000_000, 5_060_000_000, 5_040_000_000):
+            _feed(core, [s])
+            assert core.flush(10)
+    finally:
+        core.close()
+    assert sum("jumped back by 60 ms" in m for _, m in log.lines) == 1, log.lines
+    for _ in range(5):
+        core.reject("/cam/image_raw", "encoding", "unsupported encoding '32FC1'")
+    core.reject("/cam/image_raw", "encoding", "unsupported encoding 'nonsense'")
+    said = [m for m in log.of("warning") if "unsupported encoding" in m]
+    assert len(said) == 2 and "'32FC1'" in said[0] and "'nonsense'" in said[1]
+    assert core.diagnostics().values["rejected_encoding"] == "6"
+
+
+def test_diagnostics_stay_warn_while_camera_info_is_rejected() -> None:
+    """/diagnostics once went back to OK while every CameraInfo was still refused: a period
+    with rejected inputs is a warning naming the topic and the reason; a clean one is OK."""
+    core = _core([Stage("only", lambda job: job)], Log())
+    t0 = time.monotonic()
+    for k in range(3):
+        core.add("a", k, "x", received=t0 + k)
+        core.add("b", k, "x", received=t0 + k)
+        core.reject("/a/camera_info", "camera_info", "CameraInfo: K is (nearly) singular")
+        d = core.diagnostics(t0 + k + 0.5)
+        assert d.warn and "/a/camera_info: rejecting camera info messages" in d.message
+        assert "singular" in d.message
+    core.add("a", 9, "x", received=t0 + 3)
+    core.add("b", 9, "x", received=t0 + 3)
+    assert not core.diagnostics(t0 + 3.5).warn
 
 
 def test_tracker_timeout_follows_the_gap_on_a_copy_of_the_config() -> None:

@@ -202,7 +202,9 @@ def test_node_core_names_the_bad_clock_and_diagnostics_warn_while_sets_stop() ->
     finally:
         core.close()
     clock = [w for w in log.warnings if "camera c: stamps" in w]
-    assert len(clock) == 1 and "ahead of" in clock[0] and f"{YEARS / 1e9:.3f} s" in clock[0]
+    assert len(clock) == 1 and "ahead of" in clock[0]
+    offset = float(clock[0].split("stamps ")[1].split(" s ")[0])   # named once it stays out
+    assert abs(offset - YEARS / 1e9) < 0.2                          # of sets: to a frame
     assert d.warn and "camera c joined a set" in d.message and "+378432000" in d.message
     assert sorted({j.sync_set.items["a"][0] for j in done}) == list(range(40))
 
@@ -216,3 +218,27 @@ def test_node_core_diagnostics_warn_at_zero_sets_while_drops_climb() -> None:
         core.add("b", k * S // 10 + S // 20, k)
     d = core.diagnostics()
     assert d.warn and "no set while" in d.message
+
+
+def test_identical_stamps_arriving_early_are_no_clock_offset() -> None:
+    """Under load one camera's images arrived 1.6 s before the others' with the same stamps:
+    its latest stamp led the rig's, and it was named "1.908 s ahead". Its images join sets,
+    so it is not named; a camera 10 s ahead (beyond its queue: never in a set) still is."""
+    from light3dpose_ros.sync import ClockWatch
+    lag = 8                                               # frames at 5 Hz: 1.6 s
+    for offset, named in ((0, False), (10 * S, True)):
+        sets: list = []
+        sync = ApproximateTimeSynchronizer(["a", "b", "c"], 10, 0.05, 2, sets.append)
+        watch, lines = ClockWatch(), []
+        for k in range(40 + lag):
+            if k < 40:
+                sync.add("c", 1000 * S + k * S // 5 + offset, k)
+                lines += watch.check(sync)
+            if k >= lag:
+                for cam in "ab":
+                    sync.add(cam, 1000 * S + (k - lag) * S // 5, k - lag)
+                    lines += watch.check(sync)
+        sync.flush()
+        assert bool(lines) == named, lines
+        with_c = [s for s in sets if "c" in s.items]
+        assert (len(with_c) >= 30) != named
