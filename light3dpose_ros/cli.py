@@ -18,7 +18,7 @@ import os
 import sys
 from typing import Sequence
 
-from .interrupts import handle_sigterm, stop_rc, stop_words
+from .interrupts import handle_sigterm, restore_sigterm, stop_rc, stop_words
 from .outfiles import remove_leftovers
 
 # name -> (module, one-line help)
@@ -82,8 +82,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     debug = "--debug" in argv[:end] or os.environ.get(DEBUG_ENV, "") not in ("", "0")
     argv = [a for i, a in enumerate(argv) if not (i < end and a == "--debug")]
     name = argv[0] if argv and argv[0] in COMMANDS else ""
-    if name not in ROS_NODES:   # rclpy handles SIGTERM in the nodes (ros/common.spin)
-        handle_sigterm()
+    # rclpy handles SIGTERM in the nodes (ros/common.spin)
+    previous = handle_sigterm() if name not in ROS_NODES else None
     try:
         return _main(argv)
     except KeyboardInterrupt as exc:
@@ -101,6 +101,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"light3dpose {name}: error: {_one_line(exc)}{hint}".replace("  ", " "),
               file=sys.stderr)
         return rc
+    finally:
+        restore_sigterm(previous)
 
 
 def _main(argv: list[str]) -> int:

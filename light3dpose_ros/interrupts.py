@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import signal
 from types import FrameType
+from typing import Any
 
 
 class Terminated(KeyboardInterrupt):
@@ -25,12 +26,22 @@ def _raise_terminated(signum: int, frame: FrameType | None) -> None:
     raise Terminated()
 
 
-def handle_sigterm() -> None:
-    """Make SIGTERM raise Terminated in the main thread (no-op elsewhere)."""
+def handle_sigterm() -> Any:
+    """Make SIGTERM raise Terminated in the main thread (no-op elsewhere); returns the handler
+    it replaced (for `restore_sigterm`), None where it changed nothing."""
     try:
-        signal.signal(signal.SIGTERM, _raise_terminated)
+        return signal.signal(signal.SIGTERM, _raise_terminated)
     except ValueError:   # not the main thread: the caller's handling stays
-        pass
+        return None
+
+
+def restore_sigterm(previous: Any) -> None:
+    """Put back what `handle_sigterm` replaced (a caller running commands in its process)."""
+    if previous is not None:
+        try:
+            signal.signal(signal.SIGTERM, previous)
+        except ValueError:
+            pass
 
 
 def stop_rc(exc: KeyboardInterrupt) -> int:

@@ -271,3 +271,28 @@ def test_lift_caps_people_per_view(setup, tmp_path, capsys) -> None:
     assert "75000 people, more than --max-people 50" in err
     assert "1 malformed line(s) skipped: 2 (1 too many people on camera c0)" in err
     assert len((tmp_path / "out.jsonl").read_text().splitlines()) == 2
+
+
+def test_lift_stops_quietly_when_its_reader_goes_away(setup) -> None:
+    """`lift --output - | head -n 1`: once the reader has closed the pipe lift stops with
+    rc 0 and one line, no BrokenPipeError text."""
+    import subprocess
+    tmp, cams, pose = setup
+    proc = subprocess.Popen(_lift_cmd(tmp, "-", "-"), stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+    try:
+        assert proc.stdin is not None and proc.stdout is not None
+        line = json.dumps({"stamp_ns": 1, "views": _views(cams, pose, "cmu14")}) + "\n"
+        proc.stdin.write(line)
+        proc.stdin.flush()
+        assert json.loads(proc.stdout.readline())["stamp_ns"] == 1
+        proc.stdout.close()                       # the reader goes away
+        proc.stdin.write(line * 3)
+        proc.stdin.close()
+        assert proc.wait(timeout=60) == 0
+        err = proc.stderr.read()                  # type: ignore[union-attr]
+        assert "closed it after 1 line(s)" in err
+        assert "Traceback" not in err and "BrokenPipe" not in err and "Exception" not in err
+    finally:
+        proc.kill()
+        proc.wait()

@@ -260,10 +260,25 @@ def _open_output(path: str) -> Iterator[TextIO]:
         sys.stdout.flush()
     elif _is_stream(path):
         with open(path, "w") as f:
-            yield f
+            try:
+                yield f
+            except BrokenPipeError:      # closed by its reader: closing would raise again
+                _silence(f)
+                raise
     else:
         with atomic_output(path, keep_on_interrupt=True) as tmp, tmp.open("w") as f:
             yield f
+
+
+def _silence(stream: TextIO) -> None:
+    """Point a stream whose reader went away at /dev/null, so that closing it (and, for
+    stdout, the interpreter's exit) does not fail on the lost pipe."""
+    import os
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, stream.fileno())
+    finally:
+        os.close(devnull)
 
 
 @contextmanager
@@ -355,6 +370,12 @@ def run(args: argparse.Namespace) -> int:
                     raise AllMalformed(f"{name}: all {total} line(s) malformed; nothing written")
             except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM: keep every finished line
                 stopped = exc
+    except BrokenPipeError:                   # the reader (`| head`) has what it wanted
+        if args.output == "-":
+            _silence(sys.stdout)
+        print(f"lift: the reader of {'stdout' if args.output == '-' else args.output} closed "
+              f"it after {written} line(s); stopped", file=sys.stderr)
+        return 0
     except AllMalformed as exc:
         print(f"lift: {_summary(rejected)}{_ignored_summary(ignored)}", file=sys.stderr)
         print(f"lift: error: {exc}", file=sys.stderr)
