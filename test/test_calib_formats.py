@@ -87,6 +87,14 @@ def test_easymocap_without_size_uses_twice_the_principal_point(tmp_path: Path) -
     assert (cam.width, cam.height) == (1911, 1082)   # 2 * (955.5, 541.25)
 
 
+def test_easymocap_camera_listed_twice_is_refused(tmp_path: Path) -> None:
+    cams = _rig(2)
+    _write_easymocap(tmp_path, [cams[0], cams[1], cams[0]])
+    with pytest.raises(CalibrationError, match=r"intri\.yml: camera '01': key 'names': listed "
+                                               "twice"):
+        load_calibration(tmp_path)
+
+
 def test_easymocap_missing_key_names_file_camera_key(tmp_path: Path) -> None:
     cams = _rig(2)
     _write_easymocap(tmp_path, cams)
