@@ -478,3 +478,18 @@ def test_a_config_nested_100k_deep_names_the_file(tmp_path, calib, capsys, comma
                        "--calibration", str(calib)]}[command]
     assert main([*argv, "--config", str(deep)]) == 2
     _one_line_error(capsys, str(deep), "nested too deeply")
+
+
+def test_export_refuses_to_write_over_its_model(tmp_path, capsys):
+    """export's file names come from the networks: a --model saved under the name the
+    volumetric ONNX would get in -o is refused before anything is written."""
+    from light3dpose_ros.model.tfpose_weights import converted_path
+    from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet, save_checkpoint
+    if not converted_path().exists():
+        pytest.skip("converted 2D weights not found (light3dpose setup-weights)")
+    model = tmp_path / "volumetric_v2v32_32x32x16.onnx"
+    save_checkpoint(model, VolumetricNet(VolumetricConfig()))
+    before = _digest(model)
+    assert main(["export", "-o", str(tmp_path), "--model", str(model)]) == 2
+    _one_line_error(capsys, "refusing to overwrite", str(model))
+    assert _digest(model) == before and sorted(tmp_path.iterdir()) == [model]
