@@ -225,7 +225,7 @@ def test_bad_inputs_are_counted_warned_once_and_never_kill_the_node(tmp_path: Pa
         assert rig.stop_node(signal.SIGTERM) == 0
         log = rig.log()
         assert "'not_a_camera' is not in the calibration" in log
-        for kind, pattern in [("encoding", r"/cam_00_12/image_raw: .*unsupported encoding 'yuv422'"),
+        for kind, pattern in [("encoding", r"/cam_00_12/image_raw: .*unsupported encoding '32FC1'"),
                               ("step", r"/cam_00_12/image_raw: .*step 10 too small"),
                               ("size", r"/cam_00_12/image_raw: .*bad image size 0x48"),
                               ("truncated", r"/cam_00_12/image_raw: .*truncated data"),

@@ -204,8 +204,8 @@ def test_rejects_errors_and_camera_updates() -> None:
     assert log.of("warning") == ["min_cameras 3 > 2 usable cameras: using all"]
     core.start()
     try:
-        core.reject("/cam/image_raw", "encoding", "unsupported encoding 'yuv422'")
-        core.reject("/cam/image_raw", "encoding", "unsupported encoding 'yuv422'")
+        core.reject("/cam/image_raw", "encoding", "unsupported encoding '32FC1'")
+        core.reject("/cam/image_raw", "encoding", "unsupported encoding '32FC1'")
         core.camera_update("a", "new intrinsics")
         _feed(core, [100_000_000])
         assert core.flush(10)

@@ -51,7 +51,7 @@ def bad_messages(image: np.ndarray, info: CameraInfo, stamp: int) -> tuple[list[
     CameraInfo with NaN in K."""
     small = image[:48, :64]
     wrong, step, zero, cut = (bgr_to_image(small, stamp, "bad") for _ in range(4))
-    wrong.encoding = "yuv422"
+    wrong.encoding = "32FC1"      # depth: no meaning for us (refused)
     step.step = 10
     zero.width = 0
     cut.data = cut.data[:-100]
