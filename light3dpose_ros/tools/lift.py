@@ -233,10 +233,11 @@ def _summary(rejected: dict[tuple[str, str | None], list[int]]) -> str:
 
 
 def _ignored_summary(ignored: dict[str, int]) -> str:
-    """'joints ignored: 14 non-finite, 28 score below --min-score; 2 people with no joint'."""
+    """'; joints ignored: 14 non-finite, 28 score below --min-score; 2 people with no usable
+    joint' ('' when nothing was ignored)."""
     joints = ", ".join(f"{ignored[k]} {k}" for k in JOINT_KINDS if ignored.get(k))
     people = ignored.get("people with no joint", 0)
-    return (f"; joints ignored: {joints or 'none'}" if joints else "") + (
+    return (f"; joints ignored: {joints}" if joints else "") + (
         f"; {people} people with no usable joint" if people else "")
 
 
