@@ -313,3 +313,16 @@ def test_a_read_only_cache_is_used_as_it_is(tmp_path) -> None:
     assert len(warnings) == 1 and "cannot be written" in warnings[0], bare.stderr
     assert bare.stdout == filled.stdout
     assert not list(empty.iterdir()) and list(tmp.glob("light3dpose-*/compiled/*.onnx"))
+
+def test_prune_keeps_the_newest_entries_with_their_records(tmp_path) -> None:
+    import os
+    for k in range(4):
+        entry = tmp_path / f"volumetric_x-{k}.onnx"
+        entry.write_bytes(b"x")
+        (tmp_path / f"{entry.name}.sha256").write_text("1 00\n")
+        os.utime(entry, (k, k))
+    (tmp_path / "volumetric_x-gone.onnx.sha256").write_text("1 00\n")   # its entry pruned
+    backends.prune(tmp_path, keep=2)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "volumetric_x-2.onnx", "volumetric_x-2.onnx.sha256",
+        "volumetric_x-3.onnx", "volumetric_x-3.onnx.sha256"]

@@ -226,6 +226,12 @@ def prune(folder: Path, keep: int = CACHE_KEEP) -> None:
                 _record_path(old).unlink(missing_ok=True)
         except OSError:                        # another process pruned it first: fine
             pass
+    try:                                       # records whose entry another version pruned
+        for record in folder.glob("*.onnx.sha256"):
+            if not record.with_name(record.name[:-len(".sha256")]).exists():
+                record.unlink(missing_ok=True)
+    except OSError:
+        pass
 
 
 def openvino_cache(onnx_path: Path) -> Path:
