@@ -142,6 +142,14 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     out = Path(args.out)
+    if args.init and not args.resume:   # the run writes these two: never over its own input
+        from .outfiles import SameFileError, refuse_same
+        try:
+            for written in (out / "last.pt", out / "state.pt", out / "last.pt.part"):
+                refuse_same(written, [args.init], "checkpoint")
+        except SameFileError as exc:
+            print(f"train: --init: {exc} (use --resume to continue a run)", file=sys.stderr)
+            return 2
     out.mkdir(parents=True, exist_ok=True)
     device = torch.device(args.device)
     bf16 = resolve_precision(args.precision, args.device) == "bf16"   # the one rule
@@ -157,7 +165,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"train: --resume: {last} or {state_path} not found", file=sys.stderr)
             return 2
         net, net_cfg, extra = load_checkpoint(last, device)
-        state = torch.load(str(state_path), map_location="cpu", weights_only=True)
+        from .model.checkpoints import load_weights_only
+        state = load_weights_only(state_path)
         start, history = int(state["step"]), list(state.get("history", []))
     elif args.init:
         net, net_cfg, _ = load_checkpoint(args.init, device)

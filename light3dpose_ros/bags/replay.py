@@ -139,6 +139,7 @@ class ReplayOptions:
     topic_prefix: str = f"/{NODE_NAME}"    # the node's name: results on <prefix>/markers ...
     progress: bool = True                  # tqdm bar on stderr
     foxglove: str | None = None            # [HOST:]PORT: a live Foxglove view of the run
+    inputs: tuple[str | Path, ...] = ()    # other files read (config, model): never written
 
 
 def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: Config,
@@ -156,16 +157,15 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
     t0 = time.monotonic()
     cfg = copy.deepcopy(cfg)
     output = Path(output)
-    if output.suffix != ".mcap":
-        raise BagError(f"{output}: the replay output must be a .mcap file")
-    result = ResultTopics(o.topic_prefix, o.frame_id)
     for target, what in ((output, "output"), (png, "--png")):
         if target is not None:
             try:
-                refuse_same(target, [bag, calibration.source] if calibration.source else [bag],
-                            what)
+                refuse_same(target, [bag, calibration.source, *o.inputs], what)
             except SameFileError as exc:
                 raise BagError(str(exc)) from exc
+    if output.suffix != ".mcap":
+        raise BagError(f"{output}: the replay output must be a .mcap file")
+    result = ResultTopics(o.topic_prefix, o.frame_id)
     with BagReader(bag) as reader:
         try:
             names = list(cameras) if cameras else _cameras_in_bag(reader, calibration)
@@ -352,6 +352,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "host 127.0.0.1; port 0 picks a free one)")
 
 
+def _read_files(args: argparse.Namespace) -> tuple[str | Path, ...]:
+    """The files besides bag and calibration that replay reads (no output may be one)."""
+    return tuple(p for p in (args.config, args.model) if p)
+
+
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
@@ -379,7 +384,8 @@ def run(args: argparse.Namespace) -> int:
         res = replay(args.bag, args.output, calib, cfg, ReplayOptions(
             cameras=cameras, png=args.png, png_index=args.png_set,
             include_inputs=args.include_inputs, frame_id=args.frame_id,
-            progress=not args.no_progress, foxglove=args.foxglove))
+            progress=not args.no_progress, foxglove=args.foxglove,
+            inputs=_read_files(args)))
     except (BagError, CalibrationError, EstimatorError, CheckpointError) as exc:
         print(f"replay: {exc}", file=sys.stderr)
         return 2
