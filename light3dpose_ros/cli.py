@@ -33,6 +33,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("light3dpose_ros.tools.bench", "speed benchmarks (prints tables)"),
     "setup-weights": ("light3dpose_ros.model.tfpose_weights", "fetch + convert the pretrained 2D weights"),
     "convert-calib": ("light3dpose_ros.tools.convert_calib", "convert a calibration file to our YAML"),
+    "calibrate": ("light3dpose_ros.calibrate.command",
+                  "calibrate a rig: from a ChArUco board or chessboard, or refine it from people"),
 }
 
 

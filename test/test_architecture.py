@@ -18,7 +18,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "method": ("model", "decode", "synth", "split"),
     "inference": ("views2d", "runtime", "estimator", "sync", "tracker", "node_core"),
     "tools": ("tools", "eval", "train"),
-    "shells": ("ros", "bags", "cli"),
+    "shells": ("ros", "bags", "calibrate", "cli"),
 }
 ORDER = list(LAYERS)
 ROS_ROOTS = {"rclpy", "rosidl_runtime_py", "builtin_interfaces", "std_msgs", "sensor_msgs",

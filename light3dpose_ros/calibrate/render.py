@@ -1,0 +1,127 @@
+"""Board views rendered through our Camera model (distortion included): the ground truth of the
+calibration tests and benchmarks.
+
+Every output pixel is traced back exactly: its (supersampled) position is undistorted with the
+camera's plumb_bob model, the ray meets the board plane, and the printed sheet's image is
+sampled there; so the corners of a rendered view lie where `Camera.project` puts them.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from ..geometry import Camera
+from .board import Board
+
+PX_PER_SQUARE = 120          # resolution of the printed sheet's image
+SUPERSAMPLE = 2              # samples per pixel along each axis (box-filtered)
+BACKGROUND = 90              # grey beyond the sheet
+MARGIN_SQUARES = 0.6         # white paper around the squares
+
+
+@dataclass
+class BoardRenderer:
+    """Renders `board` into the views of cameras (per-camera ray tables are cached)."""
+
+    board: Board
+    noise: float = 1.5                      # grey levels, Gaussian
+    _rays: dict[str, np.ndarray] = field(default_factory=dict)
+    _sheet: np.ndarray | None = None
+
+    def _camera_rays(self, cam: Camera) -> np.ndarray:
+        """Undistorted normalized coordinates (float32, (N, 1, 2)) of the supersampled pixels."""
+        if cam.name not in self._rays:
+            s = SUPERSAMPLE
+            v, u = np.mgrid[0:cam.height * s, 0:cam.width * s].astype(np.float64)
+            uv = np.stack([(u + 0.5) / s - 0.5, (v + 0.5) / s - 0.5], -1).reshape(-1, 1, 2)
+            xy = cv2.undistortPointsIter(uv, cam.K, cam.dist, None, None,  # type: ignore[call-overload]
+                                         (3, 50, 1e-10))
+            self._rays[cam.name] = np.asarray(xy, np.float32).reshape(-1, 1, 2)
+        return self._rays[cam.name]
+
+    def sheet(self) -> np.ndarray:
+        """The printed sheet: the squares with a white margin (float32 grey)."""
+        if self._sheet is None:
+            m = int(round(MARGIN_SQUARES * PX_PER_SQUARE))
+            img = self.board.image(PX_PER_SQUARE)
+            self._sheet = cv2.copyMakeBorder(img, m, m, m, m, cv2.BORDER_CONSTANT,
+                                             value=255).astype(np.float32)
+        return self._sheet
+
+    def render(self, cam: Camera, R_cb: np.ndarray, t_cb: np.ndarray,
+               rng: np.random.Generator | None = None) -> np.ndarray:
+        """Grey uint8 image of camera `cam` seeing the board at pose (R_cb, t_cb):
+        x_cam = R_cb @ X_board + t_cb (X_board in the board frame of board.py)."""
+        xy = self._camera_rays(cam)
+        # board plane (x, y, 1) -> normalized camera coordinates * depth: [r1 r2 t]; inverted,
+        # its third row is 1 / depth, negative where the ray meets the plane behind the camera
+        Hb = np.linalg.inv(np.c_[R_cb[:, 0], R_cb[:, 1], t_cb])
+        ppm = PX_PER_SQUARE / self.board.square_size
+        off = self.board.corner0[:2] * ppm + MARGIN_SQUARES * PX_PER_SQUARE - 0.5
+        S = np.array([[ppm, 0.0, off[0]], [0.0, ppm, off[1]], [0.0, 0.0, 1.0]])
+        sheet_xy = cv2.perspectiveTransform(xy, S @ Hb).reshape(-1, 2)
+        behind = (Hb[2, 0] * xy[:, 0, 0] + Hb[2, 1] * xy[:, 0, 1] + Hb[2, 2]) <= 0
+        sheet_xy[behind] = -1e4
+        ss = SUPERSAMPLE
+        mapx = sheet_xy[:, 0].reshape(cam.height * ss, cam.width * ss)
+        mapy = sheet_xy[:, 1].reshape(cam.height * ss, cam.width * ss)
+        big = cv2.remap(self.sheet(), mapx, mapy, cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_CONSTANT, borderValue=BACKGROUND)
+        img = cv2.resize(big, (cam.width, cam.height), interpolation=cv2.INTER_AREA)
+        if rng is not None and self.noise > 0:
+            img = img + rng.normal(0.0, self.noise, img.shape)
+        return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+
+@dataclass
+class BoardScene:
+    """A synthetic board session: true cameras, true board poses (world <- board), images."""
+
+    cameras: list[Camera]
+    poses: list[tuple[np.ndarray, np.ndarray]]
+    images: dict[tuple[str, int], np.ndarray]
+
+
+def _held_board(rng: np.random.Generator, board: Board, cam: Camera
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """A board held up 1-1.8 m in front of `cam`, somewhere in its image, its face turned to
+    the camera +- 40 deg (world <- board R, t)."""
+    uv = rng.uniform([0.2 * cam.width, 0.2 * cam.height], [0.8 * cam.width, 0.8 * cam.height])
+    ray = np.linalg.inv(cam.K) @ np.r_[uv, 1.0]
+    centre = cam.R.T @ (ray / np.linalg.norm(ray) * rng.uniform(1.0, 1.8) - cam.t)
+    n = cam.center - centre
+    n /= np.linalg.norm(n)
+    tilt = rng.normal(0.0, 0.4, 3)
+    n = n + tilt - (tilt @ n) * n
+    n /= np.linalg.norm(n)
+    z = -n                                              # board z points into the face
+    x = np.cross([0.0, 0.0, 1.0], z)
+    x /= np.linalg.norm(x)
+    roll = rng.uniform(-0.6, 0.6)
+    y = np.cross(z, x)
+    x, y = np.cos(roll) * x + np.sin(roll) * y, -np.sin(roll) * x + np.cos(roll) * y
+    R = np.stack([x, y, z], axis=1)
+    w, h = (board.inner[0] - 1) * board.square_size, (board.inner[1] - 1) * board.square_size
+    return R, centre - R @ np.array([w / 2, h / 2, 0.0])
+
+
+def board_scene(rng: np.random.Generator, board: Board, cameras: list[Camera],
+                frames: int) -> BoardScene:
+    """Frame 0: the board lying face up at the world origin (world = that board's frame:
+    origin at corner 0, z up); frames 1..: the board held up in front of each camera in turn."""
+    from .rig import FACE_OUT
+    renderer = BoardRenderer(board)
+    poses = [(FACE_OUT.copy(), np.zeros(3))]
+    for f in range(frames - 1):
+        poses.append(_held_board(rng, board, cameras[f % len(cameras)]))
+    images = {}
+    for f, (R_wb, t_wb) in enumerate(poses):
+        for cam in cameras:
+            R_cb, t_cb = cam.R @ R_wb, cam.R @ t_wb + cam.t
+            normal_cam = R_cb[:, 2]                     # into the face, camera frame
+            if normal_cam @ (R_cb @ np.zeros(3) + t_cb) <= 0:
+                continue                                # the camera sees the back of the sheet
+            images[cam.name, f] = renderer.render(cam, R_cb, t_cb, rng)
+    return BoardScene(cameras, poses, images)
