@@ -226,3 +226,97 @@ def test_intrinsics_from_camera_info_yaml(scene: tuple[BoardScene, Path], tmp_pa
     calib = load_calibration(out)
     for x in sc.cameras:
         assert np.allclose(calib.cameras[x.name].K, x.K)
+
+
+# --- calibrate people ---------------------------------------------------------------------------
+
+def _people_rig(rng: np.random.Generator, n: int) -> list[Camera]:
+    cams = []
+    for i in range(n):
+        az, r = 2 * np.pi * i / n + rng.normal(0, 0.2), rng.uniform(5.0, 6.5)
+        R, t = look_at([r * np.cos(az), r * np.sin(az), rng.uniform(2.0, 3.0)],
+                       [rng.normal(0, 0.5), rng.normal(0, 0.5), 0.9])
+        f = rng.uniform(900, 1100)
+        K = np.array([[f, 0, 640], [0, f, 360], [0, 0, 1.0]])
+        cams.append(Camera(f"c{i}", K, np.array([-0.05, 0.01, 0, 0, 0]), R, t, 1280, 720))
+    return cams
+
+
+def _perturbed(rng: np.random.Generator, cam: Camera, deg: float, metres: float) -> Camera:
+    from light3dpose_ros.calibrate.rig import rodrigues
+    axis, move = rng.normal(size=3), rng.normal(size=3)
+    R = rodrigues((np.radians(deg) * axis / np.linalg.norm(axis))[None])[0] @ cam.R
+    centre = cam.center + metres * move / np.linalg.norm(move)
+    return Camera(cam.name, cam.K, cam.dist, R, -R @ centre, cam.width, cam.height)
+
+
+def _similarity_errors(est: list[Camera], true: list[Camera]) -> tuple[float, float, float]:
+    """Largest centre (m) and rotation (deg) error after the best similarity (Umeyama); scale."""
+    A, B = np.array([e.center for e in est]), np.array([c.center for c in true])
+    A0, B0 = A - A.mean(0), B - B.mean(0)
+    U, S, Vt = np.linalg.svd(B0.T @ A0)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    Q = U @ D @ Vt
+    s = np.trace(np.diag(S) @ D) / np.sum(A0 ** 2)
+    d = B.mean(0) - s * Q @ A.mean(0)
+    centre = max(float(np.linalg.norm(s * Q @ e.center + d - c.center)) for e, c in zip(est, true))
+    rot = max(_angle(e.R @ Q.T, c.R) for e, c in zip(est, true))
+    return centre, rot, float(s)
+
+
+@pytest.mark.parametrize("n_cams", [4, 5])
+def test_people_refine_a_bumped_rig(n_cams: int, tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """Walkers seen with 3 px noise, 10 % missed joints, 5 % false detections; every camera
+    off by 3 deg and 15 cm: back within 0.3 deg and 3 cm (after a similarity alignment)."""
+    from light3dpose_ros.calibrate.render import walkers_scene
+    rng = np.random.default_rng(10 + n_cams)
+    true = _people_rig(rng, n_cams)
+    scene = walkers_scene(rng, true, 50, people=3, noise_px=3.0, miss=0.10, false_rate=0.05)
+    bumped = Calibration({c.name: _perturbed(rng, c, 3.0, 0.15) for c in true})
+    centre0, rot0, _ = _similarity_errors(list(bumped.cameras.values()), true)
+    assert rot0 > 2.0 and centre0 > 0.05                      # the input is really off
+    rig, det, out = tmp_path / "rig.yaml", tmp_path / "det.jsonl", tmp_path / "out.yaml"
+    save_calibration(bumped, rig)
+    det.write_text("\n".join(scene.jsonl_lines()) + "\n")
+    assert main(["calibrate", "people", "--cameras", str(rig), "--detections", str(det),
+                 "-o", str(out), "--no-progress"]) == 0
+    text = capsys.readouterr().out
+    assert "RMS after" in text and "(held)" in text
+    refined = load_calibration(out)
+    centre, rot, _ = _similarity_errors([refined.cameras[c.name] for c in true], true)
+    assert rot < 0.3 and centre < 0.03, (rot, centre)
+    c0 = refined.cameras["c0"]                                 # the held camera (--fix default)
+    assert np.allclose(c0.R, bumped.cameras["c0"].R) and np.allclose(c0.t, bumped.cameras["c0"].t)
+    for c in true:                                             # intrinsics are trusted
+        assert np.array_equal(refined.cameras[c.name].K, c.K)
+    if n_cams == 4:
+        # --height: the scale from the people's median standing height
+        scaled = tmp_path / "h.yaml"
+        h = float(np.median(scene.heights))
+        assert main(["calibrate", "people", "--cameras", str(rig), "--detections", str(det),
+                     "-o", str(scaled), "--no-progress", "--fix", "c2", "--height", str(h)]) == 0
+        calib = load_calibration(scaled)
+        assert np.allclose(calib.cameras["c2"].R, bumped.cameras["c2"].R)
+        centre, rot, s = _similarity_errors([calib.cameras[c.name] for c in true], true)
+        assert rot < 0.3 and centre < 0.03 and abs(s - 1) < 0.03, (rot, centre, s)
+
+
+def test_people_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from light3dpose_ros.calibrate.render import walkers_scene
+    rng = np.random.default_rng(3)
+    true = _people_rig(rng, 3)
+    scene = walkers_scene(rng, true, 3)
+    rig, det = tmp_path / "rig.yaml", tmp_path / "det.jsonl"
+    save_calibration(Calibration({c.name: c for c in true}), rig)
+    det.write_text("\n".join(scene.jsonl_lines()) + "\n")
+    base = ["calibrate", "people", "--cameras", str(rig), "--detections", str(det), "--no-progress"]
+    assert main([*base, "-o", str(det)]) == 2
+    assert "refusing to overwrite" in capsys.readouterr().err
+    assert main([*base, "-o", str(tmp_path / "o.yaml"), "--fix", "nope"]) == 2
+    assert "--fix nope: not a camera of the rig (c0, c1, c2)" in capsys.readouterr().err
+    empty = tmp_path / "empty.jsonl"
+    empty.write_text('{"stamp_ns": 0, "views": {"c0": []}}\n')
+    assert main(["calibrate", "people", "--cameras", str(rig), "--detections", str(empty),
+                 "-o", str(tmp_path / "o.yaml"), "--no-progress"]) == 2
+    assert "no person was seen by two cameras" in capsys.readouterr().err

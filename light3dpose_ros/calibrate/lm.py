@@ -59,9 +59,36 @@ def jacobian(fun: Residuals, x: np.ndarray, f0: np.ndarray, p: Pattern) -> csc_m
     return coo_matrix((data, (p.rows, p.cols)), shape=p.shape).tocsc()
 
 
+def schur_solve(A: csc_matrix, b: np.ndarray, head: int, block: int) -> np.ndarray:
+    """Solve A x = b where A's columns after `head` form independent blocks of `block` (the
+    points of a bundle adjustment): they are eliminated (Schur complement) and the small dense
+    system of the first `head` unknowns is solved."""
+    A = A.tocsr()
+    n = A.shape[0]
+    nb = (n - head) // block
+    Acc = A[:head, :head].toarray()
+    Acp = A[:head, head:].tocsr()
+    tail = A[head:, head:].tocoo()
+    same = tail.row // block == tail.col // block
+    blocks = np.zeros((nb, block, block))
+    np.add.at(blocks, (tail.row[same] // block, tail.row[same] % block, tail.col[same] % block),
+              tail.data[same])
+    inv = np.linalg.inv(blocks)                                   # (nb, block, block)
+    r = np.repeat(np.arange(nb * block).reshape(nb, block), block, axis=1).ravel()
+    c = np.tile(np.arange(nb * block).reshape(nb, block), (1, block)).ravel()
+    Binv = coo_matrix((inv.reshape(nb, -1).ravel(), (r, c)), shape=(nb * block, nb * block)).tocsr()
+    bc, bp = b[:head], b[head:]
+    S = Acc - (Acp @ Binv @ Acp.T).toarray()
+    xc = np.linalg.solve(S, bc - Acp @ (Binv @ bp)) if head else np.zeros(0)
+    xp = Binv @ (bp - Acp.T @ xc)
+    return np.r_[xc, xp]
+
+
 def robust_lm(fun: Residuals, x0: np.ndarray, pattern: Pattern, delta: float,
-              max_iter: int = 50, tol: float = 1e-10) -> LMResult:
-    """Minimise the Huber cost of the per-observation errors |(r_2i, r_2i+1)|."""
+              max_iter: int = 50, tol: float = 1e-10,
+              schur: tuple[int, int] | None = None) -> LMResult:
+    """Minimise the Huber cost of the per-observation errors |(r_2i, r_2i+1)|.
+    `schur` = (head, block): solve the steps by eliminating blocks after `head` columns."""
     x = np.asarray(x0, np.float64).copy()
     f = fun(x)
     err = np.linalg.norm(f.reshape(-1, 2), axis=1)
@@ -80,7 +107,8 @@ def robust_lm(fun: Residuals, x0: np.ndarray, pattern: Pattern, delta: float,
         d = np.where(d > 0, d, 1.0)
         improved = False
         for _ in range(10):
-            step = -spsolve(A + diags(lam * d), g)
+            damped = (A + diags(lam * d)).tocsc()
+            step = -(spsolve(damped, g) if schur is None else schur_solve(damped, g, *schur))
             x_new = x + step
             f_new = fun(x_new)
             err_new = np.linalg.norm(f_new.reshape(-1, 2), axis=1)
@@ -95,7 +123,7 @@ def robust_lm(fun: Residuals, x0: np.ndarray, pattern: Pattern, delta: float,
         rel = (cost - cost_new) / max(cost, 1e-300)
         small = np.linalg.norm(step) <= tol * (np.linalg.norm(x) + tol)
         x, f, err, cost = x_new, f_new, err_new, cost_new
-        lam = max(lam / 10.0, 1e-9)
+        lam = max(lam / 10.0, 1e-7)
         if rel < tol or small:
             converged = True
             break

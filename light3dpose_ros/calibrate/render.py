@@ -125,3 +125,71 @@ def board_scene(rng: np.random.Generator, board: Board, cameras: list[Camera],
                 continue                                # the camera sees the back of the sheet
             images[cam.name, f] = renderer.render(cam, R_cb, t_cb, rng)
     return BoardScene(cameras, poses, images)
+
+
+@dataclass
+class PeopleScene:
+    """Synthetic walkers seen by a rig: true joints (F, P, 14, 3) and per frame the 2D
+    detections, camera -> list of CMU14 (14, 3) x, y, score (NaN = missed)."""
+
+    cameras: list[Camera]
+    joints: np.ndarray
+    detections: list[dict[str, list[np.ndarray]]]
+    heights: list[float]                 # the walkers' standing heights (metres)
+
+    def jsonl_lines(self, stamp0_ns: int = 0, period_ns: int = 200_000_000) -> list[str]:
+        """The detections as lift's input lines (layout cmu14, score 0 = missing)."""
+        import json
+        lines = []
+        for f, views in enumerate(self.detections):
+            out = {}
+            for cam, people in views.items():
+                out[cam] = [{"layout": "cmu14", "keypoints": [
+                    [0.0, 0.0, 0.0] if not np.all(np.isfinite(k)) else [float(k[0]), float(k[1]),
+                                                                         float(k[2])]
+                    for k in p]} for p in people]
+            lines.append(json.dumps({"stamp_ns": stamp0_ns + f * period_ns, "views": out}))
+        return lines
+
+
+def walkers_scene(rng: np.random.Generator, cameras: list[Camera], frames: int,
+                  people: int = 3, noise_px: float = 3.0, miss: float = 0.10,
+                  false_rate: float = 0.05, fps: float = 5.0) -> PeopleScene:
+    """`people` walkers (synth/walkers.py) crossing a 5 x 5 m room; each camera reports every
+    joint in its image with Gaussian noise of `noise_px` (per axis), misses `miss` of them,
+    and adds false detections (a person somewhere else) at `false_rate` of its real ones."""
+    from ..synth.walkers import Walker
+    walkers = []
+    for _ in range(people):
+        pts = [tuple(rng.uniform(-2.5, 2.5, 2)) for _ in range(6)]
+        walkers.append(Walker(pts, speed=float(rng.uniform(0.9, 1.4)),
+                              height=float(rng.uniform(1.6, 1.9)),
+                              phase0=float(rng.uniform(0, 6.3))))
+    joints = np.stack([np.stack([w.joints(f / fps) for w in walkers]) for f in range(frames)])
+    dets: list[dict[str, list[np.ndarray]]] = []
+    for f in range(frames):
+        views: dict[str, list[np.ndarray]] = {}
+        for cam in cameras:
+            found = []
+            for p in range(people):
+                uv, front = cam.project(joints[f, p])
+                ok = front & cam.in_image(np.nan_to_num(uv, nan=-1e9)) & (rng.random(14) >= miss)
+                if ok.sum() < 4:
+                    continue
+                kp = np.full((14, 3), np.nan)
+                kp[ok, :2] = uv[ok] + rng.normal(0.0, noise_px, (int(ok.sum()), 2))
+                kp[ok, 2] = rng.uniform(0.5, 1.0, int(ok.sum()))
+                found.append(kp)
+            for _ in range(int(rng.poisson(false_rate * max(len(found), 1)))):
+                ghost = Walker([tuple(rng.uniform(-4, 4, 2)), tuple(rng.uniform(-4, 4, 2))])
+                uv, front = cam.project(ghost.joints(float(rng.uniform(0, 3))))
+                ok = front & cam.in_image(np.nan_to_num(uv, nan=-1e9))
+                if ok.sum() >= 6:
+                    kp = np.full((14, 3), np.nan)
+                    kp[ok, :2] = uv[ok]
+                    kp[ok, 2] = rng.uniform(0.3, 0.9, int(ok.sum()))
+                    found.append(kp)
+            rng.shuffle(found)
+            views[cam.name] = found
+        dets.append(views)
+    return PeopleScene(list(cameras), joints, dets, [w.height for w in walkers])
