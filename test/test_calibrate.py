@@ -11,7 +11,9 @@ import pytest
 import yaml
 
 from light3dpose_ros.calibrate.board import Board
-from light3dpose_ros.calibrate.render import BoardScene, board_scene
+from light3dpose_ros.calibrate.render import (BoardScene, board_rig, board_scene, people_rig,
+                                               perturbed, relative_errors, similarity_errors,
+                                               walkers_scene)
 from light3dpose_ros.calibrate.rig import RigError, Views, calibrate_rig
 from light3dpose_ros.cli import main
 from light3dpose_ros.geometry import Calibration, Camera, load_calibration, look_at, save_calibration
@@ -22,26 +24,11 @@ FRAMES = 33
 SIZE = (960, 720)
 
 
-def _rig(rng: np.random.Generator) -> list[Camera]:
-    """4 cameras on a 150 deg arc, 2 m from the middle, each with its own lens distortion."""
-    cams = []
-    for i, az in enumerate(np.radians([-70, -25, 20, 65])):
-        eye = np.array([2.0 * np.sin(az), -2.0 * np.cos(az), rng.uniform(1.5, 2.1)])
-        R, t = look_at(eye, [0.0, 0.0, 0.6])
-        f = rng.uniform(810, 930)
-        K = np.array([[f, 0, SIZE[0] / 2 + rng.normal(0, 8)],
-                      [0, f * 1.002, SIZE[1] / 2 + rng.normal(0, 8)], [0, 0, 1]])
-        dist = np.array([rng.uniform(-0.2, -0.05), rng.uniform(0, 0.08), rng.normal(0, 1e-3),
-                         rng.normal(0, 1e-3), 0.0])
-        cams.append(Camera(f"cam{i}", K, dist, R, t, *SIZE))
-    return cams
-
-
 @pytest.fixture(scope="module")
 def scene(tmp_path_factory: pytest.TempPathFactory) -> tuple[BoardScene, Path]:
     """The rendered session, also written as make-bag folders <cam>/<cam>_<frame>.png."""
     rng = np.random.default_rng(2)
-    sc = board_scene(rng, BOARD, _rig(rng), FRAMES)
+    sc = board_scene(rng, BOARD, board_rig(rng, SIZE), FRAMES)
     root = tmp_path_factory.mktemp("board") / "images"
     for cam in sc.cameras:
         (root / cam.name).mkdir(parents=True)
@@ -79,14 +66,8 @@ def test_board_recovers_intrinsics_relative_poses_and_world_frame(
         assert np.linalg.norm(e.center - c.center) < 0.005, c.name
     for r in res.reports:
         assert r.rms_after <= 0.3 and r.rms_after < r.rms_before, r
-    for i in range(4):
-        for j in range(i + 1, 4):
-            rel_est = est[i].R @ est[j].R.T
-            rel_true = sc.cameras[i].R @ sc.cameras[j].R.T
-            assert _angle(rel_est, rel_true) < 0.1, (i, j)
-            d_est = est[i].center - est[j].center
-            d_true = sc.cameras[i].center - sc.cameras[j].center
-            assert np.linalg.norm(d_est - d_true) < 0.005, (i, j)
+    rot, pos = relative_errors(est, sc.cameras)
+    assert rot < 0.1 and pos < 0.005, (rot, pos)
     assert not res.warnings
 
 
@@ -199,13 +180,9 @@ def test_chessboard_views_numbered_from_either_end(tmp_path: Path) -> None:
     views = Views([c.name for c in cams], [str(f) for f in range(10)],
                   {c.name: (640, 480) for c in cams}, found)
     res = calibrate_rig(board, views, intrinsics={c.name: c for c in cams})
-    est = [res.calibration.cameras[c.name] for c in cams]
-    for i in range(3):
-        for j in range(i + 1, 3):
-            assert _angle(est[i].R @ est[j].R.T, cams[i].R @ cams[j].R.T) < 0.2
-            # camera j's centre seen from camera i (the world frame's end is the board's choice)
-            assert np.linalg.norm(est[i].R @ (est[j].center - est[i].center)
-                                  - cams[i].R @ (cams[j].center - cams[i].center)) < 0.01
+    # the world frame's end of a chessboard is the board's choice: compare relative poses
+    rot, pos = relative_errors([res.calibration.cameras[c.name] for c in cams], cams)
+    assert rot < 0.2 and pos < 0.01, (rot, pos)
     assert all(r.rms_after < 0.5 for r in res.reports)
 
 
@@ -230,51 +207,16 @@ def test_intrinsics_from_camera_info_yaml(scene: tuple[BoardScene, Path], tmp_pa
 
 # --- calibrate people ---------------------------------------------------------------------------
 
-def _people_rig(rng: np.random.Generator, n: int) -> list[Camera]:
-    cams = []
-    for i in range(n):
-        az, r = 2 * np.pi * i / n + rng.normal(0, 0.2), rng.uniform(5.0, 6.5)
-        R, t = look_at([r * np.cos(az), r * np.sin(az), rng.uniform(2.0, 3.0)],
-                       [rng.normal(0, 0.5), rng.normal(0, 0.5), 0.9])
-        f = rng.uniform(900, 1100)
-        K = np.array([[f, 0, 640], [0, f, 360], [0, 0, 1.0]])
-        cams.append(Camera(f"c{i}", K, np.array([-0.05, 0.01, 0, 0, 0]), R, t, 1280, 720))
-    return cams
-
-
-def _perturbed(rng: np.random.Generator, cam: Camera, deg: float, metres: float) -> Camera:
-    from light3dpose_ros.calibrate.rig import rodrigues
-    axis, move = rng.normal(size=3), rng.normal(size=3)
-    R = rodrigues((np.radians(deg) * axis / np.linalg.norm(axis))[None])[0] @ cam.R
-    centre = cam.center + metres * move / np.linalg.norm(move)
-    return Camera(cam.name, cam.K, cam.dist, R, -R @ centre, cam.width, cam.height)
-
-
-def _similarity_errors(est: list[Camera], true: list[Camera]) -> tuple[float, float, float]:
-    """Largest centre (m) and rotation (deg) error after the best similarity (Umeyama); scale."""
-    A, B = np.array([e.center for e in est]), np.array([c.center for c in true])
-    A0, B0 = A - A.mean(0), B - B.mean(0)
-    U, S, Vt = np.linalg.svd(B0.T @ A0)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    Q = U @ D @ Vt
-    s = np.trace(np.diag(S) @ D) / np.sum(A0 ** 2)
-    d = B.mean(0) - s * Q @ A.mean(0)
-    centre = max(float(np.linalg.norm(s * Q @ e.center + d - c.center)) for e, c in zip(est, true))
-    rot = max(_angle(e.R @ Q.T, c.R) for e, c in zip(est, true))
-    return centre, rot, float(s)
-
-
 @pytest.mark.parametrize("n_cams", [4, 5])
 def test_people_refine_a_bumped_rig(n_cams: int, tmp_path: Path,
                                     capsys: pytest.CaptureFixture[str]) -> None:
     """Walkers seen with 3 px noise, 10 % missed joints, 5 % false detections; every camera
     off by 3 deg and 15 cm: back within 0.3 deg and 3 cm (after a similarity alignment)."""
-    from light3dpose_ros.calibrate.render import walkers_scene
     rng = np.random.default_rng(10 + n_cams)
-    true = _people_rig(rng, n_cams)
+    true = people_rig(rng, n_cams)
     scene = walkers_scene(rng, true, 50, people=3, noise_px=3.0, miss=0.10, false_rate=0.05)
-    bumped = Calibration({c.name: _perturbed(rng, c, 3.0, 0.15) for c in true})
-    centre0, rot0, _ = _similarity_errors(list(bumped.cameras.values()), true)
+    bumped = Calibration({c.name: perturbed(rng, c, 3.0, 0.15) for c in true})
+    centre0, rot0, _ = similarity_errors(list(bumped.cameras.values()), true)
     assert rot0 > 2.0 and centre0 > 0.05                      # the input is really off
     rig, det, out = tmp_path / "rig.yaml", tmp_path / "det.jsonl", tmp_path / "out.yaml"
     save_calibration(bumped, rig)
@@ -284,7 +226,7 @@ def test_people_refine_a_bumped_rig(n_cams: int, tmp_path: Path,
     text = capsys.readouterr().out
     assert "RMS after" in text and "(held)" in text
     refined = load_calibration(out)
-    centre, rot, _ = _similarity_errors([refined.cameras[c.name] for c in true], true)
+    centre, rot, _ = similarity_errors([refined.cameras[c.name] for c in true], true)
     assert rot < 0.3 and centre < 0.03, (rot, centre)
     c0 = refined.cameras["c0"]                                 # the held camera (--fix default)
     assert np.allclose(c0.R, bumped.cameras["c0"].R) and np.allclose(c0.t, bumped.cameras["c0"].t)
@@ -298,14 +240,13 @@ def test_people_refine_a_bumped_rig(n_cams: int, tmp_path: Path,
                      "-o", str(scaled), "--no-progress", "--fix", "c2", "--height", str(h)]) == 0
         calib = load_calibration(scaled)
         assert np.allclose(calib.cameras["c2"].R, bumped.cameras["c2"].R)
-        centre, rot, s = _similarity_errors([calib.cameras[c.name] for c in true], true)
+        centre, rot, s = similarity_errors([calib.cameras[c.name] for c in true], true)
         assert rot < 0.3 and centre < 0.03 and abs(s - 1) < 0.03, (rot, centre, s)
 
 
 def test_people_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from light3dpose_ros.calibrate.render import walkers_scene
     rng = np.random.default_rng(3)
-    true = _people_rig(rng, 3)
+    true = people_rig(rng, 3)
     scene = walkers_scene(rng, true, 3)
     rig, det = tmp_path / "rig.yaml", tmp_path / "det.jsonl"
     save_calibration(Calibration({c.name: c for c in true}), rig)

@@ -193,3 +193,77 @@ def walkers_scene(rng: np.random.Generator, cameras: list[Camera], frames: int,
             views[cam.name] = found
         dets.append(views)
     return PeopleScene(list(cameras), joints, dets, [w.height for w in walkers])
+
+
+# --- rigs and scores shared by the tests and bench/bench_calibrate.py ----------------------------
+
+def board_rig(rng: np.random.Generator, size: tuple[int, int] = (960, 720)) -> list[Camera]:
+    """4 cameras on a 150 deg arc 2 m from the middle, each with its own lens distortion."""
+    from ..geometry import look_at
+    cams = []
+    for i, az in enumerate(np.radians([-70, -25, 20, 65])):
+        eye = np.array([2.0 * np.sin(az), -2.0 * np.cos(az), rng.uniform(1.5, 2.1)])
+        R, t = look_at(eye, [0.0, 0.0, 0.6])
+        f = rng.uniform(0.84, 0.97) * size[0]
+        K = np.array([[f, 0, size[0] / 2 + rng.normal(0, 8)],
+                      [0, f * 1.002, size[1] / 2 + rng.normal(0, 8)], [0, 0, 1]])
+        dist = np.array([rng.uniform(-0.2, -0.05), rng.uniform(0, 0.08), rng.normal(0, 1e-3),
+                         rng.normal(0, 1e-3), 0.0])
+        cams.append(Camera(f"cam{i}", K, dist, R, t, *size))
+    return cams
+
+
+def people_rig(rng: np.random.Generator, n: int) -> list[Camera]:
+    """n 1280x720 cameras around a room, 5-6.5 m from its middle, 2-3 m high."""
+    from ..geometry import look_at
+    cams = []
+    for i in range(n):
+        az, r = 2 * np.pi * i / n + rng.normal(0, 0.2), rng.uniform(5.0, 6.5)
+        R, t = look_at([r * np.cos(az), r * np.sin(az), rng.uniform(2.0, 3.0)],
+                       [rng.normal(0, 0.5), rng.normal(0, 0.5), 0.9])
+        f = rng.uniform(900, 1100)
+        K = np.array([[f, 0, 640], [0, f, 360], [0, 0, 1.0]])
+        cams.append(Camera(f"c{i}", K, np.array([-0.05, 0.01, 0, 0, 0]), R, t, 1280, 720))
+    return cams
+
+
+def perturbed(rng: np.random.Generator, cam: Camera, deg: float, metres: float) -> Camera:
+    """The camera turned by `deg` about a random axis and moved `metres` in a random direction."""
+    from .rig import rodrigues
+    axis, move = rng.normal(size=3), rng.normal(size=3)
+    R = rodrigues((np.radians(deg) * axis / np.linalg.norm(axis))[None])[0] @ cam.R
+    centre = cam.center + metres * move / np.linalg.norm(move)
+    return Camera(cam.name, cam.K, cam.dist, R, -R @ centre, cam.width, cam.height)
+
+
+def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    return float(np.degrees(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1, 1))))
+
+
+def similarity_errors(est: list[Camera], true: list[Camera]) -> tuple[float, float, float]:
+    """Largest centre (m) and rotation (deg) error after the best similarity (Umeyama) of the
+    estimated centres onto the true ones, and its scale."""
+    A, B = np.array([e.center for e in est]), np.array([c.center for c in true])
+    A0, B0 = A - A.mean(0), B - B.mean(0)
+    U, S, Vt = np.linalg.svd(B0.T @ A0)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    Q = U @ D @ Vt
+    s = float(np.trace(np.diag(S) @ D) / np.sum(A0 ** 2))
+    d = B.mean(0) - s * Q @ A.mean(0)
+    centre = max(float(np.linalg.norm(s * Q @ e.center + d - c.center)) for e, c in zip(est, true))
+    rot = max(_angle_deg(e.R @ Q.T, c.R) for e, c in zip(est, true))
+    return centre, rot, s
+
+
+def relative_errors(est: list[Camera], true: list[Camera]) -> tuple[float, float]:
+    """Largest error of the cameras' poses relative to each other: rotation (deg) and the
+    position of one camera seen from another (m); independent of the world frame."""
+    rot, pos = 0.0, 0.0
+    for i in range(len(true)):
+        for j in range(len(true)):
+            if i == j:
+                continue
+            rot = max(rot, _angle_deg(est[i].R @ est[j].R.T, true[i].R @ true[j].R.T))
+            pos = max(pos, float(np.linalg.norm(est[i].R @ (est[j].center - est[i].center)
+                                                - true[i].R @ (true[j].center - true[i].center))))
+    return rot, pos
