@@ -261,3 +261,37 @@ def test_people_errors(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> No
     assert main(["calibrate", "people", "--cameras", str(rig), "--detections", str(empty),
                  "-o", str(tmp_path / "o.yaml"), "--no-progress"]) == 2
     assert "no person was seen by two cameras" in capsys.readouterr().err
+
+
+def test_board_from_a_bag(scene: tuple[BoardScene, Path], tmp_path: Path,
+                          capsys: pytest.CaptureFixture[str]) -> None:
+    """--bag: image topics are the cameras, our synchronizer makes the instants (partial sets:
+    a camera that did not see the board that instant sent no image)."""
+    from light3dpose_ros.bags.make_bag import camera_topics, image_msg
+    from light3dpose_ros.bags.types import COMPRESSED_IMAGE
+    from light3dpose_ros.bags.writer import BagWriter
+    sc, _ = scene
+    bag = tmp_path / "board.mcap"
+    frames = range(0, FRAMES, 2)
+    with BagWriter(bag) as w:
+        for c in sc.cameras:
+            w.add_topic(camera_topics(c.name, True)[0], COMPRESSED_IMAGE)
+        for f in frames:
+            for c in sc.cameras:
+                if (c.name, f) in sc.images:
+                    stamp = 10**9 + f * 200_000_000 + int(c.name[-1]) * 3_000_000   # 3 ms apart
+                    bgr = cv2.cvtColor(sc.images[c.name, f], cv2.COLOR_GRAY2BGR)
+                    w.write_msg(camera_topics(c.name, True)[0], stamp,
+                                image_msg(bgr, stamp, c.name, True, 97))
+    given = tmp_path / "intrinsics.yaml"
+    save_calibration(Calibration({c.name: c for c in sc.cameras}), given)
+    out = tmp_path / "rig.yaml"
+    assert main(["calibrate", "board", "--bag", str(bag), "-o", str(out), "--no-progress",
+                 "--intrinsics", str(given), "--world-frame", "0", *BOARD_ARGS]) == 0
+    assert "cam3" in capsys.readouterr().out
+    calib = load_calibration(out)
+    assert calib.image_topics["cam0"] == camera_topics("cam0", True)[0]
+    rot, pos = relative_errors([calib.cameras[c.name] for c in sc.cameras], sc.cameras)
+    assert rot < 0.2 and pos < 0.01, (rot, pos)
+    for c in sc.cameras:     # set 0 = frame 0, the board on the floor: the world frame
+        assert np.linalg.norm(calib.cameras[c.name].center - c.center) < 0.01

@@ -240,16 +240,22 @@ def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(Ra.T @ Rb) - 1) / 2, -1, 1))))
 
 
-def similarity_errors(est: list[Camera], true: list[Camera]) -> tuple[float, float, float]:
-    """Largest centre (m) and rotation (deg) error after the best similarity (Umeyama) of the
-    estimated centres onto the true ones, and its scale."""
+def similarity(est: list[Camera], true: list[Camera]) -> tuple[float, np.ndarray, np.ndarray]:
+    """The similarity X_true = s Q X_est + d that best maps the estimated camera centres onto
+    the true ones (Umeyama): s, Q, d."""
     A, B = np.array([e.center for e in est]), np.array([c.center for c in true])
     A0, B0 = A - A.mean(0), B - B.mean(0)
     U, S, Vt = np.linalg.svd(B0.T @ A0)
     D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
     Q = U @ D @ Vt
     s = float(np.trace(np.diag(S) @ D) / np.sum(A0 ** 2))
-    d = B.mean(0) - s * Q @ A.mean(0)
+    return s, Q, B.mean(0) - s * Q @ A.mean(0)
+
+
+def similarity_errors(est: list[Camera], true: list[Camera]) -> tuple[float, float, float]:
+    """Largest centre (m) and rotation (deg) error after the best similarity (Umeyama) of the
+    estimated centres onto the true ones, and its scale."""
+    s, Q, d = similarity(est, true)
     centre = max(float(np.linalg.norm(s * Q @ e.center + d - c.center)) for e, c in zip(est, true))
     rot = max(_angle_deg(e.R @ Q.T, c.R) for e, c in zip(est, true))
     return centre, rot, s
