@@ -11,7 +11,7 @@
    spread) are dropped (and counted) and it is solved again.
 3. The scale, which people cannot give, is the input rig's (the mean distance of the cameras
    from the held one), or the people's median standing height (`height`).
-Rounds of 1-2 repeat with the refined rig (association thresholds ASSOC_PX).
+Rounds of 1-2 repeat with the refined rig (association thresholds ASSOC).
 """
 from __future__ import annotations
 
@@ -28,14 +28,19 @@ from ..geometry import Calibration, Camera, distort_and_apply_k, triangulate
 from .lm import Pattern, robust_lm
 from .rig import rodrigues, rotvec
 
-ASSOC_PX = (80.0, 25.0, 15.0)
-"""Association threshold (median epipolar distance, px) of each round."""
+ASSOC = (0.12, 0.06, 0.03, 0.015)
+"""Association threshold of each round: the median epipolar distance as a fraction of the
+focal length (120, 60, 30, 15 px at f = 1000 px: a start much tighter than a few degrees of
+error, 0.05 f, lost the right pairs of cameras facing each other and converged elsewhere)."""
 MIN_COMMON_JOINTS = 5
 HUBER_PX = 5.0
 OUTLIER_PX = 12.0
 NOSE_ANKLE_FRACTION = 0.875
 """Nose to ankle over standing height (anthropometric tables: nose ~0.915, ankle ~0.04)."""
 NOSE, ANKLES = 1, (10, 13)
+MIN_PEOPLE = 100
+MIN_OBSERVATIONS = 300
+"""Below these (person-instants, joint observations of a camera) the result is flagged."""
 
 
 class PeopleError(ValueError):
@@ -61,6 +66,7 @@ class PeopleResult:
     points: int                  # triangulated joints in the last round
     scale: float                 # applied to the refined rig (1 = the solve's own)
     height: float                # median standing height of the people (metres, after scale)
+    warnings: list[str]
 
 
 def _normalized(cam: Camera, uv: np.ndarray) -> np.ndarray:
@@ -97,6 +103,7 @@ def associate(cams: list[Camera], xn: list[np.ndarray], threshold: float
 
     xn[v]: (P_v, 14, 2) normalized joints of view v's detections (NaN = missing)."""
     edges = []
+    costs: dict[tuple[tuple[int, int], tuple[int, int]], float] = {}
     for a in range(len(cams)):
         for b in range(a + 1, len(cams)):
             if not len(xn[a]) or not len(xn[b]):
@@ -109,30 +116,37 @@ def associate(cams: list[Camera], xn: list[np.ndarray], threshold: float
                     if ok.sum() < MIN_COMMON_JOINTS:
                         continue
                     cost = float(np.median(_epipolar_px(E, pa[ok], pb[ok], fa, fb)))
+                    costs[(a, i), (b, j)] = costs[(b, j), (a, i)] = cost
                     if cost < threshold:
                         edges.append((cost, (a, i), (b, j)))
     edges.sort(key=lambda e: e[0])
     owner: dict[tuple[int, int], int] = {}
     groups: list[dict[int, int]] = []
+
+    def fits(g: dict[int, int], h: dict[int, int]) -> bool:
+        """Two groups may merge: no view twice, every measured pair between them agrees."""
+        if set(g) & set(h):
+            return False
+        return all(costs.get(((v, d), (w, e)), 0.0) < threshold
+                   for v, d in g.items() for w, e in h.items())
     for _, u, w in edges:
-        gu, gw = owner.get(u), owner.get(w)
-        if gu is None and gw is None:
-            owner[u] = owner[w] = len(groups)
-            groups.append({u[0]: u[1], w[0]: w[1]})
-        elif gu is not None and gw is None:
-            if w[0] not in groups[gu]:
-                groups[gu][w[0]] = w[1]
-                owner[w] = gu
-        elif gw is not None and gu is None:
-            if u[0] not in groups[gw]:
-                groups[gw][u[0]] = u[1]
-                owner[u] = gw
-        elif gu is not None and gw is not None and gu != gw:
-            if not set(groups[gu]) & set(groups[gw]):
-                for v, d in groups[gw].items():
-                    groups[gu][v] = d
-                    owner[v, d] = gu
-                groups[gw] = {}
+        gu = groups[owner[u]] if u in owner else {u[0]: u[1]}
+        gw = groups[owner[w]] if w in owner else {w[0]: w[1]}
+        if gu is gw or not fits(gu, gw):
+            continue
+        if u in owner:
+            target = owner[u]
+            groups[target].update(gw)
+            if w in owner:
+                groups[owner[w]] = {}
+        elif w in owner:
+            target = owner[w]
+            groups[target].update(gu)
+        else:
+            target = len(groups)
+            groups.append({**gu, **gw})
+        for v, d in groups[target].items():
+            owner[v, d] = target
     return [g for g in groups if len(g) >= 2]
 
 
@@ -183,12 +197,21 @@ def _build(cams: list[Camera], frames: list[dict[int, list[np.ndarray]]], thresh
             persons)
 
 
+ANCHOR_PX_PER_M = 1000.0
+"""Weight of the scale anchor (see _Problem): 1 cm off costs as much as 10 px."""
+
+
 @dataclass
 class _Problem:
+    """Camera pose changes (all but `fixed`) and points; plus one residual pair holding the
+    distance of camera `anchor` from the fixed one: people fix no scale, and without it the
+    solve can shrink the rig towards a point (seen with bad early associations)."""
+
     cams: list[Camera]
     obs: _Obs
     fixed: int
     n_points: int
+    anchor: int = -1
 
     def residuals(self, x: np.ndarray) -> np.ndarray:
         """Pixels minus observations; the camera poses of x are changes to the starting ones:
@@ -204,10 +227,19 @@ class _Problem:
             Xc = X[self.obs.point[rows]] @ R.T + t
             z = np.where(np.abs(Xc[:, 2]) < 1e-6, 1e-6, Xc[:, 2])
             out[rows] = distort_and_apply_k(Xc[:, :2] / z[:, None], cam.K, cam.dist)
-        return (out - self.obs.uv).ravel()
+        res = (out - self.obs.uv).ravel()
+        if self.anchor < 0:
+            return res
+        i = self.anchor
+        c = -(dR[i] @ self.cams[i].R).T @ (dR[i] @ self.cams[i].t + pose[i, 3:])
+        d = np.linalg.norm(c - self.cams[self.fixed].center) - self._d0
+        return np.r_[res, ANCHOR_PX_PER_M * d, 0.0]
 
     def __post_init__(self) -> None:
         self._rows = [np.flatnonzero(self.obs.cam == i) for i in range(len(self.cams))]
+        if self.anchor >= 0:
+            self._d0 = float(np.linalg.norm(self.cams[self.anchor].center
+                                            - self.cams[self.fixed].center))
 
     def pattern(self) -> Pattern:
         C, M = len(self.cams), len(self.obs.cam)
@@ -221,9 +253,13 @@ class _Problem:
             for j in range(3):
                 rows.append(2 * np.arange(M) + k)
                 cols.append(6 * (C - 1) + 3 * self.obs.point + j)
+        if self.anchor >= 0:
+            ca = self.anchor - (self.anchor > self.fixed)
+            rows.append(np.full(6, 2 * M))
+            cols.append(6 * ca + np.arange(6))
         groups = np.r_[np.tile(np.arange(6), C - 1), 6 + np.tile(np.arange(3), self.n_points)]
         return Pattern(np.concatenate(rows), np.concatenate(cols), groups.astype(int),
-                       (2 * M, 6 * (C - 1) + 3 * self.n_points))
+                       (2 * M + (2 if self.anchor >= 0 else 0), 6 * (C - 1) + 3 * self.n_points))
 
     def cameras(self, x: np.ndarray) -> list[Camera]:
         C = len(self.cams)
@@ -238,10 +274,12 @@ def _solve(cams: list[Camera], points: np.ndarray, obs: _Obs, fixed: int, max_it
     """Bundle adjustment with one outlier pass: cameras, points, dropped observations."""
     dropped = np.zeros(len(obs.cam), bool)
     x = np.r_[np.zeros(6 * (len(cams) - 1)), points.ravel()]
+    far = [float(np.linalg.norm(c.center - cams[fixed].center)) for c in cams]
+    anchor = int(np.argmax(far))
     for _ in range(2):
         keep = ~dropped
         prob = _Problem(cams, _Obs(obs.cam[keep], obs.point[keep], obs.uv[keep]), fixed,
-                        len(points))
+                        len(points), anchor)
         x = robust_lm(prob.residuals, x, prob.pattern(), HUBER_PX, max_iter=max_iter, tol=1e-9,
                       schur=(6 * (len(cams) - 1), 3)).x
         full = _Problem(cams, obs, fixed, len(points))
@@ -299,14 +337,15 @@ def refine_from_people(calib: Calibration, frames: list[dict[str, list[np.ndarra
     input_cams = [calib.cameras[n] for n in names]
     cams = list(input_cams)
     first_errors: tuple[np.ndarray, _Obs] | None = None
-    for k, threshold in enumerate(tqdm(ASSOC_PX, desc="refine", unit="round",
-                                       disable=not progress)):
+    focal = float(np.median([c.K[0, 0] for c in input_cams]))
+    for k, frac in enumerate(tqdm(ASSOC, desc="refine", unit="round", disable=not progress)):
+        threshold = frac * focal
         points, obs, n_people, persons = _build(cams, idx_frames, threshold)
         if first_errors is None:
             first_errors = (_errors(input_cams, points, obs), obs)
         # the early rounds only need a rig good enough for the next association
         cams, points, dropped = _solve(cams, points, obs, fixed,
-                                       30 if k == len(ASSOC_PX) - 1 else 8)
+                                       30 if k == len(ASSOC) - 1 else 8)
     assert first_errors is not None
     seen = np.bincount(obs.cam[~dropped], minlength=len(names))
     lonely = [names[i] for i in range(len(names)) if seen[i] == 0]
@@ -341,7 +380,16 @@ def refine_from_people(calib: Calibration, frames: list[dict[str, list[np.ndarra
                                     int(((obs.cam == i) & dropped).sum())))
     out = Calibration({c.name: c for c in cams}, calib.space, dict(calib.image_topics),
                       dict(calib.camera_info_topics), "calibrate people")
-    return PeopleResult(out, reports, n_people, len(points), s, h_raw * s)
+    warnings = []
+    if n_people < MIN_PEOPLE:
+        warnings.append(f"only {n_people} person-instants seen by two or more cameras: the "
+                        f"refinement rests on few joints (a few hundred instants, people "
+                        "walking all over the space, make it trustworthy)")
+    for r in reports:
+        if r.observations < MIN_OBSERVATIONS:
+            warnings.append(f"camera {r.name}: only {r.observations} joint observations; its "
+                            "pose is weakly determined")
+    return PeopleResult(out, reports, n_people, len(points), s, h_raw * s, warnings)
 
 
 def _rms(e: np.ndarray) -> float:
@@ -390,18 +438,62 @@ def read_detections(path: Path, calib: Calibration, min_score: float
     return frames
 
 
+def detections_from_bag(path: Path, calib: Calibration, progress: bool = True,
+                        device: str = "cpu") -> list[dict[str, list[np.ndarray]]]:
+    """Our 2D stage (the pretrained network, OpenPose-style grouping with sub-pixel peaks) on
+    every synchronized set of the bag -> per set, camera -> CMU14 (14, 3) image pixels."""
+    from ..config import Views2DConfig
+    from ..views2d import Views2D, group_skeletons_2d, map_to_image_points
+    from .sources import scan_bag
+    source = scan_bag(path, calibration=calib)
+    net = Views2D(Views2DConfig(), device)
+    frames: dict[str, dict[str, list[np.ndarray]]] = {}
+
+    def visit(cam: str, frame: str, bgr: np.ndarray) -> None:
+        heat, paf, a = net([bgr])[0]
+        people = []
+        for p in group_skeletons_2d(heat, paf):
+            kp = p.copy()
+            kp[:, :2] = map_to_image_points(_subpixel(heat, p[:, :2]), a)
+            people.append(kp)
+        frames.setdefault(frame, {})[cam] = people
+    keys = source.read(visit, progress, grey=False)
+    return [frames.get(k, {}) for k in keys]
+
+
+def _subpixel(heat: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """Integer map peaks (14, 2; NaN = missing) moved to the vertex of a parabola through
+    each peak and its neighbours, per axis (a stride-8 map pixel is 8+ image pixels)."""
+    out = uv.copy()
+    h, w = heat.shape[1:]
+    for j in range(len(uv)):
+        if not np.all(np.isfinite(uv[j])):
+            continue
+        u, v = int(uv[j, 0]), int(uv[j, 1])
+        m = heat[j]
+        if 0 < u < w - 1:
+            den = m[v, u - 1] - 2 * m[v, u] + m[v, u + 1]
+            out[j, 0] += 0.5 * (m[v, u - 1] - m[v, u + 1]) / den if den < 0 else 0.0
+        if 0 < v < h - 1:
+            den = m[v - 1, u] - 2 * m[v, u] + m[v + 1, u]
+            out[j, 1] += 0.5 * (m[v - 1, u] - m[v + 1, u]) / den if den < 0 else 0.0
+    return out
+
+
 def run_people(args: argparse.Namespace) -> int:
     from ..geometry import load_calibration, save_calibration
     from ..outfiles import refuse_same
-    if args.bag:
-        raise PeopleError("--bag: running the 2D stage on a bag is not available yet; give "
-                          "--detections (lift's JSONL) from any 2D detector")
-    refuse_same(args.output, [args.cameras, args.detections], "-o")
+    refuse_same(args.output, [p for p in (args.cameras, args.detections, args.bag) if p], "-o")
     calib = load_calibration(args.cameras)
-    frames = read_detections(Path(args.detections), calib, args.min_score)
+    if args.bag:
+        frames = detections_from_bag(Path(args.bag), calib, not args.no_progress)
+    else:
+        frames = read_detections(Path(args.detections), calib, args.min_score)
     fix = args.fix or next(iter(calib.cameras))
     result = refine_from_people(calib, frames, fix, args.height, progress=not args.no_progress)
     save_calibration(result.calibration, args.output)
     print(format_report(result, fix))
+    for w in result.warnings:
+        print(f"warning: {w}", file=sys.stderr)
     print(f"wrote {args.output}: {len(result.calibration.cameras)} cameras")
     return 0

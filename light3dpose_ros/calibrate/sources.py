@@ -11,10 +11,13 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
+from typing import TYPE_CHECKING, Callable, Iterable, Sequence
 
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..geometry import Calibration
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 SYNC_SLOP_S = 0.02          # images of one instant: stamps within 20 ms
@@ -106,9 +109,9 @@ class BagImages:
     def count(self) -> int:
         return sum(self.counts.values())
 
-    def read(self, visit: Visit, progress: bool = True) -> list[str]:
-        """Visit the images set by set (frame key = the set's index, 6 digits); returns the
-        frame keys."""
+    def read(self, visit: Visit, progress: bool = True, grey: bool = True) -> list[str]:
+        """Visit the images set by set (frame key = the set's index, 6 digits; grey, or BGR
+        with grey=False); returns the frame keys."""
         from tqdm import tqdm
 
         from ..bags.reader import BagReader
@@ -122,7 +125,7 @@ class BagImages:
             frames.append(key)
             for cam, (msgtype, msg) in s.items.items():
                 bgr = decode_image(msg, msgtype)
-                visit(cam, key, cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY))
+                visit(cam, key, cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if grey else bgr)
         sync = ApproximateTimeSynchronizer(self.cameras, queue_size=30, slop=SYNC_SLOP_S,
                                            min_cameras=1, callback=on_set)
         by_topic = {t: c for c, t in self.topics.items()}
@@ -141,10 +144,20 @@ class BagImages:
         return frames
 
 
-def scan_bag(path: str | Path, cameras: Sequence[str] | None = None) -> BagImages:
+def scan_bag(path: str | Path, cameras: Sequence[str] | None = None,
+             calibration: "Calibration | None" = None) -> BagImages:
+    """The bag's image topics; with a calibration, its cameras' topics (found as replay finds
+    them: the file's image_topic, else a topic naming the camera)."""
     from ..bags.reader import BagReader
+    from ..bags.topics import find_camera_topics
     from ..bags.types import IMAGE, IMAGE_TYPES
     with BagReader(path) as reader:
+        if calibration is not None:
+            found = find_camera_topics(reader.topics, list(calibration.cameras), calibration,
+                                       str(path))
+            return BagImages(Path(path), {c: t.image for c, t in found.items()},
+                             {t.image: t.image_type for t in found.values()},
+                             {c: reader.counts.get(t.image, 0) for c, t in found.items()})
         images = {t: m for t, m in reader.topics.items() if m in IMAGE_TYPES}
         topics: dict[str, str] = {}
         for topic in sorted(images, key=lambda t: (images[t] != IMAGE, t)):  # raw before compressed
