@@ -111,6 +111,7 @@ def bench_lift(seed: int, frames: int) -> str:
             preds = [sc * p @ Q.T + d for p in preds]
             m = evaluate(preds, list(scene.joints))
             out.append(f"{label} PCP {100 * m['pcp']:.1f} % MPJPE {100 * m['mpjpe']:.1f} cm "
+                       f"{m['n_pred']} people found of {m['n_gt']} "
                        f"({time.perf_counter() - t0:.0f} s)")
     return f"lift   seed {seed} 5 cams {frames} frames: " + ";  ".join(out)
 

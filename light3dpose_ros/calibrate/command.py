@@ -14,7 +14,11 @@ Board options: --board charuco --squares 7x5 --square-size 0.08 --marker-size 0.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import threading
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +26,7 @@ import numpy as np
 
 from ..geometry import Camera
 from ..outfiles import refuse_same
-from .board import Board, parse_squares
+from .board import Board, Detection, parse_squares
 
 PRINT_DPI = 300
 
@@ -203,19 +207,35 @@ def _calibrate_board(args: argparse.Namespace) -> int:
         args.bag, args.cameras)
     cameras = source.cameras
     intrinsics = _load_intrinsics(args.intrinsics, cameras) if args.intrinsics else None
-    detector = board.detector()
-    views = Views(cameras, [], {}, {}, {c: 0 for c in cameras})
+    local = threading.local()          # one OpenCV detector per thread
 
-    def visit(cam: str, frame: str, gray: np.ndarray) -> None:
-        size = (gray.shape[1], gray.shape[0])
-        if views.sizes.setdefault(cam, size) != size:
-            raise ValueError(f"camera {cam!r}: frame {frame} is {size[0]}x{size[1]}, its "
-                             f"earlier images {views.sizes[cam][0]}x{views.sizes[cam][1]}")
-        views.images[cam] += 1
-        det = detector(gray)
-        if det is not None:
-            views.detections[cam, frame] = det
-    frames = source.read(visit, progress=not args.no_progress)
+    def detect(gray: np.ndarray) -> Detection | None:
+        if not hasattr(local, "detector"):
+            local.detector = board.detector()
+        return local.detector(gray)
+    views = Views(cameras, [], {}, {}, {c: 0 for c in cameras})
+    # detection releases the GIL: a few threads, and a short queue so images do not pile up
+    workers = max(1, min(4, os.cpu_count() or 1))
+    pending: deque[tuple[str, str, Future[Detection | None]]] = deque()
+
+    def collect(limit: int) -> None:
+        while len(pending) > limit:
+            cam, frame, fut = pending.popleft()
+            det = fut.result()
+            if det is not None:
+                views.detections[cam, frame] = det
+
+    with ThreadPoolExecutor(workers) as pool:
+        def visit(cam: str, frame: str, gray: np.ndarray) -> None:
+            size = (gray.shape[1], gray.shape[0])
+            if views.sizes.setdefault(cam, size) != size:
+                raise ValueError(f"camera {cam!r}: frame {frame} is {size[0]}x{size[1]}, its "
+                                 f"earlier images {views.sizes[cam][0]}x{views.sizes[cam][1]}")
+            views.images[cam] += 1
+            pending.append((cam, frame, pool.submit(detect, gray)))
+            collect(2 * workers)
+        frames = source.read(visit, progress=not args.no_progress)
+        collect(0)
     views.frames = source.frames if args.images else frames
     result = calibrate_rig(board, views, intrinsics, args.refine_intrinsics, args.world_frame,
                            args.world_height, args.free_k3)
