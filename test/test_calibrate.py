@@ -156,6 +156,11 @@ def test_print_board_is_detectable_and_true_to_size(tmp_path: Path) -> None:
     assert main(["calibrate", "print-board", "-o", str(pdf), "--dpi", "100", *BOARD_ARGS]) == 0
     assert pdf.read_bytes()[:4] == b"%PDF"
     assert main(["calibrate", "print-board", "-o", str(tmp_path / "b.txt")]) == 2
+    chess = tmp_path / "chess.png"
+    assert main(["calibrate", "print-board", "-o", str(chess), "--dpi", "100", "--board",
+                 "chessboard", "--squares", "9x6", "--square-size", "0.04"]) == 0
+    det = Board("chessboard", (9, 6), 0.04).detector()(cv2.imread(str(chess)))
+    assert det is not None and len(det.ids) == 8 * 5
 
 
 def test_chessboard_views_numbered_from_either_end(tmp_path: Path) -> None:
