@@ -9,10 +9,9 @@ board:  the rendered 4-camera session of test_calibrate (33 instants, ChArUco 7x
 people: walkers seen by 4 and 5 cameras (3 px noise, 10 % missed joints, 5 % false
         detections), every camera off by 3 deg / 15 cm: rotation (deg) and centre (cm) errors
         after a similarity alignment, before and after, seconds.
-lift:   lift (--no-track) of the same detections on the true, the bumped and the refined rig:
-        PCP (%) and MPJPE (cm) against the true joints, each rig's output mapped into the true
-        world by the similarity of its camera centres onto the true ones (a refined rig keeps the
-        held camera's world, which the bump moved).
+lift:   lift (--no-track) of the same detections on the true, the bumped and the refined rig
+        (5 cameras; here the held camera is the trusted one, not bumped, so the refined rig's
+        world is the true one up to its scale): PCP (%) and MPJPE (cm) against the true joints.
 """
 from __future__ import annotations
 
@@ -29,7 +28,7 @@ from light3dpose_ros.calibrate.board import Board  # noqa: E402
 from light3dpose_ros.calibrate.people import refine_from_people  # noqa: E402
 from light3dpose_ros.calibrate.render import (PeopleScene, board_rig, board_scene,  # noqa: E402
                                                people_rig, perturbed, relative_errors,
-                                               similarity, similarity_errors, walkers_scene)
+                                               similarity_errors, walkers_scene)
 from light3dpose_ros.calibrate.rig import Views, calibrate_rig  # noqa: E402
 from light3dpose_ros.geometry import Calibration  # noqa: E402
 
@@ -62,12 +61,16 @@ def bench_board(seed: int) -> str:
             f"{1000 * world:.2f} mm  {len(sc.images)} images  {secs:.1f} s")
 
 
-def people_case(seed: int, n_cams: int, frames: int = 50
+def people_case(seed: int, n_cams: int, frames: int = 50, trusted_first: bool = False
                 ) -> tuple[PeopleScene, Calibration, Calibration, float]:
+    """trusted_first: the first camera (the held one) keeps its true pose; the world of the
+    refined rig is then the true one, up to the scale."""
     rng = np.random.default_rng(seed)
     true = people_rig(rng, n_cams)
     scene = walkers_scene(rng, true, frames)
     bumped = Calibration({c.name: perturbed(rng, c, 3.0, 0.15) for c in true})
+    if trusted_first:
+        bumped.cameras[true[0].name] = true[0]
     t0 = time.perf_counter()
     res = refine_from_people(bumped, scene.detections)
     return scene, bumped, res.calibration, time.perf_counter() - t0
@@ -88,7 +91,7 @@ def bench_lift(seed: int, frames: int) -> str:
     from light3dpose_ros.cli import main
     from light3dpose_ros.eval.metrics import evaluate
     from light3dpose_ros.geometry import save_calibration
-    scene, bumped, refined, _ = people_case(seed, 5, frames)
+    scene, bumped, refined, _ = people_case(seed, 5, frames, trusted_first=True)
     true = Calibration({c.name: c for c in scene.cameras})
     out = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -105,10 +108,6 @@ def bench_lift(seed: int, frames: int) -> str:
                 people = json.loads(line)["people"]
                 preds.append(np.array([[j[:3] if j is not None else [np.nan] * 3
                                         for j in p["joints"]] for p in people]).reshape(-1, 14, 3))
-            # each rig has its own world (the held camera's gauge): predictions are mapped
-            # into the true world by the similarity of the rig's centres onto the true ones
-            sc, Q, d = similarity([calib.cameras[c.name] for c in scene.cameras], scene.cameras)
-            preds = [sc * p @ Q.T + d for p in preds]
             m = evaluate(preds, list(scene.joints))
             out.append(f"{label} PCP {100 * m['pcp']:.1f} % MPJPE {100 * m['mpjpe']:.1f} cm "
                        f"{m['n_pred']} people found of {m['n_gt']} "

@@ -73,8 +73,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    "trades off against the focal length unless views reach the image corners)")
     b.add_argument("--world-frame", default=None, metavar="N",
                    help="the frame whose board defines the world (default: the one seen by the "
-                   "most cameras): origin at its first inner corner, x along its squares' first "
-                   "axis, z out of its printed face (a board face up on the floor: z up)")
+                   "most cameras; with --bag the N-th synchronized set, from 0): origin at its "
+                   "first inner corner, x along its squares' first axis, z out of its printed "
+                   "face (a board face up on the floor: z up)")
     b.add_argument("--world-height", type=float, default=0.0, metavar="H",
                    help="the board's height above the floor in metres (a board on a table: the "
                    "world origin goes H below it)")
