@@ -93,6 +93,15 @@ def test_given_intrinsics_are_held(scene: tuple[BoardScene, Path], views: Views)
         assert np.array_equal(e.K, c.K) and np.array_equal(e.dist, c.dist)
         assert np.linalg.norm(e.center - c.center) < 0.005
     assert all(r.intrinsics_rms is None for r in res.reports)
+    # given intrinsics 1 % off: held, they cost accuracy; --refine-intrinsics mends them
+    off = {c.name: c.with_intrinsics(c.K * [[1.01], [1.01], [1]], c.dist, c.width, c.height)
+           for c in sc.cameras}
+    held = calibrate_rig(BOARD, views, intrinsics=off, world_frame="0")
+    mended = calibrate_rig(BOARD, views, intrinsics=off, refine_intrinsics=True, world_frame="0")
+    for c in sc.cameras:
+        assert held.calibration.cameras[c.name].K[0, 0] == off[c.name].K[0, 0]
+        assert abs(mended.calibration.cameras[c.name].K[0, 0] / c.K[0, 0] - 1) < 0.005
+    assert max(r.rms_after for r in mended.reports) < max(r.rms_after for r in held.reports)
 
 
 def test_cli_writes_the_rig_yaml_and_png(scene: tuple[BoardScene, Path], tmp_path: Path,
