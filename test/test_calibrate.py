@@ -33,7 +33,7 @@ def scene(tmp_path_factory: pytest.TempPathFactory) -> tuple[BoardScene, Path]:
     for cam in sc.cameras:
         (root / cam.name).mkdir(parents=True)
     for (name, f), img in sc.images.items():
-        cv2.imwrite(str(root / name / f"{name}_{f:04d}.png"), img)
+        cv2.imwrite(str(root / name / f"{name}_{f:04d}.png"), img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
     return sc, root
 
 
