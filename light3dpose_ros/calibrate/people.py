@@ -2,12 +2,13 @@
 
 1. Per instant, people are associated across views with the current rig: the cost of two
    detections in two views is the median symmetric epipolar distance (pixels) of their
-   common joints; pairs are merged cheapest first (union-find, at most one detection per view
-   in a person) up to a threshold that starts loose (a rig off by degrees) and tightens as the
-   rig improves.
+   common joints; pairs are merged cheapest first (at most one detection per view in a person,
+   and only groups whose every measured pair agrees) up to a threshold that starts loose (a rig
+   off by degrees) and tightens as the rig improves.
 2. Every joint seen by >= 2 views of a person is triangulated and becomes a variable of one
    bundle adjustment with the camera poses (Huber loss, sparse Levenberg-Marquardt, lm.py);
-   one camera is held (the gauge); observations off by more than max(12 px, 4 x the robust
+   one camera is held and one residual holds the farthest camera's distance from it (the
+   gauge; people give no scale); observations off by more than max(12 px, 4 x the robust
    spread) are dropped (and counted) and it is solved again.
 3. The scale, which people cannot give, is the input rig's (the mean distance of the cameras
    from the held one), or the people's median standing height (`height`).
@@ -30,8 +31,9 @@ from .rig import rodrigues, rotvec
 
 ASSOC = (0.12, 0.06, 0.03, 0.015)
 """Association threshold of each round: the median epipolar distance as a fraction of the
-focal length (120, 60, 30, 15 px at f = 1000 px: a start much tighter than a few degrees of
-error, 0.05 f, lost the right pairs of cameras facing each other and converged elsewhere)."""
+focal length (120, 60, 30, 15 px at f = 1000 px). A tighter start (0.05 f on two seeds of
+four, 0.08 f on one) lost the right pairs of cameras facing each other after a 3 deg bump and
+converged elsewhere."""
 MIN_COMMON_JOINTS = 5
 HUBER_PX = 5.0
 OUTLIER_PX = 12.0
