@@ -19,7 +19,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "method": ("model", "decode", "synth", "split"),
     "inference": ("views2d", "runtime", "estimator", "sync", "tracker", "node_core", "media"),
     "tools": ("tools", "eval", "train", "mocap"),
-    "shells": ("ros", "bags", "standalone", "cli"),
+    "shells": ("ros", "bags", "standalone", "calibrate", "cli"),
 }
 ORDER = list(LAYERS)
 ROS_ROOTS = {"rclpy", "rosidl_runtime_py", "builtin_interfaces", "std_msgs", "sensor_msgs",
