@@ -19,6 +19,7 @@ T = TypeVar("T")
 
 
 BACKENDS = ("auto", "torch", "openvino", "onnxruntime")   # estimator.backend (runtime/backends.py)
+SPEEDS = ("auto", "full", "balanced", "fast")             # estimator.speed (runtime/speed.py)
 
 
 class ConfigError(ValueError):

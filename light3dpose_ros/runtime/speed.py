@@ -22,7 +22,8 @@ import math
 from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 
-SPEEDS = ("auto", "full", "balanced", "fast")
+from ..config import SPEEDS
+
 FULL_INPUT = (656, 368)
 # 2D inputs tried by `input_for_rig`, smallest first (multiples of 8, about 16:9 like cameras)
 INPUT_LADDER: tuple[tuple[int, int], ...] = ((368, 208), (432, 240), (496, 280), (576, 320),

@@ -41,7 +41,7 @@ from typing import Any, BinaryIO, TextIO
 
 import numpy as np
 
-from ..config import BACKENDS
+from ..config import BACKENDS, SPEEDS
 from ..layout import LAYOUT_SIZES, LayoutError, to_cmu14
 
 LIFT_LAYOUTS = ("coco18", "coco17", "body25", "cmu14")
@@ -87,6 +87,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--precision", default=None, choices=("auto", "fp32", "bf16"))
     p.add_argument("--backend", default=None, choices=BACKENDS,
                    help="runs the V2V (default: the config's, auto = OpenVINO on CPUs)")
+    p.add_argument("--speed", default=None, choices=SPEEDS,
+                   help="estimator.speed (default: the config's): fast = the V2V in int8 "
+                   "(OpenVINO), about 2x faster, opt-in (docs/performance.md)")
     p.add_argument("--min-score", type=float, default=0.05,
                    help="keypoints with a lower score are missing (default 0.05)")
     p.add_argument("--max-people", type=int, default=DEFAULT_MAX_PEOPLE,
@@ -201,6 +204,7 @@ def build_estimator(args: argparse.Namespace, calib: Any) -> Any:
     cfg.device = args.device or cfg.device
     cfg.precision = args.precision or cfg.precision
     cfg.backend = args.backend or cfg.backend
+    cfg.speed = args.speed or cfg.speed
     cfg.tracker.enabled = cfg.tracker.enabled and not args.no_track
     from ..model.voxels import MAX_SPACE_SIZE
     if args.space_center is not None and not all(math.isfinite(c) for c in args.space_center):
