@@ -93,6 +93,9 @@ def test_openvino_bf16_skeletons_agree_with_torch_fp32(calib) -> None:
     fp32 = Estimator(config(), cams).fuse(maps, 0)
     bf16_est = Estimator(config(backend="openvino", precision="bf16"), cams)
     assert "backend openvino" in bf16_est.describe() and "bf16" in bf16_est.describe()
+    # OpenVINO runs bf16 only where the CPU has native bf16 (else f32, and its name says so)
+    from light3dpose_ros.runtime.cpu import has_bf16
+    assert bf16_est._net_runner.name.endswith("bf16") == has_bf16()
     bf16 = bf16_est.fuse(maps, 0)
     assert len(fp32) == len(bf16) == 3
     for sa in fp32:

@@ -313,6 +313,15 @@ def openvino_core() -> Any:
         return _OV_CORE[0]
 
 
+_WARNED: set[str] = set()
+
+
+def _warn_once(message: str) -> None:
+    if message not in _WARNED:
+        _WARNED.add(message)
+        LOG.warning("%s", message)
+
+
 class OpenVINORunner(_PerThreadCount):
     """OpenVINO on the CPU: LATENCY hint, one stream, no core pinning (the CPU is shared with
     torch and ROS threads), one reused infer request per compiled model, inputs not copied.
@@ -329,6 +338,12 @@ class OpenVINORunner(_PerThreadCount):
         self.core = openvino_core()
         self.path = str(onnx_path)
         self.hint = "bf16" if precision == "bf16" else "f32"
+        from .cpu import has_bf16
+        if self.hint == "bf16" and not has_bf16():
+            # CPUs without native bf16 (AVX2; an ONEDNN_MAX_CPU_ISA cap below it) have no bf16
+            # kernels: OpenVINO either runs f32 silently or, capped, fails to build its nodes
+            _warn_once("OpenVINO runs f32 here: bf16 needs native bf16 (AMX or AVX-512 BF16)")
+            self.hint = "f32"
         self.name = f"OpenVINO {ov.__version__.split('-')[0]} {self.hint}"
         self.per_item = per_item
         super().__init__(threads)
