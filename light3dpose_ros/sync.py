@@ -374,23 +374,3 @@ class ClockWatch:
                 lines.append(f"camera {camera}: stamps {abs(offset) / 1e9:.3f} s {kind} the "
                              f"rig's (median camera); its images cannot join sets while so")
         return lines
-        streams = sync.stream_stats()
-        for camera, offset in offsets.items():
-            if abs(offset) <= self.limit_ns:
-                self._since.pop(camera, None)
-                continue
-            st = streams[camera]
-            others = sum(v["used"] for n, v in streams.items() if n != camera)
-            first = self._since.setdefault(camera, (st["used"], st["received"], others))
-            if st["used"] > first[0]:             # it still joins sets: arrival, not its clock
-                self._since[camera] = (st["used"], st["received"], others)
-                continue
-            if (others - first[2] < self.confirm
-                    and st["received"] - first[1] < 2 * sync.queue_size):
-                continue
-            kind = "ahead of" if offset > 0 else "behind"
-            if (camera, kind) not in self.warned:
-                self.warned.add((camera, kind))
-                lines.append(f"camera {camera}: stamps {abs(offset) / 1e9:.3f} s {kind} the "
-                             f"rig's (median camera); its images cannot join sets while so")
-        return lines
