@@ -31,7 +31,8 @@ import torch
 from light3dpose_ros.config import Views2DConfig
 from light3dpose_ros.layout import CMU14_JOINTS, CMU14_LIMBS
 from light3dpose_ros.model import tfpose_weights as tw
-from light3dpose_ros.views2d import Views2D, cpu_has_amx, find_peaks, limb_score
+from light3dpose_ros.runtime.cpu import has_amx
+from light3dpose_ros.views2d import Views2D, find_peaks, limb_score
 
 DEMO = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
 
@@ -195,7 +196,7 @@ def main() -> None:
     names, images = demo_images(limit=args.views)
     print(f"torch {torch.__version__}, OpenCV {cv2.__version__}, {args.threads} thread(s), "
           f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(default)')}, "
-          f"AMX bf16: {cpu_has_amx()}, load {os.getloadavg()[0]:.1f}, views: {' '.join(names)}")
+          f"AMX bf16: {has_amx()}, load {os.getloadavg()[0]:.1f}, views: {' '.join(names)}")
     views, fast = Views2D(cfg, "cpu", "fp32"), Views2D(cfg, "cpu", "bf16")
     bench_cpu(views, fast, images, args.reps)
     if torch.cuda.is_available():

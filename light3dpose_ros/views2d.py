@@ -61,12 +61,6 @@ PAF_CHANNELS: tuple[tuple[int, int], ...] = tuple((RAW_PAF_OFFSET + x, RAW_PAF_O
 PRECISIONS = ("fp32", "bf16", "auto")
 
 
-def cpu_has_amx() -> bool:
-    """True where the CPU has AMX bf16 (not capped by ONEDNN_MAX_CPU_ISA): bf16 pays off there."""
-    from .runtime.cpu import has_amx
-    return has_amx()
-
-
 def resolve_precision(precision: str, device: str | torch.device) -> str:
     """'fp32' or 'bf16'; 'auto' = bf16 on CUDA with bf16 support or on CPUs with native bf16
     (AMX or AVX-512 BF16: runtime/cpu.py)."""
