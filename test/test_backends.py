@@ -183,7 +183,7 @@ def test_an_unwritable_cache_falls_back_to_a_temporary_one_with_one_warning(
     monkeypatch.setenv("LIGHT3DPOSE_CACHE", str(blocker))
     monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
     (tmp_path / "tmp").mkdir()
-    monkeypatch.setattr(backends, "_FALLBACK_WARNED", set())
+    monkeypatch.setattr(backends, "_WARNED", set())
     with caplog.at_level("WARNING", logger="light3dpose_ros.runtime.backends"):
         Estimator(config(model=str(_checkpoint(tmp_path)), backend="openvino"), {})
         Estimator(config(model=str(_checkpoint(tmp_path)), backend="openvino"), {})

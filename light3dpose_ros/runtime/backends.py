@@ -142,7 +142,14 @@ def _write_entry(path: Path, data: bytes) -> None:
     onnx_io.write_atomic(_record_path(path), record)
 
 
-_FALLBACK_WARNED: set[str] = set()
+_WARNED: set[str] = set()
+
+
+def _warn_once(message: str) -> None:
+    """One warning per distinct message in this process."""
+    if message not in _WARNED:
+        _WARNED.add(message)
+        LOG.warning("%s", message)
 
 
 def fallback_dir() -> Path:
@@ -195,11 +202,8 @@ def cached_onnx(name: str, key: str, build: Callable[[], bytes], rebuild: bool =
     folder = path.parent
     if not cache_writable(folder):
         fallback = fallback_dir()
-        if str(folder) not in _FALLBACK_WARNED:
-            _FALLBACK_WARNED.add(str(folder))
-            LOG.warning("the compiled-model cache %s cannot be written; using %s for this run "
-                        "(set LIGHT3DPOSE_CACHE to a writable folder to keep the models)",
-                        folder, fallback)
+        _warn_once(f"the compiled-model cache {folder} cannot be written; using {fallback} for "
+                   "this run (set LIGHT3DPOSE_CACHE to a writable folder to keep the models)")
         path = fallback / path.name
         if not rebuild and _damage(path) is None:
             return path
@@ -311,15 +315,6 @@ def openvino_core() -> Any:
         if not _OV_CORE:
             _OV_CORE.append(import_runtime("openvino").Core())
         return _OV_CORE[0]
-
-
-_WARNED: set[str] = set()
-
-
-def _warn_once(message: str) -> None:
-    if message not in _WARNED:
-        _WARNED.add(message)
-        LOG.warning("%s", message)
 
 
 class OpenVINORunner(_PerThreadCount):
