@@ -29,10 +29,11 @@ import numpy as np
 import torch
 
 from light3dpose_ros.config import Views2DConfig
+from light3dpose_ros.decode.greedy2d import find_peaks, limb_score
 from light3dpose_ros.layout import CMU14_JOINTS, CMU14_LIMBS
 from light3dpose_ros.model import tfpose_weights as tw
 from light3dpose_ros.runtime.cpu import has_amx
-from light3dpose_ros.views2d import Views2D, find_peaks, limb_score
+from light3dpose_ros.views2d import Views2D
 
 DEMO = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
 

@@ -445,7 +445,8 @@ def detections_from_bag(path: Path, calib: Calibration, progress: bool = True,
     """Our 2D stage (the pretrained network, OpenPose-style grouping with sub-pixel peaks) on
     every synchronized set of the bag -> per set, camera -> CMU14 (14, 3) image pixels."""
     from ..config import Views2DConfig
-    from ..views2d import Views2D, group_skeletons_2d, map_to_image_points
+    from ..decode.greedy2d import group_skeletons_2d
+    from ..views2d import Views2D, map_to_image_points
     from .sources import scan_bag
     source = scan_bag(path, calibration=calib)
     net = Views2D(Views2DConfig(), device)

@@ -1,1 +1,2 @@
-"""Command-line tools around the Estimator: lift, convert-calib, export, bench."""
+"""Command-line tools around the Estimator: lift, convert-calib, export, bench,
+detect2d, setup-weights."""
