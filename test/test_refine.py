@@ -139,7 +139,7 @@ def test_the_volume_prior_adds_the_networks_heatmap_but_does_not_bias_a_sharp_vo
     """refine_prior adds the network's 3D heatmap / (views seeing the point) to the vote. With
     8 clean views and a network heatmap 10 cm off, the refined joints stay on the 2D peaks;
     the vote itself rises by exactly the prior term."""
-    from light3dpose_ros.decode.refine import _Vote
+    from light3dpose_ros.decode.search import Vote
     from light3dpose_ros.decode.sampling import MapProjector, ViewHeat, VolumeHeat
     from light3dpose_ros.model.targets import make_heatmaps
     from light3dpose_ros.model.voxels import CPU_GRID
@@ -156,8 +156,8 @@ def test_the_volume_prior_adds_the_networks_heatmap_but_does_not_bias_a_sharp_vo
     pts = torch.as_tensor(gt[:, None, 0] + 0.1, dtype=torch.float32)   # (2, 1, 3) necks + 10 cm
     joint = torch.zeros(2, dtype=torch.long)
     cfg = DecodeConfig()
-    plain = _Vote(views, None, cfg)
-    with_prior = _Vote(views, vol, cfg)
+    plain = Vote(views, None, cfg)
+    with_prior = Vote(views, vol, cfg)
     seen = views.per_view(joint, pts)[1].sum(0).float()
     expected = plain(joint, pts) + 0.8 / seen.clamp_min(3) * vol.at(joint, pts)
     assert torch.allclose(with_prior(joint, pts), expected)
@@ -199,8 +199,8 @@ def test_distinct_maxima_equal_greedy_suppression_by_distance() -> None:
     """The neighbour-table NMS picks exactly what greedy suppression by distance picks (best
     point, drop all within the spacing, repeat), ties by index, rows that run short repeat 0:
     on the search cube and on the completion shells (rows of different limbs, padded)."""
-    from light3dpose_ros.decode.refine import (_cube_neighbours, _cube_offsets,
-                                               _distinct_maxima, _shell_tables)
+    from light3dpose_ros.decode.complete import shell_tables
+    from light3dpose_ros.decode.search import cube_neighbours, cube_offsets, distinct_maxima
 
     def greedy(score: torch.Tensor, points: torch.Tensor, count: int, spacing: float):
         s, out, rows = score.clone(), [], torch.arange(len(score))
@@ -212,8 +212,8 @@ def test_distinct_maxima_equal_greedy_suppression_by_distance() -> None:
         return torch.stack(out, 1)
 
     gen = torch.Generator().manual_seed(0)
-    cube = torch.as_tensor(_cube_offsets(7, 0.05))
-    table = _cube_neighbours(7, 0.05, 0.06)
+    cube = torch.as_tensor(cube_offsets(7, 0.05))
+    table = cube_neighbours(7, 0.05, 0.06)
     for trial in range(20):
         score = torch.rand(5, len(cube), generator=gen)
         if trial % 3 == 0:
@@ -222,9 +222,9 @@ def test_distinct_maxima_equal_greedy_suppression_by_distance() -> None:
             score[:, 30:] = float("-inf")                               # rows run short
         points = torch.rand(5, 1, 3, generator=gen) + cube[None]
         for count in (1, 8, 60):
-            assert torch.equal(_distinct_maxima(score, table, count),
+            assert torch.equal(distinct_maxima(score, table, count),
                                greedy(score, points, count, 0.06))
-    offsets, size, tables = _shell_tables((0.5, 1.5), 0.06, 200, 0.08)
+    offsets, size, tables = shell_tables((0.5, 1.5), 0.06, 200, 0.08)
     offsets = torch.as_tensor(offsets)
     for trial in range(10):
         limbs = torch.randint(0, 13, (6,), generator=gen)
@@ -235,7 +235,7 @@ def test_distinct_maxima_equal_greedy_suppression_by_distance() -> None:
             score = torch.rand(6, M, generator=gen)
         pad = torch.arange(M)[None] >= torch.as_tensor(size[limbs.numpy()])[:, None]
         score = score.masked_fill(pad, float("-inf"))                   # shorter shells
-        assert torch.equal(_distinct_maxima(score, tables, 40, limbs.numpy()),
+        assert torch.equal(distinct_maxima(score, tables, 40, limbs.numpy()),
                            greedy(score, points, 40, 0.08))
 
 
