@@ -2,7 +2,7 @@
 
     .venv/bin/python bench/bench_pipeline.py [--views 4] [--seconds 15] [--budgets 2:2,2:1,1:1]
 
-Runs the node's own core (`node_core.NodeCore`) on the demo frame (Panoptic 00004500 at
+Runs the node's own core (`node_core.core.NodeCore`) on the demo frame (Panoptic 00004500 at
 --size): a feeder offers a new synchronized set every 1/--rate s (the cameras), and the stages
 take the newest. Serial = one stage (views then fuse, the process's torch threads); each
 budget `A:B` = the pipelined node with A torch threads in the 2D stage and B in the volumetric
@@ -39,7 +39,8 @@ class _Log:
 
 def run(est, images: dict, budget: tuple[int, int] | None, seconds: float,
         rate: float, warmup: float = 4.0) -> dict[str, float]:
-    from light3dpose_ros.node_core import Job, NodeCore, Stage, torch_threads
+    from light3dpose_ros.node_core.core import NodeCore
+    from light3dpose_ros.node_core.stages import Job, Stage, torch_threads
     latencies: list[float] = []
 
     def views(job: Job) -> Job:

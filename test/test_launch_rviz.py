@@ -22,7 +22,7 @@ NODE_YAML = REPO / "config" / "node.yaml"
 
 def _node_name() -> str:
     """The node's name (node_core.NODE_NAME: ROS-free, so importing it loads no rclpy)."""
-    from light3dpose_ros.node_core import NODE_NAME
+    from light3dpose_ros.node_core.core import NODE_NAME
     return NODE_NAME
 
 

@@ -8,8 +8,10 @@ import time
 import pytest
 
 from light3dpose_ros.config import ConfigError, TrackerConfig
-from light3dpose_ros.node_core import (Job, LatestWorker, NodeCore, Stage, Throttle,
-                                       TrackerTimeout, Warnings)
+from light3dpose_ros.node_core.core import NodeCore
+from light3dpose_ros.node_core.stages import Job, LatestWorker, Stage
+from light3dpose_ros.node_core.throttle import Throttle, Warnings
+from light3dpose_ros.node_core.tracker_timeout import TrackerTimeout
 
 
 class Log:
@@ -328,7 +330,7 @@ def test_each_stage_thread_keeps_its_own_torch_thread_count() -> None:
     a stage's count must survive the other stage setting another one afterwards."""
     import torch
 
-    from light3dpose_ros.node_core import torch_threads
+    from light3dpose_ros.node_core.stages import torch_threads
     seen: dict[str, int] = {}
     first_set, second_set = threading.Event(), threading.Event()
 

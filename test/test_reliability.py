@@ -181,7 +181,8 @@ def test_node_core_names_the_bad_clock_and_diagnostics_warn_while_sets_stop() ->
     """The live path (NodeCore, no ROS graph): one of 3 cameras jumps 12 years ahead; the
     other two keep producing sets (min_cameras 2); the node warns once naming the camera and
     its offset, and /diagnostics is a warning naming the camera whose images all drop."""
-    from light3dpose_ros.node_core import Job, NodeCore, Stage
+    from light3dpose_ros.node_core.core import NodeCore
+    from light3dpose_ros.node_core.stages import Job, Stage
     done: list[Job] = []
 
     def work(job: Job) -> Job:
@@ -210,7 +211,8 @@ def test_node_core_names_the_bad_clock_and_diagnostics_warn_while_sets_stop() ->
 
 
 def test_node_core_diagnostics_warn_at_zero_sets_while_drops_climb() -> None:
-    from light3dpose_ros.node_core import NodeCore, Stage
+    from light3dpose_ros.node_core.core import NodeCore
+    from light3dpose_ros.node_core.stages import Stage
     core = NodeCore(["a", "b"], [Stage("s", lambda job: job)], _Log(), slop=0.05,
                     min_cameras=0)
     for k in range(20):                    # b always one slop late: nothing ever matches

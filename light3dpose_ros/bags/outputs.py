@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Mapping, Sequence
 
 from ..geometry import Camera
-from ..node_core import NODE_NAME, WORLD_FRAME
+from ..node_core.core import NODE_NAME, WORLD_FRAME
 from ..ros.markers import SkeletonMarkers, pose_array, rosbags_factory, skeleton_array
 from ..types import Skeleton3D
 from .types import MSG_PACKAGE, SKELETON_ARRAY, header, typestore

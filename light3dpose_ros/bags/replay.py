@@ -24,7 +24,8 @@ import numpy as np
 
 from ..config import BACKENDS, Config, ConfigError, load_config
 from ..geometry import Calibration, CalibrationError, Camera, load_calibration
-from ..node_core import NODE_NAME, WARN_INTERVAL, WORLD_FRAME, Warnings
+from ..node_core.core import NODE_NAME, WORLD_FRAME
+from ..node_core.throttle import WARN_INTERVAL, Warnings
 from ..outfiles import SameFileError, refuse_same
 from ..types import Skeleton3D
 from .reader import BagDamage, BagError, BagReader
@@ -103,7 +104,7 @@ def decode_image(msg: Any, msgtype: str) -> np.ndarray:
 
 class _Throttle:
     """At most one warning per kind and interval (seconds of wall time), whatever the camera
-    (node_core.Warnings, the nodes' rule); every occurrence is counted by (kind, camera) for
+    (node_core.throttle.Warnings, the nodes' rule); every occurrence is counted by (kind, camera) for
     the summary."""
 
     def __init__(self, counts: dict[tuple[str, str], int],

@@ -23,7 +23,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ..config import ConfigError
 from ..geometry import CalibrationError, Camera, load_calibration
-from ..node_core import NODE_NAME, NodeCore
+from ..node_core.core import NODE_NAME, NodeCore
 from .convert import (ConvertError, camera_from_info, compressed_to_bgr, image_to_bgr,
                       intrinsics_disagreement)
 from .markers import MarkerStyle, SkeletonMarkers, pose_array, rclpy_factory

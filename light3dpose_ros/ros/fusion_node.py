@@ -11,7 +11,7 @@ It publishes exactly what the single node publishes, with the same builders: `~/
 `~/poses`, `~/skeletons` and `/diagnostics`; its default node name is the single node's
 (`light3dpose`), so its outputs are `/light3dpose/markers`, `/light3dpose/poses` and
 `/light3dpose/skeletons` and it takes the same params file.
-Like the single node it is a thin shell over `node_core.NodeCore`, with the same parameter
+Like the single node it is a thin shell over `node_core.core.NodeCore`, with the same parameter
 groups for the volumetric half (thresholds, the detection space -> grid rule, tracker, result
 topics) and the same input, synchronizer, throttled rejects and counters (`ros/common.py`).
 """
@@ -29,7 +29,8 @@ from sensor_msgs.msg import CameraInfo
 
 from ..config import ConfigError
 from ..split.mapcodec import COMPRESSIONS
-from ..node_core import Job, Stage, TrackerTimeout
+from ..node_core.stages import Job, Stage
+from ..node_core.tracker_timeout import TrackerTimeout
 from .common import (CameraInfoWatch, NodeSetupError, ResultPublisher, convert_input, load_rig,
                      make_core, read_parameters, spin, subscribe)
 from .common import add_arguments as common_arguments

@@ -23,7 +23,7 @@ is counted and warned about at most once per `warn_interval` per topic.
 
 Parameters (defaults below; the same values ship in config/node.yaml) are declared up front and
 read once; list-valued ones accept a YAML list or a comma-separated string. The node is a thin
-shell over `node_core.NodeCore` (see there how to add a publisher or a warning).
+shell over `node_core.core.NodeCore` (see there how to add a publisher or a warning).
 """
 from __future__ import annotations
 
@@ -37,7 +37,9 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
 from ..config import ConfigError
-from ..node_core import NODE_NAME, Job, Stage, TrackerTimeout, stage_threads, torch_threads
+from ..node_core.core import NODE_NAME
+from ..node_core.stages import Job, Stage, stage_threads, torch_threads
+from ..node_core.tracker_timeout import TrackerTimeout
 from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, ResultPublisher,
                      convert_input, default_namespace, load_rig, make_core, read_parameters,
                      ros_arguments, spin, subscribe)

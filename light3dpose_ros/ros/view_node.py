@@ -11,7 +11,7 @@ thread on the newest frame, and publishes per frame, with the image's stamp and 
   intrinsics used and the map affine + quantization packed in r and p (`mapcodec.MapMeta`).
 
 `light3dpose fusion_node` gathers these from N view nodes. Like the single node it is a thin
-shell over `node_core.NodeCore` with the same input parameters, conversions, throttled rejects,
+shell over `node_core.core.NodeCore` with the same input parameters, conversions, throttled rejects,
 diagnostics and counters (`ros/common.py`), so one params file with the `/**:` wildcard
 configures every node of a rig (parameters a node does not declare are ignored); the
 volumetric half is never loaded here (`Estimator(..., volumetric=False)`).
@@ -29,7 +29,7 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from ..config import ConfigError
 from ..split.mapcodec import MapCodec, MapCodecError
-from ..node_core import Job, Stage
+from ..node_core.stages import Job, Stage
 from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, convert_input,
                      default_namespace, load_rig, make_core, read_parameters, spin, subscribe)
 from .common import add_arguments as common_arguments

@@ -27,7 +27,9 @@ from typing import Any
 from ..geometry import CalibrationError, load_calibration
 from ..media.grab import Grabber, SourceSpec, parse_source
 from ..media.video import MediaError, VideoFile, parse_assignments
-from ..node_core import Job, NodeCore, Stage, TrackerTimeout, stage_threads, torch_threads
+from ..node_core.core import NodeCore
+from ..node_core.stages import Job, Stage, stage_threads, torch_threads
+from ..node_core.tracker_timeout import TrackerTimeout
 from .common import (add_estimator_arguments, add_output_arguments, build_estimator,
                      load_config_with_overrides, output_options, sigterm_as_interrupt)
 from .foxglove_view import FoxgloveError

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..geometry import Camera
 from ..mocap.series import People, person_id
-from ..node_core import WORLD_FRAME
+from ..node_core.core import WORLD_FRAME
 from ..outfiles import SameFileError, atomic_output, refuse_same
 from ..types import Skeleton3D
 

@@ -79,7 +79,8 @@ def run_videos(videos: Mapping[str, VideoFile], estimator: Any, cfg: Any, output
     from tqdm import tqdm
 
     from ..estimator import EstimatorError
-    from ..node_core import WARN_INTERVAL, TrackerTimeout, Warnings
+    from ..node_core.throttle import WARN_INTERVAL, Warnings
+    from ..node_core.tracker_timeout import TrackerTimeout
     warn = Warnings(LOG.warning, WARN_INTERVAL)      # at most one per kind and interval
     # every Nth set: the tracker's timeout follows the wider gap between results (the nodes' rule)
     timeout = TrackerTimeout(estimator.tracker, every == 1, LOG.info)

@@ -2,15 +2,14 @@
 
 The three nodes (`ros/node.py`, `ros/view_node.py`, `ros/fusion_node.py`) are thin shells: each
 declares its parameters, converts its messages, and wires one `NodeCore` with its stages and its
-publish step. Everything else lives here and is tested without rclpy (test/test_node_core.py):
+publish step. Everything else lives in this package and is tested without rclpy
+(test/test_node_core.py):
 
-- `Throttle` / `Warnings`: a kind of warning at most once per interval per key, with a count of
-  what was held back (the nodes and `bags/replay.py`);
 - `NodeCore.add` (the synchronizer's input), `reject` (a counted, throttled bad input),
-  `count`, `warn`, `camera_update` (delivered to the first stage before its next set);
-- the stages: `Stage(name, work)` run in order on one set; each stage is a `LatestWorker`
-  thread that keeps only the newest job waiting (older ones are dropped and counted in
-  `dropped_stale_sets`), so memory stays bounded and the output never lags; with two stages the
+  `count`, `warn` (throttle.py), `camera_update` (delivered to the first stage before its next
+  set);
+- the stages (stages.py): `Stage(name, work)` run in order on one set, each in a latest-only
+  thread (a job replaced while waiting is counted in `dropped_stale_sets`); with two stages the
   first works on the next set while the second finishes the current one (the pipelined node),
   and results still leave in stamp order (an older set reaching the last stage is dropped,
   unless the stamps jumped back by more than `RESTART_JUMP_S` or two sets in a row are older:
@@ -31,12 +30,12 @@ from __future__ import annotations
 import threading
 import time
 import traceback
-from dataclasses import dataclass, field, replace
-from typing import Any, Callable, Generic, Protocol, Sequence, TypeVar
+from typing import Any, Callable, Protocol, Sequence
 
-from .sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet
-
-T = TypeVar("T")
+from ..sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet
+from .diagnostics import Diagnostics, Period
+from .stages import Job, LatestWorker, Stage
+from .throttle import Warnings
 
 RESTART_JUMP_S = 1.0
 """A set this many seconds older than the last result, or a second set in a row older than it,
@@ -47,7 +46,6 @@ jump by its own rule."""
 
 NODE_NAME = "light3dpose"   # the single and the fusion node's name: results on /light3dpose/...
 WORLD_FRAME = "world"       # the frame of every result (nodes, replay)
-WARN_INTERVAL = 5.0         # seconds between two warnings of one kind (nodes' default, replay)
 SILENT_S = 3.0              # a camera with no image for this long (and two periods) is silent
 
 
@@ -64,158 +62,6 @@ class Logger(Protocol):
     def error(self, message: str) -> Any: ...
 
 
-class Throttle:
-    """At most one warning per key per `interval` seconds; counts what it held back."""
-
-    def __init__(self, interval: float, clock: Callable[[], float] = time.monotonic) -> None:
-        self.interval, self.clock = interval, clock
-        self._last: dict[Any, float] = {}
-        self._held: dict[Any, int] = {}
-        self._lock = threading.Lock()
-
-    def __call__(self, key: Any) -> int | None:
-        """None = stay quiet; else the number of occurrences held back since the last warning."""
-        now = self.clock()
-        with self._lock:
-            last = self._last.get(key)
-            if last is not None and now - last < self.interval:
-                self._held[key] = self._held.get(key, 0) + 1
-                return None
-            self._last[key] = now
-            return self._held.pop(key, 0)
-
-
-class Warnings:
-    """`warn(key, message)`: the message through `log`, throttled per key (see Throttle)."""
-
-    def __init__(self, log: Callable[[str], Any], interval: float,
-                 clock: Callable[[], float] = time.monotonic) -> None:
-        self.log, self.throttle = log, Throttle(interval, clock)
-
-    def __call__(self, key: Any, message: str) -> bool:
-        """True if the message went out (`(N more since the last warning)` appended)."""
-        held = self.throttle(key)
-        if held is None:
-            return False
-        self.log(message + (f" ({held} more since the last warning)" if held else ""))
-        return True
-
-
-@dataclass
-class Job:
-    """One synchronized set on its way through the stages."""
-
-    sync_set: SyncSet
-    last_in: float                          # monotonic time the set's newest input arrived
-    camera_updates: dict[str, Any] = field(default_factory=dict)  # name -> Camera, first stage
-    data: Any = None                        # what the previous stage produced
-    people: int = 0                         # results in the set (for /diagnostics)
-    times: dict[str, float] = field(default_factory=dict)  # seconds per stage (/diagnostics)
-
-    @property
-    def stamp_ns(self) -> int:
-        return self.sync_set.stamp_ns
-
-
-@dataclass(frozen=True)
-class Stage:
-    """`work(job) -> job` (the job goes on), or None (it ends here: nothing to do or publish).
-    `work` records its time in `job.times[name]` (seconds); it runs in the stage's own thread.
-    `setup` runs once in that thread before the first job (e.g. torch's thread budget)."""
-
-    name: str
-    work: Callable[[Job], Job | None]
-    setup: Callable[[], None] | None = None
-
-
-class LatestWorker(Generic[T]):
-    """A thread running `work(item)` on the newest item `put` (latest-only, a queue of one).
-
-    `put` replaces an item still waiting (`on_drop()` is called for it); `min_interval` spaces
-    the starts of two items (max_rate); an exception in `work` goes to `on_error(item, exc)`
-    and the thread goes on. No lock is held while `work` runs.
-    """
-
-    def __init__(self, name: str, work: Callable[[T], None],
-                 on_error: Callable[[T, BaseException], None], on_drop: Callable[[], None],
-                 min_interval: float = 0.0, setup: Callable[[], None] | None = None) -> None:
-        self.work, self.on_error, self.on_drop, self.setup = work, on_error, on_drop, setup
-        self.min_interval = min_interval
-        self._cond = threading.Condition()
-        self._item: T | None = None
-        self._has_item = False
-        self._stop = False
-        self._busy = False
-        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
-
-    def start(self) -> None:
-        self._thread.start()
-
-    def put(self, item: T) -> None:
-        with self._cond:
-            if self._has_item:
-                self.on_drop()
-            self._item, self._has_item = item, True
-            self._cond.notify()
-
-    def idle(self) -> bool:
-        """Nothing waiting and nothing running."""
-        with self._cond:
-            return not self._has_item and not self._busy
-
-    def stop(self, timeout: float = 10.0) -> None:
-        with self._cond:
-            self._stop = True
-            self._cond.notify_all()
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join(timeout)
-
-    @property
-    def stopped(self) -> bool:
-        return self._stop
-
-    def _loop(self) -> None:
-        if self.setup is not None:
-            self.setup()
-        next_start = 0.0
-        while True:
-            with self._cond:
-                while not self._stop and (not self._has_item or time.monotonic() < next_start):
-                    wait = 0.2 if not self._has_item else next_start - time.monotonic()
-                    self._cond.wait(max(wait, 0.0))
-                if self._stop:
-                    return
-                item, self._item, self._has_item = self._item, None, False
-                self._busy = True
-            next_start = time.monotonic() + self.min_interval
-            try:
-                self.work(item)  # type: ignore[arg-type]
-            except Exception as exc:  # never let one item take the thread down
-                self.on_error(item, exc)  # type: ignore[arg-type]
-            finally:
-                with self._cond:
-                    self._busy = False
-
-
-@dataclass
-class _Period:
-    """What happened since the last diagnostics message."""
-
-    sets: int = 0
-    latency_sum: float = 0.0
-    latency_max: float = 0.0
-    infer_sum: float = 0.0
-    stage_sum: dict[str, float] = field(default_factory=dict)
-    start: float = field(default_factory=time.monotonic)
-
-
-@dataclass(frozen=True)
-class Diagnostics:
-    """The values of one /diagnostics status, and whether it is a warning."""
-
-    values: dict[str, str]
-    warn: bool
-    message: str
 
 
 class NodeCore:
@@ -241,7 +87,7 @@ class NodeCore:
         self.extra_values: Callable[[], dict[str, Any]] | None = None
         self._lock = threading.Lock()                      # counters and the period stats
         self.counters: dict[str, int] = {}
-        self._period = _Period()
+        self._period = Period()
         self._people_last = 0
         self._last_input: dict[str, float] = {}
         self._rejects: dict[tuple[str, str], str] = {}     # (topic, kind) -> last reason
@@ -386,7 +232,7 @@ class NodeCore:
         """The values since the last call (a new period starts)."""
         now = time.monotonic() if now is None else now
         with self._lock:
-            period, self._period = self._period, _Period(start=now)
+            period, self._period = self._period, Period(start=now)
             values: dict[str, Any] = dict(self.counters)
             rejects, self._rejects = self._rejects, {}
         elapsed = max(now - period.start, 1e-9)
@@ -439,57 +285,3 @@ class NodeCore:
         self._streams_before, self._drops_before = streams, drops
         self._sets_before = stats["sets"] + stats["partial_sets"]
         return problems
-
-
-class TrackerTimeout:
-    """track_timeout 0 (auto): keep the tracker's timeout above 3x the stamp gap between
-    processed sets (a slow CPU processes one set in several), so that tracks survive from one
-    result to the next and can be confirmed. Gives the tracker its own config copy (the
-    Estimator's config is not written). `fixed`: a timeout given by the user, left alone."""
-
-    def __init__(self, tracker: Any, fixed: bool, log: Callable[[str], Any]) -> None:
-        self.tracker, self.fixed, self.log = tracker, fixed, log
-        self.base = tracker.cfg.max_missed_seconds if tracker is not None else 0.0
-        self.last: int | None = None      # stamp of the last processed set
-        self.gap: float | None = None     # smoothed stamp gap between processed sets
-
-    def update(self, stamp_ns: int) -> None:
-        """Before the tracker sees the set at `stamp_ns`."""
-        last, self.last = self.last, stamp_ns
-        tracker = self.tracker
-        if tracker is None or self.fixed or last is None or stamp_ns <= last:
-            return
-        gap = (stamp_ns - last) * 1e-9
-        self.gap = gap if self.gap is None else 0.8 * self.gap + 0.2 * gap
-        timeout = max(self.base, 3.0 * self.gap)
-        if timeout > 1.2 * tracker.cfg.max_missed_seconds:
-            self.log(f"results come every {self.gap:.2f} s: tracker timeout raised to "
-                     f"{timeout:.1f} s (parameter track_timeout fixes it)")
-        tracker.cfg = replace(tracker.cfg, max_missed_seconds=timeout)
-
-
-# Thread budget of the pipelined node's two stages (bench/bench_pipeline.py, bench/bench_node.py
-# --pipelined on,off; docs/architecture.md). The 2D stage is ~3/4 of the CPU time of a set (4
-# views: ~290 of ~380 CPU ms), so it may use every core, filling what the volumetric half leaves;
-# the volumetric half gets a quarter of them (1 of 2), so the two never ask for much more than
-# the machine has. torch's intra-op count is per calling thread (OpenMP) and the backends follow
-# it, so each stage sets its own in its thread (`torch_threads`).
-def stage_threads(pipelined: bool, cores: int | None = None) -> tuple[int, int]:
-    """(2D stage, volumetric half) torch threads; serial: both run on all cores."""
-    import os
-    cores = cores or len(os.sched_getaffinity(0))
-    if not pipelined:
-        return cores, cores
-    return cores, max(1, cores // 4)
-
-
-def torch_threads(n: int) -> Callable[[], None]:
-    """A Stage.setup giving the stage's thread `n` torch intra-op threads (and so `n` threads to
-    the backends, which follow torch's count in the calling thread)."""
-    def setup() -> None:
-        import torch
-        # torch sets a thread's OpenMP count lazily, from the process-wide value last set, at its
-        # first parallel call: make that happen now, or the other stage's setting wins later
-        torch.get_num_threads()
-        torch.set_num_threads(n)
-    return setup
