@@ -11,7 +11,8 @@ from matplotlib.figure import Figure
 
 from light3dpose_ros.cli import main
 from light3dpose_ros.config import TrackerConfig
-from light3dpose_ros.eval.tracking import SPACE_HALF, evaluate, tracking_panels, write_plot
+from light3dpose_ros.eval.tracking.benchmark import evaluate, tracking_panels, write_plot
+from light3dpose_ros.eval.tracking.scenes import SPACE_HALF
 from light3dpose_ros.eval.plots import save_png, tracking_figure, views_figure, write_views_plot
 
 NAN = math.nan

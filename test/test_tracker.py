@@ -269,10 +269,10 @@ def test_tracker_imports_no_ros():
     assert not names & {"rclpy", "sensor_msgs", "geometry_msgs", "visualization_msgs"}
 
 
-# -- the tracking benchmark (eval/tracking.py) -------------------------------------------------------
+# -- the tracking benchmark (eval/tracking/) -------------------------------------------------------
 
 def _seq_two_people(frames: int):
-    from light3dpose_ros.eval.tracking import Sequence
+    from light3dpose_ros.eval.tracking.scenes import Sequence
     gt = np.array([[TEMPLATE + [0.3 * k, -1.0, 0], TEMPLATE + [0.3 * k, 1.0, 0]]
                    for k in range(frames)])
     return Sequence("hand", np.arange(frames, dtype=np.int64) * STEP_NS, gt,
@@ -280,7 +280,7 @@ def _seq_two_people(frames: int):
 
 
 def test_clear_mot_counts_switches_misses_false_positives_and_idf1():
-    from light3dpose_ros.eval.tracking import clear_mot
+    from light3dpose_ros.eval.tracking.metrics import clear_mot
     seq = _seq_two_people(8)
 
     def out(k: int, pid: int, p: int) -> Skeleton3D:
@@ -308,7 +308,7 @@ def test_clear_mot_counts_switches_misses_false_positives_and_idf1():
 
 
 def test_benchmark_meets_the_goals_on_separated_walkers():
-    from light3dpose_ros.eval.tracking import evaluate
+    from light3dpose_ros.eval.tracking.benchmark import evaluate
     reports = evaluate(TrackerConfig(), fps=15, seed=0,
                        select=lambda sc: sc.name in ("walk", "occlusion"))
     assert [r.seq.name for r in reports] == ["walk", "occlusion"]
@@ -325,7 +325,7 @@ def test_tracking_eval_command_prints_tables_and_writes_the_plot(tmp_path, capsy
 
     import cv2
 
-    from light3dpose_ros.eval.tracking import add_tracking_arguments, run_tracking_eval
+    from light3dpose_ros.eval.tracking.command import add_tracking_arguments, run_tracking_eval
     parser = argparse.ArgumentParser()
     add_tracking_arguments(parser)
     plot = tmp_path / "track.png"

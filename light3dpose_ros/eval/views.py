@@ -64,7 +64,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tracking", action="store_true",
                    help="run the tracking benchmark (light3dpose_ros.eval.tracking) instead")
     try:
-        from .tracking import add_tracking_arguments
+        from .tracking.command import add_tracking_arguments
     except ImportError:  # the tracking benchmark is optional
         return
     add_tracking_arguments(p)
@@ -226,7 +226,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"eval: {exc}", file=sys.stderr)
         return 2
     if args.tracking:
-        from .tracking import run_tracking_eval
+        from .tracking.command import run_tracking_eval
         return run_tracking_eval(args)
     if args.replot:
         try:

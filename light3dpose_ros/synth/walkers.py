@@ -1,6 +1,6 @@
 """Walking people as ground truth: a small gait model (legs, arms, bobbing) on waypoint paths.
 
-The tracking benchmark (`eval/tracking.py`) builds its sequences from these walkers, and tests
+The tracking benchmark (`eval/tracking/`) builds its sequences from these walkers, and tests
 use them wherever a person must move plausibly from frame to frame (e.g. lift's stable ids).
 """
 from __future__ import annotations
