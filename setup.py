@@ -9,7 +9,7 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(include=["light3dpose_ros", "light3dpose_ros.*"]),
-    package_data={"light3dpose_ros": ["models/*.pt", "models/*.json"]},
+    package_data={"light3dpose_ros": ["shipped/*.pt", "shipped/*.json"]},
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

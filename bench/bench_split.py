@@ -28,7 +28,7 @@ sys.path.insert(0, str(REPO))
 
 from light3dpose_ros.config import EstimatorConfig  # noqa: E402
 from light3dpose_ros.geometry import load_calibration  # noqa: E402
-from light3dpose_ros.split.mapcodec import MapCodec, decode, max_abs_error  # noqa: E402
+from light3dpose_ros.mapcodec import MapCodec, decode, max_abs_error  # noqa: E402
 
 DEMO = REPO.parent / "shared" / "data" / "panoptic_demo"
 CAMERAS = ("00_03", "00_06", "00_12", "00_13", "00_23")

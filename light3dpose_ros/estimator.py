@@ -49,8 +49,8 @@ class SpaceError(EstimatorError):
 
 
 def shipped_model_path() -> Path:
-    """The volumetric checkpoint shipped in the package (light3dpose_ros/models/)."""
-    from .models import shipped_model_path as shipped
+    """The volumetric checkpoint shipped in the package (light3dpose_ros/shipped/)."""
+    from .shipped import shipped_model_path as shipped
     try:
         return shipped()
     except FileNotFoundError as exc:

@@ -15,7 +15,7 @@ from light3dpose_ros.bags.make_bag import BagOptions, camera_namespace, make_bag
 from light3dpose_ros.bags.outputs import ResultTopics
 from light3dpose_ros.bags.reader import BagError, BagReader
 from light3dpose_ros.bags.topics import find_camera_topics
-from light3dpose_ros.bags.types import (CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, SKELETON_ARRAY,
+from light3dpose_ros.bags.msgtypes import (CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, SKELETON_ARRAY,
                                         deserialize, stamp_ns)
 from light3dpose_ros.bags.writer import BagWriteError, BagWriter
 from light3dpose_ros.geometry import Calibration, load_calibration, look_at
@@ -272,7 +272,7 @@ def test_truncated_zstd_compressed_mcap_recovers_too(tmp_path, demo_dir, calib):
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
-    from light3dpose_ros.bags.types import typestore
+    from light3dpose_ros.bags.msgtypes import typestore
     _make(demo_dir, calib, tmp_path / "src.mcap", compressed=False, max_frames=3,
           chunk_size=1 << 18)
     with BagReader(tmp_path / "src.mcap") as src:

@@ -21,7 +21,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from light3dpose_ros.bags.types import typestore
+from light3dpose_ros.bags.msgtypes import typestore
 from light3dpose_ros.geometry import (Calibration, CalibrationError, Camera, look_at,
                                       load_calibration, save_calibration)
 from light3dpose_ros.tools.lift import LineError, parse_line

@@ -416,7 +416,7 @@ def test_camera_info_with_an_absurd_width_is_refused() -> None:
     """The same bounds hold for a live CameraInfo (it builds its Camera the same way)."""
     import numpy as np
 
-    from light3dpose_ros.bags.types import typestore
+    from light3dpose_ros.bags.msgtypes import typestore
     from light3dpose_ros.geometry import Camera
     from light3dpose_ros.ros.convert import ConvertError, camera_from_info
     T = typestore().types

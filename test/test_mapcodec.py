@@ -6,7 +6,7 @@ import pytest
 
 from light3dpose_ros.geometry import Camera, look_at
 from light3dpose_ros.layout import CMU14_LIMBS, NUM_JOINTS, NUM_LIMBS
-from light3dpose_ros.split.mapcodec import (NUM_CHANNELS, MapCodec, MapCodecError, MapMeta, decode,
+from light3dpose_ros.mapcodec import (NUM_CHANNELS, MapCodec, MapCodecError, MapMeta, decode,
                                       max_abs_error, mosaic_from_payload)
 from light3dpose_ros.types import ViewMaps
 
@@ -223,5 +223,5 @@ def test_default_mixes_12_bit_heatmaps_with_8_bit_pafs_in_one_16_bit_mosaic():
     assert err_heat <= meta.heat.scale / 2 + 1e-7 < 0.0002
     assert err_paf <= meta.paf.scale / 2 + 1e-7 and err_paf > 0.001
     # The 8 bit PAF channels of the 16 bit mosaic hold no value above 255.
-    from light3dpose_ros.split.mapcodec import mosaic_from_payload as unpack
+    from light3dpose_ros.mapcodec import mosaic_from_payload as unpack
     assert unpack(data, "png", meta)[NUM_JOINTS * 23:].max() <= 255

@@ -73,7 +73,7 @@ def test_the_built_type_hash_is_the_one_bags_carry(ros_domain: int) -> None:
     msgs = pytest.importorskip("light3dpose_msgs.msg", reason="light3dpose_msgs not built")
     import rclpy
 
-    from light3dpose_ros.bags.types import SKELETON, SKELETON_ARRAY, typestore
+    from light3dpose_ros.bags.msgtypes import SKELETON, SKELETON_ARRAY, typestore
     context = rclpy.Context()
     rclpy.init(context=context, domain_id=ros_domain)
     node = rclpy.create_node("type_hash", context=context)

@@ -197,7 +197,7 @@ def test_node_publishes_skeletons_and_goes_on_when_a_camera_stops(tmp_path: Path
         rig.close()
     if model is None:
         pytest.skip("everything else passed; the 3-people check needs the shipped model "
-                    "(light3dpose_ros/models/*.pt), not there yet")
+                    "(light3dpose_ros/shipped/*.pt), not there yet")
     assert counts and np.median(counts) == 3, f"people per result: {counts}"
 
 

@@ -71,6 +71,8 @@ def test_colcon_install_is_indexed_and_node_answers_help(colcon_install):
     mod = subprocess.run([sys.executable, "-c", "import light3dpose_ros; print(light3dpose_ros.__file__)"],
                          env=env, cwd=colcon_install, capture_output=True, text=True, check=True)
     assert str(site) in mod.stdout
+    # the trained checkpoint is package data: the install ships it beside the code
+    assert (site / "light3dpose_ros" / "shipped" / "volumetric_cpu32.pt").is_file()
 
 
 def test_cli_help_lists_subcommands():

@@ -8,7 +8,7 @@ import pytest
 from light3dpose_ros.bags.make_bag import BagOptions, make_bag
 from light3dpose_ros.bags.reader import BagReader
 from light3dpose_ros.bags.replay import ReplayOptions, replay
-from light3dpose_ros.bags.types import IMAGE_TYPES, deserialize, serialize, stamp_ns, time_msg
+from light3dpose_ros.bags.msgtypes import IMAGE_TYPES, deserialize, serialize, stamp_ns, time_msg
 from light3dpose_ros.bags.writer import BagWriter
 from light3dpose_ros.config import Config
 from light3dpose_ros.geometry import load_calibration

@@ -14,7 +14,7 @@ from conftest import DEMO_CALIB, shipped_model
 from light3dpose_ros.bags.make_bag import BagOptions, make_bag
 from light3dpose_ros.bags.reader import BagReader
 from light3dpose_ros.bags.replay import ReplayOptions, replay
-from light3dpose_ros.bags.types import IMAGE_TYPES, deserialize, stamp_ns
+from light3dpose_ros.bags.msgtypes import IMAGE_TYPES, deserialize, stamp_ns
 from light3dpose_ros.cli import main
 from light3dpose_ros.config import Config
 from light3dpose_ros.geometry import load_calibration, save_calibration
@@ -119,7 +119,7 @@ def test_contact_sheet_has_every_view(round_trip):
 
 
 @pytest.mark.skipif(not shipped_model(), reason="no shipped volumetric model yet "
-                    "(light3dpose_ros/models/*.pt, written by the training session)")
+                    "(light3dpose_ros/shipped/*.pt, written by the training session)")
 def test_three_people_in_the_demo_frames(round_trip):
     result, out, _, _ = round_trip
     assert result.people == [3] * FRAMES

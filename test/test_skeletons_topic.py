@@ -59,7 +59,7 @@ def static_bag(dst: Path, sets: int = 5) -> Path:
     """The sample's first set recorded `sets` times, 200 ms apart: the same 3 people standing
     still (the sample's own sets are unrelated frames, replayed with --no-track)."""
     from light3dpose_ros.bags.reader import BagReader
-    from light3dpose_ros.bags.types import deserialize, serialize, time_msg
+    from light3dpose_ros.bags.msgtypes import deserialize, serialize, time_msg
     from light3dpose_ros.bags.writer import BagWriter
     with BagReader(SAMPLE) as reader:
         first = {}
@@ -130,7 +130,7 @@ def test_skeletons_keep_their_ids_over_consecutive_sets_of_a_played_bag(tmp_path
 
     # `replay` of the same bag writes the same messages (type, ids, sources, joints) to its MCAP
     from light3dpose_ros.bags.reader import BagReader
-    from light3dpose_ros.bags.types import SKELETON_ARRAY, deserialize, stamp_ns
+    from light3dpose_ros.bags.msgtypes import SKELETON_ARRAY, deserialize, stamp_ns
     out = tmp_path / "replayed.mcap"
     rep = subprocess.run([sys.executable, "-m", "light3dpose_ros.cli", "replay", str(bag), "-o",
                           str(out), "--calibration", str(REPO / "sample" / "panoptic_demo.yaml"),

@@ -427,7 +427,7 @@ def test_view_node_needs_exactly_one_camera(ros_domain):
 
 def _maps_pair(camera, h: int, stamp: int):
     """A valid (CompressedImage, CameraInfo) pair of all-zero maps for `camera`."""
-    from light3dpose_ros.split.mapcodec import MapCodec
+    from light3dpose_ros.mapcodec import MapCodec
     from light3dpose_ros.types import ViewMaps
     from light3dpose_ros.ros.mapmsg import view_maps_to_msgs
     w = 2 * h

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..geometry import Calibration, CalibrationError, Camera, load_calibration, save_calibration
 from ..outfiles import SameFileError, refuse_same
-from .types import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, header, typestore
+from .msgtypes import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, header, typestore
 from .writer import STORAGES, BagWriteError, BagWriter
 
 LOG = logging.getLogger(__name__)

@@ -13,7 +13,7 @@ from ..geometry import Camera
 from ..node_core.core import NODE_NAME, WORLD_FRAME
 from ..ros.markers import SkeletonMarkers, pose_array, rosbags_factory, skeleton_array
 from ..types import Skeleton3D
-from .types import MSG_PACKAGE, SKELETON_ARRAY, header, typestore
+from .msgtypes import MSG_PACKAGE, SKELETON_ARRAY, header, typestore
 from .writer import BagWriter
 
 MARKER_ARRAY = "visualization_msgs/msg/MarkerArray"

@@ -15,7 +15,7 @@ from typing import Any, BinaryIO, Iterable, Iterator
 import yaml
 from rosbags.rosbag2 import Reader
 
-from .types import register_msgdef
+from .msgtypes import register_msgdef
 
 LOG = logging.getLogger(__name__)
 STORAGE_SUFFIXES = (".mcap", ".db3")

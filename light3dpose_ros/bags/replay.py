@@ -30,7 +30,7 @@ from ..outfiles import SameFileError, refuse_same
 from ..types import Skeleton3D
 from .reader import BagDamage, BagError, BagReader
 from .topics import CameraTopics, find_camera_topics
-from .types import CAMERA_INFO, COMPRESSED_IMAGE, deserialize, stamp_ns
+from .msgtypes import CAMERA_INFO, COMPRESSED_IMAGE, deserialize, stamp_ns
 from .writer import BagWriter
 
 LOG = logging.getLogger(__name__)

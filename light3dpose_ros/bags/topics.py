@@ -7,7 +7,7 @@ from typing import Mapping, Sequence
 
 from ..geometry import Calibration
 from .reader import BagError
-from .types import CAMERA_INFO, IMAGE, IMAGE_TYPES
+from .msgtypes import CAMERA_INFO, IMAGE, IMAGE_TYPES
 
 
 @dataclass(frozen=True)

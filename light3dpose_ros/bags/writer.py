@@ -16,7 +16,7 @@ from typing import Any
 from rosbags.rosbag2 import StoragePlugin, Writer as Rosbag2Writer
 
 from ..outfiles import commit, temp_dir_beside
-from .types import msgdef, serialize, typestore
+from .msgtypes import msgdef, serialize, typestore
 
 LIBRARY = "light3dpose"
 STORAGES = ("mcap", "sqlite3")

@@ -116,7 +116,7 @@ class BagImages:
 
         from ..bags.reader import BagReader
         from ..bags.replay import decode_image
-        from ..bags.types import deserialize, stamp_ns
+        from ..bags.msgtypes import deserialize, stamp_ns
         from ..sync import ApproximateTimeSynchronizer, SyncSet
         frames: list[str] = []
 
@@ -150,7 +150,7 @@ def scan_bag(path: str | Path, cameras: Sequence[str] | None = None,
     them: the file's image_topic, else a topic naming the camera)."""
     from ..bags.reader import BagReader
     from ..bags.topics import find_camera_topics
-    from ..bags.types import IMAGE, IMAGE_TYPES
+    from ..bags.msgtypes import IMAGE, IMAGE_TYPES
     with BagReader(path) as reader:
         if calibration is not None:
             found = find_camera_topics(reader.topics, list(calibration.cameras), calibration,

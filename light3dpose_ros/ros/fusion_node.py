@@ -28,7 +28,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
 from ..config import ConfigError
-from ..split.mapcodec import COMPRESSIONS
+from ..mapcodec import COMPRESSIONS
 from ..node_core.stages import Job, Stage
 from ..node_core.tracker_timeout import TrackerTimeout
 from .common import (CameraInfoWatch, NodeSetupError, ResultPublisher, convert_input, load_rig,

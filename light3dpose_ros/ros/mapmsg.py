@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from ..geometry import Camera
-from ..split.mapcodec import NUM_CHANNELS, MapCodec, MapCodecError, MapMeta, decode
+from ..mapcodec import NUM_CHANNELS, MapCodec, MapCodecError, MapMeta, decode
 from ..types import ViewMaps
 from .convert import (ConvertError, _set_bytes, camera_from_info, camera_to_info, ns_to_stamp,
                       stamp_to_ns)

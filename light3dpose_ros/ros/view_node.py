@@ -28,7 +28,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from ..config import ConfigError
-from ..split.mapcodec import MapCodec, MapCodecError
+from ..mapcodec import MapCodec, MapCodecError
 from ..node_core.stages import Job, Stage
 from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, convert_input,
                      default_namespace, load_rig, make_core, read_parameters, spin, subscribe)

@@ -8,13 +8,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-MODELS_DIR = Path(__file__).resolve().parent
+SHIPPED_DIR = Path(__file__).resolve().parent
 SHIPPED_MODEL = "volumetric_cpu32.pt"
 
 
 def shipped_model_path() -> Path:
     """Path of the shipped checkpoint; FileNotFoundError naming the folder when it is absent."""
-    path = MODELS_DIR / SHIPPED_MODEL
+    path = SHIPPED_DIR / SHIPPED_MODEL
     if not path.is_file():
         raise FileNotFoundError(f"no shipped volumetric model: {path} is missing (train one with "
                                 "`light3dpose train`, see docs/training.md)")

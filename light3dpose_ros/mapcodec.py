@@ -25,9 +25,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..geometry import Camera
-from ..layout import NUM_JOINTS, NUM_LIMBS
-from ..types import ViewMaps
+from .geometry import Camera
+from .layout import NUM_JOINTS, NUM_LIMBS
+from .types import ViewMaps
 
 CODEC_VERSION = 1
 NUM_CHANNELS = NUM_JOINTS + 2 * NUM_LIMBS   # 40
