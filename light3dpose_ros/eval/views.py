@@ -31,6 +31,12 @@ from ..outfiles import write_text_atomic
 PANOPTIC_VIEWS = ("00_03", "00_06", "00_12", "00_13", "00_23", "00_01", "00_09", "00_16",
                   "00_20", "00_27")
 DEFAULT_VIEWS = (1, 2, 3, 4, 5, 10)
+DECODE_SWITCHES = {     # DecodeConfig field -> help of its --no-FIELD option
+    "refine": "decoder output only: no refinement on the 2D heatmaps (decode/refine.py)",
+    "complete": "refinement without the completion of missing joints",
+    "complete_volume": "complete missing joints from the 2D heatmaps only, not from the "
+                       "network's 3D heatmap",
+}
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -47,13 +53,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--views", type=int, nargs="+", default=list(DEFAULT_VIEWS))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--clean", action="store_true", help="render maps without detector noise")
-    p.add_argument("--no-refine", action="store_true",
-                   help="decoder output only: no refinement on the 2D heatmaps (decode/refine.py)")
-    p.add_argument("--no-complete", action="store_true",
-                   help="refinement without the completion of missing joints")
-    p.add_argument("--no-complete-volume", action="store_true",
-                   help="complete missing joints from the 2D heatmaps only, not from the "
-                   "network's 3D heatmap")
+    for field, text in DECODE_SWITCHES.items():
+        p.add_argument(f"--no-{field.replace('_', '-')}", action="store_true", help=text)
     p.add_argument("--no-synthetic", action="store_true")
     p.add_argument("--no-panoptic", action="store_true")
     p.add_argument("--data", default="", help="shared data folder (default ../shared/data)")
@@ -243,9 +244,8 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     est = make_estimator(args.model, args.device, args.precision, backend=args.backend)
-    est.cfg.decode.refine = not args.no_refine
-    est.cfg.decode.complete = not args.no_complete
-    est.cfg.decode.complete_volume = not args.no_complete_volume
+    for field in DECODE_SWITCHES:
+        setattr(est.cfg.decode, field, not getattr(args, f"no_{field}"))
     print(est.describe())
     d = est.cfg.decode
     completion = d.refine and d.complete                 # what runs: completion needs refine
