@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import signal
 import sys
 import time
@@ -27,6 +26,7 @@ import numpy as np
 import torch
 
 from .config import GridConfig
+from .outfiles import atomic_output
 from .views2d import resolve_precision
 
 DEFAULT_OUT = "runs/train"
@@ -127,12 +127,6 @@ def learning_rate(step: int, base: float, decay: float, every: int) -> float:
     return base * decay ** (step // max(1, every))
 
 
-def _atomic_save(obj: Any, path: Path) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(obj, str(tmp))
-    os.replace(tmp, path)
-
-
 def run(args: argparse.Namespace) -> int:
     from .model.targets import volumetric_loss_terms
     from .model.volumetric import (VolumetricConfig, VolumetricNet, load_checkpoint,
@@ -145,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
     if args.init and not args.resume:   # the run writes these two: never over its own input
         from .outfiles import SameFileError, refuse_same
         try:
-            for written in (out / "last.pt", out / "state.pt", out / "last.pt.part"):
+            for written in (out / "last.pt", out / "state.pt"):
                 refuse_same(written, [args.init], "checkpoint")
         except SameFileError as exc:
             print(f"train: --init: {exc} (use --resume to continue a run)", file=sys.stderr)
@@ -195,9 +189,9 @@ def run(args: argparse.Namespace) -> int:
     def save(step: int, loss: float) -> None:
         extra = {"step": step, "loss": loss, "train": train_info,
                  "history": history[-2000:]}
-        save_checkpoint(last.with_suffix(".pt.part"), net, net_cfg, extra)
-        os.replace(last.with_suffix(".pt.part"), last)
-        _atomic_save({"step": step, "optimizer": opt.state_dict(), "history": history}, state_path)
+        save_checkpoint(last, net, net_cfg, extra)        # atomic, as every output
+        with atomic_output(state_path) as tmp:
+            torch.save({"step": step, "optimizer": opt.state_dict(), "history": history}, tmp)
 
     bar = None
     if not args.no_progress:

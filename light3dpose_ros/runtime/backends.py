@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from ..config import BACKENDS
+from ..outfiles import write_bytes_atomic
 from . import onnx_io
 
 LOG = logging.getLogger(__name__)
@@ -137,9 +138,9 @@ def _damage(path: Path) -> str | None:
 
 def _write_entry(path: Path, data: bytes) -> None:
     """The entry and its record, each renamed into place when complete."""
-    onnx_io.write_atomic(path, data)
+    write_bytes_atomic(path, data)
     record = f"{len(data)} {hashlib.sha256(data).hexdigest()}\n".encode()
-    onnx_io.write_atomic(_record_path(path), record)
+    write_bytes_atomic(_record_path(path), record)
 
 
 _WARNED: set[str] = set()

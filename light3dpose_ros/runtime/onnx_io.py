@@ -7,14 +7,13 @@
   file's metadata_props, so the file alone says what it is.
 
 Exported with torch's TorchScript-based exporter (opset 17, `dynamo=False`): it handles both
-networks as they are. Files are written to a temporary name and renamed, so a reader never sees
-half a file.
+networks as they are. The callers write the files through `outfiles.write_bytes_atomic`, so a
+reader never sees half a file.
 """
 from __future__ import annotations
 
 import io
 import json
-import os
 import warnings
 from pathlib import Path
 from typing import Any
@@ -98,17 +97,6 @@ def parity(data: bytes, model: torch.nn.Module, example: np.ndarray) -> float:
     if got.shape != ref.shape:
         raise ExportError(f"onnxruntime output shape {got.shape} != torch {ref.shape}")
     return float(np.abs(got - ref).max())
-
-
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write `data` to `path` through a temporary file in the same folder and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-    try:
-        tmp.write_bytes(data)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def metadata(path: str | Path) -> dict[str, str]:

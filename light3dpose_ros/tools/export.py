@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..outfiles import write_bytes_atomic
 from ..runtime import onnx_io
 
 
@@ -64,7 +65,7 @@ def export_all(cfg: object, out_dir: Path, tolerance: float = onnx_io.PARITY_TOL
         if not diff <= tolerance:
             raise onnx_io.ExportError(f"{path}: onnxruntime differs from torch fp32 by "
                                       f"{diff:.2e} > {tolerance:.0e}; not written")
-        onnx_io.write_atomic(path, data)
+        write_bytes_atomic(path, data)
         done.append(Exported(path, diff, what))
     return done
 
