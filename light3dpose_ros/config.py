@@ -20,6 +20,7 @@ T = TypeVar("T")
 
 BACKENDS = ("auto", "torch", "openvino", "onnxruntime")   # estimator.backend (runtime/backends.py)
 SPEEDS = ("auto", "full", "balanced", "fast")             # estimator.speed (runtime/speed.py)
+PRECISIONS = ("auto", "fp32", "bf16")                     # estimator.precision (views2d.py)
 
 
 class ConfigError(ValueError):

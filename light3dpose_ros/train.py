@@ -26,7 +26,7 @@ from typing import Any, Iterator
 import numpy as np
 import torch
 
-from .config import GridConfig
+from .config import PRECISIONS, GridConfig
 from .views2d import resolve_precision
 
 DEFAULT_OUT = "runs/train"
@@ -54,7 +54,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--views", type=int, nargs=2, default=[1, 10], metavar=("MIN", "MAX"))
     p.add_argument("--people", type=int, nargs=2, default=[1, 10], metavar=("MIN", "MAX"))
     p.add_argument("--device", default="cpu")
-    p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16"))
+    p.add_argument("--precision", default="auto", choices=PRECISIONS)
     p.add_argument("--checkpoint-minutes", type=float, default=3.0)
     p.add_argument("--workers", type=int, default=1, help="data worker processes (0 = inline)")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")

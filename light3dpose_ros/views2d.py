@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 import torch
 
-from .config import Views2DConfig
+from .config import PRECISIONS, Views2DConfig
 
 if TYPE_CHECKING:
     from .model.lightweight_openpose import LightweightOpenPose
@@ -57,8 +57,6 @@ PAF_CHANNELS: tuple[tuple[int, int], ...] = tuple((RAW_PAF_OFFSET + x, RAW_PAF_O
     (8, 9),    # l_hip -> l_knee         (10: 11 -> 12)
     (10, 11),  # l_knee -> l_ankle       (11: 12 -> 13)
 ))
-
-PRECISIONS = ("fp32", "bf16", "auto")
 
 
 def resolve_precision(precision: str, device: str | torch.device) -> str:

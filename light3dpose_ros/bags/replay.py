@@ -22,7 +22,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..config import BACKENDS, Config, ConfigError, load_config
+from ..config import BACKENDS, PRECISIONS, Config, ConfigError, load_config
 from ..geometry import Calibration, CalibrationError, Camera, load_calibration
 from ..node_core import NODE_NAME, WARN_INTERVAL, WORLD_FRAME, Warnings
 from ..outfiles import SameFileError, refuse_same
@@ -337,7 +337,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", default=None, help="volumetric checkpoint (overrides config)")
     parser.add_argument("--backend", default=None, choices=BACKENDS,
                         help="runs the 2D net + V2V (overrides the config; default auto)")
-    parser.add_argument("--precision", default=None, choices=("auto", "fp32", "bf16"),
+    parser.add_argument("--precision", default=None, choices=PRECISIONS,
                         help="overrides the config (default auto)")
     parser.add_argument("--no-track", action="store_true",
                         help="no tracking: every set on its own (for bags of unrelated frames)")

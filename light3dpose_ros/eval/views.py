@@ -25,7 +25,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from ..config import BACKENDS
+from ..config import BACKENDS, PRECISIONS
 from ..outfiles import write_text_atomic
 
 PANOPTIC_VIEWS = ("00_03", "00_06", "00_12", "00_13", "00_23", "00_01", "00_09", "00_16",
@@ -37,7 +37,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", default="", help="checkpoint (default: the shipped model; "
                    "'identity' = the untrained vote-only baseline)")
     p.add_argument("--device", default="cpu")
-    p.add_argument("--precision", default="auto", choices=("auto", "fp32", "bf16"))
+    p.add_argument("--precision", default="auto", choices=PRECISIONS)
     p.add_argument("--backend", default="auto", choices=BACKENDS,
                    help="runs the V2V: auto (OpenVINO on CPUs, torch on CUDA), torch, ...")
     p.add_argument("--threads", type=int, default=0, help="torch threads (0 = torch's default)")

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any, Iterator, Mapping
 from contextlib import contextmanager
 
-from ..config import BACKENDS, Config, load_config
+from ..config import BACKENDS, PRECISIONS, Config, load_config
 from ..geometry import Calibration, CalibrationError, Camera
 from ..mocap.series import AXES, UNITS
 from ..node_core import WORLD_FRAME
@@ -59,7 +59,7 @@ def add_estimator_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--model", default=None, help="volumetric checkpoint")
     g.add_argument("--backend", default=None, choices=BACKENDS,
                    help="runs the 2D net + V2V (default auto)")
-    g.add_argument("--precision", default=None, choices=("auto", "fp32", "bf16"))
+    g.add_argument("--precision", default=None, choices=PRECISIONS)
     g.add_argument("--no-track", action="store_true",
                    help="no tracking: every set on its own (id = index in the set)")
     g.add_argument("--min-cameras", type=int, default=None,

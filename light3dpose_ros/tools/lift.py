@@ -41,7 +41,7 @@ from typing import Any, BinaryIO, TextIO
 
 import numpy as np
 
-from ..config import BACKENDS, SPEEDS
+from ..config import BACKENDS, PRECISIONS, SPEEDS
 from ..layout import LAYOUT_SIZES, LayoutError, to_cmu14
 
 LIFT_LAYOUTS = ("coco18", "coco17", "body25", "cmu14")
@@ -84,7 +84,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", default=None, help="volumetric checkpoint (default: the "
                    "config's, else the shipped one)")
     p.add_argument("--device", default=None, help="cpu, cuda (default: the config's)")
-    p.add_argument("--precision", default=None, choices=("auto", "fp32", "bf16"))
+    p.add_argument("--precision", default=None, choices=PRECISIONS)
     p.add_argument("--backend", default=None, choices=BACKENDS,
                    help="runs the V2V (default: the config's, auto = OpenVINO on CPUs)")
     p.add_argument("--speed", default=None, choices=SPEEDS,
