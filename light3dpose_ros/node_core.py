@@ -34,6 +34,7 @@ import traceback
 from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Generic, Protocol, Sequence, TypeVar
 
+from .config import SyncConfig
 from .sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet
 
 T = TypeVar("T")
@@ -229,8 +230,9 @@ class NodeCore:
     """
 
     def __init__(self, cameras: Sequence[str], stages: Sequence[Stage], log: Logger, *,
-                 queue_size: int = 10, slop: float = 0.05, min_cameras: int = 0,
-                 warn_interval: float = 5.0, max_rate: float = 0.0,
+                 queue_size: int = SyncConfig.queue_size, slop: float = SyncConfig.slop,
+                 min_cameras: int = SyncConfig.min_cameras,
+                 warn_interval: float = WARN_INTERVAL, max_rate: float = 0.0,
                  stopping: Callable[[], bool] = lambda: False) -> None:
         if not stages:
             raise ValueError("NodeCore: at least one stage")

@@ -35,6 +35,8 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
+from .config import SyncConfig, check
+
 DROP_REASONS = ("queue_overflow", "unmatched", "duplicate", "unknown_camera", "clock_jump")
 """queue_overflow: pushed out of a full queue; unmatched: expired (partial mode) or flushed without
 enough cameras; duplicate: a second message with the same stamp on one stream replaced the first;
@@ -80,11 +82,10 @@ class ApproximateTimeSynchronizer:
         names = [str(n) for n in names]
         if not names or len(set(names)) != len(names):
             raise ValueError(f"synchronizer: expected distinct stream names, got {names}")
-        if queue_size < 1:
-            raise ValueError(f"synchronizer: queue_size must be >= 1, got {queue_size}")
-        if not 0 < slop < 1e9:
-            raise ValueError(f"synchronizer: slop must be > 0 seconds, got {slop}")
-        if min_cameras < 0 or min_cameras > len(names):
+        for key, value in (("queue_size", queue_size), ("slop", slop),
+                           ("min_cameras", min_cameras)):
+            check(SyncConfig, key, value, "synchronizer")
+        if min_cameras > len(names):
             raise ValueError(f"synchronizer: min_cameras must be 0..{len(names)} "
                              f"(0 = all), got {min_cameras}")
         wait = slop if wait is None else wait

@@ -239,23 +239,10 @@ def test_bad_inputs_are_counted_warned_once_and_never_kill_the_node(tmp_path: Pa
 # ------------------------------------------------------------------------------------------------
 # Pieces of the node that need no ROS graph
 # ------------------------------------------------------------------------------------------------
-def test_shipped_node_yaml_holds_the_declared_defaults() -> None:
-    import yaml
-
-    from light3dpose_ros.ros.node import PARAMETERS, NodeSettings
-    from light3dpose_ros.ros.params import settings
-    params = yaml.safe_load((ROOT / "config" / "node.yaml").read_text())["light3dpose"][
-        "ros__parameters"]
-    assert params == {k: d for k, (d, _) in PARAMETERS.items()}
-    s = settings(NodeSettings, params)
-    assert s.cameras == [] and s.space_center == [] and s.min_cameras == 0
-
-
 def test_settings_parse_lists_and_reject_bad_values() -> None:
     from light3dpose_ros.config import ConfigError
-    from light3dpose_ros.ros.node import PARAMETERS, NodeSettings
-    from light3dpose_ros.ros.params import settings
-    base = {k: d for k, (d, _) in PARAMETERS.items()}
+    from light3dpose_ros.ros.params import NodeSettings, declarations, settings
+    base = {k: d for k, (d, _) in declarations(NodeSettings).items()}
     s = settings(NodeSettings, dict(base, cameras="a, b,c", space_center=[0, 1, 2], slop=1))
     assert s.cameras == ["a", "b", "c"] and s.space_center == [0.0, 1.0, 2.0] and s.slop == 1.0
     with pytest.raises(ConfigError, match="'space_size': expected 3 numbers"):
@@ -267,17 +254,16 @@ def test_settings_parse_lists_and_reject_bad_values() -> None:
 def test_pose_array_missing_takes_a_yaml_nan_and_names_its_values() -> None:
     """An unquoted `nan` in a params file or after -p reaches the node as a float NaN."""
     from light3dpose_ros.config import ConfigError
-    from light3dpose_ros.ros.node import PARAMETERS, NodeSettings
-    from light3dpose_ros.ros.params import settings
-    base = {k: d for k, (d, _) in PARAMETERS.items()}
+    from light3dpose_ros.ros.params import NodeSettings, declarations, settings
+    base = {k: d for k, (d, _) in declarations(NodeSettings).items()}
     assert settings(NodeSettings, dict(base, pose_array_missing=float("nan"))
                     ).pose_array_missing == "nan"
     for value in ("skip", "nan"):
         assert settings(NodeSettings, dict(base, pose_array_missing=value)).pose_array_missing \
             == value
     for bad in (0.5, float("inf"), 1, True, "NaN", ""):
-        with pytest.raises(ConfigError,
-                           match="^parameter 'pose_array_missing': expected skip or nan, got "):
+        with pytest.raises(ConfigError, match="^node parameters: key 'pose_array_missing': "
+                           "expected skip or nan, got "):
             settings(NodeSettings, dict(base, pose_array_missing=bad))
 
 
@@ -373,7 +359,7 @@ def test_topic_names() -> None:
      "key 'slop': expected float, got 'fast'"),
     (["--calibration", str(CALIB), "--cameras", "nope"], "none of the cameras ['nope'] is in"),
     (["--calibration", str(CALIB), "--ros-args", "-p", "pose_array_missing:=0.5"],
-     "parameter 'pose_array_missing': expected skip or nan, got 0.5"),
+     "key 'pose_array_missing': expected skip or nan, got 0.5"),
 ])
 @pytest.mark.integration
 def test_setup_errors_exit_with_a_clear_message(tmp_path: Path, ros_domain: int, args: list[str],

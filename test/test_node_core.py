@@ -304,20 +304,19 @@ def test_tracker_timeout_follows_the_gap_on_a_copy_of_the_config() -> None:
 
 
 def test_node_parameters_go_through_the_config_loader() -> None:
-    """params.settings (no rclpy): types by config.from_dict, ranges by the dataclasses."""
-    from light3dpose_ros.ros.params import FUSE, INPUT, FuseSettings, InputSettings, settings
-    base = {k: d for k, (d, _) in {**INPUT}.items()}
+    """params.settings (no rclpy): types and ranges by config.from_dict, lists parsed."""
+    from light3dpose_ros.ros.params import FuseSettings, InputSettings, declarations, settings
+    base = {k: d for k, (d, _) in declarations(InputSettings).items()}
     s = settings(InputSettings, dict(base, cameras="00_03, 00_06", queue_size=3))
     assert s.cameras == ["00_03", "00_06"] and s.queue_size == 3
     assert settings(InputSettings, dict(base, cameras=[3, 6])).cameras == ["3", "6"]
     with pytest.raises(ConfigError, match="key 'queue_size': expected int, got 2.5"):
         settings(InputSettings, dict(base, queue_size=2.5))
-    with pytest.raises(ConfigError, match="parameter 'queue_size': expected >= 1, got 0"):
+    with pytest.raises(ConfigError, match="key 'queue_size': expected >= 1, got 0"):
         settings(InputSettings, dict(base, queue_size=0))
     with pytest.raises(ConfigError, match="unknown key"):
         settings(InputSettings, dict(base, not_a_parameter=1))
-    fuse = {k: d for k, (d, _) in FUSE.items()}
-    fuse.update(frame_id="world", marker_lifetime=2.0, pose_array_missing="skip")
+    fuse = {k: d for k, (d, _) in declarations(FuseSettings).items()}
     assert settings(FuseSettings, dict(fuse, space_size="1, 2, 3")).space_size == [1.0, 2.0, 3.0]
     with pytest.raises(ConfigError, match="key 'refine': expected bool, got 'yes'"):
         settings(FuseSettings, dict(fuse, refine="yes"))

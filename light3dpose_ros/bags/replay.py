@@ -22,7 +22,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..config import BACKENDS, PRECISIONS, Config, ConfigError, load_config
+from ..config import BACKENDS, PRECISIONS, Config, ConfigError, SyncConfig, check, load_config
 from ..geometry import Calibration, CalibrationError, Camera, load_calibration
 from ..node_core import NODE_NAME, WARN_INTERVAL, WORLD_FRAME, Warnings
 from ..outfiles import SameFileError, refuse_same
@@ -376,6 +376,11 @@ def run(args: argparse.Namespace) -> int:
     if args.no_track:
         cfg.estimator.tracker.enabled = False
     if args.min_cameras is not None:
+        try:
+            check(SyncConfig, "min_cameras", args.min_cameras, "command line", "--min-cameras")
+        except ConfigError as exc:
+            print(f"replay: {exc}", file=sys.stderr)
+            return 2
         cfg.sync.min_cameras = args.min_cameras
     cameras = [c.strip() for c in args.cameras.split(",") if c.strip()] or None
     from ..estimator import EstimatorError

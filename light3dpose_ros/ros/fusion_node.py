@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import time
 from collections import OrderedDict
-from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
 
@@ -28,7 +27,6 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
 from ..config import ConfigError
-from ..split.mapcodec import COMPRESSIONS
 from ..node_core import Job, Stage, TrackerTimeout
 from .common import (CameraInfoWatch, NodeSetupError, ResultPublisher, convert_input, load_rig,
                      make_core, read_parameters, spin, subscribe)
@@ -36,38 +34,12 @@ from .common import add_arguments as common_arguments
 from .convert import stamp_to_ns
 from .mapmsg import maps_message_type, msgs_to_view_maps
 from .node import NODE_NAME, build_estimator
-from .params import (FUSE, INPUT, MARKERS, MODEL, REPORT, RESULTS, RUN, SYNC, FuseSettings,
-                     InputSettings, ModelSettings, Table, estimator_config, placement)
+from .params import FusionSettings, Table, declarations, estimator_config, placement
 from .view_node import default_maps_topics
 
 ACCEPTS_ROS_ARGS = True
-
-FUSION_PARAMETERS: Table = {
-    "maps_topics": ("", "maps topic per camera, same order as cameras; empty = "
-                        "/<camera namespace>/maps"),
-    "maps_info_topics": ("", "maps_info topic per camera; empty = /<camera namespace>/maps_info"),
-    "maps_compression": ("png", "what the view nodes send: png (CompressedImage) or raw (Image)"),
-}
-PARAMETERS: Table = {**{k: INPUT[k] for k in ("calibration", "cameras", "use_camera_info")},
-                     **MODEL, **FUSE, **SYNC, **RESULTS, **RUN, **MARKERS, **REPORT,
-                     **FUSION_PARAMETERS}
+PARAMETERS: Table = declarations(FusionSettings)
 INFO_RING = 16   # maps_info messages kept per camera, to pair each maps message by its stamp
-
-
-@dataclass
-class FusionSettings(InputSettings, ModelSettings, FuseSettings):
-    """The fusion node's parameters, read once and checked (params.py)."""
-
-    maps_topics: list[str] = field(default_factory=list)
-    maps_info_topics: list[str] = field(default_factory=list)
-    maps_compression: str = "png"
-
-    def __post_init__(self) -> None:
-        InputSettings.__post_init__(self)
-        FuseSettings.__post_init__(self)
-        if self.maps_compression not in COMPRESSIONS:
-            raise ConfigError(f"fusion_node: parameter 'maps_compression': expected one of "
-                              f"{COMPRESSIONS}, got {self.maps_compression!r}")
 
 
 class FusionNode(Node):

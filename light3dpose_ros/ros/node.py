@@ -21,15 +21,14 @@ disagrees with the file is warned about. Bad input never stops the node: each ki
 is counted and warned about at most once per `warn_interval` per topic.
 `light3dpose replay` writes the same Skeleton3DArray messages to bags.
 
-Parameters (defaults below; the same values ship in config/node.yaml) are declared up front and
-read once; list-valued ones accept a YAML list or a comma-separated string. The node is a thin
+Parameters (`params.NodeSettings`: defaults and descriptions; config/node.yaml is written from
+it) are declared up front and read once; list-valued ones accept a YAML list or a comma-separated string. The node is a thin
 shell over `node_core.NodeCore` (see there how to add a publisher or a warning).
 """
 from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import dataclass
 from functools import partial
 from typing import Any
 
@@ -43,31 +42,13 @@ from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, Result
                      ros_arguments, spin, subscribe)
 from .common import add_arguments as common_arguments
 from .convert import stamp_to_ns
-from .params import (FUSE, INPUT, MARKERS, MODEL, REPORT, RESULTS, RUN, SYNC, VIEWS2D,
-                     FuseSettings, InputSettings, ModelSettings, Table, Views2DSettings,
-                     estimator_config, placement)
+from .params import NodeSettings, Table, declarations, estimator_config, placement
 
 ACCEPTS_ROS_ARGS = True
-__all__ = ["Light3DPoseNode", "NodeSetupError", "PARAMETERS", "NodeSettings", "add_arguments",
+__all__ = ["Light3DPoseNode", "NodeSetupError", "PARAMETERS", "add_arguments",
            "default_namespace", "ros_arguments", "run"]
 
-PARAMETERS: Table = {
-    **INPUT, **MODEL, **VIEWS2D, **FUSE, **SYNC, **RESULTS, **RUN, **MARKERS, **REPORT,
-    "pipelined": (True, "the 2D stage of the next set runs while the volumetric half of the "
-                        "current one does (two threads); false = one after the other"),
-}
-
-
-@dataclass
-class NodeSettings(InputSettings, ModelSettings, Views2DSettings, FuseSettings):
-    """The single node's parameters, read once and checked (params.py)."""
-
-    pipelined: bool = True
-
-    def __post_init__(self) -> None:
-        InputSettings.__post_init__(self)
-        Views2DSettings.__post_init__(self)
-        FuseSettings.__post_init__(self)
+PARAMETERS: Table = declarations(NodeSettings)
 
 
 def build_estimator(cfg: Any, cameras: dict, volumetric: bool = True, views2d: bool = True,

@@ -1,165 +1,166 @@
-"""The nodes' parameters: declared tables (ROS side) and typed settings (checked by config.py).
+"""The nodes' parameters: one settings dataclass per node, whose fields are its parameters.
 
-Each node declares the groups it uses (`INPUT`, `VIEWS2D`, `FUSE`, its own) with their defaults
-and descriptions, reads them once, and builds its settings dataclass with `settings(cls,
-values)`: list parameters accept a YAML list or a comma-separated string; types are checked by
-the one config loader (`config.from_dict`), ranges by each dataclass. No rclpy import here.
+Each field is the one source of a parameter's name, type, default, description and accepted
+values: a config key takes all of these from config.py (`same_as`), a node-only one is written
+here (`param`). `declarations(cls)` gives the ROS declarations (a list field is declared as ""
+and takes a YAML list or a comma-separated string); the node reads them once and builds its
+settings with `settings(cls, values)`, where the one config loader (`config.from_dict`) checks
+types and ranges. `config/node.yaml` is written from `NodeSettings` (`python -m
+light3dpose_ros.ros.params`). No rclpy import here.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
-from dataclasses import dataclass, field
-from typing import Any, TypeVar
+import sys
+import typing
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar, TypeVar
 
-from ..config import ConfigError, from_dict
-from ..node_core import WARN_INTERVAL, WORLD_FRAME
+from ..config import (ConfigError, DecodeConfig, EstimatorConfig, Range, SyncConfig,
+                      TrackerConfig, Views2DConfig, check, default_of, from_dict, param, same_as,
+                      share_file, yaml_value)
+from ..node_core import NODE_NAME, WARN_INTERVAL, WORLD_FRAME
+from ..split.mapcodec import COMPRESSIONS
 
 T = TypeVar("T")
-Table = dict[str, tuple[Any, str]]   # name -> (default, description); "" for a list = empty
-
-INPUT: Table = {
-    "calibration": ("", "calibration file (our YAML, Panoptic or VoxelPose JSON); required"),
-    "cameras": ("", "camera names to use (list or comma-separated); empty = all in the file"),
-    "image_topics": ("", "image topic per camera, same order; empty = the file's image_topic or "
-                         "/<camera>/image_raw (+ /compressed when compressed; a camera name "
-                         "starting with a digit gets cam_ in front: /cam_00_03/image_raw)"),
-    "camera_info_topics": ("", "CameraInfo topic per camera; empty = the file's or "
-                               "/<camera>/camera_info"),
-    "compressed": (False, "subscribe to sensor_msgs/CompressedImage (JPEG/PNG) instead of Image "
-                   "(topics ending in /compressed always are; a topic published as the other "
-                   "type is followed, with a warning)"),
-    "use_camera_info": (True, "intrinsics from CameraInfo (else the calibration file's)"),
-}
-MODEL: Table = {
-    "config": ("", "optional light3dpose config YAML for keys these parameters do not cover"),
-    "model": ("", "volumetric checkpoint; empty = the shipped model; 'identity' = untrained vote"),
-    "device": ("cpu", "cpu, cuda, cuda:1, ..."),
-    "precision": ("auto", "auto (bf16 on CUDA / CPUs with AMX or AVX-512 BF16), fp32, bf16"),
-    "backend": ("auto", "runs the 2D net + V2V: auto (OpenVINO on CPUs, torch on CUDA), torch, "
-                        "openvino, onnxruntime"),
-    "speed": ("auto", "auto (full on CUDA / CPUs with AMX, else balanced), full, balanced, fast "
-                      "(int8 V2V; opt-in): 2D input size and stages, V2V precision"),
-}
-VIEWS2D: Table = {
-    "input_width": (0, "2D network input width in pixels (multiple of 8); 0 = from speed"),
-    "input_height": (0, "2D network input height in pixels (multiple of 8); 0 = from speed"),
-}
-FUSE: Table = {
-    "space_center": ("", "centre of the detection space [x, y, z] m; empty = the file's space "
-                         "or the config grid"),
-    "space_size": ("", "size of the detection space [sx, sy, sz] m; empty = the file's space or "
-                       "the config grid"),
-    "peak_threshold": (0.3, "3D heatmap peak threshold"),
-    "paf_threshold": (0.2, "3D PAF limb score threshold"),
-    "min_joints": (8, "people need at least this many joints"),
-    "refine": (True, "refine joints on the views' 2D heatmaps and complete missing ones "
-                     "(decode/refine.py; much more precise joints, some ms per set)"),
-    "tracking": (True, "stable ids + smoothing (the tracker)"),
-    "track_timeout": (0.0, "seconds a track lives without a match; 0 = auto: the config's "
-                           "(1 s), raised to 3x the time between results when these come slower "
-                           "(else no track lives long enough to be confirmed)"),
-}
-SYNC: Table = {
-    "min_cameras": (0, "sets with at least this many cameras are processed; 0 = all cameras"),
-    "queue_size": (10, "synchronizer queue per camera (messages)"),
-    "slop": (0.05, "synchronizer: max stamp spread within a set (seconds)"),
-}
-RESULTS: Table = {
-    "frame_id": (WORLD_FRAME, "world frame of the outputs"),
-}
-RUN: Table = {
-    "max_rate": (0.0, "at most this many sets per second are processed (0 = as fast as possible)"),
-}
-MARKERS: Table = {
-    "marker_lifetime": (2.0, "seconds a marker stays without a refresh (0 = forever); longer "
-                             "than the time between results, or markers flicker"),
-    "pose_array_missing": ("skip", "missing joints in PoseArray: skip, or nan (14 per person)"),
-}
-REPORT: Table = {
-    "stats_period": (1.0, "seconds between diagnostics messages"),
-    "warn_interval": (WARN_INTERVAL, "a kind of warning repeats at most once per this many "
-                                     "seconds per topic"),
-}
+Table = dict[str, tuple[Any, str]]   # name -> (declared default, description)
+SOURCE = "node parameters"           # the source named by a ConfigError
 POSE_ARRAY_MISSING = ("skip", "nan")   # pose_array_missing values (a float NaN = "nan")
-LIST_PARAMETERS = ("cameras", "image_topics", "camera_info_topics", "space_center", "space_size",
-                   "maps_topics", "maps_info_topics")
-
-
-def _check(ok: bool, key: str, expected: str, value: Any) -> None:
-    if not ok:
-        raise ConfigError(f"parameter {key!r}: expected {expected}, got {value!r}")
 
 
 @dataclass
 class InputSettings:
     """Calibration, cameras, their topics; synchronizer; diagnostics and warnings."""
 
-    calibration: str = ""
-    cameras: list[str] = field(default_factory=list)
-    image_topics: list[str] = field(default_factory=list)
-    camera_info_topics: list[str] = field(default_factory=list)
-    compressed: bool = False
-    use_camera_info: bool = True
-    min_cameras: int = 0
-    queue_size: int = 10
-    slop: float = 0.05
-    max_rate: float = 0.0
-    stats_period: float = 1.0
-    warn_interval: float = WARN_INTERVAL
-
-    def __post_init__(self) -> None:
-        _check(self.queue_size >= 1, "queue_size", ">= 1", self.queue_size)
-        _check(self.slop > 0, "slop", "> 0", self.slop)
-        _check(self.stats_period > 0, "stats_period", "> 0", self.stats_period)
-        _check(self.min_cameras >= 0, "min_cameras", ">= 0", self.min_cameras)
+    calibration: str = param("", "calibration file (our YAML, Panoptic or VoxelPose JSON); "
+                             "required")
+    cameras: list[str] = param([], "camera names to use (list or comma-separated); empty = all "
+                               "in the file")
+    image_topics: list[str] = param(
+        [], "image topic per camera, same order; empty = the file's image_topic or "
+        "/<camera>/image_raw (+ /compressed when compressed; a camera name starting with a digit "
+        "gets cam_ in front: /cam_00_03/image_raw)")
+    camera_info_topics: list[str] = param([], "CameraInfo topic per camera; empty = the file's "
+                                          "or /<camera>/camera_info")
+    compressed: bool = param(False, "subscribe to sensor_msgs/CompressedImage (JPEG/PNG) instead "
+                             "of Image (topics ending in /compressed always are; a topic "
+                             "published as the other type is followed, with a warning)")
+    use_camera_info: bool = param(True, "intrinsics from CameraInfo (else the calibration "
+                                  "file's)")
+    min_cameras: int = same_as(SyncConfig, "min_cameras")
+    queue_size: int = same_as(SyncConfig, "queue_size")
+    slop: float = same_as(SyncConfig, "slop")
+    max_rate: float = param(0.0, "at most this many sets per second are processed (0 = as fast "
+                            "as possible)")
+    stats_period: float = param(1.0, "seconds between diagnostics messages",
+                                range=Range(0, low_open=True))
+    warn_interval: float = param(WARN_INTERVAL, "a kind of warning repeats at most once per this "
+                                 "many seconds per topic")
 
 
 @dataclass
 class ModelSettings:
     """The Estimator's source: config file, model, device, precision."""
 
-    config: str = ""
-    model: str = ""
-    device: str = "cpu"
-    precision: str = "auto"
-    backend: str = "auto"
-    speed: str = "auto"
+    config: str = param("", "optional light3dpose config YAML for keys these parameters do not "
+                        "cover")
+    model: str = same_as(EstimatorConfig, "model")
+    device: str = same_as(EstimatorConfig, "device")
+    precision: str = same_as(EstimatorConfig, "precision")
+    backend: str = same_as(EstimatorConfig, "backend")
+    speed: str = same_as(EstimatorConfig, "speed")
 
 
 @dataclass
 class Views2DSettings:
     """The 2D stage's input size."""
 
-    input_width: int = 0
-    input_height: int = 0
-
-    def __post_init__(self) -> None:
-        for key in ("input_width", "input_height"):
-            _check(getattr(self, key) >= 0, key, ">= 0 (0 = from speed)", getattr(self, key))
+    input_width: int = same_as(Views2DConfig, "input_width")
+    input_height: int = same_as(Views2DConfig, "input_height")
 
 
 @dataclass
 class FuseSettings:
     """The volumetric half: detection space, decoder thresholds, tracker; the result topics."""
 
-    space_center: list[float] = field(default_factory=list)
-    space_size: list[float] = field(default_factory=list)
-    peak_threshold: float = 0.3
-    paf_threshold: float = 0.2
-    min_joints: int = 8
-    refine: bool = True
-    tracking: bool = True
-    track_timeout: float = 0.0
-    frame_id: str = WORLD_FRAME
-    marker_lifetime: float = 2.0
-    pose_array_missing: str = "skip"
+    space_center: list[float] = param([], "centre of the detection space [x, y, z] m; empty = "
+                                      "the file's space or the config grid")
+    space_size: list[float] = param([], "size of the detection space [sx, sy, sz] m; empty = "
+                                    "the file's space or the config grid")
+    peak_threshold: float = same_as(DecodeConfig, "peak_threshold")
+    paf_threshold: float = same_as(DecodeConfig, "paf_threshold")
+    min_joints: int = same_as(DecodeConfig, "min_joints")
+    refine: bool = same_as(DecodeConfig, "refine")
+    tracking: bool = same_as(TrackerConfig, "enabled")
+    track_timeout: float = param(0.0, "seconds a track lives without a match; 0 = auto: the "
+                                 "config's (1 s), raised to 3x the time between results when "
+                                 "these come slower (else no track lives long enough to be "
+                                 "confirmed)")
+    frame_id: str = param(WORLD_FRAME, "world frame of the outputs")
+    marker_lifetime: float = param(2.0, "seconds a marker stays without a refresh (0 = forever); "
+                                   "longer than the time between results, or markers flicker")
+    pose_array_missing: str = param("skip", "missing joints in PoseArray: skip, or nan (14 per "
+                                    "person)", choices=POSE_ARRAY_MISSING)
 
     def __post_init__(self) -> None:
         for key in ("space_center", "space_size"):
             value = getattr(self, key)
-            _check(len(value) in (0, 3), key, "3 numbers", value)
-        _check(self.pose_array_missing in POSE_ARRAY_MISSING, "pose_array_missing",
-               " or ".join(POSE_ARRAY_MISSING), self.pose_array_missing)
+            if len(value) not in (0, 3):
+                raise ConfigError(f"{SOURCE}: key {key!r}: expected 3 numbers, got {value!r}")
+
+
+@dataclass
+class NodeSettings(FuseSettings, Views2DSettings, ModelSettings, InputSettings):
+    """The single node's parameters (ros/node.py)."""
+
+    pipelined: bool = param(True, "the 2D stage of the next set runs while the volumetric half "
+                            "of the current one does (two threads); false = one after the other")
+
+
+@dataclass
+class ViewSettings(Views2DSettings, ModelSettings, InputSettings):
+    """The view node's parameters (ros/view_node.py): one camera's 2D stage, no model."""
+
+    UNDECLARED: ClassVar[tuple[str, ...]] = ("model",)   # kept at its default, not declared
+
+    maps_topic: str = param("", "topic of the maps; empty = /<camera namespace>/maps")
+    maps_info_topic: str = param("", "topic of their CameraInfo; empty = /<camera "
+                                 "namespace>/maps_info")
+    maps_heat_bits: int = param(12, "quantization depth of the heatmaps, 8..16 bits (8 can "
+                                "change marginal detections; docs/split.md)")
+    maps_paf_bits: int = param(8, "quantization depth of the PAFs, 8..16 bits")
+    maps_compression: str = param("png", "png (sensor_msgs/CompressedImage) or raw "
+                                  "(sensor_msgs/Image)", choices=COMPRESSIONS)
+
+
+@dataclass
+class FusionSettings(FuseSettings, ModelSettings, InputSettings):
+    """The fusion node's parameters (ros/fusion_node.py): maps in, no images."""
+
+    UNDECLARED: ClassVar[tuple[str, ...]] = ("image_topics", "camera_info_topics", "compressed")
+
+    maps_topics: list[str] = param([], "maps topic per camera, same order as cameras; empty = "
+                                   "/<camera namespace>/maps")
+    maps_info_topics: list[str] = param([], "maps_info topic per camera; empty = /<camera "
+                                        "namespace>/maps_info")
+    maps_compression: str = param("png", "what the view nodes send: png (CompressedImage) or "
+                                  "raw (Image)", choices=COMPRESSIONS)
+
+
+def _declared(cls: Any) -> list[dataclasses.Field]:
+    return [f for f in dataclasses.fields(cls) if f.name not in getattr(cls, "UNDECLARED", ())]
+
+
+def declarations(cls: Any) -> Table:
+    """The ROS parameters of settings class `cls`: name -> (default, description); a list
+    parameter is declared as "" (an empty list has no ROS type)."""
+    out: Table = {}
+    for f in _declared(cls):
+        default = default_of(cls, f.name)
+        out[f.name] = ("" if isinstance(default, list) else default, f.metadata["help"])
+    return out
 
 
 def as_list(value: Any) -> Any:
@@ -183,21 +184,20 @@ def _number(text: Any) -> Any:
 
 def settings(cls: type[T], values: dict[str, Any]) -> T:
     """Parameter values (as ROS gives them) -> `cls`; ConfigError names the parameter."""
-    v = {k: as_list(x) if k in LIST_PARAMETERS else x for k, x in values.items()}
-    for key in ("cameras", "image_topics", "camera_info_topics", "maps_topics",
-                "maps_info_topics"):
-        if isinstance(v.get(key), list):
-            v[key] = [str(x) for x in v[key]]    # camera names such as 00_03 read as numbers
-    for key in ("space_center", "space_size"):
-        if isinstance(v.get(key), list):
-            v[key] = [_number(x) for x in v[key]]   # "0, 0, 1.2" as well as [0, 0, 1.2]
+    hints = typing.get_type_hints(cls)
+    v = dict(values)
+    for key, value in values.items():
+        if typing.get_origin(hints.get(key)) is list:
+            items = as_list(value)
+            if isinstance(items, list):   # names such as 00_03 read as numbers; "0, 0, 1.2"
+                items = [str(x) if hints[key] == list[str] else _number(x) for x in items]
+            v[key] = items
     missing = v.get("pose_array_missing")
     if isinstance(missing, float) and math.isnan(missing):
         v["pose_array_missing"] = "nan"          # YAML reads an unquoted nan as a float NaN
     elif "pose_array_missing" in v:
-        _check(isinstance(missing, str), "pose_array_missing", " or ".join(POSE_ARRAY_MISSING),
-               missing)
-    return from_dict(cls, v, "node parameters")
+        check(cls, "pose_array_missing", missing, SOURCE)
+    return from_dict(cls, v, SOURCE)
 
 
 def estimator_config(m: ModelSettings, views2d: Views2DSettings | None = None,
@@ -228,3 +228,27 @@ def placement(fuse: FuseSettings, space: Any) -> dict[str, Any]:
     `space` (model/voxels.grid_for_space, with the model's divisor)."""
     return {"space": space, "space_center": fuse.space_center or None,
             "space_size": fuse.space_size or None}
+
+
+NODE_YAML_HEADER = f"""\
+# Parameters of the {NODE_NAME} node (`ros2 run light3dpose node --ros-args --params-file node.yaml`,
+# `light3dpose node --params-file node.yaml`). These are the defaults the node declares; change
+# what you need. Parameters given as "" for a list accept a YAML list or a comma-separated string.
+# Outputs: ~/markers (visualization_msgs/MarkerArray), ~/poses (geometry_msgs/PoseArray),
+# /diagnostics (fps, latency, drops) -- with the default node name: /{NODE_NAME}/markers, ...
+# Written from light3dpose_ros/ros/params.py by `python -m light3dpose_ros.ros.params`.
+{NODE_NAME}:
+  ros__parameters:
+"""
+
+
+def node_yaml() -> str:
+    """The text of config/node.yaml: the single node's parameters with their defaults."""
+    lines = [f"    {text}" for name, (default, help_) in declarations(NodeSettings).items()
+             for text in (f"# {help_}", f"{name}: {yaml_value(default)}")]
+    return NODE_YAML_HEADER + "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":   # rewrite config/node.yaml (or the file given) from NodeSettings
+    Path(sys.argv[1] if len(sys.argv) > 1 else share_file("config/node.yaml")).write_text(
+        node_yaml())

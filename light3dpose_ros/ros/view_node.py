@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import time
-from dataclasses import dataclass
 from typing import Any
 
 from rclpy.node import Node
@@ -36,37 +35,11 @@ from .common import add_arguments as common_arguments
 from .convert import stamp_to_ns
 from .mapmsg import maps_message_type, view_maps_to_msgs
 from .node import build_estimator, usable_images
-from .params import (INPUT, MODEL, REPORT, RUN, SYNC, VIEWS2D, InputSettings, ModelSettings,
-                     Table, Views2DSettings, estimator_config)
+from .params import Table, ViewSettings, declarations, estimator_config
 
 ACCEPTS_ROS_ARGS = True
 NODE_NAME = "light3dpose_view"
-
-VIEW_PARAMETERS: Table = {
-    "maps_topic": ("", "topic of the maps; empty = /<camera namespace>/maps"),
-    "maps_info_topic": ("", "topic of their CameraInfo; empty = /<camera namespace>/maps_info"),
-    "maps_heat_bits": (12, "quantization depth of the heatmaps, 8..16 bits (8 can change "
-                           "marginal detections; docs/split.md)"),
-    "maps_paf_bits": (8, "quantization depth of the PAFs, 8..16 bits"),
-    "maps_compression": ("png", "png (sensor_msgs/CompressedImage) or raw (sensor_msgs/Image)"),
-}
-PARAMETERS: Table = {**INPUT, **{k: v for k, v in MODEL.items() if k != "model"}, **VIEWS2D,
-                     **SYNC, **RUN, **REPORT, **VIEW_PARAMETERS}
-
-
-@dataclass
-class ViewSettings(InputSettings, ModelSettings, Views2DSettings):
-    """The view node's parameters, read once and checked (params.py)."""
-
-    maps_topic: str = ""
-    maps_info_topic: str = ""
-    maps_heat_bits: int = 12
-    maps_paf_bits: int = 8
-    maps_compression: str = "png"
-
-    def __post_init__(self) -> None:
-        InputSettings.__post_init__(self)
-        Views2DSettings.__post_init__(self)
+PARAMETERS: Table = declarations(ViewSettings)
 
 
 def default_maps_topics(camera: str) -> tuple[str, str]:

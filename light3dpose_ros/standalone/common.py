@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any, Iterator, Mapping
 from contextlib import contextmanager
 
-from ..config import BACKENDS, PRECISIONS, Config, load_config
+from ..config import BACKENDS, PRECISIONS, Config, SyncConfig, check, load_config
 from ..geometry import Calibration, CalibrationError, Camera
 from ..mocap.series import AXES, UNITS
 from ..node_core import WORLD_FRAME
@@ -77,8 +77,7 @@ def load_config_with_overrides(args: argparse.Namespace) -> Config:
     if args.no_track:
         est.tracker.enabled = False
     if args.min_cameras is not None:
-        if args.min_cameras < 0:
-            raise ValueError(f"--min-cameras {args.min_cameras}: expected 0 (all) or more")
+        check(SyncConfig, "min_cameras", args.min_cameras, "command line", "--min-cameras")
         cfg.sync.min_cameras = args.min_cameras
     return cfg
 
