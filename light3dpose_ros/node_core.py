@@ -35,7 +35,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Generic, Protocol, Sequence, TypeVar
 
 from .config import SyncConfig
-from .sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet
+from .sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet, usable_min_cameras
 
 T = TypeVar("T")
 
@@ -252,10 +252,7 @@ class NodeCore:
         self._camera_updates: dict[str, Any] = {}
         self._last_out: int | None = None                  # stamp of the newest result
         self._behind = 0                                   # sets in a row older than it
-        if min_cameras > len(self.cameras):
-            log.warning(f"min_cameras {min_cameras} > {len(self.cameras)} usable cameras: "
-                        "using all")
-            min_cameras = 0
+        min_cameras = usable_min_cameras(min_cameras, len(self.cameras), log.warning)
         self.min_cameras = min_cameras or len(self.cameras)
         self.sync = ApproximateTimeSynchronizer(self.cameras, queue_size, slop, min_cameras,
                                                 self._set_callback)

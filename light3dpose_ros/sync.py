@@ -64,6 +64,15 @@ class SyncSet:
         return max(self.stamps.values()) - min(self.stamps.values())
 
 
+def usable_min_cameras(min_cameras: int, cameras: int, warn: Callable[[str], Any]) -> int:
+    """`min_cameras` for a rig of `cameras` streams: above their number it means all (0), with
+    a warning, so a params file written for a larger rig still runs (nodes and replay)."""
+    if min_cameras > cameras:
+        warn(f"min_cameras {min_cameras} > {cameras} usable cameras: using all")
+        return 0
+    return min_cameras
+
+
 class ApproximateTimeSynchronizer:
     """Match messages of `names` by stamp; call `callback(SyncSet)` for each set, outside the lock.
 

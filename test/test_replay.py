@@ -193,3 +193,19 @@ def test_replay_is_deterministic(tmp_path, demo_dir):
         with BagReader(tmp_path / f"out{k}.mcap") as reader:
             runs.append([(m.topic, m.log_time_ns, m.data) for m in reader.messages()])
     assert runs[0] == runs[1] and len(runs[0]) == 3 * 2
+
+
+def test_min_cameras_above_the_cameras_in_the_bag_warns_and_uses_all(tmp_path, demo_dir, caplog):
+    """The nodes' rule (sync.usable_min_cameras): a warning, then complete sets."""
+    calib = load_calibration(demo_dir / "camera_parameters.json")
+    bag_calib, stamps = make_bag(demo_dir, tmp_path / "bag", calib, CAMS[:2],
+                                 BagOptions(scale=0.1, max_frames=1))
+    cfg = Config()
+    cfg.estimator.model = "identity"
+    cfg.estimator.views2d.input_width, cfg.estimator.views2d.input_height = 328, 184
+    cfg.sync.min_cameras = 5
+    with caplog.at_level("WARNING"):
+        result = replay(tmp_path / "bag", tmp_path / "out.mcap", bag_calib, cfg,
+                        ReplayOptions(progress=False))
+    assert "min_cameras 5 > 2 usable cameras: using all" in caplog.messages
+    assert result.stamps == stamps

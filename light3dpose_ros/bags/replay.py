@@ -151,7 +151,7 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
     from tqdm import tqdm
 
     from ..estimator import Estimator
-    from ..sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet
+    from ..sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet, usable_min_cameras
     from .outputs import ResultTopics
 
     t0 = time.monotonic()
@@ -191,8 +191,9 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
 
         out = ReplayResult(output=output)
         pending: list[SyncSet] = []
-        sync = ApproximateTimeSynchronizer(names, cfg.sync.queue_size, cfg.sync.slop,
-                                           cfg.sync.min_cameras, pending.append)
+        sync = ApproximateTimeSynchronizer(
+            names, cfg.sync.queue_size, cfg.sync.slop,
+            usable_min_cameras(cfg.sync.min_cameras, len(names), LOG.warning), pending.append)
         # contact sheet candidates: the first set of each people count (or the one asked for)
         sheets: dict[int, tuple[int, dict[str, np.ndarray], list[Skeleton3D], int]] = {}
         throttle = _Throttle(out.rejected)

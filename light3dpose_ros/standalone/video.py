@@ -25,7 +25,7 @@ from typing import Any, Iterator, Mapping
 from ..geometry import Calibration, CalibrationError, load_calibration
 from ..media.video import MediaError, VideoFile, merged, open_videos, parse_assignments, \
     videos_in
-from ..sync import ApproximateTimeSynchronizer, SyncSet
+from ..sync import ApproximateTimeSynchronizer, SyncSet, usable_min_cameras
 from .common import (add_estimator_arguments, add_output_arguments, build_estimator,
                      load_config_with_overrides, output_options, sigterm_as_interrupt)
 from .foxglove_view import FoxgloveError
@@ -52,8 +52,9 @@ def synced_sets(videos: Mapping[str, VideoFile], queue_size: int, slop: float,
     """The synchronized sets of the videos, in the order the synchronizer emits them (items:
     `media.video.Frame`); `stats` receives the synchronizer's counters at the end."""
     pending: list[SyncSet] = []
-    sync = ApproximateTimeSynchronizer(list(videos), queue_size, slop, min_cameras,
-                                       pending.append)
+    sync = ApproximateTimeSynchronizer(
+        list(videos), queue_size, slop, usable_min_cameras(min_cameras, len(videos), LOG.warning),
+        pending.append)
     try:
         for frame in merged(videos.values()):
             sync.add(frame.camera, frame.stamp_ns, frame)
