@@ -55,7 +55,7 @@ class InputSettings:
     max_rate: float = param(0.0, "at most this many sets per second are processed (0 = as fast "
                             "as possible)")
     stats_period: float = param(1.0, "seconds between diagnostics messages",
-                                range=Range(0, low_open=True))
+                                bounds=Range(0, low_open=True))
     warn_interval: float = param(WARN_INTERVAL, "a kind of warning repeats at most once per this "
                                  "many seconds per topic")
 
