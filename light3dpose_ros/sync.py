@@ -35,6 +35,8 @@ import threading
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
+from .config import SyncConfig, check
+
 DROP_REASONS = ("queue_overflow", "unmatched", "duplicate", "unknown_camera", "clock_jump")
 """queue_overflow: pushed out of a full queue; unmatched: expired (partial mode) or flushed without
 enough cameras; duplicate: a second message with the same stamp on one stream replaced the first;
@@ -62,6 +64,15 @@ class SyncSet:
         return max(self.stamps.values()) - min(self.stamps.values())
 
 
+def usable_min_cameras(min_cameras: int, cameras: int, warn: Callable[[str], Any]) -> int:
+    """`min_cameras` for a rig of `cameras` streams: above their number it means all (0), with
+    a warning, so a params file written for a larger rig still runs (nodes and replay)."""
+    if min_cameras > cameras:
+        warn(f"min_cameras {min_cameras} > {cameras} usable cameras: using all")
+        return 0
+    return min_cameras
+
+
 class ApproximateTimeSynchronizer:
     """Match messages of `names` by stamp; call `callback(SyncSet)` for each set, outside the lock.
 
@@ -80,11 +91,10 @@ class ApproximateTimeSynchronizer:
         names = [str(n) for n in names]
         if not names or len(set(names)) != len(names):
             raise ValueError(f"synchronizer: expected distinct stream names, got {names}")
-        if queue_size < 1:
-            raise ValueError(f"synchronizer: queue_size must be >= 1, got {queue_size}")
-        if not 0 < slop < 1e9:
-            raise ValueError(f"synchronizer: slop must be > 0 seconds, got {slop}")
-        if min_cameras < 0 or min_cameras > len(names):
+        for key, value in (("queue_size", queue_size), ("slop", slop),
+                           ("min_cameras", min_cameras)):
+            check(SyncConfig, key, value, "synchronizer")
+        if min_cameras > len(names):
             raise ValueError(f"synchronizer: min_cameras must be 0..{len(names)} "
                              f"(0 = all), got {min_cameras}")
         wait = slop if wait is None else wait

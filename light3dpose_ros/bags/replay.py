@@ -22,7 +22,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..config import BACKENDS, Config, ConfigError, load_config
+from ..config import BACKENDS, PRECISIONS, Config, ConfigError, SyncConfig, check, load_config
 from ..geometry import Calibration, CalibrationError, Camera, load_calibration
 from ..node_core.core import NODE_NAME, WORLD_FRAME
 from ..node_core.throttle import WARN_INTERVAL, Warnings
@@ -152,7 +152,7 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
     from tqdm import tqdm
 
     from ..estimator import Estimator
-    from ..sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet
+    from ..sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet, usable_min_cameras
     from .outputs import ResultTopics
 
     t0 = time.monotonic()
@@ -192,8 +192,9 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
 
         out = ReplayResult(output=output)
         pending: list[SyncSet] = []
-        sync = ApproximateTimeSynchronizer(names, cfg.sync.queue_size, cfg.sync.slop,
-                                           cfg.sync.min_cameras, pending.append)
+        sync = ApproximateTimeSynchronizer(
+            names, cfg.sync.queue_size, cfg.sync.slop,
+            usable_min_cameras(cfg.sync.min_cameras, len(names), LOG.warning), pending.append)
         # contact sheet candidates: the first set of each people count (or the one asked for)
         sheets: dict[int, tuple[int, dict[str, np.ndarray], list[Skeleton3D], int]] = {}
         throttle = _Throttle(out.rejected)
@@ -338,7 +339,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--model", default=None, help="volumetric checkpoint (overrides config)")
     parser.add_argument("--backend", default=None, choices=BACKENDS,
                         help="runs the 2D net + V2V (overrides the config; default auto)")
-    parser.add_argument("--precision", default=None, choices=("auto", "fp32", "bf16"),
+    parser.add_argument("--precision", default=None, choices=PRECISIONS,
                         help="overrides the config (default auto)")
     parser.add_argument("--no-track", action="store_true",
                         help="no tracking: every set on its own (for bags of unrelated frames)")
@@ -377,6 +378,11 @@ def run(args: argparse.Namespace) -> int:
     if args.no_track:
         cfg.estimator.tracker.enabled = False
     if args.min_cameras is not None:
+        try:
+            check(SyncConfig, "min_cameras", args.min_cameras, "command line", "--min-cameras")
+        except ConfigError as exc:
+            print(f"replay: {exc}", file=sys.stderr)
+            return 2
         cfg.sync.min_cameras = args.min_cameras
     cameras = [c.strip() for c in args.cameras.split(",") if c.strip()] or None
     from ..estimator import EstimatorError

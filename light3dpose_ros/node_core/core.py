@@ -32,10 +32,11 @@ import time
 import traceback
 from typing import Any, Callable, Protocol, Sequence
 
-from ..sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet
+from ..config import SyncConfig
+from ..sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet, usable_min_cameras
 from .diagnostics import Diagnostics, Period
 from .stages import Job, LatestWorker, Stage
-from .throttle import Warnings
+from .throttle import WARN_INTERVAL, Warnings
 
 RESTART_JUMP_S = 1.0
 """A set this many seconds older than the last result, or a second set in a row older than it,
@@ -75,8 +76,9 @@ class NodeCore:
     """
 
     def __init__(self, cameras: Sequence[str], stages: Sequence[Stage], log: Logger, *,
-                 queue_size: int = 10, slop: float = 0.05, min_cameras: int = 0,
-                 warn_interval: float = 5.0, max_rate: float = 0.0,
+                 queue_size: int = SyncConfig.queue_size, slop: float = SyncConfig.slop,
+                 min_cameras: int = SyncConfig.min_cameras,
+                 warn_interval: float = WARN_INTERVAL, max_rate: float = 0.0,
                  stopping: Callable[[], bool] = lambda: False) -> None:
         if not stages:
             raise ValueError("NodeCore: at least one stage")
@@ -96,10 +98,7 @@ class NodeCore:
         self._camera_updates: dict[str, Any] = {}
         self._last_out: int | None = None                  # stamp of the newest result
         self._behind = 0                                   # sets in a row older than it
-        if min_cameras > len(self.cameras):
-            log.warning(f"min_cameras {min_cameras} > {len(self.cameras)} usable cameras: "
-                        "using all")
-            min_cameras = 0
+        min_cameras = usable_min_cameras(min_cameras, len(self.cameras), log.warning)
         self.min_cameras = min_cameras or len(self.cameras)
         self.sync = ApproximateTimeSynchronizer(self.cameras, queue_size, slop, min_cameras,
                                                 self._set_callback)

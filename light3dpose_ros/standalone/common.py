@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any, Iterator, Mapping
 from contextlib import contextmanager
 
-from ..config import BACKENDS, Config, load_config
+from ..config import BACKENDS, PRECISIONS, Config, SyncConfig, check, load_config
 from ..geometry import Calibration, CalibrationError, Camera
 from ..mocap.series import AXES, UNITS
 from ..node_core.core import WORLD_FRAME
@@ -59,7 +59,7 @@ def add_estimator_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--model", default=None, help="volumetric checkpoint")
     g.add_argument("--backend", default=None, choices=BACKENDS,
                    help="runs the 2D net + V2V (default auto)")
-    g.add_argument("--precision", default=None, choices=("auto", "fp32", "bf16"))
+    g.add_argument("--precision", default=None, choices=PRECISIONS)
     g.add_argument("--no-track", action="store_true",
                    help="no tracking: every set on its own (id = index in the set)")
     g.add_argument("--min-cameras", type=int, default=None,
@@ -77,8 +77,7 @@ def load_config_with_overrides(args: argparse.Namespace) -> Config:
     if args.no_track:
         est.tracker.enabled = False
     if args.min_cameras is not None:
-        if args.min_cameras < 0:
-            raise ValueError(f"--min-cameras {args.min_cameras}: expected 0 (all) or more")
+        check(SyncConfig, "min_cameras", args.min_cameras, "command line", "--min-cameras")
         cfg.sync.min_cameras = args.min_cameras
     return cfg
 
