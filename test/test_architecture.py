@@ -1,6 +1,9 @@
-"""The import direction of docs/architecture.md, checked over every module of the package.
+"""The import direction of docs/architecture.md and the absence of import cycles, checked over
+every module of the package.
 
 Imports are read from the source (ast), relative ones resolved, so nothing is imported here.
+Imports inside functions count like top-level ones: a cycle hidden in a function is still two
+modules that each need the other.
 """
 from __future__ import annotations
 
@@ -58,6 +61,15 @@ def _imports(name: str, path: Path) -> set[str]:
     return found
 
 
+def _target(imp: str, modules: dict[str, Path] | None = None) -> str:
+    """The package module an absolute import `imp` of ours names ("" where none does)."""
+    modules = MODULES if modules is None else modules
+    target = imp[len(PKG) + 1:]
+    while target and target not in modules:       # `from .x import name` of a non-module
+        target = target.rpartition(".")[0]
+    return target
+
+
 def _layer(module: str) -> str:
     top = module.split(".")[0]
     for layer, names in LAYERS.items():
@@ -80,9 +92,7 @@ def test_every_module_imports_down_and_ros_only_in_the_shell(name: str) -> None:
                 f"{PKG}.{name} imports {imp}: ROS belongs under ros/ (or the bag player)"
         if root != PKG or imp == PKG:
             continue
-        target = imp[len(PKG) + 1:]
-        while target and target not in MODULES:       # `from .x import name` of a non-module
-            target = target.rpartition(".")[0]
+        target = _target(imp)
         assert target, f"{PKG}.{name} imports {imp}, which is not a module of the package"
         assert ORDER.index(_layer(target)) <= ORDER.index(layer), \
             f"{PKG}.{name} ({layer}) imports {PKG}.{target} ({_layer(target)}), a layer above"
@@ -92,3 +102,83 @@ def test_the_check_sees_relative_imports() -> None:
     """The resolver itself: estimator.py's relative imports come out as package modules."""
     imports = _imports("estimator", MODULES["estimator"])
     assert f"{PKG}.config" in imports and f"{PKG}.types" in imports
+
+
+# Import cycles known and being removed; each entry is a sorted tuple of the modules of one cycle.
+# TEMPORARY: calib_formats <-> geometry goes away with calibration moving out of geometry.py
+# (issue 24); delete this entry when that lands, and keep the set empty after.
+KNOWN_CYCLES_TO_REMOVE: set[tuple[str, ...]] = {("calib_formats", "geometry")}
+
+
+def import_graph(modules: dict[str, Path]) -> dict[str, set[str]]:
+    """Module -> the package modules it imports (at any depth of its code), itself left out."""
+    graph: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        targets = set()
+        for imp in _imports(name, path):
+            if imp.split(".")[0] == PKG and imp != PKG:
+                target = _target(imp, modules)
+                if target and target != name:
+                    targets.add(target)
+        graph[name] = targets
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[tuple[str, ...]]:
+    """The strongly connected components of more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    found: list[tuple[str, ...]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                found.append(tuple(sorted(component)))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(found)
+
+
+def test_no_import_cycle_between_modules() -> None:
+    found = set(cycles(import_graph(MODULES)))
+    new = found - KNOWN_CYCLES_TO_REMOVE
+    assert not new, "import cycles between modules of the package (imports inside functions " \
+        "count): " + "; ".join(map(" <-> ".join, sorted(new)))
+    gone = KNOWN_CYCLES_TO_REMOVE - found
+    assert not gone, f"{sorted(gone)} no longer form a cycle: remove them from " \
+        "KNOWN_CYCLES_TO_REMOVE"
+
+
+def test_the_cycle_check_finds_a_cycle_through_a_function_body(tmp_path: Path) -> None:
+    """Three modules a -> b -> c -> a, the last import inside a function, plus one that only
+    imports down: the cycle is found, the bystander is not in it."""
+    src = {"a": "from . import b\n", "b": "from .c import f\n",
+           "c": "def f():\n    from .a import x\n    return x\n",
+           "d": "from . import a\n"}
+    modules = {}
+    for name, text in src.items():
+        (tmp_path / f"{name}.py").write_text(text)
+        modules[name] = tmp_path / f"{name}.py"
+    assert cycles(import_graph(modules)) == [("a", "b", "c")]
+    (tmp_path / "c.py").write_text("x = 1\n")
+    assert cycles(import_graph(modules)) == []
