@@ -44,8 +44,9 @@ test: weights
 demo: weights
 	$(VENV)/bin/light3dpose replay sample/panoptic_demo -o out/demo.mcap --png out/demo.png --no-track
 
+# every benchmark in bench/, one after the other (`light3dpose bench NAME ...` runs some)
 bench: weights
-	$(PY) -m light3dpose_ros.bench
+	$(VENV)/bin/light3dpose bench
 
 clean:
 	rm -rf $(VENV) build install log out

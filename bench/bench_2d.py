@@ -1,6 +1,6 @@
 """2D stage speed: torch (fp32 and bf16, channels_last) vs cv2.dnn on the same inputs, same run.
 
-    .venv/bin/python bench/bench_2d.py [--threads N] [--reps R] [--views V] [--stats]
+    .venv/bin/python -m bench.bench_2d [--threads N] [--reps R] [--views V] [--stats]
 
 Prints ms per view at 656x368 for batch 1 and all views batched, the torch/cv2 ratio, what bf16
 does to peaks (positions, heights) and PAFs, and on CUDA (when present) batched views.
@@ -13,7 +13,6 @@ default 3.80 (b=1) / 1.38 (b=5); PASSIVE 0.63 / 0.54. With 1 thread: 0.55 / 0.77
 """
 from __future__ import annotations
 
-import sys
 
 import argparse
 import functools
@@ -185,9 +184,9 @@ def main() -> None:
     parser.add_argument("--reps", type=int, default=3)
     parser.add_argument("--views", type=int, default=5)
     parser.add_argument("--stats", action="store_true", help="also print the map statistics")
+    parser.add_argument("--device", default="cpu", help="unused: CPU always, CUDA too where present")
     args = parser.parse_args()
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from machine import machine_line  # bench/: the CPU and its ISA first
+    from bench.machine import machine_line  # the CPU and its ISA first
     print(machine_line(), flush=True)
     tw.ensure_weights()
     torch.set_num_threads(args.threads)

@@ -1,6 +1,6 @@
 """The two networks per backend: time, CPU time, MACs and the share of the CPU's bf16 peak.
 
-    .venv/bin/python bench/bench_backends.py [--views 4] [--reps 7] [--threads 2]
+    .venv/bin/python -m bench.bench_backends [--views 4] [--reps 7] [--threads 2]
 
 Rows: the 2D network (mobilenet_thin at the default 656x368, --views views in one call) and
 the shipped V2V32 (32x32x16 grid), each in torch fp32 / bf16 (the Estimator's torch path:
@@ -21,17 +21,15 @@ import statistics
 import sys
 import threading
 import time
-from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
 import torch
 from torch import nn
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from light3dpose_ros.config import EstimatorConfig  # noqa: E402
-from light3dpose_ros.estimator import Estimator  # noqa: E402
+from light3dpose_ros.config import EstimatorConfig
+from light3dpose_ros.estimator import Estimator
 
 VARIANTS = (("torch", "fp32"), ("torch", "bf16"), ("openvino", "fp32"), ("openvino", "bf16"),
             ("onnxruntime", "fp32"))
@@ -83,9 +81,9 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--peak-tmacs", type=float, default=2 * 512 * 2.6e9 / 1e12,
                         help="assumed bf16 peak in 10^12 MAC/s (default: 2 cores, AMX, 2.6 GHz)")
+    parser.add_argument("--device", default="cpu", help="unused: CPU backends only")
     args = parser.parse_args()
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from machine import machine_line  # bench/: the CPU and its ISA first
+    from bench.machine import machine_line  # the CPU and its ISA first
     print(machine_line(), flush=True)
     torch.set_num_threads(args.threads)
     fns = build(args)

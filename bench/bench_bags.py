@@ -1,6 +1,6 @@
 """Bag tools' own costs (no inference): reading, and how `play` publishes.
 
-    .venv/bin/python bench/bench_bags.py [--reps R]
+    .venv/bin/python -m bench.bench_bags [--reps R]
 
 Prints, for the built-in sample bag (50 messages: 960x540 JPEG CompressedImage + CameraInfo):
 - reading: BagReader on the indexed bag vs the recovery scan (the path for a damaged MCAP), ms per
@@ -11,7 +11,6 @@ Prints, for the built-in sample bag (50 messages: 960x540 JPEG CompressedImage +
 """
 from __future__ import annotations
 
-import sys
 
 import argparse
 import os
@@ -42,8 +41,7 @@ def main() -> int:
     parser.add_argument("--reps", type=int, default=5)
     parser.add_argument("--device", default="cpu", help="ignored (no torch here)")
     args = parser.parse_args()
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from machine import machine_line  # bench/: the CPU and its ISA first
+    from bench.machine import machine_line  # the CPU and its ISA first
     print(machine_line(), flush=True)
 
     from light3dpose_ros.bags.reader import BagReader, _McapScan

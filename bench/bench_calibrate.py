@@ -1,6 +1,6 @@
 """`calibrate board` and `calibrate people` against their goals, over several seeds.
 
-    .venv/bin/python bench/bench_calibrate.py [--seeds 1,2,3] [--lift-frames 40] [--no-lift]
+    .venv/bin/python -m bench.bench_calibrate [--seeds 1,2,3] [--lift-frames 40] [--no-lift]
 
 board:  the rendered 4-camera session of test_calibrate (33 instants, ChArUco 7x5, 960x720,
         lens distortion): focal / centre error (%), RMS after the bundle adjustment (px), poses
@@ -23,14 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from light3dpose_ros.calibrate.board import Board  # noqa: E402
-from light3dpose_ros.calibrate.people import refine_from_people  # noqa: E402
-from light3dpose_ros.calibrate.render import (PeopleScene, board_rig, board_scene,  # noqa: E402
+from light3dpose_ros.calibrate.board import Board
+from light3dpose_ros.calibrate.people import refine_from_people
+from light3dpose_ros.calibrate.render import (PeopleScene, board_rig, board_scene,
                                                people_rig, perturbed, relative_errors,
                                                similarity_errors, walkers_scene)
-from light3dpose_ros.calibrate.rig import Views, calibrate_rig  # noqa: E402
-from light3dpose_ros.geometry import Calibration  # noqa: E402
+from light3dpose_ros.calibrate.rig import Views, calibrate_rig
+from light3dpose_ros.geometry import Calibration
 
 BOARD = Board("charuco", (7, 5), 0.1, 0.075, "DICT_5X5_100")
 
@@ -120,6 +119,7 @@ def main() -> int:
     p.add_argument("--seeds", default="1,2,3,4,5")
     p.add_argument("--lift-frames", type=int, default=40)
     p.add_argument("--no-lift", action="store_true")
+    p.add_argument("--device", default="cpu", help="unused (numpy and OpenCV)")
     args = p.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
     for s in seeds:

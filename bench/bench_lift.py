@@ -1,6 +1,6 @@
 """`light3dpose lift` beside a plain geometric triangulation of the same detections, in one run.
 
-    .venv/bin/python bench/bench_lift.py [--frames 301] [--people 3] [--speed auto,fast]
+    .venv/bin/python -m bench.bench_lift [--frames 301] [--people 3] [--speed auto,fast]
                                          [--noise 3] [--json OUT]
 
 The recording: --people synthetic walkers (synth/walkers.py) crossing the Panoptic stage for
@@ -32,9 +32,9 @@ from typing import Any
 
 import numpy as np
 
+from bench.machine import estimator_info, machine_info, machine_line
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from machine import estimator_info, machine_info, machine_line  # noqa: E402  (bench/)
 
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
 CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]

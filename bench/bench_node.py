@@ -1,6 +1,6 @@
 """End-to-end speed of the node on CPU (or --device cuda): backends side by side, same run.
 
-    .venv/bin/python bench/bench_node.py [--backends auto,torch] [--views 1,4,5,10]
+    .venv/bin/python -m bench.bench_node [--backends auto,torch] [--views 1,4,5,10]
                                          [--seconds 20] [--json OUT.json]
 
 Two measurements per number of views, on the demo frame (Panoptic 00004500, resized to --size):
@@ -42,10 +42,10 @@ from typing import Any
 
 import cv2
 
+from bench.rosgraph import stop_graph
+from bench.machine import estimator_info, machine_info, machine_line
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from rosgraph import stop_graph  # noqa: E402  (bench/, beside this script)
-from machine import estimator_info, machine_info, machine_line  # noqa: E402
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
 CALIB = DATA / "camera_parameters.json"
 CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]   # 1 view = 00_12 (sees all 3 people)

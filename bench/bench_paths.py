@@ -1,7 +1,7 @@
 """Speed paths side by side on the real demo images: people found, 3D joints against a reference
 path, and the in-process time of each, in one run.
 
-    .venv/bin/python bench/bench_paths.py [--ref speed=full] [--paths speed=balanced speed=fast
+    .venv/bin/python -m bench.bench_paths [--ref speed=full] [--paths speed=balanced speed=fast
         input=432x240 input=368x208,v2v=int8 ...] [--size 960x540] [--reps 3] [--json OUT]
 
 A path is comma-separated settings: `speed=NAME` (estimator.speed), `input=WxH` (the 2D input),
@@ -27,9 +27,9 @@ from typing import Any
 import cv2
 import numpy as np
 
+from bench.machine import estimator_info, machine_info, machine_line
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from machine import estimator_info, machine_info, machine_line  # noqa: E402  (bench/)
 
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
 CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]

@@ -1,6 +1,6 @@
 """Thread budget of the pipelined node's two stages, in process (no ROS): results per second.
 
-    .venv/bin/python bench/bench_pipeline.py [--views 4] [--seconds 15] [--budgets 2:2,2:1,1:1]
+    .venv/bin/python -m bench.bench_pipeline [--views 4] [--seconds 15] [--budgets 2:2,2:1,1:1]
 
 Runs the node's own core (`node_core.NodeCore`) on the demo frame (Panoptic 00004500 at
 --size): a feeder offers a new synchronized set every 1/--rate s (the cameras), and the stages
@@ -24,7 +24,6 @@ from pathlib import Path
 import cv2
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
 CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]
 FRAME = "00004500"
@@ -106,7 +105,7 @@ def main() -> int:
     p.add_argument("--speed", default="auto", help="estimator.speed (runtime/speed.py)")
     p.add_argument("--device", default="cpu")
     args = p.parse_args()
-    from machine import machine_line
+    from bench.machine import machine_line
     print(machine_line())
     from light3dpose_ros.config import EstimatorConfig
     from light3dpose_ros.estimator import Estimator

@@ -1,6 +1,6 @@
 """Cost of the decoder (decode/skeletons.py, peaks.py) and of the refinement (decode/refine.py).
 
-    .venv/bin/python bench/bench_refine.py [--against main] [--people 3,10] [--views 4]
+    .venv/bin/python -m bench.bench_refine [--against main] [--people 3,10] [--views 4]
                                            [--reps 15] [--threads 1] [--device cpu] [--clock cpu]
                                            [--bag sample/panoptic_demo] [--bag-sets 3]
 
@@ -30,16 +30,15 @@ from typing import Any, Callable
 import numpy as np
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+import light3dpose_ros.decode.refine as refine_mod
+import light3dpose_ros.decode.skeletons as skeletons_mod
+from light3dpose_ros.eval.views import fuse_sample, make_estimator
+from light3dpose_ros.synth.poses import sample_scene
+from light3dpose_ros.synth.render import NoiseConfig
+from light3dpose_ros.synth.rigs import random_rig
+from light3dpose_ros.synth.scenes import render_sample
 
-import light3dpose_ros.decode.refine as refine_mod  # noqa: E402
-import light3dpose_ros.decode.skeletons as skeletons_mod  # noqa: E402
-from light3dpose_ros.eval.views import fuse_sample, make_estimator  # noqa: E402
-from light3dpose_ros.synth.poses import sample_scene  # noqa: E402
-from light3dpose_ros.synth.render import NoiseConfig  # noqa: E402
-from light3dpose_ros.synth.rigs import random_rig  # noqa: E402
-from light3dpose_ros.synth.scenes import render_sample  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 _MOVED = {"skeleton": "types"}
@@ -179,8 +178,7 @@ def main() -> int:
     p.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                    help="wall: perf_counter; cpu: this thread's CPU time (CPU devices)")
     args = p.parse_args()
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from machine import machine_line  # bench/: the CPU and its ISA first
+    from bench.machine import machine_line  # the CPU and its ISA first
     print(machine_line(), flush=True)
     clock = time.thread_time if args.clock == "cpu" else time.perf_counter
     torch.set_num_threads(args.threads)

@@ -1,6 +1,6 @@
 """Soak: fake cameras + the node for N minutes; memory and the node's own diagnostics sampled.
 
-    .venv/bin/python bench/bench_soak.py [--minutes 2] [--cameras 3] [--rate 5]
+    .venv/bin/python -m bench.bench_soak [--minutes 2] [--cameras 3] [--rate 5]
                                          [--size 480x270] [--bad-camera-after 0.5]
 
 The node runs in its own process with the demo rig (Panoptic frame 00004500 resized to --size,
@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.rosgraph import stop_graph
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from rosgraph import stop_graph  # noqa: E402  (bench/, beside this script)
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
 CALIB = DATA / "camera_parameters.json"
 CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]
@@ -163,9 +163,9 @@ def main() -> int:
                    help="fraction of the run after which one camera turns bad (0 = never)")
     p.add_argument("--domain", type=int, default=90 + os.getpid() % 100)
     p.add_argument("--json", default="", help="write the figures to this JSON file")
+    p.add_argument("--device", default="cpu", help="unused: the node on its defaults")
     args = p.parse_args()
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from machine import machine_info, machine_line  # bench/: the CPU and its ISA first
+    from bench.machine import machine_info, machine_line  # the CPU and its ISA first
     print(machine_line(), flush=True)
     out = report(args, soak(args))
     if args.json:

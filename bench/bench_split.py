@@ -8,7 +8,7 @@
 3. End-to-end latency on this machine, split vs single, in the same run: separate processes over
    DDS (localhost), the last image published -> PoseArray received (see `latency`).
 
-Usage: .venv/bin/python bench/bench_split.py [--device cpu] [--model PATH|identity] [--frames N]
+Usage: .venv/bin/python -m bench.bench_split [--device cpu] [--model PATH|identity] [--frames N]
 """
 from __future__ import annotations
 
@@ -23,12 +23,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from light3dpose_ros.config import EstimatorConfig
+from light3dpose_ros.geometry import load_calibration
+from light3dpose_ros.split.mapcodec import MapCodec, decode, max_abs_error
 
-from light3dpose_ros.config import EstimatorConfig  # noqa: E402
-from light3dpose_ros.geometry import load_calibration  # noqa: E402
-from light3dpose_ros.split.mapcodec import MapCodec, decode, max_abs_error  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 DEMO = REPO.parent / "shared" / "data" / "panoptic_demo"
 CAMERAS = ("00_03", "00_06", "00_12", "00_13", "00_23")
@@ -358,8 +357,7 @@ def main() -> int:
     parser.add_argument("--warmup", type=int, default=2, help="unmeasured frames first")
     parser.add_argument("--skip", nargs="*", default=[], choices=["bytes", "accuracy", "latency"])
     args = parser.parse_args()
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from machine import machine_line  # bench/: the CPU and its ISA first
+    from bench.machine import machine_line  # the CPU and its ISA first
     print(machine_line(), flush=True)
     model = args.model or default_model()
     if "bytes" not in args.skip or "accuracy" not in args.skip:

@@ -1,7 +1,7 @@
 """Synchronizer cost per message: ours (sliding window, O(N x queue)) beside a message_filters-style
 product search (queue^(N-1) combinations), same streams, same run.
 
-    .venv/bin/python bench/bench_sync.py [--cameras 10] [--queue 30] [--scenario all]
+    .venv/bin/python -m bench.bench_sync [--cameras 10] [--queue 30] [--scenario all]
 
 Streams: N cameras, stamps jittered, arrival order shuffled within a frame, some messages lost,
 in two scenarios (see SCENARIOS): a healthy 30 Hz rig, where a product search usually stops at
@@ -17,10 +17,8 @@ import random
 import statistics
 import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from light3dpose_ros.sync import ApproximateTimeSynchronizer  # noqa: E402
+from light3dpose_ros.sync import ApproximateTimeSynchronizer
 
 
 class ProductSearchSynchronizer:
@@ -136,8 +134,7 @@ def main() -> int:
     parser.add_argument("--scenario", choices=[*SCENARIOS, "all"], default="all")
     parser.add_argument("--device", default="cpu", help="unused (pure Python)")
     args = parser.parse_args()
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from machine import machine_line  # bench/: the CPU and its ISA first
+    from bench.machine import machine_line  # the CPU and its ISA first
     print(machine_line(), flush=True)
     for name in SCENARIOS if args.scenario == "all" else [args.scenario]:
         print(f"[{name}]")

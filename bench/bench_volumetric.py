@@ -1,6 +1,6 @@
 """Volumetric core speed: unprojection, V2V, sub-voxel peaks, 3D PAF decoder; one table.
 
-    .venv/bin/python bench/bench_volumetric.py [--device cpu|cuda] [--threads 2] [--reps 3]
+    .venv/bin/python -m bench.bench_volumetric [--device cpu|cuda] [--threads 2] [--reps 3]
         [--no-paper-fp32]
 
 Rows: unprojection (4 views, 53 channels, CPU and paper grids); VolumetricNet V2V32 / V2V64 on
@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import time
 from pathlib import Path
 from typing import Callable
@@ -23,17 +22,16 @@ from typing import Callable
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from light3dpose_ros.config import DecodeConfig  # noqa: E402
-from light3dpose_ros.decode.peaks import find_peaks  # noqa: E402
-from light3dpose_ros.decode.skeletons import decode  # noqa: E402
-from light3dpose_ros.geometry import look_at  # noqa: E402
-from light3dpose_ros.model.targets import make_targets  # noqa: E402
-from light3dpose_ros.model.unproject import unproject  # noqa: E402
-from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet  # noqa: E402
-from light3dpose_ros.model.voxels import CPU_GRID, PAPER_GRID  # noqa: E402
-from light3dpose_ros.layout import STANDING_TEMPLATE as TEMPLATE  # noqa: E402
+from light3dpose_ros.config import DecodeConfig
+from light3dpose_ros.decode.peaks import find_peaks
+from light3dpose_ros.decode.skeletons import decode
+from light3dpose_ros.geometry import look_at
+from light3dpose_ros.model.targets import make_targets
+from light3dpose_ros.model.unproject import unproject
+from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet
+from light3dpose_ros.model.voxels import CPU_GRID, PAPER_GRID
+from light3dpose_ros.layout import STANDING_TEMPLATE as TEMPLATE
 
 
 def timed(fns: dict[str, Callable[[], object]], reps: int, sync: Callable[[], None]
@@ -90,8 +88,7 @@ def main() -> None:
     ap.add_argument("--no-paper-fp32", action="store_true",
                     help="skip V2V64 fp32 on the paper grid (seconds per run on 2 cores)")
     args = ap.parse_args()
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from machine import machine_line  # bench/: the CPU and its ISA first
+    from bench.machine import machine_line  # the CPU and its ISA first
     print(machine_line(), flush=True)
     torch.set_num_threads(args.threads)
     dev = torch.device(args.device)

@@ -41,10 +41,10 @@ export PYTHONUNBUFFERED=1
   fi
 
   echo "== bench_node.py --device $DEVICE --backends $backends --views 4,5,10 --no-ros"
-  "$PY" bench/bench_node.py --device "$DEVICE" --backends "$backends" --views 4,5,10 \
+  "$PY" -m bench.bench_node --device "$DEVICE" --backends "$backends" --views 4,5,10 \
     --no-ros --reps "$REPS" --json "$OUT_DIR/node.json"
 
   echo "== bench_volumetric.py --device $DEVICE"
-  "$PY" bench/bench_volumetric.py --device "$DEVICE" --reps "$REPS" \
+  "$PY" -m bench.bench_volumetric --device "$DEVICE" --reps "$REPS" \
     $([ "$DEVICE" = cuda ] || echo --no-paper-fp32) | tee "$OUT_DIR/volumetric.txt"
 } 2>&1 | tee "$OUT_DIR/gpu_check.log"

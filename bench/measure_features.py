@@ -8,30 +8,27 @@ seen by random rigs, unprojects them with each feature mode, and measures at the
   GT limb voxels from all other voxels of that limb channel (1 = perfectly, 0.5 = chance),
 and the people an untrained (identity-start) VolumetricNet decodes from "paf3d" features alone.
 
-Usage: python bench/measure_features.py [--scenes 6] [--device cpu]
+Usage: python -m bench.measure_features [--scenes 6] [--device cpu]
 """
 from __future__ import annotations
 
 import argparse
-import sys
-from pathlib import Path
 
 import numpy as np
 import torch
 from scipy.stats import rankdata
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from light3dpose_ros.geometry import Camera, look_at  # noqa: E402
-from light3dpose_ros.layout import CMU14_LIMBS  # noqa: E402
-from light3dpose_ros.decode.skeletons import decode  # noqa: E402
-from light3dpose_ros.eval.metrics import evaluate  # noqa: E402
-from light3dpose_ros.model.features import view_features  # noqa: E402
-from light3dpose_ros.model.targets import make_targets  # noqa: E402
-from light3dpose_ros.model.unproject import unproject  # noqa: E402
-from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet  # noqa: E402
-from light3dpose_ros.model.voxels import CPU_GRID  # noqa: E402
-from light3dpose_ros.layout import STANDING_TEMPLATE as TEMPLATE  # noqa: E402
+from light3dpose_ros.geometry import Camera, look_at
+from light3dpose_ros.layout import CMU14_LIMBS
+from light3dpose_ros.decode.skeletons import decode
+from light3dpose_ros.eval.metrics import evaluate
+from light3dpose_ros.model.features import view_features
+from light3dpose_ros.model.targets import make_targets
+from light3dpose_ros.model.unproject import unproject
+from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet
+from light3dpose_ros.model.voxels import CPU_GRID
+from light3dpose_ros.layout import STANDING_TEMPLATE as TEMPLATE
 
 W, H, STRIDE = 656, 368, 8
 

@@ -1,7 +1,8 @@
 """`light3dpose bench [NAME ...]`: run the benchmark scripts in `bench/` and print their tables.
 
-Each `bench/bench_<name>.py` is a standalone script that prints its numbers; this command runs
-them one after another (all of them by default) from a source checkout.
+Each `bench/bench_<name>.py` is a module that prints its numbers (`python -m bench.bench_<name>`
+from the repository root); this command runs them one after another (all of them by default)
+from a source checkout.
 """
 from __future__ import annotations
 
@@ -10,7 +11,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-BENCH_DIR = Path(__file__).resolve().parent.parent / "bench"
+BENCH_DIR = Path(__file__).resolve().parents[2] / "bench"
 
 
 def available() -> list[str]:
@@ -36,8 +37,8 @@ def run(args: argparse.Namespace) -> int:
     status = 0
     for name in names:
         print(f"=== bench/{'bench_' + name}.py ===", flush=True)
-        proc = subprocess.run([sys.executable, str(BENCH_DIR / f"bench_{name}.py"),
-                               "--device", args.device])
+        proc = subprocess.run([sys.executable, "-m", f"bench.bench_{name}",
+                               "--device", args.device], cwd=BENCH_DIR.parent)
         status = status or proc.returncode
     return status
 
