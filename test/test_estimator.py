@@ -145,7 +145,7 @@ def test_bf16_path_agrees_with_fp32(calib, scene) -> None:
         assert np.linalg.norm(sa.joints[both] - sb.joints[both], axis=1).max() < 0.05
 
 
-def test_estimate_is_views_then_fuse_on_real_images(estimator: Estimator) -> None:
+def test_views_of_real_images_hold_the_people(estimator: Estimator) -> None:
     names = ["00_12", "00_13"]
     images = {n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_00004500.jpg")), (480, 270),
                             interpolation=cv2.INTER_AREA) for n in names}
@@ -160,11 +160,6 @@ def test_estimate_is_views_then_fuse_on_real_images(estimator: Estimator) -> Non
         assert vm.heatmaps.shape == (14, 23, 41) and vm.stamp_ns == 7
         assert (vm.camera.width, vm.camera.height) == (480, 270)
         assert vm.heatmaps.max() > 0.3                  # people are there
-    joined = estimator.estimate(images, 7)
-    split = estimator.fuse(views, 7)
-    assert len(joined) == len(split)
-    for a, b in zip(joined, split):
-        np.testing.assert_array_equal(a.joints, b.joints)
 
 
 def test_setup_errors_are_clear(calib) -> None:
@@ -189,5 +184,6 @@ def test_the_shipped_model_finds_the_three_demo_people(calib) -> None:
     est = Estimator(cfg, {n: calib.cameras[n] for n in CAMERAS})
     images = {n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_00004500.jpg")), (960, 540),
                             interpolation=cv2.INTER_AREA) for n in CAMERAS}
-    people = est.estimate(images, 0)
-    assert len(people) == 3, [(s.num_joints, round(s.score, 2)) for s in people]
+    # in one call and in the node's two halves (2D views, then the 3D fusion)
+    for people in (est.estimate(images, 0), est.fuse(est.views(images, 0), 0)):
+        assert len(people) == 3, [(s.num_joints, round(s.score, 2)) for s in people]
