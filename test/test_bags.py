@@ -144,15 +144,40 @@ def test_missing_topic_and_missing_bag_errors_name_what_is_there(tmp_path, demo_
         BagReader(tmp_path / "empty")
 
 
-@pytest.mark.parametrize("single_file", [True, False])
+def _zstd_bag(src: Path, dst: Path) -> None:
+    """`src` rewritten as a rosbag2 folder `dst` with zstd-compressed chunks (ros2 bag record's
+    zstd presets)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+
+    from light3dpose_ros.bags.types import typestore
+    with BagReader(src) as reader:
+        msgs, topics = list(reader.messages()), dict(reader.topics)
+    writer = Writer(dst, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+    writer.open()
+    conns = {t: writer.add_connection(t, ty, typestore=typestore()) for t, ty in topics.items()}
+    for m in msgs:
+        writer.write(conns[m.topic], m.log_time_ns, m.data)
+    writer.close()
+
+
+@pytest.mark.parametrize("layout", ["file", "folder", "zstd folder"])
 def test_truncated_mcap_gives_every_message_before_the_damage(tmp_path, demo_dir, calib,
-                                                              single_file):
-    out = tmp_path / ("cut.mcap" if single_file else "cut")
+                                                              layout):
+    """A single .mcap, a rosbag2 folder, a folder of zstd-compressed chunks (the scan
+    decompresses them itself): cut at 60 %, each gives exactly the messages before the cut."""
+    out = tmp_path / ("cut.mcap" if layout == "file" else "cut")
     # raw images (~250 kB each) and 256 kB chunks: the file holds many chunks
-    _make(demo_dir, calib, out, compressed=False, max_frames=3, chunk_size=1 << 18)
+    if layout == "zstd folder":
+        _make(demo_dir, calib, tmp_path / "src.mcap", compressed=False, max_frames=3,
+              chunk_size=1 << 18)
+        _zstd_bag(tmp_path / "src.mcap", out)
+    else:
+        _make(demo_dir, calib, out, compressed=False, max_frames=3, chunk_size=1 << 18)
     with BagReader(out) as reader:
         full = list(reader.messages())
-    file = out if single_file else next(out.glob("*.mcap"))
+    file = out if layout == "file" else next(out.glob("*.mcap*"))
     size = file.stat().st_size
     os.truncate(file, int(size * 0.6))
     reader = BagReader(out)
@@ -168,7 +193,7 @@ def test_truncated_mcap_gives_every_message_before_the_damage(tmp_path, demo_dir
     assert 0 < damage.good_bytes < int(size * 0.6) and damage.size == int(size * 0.6)
     text = str(damage)
     assert str(file) in text and f"intact up to byte {damage.good_bytes}" in text
-    assert f"{len(got)} messages read" in text
+    assert f"{len(got)} messages read" in text and "cut short" in text
 
 
 def test_mcap_writer_output_decodes_with_the_mcap_library(tmp_path):
@@ -265,29 +290,3 @@ def test_the_estimator_centres_the_grid_on_the_calibrations_space():
     assert est.grid.shape == (32, 32, 16)
     with pytest.raises(EstimatorError, match="space size: expected 3 numbers in"):
         Estimator(cfg, {}, space_size=[4.0, 0.0, 2.0])
-
-
-def test_truncated_zstd_compressed_mcap_recovers_too(tmp_path, demo_dir, calib):
-    """ros2 bag record's zstd presets compress the chunks; the scan decompresses them itself."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
-
-    from light3dpose_ros.bags.types import typestore
-    _make(demo_dir, calib, tmp_path / "src.mcap", compressed=False, max_frames=3,
-          chunk_size=1 << 18)
-    with BagReader(tmp_path / "src.mcap") as src:
-        msgs, topics = list(src.messages()), dict(src.topics)
-    writer = Writer(tmp_path / "z", version=9, storage_plugin=StoragePlugin.MCAP)
-    writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
-    writer.open()
-    conns = {t: writer.add_connection(t, ty, typestore=typestore()) for t, ty in topics.items()}
-    for m in msgs:
-        writer.write(conns[m.topic], m.log_time_ns, m.data)
-    writer.close()
-    file = next((tmp_path / "z").glob("*.mcap*"))
-    os.truncate(file, int(file.stat().st_size * 0.7))
-    reader = BagReader(tmp_path / "z")
-    got = list(reader.messages())
-    assert reader.recovered and 0 < len(got) < len(msgs)
-    assert [m.data for m in got] == [m.data for m in msgs[:len(got)]]
-    assert "cut short" in str(reader.damage)

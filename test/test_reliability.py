@@ -20,45 +20,38 @@ CAMS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
 
 
 @pytest.mark.parametrize("offset", [YEARS, -YEARS, 3 * S])
-def test_one_camera_off_by_years_costs_only_its_own_frames(offset: int) -> None:
+@pytest.mark.parametrize("min_cameras", [4, 0])
+def test_one_camera_off_by_years_costs_only_its_own_frames(min_cameras: int, offset: int) -> None:
+    """The last of 5 cameras is `offset` off for frames 20-59 of 100. With partial sets (4 of
+    5) every frame gives a set; with complete sets only (0) every frame the camera is right in
+    does, so its queue of far-off stamps never pins the others. Either way the synchronizer
+    names the camera and its offset while it is off."""
     out: list = []
-    sync = ApproximateTimeSynchronizer(CAMS, 10, 0.05, 4, out.append)
+    sync = ApproximateTimeSynchronizer(CAMS, 10, 0.05, min_cameras, out.append)
     period = S // 10
     bad = range(20, 60)
     for k in range(100):
         for cam in CAMS:
             shift = offset if cam == CAMS[-1] and k in bad else 0
             sync.add(cam, 1_700_000_000 * S + k * period + shift, k)
+        if k == 30:
+            offsets = sync.clock_offsets()
+            assert offsets[CAMS[-1]] == offset and all(offsets[c] == 0 for c in CAMS[:-1])
     sync.flush()
     frames = sorted(s.items[CAMS[0]] for s in out)
+    assert all(s.spread_ns < 0.05 * S for s in out)
+    if offset > 0:      # its queue of stamps from the future is dropped when the clock is back
+        assert sync.stats()["drop_clock_jump"] == 10
+    if not min_cameras:
+        assert frames == [k for k in range(100) if k not in bad]
+        return
     assert frames == list(range(100))                      # a set for every frame
     # the bad camera is missing from its bad frames and at most the first one after them (the
     # rig cannot know that its clock is back before its message comes)
     short = [s.items[CAMS[0]] for s in out if len(s.items) < 5]
     assert set(bad) <= set(short) <= set(bad) | {bad.stop}
     assert all(s.missing == (CAMS[-1],) for s in out if len(s.items) < 5)
-    assert all(s.spread_ns < 0.05 * S for s in out)
     assert sync.stream_stats()[CAMS[-1]]["used"] >= 59
-
-
-def test_far_future_stamps_do_not_pin_a_complete_only_queue() -> None:
-    """min_cameras = all: the camera's queue full of 2038 stamps empties when its clock returns."""
-    out: list = []
-    sync = ApproximateTimeSynchronizer(["a", "b"], 5, 0.05, 0, out.append)
-    for k in range(30):
-        t = k * S // 10
-        sync.add("a", t, k)
-        sync.add("b", t + (YEARS if 5 <= k < 15 else 0), k)
-    assert [s.items["a"] for s in out] == [k for k in range(30) if not 5 <= k < 15]
-    assert sync.stats()["drop_clock_jump"] == 5
-
-
-def test_clock_offsets_name_the_bad_camera() -> None:
-    sync = ApproximateTimeSynchronizer(CAMS, 10, 0.05, 4, lambda s: None)
-    for cam in CAMS:
-        sync.add(cam, 100 * S + (YEARS if cam == "00_12" else 0), None)
-    offsets = sync.clock_offsets()
-    assert offsets["00_12"] == YEARS and all(offsets[c] == 0 for c in CAMS if c != "00_12")
 
 
 def test_stamps_outside_int64_are_refused() -> None:
