@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import yaml
 from conftest import DEMO
-from test_fuzz import CAMS, READS_OF, SAMPLES
+from calib_samples import CAMS, READS_OF, SAMPLES
 
 from light3dpose_ros.bags.make_bag import BagOptions, make_bag
 from light3dpose_ros.bags.reader import BagError, BagReader

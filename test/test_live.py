@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 from conftest import REPO, shipped_model
-from test_video import demo_frames, write_video
+from video_files import demo_frames, write_video
 
 CAMS = ("00_03", "00_06", "00_12")
 DEAD = "00_13"                        # a stream nobody serves: never delivers

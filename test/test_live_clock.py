@@ -1,14 +1,14 @@
 """The live node with one camera's clock 10 years ahead (the issue's 2038 stamps): the other
 cameras keep producing results, the node names the camera and its offset once, /diagnostics
 says WARN, and when the clock comes back the camera is used again. Real rclpy processes (the
-fake rig of test_node)."""
+fake rig of node_rig.py)."""
 from __future__ import annotations
 
 import time
 from pathlib import Path
 
 import pytest
-from test_node import STARTUP_TIMEOUT, Rig, node_args, stamp_of
+from node_rig import STARTUP_TIMEOUT, Rig, node_args, stamp_of
 
 YEARS_S = 10 * 365 * 86400      # 2036: builtin_interfaces/Time.sec is an int32
 

@@ -8,10 +8,10 @@ import json
 from pathlib import Path
 
 import av
-import cv2
 import numpy as np
 import pytest
 from conftest import DEMO_CAMERAS, shipped_model
+from video_files import FRAMES, RATE, demo_frames, write_video
 
 from light3dpose_ros.bags.make_bag import BagOptions, make_bag
 from light3dpose_ros.bags.replay import ReplayOptions, replay
@@ -24,38 +24,7 @@ from light3dpose_ros.standalone.outputs import OutputOptions, Outputs
 from light3dpose_ros.standalone.video import synced_sets
 from light3dpose_ros.types import Skeleton3D
 
-FRAMES = 3
-RATE = 5                     # frames per second of the videos (make-bag's default rate too)
-SIZE = (960, 540)            # half the demo's 1920x1080, as the replay tests
 DELAYED = "00_12"            # this camera's video starts 0.2 s (one frame) before the others
-
-
-def write_video(path: Path, frames: list[np.ndarray], rate: int = RATE, lead: int = 0,
-                lossless: bool = False) -> Path:
-    """A video of BGR frames at `rate`, after `lead` black frames (a camera started early: its
-    frames are delayed by lead / rate seconds): H.264 yuv420p as cameras write it, or
-    `lossless` (libx264rgb, qp 0: the very pixels back)."""
-    with av.open(str(path), "w") as out:
-        s = out.add_stream("libx264rgb" if lossless else "libx264", rate=rate)
-        s.width, s.height = frames[0].shape[1], frames[0].shape[0]
-        s.pix_fmt = "bgr24" if lossless else "yuv420p"
-        s.options = {"qp": "0"} if lossless else {"crf": "12"}
-        for im in [np.zeros_like(frames[0])] * lead + frames:
-            if lossless:
-                frame = av.VideoFrame.from_ndarray(im, format="bgr24")
-            else:   # OpenCV's BT.601 conversion: swscale's darkens the frames by 1-3 levels
-                frame = av.VideoFrame.from_ndarray(cv2.cvtColor(im, cv2.COLOR_BGR2YUV_I420),
-                                                   format="yuv420p")
-            for packet in s.encode(frame):
-                out.mux(packet)
-        for packet in s.encode():
-            out.mux(packet)
-    return path
-
-
-def demo_frames(demo_dir: Path, cam: str, n: int = FRAMES) -> list[np.ndarray]:
-    files = sorted((demo_dir / cam).glob("*.jpg"))[:n]
-    return [cv2.resize(cv2.imread(str(f)), SIZE, interpolation=cv2.INTER_AREA) for f in files]
 
 
 @pytest.fixture(scope="module")
