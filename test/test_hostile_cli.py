@@ -163,45 +163,6 @@ def test_unexpected_error_is_one_line_and_debug_shows_the_traceback(calib, capsy
         main(["convert-calib", str(calib), "-o", "x.yaml"])
 
 
-@pytest.mark.slow
-def test_ctrl_c_in_lift_keeps_every_finished_line(tmp_path, calib):
-    """SIGINT half-way: rc 130, no traceback, the output holds complete lines only."""
-    import os
-    import signal
-    import subprocess
-    import sys
-    import time
-
-    from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet, save_checkpoint
-    save_checkpoint(tmp_path / "identity.pt", VolumetricNet(VolumetricConfig()))
-    person = {"layout": "cmu14", "keypoints": [[300.0 + j, 100.0 + 20 * j, 0.9]
-                                               for j in range(14)]}
-    line = {"views": {"c1": [person], "c2": [person]}}
-    src = tmp_path / "v.jsonl"
-    src.write_text("".join(json.dumps({"stamp_ns": k, **line}) + "\n" for k in range(5000)))
-    out = tmp_path / "out.jsonl"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "light3dpose_ros.cli", "lift", "--cameras", str(calib),
-         "--detections", str(src), "--output", str(out), "--model", str(tmp_path / "identity.pt"),
-         "--precision", "fp32", "--no-track"],
-        cwd=Path(__file__).resolve().parents[1], stderr=subprocess.PIPE, text=True,
-        env=dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1])))
-    end = time.time() + 240
-    while time.time() < end and proc.poll() is None:
-        partial = list(tmp_path.glob(".out.jsonl.*.partial/out.jsonl"))
-        if partial and partial[0].read_text().count("\n") >= 3:
-            break
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
-    assert "Traceback" not in err and "interrupted (Ctrl-C)" in err
-    lines = out.read_text().splitlines()
-    assert 3 <= len(lines) < 5000
-    assert [json.loads(x)["stamp_ns"] for x in lines] == list(range(len(lines)))
-    assert not list(tmp_path.glob("*.partial"))
-
-
 @pytest.mark.skipif(not DEMO.is_dir(), reason="demo images not found")
 def test_make_bag_failing_half_way_leaves_no_bag(tmp_path, capsys):
     """The second camera's image is unreadable: rc 2, one line, no bag, no temporary left."""
@@ -296,9 +257,13 @@ def _wait_for(predicate, proc, seconds: float = 120.0) -> None:
     assert predicate(), "timed out"
 
 
-def test_sigterm_in_lift_keeps_every_finished_line_and_prints_the_summary(tmp_path, calib):
-    """SIGTERM (timeout, systemd, docker) as Ctrl-C: rc 143, one line saying so with the
-    closing summary, the output renamed into place with its finished lines, no temporary."""
+@pytest.mark.parametrize(("signame", "rc", "said"), [("SIGINT", 130, "interrupted (Ctrl-C)"),
+                                                     ("SIGTERM", 143, "terminated (SIGTERM)")])
+def test_a_signal_in_lift_keeps_every_finished_line_and_prints_the_summary(tmp_path, calib,
+                                                                           signame, rc, said):
+    """Ctrl-C, and SIGTERM (timeout, systemd, docker) as Ctrl-C: its rc, one line saying so
+    with the closing summary, the output renamed into place with its finished lines, no
+    temporary."""
     import signal
     import subprocess
 
@@ -321,11 +286,11 @@ def test_sigterm_in_lift_keeps_every_finished_line_and_prints_the_summary(tmp_pa
         partial = list(tmp_path.glob(".out.jsonl.*.partial/out.jsonl"))
         return bool(partial) and partial[0].read_text().count("\n") >= 3
     _wait_for(three_done, proc)
-    proc.send_signal(signal.SIGTERM)
+    proc.send_signal(getattr(signal, signame))
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 143, err
+    assert proc.returncode == rc, err
     assert "Traceback" not in err
-    assert "lift: wrote 3 line(s)" in err and "terminated (SIGTERM)" in err
+    assert "lift: wrote 3 line(s)" in err and said in err
     assert [json.loads(x)["stamp_ns"] for x in out.read_text().splitlines()] == [0, 1, 2]
     assert not list(tmp_path.glob(".*partial*"))
 
@@ -333,7 +298,7 @@ def test_sigterm_in_lift_keeps_every_finished_line_and_prints_the_summary(tmp_pa
 @pytest.mark.skipif(not DEMO.is_dir(), reason="demo images not found")
 def test_sigterm_in_replay_is_one_line_rc_143_and_leaves_no_temporary(tmp_path):
     """SIGTERM while replay writes: rc 143, one line saying so, no `.NAME.*.partial` file or
-    directory left beside the output (it once died with rc -15 and left both)."""
+    directory left beside the output."""
     import signal
     import subprocess
 
