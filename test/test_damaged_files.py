@@ -57,7 +57,6 @@ def bags(tmp_path_factory) -> dict[str, Path]:
             "calib": tmp / "calib.yaml", "config": tmp / "fast.yaml"}
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["mcap", "db3"])
 @pytest.mark.parametrize("how", DAMAGES)
 def test_damaged_bag_reads_up_to_the_damage_or_says_why(tmp_path, bags, capsys, kind, how):
@@ -154,7 +153,6 @@ def test_damaged_jsonl_reports_lines_and_keeps_the_good_ones(tmp_path, capsys, l
         assert len(written) < len(lines)
 
 
-@pytest.mark.slow
 def test_damaged_bag_directory_metadata(tmp_path, bags, capsys):
     """A rosbag2 directory whose metadata.yaml is damaged still names the bag."""
     d = tmp_path / "bagdir"

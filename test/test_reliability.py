@@ -89,7 +89,6 @@ def _shift_camera(src: Path, dst: Path, topic: str, frames: range, offset: int,
     return frame_times
 
 
-@pytest.mark.slow
 def test_replay_with_one_camera_years_ahead_keeps_every_set(tmp_path, demo_dir) -> None:
     """5 cameras, the last one's clock jumps 12 years ahead for 4 of 10 frames: with
     min_cameras 4 every frame time the other four cover gives a set."""
@@ -116,7 +115,6 @@ def _fast_config(min_cameras: int = 0) -> Config:
     return cfg
 
 
-@pytest.mark.slow
 def test_replay_rejects_only_the_bad_camera_image_and_says_so(tmp_path, demo_dir, capsys):
     """One camera's image per frame is broken (a size that is no uniform rescale of its
     calibration, a bad step, short data): the set goes on without it; the summary counts it."""
