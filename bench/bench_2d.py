@@ -7,9 +7,8 @@ does to peaks (positions, heights) and PAFs, and on CUDA (when present) batched 
 `--stats` prints the map statistics of docs/2d-maps.md (peak heights, widths, PAF magnitudes).
 
 On a CPU shared with other busy processes, torch's OpenMP threads spin-wait by default and lose
-badly with 2+ threads; `OMP_WAIT_POLICY=PASSIVE` (set before Python starts) avoids that.
-Measured here with 2 threads at load ~11 on 2 cores, 656x368, 5 views, ratio torch fp32 / cv2.dnn:
-default 3.80 (b=1) / 1.38 (b=5); PASSIVE 0.63 / 0.54. With 1 thread: 0.55 / 0.77.
+badly with 2+ threads; `OMP_WAIT_POLICY=PASSIVE` (set before Python starts) avoids that
+(docs/performance.md, "Timing on a loaded CPU").
 """
 from __future__ import annotations
 

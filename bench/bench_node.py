@@ -20,9 +20,9 @@ latency_p50_ms, latency_p90_ms, views_ms, fuse_ms (and pipelined, precision, peo
 inproc_cpu_ms = this process's CPU time per estimate, all threads). "node 2D / 3D" are the
 node's own stage times from /diagnostics. Views 6-10 reuse the 5 demo images on 5 more cameras
 of the rig (work of 10 views; the people found are not meaningful there).
-In-process timing runs in a worker thread, as the node's inference does: measured here on a
-loaded 2-core machine, torch's 2-thread intra-op pool in the main thread was up to 20x slower
-(4 s vs 0.2 s per 1-view estimate) than the same call in a worker thread or with 1 thread.
+In-process timing runs in a worker thread, as the node's inference does (on a loaded machine
+torch's intra-op pool in the main thread is far slower: docs/performance.md, "Timing on a
+loaded CPU").
 """
 from __future__ import annotations
 

@@ -32,7 +32,7 @@ _TORCH_THREADS: int | None = None
 @pytest.fixture(autouse=True)
 def torch_threads() -> Iterator[None]:
     """Every test leaves torch's thread count as the session started with it, so no test's
-    result depends on the order the tests run in (a fixture setting 1 thread used to leak)."""
+    result depends on the order the tests run in (a test or fixture may set 1 thread)."""
     global _TORCH_THREADS
     import torch
     if _TORCH_THREADS is None:

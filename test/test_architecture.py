@@ -106,7 +106,7 @@ def test_the_check_sees_relative_imports() -> None:
 
 # Import cycles known and being removed; each entry is a sorted tuple of the modules of one cycle.
 # TEMPORARY: calib_formats <-> geometry goes away with calibration moving out of geometry.py
-# (issue 24); delete this entry when that lands, and keep the set empty after.
+# delete this entry when that lands, and keep the set empty after.
 KNOWN_CYCLES_TO_REMOVE: set[tuple[str, ...]] = {("calib_formats", "geometry")}
 
 

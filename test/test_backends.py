@@ -175,7 +175,7 @@ def test_the_split_2d_graph_computes_the_same_network() -> None:
 
 def test_an_unwritable_cache_falls_back_to_a_temporary_one_with_one_warning(
         tmp_path, monkeypatch, caplog) -> None:
-    """A cache that cannot be written (here a file where the folder should be) no longer fails
+    """A cache that cannot be written (here a file where the folder should be) does not fail
     the run: the models go to a private temporary cache, and one warning names the remedy."""
     import tempfile
     blocker = tmp_path / "not_a_folder"
@@ -217,8 +217,7 @@ def _cache_with_2d_weights(tmp_path):
                                              ("volumetric", False)])
 def test_a_truncated_cache_entry_is_rebuilt_once_with_a_warning(tmp_path, monkeypatch, caplog,
                                                                 network, record) -> None:
-    """A cached ONNX cut to half its size (it once broke every later run with OpenVINO's parse
-    error): the next start warns naming the file, rebuilds it and gives the same output; the
+    """A cached ONNX cut to half its size (OpenVINO cannot parse it): the next start warns naming the file, rebuilds it and gives the same output; the
     start after that is silent. Without its size + sha256 record (an entry written before
     records) the runtime's failure to load it triggers the same rebuild."""
     from light3dpose_ros.model.tfpose_weights import converted_path

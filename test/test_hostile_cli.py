@@ -188,7 +188,7 @@ def _digests(folder: Path) -> dict[str, str]:
 
 @pytest.mark.skipif(not DEMO.is_dir(), reason="demo images not found")
 def test_replay_into_the_bags_own_files_refuses_every_alias(tmp_path, capsys):
-    """`replay BAG -o BAG/<its .mcap>` once replaced the recording (rc 0): the file itself, a
+    """`replay BAG -o BAG/<its .mcap>` must not replace the recording: the file itself, a
     `..` path to it, a symlink and a hard link to it, a new file inside the bag directory and
     the calibration are all refused with rc 2 and every file of the bag stays byte-identical."""
     import os
@@ -357,7 +357,7 @@ def _ours(**override) -> dict:
 def test_absurd_calibration_values_are_refused_naming_file_camera_and_key(tmp_path, capsys,
                                                                           name, data, words):
     """Values that parse but no real camera has (a camera 1e306 m away, k1 = 1e308, a width
-    of 10**12 px) and a Panoptic camera name given twice (once merged silently): rc 2, one
+    of 10**12 px) and a Panoptic camera name given twice (not merged silently): rc 2, one
     line naming the file, the camera and the key, in every format and every command."""
     path = tmp_path / name
     path.write_text(json.dumps(data) if name.endswith(".json") else yaml.safe_dump(data))

@@ -1,4 +1,4 @@
-"""The live node with one camera's clock 10 years ahead (the issue's 2038 stamps): the other
+"""The live node with one camera's clock 10 years ahead (stamps of 2036): the other
 cameras keep producing results, the node names the camera and its offset once, /diagnostics
 says WARN, and when the clock comes back the camera is used again. Real rclpy processes (the
 fake rig of node_rig.py)."""

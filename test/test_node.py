@@ -223,7 +223,7 @@ def test_sigterm_during_a_publishing_callback_is_a_clean_exit(ros_domain: int) -
         out, _ = proc.communicate(timeout=30)
     finally:
         proc.kill()
-    assert proc.returncode == 0, out          # was RCLError "publisher's context is invalid"
+    assert proc.returncode == 0, out          # no RCLError "publisher's context is invalid"
     assert "Traceback" not in out
     # an error while the node runs still reaches the caller
     failed = subprocess.run([sys.executable, "-c", _SPIN_SCRIPT, "raise"], env=env,

@@ -237,8 +237,8 @@ def test_diagnostics_name_silent_cameras_and_reset_the_period() -> None:
 
 def test_a_camera_is_not_silent_for_a_burst_gap_under_load() -> None:
     """Under load the executor runs image callbacks in bursts; a gap of 1.5 s between two
-    bursts, with reports every second, is no silence (it once said "no images from" every
-    camera while results flowed). Three seconds of nothing is."""
+    bursts, with reports every second, is no silence (no "no images from" any camera while
+    results flow). Three seconds of nothing is."""
     core = _core([Stage("only", lambda job: job)], Log())
     t0 = time.monotonic()
     core.add("a", 1, "x", received=t0)
@@ -270,8 +270,8 @@ def test_jumps_under_a_second_are_said_in_ms_and_encodings_once() -> None:
 
 
 def test_diagnostics_stay_warn_while_camera_info_is_rejected() -> None:
-    """/diagnostics once went back to OK while every CameraInfo was still refused: a period
-    with rejected inputs is a warning naming the topic and the reason; a clean one is OK."""
+    """/diagnostics stays WARN while every CameraInfo is refused: a period with rejected inputs
+    is a warning naming the topic and the reason; a clean one is OK."""
     core = _core([Stage("only", lambda job: job)], Log())
     t0 = time.monotonic()
     for k in range(3):

@@ -212,9 +212,9 @@ def test_node_core_diagnostics_warn_at_zero_sets_while_drops_climb() -> None:
 
 
 def test_identical_stamps_arriving_early_are_no_clock_offset() -> None:
-    """Under load one camera's images arrived 1.6 s before the others' with the same stamps:
-    its latest stamp led the rig's, and it was named "1.908 s ahead". Its images join sets,
-    so it is not named; a camera 10 s ahead (beyond its queue: never in a set) still is."""
+    """Under load one camera's images can arrive 1.6 s before the others' with the same stamps,
+    so its latest stamp leads the rig's. Its images join sets, so it is not named as ahead; a
+    camera 10 s ahead (beyond its queue: never in a set) is."""
     from light3dpose_ros.sync import ClockWatch
     lag = 8                                               # frames at 5 Hz: 1.6 s
     for offset, named in ((0, False), (10 * S, True)):
