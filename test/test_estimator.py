@@ -64,9 +64,11 @@ def test_fuse_finds_people_where_they_are(estimator: Estimator, scene) -> None:
 
 
 def test_fuse_takes_any_subset_of_views(estimator: Estimator, scene) -> None:
-    _, maps = scene
-    sub = {n: maps[n] for n in CAMERAS[:3]}
-    assert isinstance(estimator.fuse(sub, 0), list)
+    """3 of the 5 views: the untrained vote still puts skeletons on at least 2 of the 3 people
+    (within 5 cm); no view at all gives nobody."""
+    people, maps = scene
+    found = estimator.fuse({n: maps[n] for n in CAMERAS[:3]}, 0)
+    assert sum(any(mean_error(s, gt) < 0.05 for s in found) for gt in people) >= 2
     assert estimator.fuse({}, 0) == []
     assert len(estimator._tensors) <= 64
 
