@@ -19,8 +19,6 @@ from light3dpose_ros.cli import main
 from light3dpose_ros.config import Config
 from light3dpose_ros.geometry import load_calibration, save_calibration
 
-pytestmark = pytest.mark.slow
-
 CAMS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
 FRAMES = 2
 

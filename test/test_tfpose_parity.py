@@ -16,8 +16,6 @@ from light3dpose_ros import cli
 from light3dpose_ros.config import Views2DConfig
 from light3dpose_ros.model import tfpose_weights as tw
 
-pytestmark = pytest.mark.slow
-
 FRAMES = (("00_12", "00004500"), ("00_03", "00013007"))
 
 
