@@ -58,6 +58,8 @@ def _imports(name: str, path: Path) -> set[str]:
                                                     for a in node.names}
             elif node.module:
                 found.add(node.module)
+                if node.module.split(".")[0] == PKG:      # `from pkg import module` too
+                    found |= {f"{node.module}.{a.name}" for a in node.names}
     return found
 
 
@@ -105,7 +107,7 @@ def test_the_check_sees_relative_imports() -> None:
 
 
 # Import cycles known and being removed; each entry is a sorted tuple of the modules of one cycle.
-# TEMPORARY: calib_formats <-> geometry goes away with calibration moving out of geometry.py
+# TEMPORARY: calib_formats <-> geometry goes away with calibration moving out of geometry.py;
 # delete this entry when that lands, and keep the set empty after.
 KNOWN_CYCLES_TO_REMOVE: set[tuple[str, ...]] = {("calib_formats", "geometry")}
 
@@ -170,9 +172,9 @@ def test_no_import_cycle_between_modules() -> None:
 
 
 def test_the_cycle_check_finds_a_cycle_through_a_function_body(tmp_path: Path) -> None:
-    """Three modules a -> b -> c -> a, the last import inside a function, plus one that only
-    imports down: the cycle is found, the bystander is not in it."""
-    src = {"a": "from . import b\n", "b": "from .c import f\n",
+    """Three modules a -> b -> c -> a (relative and absolute imports, the last one inside a
+    function), plus one that only imports down: the cycle is found, the bystander is not in it."""
+    src = {"a": "from . import b\n", "b": f"from {PKG} import c\n",
            "c": "def f():\n    from .a import x\n    return x\n",
            "d": "from . import a\n"}
     modules = {}
