@@ -1,19 +1,17 @@
 """2D stage speed: torch (fp32 and bf16, channels_last) vs cv2.dnn on the same inputs, same run.
 
-    .venv/bin/python bench/bench_2d.py [--threads N] [--reps R] [--views V] [--stats]
+    .venv/bin/python -m bench.bench_2d [--threads N] [--reps R] [--views V] [--stats]
 
 Prints ms per view at 656x368 for batch 1 and all views batched, the torch/cv2 ratio, what bf16
 does to peaks (positions, heights) and PAFs, and on CUDA (when present) batched views.
 `--stats` prints the map statistics of docs/2d-maps.md (peak heights, widths, PAF magnitudes).
 
 On a CPU shared with other busy processes, torch's OpenMP threads spin-wait by default and lose
-badly with 2+ threads; `OMP_WAIT_POLICY=PASSIVE` (set before Python starts) avoids that.
-Measured here with 2 threads at load ~11 on 2 cores, 656x368, 5 views, ratio torch fp32 / cv2.dnn:
-default 3.80 (b=1) / 1.38 (b=5); PASSIVE 0.63 / 0.54. With 1 thread: 0.55 / 0.77.
+badly with 2+ threads; `OMP_WAIT_POLICY=PASSIVE` (set before Python starts) avoids that
+(docs/performance.md, "Timing on a loaded CPU").
 """
 from __future__ import annotations
 
-import sys
 
 import argparse
 import functools
@@ -186,9 +184,9 @@ def main() -> None:
     parser.add_argument("--reps", type=int, default=3)
     parser.add_argument("--views", type=int, default=5)
     parser.add_argument("--stats", action="store_true", help="also print the map statistics")
+    parser.add_argument("--device", default="cpu", help="unused: CPU always, CUDA too where present")
     args = parser.parse_args()
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from machine import machine_line  # bench/: the CPU and its ISA first
+    from bench.machine import machine_line  # the CPU and its ISA first
     print(machine_line(), flush=True)
     tw.ensure_weights()
     torch.set_num_threads(args.threads)

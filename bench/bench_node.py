@@ -1,6 +1,6 @@
 """End-to-end speed of the node on CPU (or --device cuda): backends side by side, same run.
 
-    .venv/bin/python bench/bench_node.py [--backends auto,torch] [--views 1,4,5,10]
+    .venv/bin/python -m bench.bench_node [--backends auto,torch] [--views 1,4,5,10]
                                          [--seconds 20] [--json OUT.json]
 
 Two measurements per number of views, on the demo frame (Panoptic 00004500, resized to --size):
@@ -20,9 +20,9 @@ latency_p50_ms, latency_p90_ms, views_ms, fuse_ms (and pipelined, precision, peo
 inproc_cpu_ms = this process's CPU time per estimate, all threads). "node 2D / 3D" are the
 node's own stage times from /diagnostics. Views 6-10 reuse the 5 demo images on 5 more cameras
 of the rig (work of 10 views; the people found are not meaningful there).
-In-process timing runs in a worker thread, as the node's inference does: measured here on a
-loaded 2-core machine, torch's 2-thread intra-op pool in the main thread was up to 20x slower
-(4 s vs 0.2 s per 1-view estimate) than the same call in a worker thread or with 1 thread.
+In-process timing runs in a worker thread, as the node's inference does (on a loaded machine
+torch's intra-op pool in the main thread is far slower: docs/performance.md, "Timing on a
+loaded CPU").
 """
 from __future__ import annotations
 
@@ -42,10 +42,10 @@ from typing import Any
 
 import cv2
 
+from bench.rosgraph import stop_graph
+from bench.machine import estimator_info, machine_info, machine_line
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from rosgraph import stop_graph  # noqa: E402  (bench/, beside this script)
-from machine import estimator_info, machine_info, machine_line  # noqa: E402
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
 CALIB = DATA / "camera_parameters.json"
 CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]   # 1 view = 00_12 (sees all 3 people)
