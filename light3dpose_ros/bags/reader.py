@@ -200,6 +200,7 @@ class _McapScan:
         yield from self._records(wanted, count_only=False)
 
     def _records(self, wanted: set[str], count_only: bool) -> Iterator[RawMessage]:
+        from mcap.exceptions import EndOfFile
         from mcap.records import Channel, Message, Schema
 
         count, last = 0, None
@@ -234,54 +235,24 @@ class _McapScan:
                             elif topic in wanted:
                                 yield RawMessage(topic, msgtype, int(record.log_time),
                                                  bytes(record.data))
-                except Exception as exc:  # any damage: truncation, bad CRC, garbage lengths
-                    reason = ("cut short: the file ends inside a record"
-                              if type(exc).__name__ == "EndOfFile"
-                              else f"{type(exc).__name__}: {exc}".rstrip(": "))
-                    self.damage = BagDamage(file, reason, count, last, good, size)
-                    if not count_only:
-                        LOG.error("%s", self.damage)
-                    return
-
-
-def _decompress(compression: str, data: bytes, size: int) -> bytes:
-    """Chunk data: none, lz4 or zstd (zstd from the module rosbags uses: no `zstandard` needed)."""
-    if compression == "":
-        return data
-    if compression == "lz4":
-        import lz4.frame
-        return lz4.frame.decompress(data)
-    if compression == "zstd":
-        try:
-            from compression import zstd  # Python >= 3.14
-        except ImportError:
-            from backports import zstd
-        return zstd.decompress(data)
-    raise BagError(f"unsupported MCAP chunk compression {compression!r} (none, lz4, zstd)")
+                except EndOfFile:
+                    reason = "cut short: the file ends inside a record"
+                except Exception as exc:  # any other damage: bad CRC, garbage lengths, records
+                    reason = f"{type(exc).__name__}: {exc}".rstrip(": ")
+                else:
+                    continue                  # this file is intact: on to the next
+            self.damage = BagDamage(file, reason, count, last, good, size)
+            if not count_only:
+                LOG.error("%s", self.damage)
+            return
 
 
 def _mcap_records(stream: BinaryIO) -> Iterator[Any]:
-    """Top-level records of an MCAP stream, with every chunk's records inline (CRC checked)."""
-    import zlib
-    from io import BytesIO
-
-    from mcap.records import Chunk
+    """Top-level records of an MCAP stream, chunks' records inline, every CRC checked (a chunk
+    is delivered only whole and intact)."""
     from mcap.stream_reader import StreamReader
 
-    for record in StreamReader(stream, emit_chunks=True).records:
-        if not isinstance(record, Chunk):
-            yield record
-            continue
-        data = _decompress(record.compression, record.data, record.uncompressed_size)
-        if len(data) != record.uncompressed_size:
-            raise BagError(f"chunk of {len(data)} bytes, its header says "
-                           f"{record.uncompressed_size}")
-        if record.uncompressed_crc and zlib.crc32(data) != record.uncompressed_crc:
-            raise BagError("chunk CRC mismatch")
-        inner = BytesIO(data)
-        records = StreamReader(inner, skip_magic=True).records
-        while inner.tell() < len(data):   # the reader itself only stops at a footer
-            yield next(records)
+    return StreamReader(stream, validate_crcs=True).records
 
 
 def _tell(stream: BinaryIO) -> int:
