@@ -130,6 +130,8 @@ def through_ros(args: argparse.Namespace, views: int, domain: int, backend: str,
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseArray
     from rclpy.executors import SingleThreadedExecutor
+
+    from light3dpose_ros.msgs.stamps import stamp_to_ns
     names = camera_names(views)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE), PYTHONUNBUFFERED="1")
@@ -163,7 +165,7 @@ def through_ros(args: argparse.Namespace, views: int, domain: int, backend: str,
     listener = rclpy.create_node("bench_listener", context=ctx)
     results: list[tuple[int, int]] = []   # (arrival ns, set stamp)
     listener.create_subscription(PoseArray, "/light3dpose/poses", lambda m: results.append(
-        (time.time_ns(), m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)), 10)
+        (time.time_ns(), stamp_to_ns(m.header.stamp))), 10)
     stage_ms: dict[str, list[float]] = {"views": [], "fuse": []}   # the node's own, per period
 
     def diagnostics(msg: DiagnosticArray) -> None:

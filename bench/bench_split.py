@@ -58,7 +58,7 @@ def msg_bytes(msg: object) -> int:
 
 def bytes_per_frame(device: str, model: str) -> None:
     from light3dpose_ros.estimator import Estimator
-    from light3dpose_ros.ros.convert import bgr_to_compressed, bgr_to_image
+    from light3dpose_ros.ros.messages import bgr_to_compressed, bgr_to_image
     from light3dpose_ros.ros.mapmsg import view_maps_to_msgs
     images = demo_images()
     calib = load_calibration(DEMO / "camera_parameters.json").subset(CAMERAS)
@@ -210,8 +210,9 @@ class Rig:
         from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
         from sensor_msgs.msg import CameraInfo, CompressedImage
 
-        from light3dpose_ros.ros.convert import bgr_to_compressed, camera_to_info
-        from light3dpose_ros.ros.node import default_namespace
+        from light3dpose_ros.msgs.names import camera_topics
+        from light3dpose_ros.msgs.stamps import stamp_to_ns
+        from light3dpose_ros.ros.messages import bgr_to_compressed, camera_to_info
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         self.node = rclpy.create_node("bench_split", context=self.ctx)
@@ -219,19 +220,17 @@ class Rig:
         images = demo_images()
         self.out = []
         for name in cameras:
-            ns = default_namespace(name)
+            image_topic, info_topic = camera_topics(name, compressed=True)
             self.out.append((
                 bgr_to_compressed(images[name], 0, name, "jpeg", quality),
                 camera_to_info(calib.cameras[name], 0, name),
-                self.node.create_publisher(CompressedImage, f"/{ns}/image_raw/compressed",
-                                           qos_profile_sensor_data),
-                self.node.create_publisher(CameraInfo, f"/{ns}/camera_info",
-                                           qos_profile_sensor_data)))
+                self.node.create_publisher(CompressedImage, image_topic, qos_profile_sensor_data),
+                self.node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data)))
         self.received: dict[int, float] = {}
         self.node.create_subscription(
             PoseArray, "/light3dpose/poses",
             lambda m: self.received.setdefault(
-                m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec, time.monotonic()),
+                stamp_to_ns(m.header.stamp), time.monotonic()),
             QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
@@ -246,10 +245,12 @@ class Rig:
 
     def frame(self, stamp: int) -> float | None:
         """Publish one frame of every camera; seconds until its PoseArray came (None: never)."""
-        from light3dpose_ros.ros.convert import ns_to_stamp
+        from builtin_interfaces.msg import Time
+
+        from light3dpose_ros.msgs.stamps import ns_to_stamp
         t0 = time.monotonic()
         for image, info, image_pub, info_pub in self.out:
-            image.header.stamp = info.header.stamp = ns_to_stamp(stamp)
+            image.header.stamp = info.header.stamp = ns_to_stamp(stamp, Time)
             info_pub.publish(info)
             image_pub.publish(image)
         if not self.spin_until(lambda: stamp in self.received, FRAME_TIMEOUT):

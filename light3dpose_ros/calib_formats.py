@@ -32,7 +32,7 @@ from typing import Any, Literal, overload
 import numpy as np
 import yaml
 
-from .geometry import Calibration, CalibrationError, Camera, CameraError
+from .geometry import Calibration, CalibrationError, Camera, CameraError, plumb_bob_intrinsics
 
 UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
 MAX_RIG_M = 100.0
@@ -318,17 +318,18 @@ def load_camera_info_yaml(path: Path, camera: str) -> dict[str, Any]:
         if not isinstance(data.get(key), int) or data[key] <= 0:
             raise CalibrationError(f"{path}: key {key!r}: expected a positive integer, got "
                                    f"{data.get(key)!r}")
-    model = str(data.get("distortion_model", "plumb_bob"))
-    if model not in ("plumb_bob", "none", ""):
-        raise CalibrationError(f"{path}: key 'distortion_model': {model!r} is not supported "
-                               "(supported: plumb_bob)")
     dist_entry = data.get("distortion_coefficients", {"data": [0.0] * 5})
     dist = dist_entry.get("data") if isinstance(dist_entry, dict) else None
-    if not isinstance(dist, list) or len(dist) not in (0, 4, 5):
+    if not isinstance(dist, list):
         raise CalibrationError(f"{path}: key 'distortion_coefficients': expected 'data' with 5 "
                                f"numbers (k1 k2 p1 p2 k3), got {dist_entry!r}")
+    try:
+        K, dist = plumb_bob_intrinsics(str(data.get("distortion_model", "plumb_bob")), dist,
+                                       _ros_matrix(data, "camera_matrix", 9, path))
+    except CameraError as exc:
+        raise CalibrationError(f"{path}: {exc}") from exc
     return {"width": data["image_width"], "height": data["image_height"],
-            "K": _ros_matrix(data, "camera_matrix", 9, path), "dist": list(dist) or [0.0] * 5}
+            "K": K.ravel().tolist(), "dist": dist.tolist()}
 
 
 def is_camera_info_yaml(data: Any) -> bool:

@@ -34,11 +34,46 @@ except ImportError:  # pragma: no cover
 PANOPTIC_TO_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 """Axis change from the Panoptic world (y down) to ours (z up); units change separately (cm->m)."""
 
-SUPPORTED_DISTORTION_MODELS = ("plumb_bob", "none", "")
+SUPPORTED_DISTORTION_MODELS = ("plumb_bob", "rational_polynomial", "none", "")
+"""CameraInfo distortion models read (any case); rational_polynomial only with k4..k6 = 0."""
 
 
 class CameraError(ValueError):
     """Invalid camera parameters."""
+
+
+def plumb_bob_intrinsics(distortion_model: str, d: ArrayLike,
+                         k: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """CameraInfo's (distortion_model, D, K) -> (K (3, 3), plumb_bob dist (5,)): the one rule of
+    the models and coefficient counts accepted (live CameraInfo, bags, camera_info YAML files).
+    A CameraError says what is refused; the caller adds where it came from."""
+    try:
+        K = np.asarray(k, dtype=np.float64).reshape(-1)
+        dist = np.asarray(d, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise CameraError(f"K and D must be numbers, got K {k!r}, D {d!r}") from exc
+    if K.size != 9 or not np.all(np.isfinite(K)):
+        raise CameraError(f"K must be 9 finite numbers, got {K.tolist()}")
+    if not np.all(np.isfinite(dist)):
+        raise CameraError(f"non-finite distortion {dist.tolist()}")
+    model = str(distortion_model).strip().lower()
+    if model not in SUPPORTED_DISTORTION_MODELS:
+        raise CameraError(f"distortion model {distortion_model!r} is not supported (plumb_bob, "
+                          "rational_polynomial with k4..k6 = 0, none)")
+    if model in ("", "none") and np.any(dist != 0):
+        raise CameraError(f"distortion model {distortion_model!r} with coefficients "
+                          f"{dist.tolist()}")
+    if model == "rational_polynomial":
+        if np.any(dist[5:8] != 0):
+            raise CameraError("rational_polynomial with k4..k6 != 0 is not supported")
+        dist = dist[:5]
+    if dist.size == 0 or model in ("", "none"):
+        dist = np.zeros(5)
+    elif dist.size == 4:
+        dist = np.concatenate([dist, [0.0]])
+    elif dist.size != 5:
+        raise CameraError(f"expected 5 plumb_bob coefficients (k1 k2 p1 p2 k3), got {dist.size}")
+    return K.reshape(3, 3), dist
 
 
 class CalibrationError(ValueError):
@@ -155,18 +190,11 @@ class Camera:
                          distortion_model: str, width: int, height: int,
                          R: np.ndarray, t: np.ndarray) -> "Camera":
         """Intrinsics as in sensor_msgs/CameraInfo (k, d, distortion_model) + an extrinsic."""
-        model = distortion_model.strip().lower()
-        d = list(d)
-        if model not in SUPPORTED_DISTORTION_MODELS:
-            raise CameraError(f"camera {name!r}: distortion model {distortion_model!r} is not "
-                              f"supported (supported: plumb_bob, none)")
-        if model in ("none", "") and any(abs(x) > 0 for x in d):
-            raise CameraError(f"camera {name!r}: distortion model {distortion_model!r} with "
-                              f"non-zero coefficients {d}")
-        if model == "plumb_bob" and len(d) not in (0, 4, 5):
-            raise CameraError(f"camera {name!r}: plumb_bob needs 5 coefficients, got {len(d)}")
-        return cls(name=name, K=np.asarray(k, dtype=np.float64).reshape(-1), dist=np.asarray(d),
-                   R=R, t=t, width=width, height=height)
+        try:
+            K, dist = plumb_bob_intrinsics(distortion_model, d, k)
+        except CameraError as exc:
+            raise CameraError(f"camera {name!r}: {exc}") from exc
+        return cls(name=name, K=K, dist=dist, R=R, t=t, width=width, height=height)
 
     def with_intrinsics(self, K: np.ndarray, dist: np.ndarray, width: int, height: int) -> "Camera":
         return Camera(self.name, K, dist, self.R, self.t, width, height)

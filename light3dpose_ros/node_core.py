@@ -45,8 +45,6 @@ processed, not dropped. A single set a little older (a partial set that expired 
 full one) is dropped, so results leave in stamp order. The tracker drops its tracks on such a
 jump by its own rule."""
 
-NODE_NAME = "light3dpose"   # the single and the fusion node's name: results on /light3dpose/...
-WORLD_FRAME = "world"       # the frame of every result (nodes, replay)
 WARN_INTERVAL = 5.0         # seconds between two warnings of one kind (nodes' default, replay)
 SILENT_S = 3.0              # a camera with no image for this long (and two periods) is silent
 

@@ -19,6 +19,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "method": ("model", "decode", "synth", "split"),
     "inference": ("views2d", "runtime", "estimator", "sync", "tracker", "node_core", "media"),
     "tools": ("tools", "eval", "train", "mocap"),
+    "messages": ("msgs",),
     "shells": ("ros", "bags", "standalone", "calibrate", "cli"),
 }
 ORDER = list(LAYERS)

@@ -11,16 +11,18 @@ import numpy as np
 import pytest
 
 from light3dpose_ros.bags.contact_sheet import contact_sheet, draw_skeletons
-from light3dpose_ros.bags.make_bag import BagOptions, camera_namespace, make_bag, scale_camera
+from light3dpose_ros.bags.make_bag import BagOptions, make_bag, scale_camera
 from light3dpose_ros.bags.outputs import ResultTopics
 from light3dpose_ros.bags.reader import BagError, BagReader
 from light3dpose_ros.bags.topics import find_camera_topics
 from light3dpose_ros.bags.types import (CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, SKELETON_ARRAY,
-                                        deserialize, stamp_ns)
+                                        deserialize)
 from light3dpose_ros.bags.writer import BagWriteError, BagWriter
 from light3dpose_ros.geometry import Calibration, load_calibration, look_at
 from light3dpose_ros.layout import person_color
-from light3dpose_ros.ros.markers import skeletons_from_array
+from light3dpose_ros.msgs.names import camera_namespace
+from light3dpose_ros.msgs.results import skeletons_from_array
+from light3dpose_ros.msgs.stamps import stamp_to_ns
 from light3dpose_ros.types import Skeleton3D
 
 CAMS = ["00_03", "00_06", "00_12"]
@@ -35,6 +37,34 @@ def _make(demo_dir: Path, calib: Calibration, out: Path, **kw) -> tuple[Calibrat
     kw.setdefault("scale", 0.2)
     kw.setdefault("max_frames", 2)
     return make_bag(demo_dir, out, calib, CAMS, BagOptions(**kw))
+
+
+@pytest.mark.parametrize("compressed", [True, False])
+def test_make_bag_topics_are_the_ones_the_node_subscribes(tmp_path: Path, compressed: bool) -> None:
+    """For awkward camera names, the node (calibration without topics) subscribes to what
+    make-bag recorded: one namespace rule (msgs.names) on both sides."""
+    from light3dpose_ros.geometry import Camera, save_calibration
+    from light3dpose_ros.ros.common import load_rig
+    from light3dpose_ros.ros.params import InputSettings
+
+    names = {"_a": "_a", "left-cam": "left_cam", "00_03": "cam_00_03", "b.c": "b_c"}
+    cams = {}
+    for i, name in enumerate(names):
+        R, t = look_at([3.0 * np.cos(i), 3.0 * np.sin(i), 2.0], [0.0, 0.0, 1.0])
+        cams[name] = Camera(name, np.array([[60.0, 0, 32], [0, 60, 24], [0, 0, 1]]), np.zeros(5),
+                            R, t, 64, 48)
+        (tmp_path / "img" / name).mkdir(parents=True)
+        cv2.imwrite(str(tmp_path / "img" / name / f"{name}_0001.png"),
+                    np.zeros((48, 64, 3), np.uint8))
+    save_calibration(Calibration(cams), tmp_path / "rig.yaml")
+    make_bag(tmp_path / "img", tmp_path / "bag.mcap", Calibration(cams), list(names),
+             BagOptions(compressed=compressed))
+    rig = load_rig(InputSettings(calibration=str(tmp_path / "rig.yaml"), compressed=compressed),
+                   None)
+    with BagReader(tmp_path / "bag.mcap") as reader:
+        assert set(reader.topics) == {t for pair in rig.topics.values() for t in pair}
+    assert {name: rig.topics[name][1] for name in names} == {
+        name: f"/{ns}/camera_info" for name, ns in names.items()}
 
 
 def test_make_bag_reads_back_with_stamps_frames_and_scaled_intrinsics(tmp_path, demo_dir, calib):
@@ -54,7 +84,7 @@ def test_make_bag_reads_back_with_stamps_frames_and_scaled_intrinsics(tmp_path, 
         cam = m.topic.split("/")[1][len("cam_"):]
         msg = deserialize(m.data, m.msgtype)
         assert msg.header.frame_id == camera_namespace(cam)
-        assert stamp_ns(msg.header.stamp) == m.log_time_ns
+        assert stamp_to_ns(msg.header.stamp) == m.log_time_ns
         nominal = [s for s in stamps if abs(m.log_time_ns - s) < 50_000_000]
         assert len(nominal) == 1
         offsets.setdefault(cam, set()).add(m.log_time_ns - nominal[0])

@@ -281,7 +281,8 @@ def test_board_from_a_bag(scene: tuple[BoardScene, Path], tmp_path: Path,
                           capsys: pytest.CaptureFixture[str]) -> None:
     """--bag: image topics are the cameras, our synchronizer makes the instants (partial sets:
     a camera that did not see the board that instant sent no image)."""
-    from light3dpose_ros.bags.make_bag import camera_topics, image_msg
+    from light3dpose_ros.bags.make_bag import image_msg
+    from light3dpose_ros.msgs.names import camera_topics
     from light3dpose_ros.bags.types import COMPRESSED_IMAGE
     from light3dpose_ros.bags.writer import BagWriter
     sc, _ = scene

@@ -8,10 +8,11 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from conftest import DEMO as DATA
 
-from light3dpose_ros.ros.convert import (
-    ENCODINGS, ConvertError, bgr_to_compressed, bgr_to_image, camera_from_info,
-    camera_info_intrinsics, camera_to_info, compressed_to_bgr, image_to_bgr,
-    intrinsics_disagreement, ns_to_stamp, stamp_to_ns)
+from light3dpose_ros.msgs.sensor import (
+    ENCODINGS, ConvertError, camera_from_info, camera_info_intrinsics, compressed_to_bgr,
+    image_to_bgr, intrinsics_disagreement)
+from light3dpose_ros.msgs.stamps import ns_to_stamp, stamp_to_ns
+from light3dpose_ros.ros.messages import bgr_to_compressed, bgr_to_image, camera_to_info
 
 
 @pytest.fixture(scope="module")
@@ -244,3 +245,40 @@ def test_depth_float_stays_refused() -> None:
     with pytest.raises(ConvertError, match="unsupported encoding '32FC1'") as info:
         image_to_bgr(msg)
     assert info.value.kind == "encoding"
+
+
+@pytest.mark.parametrize("model, d, dist", [
+    ("plumb_bob", [0.1, -0.05, 0.001, 0.002, 0.01], [0.1, -0.05, 0.001, 0.002, 0.01]),
+    ("PLUMB_BOB", [0.1, -0.05, 0.001, 0.002], [0.1, -0.05, 0.001, 0.002, 0.0]),
+    ("rational_polynomial", [0.1, 0.0, 0.0, 0.0, 0.02, 0, 0, 0], [0.1, 0.0, 0.0, 0.0, 0.02]),
+    ("rational_polynomial", [0.1, 0.0, 0.0, 0.0, 0.02, 0.3, 0, 0], "k4..k6"),
+    ("none", [], [0.0] * 5),
+    ("none", [0.1, 0, 0, 0, 0], "with coefficients"),
+    ("equidistant", [0.1, 0.0, 0.0, 0.0], "is not supported"),
+    ("plumb_bob", [0.1, 0.0], "expected 5 plumb_bob coefficients"),
+])
+def test_one_distortion_rule_for_camera_info_and_calibration_files(tmp_path, model, d, dist):
+    """geometry.plumb_bob_intrinsics decides for a live CameraInfo, a bag's and a ROS
+    camera_calibration YAML alike: the same models and counts pass, the same are refused."""
+    import yaml
+
+    from light3dpose_ros.calib_formats import load_camera_info_yaml
+    from light3dpose_ros.geometry import CalibrationError, Camera, CameraError
+    k = [600.0, 0, 320, 0, 600, 240, 0, 0, 1]
+    info = CameraInfo(width=640, height=480, distortion_model=model, d=[float(x) for x in d], k=k)
+    path = tmp_path / "cam.yaml"
+    path.write_text(yaml.safe_dump({
+        "image_width": 640, "image_height": 480, "distortion_model": model,
+        "camera_matrix": {"rows": 3, "cols": 3, "data": k},
+        "distortion_coefficients": {"rows": 1, "cols": len(d), "data": d}}))
+    if isinstance(dist, str):
+        for error, read in ((ConvertError, lambda: camera_info_intrinsics(info)),
+                            (CalibrationError, lambda: load_camera_info_yaml(path, "c")),
+                            (CameraError, lambda: Camera.from_camera_info(
+                                "c", k=k, d=d, distortion_model=model, width=640, height=480,
+                                R=np.eye(3), t=np.zeros(3)))):
+            with pytest.raises(error, match=dist):
+                read()
+        return
+    np.testing.assert_array_equal(camera_info_intrinsics(info)[1], dist)
+    np.testing.assert_array_equal(load_camera_info_yaml(path, "c")["dist"], dist)

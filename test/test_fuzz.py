@@ -25,7 +25,7 @@ from light3dpose_ros.bags.types import typestore
 from light3dpose_ros.geometry import (Calibration, CalibrationError, Camera, look_at,
                                       load_calibration, save_calibration)
 from light3dpose_ros.tools.lift import LineError, parse_line
-from light3dpose_ros.ros.convert import (ConvertError, camera_from_info, compressed_to_bgr,
+from light3dpose_ros.msgs.sensor import (ConvertError, camera_from_info, compressed_to_bgr,
                                          image_to_bgr)
 from light3dpose_ros.sync import ApproximateTimeSynchronizer
 

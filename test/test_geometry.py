@@ -126,7 +126,7 @@ def test_from_camera_info_and_unsupported_model():
     with pytest.raises(CameraError, match="distortion model 'equidistant' is not supported"):
         Camera.from_camera_info("cam", k=k, d=[0, 0, 0, 0], distortion_model="equidistant",
                                 width=640, height=480, R=R, t=t)
-    with pytest.raises(CameraError, match="non-finite"):
+    with pytest.raises(CameraError, match="K must be 9 finite numbers"):
         Camera.from_camera_info("cam", k=[float("nan")] + k[1:], d=[], distortion_model="none",
                                 width=640, height=480, R=R, t=t)
 

@@ -418,7 +418,7 @@ def test_camera_info_with_an_absurd_width_is_refused() -> None:
 
     from light3dpose_ros.bags.types import typestore
     from light3dpose_ros.geometry import Camera
-    from light3dpose_ros.ros.convert import ConvertError, camera_from_info
+    from light3dpose_ros.msgs.sensor import ConvertError, camera_from_info
     T = typestore().types
     msg = T["sensor_msgs/msg/CameraInfo"](
         header=T["std_msgs/msg/Header"](stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0),

@@ -12,7 +12,7 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import CompressedImage, Image
 
 from light3dpose_ros.ros.common import ImageSubscriptions, image_type_name
-from light3dpose_ros.ros.convert import bgr_to_compressed
+from light3dpose_ros.ros.messages import bgr_to_compressed
 
 
 def test_the_compressed_suffix_picks_compressed_image() -> None:

@@ -21,8 +21,8 @@ NODE_YAML = REPO / "config" / "node.yaml"
 
 
 def _node_name() -> str:
-    """The node's name (node_core.NODE_NAME: ROS-free, so importing it loads no rclpy)."""
-    from light3dpose_ros.node_core import NODE_NAME
+    """The node's name (msgs.names.NODE_NAME: ROS-free, so importing it loads no rclpy)."""
+    from light3dpose_ros.msgs.names import NODE_NAME
     return NODE_NAME
 
 

@@ -164,7 +164,8 @@ def test_raw_16_bit_big_endian_payload_decodes():
 def test_ros_messages_round_trip(bits, compression):  # uniform depths; the default mixes 12 + 8
     from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
-    from light3dpose_ros.ros.mapmsg import msgs_to_view_maps, view_maps_to_msgs
+    from light3dpose_ros.msgs.maps import msgs_to_view_maps
+    from light3dpose_ros.ros.mapmsg import view_maps_to_msgs
     maps = _render()
     codec = MapCodec.uniform(bits, compression)
     msg, info, clipped = view_maps_to_msgs(maps, codec, 1_700_000_000_123_456_789, "cam0_optical")
@@ -187,8 +188,9 @@ def test_ros_messages_round_trip(bits, compression):  # uniform depths; the defa
 
 
 def test_ros_messages_padded_step_and_bad_fields_are_reported():
-    from light3dpose_ros.ros.convert import ConvertError
-    from light3dpose_ros.ros.mapmsg import msgs_to_view_maps, view_maps_to_msgs
+    from light3dpose_ros.msgs.maps import msgs_to_view_maps
+    from light3dpose_ros.msgs.sensor import ConvertError
+    from light3dpose_ros.ros.mapmsg import view_maps_to_msgs
     maps = _render()
     msg, info, _ = view_maps_to_msgs(maps, MapCodec.uniform(8, "raw"), 5, "c")
     rows = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.width)

@@ -11,9 +11,11 @@ from geometry_msgs.msg import PoseArray
 from visualization_msgs.msg import MarkerArray
 
 from light3dpose_ros.layout import CMU14_LIMBS, person_color
-from light3dpose_ros.ros.markers import (
-    DELETEALL, LINE_LIST, SPHERE_LIST, MarkerStyle, SkeletonMarkers, pose_array, rclpy_factory,
-    rosbags_factory, skeleton_array, skeletons_from_array)
+from light3dpose_ros.msgs.factory import rosbags_factory
+from light3dpose_ros.msgs.results import (
+    DELETEALL, LINE_LIST, SPHERE_LIST, MarkerStyle, SkeletonMarkers, pose_array, skeleton_array,
+    skeletons_from_array)
+from light3dpose_ros.ros.messages import rclpy_factory
 from light3dpose_ros.types import Skeleton3D
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -359,14 +359,6 @@ def test_command_line_options_become_ros_arguments() -> None:
                                    "-p", "calibration:=c.yaml", "-p", "model:=identity"]
 
 
-def test_topic_names() -> None:
-    """(The throttle, which this test also checked before it moved to node_core, is checked in
-    test_node_core.test_throttle_holds_back_and_counts_per_key.)"""
-    from light3dpose_ros.ros.node import default_namespace
-    assert default_namespace("00_03") == "cam_00_03"
-    assert default_namespace("left-cam") == "left_cam"
-
-
 @pytest.mark.parametrize("args, message", [
     (["--calibration", "/nonexistent/rig.yaml"], "/nonexistent/rig.yaml: calibration file not found"),
     (["--calibration", str(CALIB), "--ros-args", "-p", "slop:=fast"],

@@ -8,10 +8,11 @@ import pytest
 from light3dpose_ros.bags.make_bag import BagOptions, make_bag
 from light3dpose_ros.bags.reader import BagReader
 from light3dpose_ros.bags.replay import ReplayOptions, replay
-from light3dpose_ros.bags.types import IMAGE_TYPES, deserialize, serialize, stamp_ns, time_msg
+from light3dpose_ros.bags.types import IMAGE_TYPES, deserialize, serialize, time_msg
 from light3dpose_ros.bags.writer import BagWriter
 from light3dpose_ros.config import Config
 from light3dpose_ros.geometry import load_calibration
+from light3dpose_ros.msgs.stamps import stamp_to_ns
 from light3dpose_ros.sync import ApproximateTimeSynchronizer
 
 S = 1_000_000_000
@@ -87,7 +88,7 @@ def _shift_camera(src: Path, dst: Path, topic: str, frames: range, offset: int,
             for m in msgs:
                 msg = deserialize(m.data, m.msgtype)
                 log = m.log_time_ns + r * span
-                stamp = stamp_ns(msg.header.stamp) + r * span
+                stamp = stamp_to_ns(msg.header.stamp) + r * span
                 index = times.index(m.log_time_ns) + r * len(times)
                 if m.topic == topic and index in frames:
                     stamp += offset

@@ -14,10 +14,11 @@ from conftest import DEMO_CALIB, shipped_model
 from light3dpose_ros.bags.make_bag import BagOptions, make_bag
 from light3dpose_ros.bags.reader import BagReader
 from light3dpose_ros.bags.replay import ReplayOptions, replay
-from light3dpose_ros.bags.types import IMAGE_TYPES, deserialize, stamp_ns
+from light3dpose_ros.bags.types import IMAGE_TYPES, deserialize
 from light3dpose_ros.cli import main
 from light3dpose_ros.config import Config
 from light3dpose_ros.geometry import load_calibration, save_calibration
+from light3dpose_ros.msgs.stamps import stamp_to_ns
 
 pytestmark = pytest.mark.slow
 
@@ -67,7 +68,7 @@ def test_one_result_per_synchronized_set_stamped_like_its_inputs(round_trip):
     frames: dict[int, list[int]] = {}
     for m in inputs:
         if m.msgtype in IMAGE_TYPES:
-            s = stamp_ns(deserialize(m.data, m.msgtype).header.stamp)
+            s = stamp_to_ns(deserialize(m.data, m.msgtype).header.stamp)
             frames.setdefault(round((s - 1_700_000_000 * 10**9) / 2e8), []).append(s)
     assert sorted(frames) == list(range(FRAMES)) and all(len(v) == 5 for v in frames.values())
     expected = [max(frames[k]) for k in range(FRAMES)]

@@ -25,6 +25,7 @@ import rclpy
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from geometry_msgs.msg import PoseArray
 from light3dpose_msgs.msg import Skeleton3DArray
+from light3dpose_ros.msgs.stamps import stamp_to_ns
 last, timeout = int(sys.argv[1]), float(sys.argv[2])   # the bag's last set stamp
 rclpy.init()
 node = rclpy.create_node("downstream")
@@ -33,23 +34,22 @@ qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 node.create_subscription(Skeleton3DArray, "/light3dpose/skeletons", got.append, qos)
 node.create_subscription(PoseArray, "/light3dpose/poses", poses.append, qos)
 print("ready", flush=True)
-stamp = lambda h: h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
 end = time.monotonic() + timeout
-while time.monotonic() < end and not any(stamp(m.header) == last for m in got):
+while time.monotonic() < end and not any(stamp_to_ns(m.header.stamp) == last for m in got):
     rclpy.spin_once(node, timeout_sec=0.1)
     types.update(dict(node.get_topic_names_and_types()))
 end = time.monotonic() + 2.0                 # the poses of the last set, published just after
 while time.monotonic() < end:
     rclpy.spin_once(node, timeout_sec=0.1)
 for m in got:
-    print(json.dumps({"stamp": stamp(m.header), "frame": m.header.frame_id,
+    print(json.dumps({"stamp": stamp_to_ns(m.header.stamp), "frame": m.header.frame_id,
                       "num_cameras": m.num_cameras,
                       "people": [{"id": s.id, "layout": s.layout, "scores": list(s.joint_scores),
                                   "sources": list(s.joint_sources), "joints": len(s.joints),
                                   "x": [p.x for p in s.joints]}
                                  for s in m.skeletons]}))
 print(json.dumps({"types": types.get("/light3dpose/skeletons"),
-                  "pose_stamps": [stamp(p.header) for p in poses]}))
+                  "pose_stamps": [stamp_to_ns(p.header.stamp) for p in poses]}))
 node.destroy_node()
 rclpy.try_shutdown()
 '''
@@ -130,7 +130,8 @@ def test_skeletons_keep_their_ids_over_consecutive_sets_of_a_played_bag(tmp_path
 
     # `replay` of the same bag writes the same messages (type, ids, sources, joints) to its MCAP
     from light3dpose_ros.bags.reader import BagReader
-    from light3dpose_ros.bags.types import SKELETON_ARRAY, deserialize, stamp_ns
+    from light3dpose_ros.bags.types import SKELETON_ARRAY, deserialize
+    from light3dpose_ros.msgs.stamps import stamp_to_ns
     out = tmp_path / "replayed.mcap"
     rep = subprocess.run([sys.executable, "-m", "light3dpose_ros.cli", "replay", str(bag), "-o",
                           str(out), "--calibration", str(REPO / "sample" / "panoptic_demo.yaml"),
@@ -141,7 +142,7 @@ def test_skeletons_keep_their_ids_over_consecutive_sets_of_a_played_bag(tmp_path
         replayed = {}
         for raw in reader.messages(["/light3dpose/skeletons"]):
             msg = deserialize(raw.data, SKELETON_ARRAY)
-            replayed[stamp_ns(msg.header.stamp)] = msg
+            replayed[stamp_to_ns(msg.header.stamp)] = msg
     for s in with_people:     # (a busy node may drop a set: its tracks are then born later)
         msg = replayed[s["stamp"]]
         assert msg.num_cameras == s["num_cameras"] and msg.header.frame_id == s["frame"]
@@ -159,7 +160,7 @@ def test_without_the_message_package_the_topic_is_off_and_says_why_once(monkeypa
     import rclpy
     from rclpy.qos import QoSProfile
 
-    from light3dpose_ros.ros.markers import rclpy_factory
+    from light3dpose_ros.ros.messages import rclpy_factory
     from light3dpose_ros.ros.skeleton_topic import SkeletonTopic
     monkeypatch.setitem(sys.modules, "light3dpose_msgs.msg", None)
     context = rclpy.Context()

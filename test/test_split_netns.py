@@ -550,8 +550,11 @@ def cameras_main(options: dict) -> None:
     from sensor_msgs.msg import CameraInfo, CompressedImage
 
     from light3dpose_ros.geometry import load_calibration
-    from light3dpose_ros.ros.convert import bgr_to_compressed, camera_to_info, ns_to_stamp
-    from light3dpose_ros.ros.node import default_namespace
+    from builtin_interfaces.msg import Time
+
+    from light3dpose_ros.msgs.names import camera_topics
+    from light3dpose_ros.msgs.stamps import ns_to_stamp
+    from light3dpose_ros.ros.messages import bgr_to_compressed, camera_to_info
 
     rclpy.init()
     node = rclpy.create_node(f"cameras_{options['host']}")
@@ -566,13 +569,11 @@ def cameras_main(options: dict) -> None:
         K = cam.K.copy()
         K[:2] *= s
         K[0, 2], K[1, 2] = (cam.K[0, 2] + 0.5) * s - 0.5, (cam.K[1, 2] + 0.5) * s - 0.5
-        ns = default_namespace(name)
+        image_topic, info_topic = camera_topics(name, compressed=True)
         out[name] = (bgr_to_compressed(image, 0, name, "jpeg", 90),
                      camera_to_info(cam.with_intrinsics(K, cam.dist, w, h), 0, name),
-                     node.create_publisher(CompressedImage, f"/{ns}/image_raw/compressed",
-                                           qos_profile_sensor_data),
-                     node.create_publisher(CameraInfo, f"/{ns}/camera_info",
-                                           qos_profile_sensor_data))
+                     node.create_publisher(CompressedImage, image_topic, qos_profile_sensor_data),
+                     node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data))
     print("READY", flush=True)
     for line in sys.stdin:
         cmd = line.split()
@@ -582,7 +583,7 @@ def cameras_main(options: dict) -> None:
                   flush=True)
         elif cmd[:1] == ["frame"]:
             for image, info, image_pub, info_pub in out.values():
-                image.header.stamp = info.header.stamp = ns_to_stamp(int(cmd[1]))
+                image.header.stamp = info.header.stamp = ns_to_stamp(int(cmd[1]), Time)
                 info_pub.publish(info)
                 image_pub.publish(image)
             print("SENT", cmd[1], flush=True)

@@ -2,7 +2,8 @@
 
 Input: `DIR/<cam>/<cam>_<frame>.<jpg|png>` (the Panoptic demo layout) and a calibration file
 (ours, Panoptic or VoxelPose). Per camera the bag gets an Image (bgr8) or CompressedImage (JPEG)
-topic and a CameraInfo topic, frame id = the camera's namespace; frame k of every camera is
+topic and a CameraInfo topic where the node looks for them (`msgs.names.camera_topics`), frame
+id = the camera's namespace; frame k of every camera is
 stamped `start + k / rate` (+ an optional deterministic per-camera jitter, to exercise the
 synchronizer). Images may be downscaled; the intrinsics are scaled with them, and
 `--calib-out` writes the matching calibration YAML with the topics.
@@ -11,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import re
 import sys
 from dataclasses import dataclass
 from decimal import Decimal
@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from ..geometry import Calibration, CalibrationError, Camera, load_calibration, save_calibration
+from ..msgs.names import camera_namespace, camera_topics
 from ..outfiles import SameFileError, refuse_same
 from .types import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, header, typestore
 from .writer import STORAGES, BagWriteError, BagWriter
@@ -29,19 +30,6 @@ from .writer import STORAGES, BagWriteError, BagWriter
 LOG = logging.getLogger(__name__)
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 DEFAULT_START_NS = 1_700_000_000 * 1_000_000_000
-
-
-def camera_namespace(name: str) -> str:
-    """A valid ROS name token for a camera: other characters -> '_', 'cam_' before a digit."""
-    token = re.sub(r"[^A-Za-z0-9_]", "_", name)
-    return f"cam_{token}" if not token or token[0].isdigit() or token[0] == "_" else token
-
-
-def camera_topics(name: str, compressed: bool) -> tuple[str, str]:
-    """(image topic, camera_info topic) as make-bag names them."""
-    ns = camera_namespace(name)
-    image = f"/{ns}/image_raw/compressed" if compressed else f"/{ns}/image_raw"
-    return image, f"/{ns}/camera_info"
 
 
 def scale_camera(cam: Camera, width: int, height: int) -> Camera:

@@ -1,6 +1,6 @@
 """The result topics replay writes: MarkerArray, PoseArray, Skeleton3DArray (+ the rig's TF).
 
-All three come from the node's own builders (`ros/markers.py`) over a rosbags factory, so a
+All three come from the node's own builders (`msgs/results.py`) over a rosbags factory, so a
 replayed bag holds exactly what the live node publishes, byte for byte, and Skeleton3DArray
 needs no built interface package here (its type is registered from the msg_defs/ text, the
 same definitions the light3dpose_msgs package is built from).
@@ -10,8 +10,9 @@ from __future__ import annotations
 from typing import Mapping, Sequence
 
 from ..geometry import Camera
-from ..node_core import NODE_NAME, WORLD_FRAME
-from ..ros.markers import SkeletonMarkers, pose_array, rosbags_factory, skeleton_array
+from ..msgs.factory import rosbags_factory
+from ..msgs.names import NODE_NAME, WORLD_FRAME
+from ..msgs.results import SkeletonMarkers, pose_array, skeleton_array
 from ..types import Skeleton3D
 from .types import MSG_PACKAGE, SKELETON_ARRAY, header, typestore
 from .writer import BagWriter

@@ -24,12 +24,16 @@ import numpy as np
 
 from ..config import BACKENDS, Config, ConfigError, load_config
 from ..geometry import Calibration, CalibrationError, Camera, load_calibration
-from ..node_core import NODE_NAME, WARN_INTERVAL, WORLD_FRAME, Warnings
+from ..msgs.names import NODE_NAME, WORLD_FRAME
+from ..msgs.sensor import (camera_from_info, compressed_to_bgr, image_to_bgr,
+                           intrinsics_disagreement)
+from ..msgs.stamps import stamp_to_ns
+from ..node_core import WARN_INTERVAL, Warnings
 from ..outfiles import SameFileError, refuse_same
 from ..types import Skeleton3D
 from .reader import BagDamage, BagError, BagReader
 from .topics import CameraTopics, find_camera_topics
-from .types import CAMERA_INFO, COMPRESSED_IMAGE, deserialize, stamp_ns
+from .types import CAMERA_INFO, COMPRESSED_IMAGE, deserialize
 from .writer import BagWriter
 
 LOG = logging.getLogger(__name__)
@@ -64,8 +68,6 @@ def _intrinsics(reader: BagReader, topics: dict[str, CameraTopics],
                 calib: Calibration) -> tuple[dict[str, Camera], dict[str, str]]:
     """Per camera: the first CameraInfo's intrinsics with the file's extrinsics (warned when
     they disagree), or the file's camera when the bag has no usable CameraInfo."""
-    from ..ros.convert import camera_from_info, intrinsics_disagreement
-
     cams = {name: calib.cameras[name] for name in topics}
     frame_ids = {name: name for name in topics}
     by_topic = {t.info: name for name, t in topics.items() if t.info}
@@ -97,7 +99,6 @@ def _intrinsics(reader: BagReader, topics: dict[str, CameraTopics],
 
 
 def decode_image(msg: Any, msgtype: str) -> np.ndarray:
-    from ..ros.convert import compressed_to_bgr, image_to_bgr
     return compressed_to_bgr(msg) if msgtype == COMPRESSED_IMAGE else image_to_bgr(msg)
 
 
@@ -262,7 +263,7 @@ def replay(bag: str | Path, output: str | Path, calibration: Calibration, cfg: C
                                       "%.6f s: %s", raw.topic, raw.log_time_ns / 1e9, exc)
                         continue
                     try:
-                        sync.add(name, stamp_ns(msg.header.stamp), (msgtypes[raw.topic], msg))
+                        sync.add(name, stamp_to_ns(msg.header.stamp), (msgtypes[raw.topic], msg))
                         for line in clocks.check(sync):
                             LOG.warning("%s", line)
                     except ValueError as exc:  # a stamp outside int64 nanoseconds

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Mapping, Sequence
 
 from ..geometry import Calibration
+from ..msgs.names import camera_namespace
 from .reader import BagError
 from .types import CAMERA_INFO, IMAGE, IMAGE_TYPES
 
@@ -24,7 +25,6 @@ def _listing(topics: Mapping[str, str]) -> str:
 
 def _mentions(topic: str, name: str) -> bool:
     """`name` appears in `topic` as a whole token (not inside a longer alphanumeric run)."""
-    from .make_bag import camera_namespace
     for token in {name, camera_namespace(name)}:
         if re.search(rf"(?<![A-Za-z0-9]){re.escape(token)}(?![A-Za-z0-9])", topic):
             return True

@@ -9,8 +9,8 @@ from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from ..config import share_file
-
-MSG_PACKAGE = "light3dpose_msgs"
+from ..msgs.results import MSG_PACKAGE
+from ..msgs.stamps import ns_to_stamp
 SKELETON = f"{MSG_PACKAGE}/msg/Skeleton3D"
 SKELETON_ARRAY = f"{MSG_PACKAGE}/msg/Skeleton3DArray"
 IMAGE = "sensor_msgs/msg/Image"
@@ -68,14 +68,9 @@ def deserialize(data: bytes | memoryview, msgtype: str) -> Any:
     return typestore().deserialize_cdr(data, msgtype)
 
 
-def stamp_ns(stamp: Any) -> int:
-    """builtin_interfaces/Time -> integer nanoseconds."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 def time_msg(ns: int) -> Any:
-    cls = typestore().types["builtin_interfaces/msg/Time"]
-    return cls(sec=int(ns // 1_000_000_000), nanosec=int(ns % 1_000_000_000))
+    """builtin_interfaces/Time (rosbags type) of integer nanoseconds."""
+    return ns_to_stamp(ns, typestore().types["builtin_interfaces/msg/Time"])
 
 
 def header(ns: int, frame_id: str) -> Any:

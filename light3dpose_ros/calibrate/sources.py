@@ -116,7 +116,8 @@ class BagImages:
 
         from ..bags.reader import BagReader
         from ..bags.replay import decode_image
-        from ..bags.types import deserialize, stamp_ns
+        from ..bags.types import deserialize
+        from ..msgs.stamps import stamp_to_ns
         from ..sync import ApproximateTimeSynchronizer, SyncSet
         frames: list[str] = []
 
@@ -135,7 +136,7 @@ class BagImages:
             for raw in bar:
                 try:
                     msg = deserialize(raw.data, self.msgtypes[raw.topic])
-                    sync.add(by_topic[raw.topic], stamp_ns(msg.header.stamp),
+                    sync.add(by_topic[raw.topic], stamp_to_ns(msg.header.stamp),
                              (self.msgtypes[raw.topic], msg))
                 except (ValueError, KeyError, AttributeError) as exc:
                     raise SourceError(f"{self.path}: {raw.topic}: unreadable message at t = "

@@ -1,4 +1,5 @@
-"""`ViewMaps` <-> ROS messages: the view node's output, the fusion node's input.
+"""ROS messages -> `ViewMaps`: the fusion node's input (ros/mapmsg.py builds the view node's
+output).
 
 Two messages per view and frame, with the same header (stamp of the source image, its frame id),
 like a camera's image + camera_info pair:
@@ -8,7 +9,8 @@ like a camera's image + camera_info pair:
 - the metadata: sensor_msgs/CameraInfo: width, height, k, d, distortion_model = the camera's
   intrinsics the view node used; r and p carry the map affine and the quantization
   (`MapMeta.to_fields`, documented in docs/split.md); binning and roi stay 0.
-Only pip-wheel message types are used: custom .msg types cannot be generated at runtime.
+Only pip-wheel message types are used: custom .msg types cannot be generated at runtime. The
+reader takes any object with the messages' fields (rclpy or rosbags).
 """
 from __future__ import annotations
 
@@ -17,42 +19,13 @@ from typing import Any
 import numpy as np
 
 from ..geometry import Camera
-from ..split.mapcodec import NUM_CHANNELS, MapCodec, MapCodecError, MapMeta, decode
+from ..split.mapcodec import NUM_CHANNELS, MapCodecError, MapMeta, decode
 from ..types import ViewMaps
-from .convert import (ConvertError, _set_bytes, camera_from_info, camera_to_info, ns_to_stamp,
-                      stamp_to_ns)
+from .sensor import ConvertError, camera_from_info
+from .stamps import stamp_to_ns
 
 PNG_FORMATS = {8: "mono8; png compressed mono8", 16: "mono16; png compressed mono16"}
 RAW_ENCODINGS = {8: "mono8", 16: "mono16"}
-
-
-def maps_message_type(compression: str) -> type:
-    """The message class carrying the payload for a codec's compression."""
-    if compression == "png":
-        from sensor_msgs.msg import CompressedImage
-        return CompressedImage
-    from sensor_msgs.msg import Image
-    return Image
-
-
-def view_maps_to_msgs(maps: ViewMaps, codec: MapCodec, stamp_ns: int,
-                      frame_id: str) -> tuple[Any, Any, int]:
-    """ViewMaps -> (maps message, CameraInfo, number of clipped values)."""
-    data, meta, clipped = codec.encode(maps)
-    info = camera_to_info(maps.camera, stamp_ns, frame_id)
-    info.r, info.p = meta.to_fields()
-    msg = maps_message_type(codec.compression)()
-    msg.header.stamp = ns_to_stamp(stamp_ns)
-    msg.header.frame_id = frame_id
-    if codec.compression == "png":
-        msg.format = PNG_FORMATS[meta.storage_bits]
-    else:
-        msg.height, msg.width = NUM_CHANNELS * meta.height, meta.width
-        msg.encoding = RAW_ENCODINGS[meta.storage_bits]
-        msg.is_bigendian = 0
-        msg.step = meta.width * meta.storage_bits // 8
-    _set_bytes(msg, data)
-    return msg, info, clipped
 
 
 def _raw_payload(msg: Any, meta: MapMeta) -> np.ndarray:

@@ -1,24 +1,23 @@
 """Result messages: MarkerArray (rviz / Foxglove), PoseArray, Skeleton3DArray.
 
 The builders never import a message package themselves: they take a `make(msgtype, **fields)`
-factory, so the live node builds rclpy messages (`rclpy_factory()`) and the bag tools build
-rosbags messages (`rosbags_factory(typestore)`) with the same code, and the two serialize to the
+factory, so the live node builds rclpy messages (`ros.messages.rclpy_factory()`) and the bag
+tools build rosbags messages (`factory.rosbags_factory(typestore)`) with the same code, and the two serialize to the
 same CDR bytes. Skeleton3DArray (msg_defs/, built into the light3dpose_msgs package) is the
 typed output for downstream nodes: live where that package is importable, and in every bag.
 """
 from __future__ import annotations
 
-import importlib
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import numpy as np
 
 from ..layout import CMU14_LIMBS, person_color
 from ..types import Skeleton3D
-
-Make = Callable[..., Any]
-"""make(msgtype: str, **fields) -> message; msgtype like "geometry_msgs/msg/Point"."""
+from .factory import Make
+from .stamps import NS_PER_S, sec_nanosec
 
 MSG_PACKAGE = "light3dpose_msgs"   # the package name our msg_defs are registered under in bags
 JOINTS, LIMBS, LABEL = 0, 1, 2      # marker ids within a person's namespace
@@ -26,63 +25,14 @@ SPHERE_LIST, LINE_LIST, TEXT_VIEW_FACING, DELETEALL = 7, 5, 9, 3
 ADD = 0
 
 
-# --- factories ----------------------------------------------------------------------------------
-def rclpy_factory() -> Make:
-    """Messages of the installed ROS 2 Python packages (numpy arrays become lists)."""
-    cache: dict[str, Any] = {}
-
-    def make(msgtype: str, **fields: Any) -> Any:
-        cls = cache.get(msgtype)
-        if cls is None:
-            pkg, _, name = msgtype.split("/")
-            cls = cache[msgtype] = getattr(importlib.import_module(f"{pkg}.msg"), name)
-        return cls(**{k: v.tolist() if isinstance(v, np.ndarray) else v
-                      for k, v in fields.items()})
-    return make
-
-
-_NUMPY = {"bool": np.bool_, "byte": np.uint8, "char": np.uint8, "uint8": np.uint8,
-          "int8": np.int8, "int16": np.int16, "uint16": np.uint16, "int32": np.int32,
-          "uint32": np.uint32, "int64": np.int64, "uint64": np.uint64,
-          "float32": np.float32, "float64": np.float64}
-
-
-def rosbags_factory(store: Any) -> Make:
-    """Messages of a rosbags Typestore; fields not given get their zero values."""
-
-    def default(node: tuple) -> Any:
-        kind, detail = int(node[0]), node[1]
-        if kind == 1:  # BASE
-            base = detail[0]
-            return "" if base in ("string", "wstring") else False if base == "bool" else (
-                0.0 if base.startswith("float") else 0)
-        if kind == 2:  # NAME
-            return make(detail)
-        sub, length = detail
-        if int(sub[0]) == 1 and sub[1][0] in _NUMPY:
-            return np.zeros(length if kind == 3 else 0, dtype=_NUMPY[sub[1][0]])
-        return [default(sub) for _ in range(length)] if kind == 3 else []
-
-    def make(msgtype: str, **fields: Any) -> Any:
-        values = {}
-        for name, node in store.fielddefs[msgtype][1]:
-            if name not in fields:
-                values[name] = default(node)
-                continue
-            value = fields[name]
-            kind, detail = int(node[0]), node[1]
-            if kind in (3, 4) and int(detail[0][0]) == 1 and detail[0][1][0] in _NUMPY:
-                value = np.asarray(value, dtype=_NUMPY[detail[0][1][0]])
-            values[name] = value
-        return store.types[msgtype](**values)
-    return make
-
-
 # --- small pieces -------------------------------------------------------------------------------
+def _time(make: Make, msgtype: str, ns: int) -> Any:
+    sec, nanosec = sec_nanosec(ns)
+    return make(msgtype, sec=sec, nanosec=nanosec)
+
+
 def header(make: Make, stamp_ns: int, frame_id: str) -> Any:
-    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-    return make("std_msgs/msg/Header",
-                stamp=make("builtin_interfaces/msg/Time", sec=sec, nanosec=nanosec),
+    return make("std_msgs/msg/Header", stamp=_time(make, "builtin_interfaces/msg/Time", stamp_ns),
                 frame_id=frame_id)
 
 
@@ -130,10 +80,11 @@ class SkeletonMarkers:
 
     def build(self, skeletons: Sequence[Skeleton3D], stamp_ns: int) -> Any:
         make, style = self.make, self.style
-        sec, nanosec = divmod(int(round(style.lifetime * 1e9)), 1_000_000_000)
+        lifetime = _time(make, "builtin_interfaces/msg/Duration",
+                         round(style.lifetime * NS_PER_S))
         common = dict(header=header(make, stamp_ns, self.frame_id),
                       pose=_pose(make, np.zeros(3)), action=ADD, frame_locked=False,
-                      lifetime=make("builtin_interfaces/msg/Duration", sec=sec, nanosec=nanosec))
+                      lifetime=lifetime)
         markers: list[Any] = []
         shown: set[str] = set()
         for index, skel in enumerate(skeletons):

@@ -1,19 +1,18 @@
-"""Image / CompressedImage / CameraInfo <-> numpy and cameras, by hand (no cv_bridge).
+"""Image / CompressedImage / CameraInfo -> numpy and cameras, by hand (no cv_bridge).
 
 The readers take any object with the message's fields (rclpy messages, rosbags-deserialized
-messages), so live and offline code share them; the builders make rclpy messages. Every rejection is a `ConvertError` whose
-message is the reason (encoding, size, step, truncated data, bad K ...), for the caller's
-throttled warning that names the topic.
+messages), so live and offline code share them (the rclpy builders are in ros/messages.py).
+Every rejection is a `ConvertError` whose message is the reason (encoding, size, step, truncated
+data, bad K ...), for the caller's throttled warning that names the topic.
 """
 from __future__ import annotations
 
-import array
 from typing import Any
 
 import cv2
 import numpy as np
 
-from ..geometry import Camera, CameraError
+from ..geometry import Camera, CameraError, plumb_bob_intrinsics
 
 # encoding -> (channels, the cv2 conversion to BGR or None); 8 bits per channel
 ENCODINGS: dict[str, tuple[int, int | None]] = {
@@ -52,20 +51,6 @@ class ConvertError(ValueError):
     def __init__(self, kind: str, reason: str) -> None:
         super().__init__(reason)
         self.kind = kind
-
-
-def stamp_to_ns(stamp: Any) -> int:
-    """builtin_interfaces/Time (sec, nanosec) -> integer nanoseconds."""
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
-def ns_to_stamp(ns: int, cls: Any = None) -> Any:
-    """Integer nanoseconds -> builtin_interfaces/Time (or `cls(sec=, nanosec=)`)."""
-    if cls is None:
-        from builtin_interfaces.msg import Time
-        cls = Time
-    sec, nanosec = divmod(int(ns), 1_000_000_000)
-    return cls(sec=sec, nanosec=nanosec)
 
 
 def _buffer(data: Any) -> np.ndarray:
@@ -128,82 +113,16 @@ def compressed_to_bgr(msg: Any) -> np.ndarray:
     return img
 
 
-def bgr_to_image(img: np.ndarray, stamp_ns: int, frame_id: str, encoding: str = "bgr8") -> Any:
-    """BGR uint8 (H, W, 3) -> rclpy sensor_msgs/Image of `encoding` (bgr8, rgb8, mono8, ...)."""
-    from sensor_msgs.msg import Image
-    if encoding not in ENCODINGS:
-        raise ConvertError("encoding", f"unsupported encoding {encoding!r} for a message we "
-                           f"publish (supported: {', '.join(sorted(ENCODINGS))})")
-    channels, code = ENCODINGS[encoding]
-    inverse = {None: None, cv2.COLOR_RGB2BGR: cv2.COLOR_BGR2RGB,
-               cv2.COLOR_GRAY2BGR: cv2.COLOR_BGR2GRAY, cv2.COLOR_BGRA2BGR: cv2.COLOR_BGR2BGRA,
-               cv2.COLOR_RGBA2BGR: cv2.COLOR_BGR2RGBA}[code]
-    out = img if inverse is None else cv2.cvtColor(img, inverse)
-    out = np.ascontiguousarray(out)
-    msg = Image()
-    msg.header.stamp = ns_to_stamp(stamp_ns)
-    msg.header.frame_id = frame_id
-    msg.height, msg.width = int(out.shape[0]), int(out.shape[1])
-    msg.encoding = encoding
-    msg.is_bigendian = 0
-    msg.step = int(out.shape[1] * channels)
-    _set_bytes(msg, out.tobytes())
-    return msg
-
-
-def bgr_to_compressed(img: np.ndarray, stamp_ns: int, frame_id: str, fmt: str = "jpeg",
-                      quality: int = 90) -> Any:
-    """BGR uint8 -> rclpy sensor_msgs/CompressedImage (jpeg or png)."""
-    from sensor_msgs.msg import CompressedImage
-    ext = {"jpeg": ".jpg", "jpg": ".jpg", "png": ".png"}.get(fmt)
-    if ext is None:
-        raise ConvertError("compressed", f"unsupported compressed format {fmt!r} (supported: jpeg, png)")
-    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext == ".jpg" else []
-    ok, buf = cv2.imencode(ext, img, params)
-    if not ok:
-        raise ConvertError("compressed", f"OpenCV could not encode a {img.shape} image as {fmt}")
-    msg = CompressedImage()
-    msg.header.stamp = ns_to_stamp(stamp_ns)
-    msg.header.frame_id = frame_id
-    msg.format = "jpeg" if ext == ".jpg" else "png"
-    _set_bytes(msg, buf.tobytes())
-    return msg
-
-
-def _set_bytes(msg: Any, data: bytes) -> None:
-    # array.array('B', bytes) is one memcpy; a list would be checked element by element
-    msg.data = array.array("B", data)
-
-
 def camera_info_intrinsics(msg: Any) -> tuple[np.ndarray, np.ndarray, int, int]:
     """sensor_msgs/CameraInfo -> (K (3, 3), dist (5,), width, height), validated."""
     width, height = int(msg.width), int(msg.height)
     if not (0 < width <= MAX_SIDE and 0 < height <= MAX_SIDE):
         raise ConvertError("camera_info", f"CameraInfo: bad image size {width}x{height}")
-    K = np.asarray(msg.k, dtype=np.float64).reshape(-1)
-    if K.size != 9 or not np.all(np.isfinite(K)):
-        raise ConvertError("camera_info", f"CameraInfo: K must be 9 finite numbers, got {K.tolist()}")
-    d = np.asarray(msg.d, dtype=np.float64).reshape(-1)
-    if not np.all(np.isfinite(d)):
-        raise ConvertError("camera_info", f"CameraInfo: non-finite distortion {d.tolist()}")
-    model = str(msg.distortion_model).strip().lower()
-    if model in ("", "none") and d.size and np.any(d != 0):
-        raise ConvertError("camera_info", f"CameraInfo: distortion model {msg.distortion_model!r} with "
-                           f"coefficients {d.tolist()}")
-    if model not in ("", "none", "plumb_bob", "rational_polynomial"):
-        raise ConvertError("camera_info", f"CameraInfo: distortion model {msg.distortion_model!r} is not "
-                           "supported (plumb_bob, none)")
-    if model == "rational_polynomial":
-        if d.size >= 8 and np.any(d[5:8] != 0):
-            raise ConvertError("camera_info", "CameraInfo: rational_polynomial with k4..k6 != 0 is not supported")
-        d = d[:5]
-    if d.size == 0:
-        d = np.zeros(5)
-    elif d.size == 4:
-        d = np.concatenate([d, [0.0]])
-    elif d.size != 5:
-        raise ConvertError("camera_info", f"CameraInfo: expected 5 plumb_bob coefficients, got {d.size}")
-    return K.reshape(3, 3), d, width, height
+    try:
+        K, dist = plumb_bob_intrinsics(msg.distortion_model, msg.d, msg.k)
+    except CameraError as exc:
+        raise ConvertError("camera_info", f"CameraInfo: {exc}") from exc
+    return K, dist, width, height
 
 
 def camera_from_info(msg: Any, extrinsic: Camera) -> Camera:
@@ -245,20 +164,3 @@ def intrinsics_disagreement(file_cam: Camera, info_cam: Camera, rel_tol: float =
         reasons.append(f"distortion {np.round(info_cam.dist, 3).tolist()} vs file "
                        f"{np.round(file_cam.dist, 3).tolist()}")
     return "; ".join(reasons) or None
-
-
-def camera_to_info(camera: Camera, stamp_ns: int, frame_id: str) -> Any:
-    """A Camera's intrinsics as rclpy sensor_msgs/CameraInfo (plumb_bob, P = K [I | 0])."""
-    from sensor_msgs.msg import CameraInfo
-    msg = CameraInfo()
-    msg.header.stamp = ns_to_stamp(stamp_ns)
-    msg.header.frame_id = frame_id
-    msg.width, msg.height = camera.width, camera.height
-    msg.distortion_model = "plumb_bob"
-    msg.d = [float(x) for x in camera.dist]
-    msg.k = [float(x) for x in camera.K.ravel()]
-    msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
-    P = np.zeros((3, 4))
-    P[:, :3] = camera.K
-    msg.p = [float(x) for x in P.ravel()]
-    return msg

@@ -23,12 +23,14 @@ from visualization_msgs.msg import MarkerArray
 
 from ..config import ConfigError
 from ..geometry import CalibrationError, Camera, load_calibration
-from ..node_core import NODE_NAME, NodeCore
-from .convert import (ConvertError, camera_from_info, compressed_to_bgr, image_to_bgr,
-                      intrinsics_disagreement)
-from .markers import MarkerStyle, SkeletonMarkers, pose_array, rclpy_factory
-from .skeleton_topic import SkeletonTopic
+from ..msgs.names import NODE_NAME, camera_topics
+from ..msgs.results import MarkerStyle, SkeletonMarkers, pose_array
+from ..msgs.sensor import (ConvertError, camera_from_info, compressed_to_bgr, image_to_bgr,
+                           intrinsics_disagreement)
+from ..node_core import Job, NodeCore
+from .messages import rclpy_factory
 from .params import FuseSettings, InputSettings, Table, settings
+from .skeleton_topic import SkeletonTopic
 
 T = TypeVar("T")
 RESULT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
@@ -36,13 +38,6 @@ RESULT_QOS = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE)
 
 class NodeSetupError(RuntimeError):
     """A configuration the node cannot start with (calibration file, model, no cameras)."""
-
-
-def default_namespace(camera: str) -> str:
-    """The topic namespace of a camera without configured topics: its name, made a valid ROS
-    name token (`cam_` in front of a leading digit, other characters to `_`)."""
-    token = "".join(c if c.isalnum() or c == "_" else "_" for c in camera)
-    return f"cam_{token}" if not token or token[0].isdigit() else token
 
 
 def read_parameters(node: Node, table: Table, cls: type[T]) -> T:
@@ -70,8 +65,7 @@ class Rig:
 
 def load_rig(s: InputSettings, log: Any) -> Rig:
     """The calibration file's cameras named in `s.cameras` (all if empty) and their topics:
-    given ones, else the file's, else `/<namespace>/image_raw` (+ `/compressed`) and
-    `/<namespace>/camera_info`. A camera not in the file is an error in the log, not fatal."""
+    given ones, else the file's, else `msgs.names.camera_topics`. A camera not in the file is an error in the log, not fatal."""
     if not s.calibration:
         raise NodeSetupError("parameter 'calibration' is required (a calibration file)")
     try:
@@ -92,12 +86,11 @@ def load_rig(s: InputSettings, log: Any) -> Rig:
                       f"{sorted(calib.cameras)}): running without it")
             continue
         rig.cameras[name] = calib.cameras[name]
-        ns = default_namespace(name)
-        default_image = f"/{ns}/image_raw" + ("/compressed" if s.compressed else "")
+        default_image, default_info = camera_topics(name, s.compressed)
         rig.topics[name] = (
             s.image_topics[i] if s.image_topics else calib.image_topics.get(name, default_image),
             s.camera_info_topics[i] if s.camera_info_topics else
-            calib.camera_info_topics.get(name, f"/{ns}/camera_info"))
+            calib.camera_info_topics.get(name, default_info))
     if not rig.cameras:
         raise NodeSetupError(f"none of the cameras {wanted} is in {s.calibration}")
     return rig
@@ -116,6 +109,43 @@ def make_core(node: Node, rig: Rig, s: InputSettings, stages: list) -> NodeCore:
         core.count("cameras_missing_from_calibration", len(rig.missing))
     DiagnosticsPublisher(node, core, s.stats_period)
     return core
+
+
+def build_estimator(cfg: Any, cameras: dict, volumetric: bool = True, views2d: bool = True,
+                    **space: Any) -> Any:
+    """The node's Estimator (only its volumetric half without `views2d`: `Estimator.for_maps`;
+    only its 2D half without `volumetric`), its 2D stage loaded now (missing weights are a
+    setup error, not a failure on the first frame); every failure is a NodeSetupError."""
+    from ..estimator import Estimator, EstimatorError
+    from ..model.volumetric import CheckpointError
+    try:
+        estimator = (Estimator(cfg, cameras, volumetric=volumetric, **space) if views2d else
+                     Estimator.for_maps(cfg, cameras, **space))
+    except (EstimatorError, CheckpointError, ValueError) as exc:
+        raise NodeSetupError(f"cannot build the estimator: {exc}") from exc
+    if views2d:
+        try:
+            _ = estimator.views2d  # builds the 2D stage
+        except Exception as exc:  # the weights loader has its own error types
+            raise NodeSetupError(f"cannot build the 2D stage: {exc}") from exc
+    return estimator
+
+
+def usable_images(core: Any, estimator: Any, job: Job) -> dict[str, Any]:
+    """Apply the job's CameraInfo updates; the set's images whose size fits their camera (the
+    others are counted, throttled rejects)."""
+    from ..estimator import EstimatorError
+    for name, cam in job.camera_updates.items():
+        estimator.update_camera(name, cam)
+    usable = {}
+    for name, (bgr, _) in job.sync_set.items.items():
+        try:
+            estimator.camera_for_image(name, bgr.shape[1], bgr.shape[0])
+        except EstimatorError as exc:
+            core.reject(f"camera {name}", "image_size", str(exc))
+            continue
+        usable[name] = bgr
+    return usable
 
 
 def subscribe(node: Node, topic: str, msg_type: Any, callback: Callable[[Any], None],

@@ -5,8 +5,8 @@
 
 Each camera's image `DIR/<camera>/<camera>_<frame>.jpg` (the panoptic_demo layout; see
 --pattern) is resized to --size and published at --rate Hz on the topics the node uses by default
-(`/<ns>/image_raw`, `/<ns>/camera_info`, ns from `node.default_namespace`), every camera with
-its own stamp jittered by up to +-jitter seconds, and CameraInfo scaled to the published size.
+(`msgs.names.camera_topics`), every camera with its own stamp jittered by up to +-jitter
+seconds, and CameraInfo scaled to the published size.
 After each frame one JSON line goes to stdout: {"frame", "stamps": {camera: ns}, "sent_ns"}.
 Commands on stdin: `stop CAMERA` (that camera goes silent), `bad CAMERA N` (N of each bad input
 on its topics: wrong encoding, step too small, width 0, truncated data, NaN in CameraInfo K),
@@ -27,13 +27,15 @@ from pathlib import Path
 import cv2
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
 from ..geometry import Camera, load_calibration
-from .convert import bgr_to_image, camera_to_info, ns_to_stamp
-from .node import default_namespace
+from ..msgs.names import camera_topics
+from ..msgs.stamps import ns_to_stamp
+from .messages import bgr_to_image, camera_to_info
 
 
 def scaled_camera(cam: Camera, width: int, height: int) -> Camera:
@@ -90,10 +92,9 @@ def run(args: argparse.Namespace) -> int:
         images[name] = img
         cam = scaled_camera(calib.cameras[name], img.shape[1], img.shape[0])
         infos[name] = camera_to_info(cam, 0, name)
-        ns = default_namespace(name)
-        pubs[name] = (node.create_publisher(Image, f"/{ns}/image_raw", qos_profile_sensor_data),
-                      node.create_publisher(CameraInfo, f"/{ns}/camera_info",
-                                            qos_profile_sensor_data))
+        image_topic, info_topic = camera_topics(name, compressed=False)
+        pubs[name] = (node.create_publisher(Image, image_topic, qos_profile_sensor_data),
+                      node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data))
     commands: queue.Queue[list[str]] = queue.Queue()
 
     def read_commands() -> None:
@@ -123,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
                 if name in stopped:
                     continue
                 stamps[name] = stamp = base + rng.randint(-jitter, jitter) + clock.get(name, 0)
-                infos[name].header.stamp = ns_to_stamp(stamp)
+                infos[name].header.stamp = ns_to_stamp(stamp, Time)
                 pubs[name][1].publish(infos[name])
                 pubs[name][0].publish(bgr_to_image(images[name], stamp, name))
             for name, count in bad:

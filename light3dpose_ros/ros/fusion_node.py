@@ -28,17 +28,17 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
 from ..config import ConfigError
-from ..split.mapcodec import COMPRESSIONS
+from ..msgs.maps import msgs_to_view_maps
+from ..msgs.names import NODE_NAME, maps_topics
+from ..msgs.stamps import stamp_to_ns
 from ..node_core import Job, Stage, TrackerTimeout
-from .common import (CameraInfoWatch, NodeSetupError, ResultPublisher, convert_input, load_rig,
-                     make_core, read_parameters, spin, subscribe)
+from ..split.mapcodec import COMPRESSIONS
+from .common import (CameraInfoWatch, NodeSetupError, ResultPublisher, build_estimator,
+                     convert_input, load_rig, make_core, read_parameters, spin, subscribe)
 from .common import add_arguments as common_arguments
-from .convert import stamp_to_ns
-from .mapmsg import maps_message_type, msgs_to_view_maps
-from .node import NODE_NAME, build_estimator
+from .mapmsg import maps_message_type
 from .params import (FUSE, INPUT, MARKERS, MODEL, REPORT, RESULTS, RUN, SYNC, FuseSettings,
                      InputSettings, ModelSettings, Table, estimator_config, placement)
-from .view_node import default_maps_topics
 
 ACCEPTS_ROS_ARGS = True
 
@@ -86,7 +86,7 @@ class FusionNode(Node):
         topics: dict[str, tuple[str, str]] = {}
         for i, name in enumerate(rig.wanted):
             if name in rig.cameras:
-                maps_topic, info_topic = default_maps_topics(name)
+                maps_topic, info_topic = maps_topics(name)
                 topics[name] = (s.maps_topics[i] if s.maps_topics else maps_topic,
                                 s.maps_info_topics[i] if s.maps_info_topics else info_topic)
         try:

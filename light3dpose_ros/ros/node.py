@@ -37,19 +37,20 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
 from ..config import ConfigError
-from ..node_core import NODE_NAME, Job, Stage, TrackerTimeout, stage_threads, torch_threads
+from ..msgs.names import NODE_NAME
+from ..msgs.stamps import stamp_to_ns
+from ..node_core import Job, Stage, TrackerTimeout, stage_threads, torch_threads
 from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, ResultPublisher,
-                     convert_input, default_namespace, load_rig, make_core, read_parameters,
-                     ros_arguments, spin, subscribe)
+                     build_estimator, convert_input, load_rig, make_core, read_parameters,
+                     ros_arguments, spin, subscribe, usable_images)
 from .common import add_arguments as common_arguments
-from .convert import stamp_to_ns
 from .params import (FUSE, INPUT, MARKERS, MODEL, REPORT, RESULTS, RUN, SYNC, VIEWS2D,
                      FuseSettings, InputSettings, ModelSettings, Table, Views2DSettings,
                      estimator_config, placement)
 
 ACCEPTS_ROS_ARGS = True
 __all__ = ["Light3DPoseNode", "NodeSetupError", "PARAMETERS", "NodeSettings", "add_arguments",
-           "default_namespace", "ros_arguments", "run"]
+           "ros_arguments", "run"]
 
 PARAMETERS: Table = {
     **INPUT, **MODEL, **VIEWS2D, **FUSE, **SYNC, **RESULTS, **RUN, **MARKERS, **REPORT,
@@ -68,43 +69,6 @@ class NodeSettings(InputSettings, ModelSettings, Views2DSettings, FuseSettings):
         InputSettings.__post_init__(self)
         Views2DSettings.__post_init__(self)
         FuseSettings.__post_init__(self)
-
-
-def build_estimator(cfg: Any, cameras: dict, volumetric: bool = True, views2d: bool = True,
-                    **space: Any) -> Any:
-    """The node's Estimator (only its volumetric half without `views2d`: `Estimator.for_maps`;
-    only its 2D half without `volumetric`), its 2D stage loaded now (missing weights are a
-    setup error, not a failure on the first frame); every failure is a NodeSetupError."""
-    from ..estimator import Estimator, EstimatorError
-    from ..model.volumetric import CheckpointError
-    try:
-        estimator = (Estimator(cfg, cameras, volumetric=volumetric, **space) if views2d else
-                     Estimator.for_maps(cfg, cameras, **space))
-    except (EstimatorError, CheckpointError, ValueError) as exc:
-        raise NodeSetupError(f"cannot build the estimator: {exc}") from exc
-    if views2d:
-        try:
-            _ = estimator.views2d  # builds the 2D stage
-        except Exception as exc:  # the weights loader has its own error types
-            raise NodeSetupError(f"cannot build the 2D stage: {exc}") from exc
-    return estimator
-
-
-def usable_images(core: Any, estimator: Any, job: Job) -> dict[str, Any]:
-    """Apply the job's CameraInfo updates; the set's images whose size fits their camera (the
-    others are counted, throttled rejects)."""
-    from ..estimator import EstimatorError
-    for name, cam in job.camera_updates.items():
-        estimator.update_camera(name, cam)
-    usable = {}
-    for name, (bgr, _) in job.sync_set.items.items():
-        try:
-            estimator.camera_for_image(name, bgr.shape[1], bgr.shape[0])
-        except EstimatorError as exc:
-            core.reject(f"camera {name}", "image_size", str(exc))
-            continue
-        usable[name] = bgr
-    return usable
 
 
 class Light3DPoseNode(Node):

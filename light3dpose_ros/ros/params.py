@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 from ..config import ConfigError, from_dict
-from ..node_core import WARN_INTERVAL, WORLD_FRAME
+from ..msgs.names import WORLD_FRAME
+from ..node_core import WARN_INTERVAL
 
 T = TypeVar("T")
 Table = dict[str, tuple[Any, str]]   # name -> (default, description); "" for a list = empty

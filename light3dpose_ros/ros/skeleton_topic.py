@@ -2,15 +2,16 @@
 
 Published where the light3dpose_msgs interface package (msg_defs/) is importable; otherwise the
 topic is off and the node says so once, with the reason and the fix, and publishes everything
-else as usual. The message comes from `markers.skeleton_array`, the builder the bag tools use.
+else as usual. The message comes from `msgs.results.skeleton_array`, the builder the bag tools use.
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
 from typing import Any
 
+from ..msgs.factory import Make
+from ..msgs.results import skeleton_array
 from ..types import Skeleton3D
-from .markers import Make, skeleton_array
 
 TOPIC = "~/skeletons"
 MSGTYPE = "light3dpose_msgs/msg/Skeleton3DArray"

@@ -28,14 +28,15 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from ..config import ConfigError
-from ..split.mapcodec import MapCodec, MapCodecError
+from ..msgs.names import maps_topics
+from ..msgs.stamps import stamp_to_ns
 from ..node_core import Job, Stage
-from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, convert_input,
-                     default_namespace, load_rig, make_core, read_parameters, spin, subscribe)
+from ..split.mapcodec import MapCodec, MapCodecError
+from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, build_estimator,
+                     convert_input, load_rig, make_core, read_parameters, spin, subscribe,
+                     usable_images)
 from .common import add_arguments as common_arguments
-from .convert import stamp_to_ns
 from .mapmsg import maps_message_type, view_maps_to_msgs
-from .node import build_estimator, usable_images
 from .params import (INPUT, MODEL, REPORT, RUN, SYNC, VIEWS2D, InputSettings, ModelSettings,
                      Table, Views2DSettings, estimator_config)
 
@@ -69,12 +70,6 @@ class ViewSettings(InputSettings, ModelSettings, Views2DSettings):
         Views2DSettings.__post_init__(self)
 
 
-def default_maps_topics(camera: str) -> tuple[str, str]:
-    """The maps + maps_info topics of a camera without configured ones."""
-    ns = default_namespace(camera)
-    return f"/{ns}/maps", f"/{ns}/maps_info"
-
-
 class ViewNode(Node):
     """One camera in, its compact 2D maps out (see the module docstring)."""
 
@@ -97,7 +92,7 @@ class ViewNode(Node):
         except ConfigError as exc:
             raise NodeSetupError(str(exc)) from exc
         self.estimator = est = build_estimator(cfg, rig.cameras, volumetric=False)
-        maps_topic, info_topic = default_maps_topics(self.camera)
+        maps_topic, info_topic = maps_topics(self.camera)
         self.maps_pub = self.create_publisher(maps_message_type(self.codec.compression),
                                               s.maps_topic or maps_topic, qos_profile_sensor_data)
         self.info_pub = self.create_publisher(CameraInfo, s.maps_info_topic or info_topic,

@@ -11,7 +11,7 @@ from contextlib import contextmanager
 from ..config import BACKENDS, Config, load_config
 from ..geometry import Calibration, CalibrationError, Camera
 from ..mocap.series import AXES, UNITS
-from ..node_core import WORLD_FRAME
+from ..msgs.names import WORLD_FRAME
 from .outputs import OutputOptions
 
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..geometry import Camera
 from ..layout import CMU14_LIMBS, person_color
-from ..node_core import NODE_NAME, WORLD_FRAME
+from ..msgs.names import NODE_NAME, WORLD_FRAME
 from ..types import Skeleton3D
 
 LOG = logging.getLogger(__name__)

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..geometry import Camera
 from ..mocap.series import People, person_id
-from ..node_core import WORLD_FRAME
+from ..msgs.names import WORLD_FRAME
 from ..outfiles import SameFileError, atomic_output, refuse_same
 from ..types import Skeleton3D
 
@@ -210,8 +210,8 @@ class Outputs:
 
     @staticmethod
     def _camera_topics(name: str) -> tuple[str, str]:
-        """make-bag's (image, camera_info) topics of a camera."""
-        from ..bags.make_bag import camera_topics
+        """The (image, camera_info) topics of a camera, as the node and make-bag name them."""
+        from ..msgs.names import camera_topics
         return camera_topics(name, compressed=True)
 
     @property
