@@ -481,6 +481,23 @@ def stage_threads(pipelined: bool, cores: int | None = None) -> tuple[int, int]:
     return cores, max(1, cores // 4)
 
 
+def estimate_stages(pipelined: bool, views: Callable[[Job], Job | None],
+                    fuse: Callable[[Job], Job | None]) -> tuple[list[Stage], tuple[int, int]]:
+    """The stages of images -> people and their torch threads (stage_threads): pipelined,
+    `views` (the 2D stage) and `fuse` (the volumetric half) in two threads; else one stage
+    `estimate` running both."""
+    views_threads, fuse_threads = stage_threads(pipelined)
+    if pipelined:
+        return [Stage("views", views, torch_threads(views_threads)),
+                Stage("fuse", fuse, torch_threads(fuse_threads))], (views_threads, fuse_threads)
+
+    def estimate(job: Job) -> Job | None:
+        out = views(job)
+        return None if out is None else fuse(out)
+    return [Stage("estimate", estimate, torch_threads(views_threads))], (views_threads,
+                                                                          fuse_threads)
+
+
 def torch_threads(n: int) -> Callable[[], None]:
     """A Stage.setup giving the stage's thread `n` torch intra-op threads (and so `n` threads to
     the backends, which follow torch's count in the calling thread)."""

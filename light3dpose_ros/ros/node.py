@@ -39,7 +39,7 @@ from sensor_msgs.msg import CameraInfo
 from ..config import ConfigError
 from ..msgs.names import NODE_NAME
 from ..msgs.stamps import stamp_to_ns
-from ..node_core import Job, Stage, TrackerTimeout, stage_threads, torch_threads
+from ..node_core import Job, TrackerTimeout, estimate_stages
 from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, ResultPublisher,
                      build_estimator, convert_input, load_rig, make_core, read_parameters,
                      ros_arguments, spin, subscribe, usable_images)
@@ -89,11 +89,8 @@ class Light3DPoseNode(Node):
         self.tracker_timeout = TrackerTimeout(self.estimator.tracker, s.track_timeout > 0,
                                               log.info)
         self.publish = ResultPublisher(self, s)
-        views_threads, fuse_threads = stage_threads(s.pipelined)
-        stages = ([Stage("views", self._views, torch_threads(views_threads)),
-                   Stage("fuse", self._fuse, torch_threads(fuse_threads))]
-                  if s.pipelined else [Stage("estimate", self._estimate,
-                                             torch_threads(views_threads))])
+        stages, (views_threads, fuse_threads) = estimate_stages(s.pipelined, self._views,
+                                                                self._fuse)
         self.core = make_core(self, rig, s, stages)
         watch = CameraInfoWatch(self.core, rig.cameras, s.calibration, log)
         images = ImageSubscriptions(self)      # follows the type each topic is published with
@@ -133,10 +130,6 @@ class Light3DPoseNode(Node):
         self.publish(people, job.stamp_ns, len(job.data))
         job.people = len(people)
         return job
-
-    def _estimate(self, job: Job) -> Job | None:
-        out = self._views(job)
-        return None if out is None else self._fuse(out)
 
     def close(self) -> None:
         """Stop the stage threads (called before destroy_node)."""

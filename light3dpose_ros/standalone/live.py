@@ -27,7 +27,7 @@ from typing import Any
 from ..geometry import CalibrationError, load_calibration
 from ..media.grab import Grabber, SourceSpec, parse_source
 from ..media.video import MediaError, VideoFile, parse_assignments
-from ..node_core import Job, NodeCore, Stage, TrackerTimeout, stage_threads, torch_threads
+from ..node_core import Job, NodeCore, TrackerTimeout, estimate_stages
 from .common import (add_estimator_arguments, add_output_arguments, build_estimator,
                      load_config_with_overrides, output_options, sigterm_as_interrupt)
 from .foxglove_view import FoxgloveError
@@ -44,10 +44,7 @@ class LivePipeline:
                  pipelined: bool = True, loop: bool = False, max_rate: float = 0.0) -> None:
         self.est, self.outputs = estimator, outputs
         self.tracker_timeout = TrackerTimeout(estimator.tracker, False, LOG.info)
-        views_threads, fuse_threads = stage_threads(pipelined)
-        stages = ([Stage("views", self._views, torch_threads(views_threads)),
-                   Stage("fuse", self._fuse, torch_threads(fuse_threads))] if pipelined else
-                  [Stage("estimate", self._estimate, torch_threads(views_threads))])
+        stages, _ = estimate_stages(pipelined, self._views, self._fuse)
         self.core = NodeCore([s.camera for s in specs], stages, LOG,
                              queue_size=cfg.sync.queue_size, slop=cfg.sync.slop,
                              min_cameras=cfg.sync.min_cameras, max_rate=max_rate)
@@ -91,10 +88,6 @@ class LivePipeline:
                            f"  {len(people)} people")
         job.people = self.people = len(people)
         return job
-
-    def _estimate(self, job: Job) -> Job | None:
-        out = self._views(job)
-        return None if out is None else self._fuse(out)
 
     def start(self) -> None:
         self.core.start()
