@@ -328,6 +328,19 @@ def add_arguments(parser: argparse.ArgumentParser, parameters: Table) -> None:
                      "parameters: " + ", ".join(parameters))
 
 
+def node_command(factory: Callable[[], Any], parameters: Table, label: str
+                 ) -> tuple[Callable[[argparse.ArgumentParser], None],
+                            Callable[[argparse.Namespace], int]]:
+    """A node module's `add_arguments(parser)` and `run(args)` for cli.py: the common options
+    (the node's parameters listed in the help) and `spin` of `factory` until shutdown."""
+    def add_node_arguments(parser: argparse.ArgumentParser) -> None:
+        add_arguments(parser, parameters)
+
+    def run(args: argparse.Namespace) -> int:
+        return spin(factory, args, label)
+    return add_node_arguments, run
+
+
 def ros_arguments(args: argparse.Namespace) -> list[str]:
     """rclpy.init arguments: the user's --ros-args plus our options as parameter overrides."""
     out = [NODE_NAME, *getattr(args, "ros_args", [])]

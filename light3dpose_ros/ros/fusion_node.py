@@ -17,7 +17,6 @@ topics) and the same input, synchronizer, throttled rejects and counters (`ros/c
 """
 from __future__ import annotations
 
-import argparse
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field
@@ -34,8 +33,8 @@ from ..msgs.stamps import stamp_to_ns
 from ..node_core import Job, Stage, TrackerTimeout
 from ..split.mapcodec import COMPRESSIONS
 from .common import (CameraInfoWatch, NodeSetupError, ResultPublisher, build_estimator,
-                     convert_input, load_rig, make_core, read_parameters, spin, subscribe)
-from .common import add_arguments as common_arguments
+                     convert_input, load_rig, make_core, node_command, read_parameters,
+                     subscribe)
 from .mapmsg import maps_message_type
 from .params import (FUSE, INPUT, MARKERS, MODEL, REPORT, RESULTS, RUN, SYNC, FuseSettings,
                      InputSettings, ModelSettings, Table, estimator_config, placement)
@@ -183,9 +182,4 @@ class FusionNode(Node):
         self.core.close()
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    common_arguments(parser, PARAMETERS)
-
-
-def run(args: argparse.Namespace) -> int:
-    return spin(FusionNode, args, "fusion_node")
+add_arguments, run = node_command(FusionNode, PARAMETERS, "fusion_node")

@@ -27,7 +27,6 @@ shell over `node_core.NodeCore` (see there how to add a publisher or a warning).
 """
 from __future__ import annotations
 
-import argparse
 import time
 from dataclasses import dataclass
 from functools import partial
@@ -41,9 +40,8 @@ from ..msgs.names import NODE_NAME
 from ..msgs.stamps import stamp_to_ns
 from ..node_core import Job, TrackerTimeout, estimate_stages
 from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, ResultPublisher,
-                     build_estimator, convert_input, load_rig, make_core, read_parameters,
-                     ros_arguments, spin, subscribe, usable_images)
-from .common import add_arguments as common_arguments
+                     build_estimator, convert_input, load_rig, make_core, node_command,
+                     read_parameters, ros_arguments, subscribe, usable_images)
 from .params import (FUSE, INPUT, MARKERS, MODEL, REPORT, RESULTS, RUN, SYNC, VIEWS2D,
                      FuseSettings, InputSettings, ModelSettings, Table, Views2DSettings,
                      estimator_config, placement)
@@ -136,10 +134,5 @@ class Light3DPoseNode(Node):
         self.core.close()
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    common_arguments(parser, PARAMETERS)
-
-
-def run(args: argparse.Namespace) -> int:
-    """Start the node; returns when it is shut down (Ctrl-C, SIGTERM, rclpy shutdown)."""
-    return spin(Light3DPoseNode, args, "node")
+# cli.py's entry points: run returns when the node is shut down (Ctrl-C, SIGTERM, rclpy shutdown)
+add_arguments, run = node_command(Light3DPoseNode, PARAMETERS, "node")

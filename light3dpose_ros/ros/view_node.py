@@ -18,7 +18,6 @@ volumetric half is never loaded here (`Estimator(..., volumetric=False)`).
 """
 from __future__ import annotations
 
-import argparse
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -33,9 +32,8 @@ from ..msgs.stamps import stamp_to_ns
 from ..node_core import Job, Stage
 from ..split.mapcodec import MapCodec, MapCodecError
 from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, build_estimator,
-                     convert_input, load_rig, make_core, read_parameters, spin, subscribe,
-                     usable_images)
-from .common import add_arguments as common_arguments
+                     convert_input, load_rig, make_core, node_command, read_parameters,
+                     subscribe, usable_images)
 from .mapmsg import maps_message_type, view_maps_to_msgs
 from .params import (INPUT, MODEL, REPORT, RUN, SYNC, VIEWS2D, InputSettings, ModelSettings,
                      Table, Views2DSettings, estimator_config)
@@ -147,9 +145,4 @@ class ViewNode(Node):
         self.core.close()
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    common_arguments(parser, PARAMETERS)
-
-
-def run(args: argparse.Namespace) -> int:
-    return spin(ViewNode, args, "view_node")
+add_arguments, run = node_command(ViewNode, PARAMETERS, "view_node")
