@@ -4,8 +4,9 @@ Input: `DIR/<cam>/<cam>_<frame>.<jpg|png>` (the Panoptic demo layout) and a cali
 (ours, Panoptic or VoxelPose). Per camera the bag gets an Image (bgr8) or CompressedImage (JPEG)
 topic and a CameraInfo topic where the node looks for them (`msgs.names.camera_topics`), frame
 id = the camera's namespace; frame k of every camera is stamped `start + k / rate` (+ an
-optional deterministic per-camera jitter, to exercise the synchronizer). Images may be downscaled; the intrinsics are scaled with them, and
-`--calib-out` writes the matching calibration YAML with the topics.
+optional deterministic per-camera jitter, to exercise the synchronizer). Images may be
+downscaled; the intrinsics are scaled with them, and `--calib-out` writes the matching
+calibration YAML with the topics.
 """
 from __future__ import annotations
 

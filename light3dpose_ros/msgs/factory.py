@@ -1,6 +1,7 @@
 """Message factories: `make(msgtype, **fields) -> message`, so one builder serves every backend.
 
-`rosbags_factory(typestore)` here (bags); the rclpy one (live nodes) is `ros.messages.rclpy_factory`.
+`rosbags_factory(typestore)` here (bags); the rclpy one (live nodes) is
+`ros.messages.rclpy_factory`.
 """
 from __future__ import annotations
 

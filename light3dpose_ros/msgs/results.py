@@ -2,9 +2,10 @@
 
 The builders never import a message package themselves: they take a `make(msgtype, **fields)`
 factory, so the live node builds rclpy messages (`ros.messages.rclpy_factory()`) and the bag
-tools build rosbags messages (`factory.rosbags_factory(typestore)`) with the same code, and the two serialize to the
-same CDR bytes. Skeleton3DArray (msg_defs/, built into the light3dpose_msgs package) is the
-typed output for downstream nodes: live where that package is importable, and in every bag.
+tools build rosbags messages (`factory.rosbags_factory(typestore)`) with the same code, and the
+two serialize to the same CDR bytes. Skeleton3DArray (msg_defs/, built into the
+light3dpose_msgs package) is the typed output for downstream nodes: live where that package is
+importable, and in every bag.
 """
 from __future__ import annotations
 

@@ -65,7 +65,8 @@ class Rig:
 
 def load_rig(s: InputSettings, log: Any) -> Rig:
     """The calibration file's cameras named in `s.cameras` (all if empty) and their topics:
-    given ones, else the file's, else `msgs.names.camera_topics`. A camera not in the file is an error in the log, not fatal."""
+    given ones, else the file's, else `msgs.names.camera_topics`. A camera not in the file is an
+    error in the log, not fatal."""
     if not s.calibration:
         raise NodeSetupError("parameter 'calibration' is required (a calibration file)")
     try:
