@@ -58,7 +58,9 @@ def msg_bytes(msg: object) -> int:
 
 def bytes_per_frame(device: str, model: str) -> None:
     from light3dpose_ros.estimator import Estimator
-    from light3dpose_ros.ros.messages import bgr_to_compressed, bgr_to_image
+    from light3dpose_ros.msgs.sensor import bgr_to_compressed, bgr_to_image
+    from light3dpose_ros.ros.messages import rclpy_factory
+    make = rclpy_factory()
     from light3dpose_ros.ros.mapmsg import view_maps_to_msgs
     images = demo_images()
     calib = load_calibration(DEMO / "camera_parameters.json").subset(CAMERAS)
@@ -75,11 +77,11 @@ def bytes_per_frame(device: str, model: str) -> None:
           "decode ms")
     raw = np.mean([im.nbytes for im in images.values()])
     rows: list[tuple[str, float, float, float, float]] = []
-    rows.append(("raw image bgr8", raw, np.mean([msg_bytes(bgr_to_image(im, 1, "c"))
+    rows.append(("raw image bgr8", raw, np.mean([msg_bytes(bgr_to_image(make, im, 1, "c"))
                                                  for im in images.values()]), 0.0, 0.0))
     for q in (90, 75):
         t0 = time.perf_counter()
-        jpgs = [bgr_to_compressed(im, 1, "c", "jpeg", q) for im in images.values()]
+        jpgs = [bgr_to_compressed(make, im, 1, "c", "jpeg", q) for im in images.values()]
         enc = 1e3 * (time.perf_counter() - t0) / len(jpgs)
         t0 = time.perf_counter()
         for m in jpgs:
@@ -212,7 +214,9 @@ class Rig:
 
         from light3dpose_ros.msgs.names import camera_topics
         from light3dpose_ros.msgs.stamps import stamp_to_ns
-        from light3dpose_ros.ros.messages import bgr_to_compressed, camera_to_info
+        from light3dpose_ros.msgs.sensor import bgr_to_compressed, camera_to_info
+        from light3dpose_ros.ros.messages import rclpy_factory
+        make = rclpy_factory()
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         self.node = rclpy.create_node("bench_split", context=self.ctx)
@@ -222,8 +226,8 @@ class Rig:
         for name in cameras:
             image_topic, info_topic = camera_topics(name, compressed=True)
             self.out.append((
-                bgr_to_compressed(images[name], 0, name, "jpeg", quality),
-                camera_to_info(calib.cameras[name], 0, name),
+                bgr_to_compressed(make, images[name], 0, name, "jpeg", quality),
+                camera_to_info(make, calib.cameras[name], 0, name),
                 self.node.create_publisher(CompressedImage, image_topic, qos_profile_sensor_data),
                 self.node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data)))
         self.received: dict[int, float] = {}

@@ -281,8 +281,10 @@ def test_board_from_a_bag(scene: tuple[BoardScene, Path], tmp_path: Path,
                           capsys: pytest.CaptureFixture[str]) -> None:
     """--bag: image topics are the cameras, our synchronizer makes the instants (partial sets:
     a camera that did not see the board that instant sent no image)."""
-    from light3dpose_ros.bags.make_bag import image_msg
+    from light3dpose_ros.bags.types import typestore
+    from light3dpose_ros.msgs.factory import rosbags_factory
     from light3dpose_ros.msgs.names import camera_topics
+    from light3dpose_ros.msgs.sensor import bgr_to_compressed
     from light3dpose_ros.bags.types import COMPRESSED_IMAGE
     from light3dpose_ros.bags.writer import BagWriter
     sc, _ = scene
@@ -297,7 +299,8 @@ def test_board_from_a_bag(scene: tuple[BoardScene, Path], tmp_path: Path,
                     stamp = 10**9 + f * 200_000_000 + int(c.name[-1]) * 3_000_000   # 3 ms apart
                     bgr = cv2.cvtColor(sc.images[c.name, f], cv2.COLOR_GRAY2BGR)
                     w.write_msg(camera_topics(c.name, True)[0], stamp,
-                                image_msg(bgr, stamp, c.name, True, 97))
+                                bgr_to_compressed(rosbags_factory(typestore()), bgr, stamp,
+                                                  c.name, "jpeg", 97))
     given = tmp_path / "intrinsics.yaml"
     save_calibration(Calibration({c.name: c for c in sc.cameras}), given)
     out = tmp_path / "rig.yaml"

@@ -9,10 +9,13 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from conftest import DEMO as DATA
 
 from light3dpose_ros.msgs.sensor import (
-    ENCODINGS, ConvertError, camera_from_info, camera_info_intrinsics, compressed_to_bgr,
-    image_to_bgr, intrinsics_disagreement)
+    ENCODINGS, ConvertError, bgr_to_compressed, bgr_to_image, camera_from_info,
+    camera_info_intrinsics, camera_to_info, compressed_to_bgr, image_to_bgr,
+    intrinsics_disagreement)
 from light3dpose_ros.msgs.stamps import ns_to_stamp, stamp_to_ns
-from light3dpose_ros.ros.messages import bgr_to_compressed, bgr_to_image, camera_to_info
+from light3dpose_ros.ros.messages import rclpy_factory
+
+MAKE = rclpy_factory()
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +37,7 @@ def padded(msg: Image, pad: int) -> Image:
 
 @pytest.mark.parametrize("encoding", ["bgr8", "rgb8", "bgra8", "rgba8", "8UC3"])
 def test_colour_round_trip_with_row_padding(frame: np.ndarray, encoding: str) -> None:
-    msg = bgr_to_image(frame, 1_234_567_890_123, "cam", encoding)
+    msg = bgr_to_image(MAKE, frame, 1_234_567_890_123, "cam", encoding)
     assert msg.step == 96 * ENCODINGS[encoding][0]
     assert np.array_equal(image_to_bgr(msg), frame)
     assert np.array_equal(image_to_bgr(padded(msg, 5)), frame)
@@ -42,7 +45,7 @@ def test_colour_round_trip_with_row_padding(frame: np.ndarray, encoding: str) ->
 
 
 def test_rgb8_really_swaps_channels(frame: np.ndarray) -> None:
-    msg = bgr_to_image(frame, 0, "cam", "rgb8")
+    msg = bgr_to_image(MAKE, frame, 0, "cam", "rgb8")
     raw = np.frombuffer(bytes(msg.data), np.uint8).reshape(54, 96, 3)
     assert np.array_equal(raw[..., ::-1], frame)
     msg.encoding = "bgr8"  # same bytes read as bgr8: channels come out swapped
@@ -51,15 +54,15 @@ def test_rgb8_really_swaps_channels(frame: np.ndarray) -> None:
 
 def test_mono8(frame: np.ndarray) -> None:
     gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-    msg = padded(bgr_to_image(frame, 0, "cam", "mono8"), 3)
+    msg = padded(bgr_to_image(MAKE, frame, 0, "cam", "mono8"), 3)
     out = image_to_bgr(msg)
     assert out.shape == (54, 96, 3) and np.array_equal(out[..., 1], gray)
 
 
 def test_compressed_jpeg_and_png(frame: np.ndarray) -> None:
-    png = bgr_to_compressed(frame, 5, "cam", "png")
+    png = bgr_to_compressed(MAKE, frame, 5, "cam", "png")
     assert png.format == "png" and np.array_equal(compressed_to_bgr(png), frame)
-    jpg = bgr_to_compressed(frame, 5, "cam", "jpeg", quality=95)
+    jpg = bgr_to_compressed(MAKE, frame, 5, "cam", "jpeg", quality=95)
     err = np.abs(compressed_to_bgr(jpg).astype(int) - frame).mean()
     assert jpg.format == "jpeg" and err < 6
     # a "format" string as image_transport writes it
@@ -77,7 +80,7 @@ def test_compressed_jpeg_and_png(frame: np.ndarray) -> None:
 ])
 def test_bad_images_are_rejected_with_the_reason(frame: np.ndarray, mutate, kind: str,
                                                  reason: str) -> None:
-    msg = bgr_to_image(frame, 0, "cam", "bgr8")
+    msg = bgr_to_image(MAKE, frame, 0, "cam", "bgr8")
     mutate(msg)
     with pytest.raises(ConvertError, match=reason) as err:
         image_to_bgr(msg)
@@ -98,7 +101,7 @@ def test_bad_compressed_images_are_rejected() -> None:
 
 def test_camera_info_round_trip_keeps_file_extrinsics(calib) -> None:
     cam = calib.cameras["00_03"]
-    info = camera_to_info(cam, 42, "00_03")
+    info = camera_to_info(MAKE, cam, 42, "00_03")
     assert isinstance(info, CameraInfo) and stamp_to_ns(info.header.stamp) == 42
     back = camera_from_info(info, cam)
     assert np.allclose(back.K, cam.K) and np.allclose(back.dist, cam.dist)
@@ -108,7 +111,7 @@ def test_camera_info_round_trip_keeps_file_extrinsics(calib) -> None:
 
 def test_camera_info_disagreement_is_described(calib) -> None:
     cam = calib.cameras["00_03"]
-    info = camera_to_info(cam, 0, "00_03")
+    info = camera_to_info(MAKE, cam, 0, "00_03")
     info.k = [cam.K[0, 0] * 1.1, 0, cam.K[0, 2] + 10, 0, cam.K[1, 1], cam.K[1, 2], 0, 0, 1]
     why = intrinsics_disagreement(cam, camera_from_info(info, cam))
     assert "fx" in why and "cx" in why and "fy" not in why
@@ -133,7 +136,7 @@ def test_camera_info_disagreement_is_described(calib) -> None:
 ])
 def test_bad_camera_info_is_rejected(calib, mutate, reason: str) -> None:
     cam = calib.cameras["00_06"]
-    info = camera_to_info(cam, 0, "00_06")
+    info = camera_to_info(MAKE, cam, 0, "00_06")
     mutate(info)
     with pytest.raises(ConvertError, match=reason) as err:
         camera_from_info(info, cam)
@@ -147,7 +150,7 @@ def test_readers_take_rosbags_messages(frame: np.ndarray) -> None:
     Img = store.types["sensor_msgs/msg/Image"]
     Header = store.types["std_msgs/msg/Header"]
     Time = store.types["builtin_interfaces/msg/Time"]
-    live = bgr_to_image(frame, 0, "cam", "rgb8")
+    live = bgr_to_image(MAKE, frame, 0, "cam", "rgb8")
     msg = Img(header=Header(stamp=Time(sec=1, nanosec=2), frame_id="cam"), height=54, width=96,
               encoding="rgb8", is_bigendian=0, step=live.step,
               data=np.frombuffer(bytes(live.data), np.uint8))
@@ -282,3 +285,22 @@ def test_one_distortion_rule_for_camera_info_and_calibration_files(tmp_path, mod
         return
     np.testing.assert_array_equal(camera_info_intrinsics(info)[1], dist)
     np.testing.assert_array_equal(load_camera_info_yaml(path, "c")["dist"], dist)
+
+
+def test_builders_give_the_same_bytes_live_and_in_bags(frame: np.ndarray, calib) -> None:
+    """One builder for the live node (rclpy) and the bag tools (rosbags): the bag's bytes read
+    back by rclpy are the live message (rclpy's own bytes differ only in alignment padding)."""
+    from rclpy.serialization import deserialize_message
+
+    from light3dpose_ros.bags.types import serialize, typestore
+    from light3dpose_ros.msgs.factory import rosbags_factory
+    bags = rosbags_factory(typestore())
+    cam = calib.cameras["00_03"]
+    for build, msgtype in (
+            (lambda make: bgr_to_image(make, frame, 1_700_000_000_123, "c", "bgr8"),
+             "sensor_msgs/msg/Image"),
+            (lambda make: bgr_to_compressed(make, frame, 7, "c", "jpeg", 90),
+             "sensor_msgs/msg/CompressedImage"),
+            (lambda make: camera_to_info(make, cam, 7, "c"), "sensor_msgs/msg/CameraInfo")):
+        live = build(MAKE)
+        assert deserialize_message(serialize(build(bags), msgtype), type(live)) == live, msgtype

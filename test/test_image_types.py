@@ -12,7 +12,8 @@ from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import CompressedImage, Image
 
 from light3dpose_ros.ros.common import ImageSubscriptions, image_type_name
-from light3dpose_ros.ros.messages import bgr_to_compressed
+from light3dpose_ros.msgs.sensor import bgr_to_compressed
+from light3dpose_ros.ros.messages import rclpy_factory
 
 
 def test_the_compressed_suffix_picks_compressed_image() -> None:
@@ -40,7 +41,7 @@ def test_a_topic_published_as_the_other_type_is_followed(ros_domain: int) -> Non
         img = np.full((24, 32, 3), 120, np.uint8)
         end = time.time() + 20
         while time.time() < end and not got:
-            pub.publish(bgr_to_compressed(img, 0, "c0"))
+            pub.publish(bgr_to_compressed(rclpy_factory(), img, 0, "c0"))
             ex.spin_once(timeout_sec=0.05)
         assert got and got[0] == (24, 32)
         assert subs._subs["/c0/image_raw"][1] == "sensor_msgs/msg/CompressedImage"

@@ -554,7 +554,8 @@ def cameras_main(options: dict) -> None:
 
     from light3dpose_ros.msgs.names import camera_topics
     from light3dpose_ros.msgs.stamps import ns_to_stamp
-    from light3dpose_ros.ros.messages import bgr_to_compressed, camera_to_info
+    from light3dpose_ros.msgs.sensor import bgr_to_compressed, camera_to_info
+    from light3dpose_ros.ros.messages import rclpy_factory
 
     rclpy.init()
     node = rclpy.create_node(f"cameras_{options['host']}")
@@ -570,8 +571,9 @@ def cameras_main(options: dict) -> None:
         K[:2] *= s
         K[0, 2], K[1, 2] = (cam.K[0, 2] + 0.5) * s - 0.5, (cam.K[1, 2] + 0.5) * s - 0.5
         image_topic, info_topic = camera_topics(name, compressed=True)
-        out[name] = (bgr_to_compressed(image, 0, name, "jpeg", 90),
-                     camera_to_info(cam.with_intrinsics(K, cam.dist, w, h), 0, name),
+        make = rclpy_factory()
+        out[name] = (bgr_to_compressed(make, image, 0, name, "jpeg", 90),
+                     camera_to_info(make, cam.with_intrinsics(K, cam.dist, w, h), 0, name),
                      node.create_publisher(CompressedImage, image_topic, qos_profile_sensor_data),
                      node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data))
     print("READY", flush=True)

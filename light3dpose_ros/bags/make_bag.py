@@ -16,15 +16,17 @@ import sys
 from dataclasses import dataclass
 from decimal import Decimal
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Sequence
 
 import cv2
 import numpy as np
 
 from ..geometry import Calibration, CalibrationError, Camera, load_calibration, save_calibration
+from ..msgs.factory import rosbags_factory
 from ..msgs.names import camera_namespace, camera_topics
+from ..msgs.sensor import bgr_to_compressed, bgr_to_image, camera_to_info
 from ..outfiles import SameFileError, refuse_same
-from .types import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, header, typestore
+from .types import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, typestore
 from .writer import STORAGES, BagWriteError, BagWriter
 
 LOG = logging.getLogger(__name__)
@@ -42,34 +44,6 @@ def scale_camera(cam: Camera, width: int, height: int) -> Camera:
     K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
     K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
     return cam.with_intrinsics(K, cam.dist, width, height)
-
-
-def camera_info_msg(cam: Camera, stamp_ns: int, frame_id: str) -> Any:
-    """sensor_msgs/CameraInfo (rosbags type) for a calibrated camera."""
-    t = typestore().types
-    P = np.hstack([cam.K, np.zeros((3, 1))])
-    return t[CAMERA_INFO](
-        header=header(stamp_ns, frame_id), height=cam.height, width=cam.width,
-        distortion_model="plumb_bob", d=np.asarray(cam.dist, dtype=np.float64),
-        k=cam.K.ravel().astype(np.float64), r=np.eye(3).ravel(), p=P.ravel(),
-        binning_x=0, binning_y=0,
-        roi=t["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
-                                                  do_rectify=False))
-
-
-def image_msg(bgr: np.ndarray, stamp_ns: int, frame_id: str, compressed: bool,
-              jpeg_quality: int = 90) -> Any:
-    """sensor_msgs/CompressedImage (JPEG) or sensor_msgs/Image (bgr8) of a BGR uint8 image."""
-    t = typestore().types
-    if compressed:
-        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
-        if not ok:
-            raise RuntimeError("JPEG encoding failed")
-        return t[COMPRESSED_IMAGE](header=header(stamp_ns, frame_id), format="jpeg",
-                                   data=buf.reshape(-1))
-    h, w = bgr.shape[:2]
-    return t[IMAGE](header=header(stamp_ns, frame_id), height=h, width=w, encoding="bgr8",
-                    is_bigendian=0, step=w * 3, data=np.ascontiguousarray(bgr).reshape(-1))
 
 
 @dataclass
@@ -156,6 +130,7 @@ def make_bag(images: Path, out: Path, calibration: Calibration,
     image_topics: dict[str, str] = {}
     info_topics: dict[str, str] = {}
     stamps = [o.start_ns + k * period for k in range(len(keys))]
+    make = rosbags_factory(typestore())
     with BagWriter(out, storage=o.storage, overwrite=o.overwrite, chunk_size=o.chunk_size) as bag:
         for cam in frames.cameras:
             image_topics[cam], info_topics[cam] = camera_topics(cam, o.compressed)
@@ -179,9 +154,10 @@ def make_bag(images: Path, out: Path, calibration: Calibration,
                 out_cams[cam] = camera
                 stamp = stamps[k] + offsets[cam]
                 frame_id = camera_namespace(cam)
-                bag.write_msg(info_topics[cam], stamp, camera_info_msg(camera, stamp, frame_id))
-                bag.write_msg(image_topics[cam], stamp,
-                              image_msg(bgr, stamp, frame_id, o.compressed, o.jpeg_quality))
+                bag.write_msg(info_topics[cam], stamp, camera_to_info(make, camera, stamp, frame_id))
+                bag.write_msg(image_topics[cam], stamp, bgr_to_compressed(
+                    make, bgr, stamp, frame_id, "jpeg", o.jpeg_quality) if o.compressed else
+                    bgr_to_image(make, bgr, stamp, frame_id, "bgr8"))
     calib = Calibration(out_cams, calibration.space, image_topics, info_topics, str(out))
     return calib, stamps
 

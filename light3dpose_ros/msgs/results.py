@@ -18,7 +18,7 @@ import numpy as np
 from ..layout import CMU14_LIMBS, person_color
 from ..types import Skeleton3D
 from .factory import Make
-from .stamps import NS_PER_S, sec_nanosec
+from .stamps import NS_PER_S, header, time_msg
 
 MSG_PACKAGE = "light3dpose_msgs"   # the package name our msg_defs are registered under in bags
 JOINTS, LIMBS, LABEL = 0, 1, 2      # marker ids within a person's namespace
@@ -27,16 +27,6 @@ ADD = 0
 
 
 # --- small pieces -------------------------------------------------------------------------------
-def _time(make: Make, msgtype: str, ns: int) -> Any:
-    sec, nanosec = sec_nanosec(ns)
-    return make(msgtype, sec=sec, nanosec=nanosec)
-
-
-def header(make: Make, stamp_ns: int, frame_id: str) -> Any:
-    return make("std_msgs/msg/Header", stamp=_time(make, "builtin_interfaces/msg/Time", stamp_ns),
-                frame_id=frame_id)
-
-
 def _point(make: Make, p: np.ndarray) -> Any:
     return make("geometry_msgs/msg/Point", x=float(p[0]), y=float(p[1]), z=float(p[2]))
 
@@ -81,8 +71,8 @@ class SkeletonMarkers:
 
     def build(self, skeletons: Sequence[Skeleton3D], stamp_ns: int) -> Any:
         make, style = self.make, self.style
-        lifetime = _time(make, "builtin_interfaces/msg/Duration",
-                         round(style.lifetime * NS_PER_S))
+        lifetime = time_msg(make, round(style.lifetime * NS_PER_S),
+                            "builtin_interfaces/msg/Duration")
         common = dict(header=header(make, stamp_ns, self.frame_id),
                       pose=_pose(make, np.zeros(3)), action=ADD, frame_locked=False,
                       lifetime=lifetime)

@@ -1,18 +1,22 @@
-"""Image / CompressedImage / CameraInfo -> numpy and cameras, by hand (no cv_bridge).
+"""Image / CompressedImage / CameraInfo <-> numpy and cameras, by hand (no cv_bridge).
 
 The readers take any object with the message's fields (rclpy messages, rosbags-deserialized
-messages), so live and offline code share them (the rclpy builders are in ros/messages.py).
+messages) and the builders a message factory (`ros.messages.rclpy_factory()` live,
+`factory.rosbags_factory(typestore)` in bags), so live and offline code share them.
 Every rejection is a `ConvertError` whose message is the reason (encoding, size, step, truncated
 data, bad K ...), for the caller's throttled warning that names the topic.
 """
 from __future__ import annotations
 
+import array
 from typing import Any
 
 import cv2
 import numpy as np
 
 from ..geometry import Camera, CameraError, plumb_bob_intrinsics
+from .factory import Make
+from .stamps import header
 
 # encoding -> (channels, the cv2 conversion to BGR or None); 8 bits per channel
 ENCODINGS: dict[str, tuple[int, int | None]] = {
@@ -164,3 +168,49 @@ def intrinsics_disagreement(file_cam: Camera, info_cam: Camera, rel_tol: float =
         reasons.append(f"distortion {np.round(info_cam.dist, 3).tolist()} vs file "
                        f"{np.round(file_cam.dist, 3).tolist()}")
     return "; ".join(reasons) or None
+
+
+# --- builders: numpy images and cameras -> messages of a factory (rclpy live, rosbags in bags) ---
+def bgr_to_image(make: Make, img: np.ndarray, stamp_ns: int, frame_id: str,
+                 encoding: str = "bgr8") -> Any:
+    """BGR uint8 (H, W, 3) -> sensor_msgs/Image of `encoding` (bgr8, rgb8, mono8, ...)."""
+    if encoding not in ENCODINGS:
+        raise ConvertError("encoding", f"unsupported encoding {encoding!r} for a message we "
+                           f"publish (supported: {', '.join(sorted(ENCODINGS))})")
+    channels, code = ENCODINGS[encoding]
+    inverse = {None: None, cv2.COLOR_RGB2BGR: cv2.COLOR_BGR2RGB,
+               cv2.COLOR_GRAY2BGR: cv2.COLOR_BGR2GRAY, cv2.COLOR_BGRA2BGR: cv2.COLOR_BGR2BGRA,
+               cv2.COLOR_RGBA2BGR: cv2.COLOR_BGR2RGBA}[code]
+    out = np.ascontiguousarray(img if inverse is None else cv2.cvtColor(img, inverse))
+    return make("sensor_msgs/msg/Image", header=header(make, stamp_ns, frame_id),
+                height=int(out.shape[0]), width=int(out.shape[1]), encoding=encoding,
+                is_bigendian=0, step=int(out.shape[1] * channels), data=_bytes(out.tobytes()))
+
+
+def bgr_to_compressed(make: Make, img: np.ndarray, stamp_ns: int, frame_id: str,
+                      fmt: str = "jpeg", quality: int = 90) -> Any:
+    """BGR uint8 -> sensor_msgs/CompressedImage (jpeg or png)."""
+    ext = {"jpeg": ".jpg", "jpg": ".jpg", "png": ".png"}.get(fmt)
+    if ext is None:
+        raise ConvertError("compressed", f"unsupported compressed format {fmt!r} (supported: "
+                           "jpeg, png)")
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext == ".jpg" else []
+    ok, buf = cv2.imencode(ext, img, params)
+    if not ok:
+        raise ConvertError("compressed", f"OpenCV could not encode a {img.shape} image as {fmt}")
+    return make("sensor_msgs/msg/CompressedImage", header=header(make, stamp_ns, frame_id),
+                format="jpeg" if ext == ".jpg" else "png", data=_bytes(buf.tobytes()))
+
+
+def camera_to_info(make: Make, camera: Camera, stamp_ns: int, frame_id: str) -> Any:
+    """A Camera's intrinsics as sensor_msgs/CameraInfo (plumb_bob, R = I, P = K [I | 0])."""
+    P = np.hstack([camera.K, np.zeros((3, 1))])
+    return make("sensor_msgs/msg/CameraInfo", header=header(make, stamp_ns, frame_id),
+                height=camera.height, width=camera.width, distortion_model="plumb_bob",
+                d=np.asarray(camera.dist, dtype=np.float64), k=camera.K.ravel(),
+                r=np.eye(3).ravel(), p=P.ravel())
+
+
+def _bytes(data: bytes) -> array.array:
+    # array.array('B', bytes) is one memcpy; rclpy checks a list element by element
+    return array.array("B", data)

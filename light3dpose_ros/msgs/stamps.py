@@ -1,7 +1,10 @@
-"""builtin_interfaces Time / Duration <-> integer nanoseconds: the one rule for every message."""
+"""builtin_interfaces Time / Duration <-> integer nanoseconds: the one rule for every message;
+the std_msgs Header carrying a stamp."""
 from __future__ import annotations
 
 from typing import Any
+
+from .factory import Make
 
 NS_PER_S = 1_000_000_000
 
@@ -21,3 +24,13 @@ def ns_to_stamp(ns: int, cls: Any) -> Any:
     """Integer nanoseconds -> `cls(sec=, nanosec=)` (an rclpy or a rosbags Time / Duration)."""
     sec, nanosec = sec_nanosec(ns)
     return cls(sec=sec, nanosec=nanosec)
+
+
+def time_msg(make: Make, ns: int, msgtype: str = "builtin_interfaces/msg/Time") -> Any:
+    """Integer nanoseconds as a Time (or Duration) of the factory `make`."""
+    return ns_to_stamp(ns, lambda **fields: make(msgtype, **fields))
+
+
+def header(make: Make, stamp_ns: int, frame_id: str) -> Any:
+    """std_msgs/Header of the factory `make` with the stamp and frame."""
+    return make("std_msgs/msg/Header", stamp=time_msg(make, stamp_ns), frame_id=frame_id)

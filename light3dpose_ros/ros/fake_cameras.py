@@ -34,8 +34,9 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from ..geometry import Camera, load_calibration
 from ..msgs.names import camera_topics
+from ..msgs.sensor import bgr_to_image, camera_to_info
 from ..msgs.stamps import ns_to_stamp
-from .messages import bgr_to_image, camera_to_info
+from .messages import rclpy_factory
 
 
 def scaled_camera(cam: Camera, width: int, height: int) -> Camera:
@@ -51,8 +52,8 @@ def scaled_camera(cam: Camera, width: int, height: int) -> Camera:
 def bad_messages(image: np.ndarray, info: CameraInfo, stamp: int) -> tuple[list[Image], CameraInfo]:
     """One of each bad Image (wrong encoding, step too small, width 0, truncated data) and a
     CameraInfo with NaN in K."""
-    small = image[:48, :64]
-    wrong, step, zero, cut = (bgr_to_image(small, stamp, "bad") for _ in range(4))
+    small, make = image[:48, :64], rclpy_factory()
+    wrong, step, zero, cut = (bgr_to_image(make, small, stamp, "bad") for _ in range(4))
     wrong.encoding = "32FC1"      # depth: no meaning for us (refused)
     step.step = 10
     zero.width = 0
@@ -81,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
     rclpy.init(args=["fake_cameras", *getattr(args, "ros_args", [])])
     node = rclpy.create_node("fake_cameras")
     images, infos, pubs = {}, {}, {}
+    make = rclpy_factory()
     for name in cams:
         path = Path(args.images) / args.pattern.format(camera=name, frame=args.frame)
         img = cv2.imread(str(path))
@@ -91,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
             img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
         images[name] = img
         cam = scaled_camera(calib.cameras[name], img.shape[1], img.shape[0])
-        infos[name] = camera_to_info(cam, 0, name)
+        infos[name] = camera_to_info(make, cam, 0, name)
         image_topic, info_topic = camera_topics(name, compressed=False)
         pubs[name] = (node.create_publisher(Image, image_topic, qos_profile_sensor_data),
                       node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data))
@@ -126,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
                 stamps[name] = stamp = base + rng.randint(-jitter, jitter) + clock.get(name, 0)
                 infos[name].header.stamp = ns_to_stamp(stamp, Time)
                 pubs[name][1].publish(infos[name])
-                pubs[name][0].publish(bgr_to_image(images[name], stamp, name))
+                pubs[name][0].publish(bgr_to_image(make, images[name], stamp, name))
             for name, count in bad:
                 wrong, nan = bad_messages(images[name], infos[name], base)
                 for _ in range(count):

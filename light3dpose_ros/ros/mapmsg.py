@@ -8,10 +8,13 @@ from builtin_interfaces.msg import Time
 from sensor_msgs.msg import CompressedImage, Image
 
 from ..msgs.maps import PNG_FORMATS, RAW_ENCODINGS
+from ..msgs.sensor import camera_to_info
 from ..msgs.stamps import ns_to_stamp
 from ..split.mapcodec import NUM_CHANNELS, MapCodec
 from ..types import ViewMaps
-from .messages import camera_to_info, set_bytes
+from .messages import rclpy_factory, set_bytes
+
+_MAKE = rclpy_factory()
 
 
 def maps_message_type(compression: str) -> type:
@@ -23,7 +26,7 @@ def view_maps_to_msgs(maps: ViewMaps, codec: MapCodec, stamp_ns: int,
                       frame_id: str) -> tuple[Any, Any, int]:
     """ViewMaps -> (maps message, CameraInfo, number of clipped values)."""
     data, meta, clipped = codec.encode(maps)
-    info = camera_to_info(maps.camera, stamp_ns, frame_id)
+    info = camera_to_info(_MAKE, maps.camera, stamp_ns, frame_id)
     info.r, info.p = meta.to_fields()
     msg = maps_message_type(codec.compression)()
     msg.header.stamp = ns_to_stamp(stamp_ns, Time)

@@ -239,14 +239,15 @@ class Outputs:
                 self._tf_done = True
             self._topics.write(self._mcap, stamp_ns, skeletons, num_cameras)
             if self.o.include_images and images:
-                from ..bags.make_bag import camera_info_msg, image_msg
+                from ..msgs.sensor import bgr_to_compressed, camera_to_info
+                make = self._topics.make
                 for name, image in images.items():  # + CameraInfo: Foxglove projects the scene
                     image_topic, info_topic = self._camera_topics(name)
                     cam = (views or {}).get(name, self.cameras[name])
                     self._mcap.write_msg(image_topic, stamp_ns,
-                                         image_msg(image, stamp_ns, name, compressed=True))
+                                         bgr_to_compressed(make, image, stamp_ns, name))
                     self._mcap.write_msg(info_topic, stamp_ns,
-                                         camera_info_msg(cam, stamp_ns, name))
+                                         camera_to_info(make, cam, stamp_ns, name))
         if self._jsonl_file is not None:
             people = []
             for i, person in enumerate(skeletons):
