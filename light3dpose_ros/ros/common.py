@@ -1,5 +1,5 @@
 """What the three nodes share on the ROS side: parameters in, the rig's cameras and topics,
-CameraInfo checks, result publishers, /diagnostics, the command line and `spin`.
+the Estimator, CameraInfo checks, result publishers, /diagnostics, the command line and `spin`.
 
 Each node composes these with a `node_core.NodeCore`; none of them subclasses another node.
 """
