@@ -5,8 +5,8 @@
 
 Each camera's image `DIR/<camera>/<camera>_<frame>.jpg` (the panoptic_demo layout; see
 --pattern) is resized to --size and published at --rate Hz on the topics the node uses by default
-(`/<ns>/image_raw`, `/<ns>/camera_info`, ns from `node.default_namespace`), every camera with
-its own stamp jittered by up to +-jitter seconds, and CameraInfo scaled to the published size.
+(`msgs.names.camera_topics`), every camera with its own stamp jittered by up to +-jitter
+seconds, and CameraInfo scaled to the published size.
 After each frame one JSON line goes to stdout: {"frame", "stamps": {camera: ns}, "sent_ns"}.
 Commands on stdin: `stop CAMERA` (that camera goes silent), `bad CAMERA N` (N of each bad input
 on its topics: wrong encoding, step too small, width 0, truncated data, NaN in CameraInfo K),
@@ -27,13 +27,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 import rclpy
+from builtin_interfaces.msg import Time
 from rclpy.executors import ExternalShutdownException
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
 from ..geometry import Camera, load_calibration
-from .convert import bgr_to_image, camera_to_info, ns_to_stamp
-from .node import default_namespace
+from ..msgs.names import camera_topics
+from ..msgs.sensor import bgr_to_image, camera_to_info
+from ..msgs.stamps import ns_to_stamp
+from .messages import rclpy_factory
 
 
 def scaled_camera(cam: Camera, width: int, height: int) -> Camera:
@@ -49,8 +52,8 @@ def scaled_camera(cam: Camera, width: int, height: int) -> Camera:
 def bad_messages(image: np.ndarray, info: CameraInfo, stamp: int) -> tuple[list[Image], CameraInfo]:
     """One of each bad Image (wrong encoding, step too small, width 0, truncated data) and a
     CameraInfo with NaN in K."""
-    small = image[:48, :64]
-    wrong, step, zero, cut = (bgr_to_image(small, stamp, "bad") for _ in range(4))
+    small, make = image[:48, :64], rclpy_factory()
+    wrong, step, zero, cut = (bgr_to_image(make, small, stamp, "bad") for _ in range(4))
     wrong.encoding = "32FC1"      # depth: no meaning for us (refused)
     step.step = 10
     zero.width = 0
@@ -79,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
     rclpy.init(args=["fake_cameras", *getattr(args, "ros_args", [])])
     node = rclpy.create_node("fake_cameras")
     images, infos, pubs = {}, {}, {}
+    make = rclpy_factory()
     for name in cams:
         path = Path(args.images) / args.pattern.format(camera=name, frame=args.frame)
         img = cv2.imread(str(path))
@@ -89,11 +93,10 @@ def run(args: argparse.Namespace) -> int:
             img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
         images[name] = img
         cam = scaled_camera(calib.cameras[name], img.shape[1], img.shape[0])
-        infos[name] = camera_to_info(cam, 0, name)
-        ns = default_namespace(name)
-        pubs[name] = (node.create_publisher(Image, f"/{ns}/image_raw", qos_profile_sensor_data),
-                      node.create_publisher(CameraInfo, f"/{ns}/camera_info",
-                                            qos_profile_sensor_data))
+        infos[name] = camera_to_info(make, cam, 0, name)
+        image_topic, info_topic = camera_topics(name, compressed=False)
+        pubs[name] = (node.create_publisher(Image, image_topic, qos_profile_sensor_data),
+                      node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data))
     commands: queue.Queue[list[str]] = queue.Queue()
 
     def read_commands() -> None:
@@ -123,9 +126,9 @@ def run(args: argparse.Namespace) -> int:
                 if name in stopped:
                     continue
                 stamps[name] = stamp = base + rng.randint(-jitter, jitter) + clock.get(name, 0)
-                infos[name].header.stamp = ns_to_stamp(stamp)
+                infos[name].header.stamp = ns_to_stamp(stamp, Time)
                 pubs[name][1].publish(infos[name])
-                pubs[name][0].publish(bgr_to_image(images[name], stamp, name))
+                pubs[name][0].publish(bgr_to_image(make, images[name], stamp, name))
             for name, count in bad:
                 wrong, nan = bad_messages(images[name], infos[name], base)
                 for _ in range(count):

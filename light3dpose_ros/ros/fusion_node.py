@@ -17,7 +17,6 @@ topics) and the same input, synchronizer, throttled rejects and counters (`ros/c
 """
 from __future__ import annotations
 
-import argparse
 import time
 from collections import OrderedDict
 from functools import partial
@@ -27,16 +26,16 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
 from ..config import ConfigError
+from ..msgs.maps import msgs_to_view_maps
+from ..msgs.names import NODE_NAME, maps_topics
+from ..msgs.stamps import stamp_to_ns
 from ..node_core.stages import Job, Stage
 from ..node_core.tracker_timeout import TrackerTimeout
-from .common import (CameraInfoWatch, NodeSetupError, ResultPublisher, convert_input, load_rig,
-                     make_core, read_parameters, spin, subscribe)
-from .common import add_arguments as common_arguments
-from .convert import stamp_to_ns
-from .mapmsg import maps_message_type, msgs_to_view_maps
-from .node import NODE_NAME, build_estimator
+from .common import (CameraInfoWatch, NodeSetupError, ResultPublisher, build_estimator,
+                     convert_input, load_rig, make_core, node_command, read_parameters,
+                     subscribe)
+from .mapmsg import maps_message_type
 from .params import FusionSettings, Table, declarations, estimator_config, placement
-from .view_node import default_maps_topics
 
 ACCEPTS_ROS_ARGS = True
 PARAMETERS: Table = declarations(FusionSettings)
@@ -59,7 +58,7 @@ class FusionNode(Node):
         topics: dict[str, tuple[str, str]] = {}
         for i, name in enumerate(rig.wanted):
             if name in rig.cameras:
-                maps_topic, info_topic = default_maps_topics(name)
+                maps_topic, info_topic = maps_topics(name)
                 topics[name] = (s.maps_topics[i] if s.maps_topics else maps_topic,
                                 s.maps_info_topics[i] if s.maps_info_topics else info_topic)
         try:
@@ -156,9 +155,4 @@ class FusionNode(Node):
         self.core.close()
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    common_arguments(parser, PARAMETERS)
-
-
-def run(args: argparse.Namespace) -> int:
-    return spin(FusionNode, args, "fusion_node")
+add_arguments, run = node_command(FusionNode, PARAMETERS, "fusion_node")

@@ -28,7 +28,6 @@ to add a publisher or a warning).
 """
 from __future__ import annotations
 
-import argparse
 import time
 from functools import partial
 from typing import Any
@@ -37,58 +36,20 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
 from ..config import ConfigError
-from ..node_core.core import NODE_NAME
-from ..node_core.stages import Job, Stage, stage_threads, torch_threads
+from ..msgs.names import NODE_NAME
+from ..msgs.stamps import stamp_to_ns
+from ..node_core.stages import Job, estimate_stages
 from ..node_core.tracker_timeout import TrackerTimeout
 from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, ResultPublisher,
-                     convert_input, default_namespace, load_rig, make_core, read_parameters,
-                     ros_arguments, spin, subscribe)
-from .common import add_arguments as common_arguments
-from .convert import stamp_to_ns
+                     build_estimator, convert_input, load_rig, make_core, node_command,
+                     read_parameters, ros_arguments, subscribe, usable_images)
 from .params import NodeSettings, Table, declarations, estimator_config, placement
 
 ACCEPTS_ROS_ARGS = True
 __all__ = ["Light3DPoseNode", "NodeSetupError", "PARAMETERS", "add_arguments",
-           "default_namespace", "ros_arguments", "run"]
+           "ros_arguments", "run"]
 
 PARAMETERS: Table = declarations(NodeSettings)
-
-
-def build_estimator(cfg: Any, cameras: dict, volumetric: bool = True, views2d: bool = True,
-                    **space: Any) -> Any:
-    """The node's Estimator (only its volumetric half without `views2d`: `Estimator.for_maps`;
-    only its 2D half without `volumetric`), its 2D stage loaded now (missing weights are a
-    setup error, not a failure on the first frame); every failure is a NodeSetupError."""
-    from ..estimator import Estimator, EstimatorError
-    from ..model.volumetric import CheckpointError
-    try:
-        estimator = (Estimator(cfg, cameras, volumetric=volumetric, **space) if views2d else
-                     Estimator.for_maps(cfg, cameras, **space))
-    except (EstimatorError, CheckpointError, ValueError) as exc:
-        raise NodeSetupError(f"cannot build the estimator: {exc}") from exc
-    if views2d:
-        try:
-            _ = estimator.views2d  # builds the 2D stage
-        except Exception as exc:  # the weights loader has its own error types
-            raise NodeSetupError(f"cannot build the 2D stage: {exc}") from exc
-    return estimator
-
-
-def usable_images(core: Any, estimator: Any, job: Job) -> dict[str, Any]:
-    """Apply the job's CameraInfo updates; the set's images whose size fits their camera (the
-    others are counted, throttled rejects)."""
-    from ..estimator import EstimatorError
-    for name, cam in job.camera_updates.items():
-        estimator.update_camera(name, cam)
-    usable = {}
-    for name, (bgr, _) in job.sync_set.items.items():
-        try:
-            estimator.camera_for_image(name, bgr.shape[1], bgr.shape[0])
-        except EstimatorError as exc:
-            core.reject(f"camera {name}", "image_size", str(exc))
-            continue
-        usable[name] = bgr
-    return usable
 
 
 class Light3DPoseNode(Node):
@@ -109,11 +70,8 @@ class Light3DPoseNode(Node):
         self.tracker_timeout = TrackerTimeout(self.estimator.tracker, s.track_timeout > 0,
                                               log.info)
         self.publish = ResultPublisher(self, s)
-        views_threads, fuse_threads = stage_threads(s.pipelined)
-        stages = ([Stage("views", self._views, torch_threads(views_threads)),
-                   Stage("fuse", self._fuse, torch_threads(fuse_threads))]
-                  if s.pipelined else [Stage("estimate", self._estimate,
-                                             torch_threads(views_threads))])
+        stages, (views_threads, fuse_threads) = estimate_stages(s.pipelined, self._views,
+                                                                self._fuse)
         self.core = make_core(self, rig, s, stages)
         watch = CameraInfoWatch(self.core, rig.cameras, s.calibration, log)
         images = ImageSubscriptions(self)      # follows the type each topic is published with
@@ -154,19 +112,10 @@ class Light3DPoseNode(Node):
         job.people = len(people)
         return job
 
-    def _estimate(self, job: Job) -> Job | None:
-        out = self._views(job)
-        return None if out is None else self._fuse(out)
-
     def close(self) -> None:
         """Stop the stage threads (called before destroy_node)."""
         self.core.close()
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    common_arguments(parser, PARAMETERS)
-
-
-def run(args: argparse.Namespace) -> int:
-    """Start the node; returns when it is shut down (Ctrl-C, SIGTERM, rclpy shutdown)."""
-    return spin(Light3DPoseNode, args, "node")
+# cli.py's entry points: run returns when the node is shut down (Ctrl-C, SIGTERM, rclpy shutdown)
+add_arguments, run = node_command(Light3DPoseNode, PARAMETERS, "node")

@@ -22,7 +22,7 @@ from ..config import (ConfigError, DecodeConfig, EstimatorConfig, Range, SyncCon
                       TrackerConfig, Views2DConfig, check, default_of, from_dict, param, same_as,
                       share_file, yaml_value)
 from ..mapcodec import COMPRESSIONS
-from ..node_core.core import NODE_NAME, WORLD_FRAME
+from ..msgs.names import NODE_NAME, WORLD_FRAME
 from ..node_core.throttle import WARN_INTERVAL
 
 T = TypeVar("T")

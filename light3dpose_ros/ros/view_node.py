@@ -18,7 +18,6 @@ volumetric half is never loaded here (`Estimator(..., volumetric=False)`).
 """
 from __future__ import annotations
 
-import argparse
 import time
 from typing import Any
 
@@ -28,24 +27,18 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from ..config import ConfigError
 from ..mapcodec import MapCodec, MapCodecError
+from ..msgs.names import maps_topics
+from ..msgs.stamps import stamp_to_ns
 from ..node_core.stages import Job, Stage
-from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, convert_input,
-                     default_namespace, load_rig, make_core, read_parameters, spin, subscribe)
-from .common import add_arguments as common_arguments
-from .convert import stamp_to_ns
+from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, build_estimator,
+                     convert_input, load_rig, make_core, node_command, read_parameters,
+                     subscribe, usable_images)
 from .mapmsg import maps_message_type, view_maps_to_msgs
-from .node import build_estimator, usable_images
 from .params import Table, ViewSettings, declarations, estimator_config
 
 ACCEPTS_ROS_ARGS = True
 NODE_NAME = "light3dpose_view"
 PARAMETERS: Table = declarations(ViewSettings)
-
-
-def default_maps_topics(camera: str) -> tuple[str, str]:
-    """The maps + maps_info topics of a camera without configured ones."""
-    ns = default_namespace(camera)
-    return f"/{ns}/maps", f"/{ns}/maps_info"
 
 
 class ViewNode(Node):
@@ -70,7 +63,7 @@ class ViewNode(Node):
         except ConfigError as exc:
             raise NodeSetupError(str(exc)) from exc
         self.estimator = est = build_estimator(cfg, rig.cameras, volumetric=False)
-        maps_topic, info_topic = default_maps_topics(self.camera)
+        maps_topic, info_topic = maps_topics(self.camera)
         self.maps_pub = self.create_publisher(maps_message_type(self.codec.compression),
                                               s.maps_topic or maps_topic, qos_profile_sensor_data)
         self.info_pub = self.create_publisher(CameraInfo, s.maps_info_topic or info_topic,
@@ -125,9 +118,4 @@ class ViewNode(Node):
         self.core.close()
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    common_arguments(parser, PARAMETERS)
-
-
-def run(args: argparse.Namespace) -> int:
-    return spin(ViewNode, args, "view_node")
+add_arguments, run = node_command(ViewNode, PARAMETERS, "view_node")
