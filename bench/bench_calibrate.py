@@ -30,7 +30,7 @@ from light3dpose_ros.calibrate.render import (PeopleScene, board_rig, board_scen
                                                people_rig, perturbed, relative_errors,
                                                similarity_errors, walkers_scene)
 from light3dpose_ros.calibrate.rig import Views, calibrate_rig  # noqa: E402
-from light3dpose_ros.geometry import Calibration  # noqa: E402
+from light3dpose_ros.calib.rig import Calibration  # noqa: E402
 
 BOARD = Board("charuco", (7, 5), 0.1, 0.075, "DICT_5X5_100")
 
@@ -90,7 +90,7 @@ def bench_lift(seed: int, frames: int) -> str:
 
     from light3dpose_ros.cli import main
     from light3dpose_ros.eval.metrics import evaluate
-    from light3dpose_ros.geometry import save_calibration
+    from light3dpose_ros.calib.ours import save_calibration
     scene, bumped, refined, _ = people_case(seed, 5, frames, trusted_first=True)
     true = Calibration({c.name: c for c in scene.cameras})
     out = []

@@ -182,7 +182,8 @@ def main() -> int:
     p.add_argument("--json", default="")
     p.add_argument("--device", default="cpu")
     args = p.parse_args()
-    from light3dpose_ros.geometry import load_calibration, save_calibration
+    from light3dpose_ros.calib.load import load_calibration
+    from light3dpose_ros.calib.ours import save_calibration
     calib = load_calibration(DATA / "camera_parameters.json").subset(CAMERAS)
     cams = [calib.cameras[n] for n in CAMERAS]
     print(machine_line())

@@ -92,7 +92,7 @@ def default_model() -> str:
 def in_process(args: argparse.Namespace, views: int, backend: str) -> dict[str, Any]:
     from light3dpose_ros.config import EstimatorConfig
     from light3dpose_ros.estimator import Estimator
-    from light3dpose_ros.geometry import load_calibration
+    from light3dpose_ros.calib.load import load_calibration
     calib = load_calibration(CALIB)
     names = camera_names(views)
     cfg = EstimatorConfig(device=args.device, precision=args.precision, model=args.model,

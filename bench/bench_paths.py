@@ -112,7 +112,7 @@ def main() -> int:
     p.add_argument("--json", default="")
     p.add_argument("--device", default="cpu")
     args = p.parse_args()
-    from light3dpose_ros.geometry import load_calibration
+    from light3dpose_ros.calib.load import load_calibration
     calib = load_calibration(DATA / "camera_parameters.json")
     w, h = map(int, args.size.split("x"))
     frames = [{c: cv2.resize(cv2.imread(str(DATA / c / f"{c}_{f}.jpg")), (w, h),

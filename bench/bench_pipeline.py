@@ -110,7 +110,7 @@ def main() -> int:
     print(machine_line())
     from light3dpose_ros.config import EstimatorConfig
     from light3dpose_ros.estimator import Estimator
-    from light3dpose_ros.geometry import load_calibration
+    from light3dpose_ros.calib.load import load_calibration
     calib = load_calibration(DATA / "camera_parameters.json")
     names = CAMERAS[:args.views]
     size = tuple(int(x) for x in args.size.split("x"))

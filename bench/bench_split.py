@@ -27,7 +27,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from light3dpose_ros.config import EstimatorConfig  # noqa: E402
-from light3dpose_ros.geometry import load_calibration  # noqa: E402
+from light3dpose_ros.calib.load import load_calibration  # noqa: E402
 from light3dpose_ros.split.mapcodec import MapCodec, decode, max_abs_error  # noqa: E402
 
 DEMO = REPO.parent / "shared" / "data" / "panoptic_demo"

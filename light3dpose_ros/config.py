@@ -15,6 +15,8 @@ from typing import Any, TypeVar, overload
 
 import yaml
 
+from .textfiles import load_yaml_unique
+
 T = TypeVar("T")
 
 
@@ -234,7 +236,7 @@ def load_yaml(path: str | Path) -> dict:
     not UTF-8, a folder)."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = load_yaml_unique(path.read_text())
     except FileNotFoundError as exc:
         raise ConfigError(f"{path}: config file not found") from exc
     except yaml.YAMLError as exc:

@@ -99,7 +99,7 @@ def demo_dir() -> Path:
 @pytest.fixture(scope="session")
 def calib(demo_dir: Path) -> Any:
     """The demo rig's calibration (5 HD cameras, world metres, z up)."""
-    from light3dpose_ros.geometry import load_calibration
+    from light3dpose_ros.calib.load import load_calibration
     return load_calibration(demo_dir / "camera_parameters.json")
 
 

@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1] / PKG
 
 # Layers from the bottom up; a module imports only its own layer and the ones below.
 LAYERS: dict[str, tuple[str, ...]] = {
-    "base": ("types", "layout", "geometry", "calib_formats", "config", "outfiles", "interrupts",
+    "base": ("types", "layout", "geometry", "calib", "textfiles", "config", "outfiles", "interrupts",
              "models"),
     "method": ("model", "decode", "synth", "split"),
     "inference": ("views2d", "runtime", "estimator", "sync", "tracker", "node_core", "media"),

@@ -18,7 +18,9 @@ from light3dpose_ros.bags.topics import find_camera_topics
 from light3dpose_ros.bags.types import (CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, SKELETON_ARRAY,
                                         deserialize, stamp_ns)
 from light3dpose_ros.bags.writer import BagWriteError, BagWriter
-from light3dpose_ros.geometry import Calibration, load_calibration, look_at
+from light3dpose_ros.calib.load import load_calibration
+from light3dpose_ros.calib.rig import Calibration
+from light3dpose_ros.geometry import look_at
 from light3dpose_ros.layout import person_color
 from light3dpose_ros.ros.markers import skeletons_from_array
 from light3dpose_ros.types import Skeleton3D
@@ -250,7 +252,7 @@ def test_the_estimator_centres_the_grid_on_the_calibrations_space():
     """What replay and the nodes do: Estimator(..., space=calibration.space)."""
     from light3dpose_ros.config import EstimatorConfig
     from light3dpose_ros.estimator import Estimator, EstimatorError
-    from light3dpose_ros.geometry import Space
+    from light3dpose_ros.calib.rig import Space
     cfg = EstimatorConfig(model="identity")
     assert Estimator(cfg, {}, space=None).grid.shape == (32, 32, 16)
     est = Estimator(cfg, {}, space=Space((1.0, 2.0, 1.0), (4.0, 4.0, 2.0)))

@@ -10,9 +10,11 @@ import numpy as np
 import pytest
 import yaml
 
+from light3dpose_ros.calib.load import load_calibration
+from light3dpose_ros.calib.rig import CalibrationError
+from light3dpose_ros.calib.world import parse_up, up_rotation
+from light3dpose_ros.geometry import look_at
 from light3dpose_ros.tools import convert_calib as calib_tool
-from light3dpose_ros.calib_formats import parse_up, up_rotation
-from light3dpose_ros.geometry import CalibrationError, load_calibration, look_at
 
 RNG = np.random.default_rng(7)
 POINTS = RNG.uniform([-1.5, -1.5, 0.0], [1.5, 1.5, 2.0], size=(50, 3))   # z-up world, metres

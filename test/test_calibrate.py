@@ -16,7 +16,10 @@ from light3dpose_ros.calibrate.render import (BoardScene, board_rig, board_scene
                                                walkers_scene)
 from light3dpose_ros.calibrate.rig import RigError, Views, calibrate_rig
 from light3dpose_ros.cli import main
-from light3dpose_ros.geometry import Calibration, Camera, load_calibration, look_at, save_calibration
+from light3dpose_ros.calib.load import load_calibration
+from light3dpose_ros.calib.ours import save_calibration
+from light3dpose_ros.calib.rig import Calibration
+from light3dpose_ros.geometry import Camera, look_at
 
 BOARD = Board("charuco", (7, 5), 0.1, 0.075, "DICT_5X5_100")
 BOARD_ARGS = ["--squares", "7x5", "--square-size", "0.1", "--marker-size", "0.075"]

@@ -15,7 +15,9 @@ from test_fuzz import CAMS, READS_OF, SAMPLES
 from light3dpose_ros.bags.make_bag import BagOptions, make_bag
 from light3dpose_ros.bags.reader import BagError, BagReader
 from light3dpose_ros.cli import main
-from light3dpose_ros.geometry import CalibrationError, load_calibration, save_calibration
+from light3dpose_ros.calib.load import load_calibration
+from light3dpose_ros.calib.ours import save_calibration
+from light3dpose_ros.calib.rig import CalibrationError
 
 DAMAGES = ("truncated", "flipped", "empty", "magic", "wrong_format")
 MAGIC = {".mcap": b"\x89MCAP0\r\n", ".db3": b"SQLite format 3\x00", ".yaml": b"%YAML 1.2\n",
@@ -115,7 +117,7 @@ def test_damaged_calibration_is_one_line_rc_2(tmp_path, capsys, name, how):
 
 @pytest.fixture(scope="module")
 def lift_setup(tmp_path_factory) -> tuple[Path, Path]:
-    from light3dpose_ros.geometry import Calibration
+    from light3dpose_ros.calib.rig import Calibration
     from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet, save_checkpoint
     tmp = tmp_path_factory.mktemp("lift")
     save_calibration(Calibration(dict(CAMS)), tmp / "cams.yaml")

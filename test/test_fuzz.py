@@ -22,8 +22,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from light3dpose_ros.bags.types import typestore
-from light3dpose_ros.geometry import (Calibration, CalibrationError, Camera, look_at,
-                                      load_calibration, save_calibration)
+from light3dpose_ros.calib.load import load_calibration
+from light3dpose_ros.calib.ours import save_calibration
+from light3dpose_ros.calib.rig import Calibration, CalibrationError
+from light3dpose_ros.geometry import Camera, look_at
 from light3dpose_ros.tools.lift import LineError, parse_line
 from light3dpose_ros.ros.convert import (ConvertError, camera_from_info, compressed_to_bgr,
                                          image_to_bgr)

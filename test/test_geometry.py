@@ -10,9 +10,11 @@ import pytest
 import torch
 import yaml
 
-from light3dpose_ros.geometry import (PANOPTIC_TO_WORLD, Calibration, Camera, CalibrationError,
-                                      CameraError, load_calibration, look_at, project_torch,
-                                      save_calibration, triangulate)
+from light3dpose_ros.calib.load import load_calibration
+from light3dpose_ros.calib.ours import save_calibration
+from light3dpose_ros.calib.panoptic import PANOPTIC_TO_WORLD
+from light3dpose_ros.calib.rig import Calibration, CalibrationError
+from light3dpose_ros.geometry import Camera, CameraError, look_at, project_torch, triangulate
 
 from conftest import DEMO_CAMERAS
 

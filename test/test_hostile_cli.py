@@ -233,7 +233,8 @@ def test_replay_into_the_bags_own_files_refuses_every_alias(tmp_path, capsys):
     import os
 
     from light3dpose_ros.bags.make_bag import BagOptions, make_bag
-    from light3dpose_ros.geometry import load_calibration, save_calibration
+    from light3dpose_ros.calib.load import load_calibration
+    from light3dpose_ros.calib.ours import save_calibration
     bag = tmp_path / "bag"
     calib, _ = make_bag(DEMO, bag, load_calibration(DEMO / "camera_parameters.json"),
                         ["00_03", "00_06"], BagOptions(scale=0.1, max_frames=1))
@@ -338,7 +339,8 @@ def test_sigterm_in_replay_is_one_line_rc_143_and_leaves_no_temporary(tmp_path):
     import subprocess
 
     from light3dpose_ros.bags.make_bag import BagOptions, make_bag
-    from light3dpose_ros.geometry import load_calibration, save_calibration
+    from light3dpose_ros.calib.load import load_calibration
+    from light3dpose_ros.calib.ours import save_calibration
     from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet, save_checkpoint
     images = tmp_path / "images"           # 40 frames of 2 cameras: replay runs for a while
     for cam in ("00_03", "00_06"):

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from light3dpose_ros.cli import main
-from light3dpose_ros.geometry import Calibration, Camera, Space, look_at, save_calibration
+from light3dpose_ros.calib.ours import save_calibration
+from light3dpose_ros.calib.rig import Calibration, Space
+from light3dpose_ros.geometry import Camera, look_at
 from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet, save_checkpoint
 from light3dpose_ros.synth.poses import place, sample_pose
 

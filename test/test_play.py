@@ -188,7 +188,7 @@ def test_the_node_answers_the_played_sample_bag(listener, tmp_path, ros_domain):
 def test_play_of_a_truncated_bag_publishes_what_is_left_and_says_where_it_stopped(tmp_path,
                                                                                   ros_domain):
     from light3dpose_ros.bags.make_bag import BagOptions, make_bag
-    from light3dpose_ros.geometry import load_calibration
+    from light3dpose_ros.calib.load import load_calibration
     data = DEMO
     if not data.is_dir():
         pytest.skip(f"real demo data not found at {data}")

@@ -11,7 +11,7 @@ from light3dpose_ros.bags.replay import ReplayOptions, replay
 from light3dpose_ros.bags.types import IMAGE_TYPES, deserialize, serialize, stamp_ns, time_msg
 from light3dpose_ros.bags.writer import BagWriter
 from light3dpose_ros.config import Config
-from light3dpose_ros.geometry import load_calibration
+from light3dpose_ros.calib.load import load_calibration
 from light3dpose_ros.sync import ApproximateTimeSynchronizer
 
 S = 1_000_000_000

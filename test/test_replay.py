@@ -17,7 +17,8 @@ from light3dpose_ros.bags.replay import ReplayOptions, replay
 from light3dpose_ros.bags.types import IMAGE_TYPES, deserialize, stamp_ns
 from light3dpose_ros.cli import main
 from light3dpose_ros.config import Config
-from light3dpose_ros.geometry import load_calibration, save_calibration
+from light3dpose_ros.calib.load import load_calibration
+from light3dpose_ros.calib.ours import save_calibration
 
 pytestmark = pytest.mark.slow
 

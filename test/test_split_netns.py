@@ -450,7 +450,7 @@ def test_fusion_node_rejects_bad_maps_and_goes_on(tmp_path, ros_domain):
     from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from sensor_msgs.msg import CameraInfo, CompressedImage
 
-    from light3dpose_ros.geometry import load_calibration
+    from light3dpose_ros.calib.load import load_calibration
     domain = ros_domain
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))
@@ -549,7 +549,7 @@ def cameras_main(options: dict) -> None:
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import CameraInfo, CompressedImage
 
-    from light3dpose_ros.geometry import load_calibration
+    from light3dpose_ros.calib.load import load_calibration
     from light3dpose_ros.ros.convert import bgr_to_compressed, camera_to_info, ns_to_stamp
     from light3dpose_ros.ros.node import default_namespace
 

@@ -124,7 +124,7 @@ def test_named_grids() -> None:
 
 def test_grid_for_space_takes_overrides_then_the_space_then_the_grid() -> None:
     from light3dpose_ros.config import GridConfig
-    from light3dpose_ros.geometry import Space
+    from light3dpose_ros.calib.rig import Space
     from light3dpose_ros.model.voxels import grid_for_space
     grid = GridConfig()
     assert grid_for_space(grid, None) == grid

@@ -17,7 +17,7 @@ from light3dpose_ros.bags.make_bag import BagOptions, make_bag
 from light3dpose_ros.bags.replay import ReplayOptions, replay
 from light3dpose_ros.cli import main
 from light3dpose_ros.config import Config
-from light3dpose_ros.geometry import load_calibration
+from light3dpose_ros.calib.load import load_calibration
 from light3dpose_ros.layout import CMU14_JOINTS
 from light3dpose_ros.media.video import open_videos
 from light3dpose_ros.standalone.outputs import OutputOptions, Outputs

@@ -21,7 +21,10 @@ from typing import Any, Sequence
 import cv2
 import numpy as np
 
-from ..geometry import Calibration, CalibrationError, Camera, load_calibration, save_calibration
+from ..calib.load import load_calibration
+from ..calib.ours import save_calibration
+from ..calib.rig import Calibration, CalibrationError
+from ..geometry import Camera
 from ..outfiles import SameFileError, refuse_same
 from .types import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, header, typestore
 from .writer import STORAGES, BagWriteError, BagWriter

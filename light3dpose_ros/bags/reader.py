@@ -15,6 +15,7 @@ from typing import Any, BinaryIO, Iterable, Iterator
 import yaml
 from rosbags.rosbag2 import Reader
 
+from ..textfiles import load_yaml_unique
 from .types import register_msgdef
 
 LOG = logging.getLogger(__name__)
@@ -69,7 +70,7 @@ def _storage_files(path: Path) -> tuple[Path, list[Path], bool]:
     if meta.is_file():
         files: list[Path] = []
         try:
-            info = (yaml.safe_load(meta.read_text()) or {}).get("rosbag2_bagfile_information", {})
+            info = (load_yaml_unique(meta.read_text()) or {}).get("rosbag2_bagfile_information", {})
             files = [path / p for p in info.get("relative_file_paths", [])]
         except (yaml.YAMLError, AttributeError):
             pass

@@ -23,7 +23,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..config import BACKENDS, Config, ConfigError, load_config
-from ..geometry import Calibration, CalibrationError, Camera, load_calibration
+from ..calib.load import load_calibration
+from ..calib.rig import Calibration, CalibrationError
+from ..geometry import Camera
 from ..node_core import NODE_NAME, WARN_INTERVAL, WORLD_FRAME, Warnings
 from ..outfiles import SameFileError, refuse_same
 from ..types import Skeleton3D

@@ -5,7 +5,7 @@ import re
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
-from ..geometry import Calibration
+from ..calib.rig import Calibration
 from .reader import BagError
 from .types import CAMERA_INFO, IMAGE, IMAGE_TYPES
 

@@ -165,15 +165,17 @@ def _load_intrinsics(files: list[str], cameras: list[str]) -> dict[str, Camera]:
     """Intrinsics by camera from our YAML (or any calibration) or ROS camera_info YAMLs."""
     import yaml
 
-    from ..calib_formats import is_camera_info_yaml, load_camera_info_yaml
-    from ..geometry import CalibrationError, load_calibration
+    from ..calib.camera_info import is_camera_info_yaml, load_camera_info_yaml
+    from ..calib.load import load_calibration
+    from ..calib.rig import CalibrationError
+    from ..textfiles import load_yaml_unique
     out: dict[str, Camera] = {}
     for f in files:
         path = Path(f)
         data: Any = None
         if path.suffix.lower() in (".yaml", ".yml") and path.is_file():
             try:
-                data = yaml.safe_load(path.read_text())
+                data = load_yaml_unique(path.read_text())
             except yaml.YAMLError:
                 data = None
         if is_camera_info_yaml(data):
@@ -193,7 +195,7 @@ def _load_intrinsics(files: list[str], cameras: list[str]) -> dict[str, Camera]:
 
 
 def _calibrate_board(args: argparse.Namespace) -> int:
-    from ..geometry import save_calibration
+    from ..calib.ours import save_calibration
     from .rig import Views, calibrate_rig, format_report
     from .sources import scan_bag, scan_folders
 

@@ -25,7 +25,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..geometry import Calibration, Camera, distort_and_apply_k, triangulate
+from ..calib.rig import Calibration
+from ..geometry import Camera, distort_and_apply_k, triangulate
 from .lm import Pattern, robust_lm
 from .rig import rodrigues, rotvec
 
@@ -483,7 +484,8 @@ def _subpixel(heat: np.ndarray, uv: np.ndarray) -> np.ndarray:
 
 
 def run_people(args: argparse.Namespace) -> int:
-    from ..geometry import load_calibration, save_calibration
+    from ..calib.load import load_calibration
+    from ..calib.ours import save_calibration
     from ..outfiles import refuse_same
     refuse_same(args.output, [p for p in (args.cameras, args.detections, args.bag) if p], "-o")
     calib = load_calibration(args.cameras)

@@ -29,7 +29,8 @@ from functools import partial
 import cv2
 import numpy as np
 
-from ..geometry import Calibration, Camera
+from ..calib.rig import Calibration
+from ..geometry import Camera
 from .board import Board, Detection
 from .lm import Pattern, robust_lm
 

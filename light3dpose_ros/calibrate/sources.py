@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 if TYPE_CHECKING:
-    from ..geometry import Calibration
+    from ..calib.rig import Calibration
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
 SYNC_SLOP_S = 0.02          # images of one instant: stamps within 20 ms

@@ -27,6 +27,7 @@ import numpy as np
 
 from ..config import BACKENDS
 from ..outfiles import write_text_atomic
+from ..textfiles import load_json_unique
 
 PANOPTIC_VIEWS = ("00_03", "00_06", "00_12", "00_13", "00_23", "00_01", "00_09", "00_16",
                   "00_20", "00_27")
@@ -132,12 +133,12 @@ def synthetic_benchmark(est: Any, views: Sequence[int], samples: int, seed: int,
 
 def panoptic_frames(data: Path, count: int) -> list[tuple[str, int, np.ndarray]]:
     """(sequence, frame, GT (P, 14, 3) world metres, NaN = missing) spread over the sequences."""
-    from ..geometry import PANOPTIC_TO_WORLD
+    from ..calib.panoptic import PANOPTIC_TO_WORLD
     from ..layout import to_cmu14
     out = []
     for seq_dir in sorted((data / "panoptic_band_gt").glob("*")):
         for f in sorted((seq_dir / "hdPose3d_stage1_coco19").glob("body3DScene_*.json")):
-            bodies = json.loads(f.read_text()).get("bodies", [])
+            bodies = load_json_unique(f.read_text()).get("bodies", [])
             people = []
             for b in bodies:
                 j = np.asarray(b["joints19"], dtype=np.float64).reshape(19, 4)
@@ -154,7 +155,7 @@ def panoptic_frames(data: Path, count: int) -> list[tuple[str, int, np.ndarray]]
 def panoptic_benchmark(est: Any, views: Sequence[int], data: Path, frames: int, seed: int,
                        noise: Any) -> dict[int, dict]:
     """Metrics per number of views on the real Panoptic poses through the real HD cameras."""
-    from ..geometry import load_calibration
+    from ..calib.load import load_calibration
     from .metrics import evaluate
     from ..synth.scenes import render_sample
     views = [v for v in views if v <= len(PANOPTIC_VIEWS)]
@@ -202,7 +203,7 @@ def write_plot(path: Path, curves: dict[str, dict[int, dict]]) -> Path:
 def curves_from_json(path: Path) -> dict[str, dict[int, dict]]:
     """The per-benchmark results of a `--json` file, keyed by number of views."""
     try:
-        results = json.loads(path.read_text())["results"]
+        results = load_json_unique(path.read_text())["results"]
         curves = {name: {int(v): r for v, r in c.items()} for name, c in results.items()}
         for r in (r for c in curves.values() for r in c.values()):
             if not all(isinstance(m[k], (int, float)) for m in (r, r["oracle"])

@@ -14,6 +14,7 @@ from typing import Any, Sequence
 import numpy as np
 import torch
 
+from ..calib.rig import check_space_center, check_space_size
 from ..config import GridConfig
 
 
@@ -92,8 +93,6 @@ PAPER_GRID = VoxelGrid((64, 64, 32), 0.075, (0.0, 0.0, 1.2))
 """The paper's quantization: 64 x 64 x 32 voxels of 7.5 cm (4.8 x 4.8 x 2.4 m)."""
 
 
-MAX_SPACE_SIZE = 1000.0
-"""Metres per side of a detection space: larger is a units mistake (mm for m), not a rig."""
 MAX_VOXELS = 1 << 26
 """Voxels of one grid (67 M, some GB of features): beyond that no machine runs the network."""
 
@@ -108,11 +107,9 @@ def grid_for_space(grid: GridConfig, space: Any = None, center: Sequence[float] 
     space=...)`); ValueError for a centre or sizes out of range."""
     center = center or (space.center if space is not None else grid.center)
     size = size or (space.size if space is not None else None)
-    if len(center) != 3 or not all(math.isfinite(c) for c in center):
-        raise ValueError(f"space center: expected 3 finite numbers (metres), got {list(center)}")
-    if size is not None and (len(size) != 3 or not all(0 < x <= MAX_SPACE_SIZE for x in size)):
-        raise ValueError(f"space size: expected 3 numbers in (0, {MAX_SPACE_SIZE:g}] metres, "
-                         f"got {list(size)}")
+    check_space_center(center)
+    if size is not None:
+        check_space_size(size)
     shape = grid.shape
     if size is not None:
         nx, ny, nz = (int(step * np.ceil(x / grid.voxel_size / step)) for x in size)

@@ -22,7 +22,9 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from visualization_msgs.msg import MarkerArray
 
 from ..config import ConfigError
-from ..geometry import CalibrationError, Camera, load_calibration
+from ..calib.load import load_calibration
+from ..calib.rig import CalibrationError
+from ..geometry import Camera
 from ..node_core import NODE_NAME, NodeCore
 from .convert import (ConvertError, camera_from_info, compressed_to_bgr, image_to_bgr,
                       intrinsics_disagreement)

@@ -31,7 +31,8 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
-from ..geometry import Camera, load_calibration
+from ..calib.load import load_calibration
+from ..geometry import Camera
 from .convert import bgr_to_image, camera_to_info, ns_to_stamp
 from .node import default_namespace
 

@@ -9,7 +9,8 @@ from typing import Any, Iterator, Mapping
 from contextlib import contextmanager
 
 from ..config import BACKENDS, Config, load_config
-from ..geometry import Calibration, CalibrationError, Camera
+from ..calib.rig import Calibration, CalibrationError
+from ..geometry import Camera
 from ..mocap.series import AXES, UNITS
 from ..node_core import WORLD_FRAME
 from .outputs import OutputOptions

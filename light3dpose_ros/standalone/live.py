@@ -24,7 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ..geometry import CalibrationError, load_calibration
+from ..calib.load import load_calibration
+from ..calib.rig import CalibrationError
 from ..media.grab import Grabber, SourceSpec, parse_source
 from ..media.video import MediaError, VideoFile, parse_assignments
 from ..node_core import Job, NodeCore, Stage, TrackerTimeout, stage_threads, torch_threads

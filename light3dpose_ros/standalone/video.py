@@ -22,7 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterator, Mapping
 
-from ..geometry import Calibration, CalibrationError, load_calibration
+from ..calib.load import load_calibration
+from ..calib.rig import Calibration, CalibrationError
 from ..media.video import MediaError, VideoFile, merged, open_videos, parse_assignments, \
     videos_in
 from ..sync import ApproximateTimeSynchronizer, SyncSet

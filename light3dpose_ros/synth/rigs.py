@@ -13,7 +13,8 @@ from typing import Final, Sequence
 
 import numpy as np
 
-from ..geometry import Camera, load_calibration, look_at
+from ..calib.load import load_calibration
+from ..geometry import Camera, look_at
 
 IMAGE_SIZES: Final[tuple[tuple[int, int], ...]] = (
     (1920, 1080), (1280, 720), (640, 480), (1280, 1024), (1024, 768), (640, 360), (1080, 1920))

@@ -4,8 +4,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..calib_formats import UNITS
-from ..geometry import CalibrationError, load_calibration, save_calibration
+from ..calib.world import UNITS
+from ..calib.load import load_calibration
+from ..calib.ours import save_calibration
+from ..calib.rig import CalibrationError
 from ..outfiles import SameFileError, refuse_same
 
 

@@ -43,6 +43,7 @@ import numpy as np
 
 from ..config import BACKENDS, SPEEDS
 from ..layout import LAYOUT_SIZES, LayoutError, to_cmu14
+from ..textfiles import load_json_unique
 
 LIFT_LAYOUTS = ("coco18", "coco17", "body25", "cmu14")
 
@@ -104,7 +105,7 @@ def parse_line(text: str, cameras: dict[str, Any], min_score: float,
     Joints that are non-finite, absurdly far or below `min_score` count as missing; `ignored`
     (if given) adds up how many of each kind (JOINT_KINDS, and "people with no joint")."""
     try:
-        obj = json.loads(text)
+        obj = load_json_unique(text)
     except json.JSONDecodeError as exc:
         if exc.pos >= len(text.rstrip()):
             raise LineError(f"not valid JSON: the line ends early (cut short?) at column "
@@ -206,14 +207,11 @@ def build_estimator(args: argparse.Namespace, calib: Any) -> Any:
     cfg.backend = args.backend or cfg.backend
     cfg.speed = args.speed or cfg.speed
     cfg.tracker.enabled = cfg.tracker.enabled and not args.no_track
-    from ..model.voxels import MAX_SPACE_SIZE
-    if args.space_center is not None and not all(math.isfinite(c) for c in args.space_center):
-        raise ValueError(f"--space-center: expected 3 finite numbers (metres), got "
-                         f"{args.space_center}")
-    if args.space_size is not None and not all(0 < x <= MAX_SPACE_SIZE
-                                               for x in args.space_size):
-        raise ValueError(f"--space-size: expected 3 numbers in (0, {MAX_SPACE_SIZE:g}] metres, "
-                         f"got {args.space_size}")
+    from ..calib.rig import check_space_center, check_space_size
+    if args.space_center is not None:
+        check_space_center(args.space_center, "--space-center")
+    if args.space_size is not None:
+        check_space_size(args.space_size, "--space-size")
     if not 0 <= args.min_score < math.inf:
         raise ValueError(f"--min-score: expected a finite number >= 0, got {args.min_score}")
     try:
@@ -317,7 +315,8 @@ class AllMalformed(ValueError):
 
 def run(args: argparse.Namespace) -> int:
     from ..config import ConfigError
-    from ..geometry import CalibrationError, load_calibration
+    from ..calib.load import load_calibration
+    from ..calib.rig import CalibrationError
     from ..interrupts import stop_rc, stop_words
     from ..model.volumetric import CheckpointError
     from ..outfiles import SameFileError, refuse_same
