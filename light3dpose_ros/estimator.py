@@ -282,12 +282,7 @@ class Estimator:
                 raise EstimatorError(
                     f"camera {name!r}: image {width}x{height} is not a uniform rescale of the "
                     f"calibrated {cam.width}x{cam.height} (publish CameraInfo for this size)")
-            K = cam.K.copy()
-            K[0] *= sx
-            K[1] *= sy
-            K[0, 2] = (cam.K[0, 2] + 0.5) * sx - 0.5        # pixel centres at integers
-            K[1, 2] = (cam.K[1, 2] + 0.5) * sy - 0.5
-            self._scaled[key] = cam.with_intrinsics(K, cam.dist, width, height)
+            self._scaled[key] = cam.scaled(width, height)
             LOG.info("camera %s: %dx%d images, intrinsics scaled from the calibrated %dx%d",
                      name, width, height, cam.width, cam.height)
         return self._scaled[key]

@@ -155,6 +155,19 @@ class Camera:
         """The same pose with other intrinsics (checked like any camera)."""
         return Camera(self.name, K, dist, self.R, self.t, width, height)
 
+    def scaled(self, width: int, height: int) -> "Camera":
+        """This camera for its images resized to width x height: fx, skew and cx scale with the
+        width, fy and cy with the height, pixel centres at integers (u' = (u + 0.5) s - 0.5).
+        Distortion and pose stay (they act on normalized coordinates). Whether the resize is
+        uniform is the caller's judgement."""
+        sx, sy = width / self.width, height / self.height
+        K = self.K.copy()
+        K[0] *= sx
+        K[1] *= sy
+        K[0, 2] = (self.K[0, 2] + 0.5) * sx - 0.5
+        K[1, 2] = (self.K[1, 2] + 0.5) * sy - 0.5
+        return self.with_intrinsics(K, self.dist, width, height)
+
     # --- derived ------------------------------------------------------------------------------
     @property
     def center(self) -> np.ndarray:

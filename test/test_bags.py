@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from light3dpose_ros.bags.contact_sheet import contact_sheet, draw_skeletons
-from light3dpose_ros.bags.make_bag import BagOptions, camera_namespace, make_bag, scale_camera
+from light3dpose_ros.bags.make_bag import BagOptions, camera_namespace, make_bag
 from light3dpose_ros.bags.outputs import ResultTopics
 from light3dpose_ros.bags.reader import BagError, BagReader
 from light3dpose_ros.bags.topics import find_camera_topics
@@ -74,17 +74,6 @@ def test_make_bag_reads_back_with_stamps_frames_and_scaled_intrinsics(tmp_path, 
     jitters = [next(iter(v)) for v in offsets.values()]
     assert max(abs(j) for j in jitters) <= 8_000_000 and len(set(jitters)) == len(CAMS)
     assert out_calib.image_topics["00_03"] == "/cam_00_03/image_raw/compressed"
-
-
-def test_scaled_camera_projects_like_the_scaled_image(calib):
-    cam = calib.cameras["00_06"]
-    small = scale_camera(cam, 384, 216)
-    pts = np.array([[0.0, 0.0, 1.0], [0.5, -0.8, 1.6], [-1.0, 0.7, 0.2]])
-    uv, ok = cam.project(pts)
-    uv_small, _ = small.project(pts)
-    assert ok.all()
-    # pixel centres at integers: u' = (u + 0.5) * s - 0.5
-    np.testing.assert_allclose(uv_small, (uv + 0.5) * 0.2 - 0.5, atol=1e-9)
 
 
 def test_sqlite3_and_single_file_mcap_hold_the_same_messages(tmp_path, demo_dir, calib):

@@ -119,6 +119,23 @@ def test_points_behind_camera_are_flagged():
     np.testing.assert_allclose(cam.center, [0, -3, 1.5], atol=1e-12)
 
 
+def test_scaled_camera_projects_like_the_resized_image():
+    """A uniform resize by s moves every pixel (centres at integers) to (u + 0.5) s - 0.5,
+    whatever the distortion and skew; the optical axis stays on the principal point."""
+    R, t = look_at([0, -3, 1.5], [0, 0, 1.0])
+    cam = Camera("c", np.array([[800, 2.0, 639.5], [0, 810, 359.5], [0, 0, 1.0]]),
+                 np.array([-0.2, 0.05, 0.001, -0.002, 0.01]), R, t, 1280, 720)
+    small = cam.scaled(320, 180)
+    assert (small.width, small.height) == (320, 180)
+    np.testing.assert_allclose(small.K, [[200, 0.5, 159.5], [0, 202.5, 89.5], [0, 0, 1]])
+    pts = np.array([[0.0, 0.0, 1.0], [0.5, -0.8, 1.6], [-1.0, 0.7, 0.2]])
+    uv, ok = cam.project(pts)
+    uv_small, _ = small.project(pts)
+    assert ok.all()
+    np.testing.assert_allclose(uv_small, (uv + 0.5) * 0.25 - 0.5, atol=1e-9)
+    np.testing.assert_array_equal(small.dist, cam.dist)
+
+
 def test_from_camera_info_and_unsupported_model():
     R, t = look_at([2, 0, 2], [0, 0, 1])
     k = [600, 0, 320, 0, 600, 240, 0, 0, 1]

@@ -47,18 +47,6 @@ def camera_topics(name: str, compressed: bool) -> tuple[str, str]:
     return image, f"/{ns}/camera_info"
 
 
-def scale_camera(cam: Camera, width: int, height: int) -> Camera:
-    """The camera for its images resized to width x height (pixel centres at integers)."""
-    sx, sy = width / cam.width, height / cam.height
-    K = cam.K.copy()
-    K[0, 0] *= sx
-    K[0, 1] *= sx
-    K[1, 1] *= sy
-    K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
-    K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
-    return cam.with_intrinsics(K, cam.dist, width, height)
-
-
 def camera_info_msg(cam: Camera, stamp_ns: int, frame_id: str) -> Any:
     """sensor_msgs/CameraInfo (rosbags type) for a calibrated camera."""
     t = typestore().types
@@ -190,7 +178,7 @@ def make_bag(images: Path, out: Path, calibration: Calibration,
                     size = (max(1, round(src.width * o.scale)),
                             max(1, round(src.height * o.scale)))
                     bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
-                camera = scale_camera(src, bgr.shape[1], bgr.shape[0])
+                camera = src.scaled(bgr.shape[1], bgr.shape[0])
                 out_cams[cam] = camera
                 stamp = stamps[k] + offsets[cam]
                 frame_id = camera_namespace(cam)

@@ -230,10 +230,7 @@ def intrinsics_disagreement(file_cam: Camera, info_cam: Camera, rel_tol: float =
         if abs(sx / sy - 1) > 0.01:
             reasons.append(f"image size {info_cam.width}x{info_cam.height} is not a uniform "
                            f"rescale of the file's {file_cam.width}x{file_cam.height}")
-        Kf[0] *= sx
-        Kf[1] *= sy
-        Kf[0, 2] = (file_cam.K[0, 2] + 0.5) * sx - 0.5
-        Kf[1, 2] = (file_cam.K[1, 2] + 0.5) * sy - 0.5
+        Kf = file_cam.scaled(info_cam.width, info_cam.height).K
     Ki = info_cam.K
     for label, i, j in (("fx", 0, 0), ("fy", 1, 1)):
         if abs(Ki[i, j] - Kf[i, j]) > rel_tol * Kf[i, j]:

@@ -32,19 +32,8 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 
 from ..calib.load import load_calibration
-from ..geometry import Camera
 from .convert import bgr_to_image, camera_to_info, ns_to_stamp
 from .node import default_namespace
-
-
-def scaled_camera(cam: Camera, width: int, height: int) -> Camera:
-    """The camera's intrinsics for a uniformly resized image (pixel centres at integers)."""
-    sx, sy = width / cam.width, height / cam.height
-    K = cam.K.copy()
-    K[0] *= sx
-    K[1] *= sy
-    K[0, 2], K[1, 2] = (cam.K[0, 2] + 0.5) * sx - 0.5, (cam.K[1, 2] + 0.5) * sy - 0.5
-    return cam.with_intrinsics(K, cam.dist, width, height)
 
 
 def bad_messages(image: np.ndarray, info: CameraInfo, stamp: int) -> tuple[list[Image], CameraInfo]:
@@ -89,7 +78,7 @@ def run(args: argparse.Namespace) -> int:
             w, h = (int(x) for x in args.size.lower().split("x"))
             img = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA)
         images[name] = img
-        cam = scaled_camera(calib.cameras[name], img.shape[1], img.shape[0])
+        cam = calib.cameras[name].scaled(img.shape[1], img.shape[0])
         infos[name] = camera_to_info(cam, 0, name)
         ns = default_namespace(name)
         pubs[name] = (node.create_publisher(Image, f"/{ns}/image_raw", qos_profile_sensor_data),

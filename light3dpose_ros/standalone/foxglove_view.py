@@ -167,7 +167,6 @@ class FoxgloveView:
 
     def _image(self, name: str, t: int, image: np.ndarray) -> None:
         from foxglove.messages import CameraCalibration, CompressedImage
-        from ..bags.make_bag import scale_camera
         h, w = image.shape[:2]
         cam = self.cameras[name]
         if w > self.image_width:
@@ -179,7 +178,7 @@ class FoxgloveView:
         self.images[name].log(CompressedImage(timestamp=_stamp(t), frame_id=name,
                                               data=buf.tobytes(), format="jpeg"), log_time=t)
         if (cam.width, cam.height) != (image.shape[1], image.shape[0]):
-            cam = scale_camera(cam, image.shape[1], image.shape[0])
+            cam = cam.scaled(image.shape[1], image.shape[0])
         K = cam.K.ravel().tolist()
         P = np.hstack([cam.K, np.zeros((3, 1))]).ravel().tolist()
         dist = [float(v) for v in np.ravel(cam.dist)]
