@@ -12,7 +12,7 @@ Two halves, so they can run in different processes:
 An image whose size differs from its camera's calibrated size by one uniform scale (a camera
 publishing at half resolution) is used with the intrinsics scaled to match; other sizes are an
 error naming the camera. Work per frame has a fixed size: voxel centres are computed once and
-camera tensors are cached per set of views (a bounded cache).
+camera tensors and the refinement's projector are cached per set of views (one bounded cache).
 """
 from __future__ import annotations
 
@@ -141,7 +141,7 @@ class Estimator:
         self.cfg = replace(self.cfg, views2d=replace(v2d, input_width=w, input_height=h,
                                                      stages=self.speed.stages))
         self._scaled: dict[tuple[str, int, int], Camera] = {}
-        self._tensors: OrderedDict[tuple, Any] = OrderedDict()   # -> CameraTensors
+        self._tensors: OrderedDict[tuple, Any] = OrderedDict()  # -> (CameraTensors, MapProjector)
         self._views2d = views2d
         self.tracker = None
         if cfg.tracker.enabled and volumetric:
@@ -320,13 +320,13 @@ class Estimator:
             paf = torch.from_numpy(np.stack([view_maps[n].pafs for n in names])[None])
             heat = heat.to(self.device, torch.float32)                 # (1, V, 14, h, w)
             paf = paf.to(self.device, torch.float32)                   # (1, V, 13, 2, h, w)
-            cams = self._camera_tensors(names, [view_maps[n] for n in names])
+            cams, project = self._camera_tensors(names, [view_maps[n] for n in names])
             with torch.inference_mode():
                 feats = view_features(heat, paf, cams.R, self.net_cfg.feature_mode)
                 volume = unproject_views(feats, cams, self._points)    # (1, C, X, Y, Z)
                 out = self._run_net(volume)                            # (1, 53, X, Y, Z)
                 people = decode(out[0], self.grid, self.cfg.decode)
-                people = refine_joints(people, heat, cams, self.cfg.decode, out[0], self.grid,
+                people = refine_joints(people, heat, project, self.cfg.decode, out[0], self.grid,
                                        paf)
         self.timing["fuse_ms"] = 1e3 * (time.perf_counter() - t0)
         if self.tracker is not None:
@@ -348,8 +348,11 @@ class Estimator:
                 return self.net(volume).float()
         return self.net(volume)
 
-    def _camera_tensors(self, names: Sequence[str], maps: Sequence[ViewMaps]) -> Any:
-        """The views' CameraTensors (model/unproject.stack_cameras), cached per view set."""
+    def _camera_tensors(self, names: Sequence[str], maps: Sequence[ViewMaps]) -> tuple[Any, Any]:
+        """The views' CameraTensors (model/unproject.stack_cameras) and their MapProjector (the
+        refinement's constants), cached per view set by the cameras' values: the one cache of
+        camera constants (a node's cameras rarely change)."""
+        from .decode.sampling import MapProjector
         from .model.unproject import stack_cameras
         key = tuple((n, m.camera.K.tobytes(), m.camera.dist.tobytes(), m.camera.R.tobytes(),
                      m.camera.t.tobytes(), m.camera.width, m.camera.height,
@@ -358,8 +361,9 @@ class Estimator:
         if hit is not None:
             self._tensors.move_to_end(key)
             return hit
-        out = stack_cameras([m.camera for m in maps], [m.map_to_image for m in maps],
-                            self.device, torch.float32)
+        cams = stack_cameras([m.camera for m in maps], [m.map_to_image for m in maps],
+                             self.device, torch.float32)
+        out = (cams, MapProjector(cams))
         self._tensors[key] = out
         while len(self._tensors) > _CAMERA_CACHE:
             self._tensors.popitem(last=False)

@@ -22,6 +22,16 @@ except ImportError:  # pragma: no cover
 
 SUPPORTED_DISTORTION_MODELS = ("plumb_bob", "none", "")
 
+# The visibility rule, the same for numpy and torch code (projection, unprojection, refinement):
+# a point is seen by a camera when it is in front (depth > MIN_DEPTH), within the distortion
+# trust radius (normalized r^2 <= R2_LIMIT_FACTOR x the image corners' r^2: beyond it the
+# plumb_bob polynomial can fold far points back into the image) and its pixel is inside the
+# image ([-0.5, W - 0.5] x [-0.5, H - 0.5], pixel centres at integers).
+MIN_DEPTH = 1e-6
+"""Camera depth (metres) beyond which a point is in front of the camera."""
+R2_LIMIT_FACTOR = 1.5 ** 2
+"""The distortion model is trusted up to this factor times the image corners' radius^2."""
+
 
 class CameraError(ValueError):
     """Invalid camera parameters."""
@@ -188,7 +198,7 @@ class Camera:
         corners = np.array([[0, 0, 1], [self.width, 0, 1], [0, self.height, 1],
                             [self.width, self.height, 1]], dtype=np.float64)
         norm = (np.linalg.inv(self.K) @ corners.T).T
-        return float(1.5 ** 2 * np.max(norm[:, 0] ** 2 + norm[:, 1] ** 2))
+        return float(R2_LIMIT_FACTOR * np.max(norm[:, 0] ** 2 + norm[:, 1] ** 2))
 
     # --- projection ---------------------------------------------------------------------------
     def to_camera(self, points: np.ndarray) -> np.ndarray:
@@ -199,11 +209,11 @@ class Camera:
         """Project world points (N, 3) to pixels (N, 2); also returns `in_front` (N,) bool.
 
         Matches cv2.projectPoints (with distortion) for points in front of the camera. Points
-        behind it (z <= 0) get NaN pixels and in_front = False.
+        behind it (`in_front`: depth <= MIN_DEPTH) get NaN pixels and in_front = False.
         """
         pc = self.to_camera(points)
         z = pc[:, 2]
-        in_front = z > 1e-9
+        in_front = z > MIN_DEPTH
         with np.errstate(divide="ignore", invalid="ignore"):
             uv = distort_and_apply_k(pc[:, :2] / z[:, None], self.K, self.dist)
         uv[~in_front] = np.nan
@@ -211,14 +221,7 @@ class Camera:
 
     def in_image(self, uv: np.ndarray) -> np.ndarray:
         """True for pixels (N, 2) inside the image (pixel centres at integers, OpenCV style)."""
-        return ((uv[:, 0] >= -0.5) & (uv[:, 0] <= self.width - 0.5)
-                & (uv[:, 1] >= -0.5) & (uv[:, 1] <= self.height - 0.5))
-
-    def tensors(self, device: Any = "cpu", dtype: Any = None) -> dict[str, "torch.Tensor"]:
-        """K, dist, R, t as torch tensors (float32 unless dtype given), for project_torch."""
-        dtype = dtype or torch.float32
-        return {k: torch.as_tensor(getattr(self, k), dtype=dtype, device=device)
-                for k in ("K", "dist", "R", "t")}
+        return in_image(uv[:, 0], uv[:, 1], self.width, self.height)
 
 
 _UNDISTORT_CRITERIA = (3, 100, 1e-12)   # cv2.TERM_CRITERIA_COUNT | EPS, iterations, epsilon
@@ -257,17 +260,52 @@ def triangulate(cameras: Sequence[Camera], uv: np.ndarray, valid: np.ndarray) ->
     return out
 
 
+# --- the projection rule, numpy and torch side by side ------------------------------------------
+# plumb_bob, in_front, in_image take numpy arrays and torch tensors alike (the same arithmetic
+# in the same order, so both give the same numbers); the r2 limit has one function per library.
+def plumb_bob(x: Any, y: Any, k1: Any, k2: Any, p1: Any, p2: Any, k3: Any, *,
+              radial: bool = True, tangential: bool = True) -> tuple[Any, Any, Any]:
+    """OpenCV plumb_bob distortion of normalized coordinates x, y (numpy or torch, broadcasting
+    with the coefficients) -> (xd, yd, r2). `radial` / `tangential` False skip terms whose
+    coefficients are all zero (the result is the same for finite points)."""
+    r2 = x * x + y * y
+    if radial:
+        scale = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        xd, yd = x * scale, y * scale
+    else:
+        xd, yd = x, y
+    if tangential:
+        xd = xd + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = yd + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    return xd, yd, r2
+
+
+def in_front(z: Any) -> Any:
+    """Camera depths (numpy or torch) -> True where the point is in front of the camera."""
+    return z > MIN_DEPTH
+
+
+def in_image(u: Any, v: Any, width: Any, height: Any) -> Any:
+    """Pixels (numpy or torch) -> True inside a width x height image (centres at integers)."""
+    return (u >= -0.5) & (u <= width - 0.5) & (v >= -0.5) & (v <= height - 0.5)
+
+
 def distort_and_apply_k(xy: np.ndarray, K: np.ndarray, dist: np.ndarray) -> np.ndarray:
     """Normalized image points (N, 2) -> pixels (N, 2), OpenCV plumb_bob model."""
-    k1, k2, p1, p2, k3 = dist
-    x, y = xy[:, 0], xy[:, 1]
-    r2 = x * x + y * y
-    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    xd, yd, _ = plumb_bob(xy[:, 0], xy[:, 1], *dist)
     u = K[0, 0] * xd + K[0, 1] * yd + K[0, 2]
     v = K[1, 1] * yd + K[1, 2]
     return np.stack([u, v], axis=1)
+
+
+def r2_limit_torch(K: "torch.Tensor", image_size: "torch.Tensor") -> "torch.Tensor":
+    """Camera.r2_limit for batched K (..., 3, 3) and image_size (..., 2) [width, height] -> (...)."""
+    w, h = image_size[..., 0], image_size[..., 1]
+    zeros, ones = torch.zeros_like(w), torch.ones_like(w)
+    corners = torch.stack([torch.stack([zeros, zeros, ones], -1), torch.stack([w, zeros, ones], -1),
+                           torch.stack([zeros, h, ones], -1), torch.stack([w, h, ones], -1)], -2)
+    norm = torch.einsum("...ij,...cj->...ci", torch.linalg.inv(K), corners)  # (..., 4, 3)
+    return R2_LIMIT_FACTOR * (norm[..., 0] ** 2 + norm[..., 1] ** 2).amax(-1)
 
 
 def project_torch(points: "torch.Tensor", K: "torch.Tensor", dist: "torch.Tensor",
@@ -278,18 +316,37 @@ def project_torch(points: "torch.Tensor", K: "torch.Tensor", dist: "torch.Tensor
     dims broadcast (e.g. points (1, 1, P, 3) with cameras (B, V, ...)). Returns pixels
     (..., P, 2) and camera depth z (..., P). Points with z <= 0 get non-finite pixels: mask them.
     """
+    uv, z, _ = _project_torch(points, K, dist, R, t)
+    return uv, z
+
+
+def _project_torch(points: "torch.Tensor", K: "torch.Tensor", dist: "torch.Tensor",
+                   R: "torch.Tensor", t: "torch.Tensor"
+                   ) -> tuple["torch.Tensor", "torch.Tensor", "torch.Tensor"]:
+    """project_torch, also returning the undistorted normalized radius^2 (..., P)."""
     pc = torch.einsum("...ij,...pj->...pi", R, points) + t.unsqueeze(-2)  # (..., P, 3)
     z = pc[..., 2]
     x = pc[..., 0] / z
     y = pc[..., 1] / z
-    k1, k2, p1, p2, k3 = (dist[..., i, None] for i in range(5))
-    r2 = x * x + y * y
-    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    xd, yd, r2 = plumb_bob(x, y, *(dist[..., i, None] for i in range(5)))
     u = K[..., 0, 0, None] * xd + K[..., 0, 1, None] * yd + K[..., 0, 2, None]
     v = K[..., 1, 1, None] * yd + K[..., 1, 2, None]
-    return torch.stack([u, v], dim=-1), z
+    return torch.stack([u, v], dim=-1), z, r2
+
+
+def visibility_torch(points: "torch.Tensor", K: "torch.Tensor", dist: "torch.Tensor",
+                     R: "torch.Tensor", t: "torch.Tensor", image_size: "torch.Tensor"
+                     ) -> tuple["torch.Tensor", "torch.Tensor"]:
+    """Project world points (B or 1, 1, N, 3) with cameras (B, V, ...) (image_size (B, V, 2)
+    [width, height]) -> image pixels (B, V, N, 2) and the (B, V, N) bool mask of the points
+    each view sees (the visibility rule above)."""
+    uv, z, r2 = _project_torch(points, K, dist, R, t)                 # (B, V, N, 2), (B, V, N)
+    with torch.no_grad():
+        trusted = r2 <= r2_limit_torch(K, image_size).unsqueeze(-1)
+        w = image_size[..., 0].unsqueeze(-1)
+        h = image_size[..., 1].unsqueeze(-1)
+        seen = in_front(z) & trusted & in_image(uv[..., 0], uv[..., 1], w, h)
+    return uv, seen
 
 
 def look_at(eye: ArrayLike, target: ArrayLike,

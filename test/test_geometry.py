@@ -15,6 +15,7 @@ from light3dpose_ros.calib.ours import save_calibration
 from light3dpose_ros.calib.panoptic import PANOPTIC_TO_WORLD
 from light3dpose_ros.calib.rig import Calibration, CalibrationError
 from light3dpose_ros.geometry import Camera, CameraError, look_at, project_torch, triangulate
+from light3dpose_ros.model.unproject import stack_cameras
 
 from conftest import DEMO_CAMERAS
 
@@ -74,8 +75,8 @@ def test_torch_projection_matches_numpy_batched(demo_dir):
     calib = load_calibration(demo_dir / "camera_parameters.json").subset(DEMO_CAMERAS)
     pts = _world_points(200)
     cams = list(calib.cameras.values())
-    params = {k: torch.stack([c.tensors(dtype=torch.float64)[k] for c in cams]) for k in
-              ("K", "dist", "R", "t")}
+    stacked = stack_cameras(cams, np.zeros((len(cams), 2, 3)), dtype=torch.float64)
+    params = {k: getattr(stacked, k)[0] for k in ("K", "dist", "R", "t")}
     uv, z = project_torch(torch.as_tensor(pts)[None], **params)  # (V, P, 2)
     assert uv.shape == (len(cams), 200, 2)
     for i, cam in enumerate(cams):

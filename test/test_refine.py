@@ -8,6 +8,7 @@ import torch
 
 from light3dpose_ros.config import DecodeConfig
 from light3dpose_ros.decode.refine import refine_joints
+from light3dpose_ros.decode.sampling import MapProjector
 from light3dpose_ros.model.unproject import stack_cameras
 from light3dpose_ros.types import Skeleton3D
 from light3dpose_ros.synth.poses import sample_scene
@@ -29,7 +30,7 @@ def test_perturbed_joints_return_to_the_heatmap_peaks() -> None:
     rng, gt, heat, cams = _scene(3, 2, 4)
     offset = rng.uniform(-0.08, 0.08, gt.shape)                        # up to 8 cm per axis
     people = [Skeleton3D(g + o, np.full(14, 0.9), 0.8) for g, o in zip(gt, offset)]
-    out = refine_joints(people, heat, cams, DecodeConfig())
+    out = refine_joints(people, heat, MapProjector(cams), DecodeConfig())
     before = np.linalg.norm(offset, axis=-1)
     after = np.linalg.norm(np.stack([p.joints for p in out]) - gt, axis=-1)
     assert np.median(before) > 0.05
@@ -50,7 +51,7 @@ def test_with_the_pafs_perturbed_joints_still_return_to_the_peaks() -> None:
     cams = stack_cameras(sample.cameras, sample.map_to_image)
     people = [Skeleton3D(g + rng.uniform(-0.08, 0.08, g.shape), np.full(14, 0.9), 0.8)
               for g in gt]
-    out = refine_joints(people, heat, cams, DecodeConfig(), paf=paf)
+    out = refine_joints(people, heat, MapProjector(cams), DecodeConfig(), paf=paf)
     after = np.linalg.norm(np.stack([p.joints for p in out]) - gt, axis=-1)
     assert np.median(after) < 0.01 and (after < 0.05).mean() > 0.95, np.round(100 * after, 1)
 
@@ -60,13 +61,13 @@ def test_refinement_is_off_when_disabled_and_completion_fills_a_missing_joint() 
     joints = gt[0] + 0.05
     joints[4] = np.nan                                                 # the right wrist
     person = Skeleton3D(joints, np.where(np.isfinite(joints[:, 0]), 0.9, 0.0), 0.7)
-    off = refine_joints([person], heat, cams, dataclasses.replace(DecodeConfig(), refine=False))
+    off = refine_joints([person], heat, MapProjector(cams), dataclasses.replace(DecodeConfig(), refine=False))
     assert off[0] is person
     no_fill = dataclasses.replace(DecodeConfig(), complete=False)
-    kept = refine_joints([person], heat, cams, no_fill)[0]
+    kept = refine_joints([person], heat, MapProjector(cams), no_fill)[0]
     assert np.isnan(kept.joints[4]).all() and kept.joint_scores[4] == 0.0
     assert np.linalg.norm(kept.joints[0] - gt[0, 0]) < np.linalg.norm(joints[0] - gt[0, 0])
-    filled = refine_joints([person], heat, cams, DecodeConfig())[0]
+    filled = refine_joints([person], heat, MapProjector(cams), DecodeConfig())[0]
     assert filled.extra["completed"] == 1
     assert np.linalg.norm(filled.joints[4] - gt[0, 4]) < 0.03
     assert filled.joint_scores[4] == DecodeConfig().refine_min_heat
@@ -78,7 +79,7 @@ def test_completion_does_not_take_another_persons_joint() -> None:
     joints = gt.copy()
     joints[0, 7] = np.nan
     people = [Skeleton3D(j, np.where(np.isfinite(j[:, 0]), 0.9, 0.0), 0.7) for j in joints]
-    out = refine_joints(people, heat, cams, DecodeConfig())
+    out = refine_joints(people, heat, MapProjector(cams), DecodeConfig())
     assert np.linalg.norm(out[0].joints[7] - gt[0, 7]) < 0.03
     assert np.linalg.norm(out[1].joints[7] - gt[1, 7]) < 0.03
 
@@ -87,7 +88,7 @@ def test_a_joint_seen_by_one_view_keeps_its_depth() -> None:
     """One view constrains a ray only: the joint must not slide along it."""
     _, gt, heat, cams = _scene(5, 1, 1)
     person = Skeleton3D(gt[0] + np.array([0.05, -0.04, 0.03]), np.full(14, 0.9), 0.7)
-    out = refine_joints([person], heat, cams, DecodeConfig())[0]
+    out = refine_joints([person], heat, MapProjector(cams), DecodeConfig())[0]
     np.testing.assert_array_equal(out.joints, person.joints)
     assert out.extra["refined"] == 0
 
@@ -98,10 +99,10 @@ def test_a_joint_that_would_move_beyond_the_radius_is_kept_or_dropped() -> None:
     _, gt, heat, cams = _scene(6, 1, 4)
     person = Skeleton3D(gt[0] + np.array([0.0, 0.12, 0.0]), np.full(14, 0.9), 0.7)
     tight = dataclasses.replace(DecodeConfig(), refine_radius=0.05, complete=False)
-    kept = refine_joints([person], heat, cams, dataclasses.replace(tight, refine_drop=False))[0]
+    kept = refine_joints([person], heat, MapProjector(cams), dataclasses.replace(tight, refine_drop=False))[0]
     np.testing.assert_array_equal(kept.joints, person.joints)
-    assert refine_joints([person], heat, cams, tight) == []            # no joint left
-    loose = refine_joints([person], heat, cams, DecodeConfig())[0]
+    assert refine_joints([person], heat, MapProjector(cams), tight) == []            # no joint left
+    loose = refine_joints([person], heat, MapProjector(cams), DecodeConfig())[0]
     assert np.median(np.linalg.norm(loose.joints - gt[0], axis=-1)) < 0.02
     assert loose.extra["refined"] == 14
 
@@ -120,18 +121,18 @@ def test_joints_no_view_shows_come_from_the_volume_heatmap_with_a_low_score() ->
     joints[4] = np.nan
     person = Skeleton3D(joints, np.where(np.isfinite(joints[:, 0]), 0.9, 0.0), 0.7)
     cfg = DecodeConfig()
-    without = refine_joints([person], heat, cams, cfg)[0]              # no volume given
+    without = refine_joints([person], heat, MapProjector(cams), cfg)[0]              # no volume given
     assert np.isnan(without.joints[4]).all()
-    out = refine_joints([person], heat, cams, cfg, volume, CPU_GRID)[0]
+    out = refine_joints([person], heat, MapProjector(cams), cfg, volume, CPU_GRID)[0]
     assert out.extra["from_volume"] == 1 and out.extra["completed"] == 0
     assert out.extra["volume_joints"] == [4]                 # Skeleton3D.msg's SOURCE_VOLUME
     assert np.linalg.norm(out.joints[4] - gt[0, 4]) < 0.08
     assert 0.0 < out.joint_scores[4] < cfg.refine_min_heat
-    off = refine_joints([person], heat, cams, dataclasses.replace(cfg, complete_volume=False),
+    off = refine_joints([person], heat, MapProjector(cams), dataclasses.replace(cfg, complete_volume=False),
                         volume, CPU_GRID)[0]
     assert np.isnan(off.joints[4]).all()
     # Guesses do not keep a person alive: 13 supported joints < min_joints 14 -> removed.
-    assert refine_joints([person], heat, cams, dataclasses.replace(cfg, min_joints=14),
+    assert refine_joints([person], heat, MapProjector(cams), dataclasses.replace(cfg, min_joints=14),
                          volume, CPU_GRID) == []
 
 
@@ -140,7 +141,7 @@ def test_the_volume_prior_adds_the_networks_heatmap_but_does_not_bias_a_sharp_vo
     8 clean views and a network heatmap 10 cm off, the refined joints stay on the 2D peaks;
     the vote itself rises by exactly the prior term."""
     from light3dpose_ros.decode.refine import _Vote
-    from light3dpose_ros.decode.sampling import MapProjector, ViewHeat, VolumeHeat
+    from light3dpose_ros.decode.sampling import ViewHeat, VolumeHeat
     from light3dpose_ros.model.targets import make_heatmaps
     from light3dpose_ros.model.voxels import CPU_GRID
     rng, gt, heat, cams = _scene(3, 2, 8)
@@ -148,7 +149,7 @@ def test_the_volume_prior_adds_the_networks_heatmap_but_does_not_bias_a_sharp_vo
     volume = 0.6 * make_heatmaps(off, CPU_GRID, 0.15)[0]
     people = [Skeleton3D(g + rng.uniform(-0.05, 0.05, g.shape), np.full(14, 0.9), 0.8)
               for g in gt]
-    out = refine_joints(people, heat, cams, DecodeConfig(), volume, CPU_GRID)
+    out = refine_joints(people, heat, MapProjector(cams), DecodeConfig(), volume, CPU_GRID)
     err = np.linalg.norm(np.stack([p.joints for p in out]) - gt, axis=-1)
     assert np.median(err) < 0.015, np.round(100 * err, 1)
     vol = VolumeHeat(volume, CPU_GRID)
@@ -185,10 +186,10 @@ def test_the_2d_pafs_tell_which_wrist_belongs_to_the_elbow() -> None:
     joints[4] = np.nan                                                 # A's right wrist
     person = Skeleton3D(joints, np.where(np.isfinite(joints[:, 0]), 0.9, 0.0), 0.8)
     cfg = dataclasses.replace(DecodeConfig(), complete_volume=False)
-    trapped = refine_joints([person], heat_t, cams, dataclasses.replace(cfg, refine_paf=0.0),
+    trapped = refine_joints([person], heat_t, MapProjector(cams), dataclasses.replace(cfg, refine_paf=0.0),
                             paf=paf_t)[0]
     assert np.linalg.norm(trapped.joints[4] - b[4]) < 0.05             # the trap works
-    with_paf = refine_joints([person], heat_t, cams, cfg, paf=paf_t)[0]
+    with_paf = refine_joints([person], heat_t, MapProjector(cams), cfg, paf=paf_t)[0]
     # A's wrist (the fine search may slide a few cm: at 25 cm the views' peaks overlap).
     assert np.linalg.norm(with_paf.joints[4] - a[4]) < 0.1, with_paf.joints[4] - a[4]
     assert np.linalg.norm(with_paf.joints[4] - b[4]) > 0.15
@@ -239,17 +240,28 @@ def test_distinct_maxima_equal_greedy_suppression_by_distance() -> None:
                            greedy(score, points, 40, 0.08))
 
 
-def test_projector_kept_per_rig() -> None:
-    """The MapProjector is reused for the same camera values and rebuilt when they change."""
-    import dataclasses
-    from light3dpose_ros.decode.sampling import projector_for
-    _, _, _, cams = _scene(3, 1, 2)
-    first = projector_for(cams)
-    assert projector_for(dataclasses.replace(cams, t=cams.t.clone())) is first
-    moved = projector_for(dataclasses.replace(cams, t=cams.t + 0.1))
-    assert moved is not first
+def test_the_estimator_keeps_camera_constants_per_rig() -> None:
+    """The Estimator's one cache of camera constants (CameraTensors and MapProjector) is reused
+    for the same camera values and rebuilt when they change."""
+    from types import SimpleNamespace
+
+    from light3dpose_ros.config import EstimatorConfig
+    from light3dpose_ros.estimator import Estimator
+    rng = np.random.default_rng(3)
+    cams = random_rig(rng, 2)
+    A = np.array([[8.0, 0.0, 3.5], [0.0, 8.0, 3.5]])
+    est = Estimator(EstimatorConfig(model="identity"), {})
+
+    def views(rig: list) -> list:
+        return [SimpleNamespace(camera=c, map_to_image=A.copy()) for c in rig]
+    first = est._camera_tensors(["a", "b"], views(cams))
+    again = est._camera_tensors(["a", "b"], views([dataclasses.replace(c) for c in cams]))
+    assert again[0] is first[0] and again[1] is first[1]
+    moved = [dataclasses.replace(cams[0], t=cams[0].t + 0.1), cams[1]]
+    other = est._camera_tensors(["a", "b"], views(moved))
+    assert other[1] is not first[1]
     p = torch.tensor([[0.1, 0.2, 1.0]])
-    assert not torch.equal(moved(p)[0], first(p)[0])
+    assert not torch.equal(other[1](p)[0], first[1](p)[0])
 
 
 def test_batched_sampling_equals_map_grid_and_per_joint_sampling() -> None:
@@ -257,7 +269,7 @@ def test_batched_sampling_equals_map_grid_and_per_joint_sampling() -> None:
     joint's map of the atlas) gives what sampling that joint's padded map alone gives; the
     volume atlas gives what trilinear sampling of that joint's volume alone gives."""
     import torch.nn.functional as F
-    from light3dpose_ros.decode.sampling import MapProjector, ViewHeat, VolumeHeat
+    from light3dpose_ros.decode.sampling import ViewHeat, VolumeHeat
     from light3dpose_ros.model.unproject import map_grid, pad_maps
     from light3dpose_ros.model.voxels import CPU_GRID
     rng, gt, heat, cams = _scene(3, 2, 4)

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from light3dpose_ros.geometry import Camera, look_at
-from light3dpose_ros.model.unproject import unproject
+from light3dpose_ros.model.unproject import stack_cameras, unproject
 from light3dpose_ros.model.voxels import CPU_GRID, PAPER_GRID, VoxelGrid
 
 
@@ -56,11 +56,8 @@ def naive(maps: np.ndarray, cams: list[Camera], A: np.ndarray, present: np.ndarr
 
 
 def batch_tensors(cams: list[Camera], A: np.ndarray, dtype: torch.dtype) -> dict[str, torch.Tensor]:
-    def stack(key: str) -> torch.Tensor:
-        return torch.tensor(np.stack([getattr(c, key) for c in cams]), dtype=dtype)[None]
-    return {"K": stack("K"), "dist": stack("dist"), "R": stack("R"), "t": stack("t"),
-            "map_to_image": torch.tensor(A, dtype=dtype)[None],
-            "image_size": torch.tensor([[c.width, c.height] for c in cams], dtype=dtype)[None]}
+    """The views' CameraTensors (the one builder) as keyword arguments of `unproject`."""
+    return dict(vars(stack_cameras(cams, A, dtype=dtype)))
 
 
 @pytest.mark.parametrize("n_views", [1, 3, 10])
@@ -140,16 +137,29 @@ def test_grid_for_space_takes_overrides_then_the_space_then_the_grid() -> None:
     assert got.shape == (8, 8, 8) and got.center == grid.center
     assert grid == GridConfig()   # the input grid is not changed
 
-def test_stack_cameras_and_bf16_maps() -> None:
-    from light3dpose_ros.model.unproject import stack_cameras, unproject_views
+def test_stack_cameras_project_a_hand_placed_point_and_bf16_maps() -> None:
+    """A point placed at camera coordinates (0.2, -0.1, 2) projects with the stacked tensors to
+    pixel (500 * 0.1 + 320, 500 * -0.05 + 240) = (370, 215), which a map of stride 16 offset by
+    7.5 holds at ((370 - 7.5) / 16, (215 - 7.5) / 16)."""
+    from light3dpose_ros.geometry import visibility_torch
+    from light3dpose_ros.model.unproject import image_to_map, unproject_views
+    R, t = look_at([1.0, -3.0, 1.5], [0.0, 0.0, 1.0])
+    one = Camera("c", np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]]), np.zeros(5), R, t,
+                 640, 480)
+    X = R.T @ (np.array([0.2, -0.1, 2.0]) - t)
+    stacked = stack_cameras([one], [np.array([[16.0, 0, 7.5], [0, 16.0, 7.5]])])
+    assert stacked.image_size.tolist() == [[[640.0, 480.0]]]
+    uv, seen = visibility_torch(torch.tensor(X, dtype=torch.float32)[None, None, None], stacked.K,
+                                stacked.dist, stacked.R, stacked.t, stacked.image_size)
+    torch.testing.assert_close(uv[0, 0, 0], torch.tensor([370.0, 215.0]))
+    assert seen.item()
+    torch.testing.assert_close(image_to_map(uv[0, 0], stacked.map_to_image[0, 0]),
+                               torch.tensor([[362.5 / 16, 207.5 / 16]]))
     rng = np.random.default_rng(2)
     cams = make_rig(3, rng)
     h, w = 30, 40
     A = [np.array([[c.width / w, 0, 0], [0, c.height / h, 0]]) for c in cams]
     cam = stack_cameras(cams, A)
-    ref = batch_tensors(cams, np.stack(A), torch.float32)
-    for k, v in ref.items():
-        torch.testing.assert_close(getattr(cam, k), v)
     maps = torch.rand(1, 3, 4, h, w)
     pts = CPU_GRID.centers()[::4, ::4, ::4][None]
     full = unproject_views(maps, cam, pts)
@@ -159,7 +169,7 @@ def test_stack_cameras_and_bf16_maps() -> None:
 
 
 def test_r2_limit_matches_camera_and_hides_folded_points() -> None:
-    from light3dpose_ros.model.unproject import r2_limit_torch, visibility
+    from light3dpose_ros.geometry import r2_limit_torch, visibility_torch
     rng = np.random.default_rng(5)
     cams = make_rig(3, rng)
     t = batch_tensors(cams, np.zeros((3, 2, 3)), torch.float64)
@@ -174,6 +184,6 @@ def test_r2_limit_matches_camera_and_hides_folded_points() -> None:
     assert front.all() and cam.in_image(uv).all()  # the polynomial folds them into the image
     ct = batch_tensors([cam], np.zeros((1, 2, 3)), torch.float64)
     near = np.array([[1.0, 0.3, 0.2]])
-    _, seen = visibility(torch.tensor(np.concatenate([far, near]))[None, None], ct["K"],
-                         ct["dist"], ct["R"], ct["t"], ct["image_size"])
+    _, seen = visibility_torch(torch.tensor(np.concatenate([far, near]))[None, None],
+                               ct["K"], ct["dist"], ct["R"], ct["t"], ct["image_size"])
     assert seen[0, 0].tolist() == [False, False, True]

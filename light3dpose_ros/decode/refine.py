@@ -58,10 +58,9 @@ from scipy.spatial import cKDTree
 
 from ..config import DecodeConfig
 from ..layout import CMU14_LIMBS, NOMINAL_LIMB_LENGTH, NUM_JOINTS
-from ..model.unproject import CameraTensors
 from ..model.voxels import VoxelGrid
 from ..types import Skeleton3D
-from .sampling import ViewHeat, ViewPafs, VolumeHeat, projector_for
+from .sampling import MapProjector, ViewHeat, ViewPafs, VolumeHeat
 
 _LOG_FLOOR = 1e-6    # log-parabola: samples are clamped to this before the log
 _CURVED = -1e-9      # ... and give an offset only where the log-curvature is below this (a peak)
@@ -407,12 +406,13 @@ def _complete_from_volume(volume: VolumeHeat, joints: np.ndarray, scores: np.nda
 
 
 def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
-                  cams: CameraTensors, cfg: DecodeConfig,
+                  project: MapProjector, cfg: DecodeConfig,
                   volume: torch.Tensor | None = None, grid: VoxelGrid | None = None,
                   paf: torch.Tensor | None = None) -> list[Skeleton3D]:
     """People with joints refined on (and completed from) the 2D heatmaps; see the module doc.
 
-    heat (1, V, 14, h, w) the views' heatmaps; cams the views' CameraTensors;
+    heat (1, V, 14, h, w) the views' heatmaps; project the views' MapProjector (built once per
+    rig by its owner, the Estimator);
     volume (>= 14, X, Y, Z) the network output on `grid` (for the prior and `complete_volume`;
     without it they are skipped); paf (1, V, 13, 2, h, w) the views' PAFs (for `refine_paf`).
     Returns new Skeleton3D objects (person scores kept; `extra` counts "refined", "completed",
@@ -423,7 +423,6 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
     if not people or not cfg.refine or heat.shape[1] == 0:
         return people
     dev = heat.device
-    project = projector_for(cams)
     vol = VolumeHeat(volume, grid) if volume is not None and grid is not None else None
     pafs = ViewPafs(paf, project) if paf is not None else None
     views = ViewHeat(heat, project)

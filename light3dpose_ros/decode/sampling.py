@@ -4,11 +4,10 @@ The refinement (decode/refine.py) scores tens of thousands of search points per 
 joint of every person, hundreds of points each), each against the maps of one joint or limb type.
 Two things keep that cheap:
 
-- `MapProjector` projects points into the views' padded maps by the rule of
-  `model/unproject.map_grid` (in front of the camera, within the distortion trust radius, inside
-  the image), with the camera constants worked out once per frame (the inverse map affine
-  computed once, zero distortion terms skipped): a few times fewer tensor operations per point
-  than the general function.
+- `MapProjector` projects points into the views' padded maps by the visibility rule of
+  geometry.py (as `model/unproject.map_grid` does), with the camera constants worked out once
+  per rig (the inverse map affine computed once, zero distortion terms skipped): a few times
+  fewer tensor operations per point than the general function.
 - `Atlas` stacks the maps of all views and types in one image (one volume for the 3D
   heatmaps), with zero rows between them wider than the interpolation's reach, so each point is
   sampled on its own view's and type's map by shifting its row: one grid_sample per call for
@@ -23,7 +22,8 @@ import torch
 import torch.nn.functional as F
 
 from ..layout import NUM_JOINTS
-from ..model.unproject import PAD, CameraTensors, r2_limit_torch
+from ..geometry import in_front, in_image, plumb_bob, r2_limit_torch
+from ..model.unproject import PAD, CameraTensors
 from ..model.voxels import VoxelGrid
 
 
@@ -47,7 +47,7 @@ class MapProjector:
         self.t = torch.as_tensor(t.reshape(-1, 1), dtype=torch.float32, device=dev)  # (3V, 1)
         self.r2_limit = r2_limit_torch(cams.K[0].float(), cams.image_size[0].float())[:, None]
         self.k1, self.k2, self.p1, self.p2, self.k3 = (col(dist[:, i]) for i in range(5))
-        self.radial, self.cubic = bool((dist[:, [0, 1, 4]] != 0).any()), bool((dist[:, 4] != 0).any())
+        self.radial = bool((dist[:, [0, 1, 4]] != 0).any())
         self.tangential = bool((dist[:, 2:4] != 0).any())
         Ainv = np.linalg.inv(A[:, :, :2])                                  # image -> map pixels
         m0 = PAD - (Ainv @ A[:, :, 2:])[..., 0]                            # (V, 2)
@@ -73,27 +73,9 @@ class MapProjector:
         pc = torch.addmm(self.t, self.R, points.T.float()).reshape(V, 3, N)  # camera coordinates
         z = pc[:, 2]
         x, y = torch.div(pc[:, 0], z), torch.div(pc[:, 1], z)
-        r2 = (x * x).addcmul_(y, y)
-        # (in place where it can be: on the CPU every fresh (V, N) buffer costs page faults)
-        if self.radial:                                                    # 1 + k1 r2 + k2 r2^2 + k3 r2^3
-            if self.cubic:
-                radial = torch.addcmul(self.k2, r2, self.k3).mul_(r2).add_(self.k1)
-            else:
-                radial = torch.addcmul(self.k1, r2, self.k2)
-            radial.mul_(r2).add_(1.0)
-            if self.tangential:
-                xy2 = 2 * x * y
-                xd = x * radial + self.p1 * xy2 + self.p2 * (r2 + 2 * x * x)
-                yd = y * radial + self.p1 * (r2 + 2 * y * y) + self.p2 * xy2
-            else:
-                xd, yd = x.mul_(radial), y.mul_(radial)
-        elif self.tangential:
-            xy2 = 2 * x * y
-            xd = x + self.p1 * xy2 + self.p2 * (r2 + 2 * x * x)
-            yd = y + self.p1 * (r2 + 2 * y * y) + self.p2 * xy2
-        else:
-            xd, yd = x, y
-        seen = z > 1e-6
+        xd, yd, r2 = plumb_bob(x, y, self.k1, self.k2, self.p1, self.p2, self.k3,
+                               radial=self.radial, tangential=self.tangential)
+        seen = in_front(z)
         seen &= r2 <= self.r2_limit
         if self.simple:
             mx = xd.mul_(self.scale[0]).add_(self.offset[0])
@@ -106,28 +88,10 @@ class MapProjector:
         K, Ai, m0 = self.K, self.Ainv, self.m0
         u = torch.addcmul(K[:, 0, 2, None], xd, K[:, 0, 0, None]) + K[:, 0, 1, None] * yd
         v = torch.addcmul(K[:, 1, 2, None], yd, K[:, 1, 1, None])          # image pixels
-        seen &= (u >= -0.5) & (u <= self.width - 0.5) & (v >= -0.5) & (v <= self.height - 0.5)
+        seen &= in_image(u, v, self.width, self.height)
         mx = torch.addcmul(m0[:, 0, None], u, Ai[:, 0, 0, None]) + Ai[:, 0, 1, None] * v
         my = torch.addcmul(m0[:, 1, None], v, Ai[:, 1, 1, None]) + Ai[:, 1, 0, None] * u
         return mx, my, seen
-
-
-_PROJECTORS: dict[tuple, MapProjector] = {}
-
-
-def projector_for(cams: CameraTensors) -> MapProjector:
-    """The MapProjector of cams, kept for the next frame of the same rig (the node's cameras
-    rarely change; its constants cost about as much as a frame's smallest refinement stage).
-    Keyed by the cameras' values and device; read-only once built, so threads may share it."""
-    parts = (cams.K, cams.R, cams.t, cams.dist, cams.map_to_image, cams.image_size)
-    key = (str(cams.K.device),) + tuple(
-        (tuple(x.shape), str(x.dtype), x.detach().cpu().numpy().tobytes()) for x in parts)
-    project = _PROJECTORS.get(key)
-    if project is None:
-        if len(_PROJECTORS) >= 8:
-            _PROJECTORS.clear()
-        project = _PROJECTORS[key] = MapProjector(cams)
-    return project
 
 
 _WORKSPACE: dict[tuple, np.ndarray] = {}

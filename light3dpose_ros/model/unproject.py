@@ -1,10 +1,8 @@
 """Unprojection: 2D maps of all views -> one 3D feature volume (the paper's section 3.2).
 
-U(voxel) = mean, over the views that see the voxel, of R_i(P_i(voxel)). A view sees a voxel when
-the voxel is in front of the camera, its undistorted normalized radius^2 is within the camera's
-distortion trust limit (`Camera.r2_limit`: 1.5^2 x the image corners' radius^2) and its pixel lies
-inside the image ([-0.5, W - 0.5] x [-0.5, H - 0.5], pixel centres at integers). A voxel that no
-view sees is zero.
+U(voxel) = mean, over the views that see the voxel, of R_i(P_i(voxel)). A view sees a voxel by
+the visibility rule of geometry.py (`visibility_torch`: in front of the camera, within its
+distortion trust radius, its pixel inside the image). A voxel that no view sees is zero.
 
 Sampling convention: map pixel (u, v) has its centre at integer coordinates (the map contract);
 `grid_sample(align_corners=False)` puts the centre of pixel u at normalized (2u + 1) / w - 1, so
@@ -27,20 +25,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..geometry import Camera, project_torch
+from ..geometry import Camera, visibility_torch
 
-R2_LIMIT_FACTOR = 1.5 ** 2  # same rule as Camera.r2_limit
 PAD = 2  # map pixels of replicate padding: the border rule holds up to PAD pixels off the map
-
-
-def r2_limit_torch(K: torch.Tensor, image_size: torch.Tensor) -> torch.Tensor:
-    """Camera.r2_limit for batched K (..., 3, 3) and image_size (..., 2) [width, height] -> (...)."""
-    w, h = image_size[..., 0], image_size[..., 1]
-    zeros, ones = torch.zeros_like(w), torch.ones_like(w)
-    corners = torch.stack([torch.stack([zeros, zeros, ones], -1), torch.stack([w, zeros, ones], -1),
-                           torch.stack([zeros, h, ones], -1), torch.stack([w, h, ones], -1)], -2)
-    norm = torch.einsum("...ij,...cj->...ci", torch.linalg.inv(K), corners)  # (..., 4, 3)
-    return R2_LIMIT_FACTOR * (norm[..., 0] ** 2 + norm[..., 1] ** 2).amax(-1)
 
 
 def image_to_map(uv: torch.Tensor, map_to_image: torch.Tensor) -> torch.Tensor:
@@ -48,28 +35,6 @@ def image_to_map(uv: torch.Tensor, map_to_image: torch.Tensor) -> torch.Tensor:
     A = map_to_image[..., :2]
     b = map_to_image[..., 2]
     return torch.einsum("...ij,...nj->...ni", torch.linalg.inv(A), uv - b.unsqueeze(-2))
-
-
-def visibility(points: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.Tensor,
-               t: torch.Tensor, image_size: torch.Tensor
-               ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Project world points (B or 1, 1, N, 3) with cameras (B, V, ...).
-
-    Returns image pixels (B, V, N, 2) and a (B, V, N) bool mask of the points each view sees.
-    """
-    uv, z = project_torch(points, K, dist, R, t)                      # (B, V, N, 2), (B, V, N)
-    pc = torch.einsum("...ij,...pj->...pi", R, points) + t.unsqueeze(-2)
-    with torch.no_grad():
-        front = z > 1e-6
-        zs = torch.where(front, z, torch.ones_like(z))
-        r2 = (pc[..., 0] / zs) ** 2 + (pc[..., 1] / zs) ** 2
-        trusted = r2 <= r2_limit_torch(K, image_size).unsqueeze(-1)
-        w = image_size[..., 0].unsqueeze(-1)
-        h = image_size[..., 1].unsqueeze(-1)
-        u, v = uv[..., 0], uv[..., 1]
-        inside = (u >= -0.5) & (u <= w - 0.5) & (v >= -0.5) & (v <= h - 0.5)
-        seen = front & trusted & inside
-    return uv, seen
 
 
 def map_grid(points: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch.Tensor,
@@ -83,7 +48,7 @@ def map_grid(points: torch.Tensor, K: torch.Tensor, dist: torch.Tensor, R: torch
     (B, V, N) bool mask of the points each view sees (view_mask (B, V): False = view absent).
     """
     h, w = map_hw
-    uv, seen = visibility(points, K, dist, R, t, image_size)            # (B, V, N, 2), (B, V, N)
+    uv, seen = visibility_torch(points, K, dist, R, t, image_size)      # (B, V, N, 2), (B, V, N)
     if view_mask is not None:
         seen = seen & view_mask.to(torch.bool).unsqueeze(-1)
     m = image_to_map(uv, map_to_image) + PAD                            # padded map px
