@@ -32,8 +32,9 @@ from light3dpose_ros.model.unproject import unproject  # noqa: E402
 from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet  # noqa: E402
 from light3dpose_ros.model.voxels import CPU_GRID  # noqa: E402
 from light3dpose_ros.layout import STANDING_TEMPLATE as TEMPLATE  # noqa: E402
+from light3dpose_ros.letterbox import FULL_INPUT, STRIDE  # noqa: E402
 
-W, H, STRIDE = 656, 368, 8
+W, H = FULL_INPUT
 
 
 def scene_people(n: int, rng: np.random.Generator) -> np.ndarray:

@@ -26,10 +26,10 @@ if TYPE_CHECKING:
     from .model.lightweight_openpose import LightweightOpenPose
     from .model.mobilenet_thin import MobileNetThin
 from .layout import CMU14_LIMBS, LIMB_COLORS, NUM_JOINTS, person_color
+from .letterbox import FULL_INPUT, STRIDE, letterbox_affine
 
 log = logging.getLogger(__name__)
 
-STRIDE = 8
 NUM_RAW = 57          # 19 heatmaps (COCO-18 + background) + 38 PAF channels
 RAW_PAF_OFFSET = 19
 
@@ -75,25 +75,6 @@ def resolve_precision(precision: str, device: str | torch.device) -> str:
     return "bf16" if has_bf16() else "fp32"
 
 
-def letterbox_affine(image_size: tuple[int, int], input_size: tuple[int, int]
-                     ) -> tuple[tuple[int, int], np.ndarray]:
-    """Resized (w, h) inside the input (w, h) keeping the aspect ratio, and map->image A (2, 3).
-
-    The image is resized to (w, h) and placed at the input's top-left; input pixel x maps to
-    image pixel (x + 0.5) * W0 / w - 0.5 (cv2.resize's convention, pixel centres at integers),
-    and map pixel u to input pixel 8u + 3.5 (targets were made at full size, area-downsampled).
-    """
-    (w0, h0), (wi, hi) = image_size, input_size
-    scale = min(wi / w0, hi / h0)
-    w = int(min(wi, max(1, round(w0 * scale))))
-    h = int(min(hi, max(1, round(h0 * scale))))
-    sx, sy = w0 / w, h0 / h
-    half = (STRIDE - 1) / 2 + 0.5     # 8u + 3.5 + 0.5
-    a = np.array([[STRIDE * sx, 0.0, half * sx - 0.5],
-                  [0.0, STRIDE * sy, half * sy - 0.5]])
-    return (w, h), a
-
-
 def as_bgr(image: np.ndarray) -> np.ndarray:
     """A (H, W, 3) BGR array from BGR, BGRA or grayscale input; a clear error otherwise."""
     image = np.asarray(image)
@@ -118,7 +99,6 @@ class Views2D:
         (chosen by the Estimator's speed profile) is the full 656x368 here."""
         if not (cfg.input_width or cfg.input_height):
             from dataclasses import replace
-            from .runtime.speed import FULL_INPUT
             cfg = replace(cfg, input_width=FULL_INPUT[0], input_height=FULL_INPUT[1])
         if cfg.input_width % STRIDE or cfg.input_height % STRIDE:
             raise ValueError(f"views2d.input_width/input_height must be multiples of {STRIDE}, "
@@ -395,5 +375,5 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-__all__ = ["Views2D", "HEATMAP_CHANNELS", "PAF_CHANNELS", "letterbox_affine",
+__all__ = ["Views2D", "HEATMAP_CHANNELS", "PAF_CHANNELS",
            "resolve_precision", "find_peaks", "group_skeletons_2d", "render_overlay"]

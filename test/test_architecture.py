@@ -14,8 +14,8 @@ ROOT = Path(__file__).resolve().parents[1] / PKG
 
 # Layers from the bottom up; a module imports only its own layer and the ones below.
 LAYERS: dict[str, tuple[str, ...]] = {
-    "base": ("types", "layout", "geometry", "calib", "textfiles", "config", "outfiles", "interrupts",
-             "models"),
+    "base": ("types", "layout", "geometry", "calib", "textfiles", "letterbox", "config", "outfiles",
+             "interrupts", "models"),
     "method": ("model", "decode", "synth", "split"),
     "inference": ("views2d", "runtime", "estimator", "sync", "tracker", "node_core", "media"),
     "tools": ("tools", "eval", "train", "mocap"),

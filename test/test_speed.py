@@ -12,6 +12,7 @@ from conftest import DEMO_CAMERAS
 
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.estimator import Estimator, EstimatorError
+from light3dpose_ros.letterbox import FULL_INPUT
 from light3dpose_ros.runtime import cpu, speed
 
 FLAGS_AMX = {"avx2", "fma", "avx512f", "avx512bw", "avx512vl", "amx_bf16", "amx_tile"}
@@ -72,13 +73,13 @@ def test_input_for_rig_grows_with_the_distance(calib) -> None:
     # the same cameras twice as far from the stage (centres scaled about it): bigger input
     far = [replace(c, t=c.t * 2.0) for c in cams]
     assert speed.input_for_rig(far, centre, voxel)[0] > size
-    assert speed.input_for_rig([], centre, voxel)[0] == speed.FULL_INPUT
+    assert speed.input_for_rig([], centre, voxel)[0] == FULL_INPUT
     assert speed.input_for_rig(cams, centre, voxel, speed.CELL_PER_VOXEL["fast"])[0] < size
 
 
 def test_plan_settings_in_the_config_win() -> None:
     p = speed.plan("balanced", "cpu", (0, 0), [], (0, 0, 1.2), 0.15)
-    assert p.input_size == speed.FULL_INPUT and p.stages == 3 and p.v2v_precision == ""
+    assert p.input_size == FULL_INPUT and p.stages == 3 and p.v2v_precision == ""
     p = speed.plan("fast", "cpu", (328, 184), [], (0, 0, 1.2), 0.15, configured_stages=5)
     assert (p.input_size, p.input_why, p.stages, p.v2v_precision) == (
         (328, 184), "as configured", 5, "int8")

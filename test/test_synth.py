@@ -6,6 +6,7 @@ import pytest
 
 from light3dpose_ros.config import GridConfig
 from light3dpose_ros.layout import CMU14_LIMBS
+from light3dpose_ros.letterbox import letterbox_affine
 from light3dpose_ros.synth.poses import ACTIONS, min_body_distance, sample_pose, sample_scene
 from light3dpose_ros.synth.render import (CLEAN, PEAK_MEDIAN, image_to_map,
                                           letterbox_map_to_image, render_maps, render_view)
@@ -72,13 +73,20 @@ def test_panoptic_hd_rigs_are_read_from_the_shared_data() -> None:
     assert all(len(r) == 31 and r[0].width == 1920 for r in rigs)
 
 
-def test_letterbox_affine_matches_the_2d_stage() -> None:
-    views2d = pytest.importorskip("light3dpose_ros.views2d")
-    for size in ((1920, 1080), (640, 480), (1080, 1920)):
-        A, shape = letterbox_map_to_image(*size)
-        _, B = views2d.letterbox_affine(size, (656, 368))
-        assert shape == (46, 82)
-        np.testing.assert_allclose(A, B, rtol=2e-3, atol=0.02)
+def test_synthetic_letterbox_is_the_2d_stages_at_the_exact_scale() -> None:
+    """The renderer's affine is the 2D stage's rule (letterbox_affine) at the exact scale: the
+    same where the resized image has whole pixels (1312x736 -> 656x368, 1080x1920 -> 207x368),
+    within 0.02 image pixels elsewhere (1920x1080 -> 654.2x368 resized to 654x368)."""
+    A, shape = letterbox_map_to_image(1312, 736)
+    assert shape == (46, 82)
+    np.testing.assert_array_equal(A, letterbox_affine((1312, 736))[1])
+    np.testing.assert_array_equal(A, [[16.0, 0.0, 7.5], [0.0, 16.0, 7.5]])
+    np.testing.assert_allclose(letterbox_map_to_image(1080, 1920)[0],
+                               letterbox_affine((1080, 1920))[1], rtol=1e-12)
+    for size in ((1920, 1080), (640, 480)):
+        A, _ = letterbox_map_to_image(*size)
+        B = letterbox_affine(size)[1]
+        assert 0 < np.abs(A - B).max() < 0.02
 
 
 def test_render_maps_peaks_and_paf_directions() -> None:

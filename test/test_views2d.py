@@ -14,8 +14,9 @@ from conftest import DEMO
 from light3dpose_ros.config import Views2DConfig
 from light3dpose_ros.layout import CMU14_LIMBS, NECK, NUM_JOINTS, NUM_LIMBS
 from light3dpose_ros.model import tfpose_weights as tw
+from light3dpose_ros.letterbox import letterbox_affine
 from light3dpose_ros.views2d import (HEATMAP_CHANNELS, PAF_CHANNELS, Views2D, find_peaks,
-                                     group_skeletons_2d, letterbox_affine, limb_score)
+                                     group_skeletons_2d, limb_score)
 
 
 @pytest.fixture(scope="module")

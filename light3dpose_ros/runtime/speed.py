@@ -23,8 +23,8 @@ from dataclasses import dataclass
 from typing import Any, Iterable, Sequence
 
 from ..config import SPEEDS
+from ..letterbox import FULL_INPUT, STRIDE
 
-FULL_INPUT = (656, 368)
 # 2D inputs tried by `input_for_rig`, smallest first (multiples of 8, about 16:9 like cameras)
 INPUT_LADDER: tuple[tuple[int, int], ...] = ((368, 208), (432, 240), (496, 280), (576, 320),
                                              FULL_INPUT)
@@ -32,7 +32,6 @@ INPUT_LADDER: tuple[tuple[int, int], ...] = ((368, 208), (432, 240), (496, 280),
 # Panoptic demo rig (docs/performance.md): 368x208 (8.7 cm cells) put joints 3.0 cm (median)
 # from the 656x368 path's, 432x240 (7.5 cm) 2.1 cm; balanced takes the second, fast the first.
 CELL_PER_VOXEL = {"balanced": 0.55, "fast": 0.75}
-STRIDE = 8                # the 2D maps' stride in input pixels
 
 
 class SpeedError(ValueError):

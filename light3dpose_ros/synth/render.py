@@ -18,10 +18,9 @@ from typing import Final
 import numpy as np
 
 from ..geometry import Camera
+from ..letterbox import FULL_INPUT, STRIDE, letterbox_affine
 from ..layout import CMU14_LIMBS, NUM_JOINTS, NUM_LIMBS
 
-STRIDE: Final[int] = 8
-INPUT_SIZE: Final[tuple[int, int]] = (656, 368)   # the 2D stage's default input (width, height)
 HEAT_SIGMA: Final[float] = 1.18                   # map pixels (measured)
 PAF_WIDTH: Final[float] = 1.0                     # map pixels: Gaussian profile across the limb
 PEAK_MEDIAN: Final[np.ndarray] = np.array(       # measured median peak height per CMU14 joint
@@ -32,19 +31,12 @@ _B_IDX = np.array([b for _, b in CMU14_LIMBS])
 HARD_JOINTS: Final[tuple[int, ...]] = (4, 7, 10, 13)   # wrists, ankles
 
 
-def letterbox_map_to_image(width: int, height: int, input_size: tuple[int, int] = INPUT_SIZE,
+def letterbox_map_to_image(width: int, height: int, input_size: tuple[int, int] = FULL_INPUT,
                            stride: int = STRIDE) -> tuple[np.ndarray, tuple[int, int]]:
-    """Map->image affine (2, 3) and map shape (h, w) for an image resized keeping its aspect
-    ratio into the network input (padded at the right/bottom), maps at `stride`.
-
-    Pixel centres at integers: map pixel u covers input pixels [s u, s u + s - 1], centre
-    s u + (s - 1) / 2; the resize maps input x_in to image (x_in + 0.5) / scale - 0.5.
-    """
+    """Map->image affine (2, 3) of the 2D stage (`letterbox.letterbox_affine` at the exact
+    scale) and the map shape (h, w) for a width x height image in the network input."""
     iw, ih = input_size
-    scale = min(iw / width, ih / height)
-    a = stride / scale
-    b = ((stride - 1) / 2 + 0.5) / scale - 0.5
-    A = np.array([[a, 0.0, b], [0.0, a, b]])
+    A = letterbox_affine((width, height), input_size, stride, whole_pixels=False)[1]
     return A, (ih // stride, iw // stride)
 
 
@@ -250,7 +242,7 @@ class ViewRender:
 
 def render_view_full(rng: np.random.Generator, camera: Camera, joints: np.ndarray,
                      noise: NoiseConfig | None = None, ghosts: np.ndarray | None = None,
-                     input_size: tuple[int, int] = INPUT_SIZE) -> ViewRender:
+                     input_size: tuple[int, int] = FULL_INPUT) -> ViewRender:
     """Synthetic 2D-stage output of one camera for 3D poses (P, 14, 3), with the noisy keypoints
     of the real people (false joints and ghosts are drawn in the maps only); noise None: the
     default NoiseConfig."""
@@ -274,7 +266,7 @@ def render_view_full(rng: np.random.Generator, camera: Camera, joints: np.ndarra
 
 def render_view(rng: np.random.Generator, camera: Camera, joints: np.ndarray,
                 noise: NoiseConfig | None = None, ghosts: np.ndarray | None = None,
-                input_size: tuple[int, int] = INPUT_SIZE
+                input_size: tuple[int, int] = FULL_INPUT
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Synthetic 2D-stage output of one camera for 3D poses (P, 14, 3): heatmaps (14, h, w),
     pafs (13, 2, h, w), map_to_image (2, 3)."""

@@ -17,8 +17,9 @@ import torch
 from ..config import GridConfig
 from ..geometry import Camera
 from ..layout import NUM_JOINTS, NUM_LIMBS
+from ..letterbox import FULL_INPUT
 from .poses import sample_scene
-from .render import INPUT_SIZE, NoiseConfig, render_view_full
+from .render import NoiseConfig, render_view_full
 from .rigs import panoptic_rig, random_rig, rotate_rig_z
 
 
@@ -35,7 +36,7 @@ class SceneConfig:
     rotate: bool = True                       # random 90-degree rotations about z
     ghost_prob: float = 1.0                   # draw a ghost person for false positives
     noise: NoiseConfig = field(default_factory=NoiseConfig)
-    input_size: tuple[int, int] = INPUT_SIZE
+    input_size: tuple[int, int] = FULL_INPUT
 
 
 @dataclass
@@ -96,7 +97,7 @@ def draw_scene(rng: np.random.Generator, cfg: SceneConfig, grid: GridConfig,
 
 def render_sample(rng: np.random.Generator, people: np.ndarray, cameras: Sequence[Camera],
                   noise: NoiseConfig, ghosts: np.ndarray | None = None,
-                  input_size: tuple[int, int] = INPUT_SIZE) -> Sample:
+                  input_size: tuple[int, int] = FULL_INPUT) -> Sample:
     """Render every camera's maps of the people (with `noise`)."""
     views = [render_view_full(rng, cam, people, noise, ghosts, input_size) for cam in cameras]
     return Sample(people, list(cameras), *(np.stack([getattr(r, k) for r in views]) for k in (
