@@ -13,7 +13,7 @@ import yaml
 from light3dpose_ros.calib.load import load_calibration
 from light3dpose_ros.calib.ours import save_calibration
 from light3dpose_ros.calib.panoptic import PANOPTIC_TO_WORLD
-from light3dpose_ros.calib.rig import Calibration, CalibrationError
+from light3dpose_ros.calib.rig import Calibration
 from light3dpose_ros.geometry import Camera, CameraError, look_at, project_torch, triangulate
 from light3dpose_ros.model.unproject import stack_cameras
 
@@ -169,28 +169,6 @@ def test_good_yaml_roundtrip(tmp_path):
     calib = load_calibration(_write(tmp_path, _good_yaml()))
     assert isinstance(calib, Calibration) and calib.space is not None
     assert calib.space.size == (4.0, 4.0, 2.0)
-
-
-@pytest.mark.parametrize("mutate, message", [
-    (lambda c: c["cameras"]["cam0"].pop("K"), r"camera 'cam0': missing key 'K'"),
-    (lambda c: c["cameras"]["cam0"].__setitem__("K", [500, 0, 0, 500]),
-     r"camera 'cam0': key 'K': expected a list of 9 numbers"),
-    (lambda c: c["cameras"]["cam0"]["t"].__setitem__(1, float("nan")),
-     r"camera 'cam0': t: non-finite value"),
-    (lambda c: c["cameras"]["cam0"].__setitem__("R", [1, 0, 0, 0, 2, 0, 0, 0, 1]),
-     r"camera 'cam0': R is not a rotation"),
-    (lambda c: c["cameras"]["cam0"].__setitem__("focal", 3),
-     r"camera 'cam0': unknown key\(s\) \['focal'\]"),
-    (lambda c: c["cameras"]["cam0"].__setitem__("width", 0),
-     r"camera 'cam0': width must be a positive integer"),
-])
-def test_bad_calibration_files_name_the_problem(tmp_path, mutate, message):
-    data = _good_yaml()
-    mutate(data)
-    path = _write(tmp_path, data)
-    with pytest.raises(CalibrationError, match=message) as info:
-        load_calibration(path)
-    assert str(path) in str(info.value)
 
 
 def test_voxelpose_json(tmp_path):

@@ -63,42 +63,6 @@ def test_convert_calib_onto_its_input_refuses(tmp_path, calib, capsys):
     assert _digest(calib) == before
 
 
-@pytest.mark.parametrize("text, key", [
-    ("cameras:\n  c1: {width: 640, height: 480, K: [1, 0, 0], R: [1,0,0,0,1,0,0,0,1], "
-     "t: [0, 0, 0]}\n", "'K'"),
-    ("cameras:\n  c1: {width: '640', height: 480, K: [500,0,320,0,500,240,0,0,1], "
-     "R: [1,0,0,0,1,0,0,0,1], t: [0, 0, 0]}\n", "width"),
-    ("cameras:\n  c1: {width: 640, height: 480, K: ['500',0,320,0,500,240,0,0,1], "
-     "R: [1,0,0,0,1,0,0,0,1], t: [0, 0, 0]}\n", "'K'"),
-    (f"cameras:\n  c1: {{width: 640, height: 480, K: [{10**400},0,320,0,500,240,0,0,1], "
-     "R: [1,0,0,0,1,0,0,0,1], t: [0, 0, 0]}\n", "float64"),
-    ("cameras:\n  c1: {width: 640, height: 480, K: [1.0e-300,0,320,0,500,240,0,0,1], "
-     "R: [1,0,0,0,1,0,0,0,1], t: [0, 0, 0]}\n", "singular"),
-    ("cameras: {}\n", "no cameras"),
-    ("cameras:\n  c1: {}\n  c1: {}\n", "duplicate key 'c1'"),
-    ("cameras:\n  c1: [\n", "not valid YAML"),
-])
-def test_convert_calib_invalid_file_is_one_line_naming_file_and_key(tmp_path, capsys, text,
-                                                                    key):
-    path = tmp_path / "bad.yaml"
-    path.write_text(text)
-    assert main(["convert-calib", str(path), "-o", str(tmp_path / "out.yaml")]) == 2
-    _one_line_error(capsys, str(path), key)
-    assert not (tmp_path / "out.yaml").exists()
-
-
-@pytest.mark.parametrize("data, key", [
-    (b'{"cameras": {}, "cameras": {"c1": {}}}', "duplicate key 'cameras'"),
-    (b'{"cameras": {"c1": \xff}}', "not UTF-8"),
-    (b"", "not valid JSON"),
-])
-def test_bad_json_calibration(tmp_path, capsys, data, key):
-    path = tmp_path / "bad.json"
-    path.write_bytes(data)
-    assert main(["convert-calib", str(path), "-o", str(tmp_path / "out.yaml")]) == 2
-    _one_line_error(capsys, str(path), key)
-
-
 @pytest.mark.parametrize("command", ["replay", "play"])
 def test_magic_only_mcap_is_one_line_rc_2(tmp_path, calib, capsys, command):
     bag = tmp_path / "magic.mcap"
@@ -377,9 +341,42 @@ def _ours(**override) -> dict:
     return {"cameras": {"c1": {**CAM, **override}, "c2": {**CAM, "t": [1, 0, 3]}}}
 
 
+_TOML_TABLE = ('size = [640, 480]\nmatrix = [[500, 0, 320], [0, 500, 240], [0, 0, 1]]\n'
+               'distortions = [0, 0, 0, 0]\nrotation = [0, 0, 0]\ntranslation = [0, 0, 3]\n')
+_R = "R: [1,0,0,0,1,0,0,0,1], t: [0, 0, 0]"
+_K = "K: [500,0,320,0,500,240,0,0,1]"
+
+
 @pytest.mark.parametrize("name, data, words", [
+    # text that does not parse, or parses to no camera
+    ("syntax.yaml", "cameras:\n  c1: [\n", ["not valid YAML"]),
+    ("empty.yaml", "cameras: {}\n", ["no cameras"]),
+    ("dupkey.yaml", "cameras:\n  c1: {}\n  c1: {}\n", ["duplicate key 'c1'"]),
+    ("dupkey.json", b'{"cameras": {}, "cameras": {"c1": {}}}', ["duplicate key 'cameras'"]),
+    ("utf8.json", b'{"cameras": {"c1": \xff}}', ["not UTF-8"]),
+    ("empty.json", b"", ["not valid JSON"]),
+    # a key missing, unknown, or of the wrong kind
+    ("noK.yaml", {"cameras": {"c1": {k: v for k, v in CAM.items() if k != "K"}}},
+     ["camera 'c1'", "missing key 'K'"]),
+    ("K3.yaml", f"cameras:\n  c1: {{width: 640, height: 480, K: [1, 0, 0], {_R}}}\n",
+     ["camera 'c1'", "key 'K'", "expected a list of 9 numbers"]),
+    ("Kstr.yaml", f"cameras:\n  c1: {{width: 640, height: 480, K: ['500',0,320,0,500,240,0,0,1], "
+     f"{_R}}}\n", ["camera 'c1'", "key 'K'"]),
+    ("wstr.yaml", f"cameras:\n  c1: {{width: '640', height: 480, {_K}, {_R}}}\n",
+     ["camera 'c1'", "width"]),
+    ("focal.yaml", _ours(focal=3), ["camera 'c1'", "unknown key(s) ['focal']"]),
     ("dup.json", {"cameras": [_panoptic(), _panoptic(), _panoptic(name="00_02")]},
      ["camera '00_01'", "key 'name'", "second camera of that name"]),
+    ("Calib.toml", f'[cam_1]\nname = "a"\n{_TOML_TABLE}\n[cam_2]\nname = "a"\n{_TOML_TABLE}',
+     ["camera 'a'", "key 'name'"]),
+    # values that parse but no camera has
+    ("huge.yaml", f"cameras:\n  c1: {{width: 640, height: 480, "
+     f"K: [{10**400},0,320,0,500,240,0,0,1], {_R}}}\n", ["float64"]),
+    ("tiny.yaml", f"cameras:\n  c1: {{width: 640, height: 480, "
+     f"K: [1.0e-300,0,320,0,500,240,0,0,1], {_R}}}\n", ["camera 'c1'", "singular"]),
+    ("nan.yaml", _ours(t=[0, float("nan"), 3]), ["camera 'c1'", "t: non-finite value"]),
+    ("R.yaml", _ours(R=[1, 0, 0, 0, 2, 0, 0, 0, 1]), ["camera 'c1'", "R is not a rotation"]),
+    ("w0.yaml", _ours(width=0), ["camera 'c1'", "width must be a positive integer"]),
     ("far.yaml", _ours(t=[0, 0, 1e308]), ["camera 'c1'", "key 't'", "from the world origin"]),
     ("far.json", {"cameras": [_panoptic(t=[[0], [0], [1e308]])]}, ["camera '00_01'", "key 't'"]),
     ("k1.yaml", _ours(dist=[1e308, 0, 0, 0, 0]), ["camera 'c1'", "key 'dist'", "k1 = 1e+308"]),
@@ -391,27 +388,21 @@ def _ours(**override) -> dict:
     ("cx.yaml", _ours(K=[500, 0, 1e6, 0, 500, 240, 0, 0, 1]), ["camera 'c1'", "key 'K'", "cx"]),
     ("skew.yaml", _ours(K=[500, 1e5, 320, 0, 500, 240, 0, 0, 1]), ["camera 'c1'", "skew"]),
 ])
-def test_absurd_calibration_values_are_refused_naming_file_camera_and_key(tmp_path, capsys,
-                                                                          name, data, words):
-    """Values that parse but no real camera has (a camera 1e306 m away, k1 = 1e308, a width
-    of 10**12 px) and a Panoptic camera name given twice (once merged silently): rc 2, one
-    line naming the file, the camera and the key, in every format and every command."""
+def test_a_bad_calibration_is_one_line_naming_file_camera_and_key(tmp_path, capsys, name, data,
+                                                                  words):
+    """A calibration file that does not parse, lacks a key, or holds values no real camera has
+    (a camera 1e306 m away, k1 = 1e308, a width of 10**12 px, a camera name given twice): rc 2
+    and one line naming the file, the camera and the key, in every format and every command."""
     path = tmp_path / name
-    path.write_text(json.dumps(data) if name.endswith(".json") else yaml.safe_dump(data))
+    if isinstance(data, dict):
+        data = json.dumps(data) if name.endswith(".json") else yaml.safe_dump(data)
+    path.write_bytes(data if isinstance(data, bytes) else data.encode())
     assert main(["convert-calib", str(path), "-o", str(tmp_path / "out.yaml")]) == 2
     _one_line_error(capsys, str(path), *words)
+    assert not (tmp_path / "out.yaml").exists()
     assert main(["lift", "--cameras", str(path), "--detections", str(tmp_path / "x.jsonl"),
                  "--output", str(tmp_path / "o.jsonl")]) == 2
     _one_line_error(capsys, str(path), *words)
-
-
-def test_duplicate_camera_names_in_calib_toml_are_refused(tmp_path, capsys):
-    table = ('size = [640, 480]\nmatrix = [[500, 0, 320], [0, 500, 240], [0, 0, 1]]\n'
-             'distortions = [0, 0, 0, 0]\nrotation = [0, 0, 0]\ntranslation = [0, 0, 3]\n')
-    path = tmp_path / "Calib.toml"
-    path.write_text(f'[cam_1]\nname = "a"\n{table}\n[cam_2]\nname = "a"\n{table}')
-    assert main(["convert-calib", str(path), "--up=-y", "-o", str(tmp_path / "o.yaml")]) == 2
-    _one_line_error(capsys, str(path), "camera 'a'", "key 'name'")
 
 
 def test_camera_info_with_an_absurd_width_is_refused() -> None:
