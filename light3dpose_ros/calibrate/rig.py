@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from ..calib.rig import Calibration
-from ..geometry import Camera
+from ..geometry import Camera, plumb_bob
 from .board import Board, Detection
 from .lm import Pattern, robust_lm
 
@@ -128,14 +128,11 @@ def rotvec(R: np.ndarray) -> np.ndarray:
 
 def project_points(Xc: np.ndarray, intr: np.ndarray) -> np.ndarray:
     """Camera-frame points (N, 3) with per-point intrinsics (N, 9: fx fy cx cy k1 k2 p1 p2 k3)
-    -> pixels (N, 2), OpenCV's plumb_bob model (as geometry.distort_and_apply_k)."""
+    -> pixels (N, 2), OpenCV's plumb_bob model (geometry.plumb_bob)."""
     z = np.where(np.abs(Xc[:, 2]) < 1e-9, 1e-9, Xc[:, 2])
     x, y = Xc[:, 0] / z, Xc[:, 1] / z
     fx, fy, cx, cy, k1, k2, p1, p2, k3 = intr.T
-    r2 = x * x + y * y
-    radial = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-    yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+    xd, yd, _ = plumb_bob(x, y, k1, k2, p1, p2, k3)
     return np.stack([fx * xd + cx, fy * yd + cy], axis=1)
 
 
