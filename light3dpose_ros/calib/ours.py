@@ -4,6 +4,7 @@ camera_info_file for the intrinsics of a ROS camera_calibration YAML) and option
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -51,7 +52,7 @@ def calibration_from_ours(data: Any, path: Path) -> Calibration:
                                  or not numbers_only(entry[key])):
                 raise CalibrationError(f"{path}: camera {name!r}: key {key!r}: expected a list "
                                        f"of {n} numbers, got {entry[key]!r}")
-        cams[name] = build_camera(path, name, lambda e=entry, n=name: camera_from_mapping(n, e))
+        cams[name] = build_camera(path, name, partial(camera_from_mapping, name, entry))
         for key, table in (("image_topic", image_topics), ("camera_info_topic", info_topics)):
             if key in entry:
                 if not isinstance(entry[key], str):
@@ -87,9 +88,9 @@ def _space(entry: Any, path: Path) -> Space | None:
         v = entry[key]
         if not isinstance(v, list) or len(v) != 3 or not numbers_only(v):
             raise CalibrationError(f"{path}: key 'space.{key}': expected 3 numbers, got {v!r}")
+    center, size = (tuple(float(x) for x in entry[key]) for key in ("center", "size"))
     try:
-        return Space(tuple(float(x) for x in entry["center"]),   # type: ignore[arg-type]
-                     tuple(float(x) for x in entry["size"]))
+        return Space(center, size)  # type: ignore[arg-type]
     except ValueError as exc:
         raise CalibrationError(f"{path}: key 'space': {exc}") from exc
 
