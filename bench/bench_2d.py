@@ -12,7 +12,6 @@ badly with 2+ threads; `OMP_WAIT_POLICY=PASSIVE` (set before Python starts) avoi
 """
 from __future__ import annotations
 
-
 import argparse
 import functools
 import itertools

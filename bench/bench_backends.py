@@ -27,7 +27,6 @@ import numpy as np
 import torch
 from torch import nn
 
-
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.estimator import Estimator
 

@@ -11,7 +11,6 @@ Prints, for the built-in sample bag (50 messages: 960x540 JPEG CompressedImage +
 """
 from __future__ import annotations
 
-
 import argparse
 import os
 import statistics

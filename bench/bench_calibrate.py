@@ -23,13 +23,20 @@ from pathlib import Path
 
 import numpy as np
 
+from light3dpose_ros.calib.rig import Calibration
 from light3dpose_ros.calibrate.board import Board
 from light3dpose_ros.calibrate.people import refine_from_people
-from light3dpose_ros.calibrate.render import (PeopleScene, board_rig, board_scene,
-                                               people_rig, perturbed, relative_errors,
-                                               similarity_errors, walkers_scene)
+from light3dpose_ros.calibrate.render import (
+    PeopleScene,
+    board_rig,
+    board_scene,
+    people_rig,
+    perturbed,
+    relative_errors,
+    similarity_errors,
+    walkers_scene,
+)
 from light3dpose_ros.calibrate.rig import Views, calibrate_rig
-from light3dpose_ros.geometry import Calibration
 
 BOARD = Board("charuco", (7, 5), 0.1, 0.075, "DICT_5X5_100")
 
@@ -87,9 +94,9 @@ def bench_people(seed: int, n_cams: int) -> str:
 def bench_lift(seed: int, frames: int) -> str:
     import json
 
+    from light3dpose_ros.calib.ours import save_calibration
     from light3dpose_ros.cli import main
     from light3dpose_ros.eval.metrics import evaluate
-    from light3dpose_ros.geometry import save_calibration
     scene, bumped, refined, _ = people_case(seed, 5, frames, trusted_first=True)
     true = Calibration({c.name: c for c in scene.cameras})
     out = []

@@ -30,11 +30,11 @@ import argparse
 import json
 import math
 import os
-import statistics
 import resource
+import statistics
 import subprocess
-import tempfile
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -42,8 +42,8 @@ from typing import Any
 
 import cv2
 
-from bench.rosgraph import stop_graph
 from bench.machine import estimator_info, machine_info, machine_line
+from bench.rosgraph import stop_graph
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
@@ -90,9 +90,9 @@ def default_model() -> str:
 
 
 def in_process(args: argparse.Namespace, views: int, backend: str) -> dict[str, Any]:
+    from light3dpose_ros.calib.load import load_calibration
     from light3dpose_ros.config import EstimatorConfig
     from light3dpose_ros.estimator import Estimator
-    from light3dpose_ros.geometry import load_calibration
     calib = load_calibration(CALIB)
     names = camera_names(views)
     cfg = EstimatorConfig(device=args.device, precision=args.precision, model=args.model,

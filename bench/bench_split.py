@@ -23,8 +23,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from light3dpose_ros.calib.load import load_calibration
 from light3dpose_ros.config import EstimatorConfig
-from light3dpose_ros.geometry import load_calibration
 from light3dpose_ros.mapcodec import MapCodec, decode, max_abs_error
 
 REPO = Path(__file__).resolve().parents[1]
@@ -212,8 +212,8 @@ class Rig:
         from sensor_msgs.msg import CameraInfo, CompressedImage
 
         from light3dpose_ros.msgs.names import camera_topics
-        from light3dpose_ros.msgs.stamps import stamp_to_ns
         from light3dpose_ros.msgs.sensor import bgr_to_compressed, camera_to_info
+        from light3dpose_ros.msgs.stamps import stamp_to_ns
         from light3dpose_ros.ros.messages import rclpy_factory
         make = rclpy_factory()
         self.ctx = rclpy.Context()

@@ -22,16 +22,15 @@ from typing import Callable
 import numpy as np
 import torch
 
-
 from light3dpose_ros.config import DecodeConfig
 from light3dpose_ros.decode.peaks import find_peaks
 from light3dpose_ros.decode.skeletons import decode
 from light3dpose_ros.geometry import look_at
+from light3dpose_ros.layout import STANDING_TEMPLATE as TEMPLATE
 from light3dpose_ros.model.targets import make_targets
 from light3dpose_ros.model.unproject import unproject
 from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet
 from light3dpose_ros.model.voxels import CPU_GRID, PAPER_GRID
-from light3dpose_ros.layout import STANDING_TEMPLATE as TEMPLATE
 
 
 def timed(fns: dict[str, Callable[[], object]], reps: int, sync: Callable[[], None]

@@ -10,8 +10,9 @@ from typing import Any
 
 
 def machine_info() -> dict[str, Any]:
-    from light3dpose_ros.runtime.cpu import cpu_info
     import torch
+
+    from light3dpose_ros.runtime.cpu import cpu_info
     cpu = cpu_info()
     info: dict[str, Any] = {"cpu": cpu.model, "isa": cpu.isa, "hardware_isa": cpu.hardware_isa,
                             "isa_emulated": cpu.emulated, "onednn_max_cpu_isa": cpu.cap, "bf16": cpu.bf16,

@@ -18,19 +18,19 @@ import numpy as np
 import torch
 from scipy.stats import rankdata
 
-
-from light3dpose_ros.geometry import Camera, look_at
-from light3dpose_ros.layout import CMU14_LIMBS
 from light3dpose_ros.decode.skeletons import decode
 from light3dpose_ros.eval.metrics import evaluate
+from light3dpose_ros.geometry import Camera, look_at
+from light3dpose_ros.layout import CMU14_LIMBS
+from light3dpose_ros.layout import STANDING_TEMPLATE as TEMPLATE
+from light3dpose_ros.letterbox import FULL_INPUT, STRIDE
 from light3dpose_ros.model.features import view_features
 from light3dpose_ros.model.targets import make_targets
 from light3dpose_ros.model.unproject import unproject
 from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet
 from light3dpose_ros.model.voxels import CPU_GRID
-from light3dpose_ros.layout import STANDING_TEMPLATE as TEMPLATE
 
-W, H, STRIDE = 656, 368, 8
+W, H = FULL_INPUT
 
 
 def scene_people(n: int, rng: np.random.Generator) -> np.ndarray:

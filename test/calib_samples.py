@@ -11,7 +11,9 @@ import cv2
 import numpy as np
 import yaml
 
-from light3dpose_ros.geometry import Calibration, Camera, look_at, save_calibration
+from light3dpose_ros.calib.ours import save_calibration
+from light3dpose_ros.calib.rig import Calibration
+from light3dpose_ros.geometry import Camera, look_at
 
 TMP = Path(tempfile.mkdtemp(prefix="light3dpose-fuzz-"))
 

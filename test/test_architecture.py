@@ -17,8 +17,8 @@ ROOT = Path(__file__).resolve().parents[1] / PKG
 
 # Layers from the bottom up; a module imports only its own layer and the ones below.
 LAYERS: dict[str, tuple[str, ...]] = {
-    "base": ("types", "layout", "geometry", "calib_formats", "config", "outfiles", "interrupts",
-             "shipped"),
+    "base": ("types", "layout", "geometry", "calib", "textfiles", "letterbox", "config", "outfiles",
+             "interrupts", "shipped"),
     "method": ("model", "decode", "synth", "mapcodec"),
     "inference": ("views2d", "runtime", "estimator", "sync", "tracker", "node_core", "media"),
     "tools": ("tools", "eval", "train", "mocap"),
@@ -107,12 +107,6 @@ def test_the_check_sees_relative_imports() -> None:
     assert f"{PKG}.config" in imports and f"{PKG}.types" in imports
 
 
-# Import cycles known and being removed; each entry is a sorted tuple of the modules of one cycle.
-# TEMPORARY: calib_formats <-> geometry goes away with calibration moving out of geometry.py;
-# delete this entry when that lands, and keep the set empty after.
-KNOWN_CYCLES_TO_REMOVE: set[tuple[str, ...]] = {("calib_formats", "geometry")}
-
-
 def import_graph(modules: dict[str, Path]) -> dict[str, set[str]]:
     """Module -> the package modules it imports (at any depth of its code), itself left out."""
     graph: dict[str, set[str]] = {}
@@ -163,13 +157,9 @@ def cycles(graph: dict[str, set[str]]) -> list[tuple[str, ...]]:
 
 
 def test_no_import_cycle_between_modules() -> None:
-    found = set(cycles(import_graph(MODULES)))
-    new = found - KNOWN_CYCLES_TO_REMOVE
-    assert not new, "import cycles between modules of the package (imports inside functions " \
-        "count): " + "; ".join(map(" <-> ".join, sorted(new)))
-    gone = KNOWN_CYCLES_TO_REMOVE - found
-    assert not gone, f"{sorted(gone)} no longer form a cycle: remove them from " \
-        "KNOWN_CYCLES_TO_REMOVE"
+    found = cycles(import_graph(MODULES))
+    assert not found, "import cycles between modules of the package (imports inside functions " \
+        "count): " + "; ".join(map(" <-> ".join, found))
 
 
 def test_the_cycle_check_finds_a_cycle_through_a_function_body(tmp_path: Path) -> None:

@@ -11,14 +11,15 @@ import numpy as np
 import pytest
 
 from light3dpose_ros.bags.contact_sheet import contact_sheet, draw_skeletons
-from light3dpose_ros.bags.make_bag import BagOptions, make_bag, scale_camera
+from light3dpose_ros.bags.make_bag import BagOptions, make_bag
+from light3dpose_ros.bags.msgtypes import CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, SKELETON_ARRAY, deserialize
 from light3dpose_ros.bags.outputs import ResultTopics
 from light3dpose_ros.bags.reader import BagError, BagReader
 from light3dpose_ros.bags.topics import find_camera_topics
-from light3dpose_ros.bags.msgtypes import (CAMERA_INFO, COMPRESSED_IMAGE, IMAGE, SKELETON_ARRAY,
-                                        deserialize)
 from light3dpose_ros.bags.writer import BagWriteError, BagWriter
-from light3dpose_ros.geometry import Calibration, load_calibration, look_at
+from light3dpose_ros.calib.load import load_calibration
+from light3dpose_ros.calib.rig import Calibration
+from light3dpose_ros.geometry import look_at
 from light3dpose_ros.layout import person_color
 from light3dpose_ros.msgs.names import camera_namespace
 from light3dpose_ros.msgs.results import skeletons_from_array
@@ -43,7 +44,8 @@ def _make(demo_dir: Path, calib: Calibration, out: Path, **kw) -> tuple[Calibrat
 def test_make_bag_topics_are_the_ones_the_node_subscribes(tmp_path: Path, compressed: bool) -> None:
     """For awkward camera names, the node (calibration without topics) subscribes to what
     make-bag recorded: one namespace rule (msgs.names) on both sides."""
-    from light3dpose_ros.geometry import Camera, save_calibration
+    from light3dpose_ros.calib.ours import save_calibration
+    from light3dpose_ros.geometry import Camera
     from light3dpose_ros.ros.common import load_rig
     from light3dpose_ros.ros.params import InputSettings
 
@@ -102,17 +104,6 @@ def test_make_bag_reads_back_with_stamps_frames_and_scaled_intrinsics(tmp_path, 
     jitters = [next(iter(v)) for v in offsets.values()]
     assert max(abs(j) for j in jitters) <= 8_000_000 and len(set(jitters)) == len(CAMS)
     assert out_calib.image_topics["00_03"] == "/cam_00_03/image_raw/compressed"
-
-
-def test_scaled_camera_projects_like_the_scaled_image(calib):
-    cam = calib.cameras["00_06"]
-    small = scale_camera(cam, 384, 216)
-    pts = np.array([[0.0, 0.0, 1.0], [0.5, -0.8, 1.6], [-1.0, 0.7, 0.2]])
-    uv, ok = cam.project(pts)
-    uv_small, _ = small.project(pts)
-    assert ok.all()
-    # pixel centres at integers: u' = (u + 0.5) * s - 0.5
-    np.testing.assert_allclose(uv_small, (uv + 0.5) * 0.2 - 0.5, atol=1e-9)
 
 
 def test_sqlite3_and_single_file_mcap_hold_the_same_messages(tmp_path, demo_dir, calib):
@@ -303,9 +294,9 @@ def test_contact_sheet_draws_the_projection_in_the_person_colour():
 
 def test_the_estimator_centres_the_grid_on_the_calibrations_space():
     """What replay and the nodes do: Estimator(..., space=calibration.space)."""
+    from light3dpose_ros.calib.rig import Space
     from light3dpose_ros.config import EstimatorConfig
     from light3dpose_ros.estimator import Estimator, EstimatorError
-    from light3dpose_ros.geometry import Space
     cfg = EstimatorConfig(model="identity")
     assert Estimator(cfg, {}, space=None).grid.shape == (32, 32, 16)
     est = Estimator(cfg, {}, space=Space((1.0, 2.0, 1.0), (4.0, 4.0, 2.0)))

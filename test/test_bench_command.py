@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 from conftest import REPO
+
 from light3dpose_ros.tools import bench
 
 

@@ -10,13 +10,23 @@ import numpy as np
 import pytest
 import yaml
 
+from light3dpose_ros.calib.load import load_calibration
+from light3dpose_ros.calib.ours import save_calibration
+from light3dpose_ros.calib.rig import Calibration
 from light3dpose_ros.calibrate.board import Board
-from light3dpose_ros.calibrate.render import (BoardScene, board_rig, board_scene, people_rig,
-                                               perturbed, relative_errors, similarity_errors,
-                                               walkers_scene)
+from light3dpose_ros.calibrate.render import (
+    BoardScene,
+    board_rig,
+    board_scene,
+    people_rig,
+    perturbed,
+    relative_errors,
+    similarity_errors,
+    walkers_scene,
+)
 from light3dpose_ros.calibrate.rig import RigError, Views, calibrate_rig
 from light3dpose_ros.cli import main
-from light3dpose_ros.geometry import Calibration, Camera, load_calibration, look_at, save_calibration
+from light3dpose_ros.geometry import Camera, look_at
 
 BOARD = Board("charuco", (7, 5), 0.1, 0.075, "DICT_5X5_100")
 BOARD_ARGS = ["--squares", "7x5", "--square-size", "0.1", "--marker-size", "0.075"]
@@ -282,10 +292,10 @@ def test_board_from_a_bag(scene: tuple[BoardScene, Path], tmp_path: Path,
     """--bag: image topics are the cameras, our synchronizer makes the instants (partial sets:
     a camera that did not see the board that instant sent no image)."""
     from light3dpose_ros.bags.msgtypes import COMPRESSED_IMAGE, typestore
+    from light3dpose_ros.bags.writer import BagWriter
     from light3dpose_ros.msgs.factory import rosbags_factory
     from light3dpose_ros.msgs.names import camera_topics
     from light3dpose_ros.msgs.sensor import bgr_to_compressed
-    from light3dpose_ros.bags.writer import BagWriter
     sc, _ = scene
     bag = tmp_path / "board.mcap"
     frames = range(0, FRAMES, 2)

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from conftest import REPO
 
 SCRIPT = REPO / ".ci" / "check_commit_msg.py"

@@ -7,8 +7,15 @@ import pytest
 import yaml
 
 from light3dpose_ros import config
-from light3dpose_ros.config import (Config, ConfigError, SyncConfig, check, default_yaml,
-                                    load_config, share_file)
+from light3dpose_ros.config import (
+    Config,
+    ConfigError,
+    SyncConfig,
+    check,
+    default_yaml,
+    load_config,
+    share_file,
+)
 from light3dpose_ros.ros import params
 
 

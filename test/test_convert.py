@@ -4,14 +4,21 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
+from conftest import DEMO as DATA
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
-from conftest import DEMO as DATA
-
 from light3dpose_ros.msgs.sensor import (
-    ENCODINGS, ConvertError, bgr_to_compressed, bgr_to_image, camera_from_info,
-    camera_info_intrinsics, camera_to_info, compressed_to_bgr, image_to_bgr,
-    intrinsics_disagreement)
+    ENCODINGS,
+    ConvertError,
+    bgr_to_compressed,
+    bgr_to_image,
+    camera_from_info,
+    camera_info_intrinsics,
+    camera_to_info,
+    compressed_to_bgr,
+    image_to_bgr,
+    intrinsics_disagreement,
+)
 from light3dpose_ros.msgs.stamps import ns_to_stamp, stamp_to_ns
 from light3dpose_ros.ros.messages import rclpy_factory
 
@@ -265,8 +272,9 @@ def test_one_distortion_rule_for_camera_info_and_calibration_files(tmp_path, mod
     camera_calibration YAML alike: the same models and counts pass, the same are refused."""
     import yaml
 
-    from light3dpose_ros.calib_formats import load_camera_info_yaml
-    from light3dpose_ros.geometry import CalibrationError, Camera, CameraError
+    from light3dpose_ros.calib.camera_info import load_camera_info_yaml
+    from light3dpose_ros.calib.rig import CalibrationError
+    from light3dpose_ros.geometry import Camera, CameraError
     k = [600.0, 0, 320, 0, 600, 240, 0, 0, 1]
     info = CameraInfo(width=640, height=480, distortion_model=model, d=[float(x) for x in d], k=k)
     path = tmp_path / "cam.yaml"

@@ -9,9 +9,9 @@ from light3dpose_ros.config import DecodeConfig
 from light3dpose_ros.decode.peaks import find_peaks
 from light3dpose_ros.decode.skeletons import decode
 from light3dpose_ros.eval.metrics import evaluate, match
+from light3dpose_ros.layout import STANDING_TEMPLATE as TEMPLATE
 from light3dpose_ros.model.targets import make_targets
 from light3dpose_ros.model.voxels import CPU_GRID, VoxelGrid
-from light3dpose_ros.layout import STANDING_TEMPLATE as TEMPLATE
 
 
 def people(n: int, rng: np.random.Generator, half: float) -> np.ndarray:
@@ -131,6 +131,7 @@ def test_limb_trilinear_equals_grid_sample_on_own_channels() -> None:
     """skeletons.trilinear (each point on its own 3 channels) = grid_sample of those channels
     (align_corners=True, zeros beyond the grid), points inside, on the faces and outside."""
     import torch.nn.functional as F
+
     from light3dpose_ros.decode.skeletons import trilinear
     rng = np.random.default_rng(3)
     vol = rng.normal(size=(39, 5, 6, 4)).astype(np.float32)
@@ -148,6 +149,7 @@ def test_limb_trilinear_equals_grid_sample_on_own_channels() -> None:
 
 def test_max_filter_equals_max_pool3d() -> None:
     import torch.nn.functional as F
+
     from light3dpose_ros.decode.peaks import max_filter
     heat = torch.rand(3, 7, 6, 5)
     for k in (1, 3, 5):
@@ -171,6 +173,7 @@ def test_peak_voxels_equal_the_max_filter_definition() -> None:
     the voxels equal to their neighbourhood's maximum (max_pool3d's rule, -inf beyond the
     faces), in row-major order, with plateaus, faces and every kernel size."""
     import torch.nn.functional as F
+
     from light3dpose_ros.decode.peaks import peak_voxels
     gen = torch.Generator().manual_seed(0)
     for trial in range(30):

@@ -7,8 +7,8 @@ import cv2
 import numpy as np
 import pytest
 import torch
-
-from conftest import DEMO as DATA, clean_scene
+from conftest import DEMO as DATA
+from conftest import clean_scene
 
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.estimator import Estimator, EstimatorError, shipped_model_path

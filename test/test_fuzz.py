@@ -22,12 +22,12 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from light3dpose_ros.bags.msgtypes import typestore
-from light3dpose_ros.geometry import (Calibration, CalibrationError, load_calibration,
-                                      save_calibration)
-from light3dpose_ros.tools.lift import LineError, parse_line
-from light3dpose_ros.msgs.sensor import (ConvertError, camera_from_info, compressed_to_bgr,
-                                         image_to_bgr)
+from light3dpose_ros.calib.load import load_calibration
+from light3dpose_ros.calib.ours import save_calibration
+from light3dpose_ros.calib.rig import Calibration, CalibrationError
+from light3dpose_ros.msgs.sensor import ConvertError, camera_from_info, compressed_to_bgr, image_to_bgr
 from light3dpose_ros.sync import ApproximateTimeSynchronizer
+from light3dpose_ros.tools.lift import LineError, parse_line
 
 settings.register_profile("light3dpose-fuzz", derandomize=True, deadline=None, database=None,
                           print_blob=False, max_examples=400,

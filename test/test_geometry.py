@@ -9,12 +9,14 @@ import numpy as np
 import pytest
 import torch
 import yaml
-
-from light3dpose_ros.geometry import (PANOPTIC_TO_WORLD, Calibration, Camera, CalibrationError,
-                                      CameraError, load_calibration, look_at, project_torch,
-                                      save_calibration, triangulate)
-
 from conftest import DEMO_CAMERAS
+
+from light3dpose_ros.calib.load import load_calibration
+from light3dpose_ros.calib.ours import save_calibration
+from light3dpose_ros.calib.panoptic import PANOPTIC_TO_WORLD
+from light3dpose_ros.calib.rig import Calibration
+from light3dpose_ros.geometry import Camera, CameraError, look_at, project_torch, triangulate
+from light3dpose_ros.model.unproject import stack_cameras
 
 
 def _raw_panoptic(demo_dir: Path) -> dict:
@@ -72,8 +74,8 @@ def test_torch_projection_matches_numpy_batched(demo_dir):
     calib = load_calibration(demo_dir / "camera_parameters.json").subset(DEMO_CAMERAS)
     pts = _world_points(200)
     cams = list(calib.cameras.values())
-    params = {k: torch.stack([c.tensors(dtype=torch.float64)[k] for c in cams]) for k in
-              ("K", "dist", "R", "t")}
+    stacked = stack_cameras(cams, np.zeros((len(cams), 2, 3)), dtype=torch.float64)
+    params = {k: getattr(stacked, k)[0] for k in ("K", "dist", "R", "t")}
     uv, z = project_torch(torch.as_tensor(pts)[None], **params)  # (V, P, 2)
     assert uv.shape == (len(cams), 200, 2)
     for i, cam in enumerate(cams):
@@ -117,6 +119,23 @@ def test_points_behind_camera_are_flagged():
     np.testing.assert_allclose(cam.center, [0, -3, 1.5], atol=1e-12)
 
 
+def test_scaled_camera_projects_like_the_resized_image():
+    """A uniform resize by s moves every pixel (centres at integers) to (u + 0.5) s - 0.5,
+    whatever the distortion and skew; the optical axis stays on the principal point."""
+    R, t = look_at([0, -3, 1.5], [0, 0, 1.0])
+    cam = Camera("c", np.array([[800, 2.0, 639.5], [0, 810, 359.5], [0, 0, 1.0]]),
+                 np.array([-0.2, 0.05, 0.001, -0.002, 0.01]), R, t, 1280, 720)
+    small = cam.scaled(320, 180)
+    assert (small.width, small.height) == (320, 180)
+    np.testing.assert_allclose(small.K, [[200, 0.5, 159.5], [0, 202.5, 89.5], [0, 0, 1]])
+    pts = np.array([[0.0, 0.0, 1.0], [0.5, -0.8, 1.6], [-1.0, 0.7, 0.2]])
+    uv, ok = cam.project(pts)
+    uv_small, _ = small.project(pts)
+    assert ok.all()
+    np.testing.assert_allclose(uv_small, (uv + 0.5) * 0.25 - 0.5, atol=1e-9)
+    np.testing.assert_array_equal(small.dist, cam.dist)
+
+
 def test_from_camera_info_and_unsupported_model():
     R, t = look_at([2, 0, 2], [0, 0, 1])
     k = [600, 0, 320, 0, 600, 240, 0, 0, 1]
@@ -149,28 +168,6 @@ def test_good_yaml_roundtrip(tmp_path):
     calib = load_calibration(_write(tmp_path, _good_yaml()))
     assert isinstance(calib, Calibration) and calib.space is not None
     assert calib.space.size == (4.0, 4.0, 2.0)
-
-
-@pytest.mark.parametrize("mutate, message", [
-    (lambda c: c["cameras"]["cam0"].pop("K"), r"camera 'cam0': missing key 'K'"),
-    (lambda c: c["cameras"]["cam0"].__setitem__("K", [500, 0, 0, 500]),
-     r"camera 'cam0': key 'K': expected a list of 9 numbers"),
-    (lambda c: c["cameras"]["cam0"]["t"].__setitem__(1, float("nan")),
-     r"camera 'cam0': t: non-finite value"),
-    (lambda c: c["cameras"]["cam0"].__setitem__("R", [1, 0, 0, 0, 2, 0, 0, 0, 1]),
-     r"camera 'cam0': R is not a rotation"),
-    (lambda c: c["cameras"]["cam0"].__setitem__("focal", 3),
-     r"camera 'cam0': unknown key\(s\) \['focal'\]"),
-    (lambda c: c["cameras"]["cam0"].__setitem__("width", 0),
-     r"camera 'cam0': width must be a positive integer"),
-])
-def test_bad_calibration_files_name_the_problem(tmp_path, mutate, message):
-    data = _good_yaml()
-    mutate(data)
-    path = _write(tmp_path, data)
-    with pytest.raises(CalibrationError, match=message) as info:
-        load_calibration(path)
-    assert str(path) in str(info.value)
 
 
 def test_voxelpose_json(tmp_path):

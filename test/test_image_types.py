@@ -11,8 +11,8 @@ import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import CompressedImage, Image
 
-from light3dpose_ros.ros.common import ImageSubscriptions, image_type_name
 from light3dpose_ros.msgs.sensor import bgr_to_compressed
+from light3dpose_ros.ros.common import ImageSubscriptions, image_type_name
 from light3dpose_ros.ros.messages import rclpy_factory
 
 

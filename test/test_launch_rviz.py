@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import copy_package
 import yaml
+from conftest import copy_package
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 

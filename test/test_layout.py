@@ -4,8 +4,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from light3dpose_ros.layout import (CMU14_JOINTS, CMU14_LIMBS, LAYOUT_SIZES, LayoutError,
-                                    LIMB_COLORS, missing_mask, to_cmu14)
+from light3dpose_ros.layout import (
+    CMU14_JOINTS,
+    CMU14_LIMBS,
+    LAYOUT_SIZES,
+    LIMB_COLORS,
+    LayoutError,
+    missing_mask,
+    to_cmu14,
+)
 
 
 def test_cmu14_tables():

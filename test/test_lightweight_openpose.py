@@ -6,8 +6,11 @@ from pathlib import Path
 import pytest
 import torch
 
-from light3dpose_ros.model.lightweight_openpose import (LightweightOpenPose, LightweightOpenPoseConfig,
-                                                        load_osokin_checkpoint)
+from light3dpose_ros.model.lightweight_openpose import (
+    LightweightOpenPose,
+    LightweightOpenPoseConfig,
+    load_osokin_checkpoint,
+)
 from light3dpose_ros.model.reduction import Reduction
 from light3dpose_ros.model.tfpose_weights import WeightsError
 
@@ -61,6 +64,7 @@ def test_loader_drops_extra_stages_and_loads_exactly(tmp_path: Path) -> None:
 
 def test_views2d_runs_the_lightweight_backbone(tmp_path: Path) -> None:
     import numpy as np
+
     from light3dpose_ros.config import Views2DConfig
     from light3dpose_ros.views2d import Views2D
     path = tmp_path / "osokin.pth"

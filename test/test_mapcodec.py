@@ -6,8 +6,15 @@ import pytest
 
 from light3dpose_ros.geometry import Camera, look_at
 from light3dpose_ros.layout import CMU14_LIMBS, NUM_JOINTS, NUM_LIMBS
-from light3dpose_ros.mapcodec import (NUM_CHANNELS, MapCodec, MapCodecError, MapMeta, decode,
-                                      max_abs_error, mosaic_from_payload)
+from light3dpose_ros.mapcodec import (
+    NUM_CHANNELS,
+    MapCodec,
+    MapCodecError,
+    MapMeta,
+    decode,
+    max_abs_error,
+    mosaic_from_payload,
+)
 from light3dpose_ros.types import ViewMaps
 
 

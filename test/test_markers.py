@@ -5,16 +5,23 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import PoseArray
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from geometry_msgs.msg import PoseArray
 from visualization_msgs.msg import MarkerArray
 
 from light3dpose_ros.layout import CMU14_LIMBS, person_color
 from light3dpose_ros.msgs.factory import rosbags_factory
 from light3dpose_ros.msgs.results import (
-    DELETEALL, LINE_LIST, SPHERE_LIST, MarkerStyle, SkeletonMarkers, pose_array, skeleton_array,
-    skeletons_from_array)
+    DELETEALL,
+    LINE_LIST,
+    SPHERE_LIST,
+    MarkerStyle,
+    SkeletonMarkers,
+    pose_array,
+    skeleton_array,
+    skeletons_from_array,
+)
 from light3dpose_ros.ros.messages import rclpy_factory
 from light3dpose_ros.types import Skeleton3D
 

@@ -18,8 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import shipped_model
-from node_rig import (CALIB, CAMERAS, INPUT, ROOT, SIZE, STARTUP_TIMEOUT, Rig, node_args,
-                      stamp_of)
+from node_rig import CALIB, CAMERAS, INPUT, ROOT, SIZE, STARTUP_TIMEOUT, Rig, node_args, stamp_of
 
 SIZE_3D = (960, 540)       # published image size where the 3 people are counted (small at SIZE)
 INPUT_3D = (656, 368)      # 2D network input where the 3 people are counted

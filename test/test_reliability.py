@@ -6,12 +6,12 @@ from pathlib import Path
 import pytest
 
 from light3dpose_ros.bags.make_bag import BagOptions, make_bag
+from light3dpose_ros.bags.msgtypes import IMAGE_TYPES, deserialize, serialize, time_msg
 from light3dpose_ros.bags.reader import BagReader
 from light3dpose_ros.bags.replay import ReplayOptions, replay
-from light3dpose_ros.bags.msgtypes import IMAGE_TYPES, deserialize, serialize, time_msg
 from light3dpose_ros.bags.writer import BagWriter
+from light3dpose_ros.calib.load import load_calibration
 from light3dpose_ros.config import Config
-from light3dpose_ros.geometry import load_calibration
 from light3dpose_ros.msgs.stamps import stamp_to_ns
 from light3dpose_ros.sync import ApproximateTimeSynchronizer
 

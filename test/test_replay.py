@@ -12,12 +12,13 @@ import yaml
 from conftest import DEMO_CALIB, shipped_model
 
 from light3dpose_ros.bags.make_bag import BagOptions, make_bag
+from light3dpose_ros.bags.msgtypes import IMAGE_TYPES, deserialize
 from light3dpose_ros.bags.reader import BagReader
 from light3dpose_ros.bags.replay import ReplayOptions, replay
-from light3dpose_ros.bags.msgtypes import IMAGE_TYPES, deserialize
+from light3dpose_ros.calib.load import load_calibration
+from light3dpose_ros.calib.ours import save_calibration
 from light3dpose_ros.cli import main
 from light3dpose_ros.config import Config
-from light3dpose_ros.geometry import load_calibration, save_calibration
 from light3dpose_ros.msgs.stamps import stamp_to_ns
 
 CAMS = ["00_03", "00_06", "00_12", "00_13", "00_23"]

@@ -58,8 +58,8 @@ rclpy.try_shutdown()
 def static_bag(dst: Path, sets: int = 5) -> Path:
     """The sample's first set recorded `sets` times, 200 ms apart: the same 3 people standing
     still (the sample's own sets are unrelated frames, replayed with --no-track)."""
-    from light3dpose_ros.bags.reader import BagReader
     from light3dpose_ros.bags.msgtypes import deserialize, serialize, time_msg
+    from light3dpose_ros.bags.reader import BagReader
     from light3dpose_ros.bags.writer import BagWriter
     with BagReader(SAMPLE) as reader:
         first = {}
@@ -129,8 +129,8 @@ def test_skeletons_keep_their_ids_over_consecutive_sets_of_a_played_bag(tmp_path
             assert all((x > 0) == (src > 0) for x, src in zip(p["scores"], p["sources"]))
 
     # `replay` of the same bag writes the same messages (type, ids, sources, joints) to its MCAP
-    from light3dpose_ros.bags.reader import BagReader
     from light3dpose_ros.bags.msgtypes import SKELETON_ARRAY, deserialize
+    from light3dpose_ros.bags.reader import BagReader
     from light3dpose_ros.msgs.stamps import stamp_to_ns
     out = tmp_path / "replayed.mcap"
     rep = subprocess.run([sys.executable, "-m", "light3dpose_ros.cli", "replay", str(bag), "-o",

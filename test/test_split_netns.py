@@ -24,7 +24,8 @@ from typing import Iterator
 
 import numpy as np
 import pytest
-from conftest import DEMO as DATA, DomainLease, shipped_model
+from conftest import DEMO as DATA
+from conftest import DomainLease, shipped_model
 
 pytestmark = pytest.mark.integration
 
@@ -428,8 +429,8 @@ def test_view_node_needs_exactly_one_camera(ros_domain):
 def _maps_pair(camera, h: int, stamp: int):
     """A valid (CompressedImage, CameraInfo) pair of all-zero maps for `camera`."""
     from light3dpose_ros.mapcodec import MapCodec
-    from light3dpose_ros.types import ViewMaps
     from light3dpose_ros.ros.mapmsg import view_maps_to_msgs
+    from light3dpose_ros.types import ViewMaps
     w = 2 * h
     A = np.array([[camera.width / w, 0, 0], [0, camera.height / h, 0]])
     maps = ViewMaps(camera, np.zeros((14, h, w), np.float32), np.zeros((13, 2, h, w), np.float32),
@@ -450,7 +451,7 @@ def test_fusion_node_rejects_bad_maps_and_goes_on(tmp_path, ros_domain):
     from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
     from sensor_msgs.msg import CameraInfo, CompressedImage
 
-    from light3dpose_ros.geometry import load_calibration
+    from light3dpose_ros.calib.load import load_calibration
     domain = ros_domain
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
                PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))
@@ -546,15 +547,14 @@ def cameras_main(options: dict) -> None:
     """Publish the demo frame of `cameras` as JPEG + CameraInfo once per 'frame STAMP' on stdin."""
     import cv2
     import rclpy
+    from builtin_interfaces.msg import Time
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import CameraInfo, CompressedImage
 
-    from light3dpose_ros.geometry import load_calibration
-    from builtin_interfaces.msg import Time
-
+    from light3dpose_ros.calib.load import load_calibration
     from light3dpose_ros.msgs.names import camera_topics
-    from light3dpose_ros.msgs.stamps import ns_to_stamp
     from light3dpose_ros.msgs.sensor import bgr_to_compressed, camera_to_info
+    from light3dpose_ros.msgs.stamps import ns_to_stamp
     from light3dpose_ros.ros.messages import rclpy_factory
 
     rclpy.init()
@@ -596,6 +596,7 @@ def cameras_main(options: dict) -> None:
 def listener_main(options: dict) -> None:
     """Print every PoseArray / MarkerArray under `prefixes` as one JSON line."""
     import json as json_
+
     import rclpy
     from geometry_msgs.msg import PoseArray
     from rclpy.executors import ExternalShutdownException

@@ -10,8 +10,8 @@ import pytest
 
 from light3dpose_ros.config import TrackerConfig
 from light3dpose_ros.layout import NUM_JOINTS
-from light3dpose_ros.types import Skeleton3D
 from light3dpose_ros.tracker import Tracker
+from light3dpose_ros.types import Skeleton3D
 
 FPS = 10
 STEP_NS = 1_000_000_000 // FPS

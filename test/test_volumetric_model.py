@@ -9,8 +9,13 @@ from light3dpose_ros.layout import CMU14_LIMBS
 from light3dpose_ros.model.features import num_features, view_features
 from light3dpose_ros.model.targets import make_targets, volumetric_loss, volumetric_loss_terms
 from light3dpose_ros.model.v2v import V2V
-from light3dpose_ros.model.volumetric import (CheckpointError, VolumetricConfig, VolumetricNet,
-                                              load_checkpoint, save_checkpoint)
+from light3dpose_ros.model.volumetric import (
+    CheckpointError,
+    VolumetricConfig,
+    VolumetricNet,
+    load_checkpoint,
+    save_checkpoint,
+)
 from light3dpose_ros.model.voxels import VoxelGrid
 
 

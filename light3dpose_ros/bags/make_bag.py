@@ -21,7 +21,10 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from ..geometry import Calibration, CalibrationError, Camera, load_calibration, save_calibration
+from ..calib.load import load_calibration
+from ..calib.ours import save_calibration
+from ..calib.rig import Calibration, CalibrationError
+from ..geometry import Camera
 from ..msgs.factory import rosbags_factory
 from ..msgs.names import camera_namespace, camera_topics
 from ..msgs.sensor import bgr_to_compressed, bgr_to_image, camera_to_info
@@ -34,16 +37,6 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 DEFAULT_START_NS = 1_700_000_000 * 1_000_000_000
 
 
-def scale_camera(cam: Camera, width: int, height: int) -> Camera:
-    """The camera for its images resized to width x height (pixel centres at integers)."""
-    sx, sy = width / cam.width, height / cam.height
-    K = cam.K.copy()
-    K[0, 0] *= sx
-    K[0, 1] *= sx
-    K[1, 1] *= sy
-    K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
-    K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
-    return cam.with_intrinsics(K, cam.dist, width, height)
 
 
 @dataclass
@@ -150,7 +143,7 @@ def make_bag(images: Path, out: Path, calibration: Calibration,
                     size = (max(1, round(src.width * o.scale)),
                             max(1, round(src.height * o.scale)))
                     bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
-                camera = scale_camera(src, bgr.shape[1], bgr.shape[0])
+                camera = src.scaled(bgr.shape[1], bgr.shape[0])
                 out_cams[cam] = camera
                 stamp = stamps[k] + offsets[cam]
                 frame_id = camera_namespace(cam)

@@ -23,7 +23,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from ..config import BACKENDS, PRECISIONS, Config, ConfigError, SyncConfig, check, load_config
-from ..geometry import Calibration, CalibrationError, Camera, load_calibration
+from ..calib.load import load_calibration
+from ..calib.rig import Calibration, CalibrationError
+from ..geometry import Camera
 from ..msgs.names import NODE_NAME, WORLD_FRAME
 from ..msgs.sensor import (camera_from_info, compressed_to_bgr, image_to_bgr,
                            intrinsics_disagreement)

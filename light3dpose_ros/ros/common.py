@@ -22,7 +22,9 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from visualization_msgs.msg import MarkerArray
 
 from ..config import ConfigError
-from ..geometry import CalibrationError, Camera, load_calibration
+from ..calib.load import load_calibration
+from ..calib.rig import CalibrationError
+from ..geometry import Camera
 from ..msgs.names import NODE_NAME, camera_topics
 from ..msgs.results import MarkerStyle, SkeletonMarkers, pose_array
 from ..msgs.sensor import (ConvertError, camera_from_info, compressed_to_bgr, image_to_bgr,
