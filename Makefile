@@ -33,9 +33,10 @@ msgs: $(STAMP)
 weights: setup
 	@$(VENV)/bin/light3dpose setup-weights
 
-# ruff (rules in pyproject.toml) over the package, tests and benches; mypy over the package.
+# ruff's rules and layout (pyproject.toml) and mypy over the package, tests and benches.
 lint: $(STAMP)
 	$(VENV)/bin/ruff check
+	$(VENV)/bin/ruff format --check
 	$(PY) -m mypy
 
 test: weights

@@ -1,4 +1,5 @@
 """ament_python package `light3dpose` (Python package `light3dpose_ros`)."""
+
 from glob import glob
 
 from setuptools import find_packages, setup

@@ -10,6 +10,7 @@ On a CPU shared with other busy processes, torch's OpenMP threads spin-wait by d
 badly with 2+ threads; `OMP_WAIT_POLICY=PASSIVE` (set before Python starts) avoids that
 (docs/performance.md, "Timing on a loaded CPU").
 """
+
 from __future__ import annotations
 
 import argparse
@@ -18,8 +19,8 @@ import itertools
 import os
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import cv2
 import numpy as np
@@ -35,8 +36,9 @@ from light3dpose_ros.views2d import Views2D
 DEMO = Path(__file__).resolve().parents[2] / "shared" / "data" / "panoptic_demo"
 
 
-def timed(fns: dict[str, Callable[[], object]], reps: int,
-          sync: Callable[[], None] = lambda: None) -> dict[str, float]:
+def timed(
+    fns: dict[str, Callable[[], object]], reps: int, sync: Callable[[], None] = lambda: None
+) -> dict[str, float]:
     """Median wall time in ms of each fn over reps, after a warm-up; the fns take turns in every
     rep so that load from other processes hits them alike."""
     times: dict[str, list[float]] = {name: [] for name in fns}
@@ -59,7 +61,7 @@ def subpixel(h: np.ndarray, u: int, v: int) -> np.ndarray:
     """Peak position refined by a 3-point parabola in x and y."""
     out = np.array([u, v], float)
     for axis, (du, dv) in enumerate(((1, 0), (0, 1))):
-        if 0 < u - du and u + du < h.shape[1] and 0 < v - dv and v + dv < h.shape[0]:
+        if u - du > 0 and u + du < h.shape[1] and v - dv > 0 and v + dv < h.shape[0]:
             lo, c, hi = h[v - dv, u - du], h[v, u], h[v + dv, u + du]
             d = lo - 2 * c + hi
             if d < 0:
@@ -81,16 +83,21 @@ def compare_bf16(ref: list, test: list, threshold: float = 0.3) -> None:
                     missed += 1
                     continue
                 used.add(k)
-                shifts.append(np.linalg.norm(subpixel(h1[j], int(u), int(v))
-                                             - subpixel(h2[j], int(b[k][0]), int(b[k][1]))))
+                shifts.append(
+                    np.linalg.norm(
+                        subpixel(h1[j], int(u), int(v)) - subpixel(h2[j], int(b[k][0]), int(b[k][1]))
+                    )
+                )
                 dh.append(abs(s - b[k][2]))
             extra += len(b) - len(used)
     heat = max(np.abs(r[0] - t[0]).max() for r, t in zip(ref, test))
     paf = max(np.abs(r[1] - t[1]).max() for r, t in zip(ref, test))
-    print(f"bf16 vs fp32 peaks (> {threshold}): {len(shifts)} matched, {missed} lost, {extra} new; "
-          f"sub-pixel shift median {np.median(shifts):.3f} max {np.max(shifts):.3f} map px; "
-          f"height |diff| median {np.median(dh):.4f} max {np.max(dh):.4f}; "
-          f"max |diff| heatmaps {heat:.3f}, PAFs {paf:.3f}")
+    print(
+        f"bf16 vs fp32 peaks (> {threshold}): {len(shifts)} matched, {missed} lost, {extra} new; "
+        f"sub-pixel shift median {np.median(shifts):.3f} max {np.max(shifts):.3f} map px; "
+        f"height |diff| median {np.median(dh):.4f} max {np.max(dh):.4f}; "
+        f"max |diff| heatmaps {heat:.3f}, PAFs {paf:.3f}"
+    )
 
 
 def bench_cpu(views: Views2D, fast: Views2D, images: list[np.ndarray], reps: int) -> None:
@@ -103,15 +110,30 @@ def bench_cpu(views: Views2D, fast: Views2D, images: list[np.ndarray], reps: int
         def f() -> object:
             net.setInput(x)
             return net.forward()
+
         return f
 
-    one = timed({"cv2.dnn": cv2_run(batch_np[:1]), "torch fp32+CL": lambda: views.forward_raw(batch[:1]),
-                 "torch bf16+CL": lambda: fast.forward_raw(batch[:1])}, reps)
-    many = timed({"cv2.dnn": cv2_run(batch_np), "torch fp32+CL": lambda: views.forward_raw(batch),
-                  "torch bf16+CL": lambda: fast.forward_raw(batch)}, reps)
+    one = timed(
+        {
+            "cv2.dnn": cv2_run(batch_np[:1]),
+            "torch fp32+CL": lambda: views.forward_raw(batch[:1]),
+            "torch bf16+CL": lambda: fast.forward_raw(batch[:1]),
+        },
+        reps,
+    )
+    many = timed(
+        {
+            "cv2.dnn": cv2_run(batch_np),
+            "torch fp32+CL": lambda: views.forward_raw(batch),
+            "torch bf16+CL": lambda: fast.forward_raw(batch),
+        },
+        reps,
+    )
     rows = {name: (one[name], many[name] / n) for name in one}
     base1, basen = rows["cv2.dnn"]
-    print(f"{'CPU 656x368':<16}{'ms/view b=1':>12}{f'ms/view b={n}':>13}{'ratio b=1':>11}{f'ratio b={n}':>11}")
+    print(
+        f"{'CPU 656x368':<16}{'ms/view b=1':>12}{f'ms/view b={n}':>13}{'ratio b=1':>11}{f'ratio b={n}':>11}"
+    )
     for name, (t1, tn) in rows.items():
         print(f"{name:<16}{t1:>12.1f}{tn:>13.1f}{t1 / base1:>11.2f}{tn / basen:>11.2f}")
     print("(ratio = time / cv2.dnn time; < 1 means faster than cv2.dnn)")
@@ -120,7 +142,9 @@ def bench_cpu(views: Views2D, fast: Views2D, images: list[np.ndarray], reps: int
     print(f"torch fp32 vs cv2.dnn on these {n} views: max |diff| {ref:.2e}")
     t0 = time.perf_counter()
     views(images)
-    print(f"Views2D.__call__ (preprocess + forward + CMU14) fp32: {(time.perf_counter() - t0) * 1e3 / n:.1f} ms/view")
+    print(
+        f"Views2D.__call__ (preprocess + forward + CMU14) fp32: {(time.perf_counter() - t0) * 1e3 / n:.1f} ms/view"
+    )
     compare_bf16(full, fast(images))
 
 
@@ -135,8 +159,9 @@ def bench_cuda(cfg: Views2DConfig, images: list[np.ndarray], reps: int) -> None:
     for precision in ("fp32", "bf16"):
         v = Views2D(cfg, "cuda", precision)
         for n in (1, len(images), 4 * len(images)):
-            batch = torch.from_numpy(np.stack([v.preprocess(im)[0] for im in itertools.islice(
-                itertools.cycle(images), n)])).cuda()
+            batch = torch.from_numpy(
+                np.stack([v.preprocess(im)[0] for im in itertools.islice(itertools.cycle(images), n)])
+            ).cuda()
             ms = timed({"run": functools.partial(v.forward_raw, batch)}, reps, sync)["run"]
             print(f"CUDA {name} {precision} batch {n:>2}: {ms / n:7.2f} ms/view ({ms:.1f} ms/batch)")
 
@@ -153,28 +178,38 @@ def map_stats(views: Views2D) -> None:
                     heights[j].append(s)
                     u, v = int(u), int(v)
                     for du, dv in ((1, 0), (0, 1)):
-                        if 0 < u - du and u + du < heat.shape[2] and 0 < v - dv and v + dv < heat.shape[1]:
-                            logs = np.log(np.maximum([heat[j, v - dv, u - du], s, heat[j, v + dv, u + du]], 1e-6))
+                        if u - du > 0 and u + du < heat.shape[2] and v - dv > 0 and v + dv < heat.shape[1]:
+                            logs = np.log(
+                                np.maximum([heat[j, v - dv, u - du], s, heat[j, v + dv, u + du]], 1e-6)
+                            )
                             curv = 2 * logs[1] - logs[0] - logs[2]
                             if curv > 1e-3:
                                 sigmas.append(float(np.sqrt(1 / curv)))
             for k, (ja, jb) in enumerate(CMU14_LIMBS):
                 pa, pb = find_peaks(heat[ja]), find_peaks(heat[jb])
                 for a, b in itertools.product(pa, pb):
-                    if limb_score(paf[k], a[:2], b[:2]) > 0.5:        # a real limb
+                    if limb_score(paf[k], a[:2], b[:2]) > 0.5:  # a real limb
                         mid = np.rint((a[:2] + b[:2]) / 2).astype(int)
                         axis_mag.append(float(np.linalg.norm(paf[k][:, mid[1], mid[0]])))
                         pts = np.linspace(a[:2], b[:2], 10).round().astype(int)
                         line_mag.append(float(np.linalg.norm(paf[k][:, pts[:, 1], pts[:, 0]], axis=0).mean()))
     allh = np.concatenate([heights[j] for j in range(14)])
-    print(f"peak heights (> 0.3): n={len(allh)} median {np.median(allh):.3f} p10 "
-          f"{np.percentile(allh, 10):.3f} p90 {np.percentile(allh, 90):.3f} max {allh.max():.3f}")
-    print("  per joint median: " + ", ".join(f"{CMU14_JOINTS[j]} {np.median(heights[j]):.2f}"
-                                            for j in range(14) if heights[j]))
-    print(f"Gaussian sigma (map px): median {np.median(sigmas):.2f} p10 {np.percentile(sigmas, 10):.2f} "
-          f"p90 {np.percentile(sigmas, 90):.2f}")
-    print(f"PAF |v| at limb midpoints: median {np.median(axis_mag):.3f}; mean along limbs: "
-          f"median {np.median(line_mag):.3f} (n={len(line_mag)})")
+    print(
+        f"peak heights (> 0.3): n={len(allh)} median {np.median(allh):.3f} p10 "
+        f"{np.percentile(allh, 10):.3f} p90 {np.percentile(allh, 90):.3f} max {allh.max():.3f}"
+    )
+    print(
+        "  per joint median: "
+        + ", ".join(f"{CMU14_JOINTS[j]} {np.median(heights[j]):.2f}" for j in range(14) if heights[j])
+    )
+    print(
+        f"Gaussian sigma (map px): median {np.median(sigmas):.2f} p10 {np.percentile(sigmas, 10):.2f} "
+        f"p90 {np.percentile(sigmas, 90):.2f}"
+    )
+    print(
+        f"PAF |v| at limb midpoints: median {np.median(axis_mag):.3f}; mean along limbs: "
+        f"median {np.median(line_mag):.3f} (n={len(line_mag)})"
+    )
 
 
 def main() -> None:
@@ -186,15 +221,18 @@ def main() -> None:
     parser.add_argument("--device", default="cpu", help="unused: CPU always, CUDA too where present")
     args = parser.parse_args()
     from bench.machine import machine_line  # the CPU and its ISA first
+
     print(machine_line(), flush=True)
     tw.ensure_weights()
     torch.set_num_threads(args.threads)
     cv2.setNumThreads(args.threads)
     cfg = Views2DConfig(input_width=656, input_height=368)
     names, images = demo_images(limit=args.views)
-    print(f"torch {torch.__version__}, OpenCV {cv2.__version__}, {args.threads} thread(s), "
-          f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(default)')}, "
-          f"AMX bf16: {has_amx()}, load {os.getloadavg()[0]:.1f}, views: {' '.join(names)}")
+    print(
+        f"torch {torch.__version__}, OpenCV {cv2.__version__}, {args.threads} thread(s), "
+        f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(default)')}, "
+        f"AMX bf16: {has_amx()}, load {os.getloadavg()[0]:.1f}, views: {' '.join(names)}"
+    )
     views, fast = Views2D(cfg, "cpu", "fp32"), Views2D(cfg, "cpu", "bf16")
     bench_cpu(views, fast, images, args.reps)
     if torch.cuda.is_available():

@@ -12,6 +12,7 @@ hooks on every convolution (docs/performance.md); "% peak" = MACs / best time ov
 bf16 peak (--peak-tmacs, default: 2 cores x 512 bf16 MACs per cycle with AMX x 2.6 GHz).
 Runs in a worker thread, as the node's inference does (see bench_node.py).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -21,7 +22,8 @@ import statistics
 import sys
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -30,8 +32,13 @@ from torch import nn
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.estimator import Estimator
 
-VARIANTS = (("torch", "fp32"), ("torch", "bf16"), ("openvino", "fp32"), ("openvino", "bf16"),
-            ("onnxruntime", "fp32"))
+VARIANTS = (
+    ("torch", "fp32"),
+    ("torch", "bf16"),
+    ("openvino", "fp32"),
+    ("openvino", "bf16"),
+    ("onnxruntime", "fp32"),
+)
 
 
 def count_macs(model: nn.Module, x: torch.Tensor) -> int:
@@ -39,11 +46,12 @@ def count_macs(model: nn.Module, x: torch.Tensor) -> int:
     total = [0]
 
     def hook(m: nn.Module, inputs: tuple[torch.Tensor, ...], out: torch.Tensor) -> None:
-        w = m.weight                                            # type: ignore[union-attr]
+        w = m.weight  # type: ignore[union-attr]
         if isinstance(m, (nn.ConvTranspose2d, nn.ConvTranspose3d)):
             total[0] += inputs[0].numel() * w.shape[1] * w[0, 0].numel()  # per input element
         else:
-            total[0] += out.numel() * w[0].numel()              # per output: cin/groups * k
+            total[0] += out.numel() * w[0].numel()  # per output: cin/groups * k
+
     kinds = (nn.Conv2d, nn.Conv3d, nn.ConvTranspose2d, nn.ConvTranspose3d)
     handles = [m.register_forward_hook(hook) for m in model.modules() if isinstance(m, kinds)]
     with torch.inference_mode():
@@ -67,8 +75,10 @@ def build(args: argparse.Namespace) -> dict[str, tuple[Callable[[], Any], Callab
         est = Estimator(EstimatorConfig(backend=backend, precision=precision, threads=args.threads), {})
         views = est.views2d
         volume = torch.rand(1, est.net_cfg.in_channels, *est.grid.shape)
-        out[f"{backend} {precision}"] = (lambda v=views: v.forward_raw(batch),
-                                         lambda e=est, x=volume: e._run_net(x))
+        out[f"{backend} {precision}"] = (
+            lambda v=views: v.forward_raw(batch),
+            lambda e=est, x=volume: e._run_net(x),
+        )
         args.models = (views.model, est.net, batch, volume)
     return out
 
@@ -78,11 +88,16 @@ def main() -> int:
     parser.add_argument("--views", type=int, default=4)
     parser.add_argument("--reps", type=int, default=7)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--peak-tmacs", type=float, default=2 * 512 * 2.6e9 / 1e12,
-                        help="assumed bf16 peak in 10^12 MAC/s (default: 2 cores, AMX, 2.6 GHz)")
+    parser.add_argument(
+        "--peak-tmacs",
+        type=float,
+        default=2 * 512 * 2.6e9 / 1e12,
+        help="assumed bf16 peak in 10^12 MAC/s (default: 2 cores, AMX, 2.6 GHz)",
+    )
     parser.add_argument("--device", default="cpu", help="unused: CPU backends only")
     args = parser.parse_args()
     from bench.machine import machine_line  # the CPU and its ISA first
+
     print(machine_line(), flush=True)
     torch.set_num_threads(args.threads)
     fns = build(args)
@@ -91,7 +106,7 @@ def main() -> int:
     rows: dict[tuple[str, str], list[tuple[float, float]]] = {}
 
     def measure() -> None:
-        for f2d, fv in fns.values():      # warm-up (first-shape compilation)
+        for f2d, fv in fns.values():  # warm-up (first-shape compilation)
             f2d(), fv()
         for _ in range(args.reps):
             for name, calls in fns.items():
@@ -99,23 +114,31 @@ def main() -> int:
                     c, t = cpu_seconds(), time.perf_counter()
                     fn()
                     rows.setdefault((net, name), []).append(
-                        (1e3 * (time.perf_counter() - t), 1e3 * (cpu_seconds() - c)))
+                        (1e3 * (time.perf_counter() - t), 1e3 * (cpu_seconds() - c))
+                    )
+
     worker = threading.Thread(target=measure)
     worker.start()
     worker.join()
-    print(f"{os.cpu_count()} CPUs, {args.threads} threads, {args.views} views (2D at 656x368), "
-          f"V2V32 on 32x32x16; assumed bf16 peak {args.peak_tmacs:.2f} TMAC/s; "
-          f"2D {macs['2D'] / args.views / 1e9:.2f} GMAC per view, V2V "
-          f"{macs['V2V'] / 1e9:.2f} GMAC")
-    print(f"{'network':>7} {'backend':>16} | {'best ms':>8} {'median ms':>9} {'CPU ms':>7} | "
-          f"{'GMAC/s':>7} {'% peak':>6}")
+    print(
+        f"{os.cpu_count()} CPUs, {args.threads} threads, {args.views} views (2D at 656x368), "
+        f"V2V32 on 32x32x16; assumed bf16 peak {args.peak_tmacs:.2f} TMAC/s; "
+        f"2D {macs['2D'] / args.views / 1e9:.2f} GMAC per view, V2V "
+        f"{macs['V2V'] / 1e9:.2f} GMAC"
+    )
+    print(
+        f"{'network':>7} {'backend':>16} | {'best ms':>8} {'median ms':>9} {'CPU ms':>7} | "
+        f"{'GMAC/s':>7} {'% peak':>6}"
+    )
     for (net, name), times in rows.items():
         wall = [w for w, _ in times]
         best = min(wall)
         rate = macs[net] / (best / 1e3) / 1e9
-        print(f"{net:>7} {name:>16} | {best:>8.1f} {statistics.median(wall):>9.1f} "
-              f"{statistics.median(c for _, c in times):>7.1f} | {rate:>7.0f} "
-              f"{100 * rate / (args.peak_tmacs * 1e3):>6.1f}")
+        print(
+            f"{net:>7} {name:>16} | {best:>8.1f} {statistics.median(wall):>9.1f} "
+            f"{statistics.median(c for _, c in times):>7.1f} | {rate:>7.0f} "
+            f"{100 * rate / (args.peak_tmacs * 1e3):>6.1f}"
+        )
     return 0
 
 

@@ -9,14 +9,16 @@ Prints, for the built-in sample bag (50 messages: 960x540 JPEG CompressedImage +
   deserializing into an rclpy message first and publishing that, us per message, side by side,
   with the ratio; for a 960x540 JPEG and a 960x540 bgr8 Image.
 """
+
 from __future__ import annotations
 
 import argparse
 import os
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -41,9 +43,11 @@ def main() -> int:
     parser.add_argument("--device", default="cpu", help="ignored (no torch here)")
     args = parser.parse_args()
     from bench.machine import machine_line  # the CPU and its ISA first
+
     print(machine_line(), flush=True)
 
     from light3dpose_ros.bags.reader import BagReader, _McapScan
+
     size_mb = sum(p.stat().st_size for p in SAMPLE.glob("*.mcap")) / 1e6
 
     def indexed() -> int:
@@ -51,18 +55,31 @@ def main() -> int:
             return sum(len(m.data) for m in r.messages())
 
     def scan() -> int:
-        return sum(len(m.data) for m in _McapScan(sorted(SAMPLE.glob("*.mcap"))).messages(
-            {"/cam_00_03/image_raw/compressed", "/cam_00_06/image_raw/compressed",
-             "/cam_00_12/image_raw/compressed", "/cam_00_13/image_raw/compressed",
-             "/cam_00_23/image_raw/compressed", "/cam_00_03/camera_info",
-             "/cam_00_06/camera_info", "/cam_00_12/camera_info", "/cam_00_13/camera_info",
-             "/cam_00_23/camera_info"}))
+        return sum(
+            len(m.data)
+            for m in _McapScan(sorted(SAMPLE.glob("*.mcap"))).messages(
+                {
+                    "/cam_00_03/image_raw/compressed",
+                    "/cam_00_06/image_raw/compressed",
+                    "/cam_00_12/image_raw/compressed",
+                    "/cam_00_13/image_raw/compressed",
+                    "/cam_00_23/image_raw/compressed",
+                    "/cam_00_03/camera_info",
+                    "/cam_00_06/camera_info",
+                    "/cam_00_12/camera_info",
+                    "/cam_00_13/camera_info",
+                    "/cam_00_23/camera_info",
+                }
+            )
+        )
 
     assert indexed() == scan()
     t_idx, t_scan = timed(indexed, args.reps), timed(scan, args.reps)
-    print(f"open + read sample bag ({size_mb:.1f} MB, 50 msgs)   rosbags indexed {t_idx:7.1f} ms "
-          f"({size_mb / t_idx * 1e3:6.0f} MB/s)   recovery scan {t_scan:7.1f} ms "
-          f"({size_mb / t_scan * 1e3:6.0f} MB/s)   scan/indexed {t_scan / t_idx:4.2f}")
+    print(
+        f"open + read sample bag ({size_mb:.1f} MB, 50 msgs)   rosbags indexed {t_idx:7.1f} ms "
+        f"({size_mb / t_idx * 1e3:6.0f} MB/s)   recovery scan {t_scan:7.1f} ms "
+        f"({size_mb / t_scan * 1e3:6.0f} MB/s)   scan/indexed {t_scan / t_idx:4.2f}"
+    )
 
     import rclpy
     from rclpy.serialization import deserialize_message, serialize_message
@@ -77,10 +94,11 @@ def main() -> int:
     rclpy.init()
     node = rclpy.create_node("bench_bags")
     n = 50
-    print(f"{'publish (no subscriber)':32s} {'raw CDR us':>11s} {'deser+pub us':>13s} "
-          f"{'ratio':>6s}")
-    for label, cls, data in (("CompressedImage 960x540 JPEG", CompressedImage, jpeg),
-                             ("Image 960x540 bgr8", Image, raw_img)):
+    print(f"{'publish (no subscriber)':32s} {'raw CDR us':>11s} {'deser+pub us':>13s} {'ratio':>6s}")
+    for label, cls, data in (
+        ("CompressedImage 960x540 JPEG", CompressedImage, jpeg),
+        ("Image 960x540 bgr8", Image, raw_img),
+    ):
         pub = node.create_publisher(cls, f"/bench/{cls.__name__.lower()}", 10)
 
         def raw(pub: Any = pub, data: bytes = data) -> None:
@@ -93,8 +111,7 @@ def main() -> int:
 
         t_raw = timed(raw, args.reps) * 1e3 / n
         t_typed = timed(typed, args.reps) * 1e3 / n
-        print(f"{label:32s} {t_raw:11.1f} {t_typed:13.1f} {t_typed / t_raw:6.1f}x "
-              f"({len(data) / 1e3:.0f} kB)")
+        print(f"{label:32s} {t_raw:11.1f} {t_typed:13.1f} {t_typed / t_raw:6.1f}x ({len(data) / 1e3:.0f} kB)")
     node.destroy_node()
     rclpy.shutdown()
     return 0

@@ -13,6 +13,7 @@ lift:   lift (--no-track) of the same detections on the true, the bumped and the
         (5 cameras; here the held camera is the trusted one, not bumped, so the refined rig's
         world is the true one up to its scale): PCP (%) and MPJPE (cm) against the true joints.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -52,8 +53,12 @@ def bench_board(seed: int) -> str:
         d = det(img)
         if d is not None:
             found[name, str(f)] = d
-    views = Views([c.name for c in cams], [str(f) for f in range(33)],
-                  {c.name: (c.width, c.height) for c in cams}, found)
+    views = Views(
+        [c.name for c in cams],
+        [str(f) for f in range(33)],
+        {c.name: (c.width, c.height) for c in cams},
+        found,
+    )
     res = calibrate_rig(BOARD, views, world_frame="0")
     secs = time.perf_counter() - t0
     est = [res.calibration.cameras[c.name] for c in cams]
@@ -62,13 +67,16 @@ def bench_board(seed: int) -> str:
     rms = max(r.rms_after for r in res.reports)
     rot, pos = relative_errors(est, cams)
     world = max(float(np.linalg.norm(e.center - c.center)) for e, c in zip(est, cams))
-    return (f"board  seed {seed}: focal {100 * f_err:.3f} %  centre {100 * c_err:.3f} %  "
-            f"RMS {rms:.3f} px  relative {rot:.3f} deg {1000 * pos:.2f} mm  world "
-            f"{1000 * world:.2f} mm  {len(sc.images)} images  {secs:.1f} s")
+    return (
+        f"board  seed {seed}: focal {100 * f_err:.3f} %  centre {100 * c_err:.3f} %  "
+        f"RMS {rms:.3f} px  relative {rot:.3f} deg {1000 * pos:.2f} mm  world "
+        f"{1000 * world:.2f} mm  {len(sc.images)} images  {secs:.1f} s"
+    )
 
 
-def people_case(seed: int, n_cams: int, frames: int = 50, trusted_first: bool = False
-                ) -> tuple[PeopleScene, Calibration, Calibration, float]:
+def people_case(
+    seed: int, n_cams: int, frames: int = 50, trusted_first: bool = False
+) -> tuple[PeopleScene, Calibration, Calibration, float]:
     """trusted_first: the first camera (the held one) keeps its true pose; the world of the
     refined rig is then the true one, up to the scale."""
     rng = np.random.default_rng(seed)
@@ -87,8 +95,10 @@ def bench_people(seed: int, n_cams: int) -> str:
     true = scene.cameras
     c0, r0, _ = similarity_errors([bumped.cameras[c.name] for c in true], true)
     c1, r1, _ = similarity_errors([refined.cameras[c.name] for c in true], true)
-    return (f"people seed {seed} {n_cams} cams: rotation {r0:.2f} -> {r1:.3f} deg  centre "
-            f"{100 * c0:.1f} -> {100 * c1:.2f} cm  {secs:.1f} s")
+    return (
+        f"people seed {seed} {n_cams} cams: rotation {r0:.2f} -> {r1:.3f} deg  centre "
+        f"{100 * c0:.1f} -> {100 * c1:.2f} cm  {secs:.1f} s"
+    )
 
 
 def bench_lift(seed: int, frames: int) -> str:
@@ -97,6 +107,7 @@ def bench_lift(seed: int, frames: int) -> str:
     from light3dpose_ros.calib.ours import save_calibration
     from light3dpose_ros.cli import main
     from light3dpose_ros.eval.metrics import evaluate
+
     scene, bumped, refined, _ = people_case(seed, 5, frames, trusted_first=True)
     true = Calibration({c.name: c for c in scene.cameras})
     out = []
@@ -107,17 +118,35 @@ def bench_lift(seed: int, frames: int) -> str:
             rig, res = Path(tmp) / f"{label}.yaml", Path(tmp) / f"{label}.jsonl"
             save_calibration(calib, rig)
             t0 = time.perf_counter()
-            assert main(["lift", "--cameras", str(rig), "--detections", str(det), "--output",
-                         str(res), "--no-track"]) == 0
+            assert (
+                main(
+                    [
+                        "lift",
+                        "--cameras",
+                        str(rig),
+                        "--detections",
+                        str(det),
+                        "--output",
+                        str(res),
+                        "--no-track",
+                    ]
+                )
+                == 0
+            )
             preds = []
             for line in res.read_text().splitlines():
                 people = json.loads(line)["people"]
-                preds.append(np.array([[j[:3] if j is not None else [np.nan] * 3
-                                        for j in p["joints"]] for p in people]).reshape(-1, 14, 3))
+                preds.append(
+                    np.array(
+                        [[j[:3] if j is not None else [np.nan] * 3 for j in p["joints"]] for p in people]
+                    ).reshape(-1, 14, 3)
+                )
             m = evaluate(preds, list(scene.joints))
-            out.append(f"{label} PCP {100 * m['pcp']:.1f} % MPJPE {100 * m['mpjpe']:.1f} cm "
-                       f"{m['n_pred']} people found of {m['n_gt']} "
-                       f"({time.perf_counter() - t0:.0f} s)")
+            out.append(
+                f"{label} PCP {100 * m['pcp']:.1f} % MPJPE {100 * m['mpjpe']:.1f} cm "
+                f"{m['n_pred']} people found of {m['n_gt']} "
+                f"({time.perf_counter() - t0:.0f} s)"
+            )
     return f"lift   seed {seed} 5 cams {frames} frames: " + ";  ".join(out)
 
 

@@ -13,6 +13,7 @@ distance (scipy's linear_sum_assignment), distances over the joints both have. T
 split into the 2D half and the volumetric half. The CPU is printed first: name it with every
 number (docs/performance.md).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -41,8 +42,9 @@ def parse_path(spec: str) -> dict[str, str]:
     for item in spec.split(","):
         key, sep, value = item.partition("=")
         if not sep or key not in ("speed", "input", "precision", "backend", "stages"):
-            raise SystemExit(f"path {spec!r}: expected speed=, input=, precision=, backend= "
-                             f"settings separated by commas")
+            raise SystemExit(
+                f"path {spec!r}: expected speed=, input=, precision=, backend= settings separated by commas"
+            )
         out[key] = value
     return out
 
@@ -50,6 +52,7 @@ def parse_path(spec: str) -> dict[str, str]:
 def estimator(spec: dict[str, str], calib: Any, device: str) -> Any:
     from light3dpose_ros.config import EstimatorConfig
     from light3dpose_ros.estimator import Estimator
+
     cfg = EstimatorConfig(device=device)
     cfg.tracker.enabled = False
     cfg.speed = spec.get("speed", "auto")
@@ -78,14 +81,19 @@ def run_path(est: Any, frames: list[dict[str, np.ndarray]], reps: int) -> dict[s
         total.append(1e3 * (time.perf_counter() - t0))
         views.append(est.timing["views_ms"])
         fuse.append(est.timing["fuse_ms"])
-    return {"people": [len(r) for r in results], "skeletons": results,
-            "estimate_ms": statistics.median(total), "views_ms": statistics.median(views),
-            "fuse_ms": statistics.median(fuse)}
+    return {
+        "people": [len(r) for r in results],
+        "skeletons": results,
+        "estimate_ms": statistics.median(total),
+        "views_ms": statistics.median(views),
+        "fuse_ms": statistics.median(fuse),
+    }
 
 
 def joint_distances(ref: list[list[Any]], got: list[list[Any]]) -> np.ndarray:
     """Distances (m) of matched people's joints, all frames together."""
     from scipy.optimize import linear_sum_assignment
+
     out: list[float] = []
     for a, b in zip(ref, got):
         if not a or not b:
@@ -105,43 +113,66 @@ def joint_distances(ref: list[list[Any]], got: list[list[Any]]) -> np.ndarray:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--ref", default="speed=full")
-    p.add_argument("--paths", nargs="+", default=["speed=balanced", "speed=fast",
-                                                  "input=432x240", "input=368x208"])
+    p.add_argument(
+        "--paths", nargs="+", default=["speed=balanced", "speed=fast", "input=432x240", "input=368x208"]
+    )
     p.add_argument("--size", default="960x540")
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--json", default="")
     p.add_argument("--device", default="cpu")
     args = p.parse_args()
     from light3dpose_ros.calib.load import load_calibration
+
     calib = load_calibration(DATA / "camera_parameters.json")
     w, h = map(int, args.size.split("x"))
-    frames = [{c: cv2.resize(cv2.imread(str(DATA / c / f"{c}_{f}.jpg")), (w, h),
-                             interpolation=cv2.INTER_AREA) for c in CAMERAS} for f in FRAMES]
+    frames = [
+        {
+            c: cv2.resize(cv2.imread(str(DATA / c / f"{c}_{f}.jpg")), (w, h), interpolation=cv2.INTER_AREA)
+            for c in CAMERAS
+        }
+        for f in FRAMES
+    ]
     print(machine_line())
     rows = []
     ref_out: dict[str, Any] | None = None
-    print(f"{'path':>28} | {'2D input':>8} {'V2V':>5} | people          | joints vs ref cm: "
-          f"median   p90   max | estimate ms  2D ms  3D ms")
+    print(
+        f"{'path':>28} | {'2D input':>8} {'V2V':>5} | people          | joints vs ref cm: "
+        f"median   p90   max | estimate ms  2D ms  3D ms"
+    )
     for spec in [args.ref, *args.paths]:
         est = estimator(parse_path(spec), calib, args.device)
         out = run_path(est, frames, args.reps)
         if ref_out is None:
             ref_out = out
         d = joint_distances(ref_out["skeletons"], out["skeletons"]) * 100
-        med, p90, mx = ((float(np.median(d)), float(np.quantile(d, 0.9)), float(d.max()))
-                        if len(d) else (float("nan"),) * 3)
+        med, p90, mx = (
+            (float(np.median(d)), float(np.quantile(d, 0.9)), float(d.max()))
+            if len(d)
+            else (float("nan"),) * 3
+        )
         size = f"{est.cfg.views2d.input_width}x{est.cfg.views2d.input_height}"
-        row = {"path": spec, **estimator_info(est),
-               "people": out["people"], "joint_cm_median": med, "joint_cm_p90": p90,
-               "joint_cm_max": mx, "estimate_ms": out["estimate_ms"],
-               "views_ms": out["views_ms"], "fuse_ms": out["fuse_ms"]}
+        row = {
+            "path": spec,
+            **estimator_info(est),
+            "people": out["people"],
+            "joint_cm_median": med,
+            "joint_cm_p90": p90,
+            "joint_cm_max": mx,
+            "estimate_ms": out["estimate_ms"],
+            "views_ms": out["views_ms"],
+            "fuse_ms": out["fuse_ms"],
+        }
         rows.append(row)
-        print(f"{spec:>28} | {size:>8} {est.v2v_precision:>5} | {str(out['people']):16s} | "
-              f"{med:22.1f} {p90:5.1f} {mx:5.1f} | {out['estimate_ms']:11.0f} "
-              f"{out['views_ms']:6.0f} {out['fuse_ms']:6.0f}", flush=True)
+        print(
+            f"{spec:>28} | {size:>8} {est.v2v_precision:>5} | {out['people']!s:16s} | "
+            f"{med:22.1f} {p90:5.1f} {mx:5.1f} | {out['estimate_ms']:11.0f} "
+            f"{out['views_ms']:6.0f} {out['fuse_ms']:6.0f}",
+            flush=True,
+        )
     if args.json:
-        Path(args.json).write_text(json.dumps({"machine": machine_info(), "size": args.size,
-                                               "rows": rows}, indent=1))
+        Path(args.json).write_text(
+            json.dumps({"machine": machine_info(), "size": args.size, "rows": rows}, indent=1)
+        )
         print(f"json: {args.json}")
     return 0
 

@@ -11,6 +11,7 @@ offered -> result), each stage's mean time, and the process's CPU time per resul
 kept busy (less sensitive to a loaded machine than results/s).
 The machine is shared: compare rows of one run, and run it more than once.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -36,10 +37,12 @@ class _Log:
     warning = error = info
 
 
-def run(est, images: dict, budget: tuple[int, int] | None, seconds: float,
-        rate: float, warmup: float = 4.0) -> dict[str, float]:
+def run(
+    est, images: dict, budget: tuple[int, int] | None, seconds: float, rate: float, warmup: float = 4.0
+) -> dict[str, float]:
     from light3dpose_ros.node_core.core import NodeCore
     from light3dpose_ros.node_core.stages import Job, Stage, torch_threads
+
     latencies: list[float] = []
 
     def views(job: Job) -> Job:
@@ -57,10 +60,12 @@ def run(est, images: dict, budget: tuple[int, int] | None, seconds: float,
 
     def both(job: Job) -> Job:
         return fuse(views(job))
-    stages = ([Stage("estimate", both, torch_threads(len(os.sched_getaffinity(0))))]
-              if budget is None else
-              [Stage("views", views, torch_threads(budget[0])),
-               Stage("fuse", fuse, torch_threads(budget[1]))])
+
+    stages = (
+        [Stage("estimate", both, torch_threads(len(os.sched_getaffinity(0))))]
+        if budget is None
+        else [Stage("views", views, torch_threads(budget[0])), Stage("fuse", fuse, torch_threads(budget[1]))]
+    )
     names = list(images)
     core = NodeCore(names, stages, _Log(), slop=0.01)
     core.start()
@@ -73,9 +78,10 @@ def run(est, images: dict, budget: tuple[int, int] | None, seconds: float,
                 core.add(n, k * 10_000_000, None)
             k += 1
             stop.wait(1.0 / rate)
+
     feeder = threading.Thread(target=feed, daemon=True)
     feeder.start()
-    time.sleep(warmup)                   # first calls per thread count compile / load
+    time.sleep(warmup)  # first calls per thread count compile / load
     core.diagnostics()
     latencies.clear()
     cpu0, wall0 = time.process_time(), time.monotonic()
@@ -86,11 +92,14 @@ def run(est, images: dict, budget: tuple[int, int] | None, seconds: float,
     core.close()
     v = d.values
     n = int(float(v["fps"]) * wall + 0.5)
-    return {"fps": float(v["fps"]), "cpu_ms": 1e3 * cpu / n if n else float("nan"),
-            "busy": cpu / wall, "latency_ms": 1e3 * statistics.mean(latencies)
-            if latencies else float("nan"),
-            "views_ms": float(v.get("views_ms_mean", "nan")),
-            "fuse_ms": float(v.get("fuse_ms_mean", "nan"))}
+    return {
+        "fps": float(v["fps"]),
+        "cpu_ms": 1e3 * cpu / n if n else float("nan"),
+        "busy": cpu / wall,
+        "latency_ms": 1e3 * statistics.mean(latencies) if latencies else float("nan"),
+        "views_ms": float(v.get("views_ms_mean", "nan")),
+        "fuse_ms": float(v.get("fuse_ms_mean", "nan")),
+    }
 
 
 def main() -> int:
@@ -107,37 +116,51 @@ def main() -> int:
     p.add_argument("--device", default="cpu")
     args = p.parse_args()
     from bench.machine import machine_line
+
     print(machine_line())
     from light3dpose_ros.calib.load import load_calibration
     from light3dpose_ros.config import EstimatorConfig
     from light3dpose_ros.estimator import Estimator
+
     calib = load_calibration(DATA / "camera_parameters.json")
-    names = CAMERAS[:args.views]
+    names = CAMERAS[: args.views]
     size = tuple(int(x) for x in args.size.split("x"))
-    images = {n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_{FRAME}.jpg")), size,
-                            interpolation=cv2.INTER_AREA) for n in names}
+    images = {
+        n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_{FRAME}.jpg")), size, interpolation=cv2.INTER_AREA)
+        for n in names
+    }
 
     def estimator(threads: int) -> Estimator:
         """estimator.threads = the backend's threads per network (0: torch's count)."""
-        cfg = EstimatorConfig(model=args.model, backend=args.backend, threads=threads,
-                              speed=args.speed, device=args.device)
+        cfg = EstimatorConfig(
+            model=args.model, backend=args.backend, threads=threads, speed=args.speed, device=args.device
+        )
         cfg.tracker.enabled = False
         est = Estimator(cfg, {n: calib.cameras[n] for n in names})
-        est.estimate(images, 0)          # compile / load caches before timing
+        est.estimate(images, 0)  # compile / load caches before timing
         return est
-    rows = [("serial", None)] + [(b, tuple(int(x) for x in b.split(":")))
-                                 for b in args.budgets.split(",") if b]
-    print(f"{args.views} views {args.size}, {len(os.sched_getaffinity(0))} cores, "
-          f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}; "
-          f"{estimator(0).describe()}")
-    print(f"{'stages':>8} {'results/s':>10} {'latency ms':>11} {'views ms':>9} {'fuse ms':>8} "
-          f"{'CPU ms/result':>13} {'cores busy':>10}")
+
+    rows = [("serial", None)] + [
+        (b, tuple(int(x) for x in b.split(":"))) for b in args.budgets.split(",") if b
+    ]
+    print(
+        f"{args.views} views {args.size}, {len(os.sched_getaffinity(0))} cores, "
+        f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}; "
+        f"{estimator(0).describe()}"
+    )
+    print(
+        f"{'stages':>8} {'results/s':>10} {'latency ms':>11} {'views ms':>9} {'fuse ms':>8} "
+        f"{'CPU ms/result':>13} {'cores busy':>10}"
+    )
     for _ in range(args.repeat):
         for label, budget in rows:
-            est = estimator(0)           # the backends follow each stage thread's torch count
+            est = estimator(0)  # the backends follow each stage thread's torch count
             r = run(est, images, budget, args.seconds, args.rate)
-            print(f"{label:>8} {r['fps']:10.2f} {r['latency_ms']:11.0f} {r['views_ms']:9.0f} "
-                  f"{r['fuse_ms']:8.0f} {r['cpu_ms']:13.0f} {r['busy']:10.2f}", flush=True)
+            print(
+                f"{label:>8} {r['fps']:10.2f} {r['latency_ms']:11.0f} {r['views_ms']:9.0f} "
+                f"{r['fuse_ms']:8.0f} {r['cpu_ms']:13.0f} {r['busy']:10.2f}",
+                flush=True,
+            )
     return 0
 
 

@@ -14,6 +14,7 @@ load (on a shared machine compare ratios, not absolute times; `--clock cpu` coun
 CPU time, which other processes disturb less than the wall clock). Prints the median and best
 ms of each, the ratio of the medians and the largest joint difference between the outputs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,8 +25,9 @@ import subprocess
 import sys
 import time
 import types
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -48,17 +50,20 @@ _MOVED = {"skeleton": "types"}
 def load_revision(rev: str) -> dict[str, types.ModuleType]:
     """decode/*.py of git revision `rev` as modules light3dpose_ros.decode._rev_<name> (their
     relative imports of each other redirected), the rest of the package shared."""
+
     def git(*a: str) -> str:
-        return subprocess.run(["git", "-C", str(ROOT), *a], check=True, capture_output=True,
-                              text=True).stdout
-    names = [Path(p).stem for p in git("ls-tree", "--name-only", rev,
-                                       "light3dpose_ros/decode/").split()
-             if p.endswith(".py") and not p.endswith("__init__.py")]
+        return subprocess.run(["git", "-C", str(ROOT), *a], check=True, capture_output=True, text=True).stdout
+
+    names = [
+        Path(p).stem
+        for p in git("ls-tree", "--name-only", rev, "light3dpose_ros/decode/").split()
+        if p.endswith(".py") and not p.endswith("__init__.py")
+    ]
     sources = {n: git("show", f"{rev}:light3dpose_ros/decode/{n}.py") for n in names}
     for n in names:
         for m in names:
             sources[n] = sources[n].replace(f"from .{m} import", f"from ._rev_{m} import")
-        for was, now in _MOVED.items():                                # modules moved since
+        for was, now in _MOVED.items():  # modules moved since
             sources[n] = sources[n].replace(f"from ..{was} import", f"from ..{now} import")
     loaded: dict[str, types.ModuleType] = {}
     while len(loaded) < len(names):
@@ -112,6 +117,7 @@ def record(est: Any, sample: Any, views: int) -> tuple[tuple, tuple]:
     def refine(*a: Any) -> Any:
         seen["refine"] = a
         return real_refine(*a)
+
     skeletons_mod.decode, refine_mod.refine_joints = decode, refine
     try:
         fuse_sample(est, sample, range(views))
@@ -128,6 +134,7 @@ def record_bag(bag: str, sets: int) -> list[tuple[str, tuple, tuple]]:
     import tempfile
 
     from light3dpose_ros.bags import replay
+
     seen: list[dict[str, tuple]] = []
     real_decode, real_refine = skeletons_mod.decode, refine_mod.refine_joints
 
@@ -138,6 +145,7 @@ def record_bag(bag: str, sets: int) -> list[tuple[str, tuple, tuple]]:
     def refine(*a: Any) -> Any:
         seen[-1]["refine"] = a
         return real_refine(*a)
+
     parser = argparse.ArgumentParser()
     replay.add_arguments(parser)
     with tempfile.TemporaryDirectory() as tmp:
@@ -148,8 +156,11 @@ def record_bag(bag: str, sets: int) -> list[tuple[str, tuple, tuple]]:
                 replay.run(args)
         finally:
             skeletons_mod.decode, refine_mod.refine_joints = real_decode, real_refine
-    return [(f"{Path(bag).name} set {i}", d["decode"], d["refine"])
-            for i, d in enumerate(seen[:sets]) if "refine" in d]
+    return [
+        (f"{Path(bag).name} set {i}", d["decode"], d["refine"])
+        for i, d in enumerate(seen[:sets])
+        if "refine" in d
+    ]
 
 
 def joint_difference(a: list, b: list) -> float:
@@ -172,24 +183,35 @@ def main() -> int:
     p.add_argument("--reps", type=int, default=15)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--device", default="cpu")
-    p.add_argument("--bag", default="", help="also time the maps of a recorded bag's first sets "
-                   "(e.g. sample/panoptic_demo: real images through the 2D network)")
+    p.add_argument(
+        "--bag",
+        default="",
+        help="also time the maps of a recorded bag's first sets "
+        "(e.g. sample/panoptic_demo: real images through the 2D network)",
+    )
     p.add_argument("--bag-sets", type=int, default=3)
-    p.add_argument("--clock", choices=("wall", "cpu"), default="wall",
-                   help="wall: perf_counter; cpu: this thread's CPU time (CPU devices)")
+    p.add_argument(
+        "--clock",
+        choices=("wall", "cpu"),
+        default="wall",
+        help="wall: perf_counter; cpu: this thread's CPU time (CPU devices)",
+    )
     args = p.parse_args()
     from bench.machine import machine_line  # the CPU and its ISA first
+
     print(machine_line(), flush=True)
     clock = time.thread_time if args.clock == "cpu" else time.perf_counter
     torch.set_num_threads(args.threads)
     est = make_estimator("", args.device, "auto")
     rev = load_revision(args.against) if args.against else {}
-    print(f"{est.describe()}\ntorch threads {args.threads}, {args.reps} repetitions, "
-          f"{args.clock} clock"
-          + (f", against {args.against}" if rev else "") + "\n")
-    print("| maps | views | decoded | step | median ms | best ms |"
-          + (f" {args.against} median ms | {args.against} best ms | x faster | max diff mm |"
-             if rev else ""))
+    print(
+        f"{est.describe()}\ntorch threads {args.threads}, {args.reps} repetitions, "
+        f"{args.clock} clock" + (f", against {args.against}" if rev else "") + "\n"
+    )
+    print(
+        "| maps | views | decoded | step | median ms | best ms |"
+        + (f" {args.against} median ms | {args.against} best ms | x faster | max diff mm |" if rev else "")
+    )
     print("|---:|---:|---:|---|---:|---:|" + ("---:|---:|---:|---:|" if rev else ""))
     rng = np.random.default_rng(0)
     cases: list[tuple[str, tuple, tuple]] = []
@@ -200,19 +222,19 @@ def main() -> int:
             cases.append((f"synthetic, {people} people", *record(est, sample, views)))
     if args.bag:
         cases += record_bag(args.bag, args.bag_sets)
-        torch.set_num_threads(args.threads)                            # replay sets its own
+        torch.set_num_threads(args.threads)  # replay sets its own
     sync = torch.cuda.synchronize if args.device.startswith("cuda") else (lambda: None)
     for label, dec_args, ref_args in cases:
         ref_args = for_any_revision(ref_args)
         views = ref_args[1].shape[1]
         steps: dict[str, tuple[Callable, Callable | None, tuple]] = {
             "decoder": (skeletons_mod.decode, rev["skeletons"].decode if rev else None, dec_args),
-            "refine": (refine_mod.refine_joints,
-                       rev["refine"].refine_joints if rev else None, ref_args)}
+            "refine": (refine_mod.refine_joints, rev["refine"].refine_joints if rev else None, ref_args),
+        }
         for name, (new, old, step_args) in steps.items():
             times: dict[str, list[float]] = {"new": [], "old": []}
             outs: dict[str, Any] = {}
-            for rep in range(args.reps + 1):                           # the first: warm-up
+            for rep in range(args.reps + 1):  # the first: warm-up
                 for key, fn in (("new", new), ("old", old)):
                     if fn is None:
                         continue
@@ -223,12 +245,13 @@ def main() -> int:
                     if rep:
                         times[key].append(1e3 * (clock() - t0))
             med = statistics.median(times["new"])
-            row = (f"| {label} | {views} | {len(ref_args[0])} | {name} | {med:.2f} | "
-                   f"{min(times['new']):.2f} |")
+            row = f"| {label} | {views} | {len(ref_args[0])} | {name} | {med:.2f} | {min(times['new']):.2f} |"
             if old is not None:
                 old_med = statistics.median(times["old"])
-                row += (f" {old_med:.2f} | {min(times['old']):.2f} | {old_med / med:.2f} | "
-                        f"{joint_difference(outs['new'], outs['old']):.3f} |")
+                row += (
+                    f" {old_med:.2f} | {min(times['old']):.2f} | {old_med / med:.2f} | "
+                    f"{joint_difference(outs['new'], outs['old']):.3f} |"
+                )
             print(row, flush=True)
     return 0
 

@@ -12,6 +12,7 @@ for 10 s, then it is fed bad input (wrong encoding, short data, NaN CameraInfo: 
 (least squares over the samples after the first --warmup seconds), results per second,
 sets per second from the node's own count, and every drop / rejection counter by reason.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -48,33 +49,83 @@ def soak(args: argparse.Namespace) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseArray
     from rclpy.executors import SingleThreadedExecutor
-    names = CAMERAS[:args.cameras]
-    env = dict(os.environ, ROS_DOMAIN_ID=str(args.domain), ROS_AUTOMATIC_DISCOVERY_RANGE=
-               "LOCALHOST", FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE), PYTHONUNBUFFERED="1")
+
+    names = CAMERAS[: args.cameras]
+    env = dict(
+        os.environ,
+        ROS_DOMAIN_ID=str(args.domain),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE),
+        PYTHONUNBUFFERED="1",
+    )
     node = subprocess.Popen(
-        [sys.executable, "-m", "light3dpose_ros.cli", "node", "--calibration", str(CALIB),
-         "--cameras", ",".join(names), "--ros-args", "-p", f"min_cameras:={len(names) - 1}"],
-        cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        [
+            sys.executable,
+            "-m",
+            "light3dpose_ros.cli",
+            "node",
+            "--calibration",
+            str(CALIB),
+            "--cameras",
+            ",".join(names),
+            "--ros-args",
+            "-p",
+            f"min_cameras:={len(names) - 1}",
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     cams = subprocess.Popen(
-        [sys.executable, "-m", "light3dpose_ros.ros.fake_cameras", "--calibration", str(CALIB),
-         "--images", str(DATA), "--cameras", ",".join(names), "--frame", FRAME,
-         "--size", args.size, "--rate", str(args.rate)],
-        cwd=ROOT, env=env, stdin=subprocess.PIPE, stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL, text=True)
+        [
+            sys.executable,
+            "-m",
+            "light3dpose_ros.ros.fake_cameras",
+            "--calibration",
+            str(CALIB),
+            "--images",
+            str(DATA),
+            "--cameras",
+            ",".join(names),
+            "--frame",
+            FRAME,
+            "--size",
+            args.size,
+            "--rate",
+            str(args.rate),
+        ],
+        cwd=ROOT,
+        env=env,
+        stdin=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        text=True,
+    )
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=args.domain)
     listener = rclpy.create_node("soak_listener", context=ctx)
     results: list[float] = []
     diags: list[tuple[float, dict[str, str]]] = []
-    listener.create_subscription(PoseArray, "/light3dpose/poses",
-                                 lambda m: results.append(time.time()), 10)
+    listener.create_subscription(PoseArray, "/light3dpose/poses", lambda m: results.append(time.time()), 10)
 
     def on_diag(msg: DiagnosticArray) -> None:
         for status in msg.status:
-            diags.append((time.time(), {kv.key: kv.value for kv in status.values}
-                          | {"_level": str(int.from_bytes(status.level, "little")
-                                           if isinstance(status.level, bytes)
-                                           else status.level), "_message": status.message}))
+            diags.append(
+                (
+                    time.time(),
+                    {kv.key: kv.value for kv in status.values}
+                    | {
+                        "_level": str(
+                            int.from_bytes(status.level, "little")
+                            if isinstance(status.level, bytes)
+                            else status.level
+                        ),
+                        "_message": status.message,
+                    },
+                )
+            )
+
     listener.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(listener)
@@ -85,6 +136,7 @@ def soak(args: argparse.Namespace) -> dict:
         while not stop.wait(args.sample):
             if node.poll() is None:
                 samples.append((time.time(), rss_mb(node.pid)))
+
     threading.Thread(target=sample, daemon=True).start()
     t0 = time.time()
     bad_at = t0 + args.bad_camera_after * 60 * args.minutes if args.bad_camera_after else None
@@ -109,8 +161,7 @@ def soak(args: argparse.Namespace) -> dict:
     finally:
         stop.set()
         stop_graph((cams, node), ex, listener, ctx)
-    return {"t0": t0, "samples": samples, "results": results, "diags": diags,
-            "node_rc": node.returncode}
+    return {"t0": t0, "samples": samples, "results": results, "diags": diags, "node_rc": node.returncode}
 
 
 def report(args: argparse.Namespace, run: dict) -> dict:
@@ -122,30 +173,49 @@ def report(args: argparse.Namespace, run: dict) -> dict:
     diags = run["diags"]
     first, last = (diags[0][1], diags[-1][1]) if diags else ({}, {})
     dt = (diags[-1][0] - diags[0][0]) if len(diags) >= 2 else float("nan")
-    counters = {k: int(v) for k, v in last.items()
-                if k.startswith(("sync_drop_", "dropped_", "rejected_", "inference_errors"))
-                and v.lstrip("-").isdigit()}
+    counters = {
+        k: int(v)
+        for k, v in last.items()
+        if k.startswith(("sync_drop_", "dropped_", "rejected_", "inference_errors"))
+        and v.lstrip("-").isdigit()
+    }
     sets = int(last.get("sets_processed", 0)) - int(first.get("sets_processed", 0))
     warn = sum(1 for _, d in diags if d.get("_level") not in ("0", None))
-    out = {"minutes": args.minutes, "cameras": args.cameras, "rate_hz": args.rate,
-           "rss_mb_first": float(m[0]) if len(m) else float("nan"),
-           "rss_mb_last": float(m[-1]) if len(m) else float("nan"),
-           "rss_mb_max": float(m.max()) if len(m) else float("nan"),
-           "rss_slope_mb_per_hour": slope, "rss_span_s": span, "rss_samples": len(m),
-           "results_per_s": len(run["results"]) / (60 * args.minutes),
-           "sets_per_s": sets / dt if dt == dt and dt > 0 else float("nan"),
-           "diagnostics": len(diags), "diagnostics_warn": warn, "drops": counters,
-           "node_rc": run["node_rc"],
-           "rss_mb_by_s": [(round(t - run["t0"], 1), round(v, 1)) for t, v in run["samples"]]}
-    print(f"soak {args.minutes:g} min, {args.cameras} cameras at {args.rate:g} Hz "
-          f"({args.size}); node rc {run['node_rc']}")
-    print(f"  RSS MB: first {out['rss_mb_first']:.0f}, last {out['rss_mb_last']:.0f}, max "
-          f"{out['rss_mb_max']:.0f}; slope {slope:+.1f} MB/h over {span:.0f} s "
-          f"({len(m)} samples after {args.warmup:g} s warm-up)")
-    print(f"  results {out['results_per_s']:.2f}/s; sets processed {out['sets_per_s']:.2f}/s "
-          f"(node's count); diagnostics {len(diags)} ({warn} WARN)")
-    print("  drops/rejections by reason: " + (", ".join(f"{k} {v}" for k, v in
-                                                      sorted(counters.items()) if v) or "none"))
+    out = {
+        "minutes": args.minutes,
+        "cameras": args.cameras,
+        "rate_hz": args.rate,
+        "rss_mb_first": float(m[0]) if len(m) else float("nan"),
+        "rss_mb_last": float(m[-1]) if len(m) else float("nan"),
+        "rss_mb_max": float(m.max()) if len(m) else float("nan"),
+        "rss_slope_mb_per_hour": slope,
+        "rss_span_s": span,
+        "rss_samples": len(m),
+        "results_per_s": len(run["results"]) / (60 * args.minutes),
+        "sets_per_s": sets / dt if dt == dt and dt > 0 else float("nan"),
+        "diagnostics": len(diags),
+        "diagnostics_warn": warn,
+        "drops": counters,
+        "node_rc": run["node_rc"],
+        "rss_mb_by_s": [(round(t - run["t0"], 1), round(v, 1)) for t, v in run["samples"]],
+    }
+    print(
+        f"soak {args.minutes:g} min, {args.cameras} cameras at {args.rate:g} Hz "
+        f"({args.size}); node rc {run['node_rc']}"
+    )
+    print(
+        f"  RSS MB: first {out['rss_mb_first']:.0f}, last {out['rss_mb_last']:.0f}, max "
+        f"{out['rss_mb_max']:.0f}; slope {slope:+.1f} MB/h over {span:.0f} s "
+        f"({len(m)} samples after {args.warmup:g} s warm-up)"
+    )
+    print(
+        f"  results {out['results_per_s']:.2f}/s; sets processed {out['sets_per_s']:.2f}/s "
+        f"(node's count); diagnostics {len(diags)} ({warn} WARN)"
+    )
+    print(
+        "  drops/rejections by reason: "
+        + (", ".join(f"{k} {v}" for k, v in sorted(counters.items()) if v) or "none")
+    )
     if diags:
         print(f"  last diagnostics: {diags[-1][1].get('_message', '')}")
     return out
@@ -159,13 +229,18 @@ def main() -> int:
     p.add_argument("--size", default="480x270")
     p.add_argument("--sample", type=float, default=2.0, help="seconds between RSS samples")
     p.add_argument("--warmup", type=float, default=30.0, help="seconds left out of the slope")
-    p.add_argument("--bad-camera-after", type=float, default=0.5,
-                   help="fraction of the run after which one camera turns bad (0 = never)")
+    p.add_argument(
+        "--bad-camera-after",
+        type=float,
+        default=0.5,
+        help="fraction of the run after which one camera turns bad (0 = never)",
+    )
     p.add_argument("--domain", type=int, default=90 + os.getpid() % 100)
     p.add_argument("--json", default="", help="write the figures to this JSON file")
     p.add_argument("--device", default="cpu", help="unused: the node on its defaults")
     args = p.parse_args()
     from bench.machine import machine_info, machine_line  # the CPU and its ISA first
+
     print(machine_line(), flush=True)
     out = report(args, soak(args))
     if args.json:

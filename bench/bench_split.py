@@ -10,6 +10,7 @@
 
 Usage: .venv/bin/python -m bench.bench_split [--device cpu] [--model PATH|identity] [--frames N]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,8 +34,16 @@ DEMO = REPO.parent / "shared" / "data" / "panoptic_demo"
 CAMERAS = ("00_03", "00_06", "00_12", "00_13", "00_23")
 FRAME = "00004500"
 # (heat bits, PAF bits, payload); (12, 8, "png") is the default
-SETTINGS = ((8, 8, "png"), (8, 8, "raw"), (10, 10, "png"), (8, 12, "png"), (12, 8, "png"),
-            (12, 12, "png"), (16, 16, "png"), (16, 16, "raw"))
+SETTINGS = (
+    (8, 8, "png"),
+    (8, 8, "raw"),
+    (10, 10, "png"),
+    (8, 12, "png"),
+    (12, 8, "png"),
+    (12, 12, "png"),
+    (16, 16, "png"),
+    (16, 16, "raw"),
+)
 ACCURACY_CODECS = ((8, 8), (10, 10), (8, 12), (12, 8), (12, 12), (16, 16))
 
 
@@ -44,6 +53,7 @@ def demo_images() -> dict[str, np.ndarray]:
 
 def default_model() -> str:
     from light3dpose_ros.estimator import IDENTITY_MODEL, EstimatorError, shipped_model_path
+
     try:
         return str(shipped_model_path())
     except EstimatorError:
@@ -52,6 +62,7 @@ def default_model() -> str:
 
 def msg_bytes(msg: object) -> int:
     from rclpy.serialization import serialize_message
+
     return len(serialize_message(msg))
 
 
@@ -59,8 +70,10 @@ def bytes_per_frame(device: str, model: str) -> None:
     from light3dpose_ros.estimator import Estimator
     from light3dpose_ros.msgs.sensor import bgr_to_compressed, bgr_to_image
     from light3dpose_ros.ros.messages import rclpy_factory
+
     make = rclpy_factory()
     from light3dpose_ros.ros.mapmsg import view_maps_to_msgs
+
     images = demo_images()
     calib = load_calibration(DEMO / "camera_parameters.json").subset(CAMERAS)
     cfg = EstimatorConfig(device=device, model=model, precision="fp32")
@@ -68,16 +81,24 @@ def bytes_per_frame(device: str, model: str) -> None:
     est = Estimator(cfg, calib.cameras)
     maps = est.views(images, 1)
     h, w = next(iter(maps.values())).shape
-    print(f"model: {est.model_source}; 2D input {cfg.views2d.input_width}x"
-          f"{cfg.views2d.input_height} -> maps {w}x{h}")
+    print(
+        f"model: {est.model_source}; 2D input {cfg.views2d.input_width}x"
+        f"{cfg.views2d.input_height} -> maps {w}x{h}"
+    )
 
     print("\n## bytes per view per frame (mean over the 5 demo views, 1920x1080)")
-    print(f"{'what':38s} {'payload B':>10s} {'messages B':>11s} {'vs raw':>7s}  encode ms  "
-          "decode ms")
+    print(f"{'what':38s} {'payload B':>10s} {'messages B':>11s} {'vs raw':>7s}  encode ms  decode ms")
     raw = np.mean([im.nbytes for im in images.values()])
     rows: list[tuple[str, float, float, float, float]] = []
-    rows.append(("raw image bgr8", raw, np.mean([msg_bytes(bgr_to_image(make, im, 1, "c"))
-                                                 for im in images.values()]), 0.0, 0.0))
+    rows.append(
+        (
+            "raw image bgr8",
+            raw,
+            np.mean([msg_bytes(bgr_to_image(make, im, 1, "c")) for im in images.values()]),
+            0.0,
+            0.0,
+        )
+    )
     for q in (90, 75):
         t0 = time.perf_counter()
         jpgs = [bgr_to_compressed(make, im, 1, "c", "jpeg", q) for im in images.values()]
@@ -86,10 +107,24 @@ def bytes_per_frame(device: str, model: str) -> None:
         for m in jpgs:
             cv2.imdecode(np.frombuffer(bytes(m.data), np.uint8), cv2.IMREAD_COLOR)
         dec = 1e3 * (time.perf_counter() - t0) / len(jpgs)
-        rows.append((f"JPEG q{q} image", np.mean([len(m.data) for m in jpgs]),
-                     np.mean([msg_bytes(m) for m in jpgs]), enc, dec))
-    rows.append(("maps float32 (40 x h x w)", np.mean([m.heatmaps.nbytes + m.pafs.nbytes
-                                                      for m in maps.values()]), float("nan"), 0, 0))
+        rows.append(
+            (
+                f"JPEG q{q} image",
+                np.mean([len(m.data) for m in jpgs]),
+                np.mean([msg_bytes(m) for m in jpgs]),
+                enc,
+                dec,
+            )
+        )
+    rows.append(
+        (
+            "maps float32 (40 x h x w)",
+            np.mean([m.heatmaps.nbytes + m.pafs.nbytes for m in maps.values()]),
+            float("nan"),
+            0,
+            0,
+        )
+    )
     errors = {}
     for hb, pb, comp in SETTINGS:
         codec = MapCodec(heat_bits=hb, paf_bits=pb, compression=comp)
@@ -99,14 +134,21 @@ def bytes_per_frame(device: str, model: str) -> None:
         t0 = time.perf_counter()
         dec = {n: decode(d, comp, meta, maps[n].camera, 1) for n, (d, meta, _) in zip(maps, enc)}
         t_dec = 1e3 * (time.perf_counter() - t0) / len(enc)
-        wire = np.mean([sum(msg_bytes(x) for x in view_maps_to_msgs(m, codec, 1, "c")[:2])
-                        for m in maps.values()])
-        rows.append((f"maps heat {hb} PAF {pb} bit {comp} (+ info)",
-                     np.mean([len(d) for d, _, _ in enc]), wire, t_enc, t_dec))
+        wire = np.mean(
+            [sum(msg_bytes(x) for x in view_maps_to_msgs(m, codec, 1, "c")[:2]) for m in maps.values()]
+        )
+        rows.append(
+            (
+                f"maps heat {hb} PAF {pb} bit {comp} (+ info)",
+                np.mean([len(d) for d, _, _ in enc]),
+                wire,
+                t_enc,
+                t_dec,
+            )
+        )
         errors[(hb, pb, comp)] = (dec, sum(c for _, _, c in enc))
     for name, payload, wire, t_enc, t_dec in rows:
-        print(f"{name:38s} {payload:10.0f} {wire:11.0f} {raw / payload:6.0f}x  {t_enc:9.2f}  "
-              f"{t_dec:9.2f}")
+        print(f"{name:38s} {payload:10.0f} {wire:11.0f} {raw / payload:6.0f}x  {t_enc:9.2f}  {t_dec:9.2f}")
 
     print("\n## map error vs the float maps (5 views, frame 00004500)")
     print(f"{'heat/PAF bits':18s} {'clipped':>8s} {'heat max err':>13s} {'paf max err':>12s}")
@@ -116,35 +158,51 @@ def bytes_per_frame(device: str, model: str) -> None:
         print(f"{hb:2d}/{pb:2d} bit {comp:9s} {clipped:8d} {e_heat:13.5f} {e_paf:12.5f}")
 
 
-ACCURACY_CASES = ((2, (328, 184), (480, 270), 5), (5, (328, 184), (480, 270), 5),
-                  (5, (656, 368), (1920, 1080), 3))   # views, 2D input, image size, frames
+ACCURACY_CASES = (
+    (2, (328, 184), (480, 270), 5),
+    (5, (328, 184), (480, 270), 5),
+    (5, (656, 368), (1920, 1080), 3),
+)  # views, 2D input, image size, frames
 FRAMES = ("00004500", "00005514", "00006859", "00009348", "00013007")
 
 
 def joint_accuracy(device: str, model: str) -> None:
     """Estimator.fuse on decoded maps vs on the float maps, over demo frames and rigs."""
     from light3dpose_ros.estimator import IDENTITY_MODEL, Estimator
+
     calib = load_calibration(DEMO / "camera_parameters.json")
     order = ("00_12", "00_13", "00_03", "00_06", "00_23")
     bits_list = ACCURACY_CODECS
     changed = {b: 0 for b in bits_list}
     worst = {b: 0.0 for b in bits_list}
     cases = 0
-    print("\n## 3D result with decoded maps vs float maps (PNG; tracker off"
-          + ("; identity model: peak_threshold 0.2, min_joints 6 with 5 views" if
-             model == IDENTITY_MODEL else "") + ")")
-    print(f"{'views':>5s} {'input':>8s} {'frame':>9s} {'people':>6s}  " +
-          "  ".join(f"{f'heat {h} PAF {p}':>18s}" for h, p in bits_list))
+    print(
+        "\n## 3D result with decoded maps vs float maps (PNG; tracker off"
+        + (
+            "; identity model: peak_threshold 0.2, min_joints 6 with 5 views"
+            if model == IDENTITY_MODEL
+            else ""
+        )
+        + ")"
+    )
+    print(
+        f"{'views':>5s} {'input':>8s} {'frame':>9s} {'people':>6s}  "
+        + "  ".join(f"{f'heat {h} PAF {p}':>18s}" for h, p in bits_list)
+    )
     for views, (iw, ih), size, nframes in ACCURACY_CASES:
         cfg = EstimatorConfig(device=device, model=model, precision="fp32")
         cfg.tracker.enabled = False
         cfg.views2d.input_width, cfg.views2d.input_height = iw, ih
-        if model == IDENTITY_MODEL and views == 5:   # the untrained vote finds nobody at 0.3
+        if model == IDENTITY_MODEL and views == 5:  # the untrained vote finds nobody at 0.3
             cfg.decode.peak_threshold, cfg.decode.min_joints = 0.2, 6
         est = Estimator(cfg, calib.subset(order[:views]).cameras)
         for frame in FRAMES[:nframes]:
-            images = {c: cv2.resize(cv2.imread(str(DEMO / c / f"{c}_{frame}.jpg")), size,
-                                    interpolation=cv2.INTER_AREA) for c in order[:views]}
+            images = {
+                c: cv2.resize(
+                    cv2.imread(str(DEMO / c / f"{c}_{frame}.jpg")), size, interpolation=cv2.INTER_AREA
+                )
+                for c in order[:views]
+            }
             maps = est.views(images, 1)
             ref = est.fuse(maps, 1)
             cells = []
@@ -159,18 +217,16 @@ def joint_accuracy(device: str, model: str) -> None:
                     mm = float(result)
                 except ValueError:
                     mm = float("inf")
-                if mm > 10.0:   # a different skeleton set or assembly, not a small shift
+                if mm > 10.0:  # a different skeleton set or assembly, not a small shift
                     changed[bits] += 1
                 else:
                     worst[bits] = max(worst[bits], mm)
                 cells.append(f"{result:>18s}")
             cases += 1
-            print(f"{views:5d} {iw:4d}x{ih:<3d} {frame:>9s} {len(ref):6d}  " + "  ".join(cells),
-                  flush=True)
+            print(f"{views:5d} {iw:4d}x{ih:<3d} {frame:>9s} {len(ref):6d}  " + "  ".join(cells), flush=True)
     print(f"{'heat/PAF bits':>13s}  {'set changed':>12s}  {'max joint change otherwise (mm)':>32s}")
     for bits in bits_list:
-        print(f"{bits[0]:8d}/{bits[1]:<4d}  {changed[bits]:5d} of {cases:<3d}  "
-              f"{worst[bits]:32.2f}")
+        print(f"{bits[0]:8d}/{bits[1]:<4d}  {changed[bits]:5d} of {cases:<3d}  {worst[bits]:32.2f}")
 
 
 def joint_error_mm(ref: list, other: list) -> str:
@@ -180,8 +236,8 @@ def joint_error_mm(ref: list, other: list) -> str:
     if not ref:
         return "-"
     from scipy.optimize import linear_sum_assignment
-    cost = np.array([[np.nanmean(np.linalg.norm(a.joints - b.joints, axis=1)) for b in other]
-                     for a in ref])
+
+    cost = np.array([[np.nanmean(np.linalg.norm(a.joints - b.joints, axis=1)) for b in other] for a in ref])
     rows, cols = linear_sum_assignment(np.nan_to_num(cost, nan=1e9))
     worst = 0.0
     for r, c in zip(rows, cols):
@@ -215,6 +271,7 @@ class Rig:
         from light3dpose_ros.msgs.sensor import bgr_to_compressed, camera_to_info
         from light3dpose_ros.msgs.stamps import stamp_to_ns
         from light3dpose_ros.ros.messages import rclpy_factory
+
         make = rclpy_factory()
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
@@ -224,17 +281,21 @@ class Rig:
         self.out = []
         for name in cameras:
             image_topic, info_topic = camera_topics(name, compressed=True)
-            self.out.append((
-                bgr_to_compressed(make, images[name], 0, name, "jpeg", quality),
-                camera_to_info(make, calib.cameras[name], 0, name),
-                self.node.create_publisher(CompressedImage, image_topic, qos_profile_sensor_data),
-                self.node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data)))
+            self.out.append(
+                (
+                    bgr_to_compressed(make, images[name], 0, name, "jpeg", quality),
+                    camera_to_info(make, calib.cameras[name], 0, name),
+                    self.node.create_publisher(CompressedImage, image_topic, qos_profile_sensor_data),
+                    self.node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data),
+                )
+            )
         self.received: dict[int, float] = {}
         self.node.create_subscription(
-            PoseArray, "/light3dpose/poses",
-            lambda m: self.received.setdefault(
-                stamp_to_ns(m.header.stamp), time.monotonic()),
-            QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+            PoseArray,
+            "/light3dpose/poses",
+            lambda m: self.received.setdefault(stamp_to_ns(m.header.stamp), time.monotonic()),
+            QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE),
+        )
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
 
@@ -251,6 +312,7 @@ class Rig:
         from builtin_interfaces.msg import Time
 
         from light3dpose_ros.msgs.stamps import ns_to_stamp
+
         t0 = time.monotonic()
         for image, info, image_pub, info_pub in self.out:
             image.header.stamp = info.header.stamp = ns_to_stamp(stamp, Time)
@@ -266,22 +328,39 @@ class Rig:
         self.ctx.try_shutdown()
 
 
-def start_nodes(kind: str, cameras: list[str], params: Path, model: str, logdir: Path
-                ) -> list[tuple[subprocess.Popen, Path, str]]:
+def start_nodes(
+    kind: str, cameras: list[str], params: Path, model: str, logdir: Path
+) -> list[tuple[subprocess.Popen, Path, str]]:
     cli = [sys.executable, "-m", "light3dpose_ros.cli"]
-    common = ["--calibration", str(DEMO / "camera_parameters.json"), "--model", model,
-              "--params-file", str(params)]
-    specs = ([("node", ",".join(cameras), "light3dpose", "publishing /light3dpose/markers")]
-             if kind == "single" else
-             [("view_node", c, f"view_{c}", "publishing maps on") for c in cameras]
-             + [("fusion_node", ",".join(cameras), "light3dpose",
-                 "publishing /light3dpose/markers")])
+    common = [
+        "--calibration",
+        str(DEMO / "camera_parameters.json"),
+        "--model",
+        model,
+        "--params-file",
+        str(params),
+    ]
+    specs = (
+        [("node", ",".join(cameras), "light3dpose", "publishing /light3dpose/markers")]
+        if kind == "single"
+        else [("view_node", c, f"view_{c}", "publishing maps on") for c in cameras]
+        + [("fusion_node", ",".join(cameras), "light3dpose", "publishing /light3dpose/markers")]
+    )
     procs = []
     for command, cams, name, ready in specs:
         log = logdir / f"{kind}_{name}.log"
-        procs.append((subprocess.Popen(
-            [*cli, command, *common, "--cameras", cams, "--ros-args", "-r", f"__node:={name}"],
-            cwd=REPO, stdout=log.open("w"), stderr=subprocess.STDOUT), log, ready))
+        procs.append(
+            (
+                subprocess.Popen(
+                    [*cli, command, *common, "--cameras", cams, "--ros-args", "-r", f"__node:={name}"],
+                    cwd=REPO,
+                    stdout=log.open("w"),
+                    stderr=subprocess.STDOUT,
+                ),
+                log,
+                ready,
+            )
+        )
     return procs
 
 
@@ -296,23 +375,31 @@ def stop_nodes(procs: list) -> None:
             proc.kill()
 
 
-def latency(device: str, model: str, cameras: list[str], input_size: tuple[int, int],
-            frames: int, warmup: int) -> None:
+def latency(
+    device: str, model: str, cameras: list[str], input_size: tuple[int, int], frames: int, warmup: int
+) -> None:
     import tempfile
-    os.environ.update(ROS_DOMAIN_ID=str(150 + os.getpid() % 50),
-                      ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1",
-                      PYTHONPATH=str(REPO),
-                      FASTRTPS_DEFAULT_PROFILES_FILE=str(REPO / "config" /
-                                                         "fastdds_large_images.xml"))
+
+    os.environ.update(
+        ROS_DOMAIN_ID=str(150 + os.getpid() % 50),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        PYTHONUNBUFFERED="1",
+        PYTHONPATH=str(REPO),
+        FASTRTPS_DEFAULT_PROFILES_FILE=str(REPO / "config" / "fastdds_large_images.xml"),
+    )
     logdir = Path(tempfile.mkdtemp(prefix="bench_split_"))
     params = logdir / "params.yaml"
-    params.write_text("/**:\n  ros__parameters:\n    compressed: true\n"
-                      f"    input_width: {input_size[0]}\n    input_height: {input_size[1]}\n"
-                      f"    device: {device}\n")
+    params.write_text(
+        "/**:\n  ros__parameters:\n    compressed: true\n"
+        f"    input_width: {input_size[0]}\n    input_height: {input_size[1]}\n"
+        f"    device: {device}\n"
+    )
     rig = Rig(cameras)
-    print(f"\n## end-to-end latency on this machine ({len(cameras)} views, 1920x1080 JPEG q90 in, "
-          f"2D input {input_size[0]}x{input_size[1]}, {device}; one frame at a time, {warmup} "
-          f"warm-up + {frames} measured; logs in {logdir})")
+    print(
+        f"\n## end-to-end latency on this machine ({len(cameras)} views, 1920x1080 JPEG q90 in, "
+        f"2D input {input_size[0]}x{input_size[1]}, {device}; one frame at a time, {warmup} "
+        f"warm-up + {frames} measured; logs in {logdir})"
+    )
     print("last image published -> PoseArray received, seconds")
     results: dict[str, list[float]] = {}
     base = time.time_ns()
@@ -326,10 +413,14 @@ def latency(device: str, model: str, cameras: list[str], input_size: tuple[int, 
                     if dead or time.monotonic() > end:
                         raise RuntimeError(f"{kind}: nodes did not start ({dead or 'timeout'})")
                     time.sleep(0.5)
-                rig.spin_until(lambda: all(o[2].get_subscription_count() >= 1
-                                           for o in rig.out) and
-                               rig.node.count_publishers("/light3dpose/poses") >= 1, 60)
-                time.sleep(2.0)   # the fusion node's discovery of the view nodes
+                rig.spin_until(
+                    lambda: (
+                        all(o[2].get_subscription_count() >= 1 for o in rig.out)
+                        and rig.node.count_publishers("/light3dpose/poses") >= 1
+                    ),
+                    60,
+                )
+                time.sleep(2.0)  # the fusion node's discovery of the view nodes
                 times = []
                 for i in range(warmup + frames):
                     dt = rig.frame(base + (phase * 1000 + i) * 100_000_000)
@@ -344,8 +435,12 @@ def latency(device: str, model: str, cameras: list[str], input_size: tuple[int, 
     for kind, times in results.items():
         t = np.array(times)
         ok = t[np.isfinite(t)]
-        print(f"{kind:10s} {ok.mean():7.3f} {np.median(ok):7.3f} {ok.min():7.3f} {ok.max():7.3f}"
-              f"  {int(np.sum(~np.isfinite(t)))}" if ok.size else f"{kind:10s} all lost")
+        print(
+            f"{kind:10s} {ok.mean():7.3f} {np.median(ok):7.3f} {ok.min():7.3f} {ok.max():7.3f}"
+            f"  {int(np.sum(~np.isfinite(t)))}"
+            if ok.size
+            else f"{kind:10s} all lost"
+        )
     if all(np.isfinite(results[k]).any() for k in results):
         ratio = np.nanmedian(results["split"]) / np.nanmedian(results["single"])
         print(f"split / single median latency: {ratio:.2f}")
@@ -354,8 +449,11 @@ def latency(device: str, model: str, cameras: list[str], input_size: tuple[int, 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--device", default="cpu")
-    parser.add_argument("--model", default="", help="volumetric checkpoint or 'identity' "
-                        "(default: the shipped model, else identity)")
+    parser.add_argument(
+        "--model",
+        default="",
+        help="volumetric checkpoint or 'identity' (default: the shipped model, else identity)",
+    )
     parser.add_argument("--views", type=int, default=5, help="cameras in the latency run")
     parser.add_argument("--input", default="656x368", help="2D input WxH in the latency run")
     parser.add_argument("--frames", type=int, default=5, help="measured frames per pipeline")
@@ -363,10 +461,12 @@ def main() -> int:
     parser.add_argument("--skip", nargs="*", default=[], choices=["bytes", "accuracy", "latency"])
     args = parser.parse_args()
     from bench.machine import machine_line  # the CPU and its ISA first
+
     print(machine_line(), flush=True)
     model = args.model or default_model()
     if "bytes" not in args.skip or "accuracy" not in args.skip:
         import torch
+
         torch.set_num_threads(2)
     if "bytes" not in args.skip:
         bytes_per_frame(args.device, model)
@@ -374,8 +474,7 @@ def main() -> int:
         joint_accuracy(args.device, model)
     if "latency" not in args.skip:
         w, h = (int(x) for x in args.input.split("x"))
-        latency(args.device, model, list(CAMERAS[:args.views]), (w, h), args.frames,
-                args.warmup)
+        latency(args.device, model, list(CAMERAS[: args.views]), (w, h), args.frames, args.warmup)
     return 0
 
 

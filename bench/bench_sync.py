@@ -9,6 +9,7 @@ its first combination, and a dense one (100 Hz, one camera's clock 45 ms off), w
 through many. Prints microseconds per message (median, mean, p99), the sets each emitted, and
 the ratio.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -58,15 +59,18 @@ class ProductSearchSynchronizer:
                 return
 
 
-def streams(n: int, frames: int, rate: float, jitter: float, loss: float, skew: float,
-            seed: int) -> list[tuple[str, int]]:
+def streams(
+    n: int, frames: int, rate: float, jitter: float, loss: float, skew: float, seed: int
+) -> list[tuple[str, int]]:
     rng = random.Random(seed)
     out = []
     for f in range(frames):
         base = int(f * 1e9 / rate)
-        msgs = [(f"cam{c}", base + int((rng.uniform(-jitter, jitter) +
-                                        (skew if c == n - 1 else 0.0)) * 1e9))
-                for c in range(n) if rng.random() >= loss]
+        msgs = [
+            (f"cam{c}", base + int((rng.uniform(-jitter, jitter) + (skew if c == n - 1 else 0.0)) * 1e9))
+            for c in range(n)
+            if rng.random() >= loss
+        ]
         rng.shuffle(msgs)
         out.extend(msgs)
     return out
@@ -90,8 +94,9 @@ SCENARIOS = {
 }
 
 
-def bench(cameras: int, queue: int, slop: float, rate: float, jitter: float, loss: float,
-          skew: float, messages: int) -> None:
+def bench(
+    cameras: int, queue: int, slop: float, rate: float, jitter: float, loss: float, skew: float, messages: int
+) -> None:
     names = [f"cam{c}" for c in range(cameras)]
     msgs = streams(cameras, max(1, messages // cameras), rate, jitter, loss, skew, seed=1)
     ours_sets: list = []
@@ -105,25 +110,35 @@ def bench(cameras: int, queue: int, slop: float, rate: float, jitter: float, los
     t_theirs: list[float] = []
     t_partial: list[float] = []
     for start in range(0, len(msgs), 100):
-        chunk = msgs[start:start + 100]
+        chunk = msgs[start : start + 100]
         t_ours += run(ours.add, chunk)
         t_theirs += run(theirs.add, chunk)
         t_partial += run(partial.add, chunk)
-    print(f"{cameras} cameras at {rate:g} Hz, queue {queue}, slop {slop} s, jitter "
-          f"+-{jitter * 1e3:g} ms, {loss:.0%} lost, last camera skewed by {skew * 1e3:g} ms: "
-          f"{len(msgs)} messages")
+    print(
+        f"{cameras} cameras at {rate:g} Hz, queue {queue}, slop {slop} s, jitter "
+        f"+-{jitter * 1e3:g} ms, {loss:.0%} lost, last camera skewed by {skew * 1e3:g} ms: "
+        f"{len(msgs)} messages"
+    )
     print(f"  {'synchronizer':<44} {'median us':>10} {'mean us':>10} {'p99 us':>10} {'sets':>6}")
-    rows = [("ours, complete sets (sliding window)", t_ours, len(ours_sets)),
-            ("message_filters-style product search", t_theirs, len(theirs_sets)),
-            (f"ours, partial sets >= {cameras - 1} cameras", t_partial, len(partial_sets))]
+    rows = [
+        ("ours, complete sets (sliding window)", t_ours, len(ours_sets)),
+        ("message_filters-style product search", t_theirs, len(theirs_sets)),
+        (f"ours, partial sets >= {cameras - 1} cameras", t_partial, len(partial_sets)),
+    ]
     for label, ts, n in rows:
         p99 = sorted(ts)[int(0.99 * (len(ts) - 1))]
-        print(f"  {label:<44} {1e6 * statistics.median(ts):>10.1f} "
-              f"{1e6 * statistics.fmean(ts):>10.1f} {1e6 * p99:>10.1f} {n:>6}")
-    print(f"  product search: {theirs.combinations} combinations tried "
-          f"({theirs.combinations / len(msgs):.1f} per message)")
-    print(f"  ratio product search / ours: mean {statistics.fmean(t_theirs) / statistics.fmean(t_ours):.1f}x, "
-          f"median {statistics.median(t_theirs) / statistics.median(t_ours):.1f}x")
+        print(
+            f"  {label:<44} {1e6 * statistics.median(ts):>10.1f} "
+            f"{1e6 * statistics.fmean(ts):>10.1f} {1e6 * p99:>10.1f} {n:>6}"
+        )
+    print(
+        f"  product search: {theirs.combinations} combinations tried "
+        f"({theirs.combinations / len(msgs):.1f} per message)"
+    )
+    print(
+        f"  ratio product search / ours: mean {statistics.fmean(t_theirs) / statistics.fmean(t_ours):.1f}x, "
+        f"median {statistics.median(t_theirs) / statistics.median(t_ours):.1f}x"
+    )
 
 
 def main() -> int:
@@ -135,6 +150,7 @@ def main() -> int:
     parser.add_argument("--device", default="cpu", help="unused (pure Python)")
     args = parser.parse_args()
     from bench.machine import machine_line  # the CPU and its ISA first
+
     print(machine_line(), flush=True)
     for name in SCENARIOS if args.scenario == "all" else [args.scenario]:
         print(f"[{name}]")

@@ -11,13 +11,14 @@ row group take turns in every repetition, so load from other processes hits them
 table shows the best and the median of the repetitions (on a shared machine the best is the
 steadier number).
 """
+
 from __future__ import annotations
 
 import argparse
 import statistics
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import torch
@@ -33,8 +34,9 @@ from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet
 from light3dpose_ros.model.voxels import CPU_GRID, PAPER_GRID
 
 
-def timed(fns: dict[str, Callable[[], object]], reps: int, sync: Callable[[], None]
-          ) -> dict[str, tuple[float, float]]:
+def timed(
+    fns: dict[str, Callable[[], object]], reps: int, sync: Callable[[], None]
+) -> dict[str, tuple[float, float]]:
     """(best, median) ms per fn over reps after one warm-up; fns take turns in every rep."""
     times: dict[str, list[float]] = {k: [] for k in fns}
     for rep in range(reps + 1):
@@ -62,21 +64,41 @@ def crowd(n: int, rng: np.random.Generator, half: float = 2.0) -> np.ndarray:
 
 
 def cameras(n: int, device: torch.device, h: int = 46, w: int = 82) -> dict[str, torch.Tensor]:
-    Rs, ts = zip(*(look_at([4.5 * np.cos(a), 4.5 * np.sin(a), 2.5], [0, 0, 1.0])
-                   for a in np.linspace(0, 2 * np.pi, n, endpoint=False)))
+    Rs, ts = zip(
+        *(
+            look_at([4.5 * np.cos(a), 4.5 * np.sin(a), 2.5], [0, 0, 1.0])
+            for a in np.linspace(0, 2 * np.pi, n, endpoint=False)
+        )
+    )
     K = np.array([[450.0, 0, 328], [0, 450.0, 184], [0, 0, 1]])
 
     def t(x: np.ndarray) -> torch.Tensor:
         return torch.tensor(np.asarray(x), dtype=torch.float32, device=device)[None]
-    return {"K": t([K] * n), "dist": t(np.zeros((n, 5))), "R": t(np.stack(Rs)),
-            "t": t(np.stack(ts)), "map_to_image": t([[[8, 0, 3.5], [0, 8, 3.5]]] * n),
-            "image_size": t([[656, 368]] * n), "maps": torch.rand(1, n, 53, h, w, device=device)}
+
+    return {
+        "K": t([K] * n),
+        "dist": t(np.zeros((n, 5))),
+        "R": t(np.stack(Rs)),
+        "t": t(np.stack(ts)),
+        "map_to_image": t([[[8, 0, 3.5], [0, 8, 3.5]]] * n),
+        "image_size": t([[656, 368]] * n),
+        "maps": torch.rand(1, n, 53, h, w, device=device),
+    }
 
 
 def run_unproject(cam: dict[str, torch.Tensor], pts: torch.Tensor) -> torch.Tensor:
     with torch.no_grad():
-        return unproject(cam["maps"], cam["K"], cam["dist"], cam["R"], cam["t"],
-                         cam["map_to_image"], cam["image_size"], None, pts)
+        return unproject(
+            cam["maps"],
+            cam["K"],
+            cam["dist"],
+            cam["R"],
+            cam["t"],
+            cam["map_to_image"],
+            cam["image_size"],
+            None,
+            pts,
+        )
 
 
 def main() -> None:
@@ -84,19 +106,25 @@ def main() -> None:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--reps", type=int, default=3)
-    ap.add_argument("--no-paper-fp32", action="store_true",
-                    help="skip V2V64 fp32 on the paper grid (seconds per run on 2 cores)")
+    ap.add_argument(
+        "--no-paper-fp32",
+        action="store_true",
+        help="skip V2V64 fp32 on the paper grid (seconds per run on 2 cores)",
+    )
     args = ap.parse_args()
     from bench.machine import machine_line  # the CPU and its ISA first
+
     print(machine_line(), flush=True)
     torch.set_num_threads(args.threads)
     dev = torch.device(args.device)
     sync = (lambda: torch.cuda.synchronize(dev)) if dev.type == "cuda" else (lambda: None)
     rows: list[tuple[str, str, tuple[float, float]]] = []
     flags = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").exists() else ""
-    print(f"device {dev} ({torch.cuda.get_device_name(dev) if dev.type == 'cuda' else 'CPU'}), "
-          f"torch {torch.__version__}, threads {args.threads}, amx_bf16 "
-          f"{'amx_bf16' in flags}, reps {args.reps}")
+    print(
+        f"device {dev} ({torch.cuda.get_device_name(dev) if dev.type == 'cuda' else 'CPU'}), "
+        f"torch {torch.__version__}, threads {args.threads}, amx_bf16 "
+        f"{'amx_bf16' in flags}, reps {args.reps}"
+    )
 
     cam4 = cameras(4, dev)
     for name, grid in (("CPU grid", CPU_GRID), ("paper grid", PAPER_GRID)):
@@ -119,6 +147,7 @@ def main() -> None:
             def bf16(n: VolumetricNet = net_cl, x: torch.Tensor = x_cl) -> None:
                 with torch.no_grad(), torch.autocast(dev.type, dtype=torch.bfloat16):
                     n(x)
+
             fns: dict[str, Callable[[], object]] = {"bf16": bf16}
             slow = width == 64 and grid is PAPER_GRID and dev.type == "cpu"
             if not (slow and args.no_paper_fp32):
@@ -135,16 +164,15 @@ def main() -> None:
         gt = crowd(n, np.random.default_rng(n))
         heat, paf = make_targets(torch.tensor(gt[None], dtype=torch.float32), CPU_GRID, 0.15, 0.15)
         vols[n] = torch.cat([heat, paf], 1)[0].to(dev)
-    peak = timed({n: (lambda v=v: find_peaks(v[:14], CPU_GRID, cfg)) for n, v in vols.items()},
-                 args.reps, sync)
-    dec = timed({n: (lambda v=v: decode(v, CPU_GRID, cfg)) for n, v in vols.items()},
-                args.reps, sync)
+    peak = timed(
+        {n: (lambda v=v: find_peaks(v[:14], CPU_GRID, cfg)) for n, v in vols.items()}, args.reps, sync
+    )
+    dec = timed({n: (lambda v=v: decode(v, CPU_GRID, cfg)) for n, v in vols.items()}, args.reps, sync)
     found = {n: len(decode(v, CPU_GRID, cfg)) for n, v in vols.items()}
     for n in vols:
         rows.append((f"peaks, {n} people", "CPU grid", peak[n]))
     for n in vols:
-        rows.append((f"decoder (peaks + PAF assembly), {n} people [found {found[n]}]",
-                     "CPU grid", dec[n]))
+        rows.append((f"decoder (peaks + PAF assembly), {n} people [found {found[n]}]", "CPU grid", dec[n]))
 
     pts = CPU_GRID.centers(device=dev)[None]
     cams = {v: cameras(v, dev) for v in range(1, 11)}

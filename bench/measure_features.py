@@ -10,6 +10,7 @@ and the people an untrained (identity-start) VolumetricNet decodes from "paf3d" 
 
 Usage: python -m bench.measure_features [--scenes 6] [--device cpu]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -104,29 +105,42 @@ def main() -> None:
     pts = grid.centers(device=dev)[None]
     net = VolumetricNet(VolumetricConfig(v2v_width=8)).to(dev).eval()
     rows = []
-    print("views people | paf3d cos mean  cos>0.7 | AUC |paf3d|  AUC |paf| mag | identity-net "
-          "decode: found/GT  MPJPE")
+    print(
+        "views people | paf3d cos mean  cos>0.7 | AUC |paf3d|  AUC |paf| mag | identity-net "
+        "decode: found/GT  MPJPE"
+    )
     for _scene in range(args.scenes):
         n_views, n_people = int(rng.integers(2, 7)), int(rng.integers(1, 5))
         people, cams = scene_people(n_people, rng), rig(n_views, rng)
         maps = [render(people, c) for c in cams]
         heat = torch.tensor(np.stack([m[0] for m in maps]), dtype=torch.float32)[None]
         paf = torch.tensor(np.stack([m[1] for m in maps]), dtype=torch.float32)[None]
-        cam = {k: torch.tensor(np.stack([getattr(c, k) for c in cams]), dtype=torch.float32)[None]
-               for k in ("K", "dist", "R", "t")}
+        cam = {
+            k: torch.tensor(np.stack([getattr(c, k) for c in cams]), dtype=torch.float32)[None]
+            for k in ("K", "dist", "R", "t")
+        }
         A = torch.tensor([[STRIDE, 0, (STRIDE - 1) / 2], [0, STRIDE, (STRIDE - 1) / 2]])
         A = A.expand(1, n_views, 2, 3)
         size = torch.tensor([W, H], dtype=torch.float32).expand(1, n_views, 2)
         vols = {}
         for mode in ("paf3d", "pafmag"):
             f = view_features(heat, paf, cam["R"], mode).to(dev)
-            vols[mode] = unproject(f, cam["K"].to(dev), cam["dist"].to(dev), cam["R"].to(dev),
-                                   cam["t"].to(dev), A.to(dev), size.to(dev), None, pts)[0].cpu()
+            vols[mode] = unproject(
+                f,
+                cam["K"].to(dev),
+                cam["dist"].to(dev),
+                cam["R"].to(dev),
+                cam["t"].to(dev),
+                A.to(dev),
+                size.to(dev),
+                None,
+                pts,
+            )[0].cpu()
         _, gt_paf = make_targets(torch.tensor(people[None], dtype=torch.float32), grid, 0.15, 0.15)
         gp = gt_paf[0].reshape(13, 3, -1)
         p3 = vols["paf3d"][14:].reshape(13, 3, -1)
         mag = vols["pafmag"][14:].reshape(13, -1)
-        pos = gp.norm(dim=1) > 0.5                                       # (13, N)
+        pos = gp.norm(dim=1) > 0.5  # (13, N)
         cos = ((p3 * gp).sum(1) / (p3.norm(dim=1) * gp.norm(dim=1) + 1e-9))[pos].numpy()
         n3 = p3.norm(dim=1).numpy()
         a3 = np.mean([auc(n3[l], pos[l].numpy()) for l in range(13)])
@@ -134,15 +148,21 @@ def main() -> None:
         with torch.no_grad():
             out = net(vols["paf3d"][None].to(dev))[0]
         res = evaluate([decode(out, grid)], [people])
-        rows.append((cos.mean(), (cos > 0.7).mean(), a3, am, res["n_pred"] - res["false"],
-                     n_people, res["mpjpe"]))
-        print(f"{n_views:5d} {n_people:6d} | {cos.mean():14.3f} {(cos > 0.7).mean():8.3f} | "
-              f"{a3:11.3f}  {am:12.3f} | {rows[-1][4]:>5d}/{n_people:<3d} false {res['false']:2d}"
-              f"  {100 * res['mpjpe']:.1f} cm", flush=True)
+        rows.append(
+            (cos.mean(), (cos > 0.7).mean(), a3, am, res["n_pred"] - res["false"], n_people, res["mpjpe"])
+        )
+        print(
+            f"{n_views:5d} {n_people:6d} | {cos.mean():14.3f} {(cos > 0.7).mean():8.3f} | "
+            f"{a3:11.3f}  {am:12.3f} | {rows[-1][4]:>5d}/{n_people:<3d} false {res['false']:2d}"
+            f"  {100 * res['mpjpe']:.1f} cm",
+            flush=True,
+        )
     r = np.array(rows, dtype=np.float64)
-    print(f"mean         | {r[:, 0].mean():14.3f} {r[:, 1].mean():8.3f} | {r[:, 2].mean():11.3f}  "
-          f"{r[:, 3].mean():12.3f} | found {int(r[:, 4].sum())}/{int(r[:, 5].sum())}  "
-          f"MPJPE {100 * np.nanmean(r[:, 6]):.1f} cm")
+    print(
+        f"mean         | {r[:, 0].mean():14.3f} {r[:, 1].mean():8.3f} | {r[:, 2].mean():11.3f}  "
+        f"{r[:, 3].mean():12.3f} | found {int(r[:, 4].sum())}/{int(r[:, 5].sum())}  "
+        f"MPJPE {100 * np.nanmean(r[:, 6]):.1f} cm"
+    )
 
 
 if __name__ == "__main__":

@@ -1,4 +1,5 @@
 """What the ROS benchmarks share (bench_node.py, bench_soak.py): ending their process graph."""
+
 from __future__ import annotations
 
 import signal
@@ -7,8 +8,7 @@ from collections.abc import Sequence
 from typing import Any
 
 
-def stop_graph(procs: Sequence[subprocess.Popen], executor: Any, listener: Any,
-               context: Any) -> None:
+def stop_graph(procs: Sequence[subprocess.Popen], executor: Any, listener: Any, context: Any) -> None:
     """SIGINT to the node and camera processes (a clean ROS shutdown), kill what has not ended
     after 20 s, then shut the listener's executor, node and context down."""
     for proc in procs:

@@ -10,13 +10,14 @@ anything else; Ctrl-C gives rc 130, SIGTERM (`timeout`, systemd, docker) the sam
 rc 143 (interrupts.py; the ROS nodes leave SIGTERM to rclpy). `--debug` (anywhere before `--ros-args`) or
 LIGHT3DPOSE_DEBUG=1 shows the traceback instead.
 """
+
 from __future__ import annotations
 
 import argparse
 import importlib
 import os
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 from .interrupts import handle_sigterm, restore_sigterm, stop_rc, stop_words
 from .outfiles import remove_leftovers
@@ -39,16 +40,18 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("light3dpose_ros.tools.bench", "speed benchmarks (prints tables)"),
     "setup-weights": ("light3dpose_ros.tools.setup_weights", "fetch + convert the pretrained 2D weights"),
     "convert-calib": ("light3dpose_ros.tools.convert_calib", "convert a calibration file to our YAML"),
-    "calibrate": ("light3dpose_ros.calibrate.command",
-                  "calibrate a rig: from a ChArUco board or chessboard, or refine it from people"),
+    "calibrate": (
+        "light3dpose_ros.calibrate.command",
+        "calibrate a rig: from a ChArUco board or chessboard, or refine it from people",
+    ),
 }
 ROS_NODES = frozenset({"node", "view_node", "fusion_node"})
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="light3dpose",
-        description="Multi-person 3D pose estimation from calibrated multi-camera rigs.")
+        prog="light3dpose", description="Multi-person 3D pose estimation from calibrated multi-camera rigs."
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (_, help_text) in COMMANDS.items():
         sub.add_parser(name, help=help_text, add_help=False)
@@ -63,10 +66,12 @@ the bag errors added in `_input_errors`."""
 
 def _input_errors() -> tuple[type[BaseException], ...]:
     extra: list[type[BaseException]] = []
-    for module, name in (("light3dpose_ros.bags.reader", "BagError"),
-                         ("light3dpose_ros.bags.writer", "BagWriteError"),
-                         ("light3dpose_ros.ros.node", "NodeSetupError"),
-                         ("light3dpose_ros.model.tfpose_weights", "WeightsError")):
+    for module, name in (
+        ("light3dpose_ros.bags.reader", "BagError"),
+        ("light3dpose_ros.bags.writer", "BagWriteError"),
+        ("light3dpose_ros.ros.node", "NodeSetupError"),
+        ("light3dpose_ros.model.tfpose_weights", "WeightsError"),
+    ):
         mod = sys.modules.get(module)  # only what the command imported: no import cost here
         if mod is not None and hasattr(mod, name):
             extra.append(getattr(mod, name))
@@ -102,8 +107,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         rc = 2 if isinstance(exc, _input_errors()) else 1
         hint = "" if rc == 2 else f" (--debug or {DEBUG_ENV}=1 shows the traceback)"
-        print(f"light3dpose {name}: error: {_one_line(exc)}{hint}".replace("  ", " "),
-              file=sys.stderr)
+        print(f"light3dpose {name}: error: {_one_line(exc)}{hint}".replace("  ", " "), file=sys.stderr)
         return rc
     finally:
         restore_sigterm(previous)
@@ -125,8 +129,12 @@ def _main(argv: list[str]) -> int:
     module = importlib.import_module(module_name)
     parser = argparse.ArgumentParser(prog=f"light3dpose {name}", description=help_text)
     module.add_arguments(parser)
-    parser.add_argument("--debug", action="store_true", default=False,
-                        help=f"show the traceback of an error (or {DEBUG_ENV}=1)")
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        default=False,
+        help=f"show the traceback of an error (or {DEBUG_ENV}=1)",
+    )
     if getattr(module, "ACCEPTS_ROS_ARGS", False):  # ROS nodes take --ros-args ... verbatim
         args, ros_args = parser.parse_known_args(rest)
         args.ros_args = ros_args

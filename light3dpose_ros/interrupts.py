@@ -5,8 +5,10 @@ kills it at once: temporaries stay behind and nothing is said. `handle_sigterm()
 raise `Terminated` (a KeyboardInterrupt), so the same cleanup runs as for Ctrl-C; the command
 line turns it into one line and rc 143 (128 + 15), as Ctrl-C gives 130.
 """
+
 from __future__ import annotations
 
+import contextlib
 import signal
 from types import FrameType
 from typing import Any
@@ -31,17 +33,15 @@ def handle_sigterm() -> Any:
     it replaced (for `restore_sigterm`), None where it changed nothing."""
     try:
         return signal.signal(signal.SIGTERM, _raise_terminated)
-    except ValueError:   # not the main thread: the caller's handling stays
+    except ValueError:  # not the main thread: the caller's handling stays
         return None
 
 
 def restore_sigterm(previous: Any) -> None:
     """Put back what `handle_sigterm` replaced (a caller running commands in its process)."""
     if previous is not None:
-        try:
+        with contextlib.suppress(ValueError):
             signal.signal(signal.SIGTERM, previous)
-        except ValueError:
-            pass
 
 
 def stop_rc(exc: KeyboardInterrupt) -> int:

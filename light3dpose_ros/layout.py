@@ -4,6 +4,7 @@ This is the one table every part of light3dpose uses. CMU14 is the paper's layou
 of arms and legs plus neck and nose, with 13 limbs forming a tree rooted at the neck.
 A joint that a source layout lacks (or that has score <= 0) becomes NaN ("missing"), never zero.
 """
+
 from __future__ import annotations
 
 from typing import Final
@@ -11,11 +12,20 @@ from typing import Final
 import numpy as np
 
 CMU14_JOINTS: Final[tuple[str, ...]] = (
-    "neck", "nose",
-    "r_shoulder", "r_elbow", "r_wrist",
-    "l_shoulder", "l_elbow", "l_wrist",
-    "r_hip", "r_knee", "r_ankle",
-    "l_hip", "l_knee", "l_ankle",
+    "neck",
+    "nose",
+    "r_shoulder",
+    "r_elbow",
+    "r_wrist",
+    "l_shoulder",
+    "l_elbow",
+    "l_wrist",
+    "r_hip",
+    "r_knee",
+    "r_ankle",
+    "l_hip",
+    "l_knee",
+    "l_ankle",
 )
 NUM_JOINTS: Final[int] = len(CMU14_JOINTS)
 NECK: Final[int] = 0
@@ -23,17 +33,17 @@ NECK: Final[int] = 0
 # The 13 limbs (PAFs), ordered as a tree from the neck: every limb's first joint is already
 # reached by an earlier limb (or is the neck). The decoder relies on this order.
 CMU14_LIMBS: Final[tuple[tuple[int, int], ...]] = (
-    (0, 1),    # neck - nose
-    (0, 2),    # neck - r_shoulder
-    (2, 3),    # r_shoulder - r_elbow
-    (3, 4),    # r_elbow - r_wrist
-    (0, 5),    # neck - l_shoulder
-    (5, 6),    # l_shoulder - l_elbow
-    (6, 7),    # l_elbow - l_wrist
-    (0, 8),    # neck - r_hip
-    (8, 9),    # r_hip - r_knee
-    (9, 10),   # r_knee - r_ankle
-    (0, 11),   # neck - l_hip
+    (0, 1),  # neck - nose
+    (0, 2),  # neck - r_shoulder
+    (2, 3),  # r_shoulder - r_elbow
+    (3, 4),  # r_elbow - r_wrist
+    (0, 5),  # neck - l_shoulder
+    (5, 6),  # l_shoulder - l_elbow
+    (6, 7),  # l_elbow - l_wrist
+    (0, 8),  # neck - r_hip
+    (8, 9),  # r_hip - r_knee
+    (9, 10),  # r_knee - r_ankle
+    (0, 11),  # neck - l_hip
     (11, 12),  # l_hip - l_knee
     (12, 13),  # l_knee - l_ankle
 )
@@ -41,17 +51,29 @@ NUM_LIMBS: Final[int] = len(CMU14_LIMBS)
 
 # One fixed standing person (14, 3), CMU14 order, metres, facing +y, feet at z = 0: the template
 # that tests and benchmarks scale, jitter and place (read-only).
-STANDING_TEMPLATE: Final[np.ndarray] = np.array([
-    [0.00, 0.00, 1.50], [0.00, 0.09, 1.64],                          # neck, nose
-    [-0.19, 0.00, 1.47], [-0.23, 0.02, 1.18], [-0.25, 0.08, 0.93],   # right arm
-    [0.19, 0.00, 1.47], [0.23, 0.02, 1.18], [0.25, 0.08, 0.93],      # left arm
-    [-0.10, 0.00, 0.97], [-0.11, 0.03, 0.53], [-0.12, 0.00, 0.09],   # right leg
-    [0.10, 0.00, 0.97], [0.11, 0.03, 0.53], [0.12, 0.00, 0.09],      # left leg
-])
+STANDING_TEMPLATE: Final[np.ndarray] = np.array(
+    [
+        [0.00, 0.00, 1.50],
+        [0.00, 0.09, 1.64],  # neck, nose
+        [-0.19, 0.00, 1.47],
+        [-0.23, 0.02, 1.18],
+        [-0.25, 0.08, 0.93],  # right arm
+        [0.19, 0.00, 1.47],
+        [0.23, 0.02, 1.18],
+        [0.25, 0.08, 0.93],  # left arm
+        [-0.10, 0.00, 0.97],
+        [-0.11, 0.03, 0.53],
+        [-0.12, 0.00, 0.09],  # right leg
+        [0.10, 0.00, 0.97],
+        [0.11, 0.03, 0.53],
+        [0.12, 0.00, 0.09],  # left leg
+    ]
+)
 STANDING_TEMPLATE.setflags(write=False)
 
 NOMINAL_LIMB_LENGTH: Final[tuple[float, ...]] = tuple(
-    float(np.linalg.norm(STANDING_TEMPLATE[a] - STANDING_TEMPLATE[b])) for a, b in CMU14_LIMBS)
+    float(np.linalg.norm(STANDING_TEMPLATE[a] - STANDING_TEMPLATE[b])) for a, b in CMU14_LIMBS
+)
 """Metres per limb (CMU14_LIMBS order) of the 1.75 m template: a scale for searches near a joint."""
 
 # Body parts for PCP (Dong et al. 2019 grouping), as limb indices into CMU14_LIMBS.
@@ -67,16 +89,33 @@ PCP_PARTS: Final[dict[str, tuple[int, ...]]] = {
 # RGB in [0, 1] per limb: right side warm, left side cool, head/torso neutral.
 LIMB_COLORS: Final[tuple[tuple[float, float, float], ...]] = (
     (1.00, 1.00, 1.00),
-    (1.00, 0.33, 0.00), (1.00, 0.60, 0.00), (1.00, 0.85, 0.00),
-    (0.00, 0.60, 1.00), (0.00, 0.80, 0.90), (0.30, 1.00, 0.90),
-    (0.90, 0.20, 0.20), (0.85, 0.10, 0.40), (0.70, 0.00, 0.50),
-    (0.20, 0.40, 1.00), (0.30, 0.20, 0.90), (0.45, 0.10, 0.75),
+    (1.00, 0.33, 0.00),
+    (1.00, 0.60, 0.00),
+    (1.00, 0.85, 0.00),
+    (0.00, 0.60, 1.00),
+    (0.00, 0.80, 0.90),
+    (0.30, 1.00, 0.90),
+    (0.90, 0.20, 0.20),
+    (0.85, 0.10, 0.40),
+    (0.70, 0.00, 0.50),
+    (0.20, 0.40, 1.00),
+    (0.30, 0.20, 0.90),
+    (0.45, 0.10, 0.75),
 )
 
 _PERSON_PALETTE: Final[tuple[tuple[float, float, float], ...]] = (
-    (0.90, 0.10, 0.10), (0.10, 0.60, 0.95), (0.15, 0.80, 0.25), (0.95, 0.75, 0.05),
-    (0.70, 0.25, 0.90), (0.05, 0.85, 0.85), (1.00, 0.50, 0.05), (0.95, 0.40, 0.70),
-    (0.55, 0.75, 0.15), (0.40, 0.40, 1.00), (0.60, 0.35, 0.20), (0.75, 0.75, 0.75),
+    (0.90, 0.10, 0.10),
+    (0.10, 0.60, 0.95),
+    (0.15, 0.80, 0.25),
+    (0.95, 0.75, 0.05),
+    (0.70, 0.25, 0.90),
+    (0.05, 0.85, 0.85),
+    (1.00, 0.50, 0.05),
+    (0.95, 0.40, 0.70),
+    (0.55, 0.75, 0.15),
+    (0.40, 0.40, 1.00),
+    (0.60, 0.35, 0.20),
+    (0.75, 0.75, 0.75),
 )
 
 
@@ -103,7 +142,11 @@ _TO_CMU14: Final[dict[str, tuple[int | None, ...]]] = {
     "panoptic19": (0, 1, 9, 10, 11, 3, 4, 5, 12, 13, 14, 6, 7, 8),
 }
 LAYOUT_SIZES: Final[dict[str, int]] = {
-    "cmu14": 14, "coco18": 18, "coco17": 17, "body25": 25, "panoptic19": 19,
+    "cmu14": 14,
+    "coco18": 18,
+    "coco17": 17,
+    "body25": 25,
+    "panoptic19": 19,
 }
 LAYOUTS: Final[tuple[str, ...]] = tuple(_TO_CMU14)
 
@@ -124,8 +167,7 @@ def to_cmu14(joints: np.ndarray, layout: str) -> np.ndarray:
     arr = np.asarray(joints, dtype=np.float64)
     expected = LAYOUT_SIZES[layout]
     if arr.ndim != 2 or arr.shape[0] != expected or arr.shape[1] < 2:
-        raise LayoutError(
-            f"layout {layout!r} expects keypoints of shape ({expected}, D>=2), got {arr.shape}")
+        raise LayoutError(f"layout {layout!r} expects keypoints of shape ({expected}, D>=2), got {arr.shape}")
     valid = np.all(np.isfinite(arr), axis=1) & (arr[:, -1] > 0)
     out = np.full((NUM_JOINTS, arr.shape[1]), np.nan)
     for dst, src in enumerate(_TO_CMU14[layout]):

@@ -1,6 +1,7 @@
 """The 2D stage's input: an image resized keeping its aspect ratio into the network input (placed
 at the top-left, padded at the right and bottom), maps at STRIDE input pixels. One rule for the
 2D stage and for the synthetic maps that stand in for it."""
+
 from __future__ import annotations
 
 from typing import Final
@@ -13,9 +14,12 @@ FULL_INPUT: Final[tuple[int, int]] = (656, 368)
 """The 2D network's full input (width, height); the speed profiles may choose a smaller one."""
 
 
-def letterbox_affine(image_size: tuple[int, int], input_size: tuple[int, int] = FULL_INPUT,
-                     stride: int = STRIDE, whole_pixels: bool = True
-                     ) -> tuple[tuple[int, int], np.ndarray]:
+def letterbox_affine(
+    image_size: tuple[int, int],
+    input_size: tuple[int, int] = FULL_INPUT,
+    stride: int = STRIDE,
+    whole_pixels: bool = True,
+) -> tuple[tuple[int, int], np.ndarray]:
     """Resized (w, h) inside the input (w, h) keeping the aspect ratio, and map->image A (2, 3).
 
     The image is resized to (w, h) (whole pixels) and placed at the input's top-left; input
@@ -30,7 +34,6 @@ def letterbox_affine(image_size: tuple[int, int], input_size: tuple[int, int] = 
     w = int(min(wi, max(1, round(w0 * scale))))
     h = int(min(hi, max(1, round(h0 * scale))))
     sx, sy = (w0 / w, h0 / h) if whole_pixels else (1 / scale, 1 / scale)
-    half = (stride - 1) / 2 + 0.5     # s u + (s - 1) / 2, + 0.5 for the resize's convention
-    a = np.array([[stride * sx, 0.0, half * sx - 0.5],
-                  [0.0, stride * sy, half * sy - 0.5]])
+    half = (stride - 1) / 2 + 0.5  # s u + (s - 1) / 2, + 0.5 for the resize's convention
+    a = np.array([[stride * sx, 0.0, half * sx - 0.5], [0.0, stride * sy, half * sy - 0.5]])
     return (w, h), a

@@ -5,6 +5,7 @@ place only when it is complete (`atomic_output`); a failure removes the temporar
 refuse an output that resolves to anything they read (`refuse_same`: symlinks, hard links,
 `..`, a file inside an input directory) before anything is opened.
 """
+
 from __future__ import annotations
 
 import glob
@@ -32,7 +33,7 @@ def _identity(path: Path) -> tuple[int, int] | None:
         st = path.stat()
     except (OSError, ValueError):
         return None
-    if stat.S_ISCHR(st.st_mode):   # a terminal, /dev/null: nothing there to overwrite
+    if stat.S_ISCHR(st.st_mode):  # a terminal, /dev/null: nothing there to overwrite
         return None
     return st.st_dev, st.st_ino
 
@@ -46,13 +47,12 @@ def _files_under(folder: Path) -> Iterator[Path]:
 
 def _inputs(inputs: Iterable[str | Path | None]) -> Iterator[Path]:
     for i in inputs:
-        if i is None or str(i) in ("", "-"):   # none, or stdin
+        if i is None or str(i) in ("", "-"):  # none, or stdin
             continue
         yield Path(i)
 
 
-def refuse_same(output: str | Path, inputs: Iterable[str | Path | None],
-                what: str = "output") -> None:
+def refuse_same(output: str | Path, inputs: Iterable[str | Path | None], what: str = "output") -> None:
     """Raise SameFileError if `output`, followed through symlinks, hard links and `..`, is
     one of the files the command reads: an input file, a file inside an input directory (a bag
     is a directory of files), anywhere inside an input directory, or a directory that holds an
@@ -62,22 +62,26 @@ def refuse_same(output: str | Path, inputs: Iterable[str | Path | None],
     for src in _inputs(inputs):
         src_real = src.resolve()
         if out_real == src_real or (out_id is not None and out_id == _identity(src)):
-            raise SameFileError(f"{out}: the {what} is the input {src}; refusing to overwrite "
-                                "it (choose another output path)")
+            raise SameFileError(
+                f"{out}: the {what} is the input {src}; refusing to overwrite it (choose another output path)"
+            )
         if src_real.is_dir():
             if out_real.is_relative_to(src_real):
-                raise SameFileError(f"{out}: the {what} is inside the input directory {src}; "
-                                    "refusing to write into an input (choose another output "
-                                    "path)")
+                raise SameFileError(
+                    f"{out}: the {what} is inside the input directory {src}; "
+                    "refusing to write into an input (choose another output "
+                    "path)"
+                )
             if out_id is not None:
                 for f in _files_under(src_real):
                     if _identity(f) == out_id:
-                        raise SameFileError(f"{out}: the {what} is the input file {f} (a link "
-                                            "to it); refusing to overwrite it (choose another "
-                                            "output path)")
+                        raise SameFileError(
+                            f"{out}: the {what} is the input file {f} (a link "
+                            "to it); refusing to overwrite it (choose another "
+                            "output path)"
+                        )
         if out_real.is_dir() and src_real.is_relative_to(out_real):
-            raise SameFileError(f"{out}: the {what} directory holds the input {src}; refusing "
-                                "to replace it")
+            raise SameFileError(f"{out}: the {what} directory holds the input {src}; refusing to replace it")
 
 
 _PENDING: set[Path] = set()
@@ -88,8 +92,9 @@ def temp_dir_beside(target: Path) -> Path:
     """A new hidden `.NAME.<pid>.XXXX.partial` directory beside `target` for its temporary
     (the pid lets `remove_leftovers` find this process's own, never another's)."""
     _PENDING.add(target)
-    return Path(tempfile.mkdtemp(prefix=f".{target.name}.{os.getpid()}.", suffix=".partial",
-                                 dir=target.parent))
+    return Path(
+        tempfile.mkdtemp(prefix=f".{target.name}.{os.getpid()}.", suffix=".partial", dir=target.parent)
+    )
 
 
 def remove_leftovers() -> None:
@@ -112,8 +117,9 @@ def _remove(path: Path) -> None:
 
 
 @contextmanager
-def atomic_output(path: str | Path, overwrite: bool = True,
-                  keep_on_interrupt: bool = False) -> Iterator[Path]:
+def atomic_output(
+    path: str | Path, overwrite: bool = True, keep_on_interrupt: bool = False
+) -> Iterator[Path]:
     """Yield a temporary path beside `path` (same name, in a hidden `.NAME.<pid>.*.partial`
     directory); on success it replaces `path`, on any exception it is removed.
     `overwrite=False` refuses an existing `path` (FileExistsError) before writing;

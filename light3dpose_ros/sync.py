@@ -28,12 +28,14 @@ What differs, on purpose:
 - Every dropped message is counted by reason (`stats()`), and per stream (`stream_stats()`);
   `clock_offsets()` gives each stream's latest stamp minus the rig's (the lower median).
 """
+
 from __future__ import annotations
 
 import bisect
 import threading
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from .config import SyncConfig, check
 
@@ -50,9 +52,9 @@ MAX_STAMP_NS = (1 << 63) - 1
 class SyncSet:
     """One synchronized set: the item of each present stream, with its stamp."""
 
-    stamp_ns: int                 # the set's stamp: its newest message's stamp
-    stamps: dict[str, int]        # stream name -> stamp (ns), present streams only
-    items: dict[str, Any]         # stream name -> the item given to `add`
+    stamp_ns: int  # the set's stamp: its newest message's stamp
+    stamps: dict[str, int]  # stream name -> stamp (ns), present streams only
+    items: dict[str, Any]  # stream name -> the item given to `add`
     missing: tuple[str, ...] = field(default=())  # streams absent from a partial set
 
     @property
@@ -85,18 +87,26 @@ class ApproximateTimeSynchronizer:
     (`clock_jump`).
     """
 
-    def __init__(self, names: Sequence[str], queue_size: int, slop: float, min_cameras: int,
-                 callback: Callable[[SyncSet], Any], wait: float | None = None,
-                 dead_after: float = 1.0, max_jump: float = 1.0) -> None:
+    def __init__(
+        self,
+        names: Sequence[str],
+        queue_size: int,
+        slop: float,
+        min_cameras: int,
+        callback: Callable[[SyncSet], Any],
+        wait: float | None = None,
+        dead_after: float = 1.0,
+        max_jump: float = 1.0,
+    ) -> None:
         names = [str(n) for n in names]
         if not names or len(set(names)) != len(names):
             raise ValueError(f"synchronizer: expected distinct stream names, got {names}")
-        for key, value in (("queue_size", queue_size), ("slop", slop),
-                           ("min_cameras", min_cameras)):
+        for key, value in (("queue_size", queue_size), ("slop", slop), ("min_cameras", min_cameras)):
             check(SyncConfig, key, value, "synchronizer")
         if min_cameras > len(names):
-            raise ValueError(f"synchronizer: min_cameras must be 0..{len(names)} "
-                             f"(0 = all), got {min_cameras}")
+            raise ValueError(
+                f"synchronizer: min_cameras must be 0..{len(names)} (0 = all), got {min_cameras}"
+            )
         wait = slop if wait is None else wait
         if not 0 <= wait < 1e9:
             raise ValueError(f"synchronizer: wait must be >= 0 seconds, got {wait}")
@@ -105,16 +115,17 @@ class ApproximateTimeSynchronizer:
         self.slop_ns = int(round(slop * 1e9))
         self.wait_ns = int(round(wait * 1e9))
         if not (0 <= dead_after < 1e9 and 0 < max_jump < 1e9):
-            raise ValueError(f"synchronizer: dead_after and max_jump must be finite seconds "
-                             f"(>= 0, > 0), got {dead_after}, {max_jump}")
+            raise ValueError(
+                f"synchronizer: dead_after and max_jump must be finite seconds "
+                f"(>= 0, > 0), got {dead_after}, {max_jump}"
+            )
         self.dead_ns = int(round(dead_after * 1e9))
         self.jump_ns = int(round(max_jump * 1e9))
         self.min_cameras = len(names) if min_cameras == 0 else int(min_cameras)
         self.callback = callback
         self._index = {n: i for i, n in enumerate(names)}
         self._lock = threading.Lock()
-        self._stats = {"received": 0, "sets": 0, "partial_sets": 0,
-                       **{f"drop_{r}": 0 for r in DROP_REASONS}}
+        self._stats = {"received": 0, "sets": 0, "partial_sets": 0, **{f"drop_{r}": 0 for r in DROP_REASONS}}
         self._per_stream = {n: {"received": 0, "used": 0, "dropped": 0} for n in self.names}
         self._started = False  # reset() sets the queues and this flag
         self.reset()
@@ -203,8 +214,7 @@ class ApproximateTimeSynchronizer:
     def _back_in_line(self, q: int, stamp: int) -> bool:
         """True if `stamp` is within max_jump of the other streams' lower median (stream q's
         clock jumped back to the rig's: its queued stamps far ahead were a bad clock)."""
-        others = sorted(v for o, (v, h) in enumerate(zip(self._newest, self._heard))
-                        if h and o != q)
+        others = sorted(v for o, (v, h) in enumerate(zip(self._newest, self._heard)) if h and o != q)
         return bool(others) and abs(stamp - others[(len(others) - 1) // 2]) <= self.jump_ns
 
     def _drop_after(self, q: int, stamp: int) -> None:
@@ -247,7 +257,7 @@ class ApproximateTimeSynchronizer:
                 if lo == hi:
                     absent_allowed -= 1
                     if absent_allowed < 0:
-                        return None       # the common case: a stream has nothing near yet
+                        return None  # the common case: a stream has nothing near yet
                 else:
                     cand.extend((s, other) for s in stamps[lo:hi])
         cand.append((stamp, q))
@@ -260,15 +270,15 @@ class ApproximateTimeSynchronizer:
             s_r, o_r = cand[right]
             counts[o_r] += 1
             distinct += counts[o_r] == 1
-            while s_r - cand[left][0] >= slop:           # spread must stay < slop
+            while s_r - cand[left][0] >= slop:  # spread must stay < slop
                 counts[cand[left][1]] -= 1
                 distinct -= counts[cand[left][1]] == 0
                 left += 1
-            while counts[cand[left][1]] > 1:              # same streams, tighter window
+            while counts[cand[left][1]] > 1:  # same streams, tighter window
                 counts[cand[left][1]] -= 1
                 left += 1
             if left > pivot:
-                break                                     # the pivot fell out: no later window has it
+                break  # the pivot fell out: no later window has it
             if right < pivot or distinct < need:
                 continue
             key = (-distinct, s_r - cand[left][0], left, right)
@@ -277,7 +287,7 @@ class ApproximateTimeSynchronizer:
         if best is None:
             return None
         chosen: dict[int, int] = {q: stamp}
-        for s, o in cand[best[2]:best[3] + 1]:
+        for s, o in cand[best[2] : best[3] + 1]:
             if o not in chosen or abs(s - stamp) < abs(chosen[o] - stamp):
                 chosen[o] = s
         return chosen
@@ -314,9 +324,11 @@ class ApproximateTimeSynchronizer:
             expired = force or newest - stamp >= self.slop_ns + self.wait_ns
             if chosen is not None and not expired:
                 start = min(chosen.values())
-                expired = all(self._newest[o] >= start + self.slop_ns
-                              or self._newest[o] < start - self.dead_ns
-                              for o in range(len(self.names)) if o not in chosen)
+                expired = all(
+                    self._newest[o] >= start + self.slop_ns or self._newest[o] < start - self.dead_ns
+                    for o in range(len(self.names))
+                    if o not in chosen
+                )
             if not expired:
                 return ready
             if chosen is None:
@@ -342,6 +354,7 @@ class ApproximateTimeSynchronizer:
                 keep.append(v)
         return max(keep)
 
+
 class ClockWatch:
     """Names a camera whose clock is off the rig's: one warning per camera and kind (ahead,
     behind) when its latest stamp is more than `limit` seconds from the lower median of the
@@ -356,7 +369,7 @@ class ClockWatch:
     def __init__(self, limit: float = 1.0) -> None:
         self.limit_ns = int(limit * 1e9)
         self.warned: set[tuple[str, str]] = set()
-        self._since: dict[str, tuple[int, int, int]] = {}   # used, received, stamp: when seen
+        self._since: dict[str, tuple[int, int, int]] = {}  # used, received, stamp: when seen
 
     def check(self, sync: ApproximateTimeSynchronizer) -> list[str]:
         """Warnings not given before, one line each."""
@@ -371,16 +384,18 @@ class ClockWatch:
                 continue
             st = streams[camera]
             first = self._since.setdefault(camera, (st["used"], st["received"], latest[camera]))
-            if st["used"] > first[0]:             # it still joins sets: arrival, not its clock
+            if st["used"] > first[0]:  # it still joins sets: arrival, not its clock
                 self._since[camera] = (st["used"], st["received"], latest[camera])
                 continue
-            rig = latest[camera] - offset         # the median stream's latest stamp
-            passed = offset > 0 and rig > first[2] + self.limit_ns   # (behind: never)
+            rig = latest[camera] - offset  # the median stream's latest stamp
+            passed = offset > 0 and rig > first[2] + self.limit_ns  # (behind: never)
             if not passed and st["received"] - first[1] < 2 * sync.queue_size:
                 continue
             kind = "ahead of" if offset > 0 else "behind"
             if (camera, kind) not in self.warned:
                 self.warned.add((camera, kind))
-                lines.append(f"camera {camera}: stamps {abs(offset) / 1e9:.3f} s {kind} the "
-                             f"rig's (median camera); its images cannot join sets while so")
+                lines.append(
+                    f"camera {camera}: stamps {abs(offset) / 1e9:.3f} s {kind} the "
+                    f"rig's (median camera); its images cannot join sets while so"
+                )
         return lines

@@ -3,6 +3,7 @@ one kept silently (PyYAML and json keep the last), so a camera or option written
 
 Every YAML/JSON reader of the package reads through these (configs, calibrations, camera_info
 files, bag metadata, detection lines, ground truth)."""
+
 from __future__ import annotations
 
 import json
@@ -26,8 +27,8 @@ def _unique_mapping(loader: yaml.SafeLoader, node: yaml.MappingNode, deep: bool 
             continue
         if dup:
             raise yaml.constructor.ConstructorError(
-                None, None, f"duplicate key {key!r} (a camera name given twice?)",
-                key_node.start_mark)
+                None, None, f"duplicate key {key!r} (a camera name given twice?)", key_node.start_mark
+            )
     return loader.construct_mapping(node, deep=deep)
 
 
@@ -55,7 +56,7 @@ def yaml_error_line(exc: yaml.YAMLError) -> str:
 
 def load_yaml_unique(text: str) -> Any:
     """yaml.safe_load, refusing duplicate keys (yaml.YAMLError)."""
-    return yaml.load(text, Loader=_UniqueKeyLoader)  # noqa: S506 (a SafeLoader subclass)
+    return yaml.load(text, Loader=_UniqueKeyLoader)
 
 
 def load_json_unique(text: str) -> Any:

@@ -20,6 +20,7 @@ stamps (never the wall clock), so replaying a recording gives exactly the ids of
 - A stamp earlier than the previous one (a looping bag, a restarted player) drops all tracks with a
   warning; ids keep counting. `reset()` starts a new run (ids from 0 again).
 """
+
 from __future__ import annotations
 
 import logging
@@ -35,10 +36,10 @@ from .types import Skeleton3D
 
 LOG = logging.getLogger(__name__)
 
-MAX_SPEED = 6.0          # m/s: track velocity estimates are clamped to this (a sprinting person)
-VELOCITY_GAIN = 0.5      # weight of a new velocity measurement against the running estimate
-OUTLIER_FACTOR = 2.0     # a joint farther than gate * this from its prediction restarts its filter
-_NO_MATCH = 1e6          # cost of a forbidden pair in the assignment matrix
+MAX_SPEED = 6.0  # m/s: track velocity estimates are clamped to this (a sprinting person)
+VELOCITY_GAIN = 0.5  # weight of a new velocity measurement against the running estimate
+OUTLIER_FACTOR = 2.0  # a joint farther than gate * this from its prediction restarts its filter
+_NO_MATCH = 1e6  # cost of a forbidden pair in the assignment matrix
 
 
 def _alpha(cutoff_hz: np.ndarray | float, dt: np.ndarray | float) -> np.ndarray:
@@ -52,11 +53,11 @@ class JointFilter:
 
     def __init__(self, cfg: TrackerConfig) -> None:
         self.cfg = cfg
-        self.value = np.full((NUM_JOINTS, 3), np.nan)   # filtered position
-        self.deriv = np.zeros((NUM_JOINTS, 3))          # filtered velocity (m/s)
+        self.value = np.full((NUM_JOINTS, 3), np.nan)  # filtered position
+        self.deriv = np.zeros((NUM_JOINTS, 3))  # filtered velocity (m/s)
         self.stamp = np.zeros(NUM_JOINTS, dtype=np.int64)
         self.active = np.zeros(NUM_JOINTS, dtype=bool)
-        self.samples = np.zeros(NUM_JOINTS, dtype=np.int64)   # observations since (re)start
+        self.samples = np.zeros(NUM_JOINTS, dtype=np.int64)  # observations since (re)start
 
     def restart(self, mask: np.ndarray) -> None:
         """Forget the joints in `mask` (the next observation starts them afresh)."""
@@ -65,8 +66,9 @@ class JointFilter:
         self.value[mask] = np.nan
         self.deriv[mask] = 0.0
 
-    def update(self, x: np.ndarray, mask: np.ndarray, stamp_ns: int,
-               body_velocity: np.ndarray | None = None) -> None:
+    def update(
+        self, x: np.ndarray, mask: np.ndarray, stamp_ns: int, body_velocity: np.ndarray | None = None
+    ) -> None:
         """Filter the (14, 3) observation `x` at the joints in `mask`.
 
         With `predict` this is One Euro in a frame moving with `body_velocity` (the track's):
@@ -78,7 +80,7 @@ class JointFilter:
         self.deriv[fresh] = 0.0
         run = mask & self.active
         if run.any():
-            dt = np.maximum((stamp_ns - self.stamp[run]) * 1e-9, 1e-6)[:, None]   # (n, 1)
+            dt = np.maximum((stamp_ns - self.stamp[run]) * 1e-9, 1e-6)[:, None]  # (n, 1)
             prev, dprev = self.value[run], self.deriv[run]
             body = _body(body_velocity) if self.cfg.predict else np.zeros(3)
             pred = prev + body * dt
@@ -88,16 +90,14 @@ class JointFilter:
             a_d = np.where(self.samples[run, None] == 1, 1.0, _alpha(self.cfg.d_cutoff, dt))
             deriv = dprev + a_d * (rate - dprev)
             rel = deriv - body
-            cutoff = self.cfg.min_cutoff + self.cfg.beta * np.linalg.norm(rel, axis=1,
-                                                                          keepdims=True)
+            cutoff = self.cfg.min_cutoff + self.cfg.beta * np.linalg.norm(rel, axis=1, keepdims=True)
             self.value[run] = pred + _alpha(cutoff, dt) * (x[run] - pred)
             self.deriv[run] = deriv
         self.stamp[mask] = stamp_ns
         self.active |= mask
         self.samples[mask] += 1
 
-    def predict(self, stamp_ns: int, mask: np.ndarray,
-                body_velocity: np.ndarray | None = None) -> np.ndarray:
+    def predict(self, stamp_ns: int, mask: np.ndarray, body_velocity: np.ndarray | None = None) -> np.ndarray:
         """(14, 3) positions at `stamp_ns` for the joints in `mask` (NaN elsewhere), moved on by
         the body's velocity (the joints' own velocities are too noisy to extrapolate)."""
         out = np.full((NUM_JOINTS, 3), np.nan)
@@ -115,18 +115,18 @@ def _body(velocity: np.ndarray | None) -> np.ndarray:
 class _Track:
     """One tracked person (tentative until confirmed, then it has an id)."""
 
-    key: int                                  # creation order (deterministic tie-breaks)
-    ref: np.ndarray                           # (14, 3) last observed raw position per joint
-    ref_stamp: np.ndarray                     # (14,) stamp of that observation (ns)
-    ref_score: np.ndarray                     # (14,) its joint score
+    key: int  # creation order (deterministic tie-breaks)
+    ref: np.ndarray  # (14, 3) last observed raw position per joint
+    ref_stamp: np.ndarray  # (14,) stamp of that observation (ns)
+    ref_score: np.ndarray  # (14,) its joint score
     filt: JointFilter
     last_stamp: int
     velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
     id: int = -1
     hits: int = 1
-    score: float = 0.0                        # last matched detection's score
+    score: float = 0.0  # last matched detection's score
     layout: str = "cmu14"
-    missed: int = 0                           # consecutive frames without a match
+    missed: int = 0  # consecutive frames without a match
     joint_missed: np.ndarray = field(default_factory=lambda: np.zeros(NUM_JOINTS, dtype=np.int64))
 
     @property
@@ -141,7 +141,7 @@ class _Track:
 
 def _distances(preds: np.ndarray, dets: np.ndarray) -> np.ndarray:
     """(T, D) mean joint distance over joints present in both (inf when they share none)."""
-    d = np.linalg.norm(preds[:, None] - dets[None], axis=-1)     # (T, D, 14), NaN = missing
+    d = np.linalg.norm(preds[:, None] - dets[None], axis=-1)  # (T, D, 14), NaN = missing
     both = np.isfinite(d)
     count = both.sum(axis=-1)
     total = np.where(both, d, 0.0).sum(axis=-1)
@@ -167,7 +167,7 @@ class Tracker:
         self._next_key = 0
         self._last_stamp: int | None = None
         self._last_output: list[Skeleton3D] = []
-        self.stamp_resets = 0          # how many backward stamp jumps dropped the tracks
+        self.stamp_resets = 0  # how many backward stamp jumps dropped the tracks
 
     @property
     def num_tracks(self) -> int:
@@ -181,19 +181,21 @@ class Tracker:
             if stamp_ns == self._last_stamp:
                 LOG.warning("tracker: stamp %d repeated; returning the previous output", stamp_ns)
                 return [_copy(s) for s in self._last_output]
-            LOG.warning("tracker: stamp went back by %.3f s (looping bag?); dropping %d tracks",
-                        (self._last_stamp - stamp_ns) * 1e-9, len(self._tracks))
+            LOG.warning(
+                "tracker: stamp went back by %.3f s (looping bag?); dropping %d tracks",
+                (self._last_stamp - stamp_ns) * 1e-9,
+                len(self._tracks),
+            )
             self._tracks = []
             self.stamp_resets += 1
         self._last_stamp = stamp_ns
         dets = [s for s in skeletons if s.valid.any()]
         self._expire(stamp_ns)
-        matched: dict[int, int] = {}   # track index -> detection index
+        matched: dict[int, int] = {}  # track index -> detection index
         free = list(range(len(dets)))
         for confirmed in (True, False):
             idx = [i for i, t in enumerate(self._tracks) if t.confirmed == confirmed]
-            pairs = self._associate([self._tracks[i] for i in idx], [dets[d] for d in free],
-                                    stamp_ns)
+            pairs = self._associate([self._tracks[i] for i in idx], [dets[d] for d in free], stamp_ns)
             for ti, di in pairs:
                 matched[idx[ti]] = free[di]
             used = {free[di] for _, di in pairs}
@@ -231,23 +233,30 @@ class Tracker:
         limit = self.cfg.max_missed_seconds * 1e9
         self._tracks = [t for t in self._tracks if stamp_ns - t.last_stamp <= limit]
 
-    def _associate(self, tracks: list[_Track], dets: list[Skeleton3D],
-                   stamp_ns: int) -> list[tuple[int, int]]:
+    def _associate(
+        self, tracks: list[_Track], dets: list[Skeleton3D], stamp_ns: int
+    ) -> list[tuple[int, int]]:
         if not tracks or not dets:
             return []
-        dist = _distances(np.stack([t.predicted(stamp_ns) for t in tracks]),
-                          np.stack([d.joints for d in dets]))
+        dist = _distances(
+            np.stack([t.predicted(stamp_ns) for t in tracks]), np.stack([d.joints for d in dets])
+        )
         cost = np.where(dist <= self.cfg.gate, dist, _NO_MATCH)
         rows, cols = linear_sum_assignment(cost)
         return [(int(r), int(c)) for r, c in zip(rows, cols) if cost[r, c] < _NO_MATCH]
 
     def _new_track(self, det: Skeleton3D, stamp_ns: int) -> _Track:
         valid = det.valid
-        track = _Track(key=self._next_key, ref=np.where(valid[:, None], det.joints, np.nan),
-                       ref_stamp=np.full(NUM_JOINTS, stamp_ns, dtype=np.int64),
-                       ref_score=np.where(valid, det.joint_scores, 0.0),
-                       filt=JointFilter(self.cfg), last_stamp=stamp_ns,
-                       score=float(det.score), layout=det.layout)
+        track = _Track(
+            key=self._next_key,
+            ref=np.where(valid[:, None], det.joints, np.nan),
+            ref_stamp=np.full(NUM_JOINTS, stamp_ns, dtype=np.int64),
+            ref_score=np.where(valid, det.joint_scores, 0.0),
+            filt=JointFilter(self.cfg),
+            last_stamp=stamp_ns,
+            score=float(det.score),
+            layout=det.layout,
+        )
         self._next_key += 1
         track.filt.update(det.joints, valid, stamp_ns)
         track.joint_missed[~valid] = self.cfg.joint_hold_frames + 1
@@ -272,8 +281,7 @@ class Tracker:
         # its filter instead of dragging the smoothed value across.
         pred = track.filt.predict(stamp_ns, valid, track.velocity)
         jump = valid & np.all(np.isfinite(pred), axis=1)
-        jump[jump] = (np.linalg.norm(det.joints[jump] - pred[jump], axis=1)
-                      > self.cfg.gate * OUTLIER_FACTOR)
+        jump[jump] = np.linalg.norm(det.joints[jump] - pred[jump], axis=1) > self.cfg.gate * OUTLIER_FACTOR
         track.filt.restart(jump)
         self._update_velocity(track, det, stamp_ns)
         track.filt.update(det.joints, valid, stamp_ns, track.velocity)
@@ -303,12 +311,19 @@ class Tracker:
             return None
         decay = 1.0 - track.joint_missed / (self.cfg.joint_hold_frames + 1.0)
         scores = np.where(keep, track.ref_score * decay, 0.0)
-        extra = {"track_hits": track.hits, "coasted": True,
-                 "filled_joints": [int(j) for j in np.flatnonzero(keep)]}
-        return Skeleton3D(joints=track.filt.predict(stamp_ns, keep, track.velocity),
-                          joint_scores=scores,
-                          score=track.score * (1.0 - track.missed / (self.cfg.coast_frames + 1.0)),
-                          id=track.id, layout=track.layout, extra=extra)
+        extra = {
+            "track_hits": track.hits,
+            "coasted": True,
+            "filled_joints": [int(j) for j in np.flatnonzero(keep)],
+        }
+        return Skeleton3D(
+            joints=track.filt.predict(stamp_ns, keep, track.velocity),
+            joint_scores=scores,
+            score=track.score * (1.0 - track.missed / (self.cfg.coast_frames + 1.0)),
+            id=track.id,
+            layout=track.layout,
+            extra=extra,
+        )
 
     def _confirm_and_emit(self, track: _Track, det: Skeleton3D) -> Skeleton3D:
         track.id = self._next_id
@@ -330,10 +345,17 @@ class Tracker:
         extra = dict(det.extra)
         extra["track_hits"] = track.hits
         extra["filled_joints"] = [int(j) for j in np.flatnonzero(filled)]
-        return Skeleton3D(joints=joints, joint_scores=scores, score=det.score, id=track.id,
-                          layout=det.layout, extra=extra)
+        return Skeleton3D(
+            joints=joints, joint_scores=scores, score=det.score, id=track.id, layout=det.layout, extra=extra
+        )
 
 
 def _copy(s: Skeleton3D) -> Skeleton3D:
-    return Skeleton3D(joints=s.joints.copy(), joint_scores=s.joint_scores.copy(), score=s.score,
-                      id=s.id, layout=s.layout, extra=dict(s.extra))
+    return Skeleton3D(
+        joints=s.joints.copy(),
+        joint_scores=s.joint_scores.copy(),
+        score=s.score,
+        id=s.id,
+        layout=s.layout,
+        extra=dict(s.extra),
+    )

@@ -5,6 +5,7 @@
   output and the maps `lift` renders from 2D keypoints.
 - `Skeleton3D`: the result, one 3D person in CMU14 order, world metres.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -19,10 +20,10 @@ from .layout import NUM_JOINTS, NUM_LIMBS
 class ViewMaps:
     """CMU14 maps of one view at stride 8, with the affine back to image pixels."""
 
-    camera: Camera             # the camera (intrinsics may come from CameraInfo)
-    heatmaps: np.ndarray       # (14, h, w) float32, CMU14 order
-    pafs: np.ndarray           # (13, 2, h, w) float32, CMU14_LIMBS order, (x, y) map directions
-    map_to_image: np.ndarray   # (2, 3): image (x, y) = A @ (u, v, 1); pixel centres at integers
+    camera: Camera  # the camera (intrinsics may come from CameraInfo)
+    heatmaps: np.ndarray  # (14, h, w) float32, CMU14 order
+    pafs: np.ndarray  # (13, 2, h, w) float32, CMU14_LIMBS order, (x, y) map directions
+    map_to_image: np.ndarray  # (2, 3): image (x, y) = A @ (u, v, 1); pixel centres at integers
     stamp_ns: int = 0
 
     def __post_init__(self) -> None:
@@ -42,10 +43,10 @@ class ViewMaps:
 class Skeleton3D:
     """One person. Missing joints are NaN in `joints` and 0 in `joint_scores`, never zeros."""
 
-    joints: np.ndarray                      # (14, 3) world metres, NaN = missing
-    joint_scores: np.ndarray                # (14,) peak scores, 0 = missing
-    score: float                            # person score (decoder's assembly score)
-    id: int = -1                            # track id (-1 = untracked)
+    joints: np.ndarray  # (14, 3) world metres, NaN = missing
+    joint_scores: np.ndarray  # (14,) peak scores, 0 = missing
+    score: float  # person score (decoder's assembly score)
+    id: int = -1  # track id (-1 = untracked)
     layout: str = "cmu14"
     extra: dict = field(default_factory=dict)
 
@@ -64,6 +65,8 @@ class Skeleton3D:
 
     def to_json(self) -> dict:
         """`{"id", "score", "joints": [[x, y, z, score] or null, ...]}` (the lift output)."""
-        joints = [None if not ok else [float(x) for x in p] + [float(s)]
-                  for ok, p, s in zip(self.valid, self.joints, self.joint_scores)]
+        joints = [
+            None if not ok else [float(x) for x in p] + [float(s)]
+            for ok, p, s in zip(self.valid, self.joints, self.joint_scores)
+        ]
         return {"id": int(self.id), "score": float(self.score), "joints": joints}

@@ -5,10 +5,12 @@ runs all views in one batch on the chosen device, and converts the network's tf-
 (19 COCO-18 heatmaps + 38 PAF channels) to the CMU14 map contract of docs/architecture.md.
 The measured look of these maps (peak heights, widths, PAF magnitudes) is in docs/2d-maps.md.
 """
+
 from __future__ import annotations
 
 import logging
-from typing import TYPE_CHECKING, Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -24,7 +26,7 @@ from .letterbox import FULL_INPUT, STRIDE, letterbox_affine
 
 log = logging.getLogger(__name__)
 
-NUM_RAW = 57          # 19 heatmaps (COCO-18 + background) + 38 PAF channels
+NUM_RAW = 57  # 19 heatmaps (COCO-18 + background) + 38 PAF channels
 RAW_PAF_OFFSET = 19
 
 # Raw heatmap channel of each CMU14 joint (COCO-18 order: nose, neck, r_sho, ...).
@@ -36,21 +38,24 @@ HEATMAP_CHANNELS: tuple[int, ...] = (1, 0, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 1
 # direction. Checked on the 25 demo images (docs/2d-maps.md): with (x, y) = (c0, c1) as stored,
 # greedy-matched joint pairs score 0.75-0.84 per limb; negated 0.08-0.17, swapped 0.26-0.52.
 # test/test_views2d.py re-checks direction on a real image.
-PAF_CHANNELS: tuple[tuple[int, int], ...] = tuple((RAW_PAF_OFFSET + x, RAW_PAF_OFFSET + y) for x, y in (
-    (28, 29),  # neck -> nose            (COCOPAIRS 12: 1 -> 0)
-    (12, 13),  # neck -> r_shoulder      (0: 1 -> 2)
-    (14, 15),  # r_shoulder -> r_elbow   (2: 2 -> 3)
-    (16, 17),  # r_elbow -> r_wrist      (3: 3 -> 4)
-    (20, 21),  # neck -> l_shoulder      (1: 1 -> 5)
-    (22, 23),  # l_shoulder -> l_elbow   (4: 5 -> 6)
-    (24, 25),  # l_elbow -> l_wrist      (5: 6 -> 7)
-    (0, 1),    # neck -> r_hip           (6: 1 -> 8)
-    (2, 3),    # r_hip -> r_knee         (7: 8 -> 9)
-    (4, 5),    # r_knee -> r_ankle       (8: 9 -> 10)
-    (6, 7),    # neck -> l_hip           (9: 1 -> 11)
-    (8, 9),    # l_hip -> l_knee         (10: 11 -> 12)
-    (10, 11),  # l_knee -> l_ankle       (11: 12 -> 13)
-))
+PAF_CHANNELS: tuple[tuple[int, int], ...] = tuple(
+    (RAW_PAF_OFFSET + x, RAW_PAF_OFFSET + y)
+    for x, y in (
+        (28, 29),  # neck -> nose            (COCOPAIRS 12: 1 -> 0)
+        (12, 13),  # neck -> r_shoulder      (0: 1 -> 2)
+        (14, 15),  # r_shoulder -> r_elbow   (2: 2 -> 3)
+        (16, 17),  # r_elbow -> r_wrist      (3: 3 -> 4)
+        (20, 21),  # neck -> l_shoulder      (1: 1 -> 5)
+        (22, 23),  # l_shoulder -> l_elbow   (4: 5 -> 6)
+        (24, 25),  # l_elbow -> l_wrist      (5: 6 -> 7)
+        (0, 1),  # neck -> r_hip           (6: 1 -> 8)
+        (2, 3),  # r_hip -> r_knee         (7: 8 -> 9)
+        (4, 5),  # r_knee -> r_ankle       (8: 9 -> 10)
+        (6, 7),  # neck -> l_hip           (9: 1 -> 11)
+        (8, 9),  # l_hip -> l_knee         (10: 11 -> 12)
+        (10, 11),  # l_knee -> l_ankle       (11: 12 -> 13)
+    )
+)
 
 
 def resolve_precision(precision: str, device: str | torch.device) -> str:
@@ -64,6 +69,7 @@ def resolve_precision(precision: str, device: str | torch.device) -> str:
     if dev.type == "cuda":
         return "bf16" if torch.cuda.is_bf16_supported() else "fp32"
     from .runtime.cpu import has_bf16
+
     return "bf16" if has_bf16() else "fp32"
 
 
@@ -84,17 +90,26 @@ def as_bgr(image: np.ndarray) -> np.ndarray:
 class Views2D:
     """The pretrained 2D network over a set of views, producing CMU14 maps (see module doc)."""
 
-    def __init__(self, cfg: Views2DConfig, device: str = "cpu", precision: str = "fp32",
-                 backend: str = "torch", threads: int = 0):
+    def __init__(
+        self,
+        cfg: Views2DConfig,
+        device: str = "cpu",
+        precision: str = "fp32",
+        backend: str = "torch",
+        threads: int = 0,
+    ):
         """backend: "torch", or "openvino" / "onnxruntime" (runtime/backends.py) for the
         network itself; threads: that backend's threads (0 = torch's). An input size of 0 x 0
         (chosen by the Estimator's speed profile) is the full 656x368 here."""
         if not (cfg.input_width or cfg.input_height):
             from dataclasses import replace
+
             cfg = replace(cfg, input_width=FULL_INPUT[0], input_height=FULL_INPUT[1])
         if cfg.input_width % STRIDE or cfg.input_height % STRIDE:
-            raise ValueError(f"views2d.input_width/input_height must be multiples of {STRIDE}, "
-                             f"got {cfg.input_width}x{cfg.input_height}")
+            raise ValueError(
+                f"views2d.input_width/input_height must be multiples of {STRIDE}, "
+                f"got {cfg.input_width}x{cfg.input_height}"
+            )
         self.cfg = cfg
         self.device = torch.device(device)
         self.precision = resolve_precision(precision, self.device)
@@ -109,30 +124,34 @@ class Views2D:
         self.runner = None
         if backend != "torch":
             from .runtime.backends import views2d_runner
-            self.runner = views2d_runner(backend, self.model, cfg, self.precision, threads,
-                                         self.device)
+
+            self.runner = views2d_runner(backend, self.model, cfg, self.precision, threads, self.device)
 
     def _build(self, cfg: Views2DConfig) -> tuple[MobileNetThin | LightweightOpenPose, float]:
         if cfg.backbone == "mobilenet_thin":
             from .model.tfpose_weights import load_mobilenet_thin
+
             net = load_mobilenet_thin(self.device, cfg.weights or None)
             if not 0 <= cfg.stages <= len(net.stages):
-                raise ValueError(f"views2d.stages: expected 0 (all) to {len(net.stages)}, got "
-                                 f"{cfg.stages}")
-            if cfg.stages:          # every stage was trained to output the maps (OpenPose)
-                net.stages = net.stages[:cfg.stages]
+                raise ValueError(f"views2d.stages: expected 0 (all) to {len(net.stages)}, got {cfg.stages}")
+            if cfg.stages:  # every stage was trained to output the maps (OpenPose)
+                net.stages = net.stages[: cfg.stages]
             return net, 0.0
         if cfg.backbone == "lightweight_openpose":
             from .model.lightweight_openpose import LightweightOpenPose, load_osokin_checkpoint
+
             if not cfg.weights:
-                raise ValueError("views2d.backbone 'lightweight_openpose' needs views2d.weights: "
-                                 "the path to Osokin's checkpoint (e.g. checkpoint_iter_370000.pth)")
+                raise ValueError(
+                    "views2d.backbone 'lightweight_openpose' needs views2d.weights: "
+                    "the path to Osokin's checkpoint (e.g. checkpoint_iter_370000.pth)"
+                )
             model = LightweightOpenPose()
             report = load_osokin_checkpoint(model, cfg.weights)
             log.info("Lightweight OpenPose from %s: %s", cfg.weights, report)
-            return model.eval().to(self.device), 128.0   # his pad value 0 after (x - 128) / 256
-        raise ValueError(f"views2d.backbone: expected 'mobilenet_thin' or 'lightweight_openpose', "
-                         f"got {cfg.backbone!r}")
+            return model.eval().to(self.device), 128.0  # his pad value 0 after (x - 128) / 256
+        raise ValueError(
+            f"views2d.backbone: expected 'mobilenet_thin' or 'lightweight_openpose', got {cfg.backbone!r}"
+        )
 
     @property
     def input_size(self) -> tuple[int, int]:
@@ -143,8 +162,9 @@ class Views2D:
         """(w, h) of the output maps."""
         return self.cfg.input_width // STRIDE, self.cfg.input_height // STRIDE
 
-    def preprocess(self, image_bgr: np.ndarray, out: np.ndarray | None = None
-                   ) -> tuple[np.ndarray, np.ndarray]:
+    def preprocess(
+        self, image_bgr: np.ndarray, out: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(3, H, W) float32 network input (BGR 0-255, letterboxed; written into `out` when
         given, e.g. a slot of the batch) and map->image A (2, 3)."""
         image = as_bgr(image_bgr)
@@ -165,16 +185,20 @@ class Views2D:
             return out.to(self.device)
         batch = batch.to(self.device, torch.float32, non_blocking=True)
         batch = batch.contiguous(memory_format=torch.channels_last)
-        with torch.inference_mode(), torch.autocast(self.device.type, dtype=torch.bfloat16,
-                                                    enabled=self.precision == "bf16"):
+        with (
+            torch.inference_mode(),
+            torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16"),
+        ):
             out = self.model(batch)
         return out.float().contiguous()
 
     def features(self, batch: torch.Tensor) -> torch.Tensor:
         """Backbone features at stride 8 (864 channels for mobilenet_thin, 128 for Osokin's)."""
         batch = batch.to(self.device, torch.float32).contiguous(memory_format=torch.channels_last)
-        with torch.inference_mode(), torch.autocast(self.device.type, dtype=torch.bfloat16,
-                                                    enabled=self.precision == "bf16"):
+        with (
+            torch.inference_mode(),
+            torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16"),
+        ):
             return self.model.features(batch).float().contiguous()
 
     def to_cmu14_maps(self, raw57: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -197,8 +221,7 @@ class Views2D:
         """All views in one forward pass: [(heat14 (14,h,w), paf13 (13,2,h,w), map_to_image (2,3))]."""
         if len(images) == 0:
             raise ValueError("Views2D: expected at least one image")
-        inputs = np.empty((len(images), 3, self.cfg.input_height, self.cfg.input_width),
-                          np.float32)
+        inputs = np.empty((len(images), 3, self.cfg.input_height, self.cfg.input_width), np.float32)
         affines = [self.preprocess(im, inputs[i])[1] for i, im in enumerate(images)]
         batch = torch.from_numpy(inputs)
         if self.device.type == "cuda":
@@ -213,4 +236,4 @@ def map_to_image_points(points_uv: np.ndarray, a: np.ndarray) -> np.ndarray:
     return points_uv @ a[:, :2].T + a[:, 2]
 
 
-__all__ = ["Views2D", "HEATMAP_CHANNELS", "PAF_CHANNELS", "resolve_precision", "map_to_image_points"]
+__all__ = ["HEATMAP_CHANNELS", "PAF_CHANNELS", "Views2D", "map_to_image_points", "resolve_precision"]

@@ -4,6 +4,7 @@ Markers (registered in setup.cfg): `integration` = starts processes or a ROS gra
 network namespaces, colcon); `slow` = more than ~20 s of CPU on its own. The fast set:
 `pytest -m "not slow and not integration" test`.
 """
+
 from __future__ import annotations
 
 import fcntl
@@ -35,6 +36,7 @@ def torch_threads() -> Iterator[None]:
     result depends on the order the tests run in (a test or fixture may set 1 thread)."""
     global _TORCH_THREADS
     import torch
+
     if _TORCH_THREADS is None:
         _TORCH_THREADS = torch.get_num_threads()
     yield
@@ -46,6 +48,7 @@ def shipped_model() -> Path | None:
     """The shipped volumetric model, or None while there is none (tests then run the untrained
     "identity" vote or skip)."""
     from light3dpose_ros.estimator import EstimatorError, shipped_model_path
+
     try:
         return shipped_model_path()
     except EstimatorError:
@@ -58,7 +61,7 @@ class DomainLease:
 
     def __init__(self) -> None:
         DOMAIN_LOCKS.mkdir(parents=True, exist_ok=True)
-        start = os.getpid() % len(DOMAIN_IDS)           # spread concurrent runs over the ids
+        start = os.getpid() % len(DOMAIN_IDS)  # spread concurrent runs over the ids
         for k in range(len(DOMAIN_IDS)):
             domain = DOMAIN_IDS[(start + k) % len(DOMAIN_IDS)]
             fd = os.open(DOMAIN_LOCKS / f"{domain}.lock", os.O_CREAT | os.O_RDWR, 0o666)
@@ -73,7 +76,7 @@ class DomainLease:
 
     def release(self) -> None:
         if self._fd >= 0:
-            os.close(self._fd)   # closing drops the lock
+            os.close(self._fd)  # closing drops the lock
             self._fd = -1
 
 
@@ -100,6 +103,7 @@ def demo_dir() -> Path:
 def calib(demo_dir: Path) -> Any:
     """The demo rig's calibration (5 HD cameras, world metres, z up)."""
     from light3dpose_ros.calib.load import load_calibration
+
     return load_calibration(demo_dir / "camera_parameters.json")
 
 
@@ -111,6 +115,7 @@ def clean_scene(calib: Any, seed: int, cameras: tuple[str, ...] = DEMO_CAMERAS) 
     from light3dpose_ros.synth.poses import sample_scene
     from light3dpose_ros.synth.render import CLEAN, render_view
     from light3dpose_ros.types import ViewMaps
+
     rng = np.random.default_rng(seed)
     people = sample_scene(rng, 3, (0.0, 0.0), (1.0, 1.0), min_gap=0.6)
     maps = {}
@@ -121,8 +126,17 @@ def clean_scene(calib: Any, seed: int, cameras: tuple[str, ...] = DEMO_CAMERAS) 
     return people, maps
 
 
-PACKAGE_SOURCES = ("setup.py", "setup.cfg", "package.xml", "resource", "config", "launch",
-                   "msg_defs", "light3dpose_ros", "requirements-msgs.txt")
+PACKAGE_SOURCES = (
+    "setup.py",
+    "setup.cfg",
+    "package.xml",
+    "resource",
+    "config",
+    "launch",
+    "msg_defs",
+    "light3dpose_ros",
+    "requirements-msgs.txt",
+)
 """What colcon needs to build the package (big model files are left out where it is copied)."""
 
 
@@ -130,13 +144,12 @@ def copy_package(dst: Path) -> Path:
     """A copy of the package's sources (PACKAGE_SOURCES, without caches and weights) at `dst`,
     the way it sits in a colcon workspace's src/; returns `dst`."""
     import shutil
+
     dst.mkdir(parents=True)
     for name in PACKAGE_SOURCES:
         path = REPO / name
         if path.is_dir():
-            shutil.copytree(path, dst / name,
-                            ignore=shutil.ignore_patterns("__pycache__", "*.pt", "*.pth"))
+            shutil.copytree(path, dst / name, ignore=shutil.ignore_patterns("__pycache__", "*.pt", "*.pth"))
         else:
             shutil.copy2(path, dst / name)
     return dst
-

@@ -1,5 +1,6 @@
 """The fake rig of the node tests: the demo cameras published by `ros.fake_cameras` and the node
 in processes of their own on a private ROS domain, their outputs heard in this process."""
+
 from __future__ import annotations
 
 import json
@@ -18,17 +19,23 @@ ROOT = Path(__file__).resolve().parents[1]
 CALIB = DATA / "camera_parameters.json"
 CAMERAS = ["00_03", "00_06", "00_12", "00_13", "00_23"]
 FRAME = "00004500"
-SIZE = (480, 270)          # published image size (the demo is 1920x1080)
+SIZE = (480, 270)  # published image size (the demo is 1920x1080)
 FASTDDS_PROFILE = ROOT / "config" / "fastdds_large_images.xml"  # raw images through shared memory
-INPUT = (496, 280)         # 2D network input in the tests (default 656x368)
-STARTUP_TIMEOUT = 240.0    # seconds: importing torch and building the models on a loaded CPU
+INPUT = (496, 280)  # 2D network input in the tests (default 656x368)
+STARTUP_TIMEOUT = 240.0  # seconds: importing torch and building the models on a loaded CPU
 
 
 class Rig:
     """Publisher + node processes on a private ROS domain, and a listener in this process."""
 
-    def __init__(self, tmp_path: Path, domain: int, cameras: list[str], node_args: list[str],
-                 size: tuple[int, int] = SIZE) -> None:
+    def __init__(
+        self,
+        tmp_path: Path,
+        domain: int,
+        cameras: list[str],
+        node_args: list[str],
+        size: tuple[int, int] = SIZE,
+    ) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PoseArray
@@ -36,20 +43,50 @@ class Rig:
         from visualization_msgs.msg import MarkerArray
 
         self.domain = domain
-        env = dict(os.environ, ROS_DOMAIN_ID=str(self.domain), PYTHONUNBUFFERED="1",
-                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", RCUTILS_COLORIZED_OUTPUT="0",
-                   FASTRTPS_DEFAULT_PROFILES_FILE=str(FASTDDS_PROFILE))
+        env = dict(
+            os.environ,
+            ROS_DOMAIN_ID=str(self.domain),
+            PYTHONUNBUFFERED="1",
+            ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+            RCUTILS_COLORIZED_OUTPUT="0",
+            FASTRTPS_DEFAULT_PROFILES_FILE=str(FASTDDS_PROFILE),
+        )
         self.node_log = tmp_path / "node.log"
         self.pub_log = tmp_path / "publisher.err"
         self.node = subprocess.Popen(
             [sys.executable, "-m", "light3dpose_ros.cli", "node", *node_args],
-            cwd=ROOT, env=env, stdout=self.node_log.open("w"), stderr=subprocess.STDOUT)
+            cwd=ROOT,
+            env=env,
+            stdout=self.node_log.open("w"),
+            stderr=subprocess.STDOUT,
+        )
         self.publisher = subprocess.Popen(
-            [sys.executable, "-m", "light3dpose_ros.ros.fake_cameras", "--calibration", str(CALIB),
-             "--images", str(DATA), "--cameras", ",".join(cameras), "--frame", FRAME,
-             "--size", f"{size[0]}x{size[1]}", "--rate", "5", "--jitter", "0.01"], cwd=ROOT, env=env,
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self.pub_log.open("w"),
-            text=True)
+            [
+                sys.executable,
+                "-m",
+                "light3dpose_ros.ros.fake_cameras",
+                "--calibration",
+                str(CALIB),
+                "--images",
+                str(DATA),
+                "--cameras",
+                ",".join(cameras),
+                "--frame",
+                FRAME,
+                "--size",
+                f"{size[0]}x{size[1]}",
+                "--rate",
+                "5",
+                "--jitter",
+                "0.01",
+            ],
+            cwd=ROOT,
+            env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self.pub_log.open("w"),
+            text=True,
+        )
         self.frames: list[dict] = []
         threading.Thread(target=self._read_frames, daemon=True).start()
         self.ctx = rclpy.Context()
@@ -60,12 +97,15 @@ class Rig:
         self.poses: list = []
         self.markers: list = []
         self.diagnostics: list = []
-        self.listener.create_subscription(PoseArray, "/light3dpose/poses",
-                                          lambda m: self.poses.append((time.time(), m)), 10)
-        self.listener.create_subscription(MarkerArray, "/light3dpose/markers",
-                                          lambda m: self.markers.append((time.time(), m)), 10)
-        self.listener.create_subscription(DiagnosticArray, "/diagnostics",
-                                          lambda m: self.diagnostics.append(m), 10)
+        self.listener.create_subscription(
+            PoseArray, "/light3dpose/poses", lambda m: self.poses.append((time.time(), m)), 10
+        )
+        self.listener.create_subscription(
+            MarkerArray, "/light3dpose/markers", lambda m: self.markers.append((time.time(), m)), 10
+        )
+        self.listener.create_subscription(
+            DiagnosticArray, "/diagnostics", lambda m: self.diagnostics.append(m), 10
+        )
 
     def _read_frames(self) -> None:
         for line in self.publisher.stdout:
@@ -117,11 +157,21 @@ class Rig:
         self.ctx.try_shutdown()
 
 
-def node_args(cameras: list[str], model: str, *extra: str,
-              net_input: tuple[int, int] = INPUT) -> list[str]:
-    return ["--calibration", str(CALIB), "--cameras", ",".join(cameras), "--model", model,
-            "--ros-args", "-p", f"input_width:={net_input[0]}", "-p",
-            f"input_height:={net_input[1]}", *extra]
+def node_args(cameras: list[str], model: str, *extra: str, net_input: tuple[int, int] = INPUT) -> list[str]:
+    return [
+        "--calibration",
+        str(CALIB),
+        "--cameras",
+        ",".join(cameras),
+        "--model",
+        model,
+        "--ros-args",
+        "-p",
+        f"input_width:={net_input[0]}",
+        "-p",
+        f"input_height:={net_input[1]}",
+        *extra,
+    ]
 
 
 def stamp_of(msg) -> int:

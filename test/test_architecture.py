@@ -5,6 +5,7 @@ Imports are read from the source (ast), relative ones resolved, so nothing is im
 Imports inside functions count like top-level ones: a cycle hidden in a function is still two
 modules that each need the other.
 """
+
 from __future__ import annotations
 
 import ast
@@ -17,8 +18,18 @@ ROOT = Path(__file__).resolve().parents[1] / PKG
 
 # Layers from the bottom up; a module imports only its own layer and the ones below.
 LAYERS: dict[str, tuple[str, ...]] = {
-    "base": ("types", "layout", "geometry", "calib", "textfiles", "letterbox", "config", "outfiles",
-             "interrupts", "shipped"),
+    "base": (
+        "types",
+        "layout",
+        "geometry",
+        "calib",
+        "textfiles",
+        "letterbox",
+        "config",
+        "outfiles",
+        "interrupts",
+        "shipped",
+    ),
     "method": ("model", "decode", "synth", "mapcodec"),
     "inference": ("views2d", "runtime", "estimator", "sync", "tracker", "node_core", "media"),
     "tools": ("tools", "eval", "train", "mocap"),
@@ -26,10 +37,19 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "shells": ("ros", "bags", "standalone", "calibrate", "cli"),
 }
 ORDER = list(LAYERS)
-ROS_ROOTS = {"rclpy", "rosidl_runtime_py", "builtin_interfaces", "std_msgs", "sensor_msgs",
-             "geometry_msgs", "visualization_msgs", "diagnostic_msgs", "tf2_msgs",
-             "light3dpose_msgs"}
-ROS_ALLOWED = ("ros.", "bags.play")     # module prefixes that may import ROS
+ROS_ROOTS = {
+    "rclpy",
+    "rosidl_runtime_py",
+    "builtin_interfaces",
+    "std_msgs",
+    "sensor_msgs",
+    "geometry_msgs",
+    "visualization_msgs",
+    "diagnostic_msgs",
+    "tf2_msgs",
+    "light3dpose_msgs",
+}
+ROS_ALLOWED = ("ros.", "bags.play")  # module prefixes that may import ROS
 
 
 def _modules() -> dict[str, Path]:
@@ -55,11 +75,10 @@ def _imports(name: str, path: Path) -> set[str]:
             if node.level:
                 base = package[: len(package) - (node.level - 1)] if node.level > 1 else package
                 mod = ".".join([PKG, *base, *([node.module] if node.module else [])])
-                found |= {mod} if node.module else {f"{mod}.{a.name}".replace("..", ".")
-                                                    for a in node.names}
+                found |= {mod} if node.module else {f"{mod}.{a.name}".replace("..", ".") for a in node.names}
             elif node.module:
                 found.add(node.module)
-                if node.module.split(".")[0] == PKG:      # `from pkg import module` too
+                if node.module.split(".")[0] == PKG:  # `from pkg import module` too
                     found |= {f"{node.module}.{a.name}" for a in node.names}
     return found
 
@@ -67,8 +86,8 @@ def _imports(name: str, path: Path) -> set[str]:
 def _target(imp: str, modules: dict[str, Path] | None = None) -> str:
     """The package module an absolute import `imp` of ours names ("" where none does)."""
     modules = MODULES if modules is None else modules
-    target = imp[len(PKG) + 1:]
-    while target and target not in modules:       # `from .x import name` of a non-module
+    target = imp[len(PKG) + 1 :]
+    while target and target not in modules:  # `from .x import name` of a non-module
         target = target.rpartition(".")[0]
     return target
 
@@ -78,8 +97,9 @@ def _layer(module: str) -> str:
     for layer, names in LAYERS.items():
         if top in names:
             return layer
-    raise AssertionError(f"{PKG}.{module} is in no layer of test_architecture.LAYERS: add it "
-                         "(and to docs/architecture.md)")
+    raise AssertionError(
+        f"{PKG}.{module} is in no layer of test_architecture.LAYERS: add it (and to docs/architecture.md)"
+    )
 
 
 MODULES = _modules()
@@ -91,14 +111,16 @@ def test_every_module_imports_down_and_ros_only_in_the_shell(name: str) -> None:
     for imp in _imports(name, MODULES[name]):
         root = imp.split(".")[0]
         if root in ROS_ROOTS:
-            assert (name + ".").startswith(ROS_ALLOWED) or name in ROS_ALLOWED, \
+            assert (name + ".").startswith(ROS_ALLOWED) or name in ROS_ALLOWED, (
                 f"{PKG}.{name} imports {imp}: ROS belongs under ros/ (or the bag player)"
+            )
         if root != PKG or imp == PKG:
             continue
         target = _target(imp)
         assert target, f"{PKG}.{name} imports {imp}, which is not a module of the package"
-        assert ORDER.index(_layer(target)) <= ORDER.index(layer), \
+        assert ORDER.index(_layer(target)) <= ORDER.index(layer), (
             f"{PKG}.{name} ({layer}) imports {PKG}.{target} ({_layer(target)}), a layer above"
+        )
 
 
 def test_the_check_sees_relative_imports() -> None:
@@ -158,16 +180,21 @@ def cycles(graph: dict[str, set[str]]) -> list[tuple[str, ...]]:
 
 def test_no_import_cycle_between_modules() -> None:
     found = cycles(import_graph(MODULES))
-    assert not found, "import cycles between modules of the package (imports inside functions " \
+    assert not found, (
+        "import cycles between modules of the package (imports inside functions "
         "count): " + "; ".join(map(" <-> ".join, found))
+    )
 
 
 def test_the_cycle_check_finds_a_cycle_through_a_function_body(tmp_path: Path) -> None:
     """Three modules a -> b -> c -> a (relative and absolute imports, the last one inside a
     function), plus one that only imports down: the cycle is found, the bystander is not in it."""
-    src = {"a": "from . import b\n", "b": f"from {PKG} import c\n",
-           "c": "def f():\n    from .a import x\n    return x\n",
-           "d": "from . import a\n"}
+    src = {
+        "a": "from . import b\n",
+        "b": f"from {PKG} import c\n",
+        "c": "def f():\n    from .a import x\n    return x\n",
+        "d": "from . import a\n",
+    }
     modules = {}
     for name, text in src.items():
         (tmp_path / f"{name}.py").write_text(text)

@@ -1,4 +1,5 @@
 """The commit-msg hook (.ci/check_commit_msg.py), run the way git runs it: on a file."""
+
 from __future__ import annotations
 
 import subprocess
@@ -15,21 +16,23 @@ SCRIPT = REPO / ".ci" / "check_commit_msg.py"
 def _hook(tmp_path: Path, message: str) -> subprocess.CompletedProcess[str]:
     path = tmp_path / "COMMIT_EDITMSG"
     path.write_text(message, encoding="utf-8")
-    return subprocess.run([sys.executable, str(SCRIPT), str(path)], capture_output=True,
-                          text=True, timeout=60)
+    return subprocess.run(
+        [sys.executable, str(SCRIPT), str(path)], capture_output=True, text=True, timeout=60
+    )
 
 
-@pytest.mark.parametrize(("message", "accepted"), [
-    ("calib: one Camera validation for every format\n", True),
-    ("x" * 71 + "\n\nA body line may be as long as it likes: " + "y" * 200 + "\n", True),
-    ("# git's comment lines come first here and are skipped " + "#" * 40 + "\n"
-     "sync: drop a loop\n", True),
-    ("x" * 72 + "\n", False),
-    ("area: " + "a subject that goes on and on " * 4 + "\n\nbody\n", False),
-    ("\n\n# only comments\n", False),
-])
-def test_subjects_of_72_characters_or_more_are_refused(tmp_path: Path, message: str,
-                                                        accepted: bool) -> None:
+@pytest.mark.parametrize(
+    ("message", "accepted"),
+    [
+        ("calib: one Camera validation for every format\n", True),
+        ("x" * 71 + "\n\nA body line may be as long as it likes: " + "y" * 200 + "\n", True),
+        ("# git's comment lines come first here and are skipped " + "#" * 40 + "\nsync: drop a loop\n", True),
+        ("x" * 72 + "\n", False),
+        ("area: " + "a subject that goes on and on " * 4 + "\n\nbody\n", False),
+        ("\n\n# only comments\n", False),
+    ],
+)
+def test_subjects_of_72_characters_or_more_are_refused(tmp_path: Path, message: str, accepted: bool) -> None:
     proc = _hook(tmp_path, message)
     assert (proc.returncode == 0) is accepted, proc.stderr
     if not accepted:

@@ -1,4 +1,5 @@
 """Image / CompressedImage / CameraInfo conversions by hand, on real Panoptic frames."""
+
 from __future__ import annotations
 
 import cv2
@@ -36,8 +37,14 @@ def padded(msg: Image, pad: int) -> Image:
     """The same image with `pad` junk bytes at the end of every row (step > width * channels)."""
     rows = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)
     junk = np.full((msg.height, pad), 7, np.uint8)
-    out = Image(header=msg.header, height=msg.height, width=msg.width, encoding=msg.encoding,
-                is_bigendian=0, step=msg.step + pad)
+    out = Image(
+        header=msg.header,
+        height=msg.height,
+        width=msg.width,
+        encoding=msg.encoding,
+        is_bigendian=0,
+        step=msg.step + pad,
+    )
     out.data = np.concatenate([rows, junk], axis=1).tobytes()
     return out
 
@@ -77,16 +84,18 @@ def test_compressed_jpeg_and_png(frame: np.ndarray) -> None:
     assert compressed_to_bgr(jpg).shape == frame.shape
 
 
-@pytest.mark.parametrize("mutate, kind, reason", [
-    (lambda m: setattr(m, "encoding", "32FC1"), "encoding", "unsupported encoding '32FC1'"),
-    (lambda m: setattr(m, "encoding", "bayer_rggb16"), "encoding", "unsupported encoding"),
-    (lambda m: setattr(m, "step", 100), "step", "step 100 too small"),
-    (lambda m: setattr(m, "width", 0), "size", "bad image size 0x54"),
-    (lambda m: setattr(m, "height", 100000), "size", "bad image size"),
-    (lambda m: setattr(m, "data", bytes(m.data)[:-1]), "truncated", "truncated data"),
-])
-def test_bad_images_are_rejected_with_the_reason(frame: np.ndarray, mutate, kind: str,
-                                                 reason: str) -> None:
+@pytest.mark.parametrize(
+    "mutate, kind, reason",
+    [
+        (lambda m: setattr(m, "encoding", "32FC1"), "encoding", "unsupported encoding '32FC1'"),
+        (lambda m: setattr(m, "encoding", "bayer_rggb16"), "encoding", "unsupported encoding"),
+        (lambda m: setattr(m, "step", 100), "step", "step 100 too small"),
+        (lambda m: setattr(m, "width", 0), "size", "bad image size 0x54"),
+        (lambda m: setattr(m, "height", 100000), "size", "bad image size"),
+        (lambda m: setattr(m, "data", bytes(m.data)[:-1]), "truncated", "truncated data"),
+    ],
+)
+def test_bad_images_are_rejected_with_the_reason(frame: np.ndarray, mutate, kind: str, reason: str) -> None:
     msg = bgr_to_image(MAKE, frame, 0, "cam", "bgr8")
     mutate(msg)
     with pytest.raises(ConvertError, match=reason) as err:
@@ -134,13 +143,16 @@ def test_camera_info_disagreement_is_described(calib) -> None:
     assert "fx" in intrinsics_disagreement(cam, unscaled)
 
 
-@pytest.mark.parametrize("mutate, reason", [
-    (lambda m: m.k.__setitem__(0, float("nan")), "K must be 9 finite numbers"),
-    (lambda m: setattr(m, "width", 0), "bad image size"),
-    (lambda m: setattr(m, "distortion_model", "equidistant"), "not supported"),
-    (lambda m: setattr(m, "d", [0.1, 0.0]), "expected 5"),
-    (lambda m: m.k.__setitem__(0, -5.0), "fx, fy > 0"),
-])
+@pytest.mark.parametrize(
+    "mutate, reason",
+    [
+        (lambda m: m.k.__setitem__(0, float("nan")), "K must be 9 finite numbers"),
+        (lambda m: setattr(m, "width", 0), "bad image size"),
+        (lambda m: setattr(m, "distortion_model", "equidistant"), "not supported"),
+        (lambda m: setattr(m, "d", [0.1, 0.0]), "expected 5"),
+        (lambda m: m.k.__setitem__(0, -5.0), "fx, fy > 0"),
+    ],
+)
 def test_bad_camera_info_is_rejected(calib, mutate, reason: str) -> None:
     cam = calib.cameras["00_06"]
     info = camera_to_info(MAKE, cam, 0, "00_06")
@@ -153,24 +165,40 @@ def test_bad_camera_info_is_rejected(calib, mutate, reason: str) -> None:
 def test_readers_take_rosbags_messages(frame: np.ndarray) -> None:
     """The bag tools deserialize with rosbags (numpy data): the same readers work on those."""
     from rosbags.typesys import Stores, get_typestore
+
     store = get_typestore(Stores.ROS2_JAZZY)
     Img = store.types["sensor_msgs/msg/Image"]
     Header = store.types["std_msgs/msg/Header"]
     Time = store.types["builtin_interfaces/msg/Time"]
     live = bgr_to_image(MAKE, frame, 0, "cam", "rgb8")
-    msg = Img(header=Header(stamp=Time(sec=1, nanosec=2), frame_id="cam"), height=54, width=96,
-              encoding="rgb8", is_bigendian=0, step=live.step,
-              data=np.frombuffer(bytes(live.data), np.uint8))
+    msg = Img(
+        header=Header(stamp=Time(sec=1, nanosec=2), frame_id="cam"),
+        height=54,
+        width=96,
+        encoding="rgb8",
+        is_bigendian=0,
+        step=live.step,
+        data=np.frombuffer(bytes(live.data), np.uint8),
+    )
     raw = store.serialize_cdr(msg, Img.__msgtype__)
     decoded = store.deserialize_cdr(raw, Img.__msgtype__)
     assert np.array_equal(image_to_bgr(decoded), frame)
     assert stamp_to_ns(decoded.header.stamp) == 1_000_000_002
     assert ns_to_stamp(1_000_000_002, Time) == Time(sec=1, nanosec=2)
     Info = store.types["sensor_msgs/msg/CameraInfo"]
-    info = Info(header=msg.header, height=54, width=96, distortion_model="plumb_bob",
-                d=np.zeros(5), k=np.array([50.0, 0, 48, 0, 50, 27, 0, 0, 1]), r=np.eye(3).ravel(),
-                p=np.zeros(12), binning_x=0, binning_y=0,
-                roi=store.types["sensor_msgs/msg/RegionOfInterest"](0, 0, 0, 0, False))
+    info = Info(
+        header=msg.header,
+        height=54,
+        width=96,
+        distortion_model="plumb_bob",
+        d=np.zeros(5),
+        k=np.array([50.0, 0, 48, 0, 50, 27, 0, 0, 1]),
+        r=np.eye(3).ravel(),
+        p=np.zeros(12),
+        binning_x=0,
+        binning_y=0,
+        roi=store.types["sensor_msgs/msg/RegionOfInterest"](0, 0, 0, 0, False),
+    )
     K, dist, width, height = camera_info_intrinsics(info)
     assert (width, height) == (96, 54) and K[0, 2] == 48 and dist.shape == (5,)
 
@@ -180,14 +208,14 @@ def _raw(data: np.ndarray, encoding: str, bigendian: int = 0, pad: int = 0) -> I
     h, w = data.shape[:2]
     rows = np.ascontiguousarray(data).view(np.uint8).reshape(h, -1)
     rows = np.concatenate([rows, np.full((h, pad), 7, np.uint8)], axis=1)
-    msg = Image(height=h, width=w, encoding=encoding, is_bigendian=bigendian,
-                step=rows.shape[1])
+    msg = Image(height=h, width=w, encoding=encoding, is_bigendian=bigendian, step=rows.shape[1])
     msg.data = rows.tobytes()
     return msg
 
 
-@pytest.mark.parametrize("encoding, code", [("yuv422", cv2.COLOR_YUV2BGR_UYVY),
-                                            ("yuv422_yuy2", cv2.COLOR_YUV2BGR_YUY2)])
+@pytest.mark.parametrize(
+    "encoding, code", [("yuv422", cv2.COLOR_YUV2BGR_UYVY), ("yuv422_yuy2", cv2.COLOR_YUV2BGR_YUY2)]
+)
 def test_yuv422_as_usb_cam_publishes_it(encoding: str, code: int) -> None:
     """YUV 4:2:2 (usb_cam's and UVC drivers' default; sensor_msgs' "yuv422" is UYVY): the
     same pixels as cv2.cvtColor, and a grey picture (U = V = 128) comes out grey (so luma and
@@ -197,17 +225,21 @@ def test_yuv422_as_usb_cam_publishes_it(encoding: str, code: int) -> None:
     out = image_to_bgr(_raw(data, encoding, pad=4))
     assert np.array_equal(out, cv2.cvtColor(data, code))
     grey = np.empty((54, 96, 2), np.uint8)
-    luma, chroma = (1, 0) if encoding == "yuv422" else (0, 1)   # UYVY: chroma first
+    luma, chroma = (1, 0) if encoding == "yuv422" else (0, 1)  # UYVY: chroma first
     grey[..., luma], grey[..., chroma] = 90, 128
-    out = image_to_bgr(_raw(grey, encoding)).astype(int)   # BT.601, luma 16..235
+    out = image_to_bgr(_raw(grey, encoding)).astype(int)  # BT.601, luma 16..235
     assert np.abs(out - round((90 - 16) * 255 / 219)).max() <= 1
     with pytest.raises(ConvertError, match="even width"):
         image_to_bgr(_raw(data[:, :95], encoding))
 
 
 # pattern -> (its first two rows' colours as BGR channel indices)
-BAYER = {"bayer_rggb8": ((2, 1), (1, 0)), "bayer_bggr8": ((0, 1), (1, 2)),
-         "bayer_gbrg8": ((1, 0), (2, 1)), "bayer_grbg8": ((1, 2), (0, 1))}
+BAYER = {
+    "bayer_rggb8": ((2, 1), (1, 0)),
+    "bayer_bggr8": ((0, 1), (1, 2)),
+    "bayer_gbrg8": ((1, 0), (2, 1)),
+    "bayer_grbg8": ((1, 2), (0, 1)),
+}
 
 
 @pytest.mark.parametrize("encoding", sorted(BAYER))
@@ -215,8 +247,12 @@ def test_bayer_mosaics_of_industrial_cameras(frame: np.ndarray, encoding: str) -
     """A mosaic made from a real frame with the pattern's own layout: the conversion equals
     cv2.cvtColor with cv_bridge's code, and a plain colour comes back as that colour (the
     pattern is not read as another one)."""
-    codes = {"bayer_rggb8": cv2.COLOR_BayerBG2BGR, "bayer_bggr8": cv2.COLOR_BayerRG2BGR,
-             "bayer_gbrg8": cv2.COLOR_BayerGR2BGR, "bayer_grbg8": cv2.COLOR_BayerGB2BGR}
+    codes = {
+        "bayer_rggb8": cv2.COLOR_BayerBG2BGR,
+        "bayer_bggr8": cv2.COLOR_BayerRG2BGR,
+        "bayer_gbrg8": cv2.COLOR_BayerGR2BGR,
+        "bayer_grbg8": cv2.COLOR_BayerGB2BGR,
+    }
 
     def mosaic(bgr: np.ndarray) -> np.ndarray:
         out = np.empty(bgr.shape[:2], np.uint8)
@@ -224,9 +260,9 @@ def test_bayer_mosaics_of_industrial_cameras(frame: np.ndarray, encoding: str) -
             for dx, channel in enumerate(row):
                 out[dy::2, dx::2] = bgr[dy::2, dx::2, channel]
         return out
+
     raw = mosaic(frame)
-    assert np.array_equal(image_to_bgr(_raw(raw, encoding, pad=3)),
-                          cv2.cvtColor(raw, codes[encoding]))
+    assert np.array_equal(image_to_bgr(_raw(raw, encoding, pad=3)), cv2.cvtColor(raw, codes[encoding]))
     plain = np.empty((20, 20, 3), np.uint8)
     plain[:] = (20, 120, 220)
     out = image_to_bgr(_raw(mosaic(plain), encoding))
@@ -241,8 +277,7 @@ def test_sixteen_bit_mono_both_byte_orders(encoding: str, bigendian: int) -> Non
     rng = np.random.default_rng(1)
     values = rng.integers(0, 65536, (54, 96), dtype=np.uint16)
     data = values.astype(">u2" if bigendian else "<u2")
-    expected = cv2.cvtColor(cv2.convertScaleAbs(values, alpha=255.0 / 65535.0),
-                            cv2.COLOR_GRAY2BGR)
+    expected = cv2.cvtColor(cv2.convertScaleAbs(values, alpha=255.0 / 65535.0), cv2.COLOR_GRAY2BGR)
     assert np.array_equal(image_to_bgr(_raw(data, encoding, bigendian, pad=2)), expected)
     with pytest.raises(ConvertError, match="truncated"):
         msg = _raw(data, encoding, bigendian)
@@ -257,16 +292,19 @@ def test_depth_float_stays_refused() -> None:
     assert info.value.kind == "encoding"
 
 
-@pytest.mark.parametrize("model, d, dist", [
-    ("plumb_bob", [0.1, -0.05, 0.001, 0.002, 0.01], [0.1, -0.05, 0.001, 0.002, 0.01]),
-    ("PLUMB_BOB", [0.1, -0.05, 0.001, 0.002], [0.1, -0.05, 0.001, 0.002, 0.0]),
-    ("rational_polynomial", [0.1, 0.0, 0.0, 0.0, 0.02, 0, 0, 0], [0.1, 0.0, 0.0, 0.0, 0.02]),
-    ("rational_polynomial", [0.1, 0.0, 0.0, 0.0, 0.02, 0.3, 0, 0], "k4..k6"),
-    ("none", [], [0.0] * 5),
-    ("none", [0.1, 0, 0, 0, 0], "with coefficients"),
-    ("equidistant", [0.1, 0.0, 0.0, 0.0], "is not supported"),
-    ("plumb_bob", [0.1, 0.0], "expected 5 plumb_bob coefficients"),
-])
+@pytest.mark.parametrize(
+    "model, d, dist",
+    [
+        ("plumb_bob", [0.1, -0.05, 0.001, 0.002, 0.01], [0.1, -0.05, 0.001, 0.002, 0.01]),
+        ("PLUMB_BOB", [0.1, -0.05, 0.001, 0.002], [0.1, -0.05, 0.001, 0.002, 0.0]),
+        ("rational_polynomial", [0.1, 0.0, 0.0, 0.0, 0.02, 0, 0, 0], [0.1, 0.0, 0.0, 0.0, 0.02]),
+        ("rational_polynomial", [0.1, 0.0, 0.0, 0.0, 0.02, 0.3, 0, 0], "k4..k6"),
+        ("none", [], [0.0] * 5),
+        ("none", [0.1, 0, 0, 0, 0], "with coefficients"),
+        ("equidistant", [0.1, 0.0, 0.0, 0.0], "is not supported"),
+        ("plumb_bob", [0.1, 0.0], "expected 5 plumb_bob coefficients"),
+    ],
+)
 def test_one_distortion_rule_for_camera_info_and_calibration_files(tmp_path, model, d, dist):
     """geometry.plumb_bob_intrinsics decides for a live CameraInfo, a bag's and a ROS
     camera_calibration YAML alike: the same models and counts pass, the same are refused."""
@@ -275,19 +313,32 @@ def test_one_distortion_rule_for_camera_info_and_calibration_files(tmp_path, mod
     from light3dpose_ros.calib.camera_info import load_camera_info_yaml
     from light3dpose_ros.calib.rig import CalibrationError
     from light3dpose_ros.geometry import Camera, CameraError
+
     k = [600.0, 0, 320, 0, 600, 240, 0, 0, 1]
     info = CameraInfo(width=640, height=480, distortion_model=model, d=[float(x) for x in d], k=k)
     path = tmp_path / "cam.yaml"
-    path.write_text(yaml.safe_dump({
-        "image_width": 640, "image_height": 480, "distortion_model": model,
-        "camera_matrix": {"rows": 3, "cols": 3, "data": k},
-        "distortion_coefficients": {"rows": 1, "cols": len(d), "data": d}}))
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "image_width": 640,
+                "image_height": 480,
+                "distortion_model": model,
+                "camera_matrix": {"rows": 3, "cols": 3, "data": k},
+                "distortion_coefficients": {"rows": 1, "cols": len(d), "data": d},
+            }
+        )
+    )
     if isinstance(dist, str):
-        for error, read in ((ConvertError, lambda: camera_info_intrinsics(info)),
-                            (CalibrationError, lambda: load_camera_info_yaml(path, "c")),
-                            (CameraError, lambda: Camera.from_camera_info(
-                                "c", k=k, d=d, distortion_model=model, width=640, height=480,
-                                R=np.eye(3), t=np.zeros(3)))):
+        for error, read in (
+            (ConvertError, lambda: camera_info_intrinsics(info)),
+            (CalibrationError, lambda: load_camera_info_yaml(path, "c")),
+            (
+                CameraError,
+                lambda: Camera.from_camera_info(
+                    "c", k=k, d=d, distortion_model=model, width=640, height=480, R=np.eye(3), t=np.zeros(3)
+                ),
+            ),
+        ):
             with pytest.raises(error, match=dist):
                 read()
         return
@@ -302,13 +353,13 @@ def test_builders_give_the_same_bytes_live_and_in_bags(frame: np.ndarray, calib)
 
     from light3dpose_ros.bags.msgtypes import serialize, typestore
     from light3dpose_ros.msgs.factory import rosbags_factory
+
     bags = rosbags_factory(typestore())
     cam = calib.cameras["00_03"]
     for build, msgtype in (
-            (lambda make: bgr_to_image(make, frame, 1_700_000_000_123, "c", "bgr8"),
-             "sensor_msgs/msg/Image"),
-            (lambda make: bgr_to_compressed(make, frame, 7, "c", "jpeg", 90),
-             "sensor_msgs/msg/CompressedImage"),
-            (lambda make: camera_to_info(make, cam, 7, "c"), "sensor_msgs/msg/CameraInfo")):
+        (lambda make: bgr_to_image(make, frame, 1_700_000_000_123, "c", "bgr8"), "sensor_msgs/msg/Image"),
+        (lambda make: bgr_to_compressed(make, frame, 7, "c", "jpeg", 90), "sensor_msgs/msg/CompressedImage"),
+        (lambda make: camera_to_info(make, cam, 7, "c"), "sensor_msgs/msg/CameraInfo"),
+    ):
         live = build(MAKE)
         assert deserialize_message(serialize(build(bags), msgtype), type(live)) == live, msgtype

@@ -1,4 +1,5 @@
 """Round trip GT poses -> 3D targets -> sub-voxel peaks -> 3D PAF decoder -> the same people."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -21,8 +22,12 @@ def people(n: int, rng: np.random.Generator, half: float) -> np.ndarray:
     ky = int(np.ceil(n / kx))
     cell = 2 * half / np.array([kx, ky])
     cells = rng.permutation(kx * ky)[:n]
-    centres = [(np.array([c % kx, c // kx]) + 0.5) * cell - half
-               + rng.uniform(-0.5, 0.5, 2) * np.maximum(cell - 0.9, 0) for c in cells]
+    centres = [
+        (np.array([c % kx, c // kx]) + 0.5) * cell
+        - half
+        + rng.uniform(-0.5, 0.5, 2) * np.maximum(cell - 0.9, 0)
+        for c in cells
+    ]
     out = []
     for c in centres:
         yaw = rng.uniform(0, 2 * np.pi)
@@ -33,8 +38,9 @@ def people(n: int, rng: np.random.Generator, half: float) -> np.ndarray:
 
 
 def round_trip(gt: np.ndarray, grid: VoxelGrid, subvoxel: bool = True):
-    heat, paf = make_targets(torch.tensor(gt[None], dtype=torch.float32), grid,
-                             sigma=grid.voxel_size, paf_radius=grid.voxel_size)
+    heat, paf = make_targets(
+        torch.tensor(gt[None], dtype=torch.float32), grid, sigma=grid.voxel_size, paf_radius=grid.voxel_size
+    )
     return decode(torch.cat([heat, paf], 1)[0], grid, DecodeConfig(), subvoxel)
 
 
@@ -88,8 +94,8 @@ def test_decoder_drops_small_fragments_and_bad_limbs() -> None:
     gt = people(2, np.random.default_rng(5), half=1.5)
     heat, paf = make_targets(torch.tensor(gt[None], dtype=torch.float32), CPU_GRID, 0.15, 0.15)
     vol = torch.cat([heat, paf], 1)[0]
-    vol[14: 14 + 3] = 0.0               # no neck-nose PAF
-    vol[14 + 3 * 7: 14 + 3 * 13] = 0.0  # no hip/leg PAFs: only neck and arms (7 joints) remain
+    vol[14 : 14 + 3] = 0.0  # no neck-nose PAF
+    vol[14 + 3 * 7 : 14 + 3 * 13] = 0.0  # no hip/leg PAFs: only neck and arms (7 joints) remain
     assert decode(vol, CPU_GRID) == []
     kept = decode(vol, CPU_GRID, DecodeConfig(min_joints=7, min_score=0.0))  # 7 of 14 score < 0.5
     assert len(kept) == 2 and all(p.num_joints == 7 for p in kept)
@@ -100,9 +106,9 @@ def test_decoder_drops_small_fragments_and_bad_limbs() -> None:
 def test_metrics_assignment_pcp_and_counts() -> None:
     gt = people(3, np.random.default_rng(1), half=1.5)
     pred = gt[[2, 0]].copy()
-    pred[0] += [0.02, 0.0, 0.0]                # 2 cm off
-    pred[1, 4] = gt[0, 4] + [0.4, 0.0, 0.0]    # right wrist 40 cm off: forearm wrong
-    pred[1, 9] = np.nan                        # a missing knee
+    pred[0] += [0.02, 0.0, 0.0]  # 2 cm off
+    pred[1, 4] = gt[0, 4] + [0.4, 0.0, 0.0]  # right wrist 40 cm off: forearm wrong
+    pred[1, 9] = np.nan  # a missing knee
     m = match(pred, gt)
     assert sorted(m.pairs) == [(0, 2), (1, 0)] and m.missed == [1] and m.false == []
     res = evaluate([pred, np.zeros((0, 14, 3))], [gt, gt[:1]])
@@ -117,14 +123,14 @@ def test_metrics_assignment_pcp_and_counts() -> None:
 
 def test_sample_volume_trilinear() -> None:
     from light3dpose_ros.decode.skeletons import sample_volume
+
     grid = VoxelGrid((4, 5, 6), 0.2, (0.0, 0.0, 1.0))
     vol = torch.rand(2, 4, 5, 6)
     idx = np.array([[1, 2, 3], [0, 4, 5]])
     got = sample_volume(vol, grid, grid.index_to_world(idx))
     np.testing.assert_allclose(got, vol[:, idx[:, 0], idx[:, 1], idx[:, 2]].numpy(), atol=1e-6)
     mid = sample_volume(vol, grid, grid.index_to_world(np.array([[1.5, 2.0, 3.0]])))
-    np.testing.assert_allclose(mid[:, 0], (0.5 * (vol[:, 1, 2, 3] + vol[:, 2, 2, 3])).numpy(),
-                               atol=1e-6)
+    np.testing.assert_allclose(mid[:, 0], (0.5 * (vol[:, 1, 2, 3] + vol[:, 2, 2, 3])).numpy(), atol=1e-6)
 
 
 def test_limb_trilinear_equals_grid_sample_on_own_channels() -> None:
@@ -133,15 +139,25 @@ def test_limb_trilinear_equals_grid_sample_on_own_channels() -> None:
     import torch.nn.functional as F
 
     from light3dpose_ros.decode.skeletons import trilinear
+
     rng = np.random.default_rng(3)
     vol = rng.normal(size=(39, 5, 6, 4)).astype(np.float32)
-    index = np.concatenate([rng.uniform(-1.5, [5.5, 6.5, 4.5], (200, 3)),
-                            [[0, 0, 0], [4, 5, 3], [4.0, 2.5, 1.5], [-0.5, 3.0, 2.0]]])
+    index = np.concatenate(
+        [
+            rng.uniform(-1.5, [5.5, 6.5, 4.5], (200, 3)),
+            [[0, 0, 0], [4, 5, 3], [4.0, 2.5, 1.5], [-0.5, 3.0, 2.0]],
+        ]
+    )
     channel = 3 * rng.integers(0, 13, len(index))
     got = trilinear(vol, channel, index, 3)
     norm = torch.as_tensor(2 * index / (np.array(vol.shape[1:]) - 1) - 1, dtype=torch.float32)
-    ref = F.grid_sample(torch.from_numpy(vol)[None], norm.flip(-1).reshape(1, 1, 1, -1, 3),
-                        mode="bilinear", padding_mode="zeros", align_corners=True)[0, :, 0, 0]
+    ref = F.grid_sample(
+        torch.from_numpy(vol)[None],
+        norm.flip(-1).reshape(1, 1, 1, -1, 3),
+        mode="bilinear",
+        padding_mode="zeros",
+        align_corners=True,
+    )[0, :, 0, 0]
     want = np.stack([ref[channel + c, np.arange(len(index))].numpy() for c in range(3)], 1)
     np.testing.assert_allclose(got, want, atol=1e-5)
     assert np.abs(want).max() > 0.5 and np.all(got[-1] != 0) and np.all(want[-1] != 0)
@@ -151,6 +167,7 @@ def test_max_filter_equals_max_pool3d() -> None:
     import torch.nn.functional as F
 
     from light3dpose_ros.decode.peaks import max_filter
+
     heat = torch.rand(3, 7, 6, 5)
     for k in (1, 3, 5):
         ref = F.max_pool3d(heat[None], k, stride=1, padding=k // 2)[0]
@@ -175,11 +192,12 @@ def test_peak_voxels_equal_the_max_filter_definition() -> None:
     import torch.nn.functional as F
 
     from light3dpose_ros.decode.peaks import peak_voxels
+
     gen = torch.Generator().manual_seed(0)
     for trial in range(30):
         heat = torch.rand(4, 9, 8, 7, generator=gen)
         if trial % 3 == 0:
-            heat = (heat * 3).round() / 3                               # flat tops: ties
+            heat = (heat * 3).round() / 3  # flat tops: ties
         if trial % 4 == 0:
             heat = heat * (torch.rand(heat.shape, generator=gen) > 0.9)  # sparse, like a net
         for threshold in (0.0, 0.3, 0.9):

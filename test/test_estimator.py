@@ -1,4 +1,5 @@
 """The Estimator: its two halves, camera handling, tracker, precision paths (no ROS)."""
+
 from __future__ import annotations
 
 import time
@@ -22,7 +23,7 @@ def config(**kw) -> EstimatorConfig:
     # backend and precision on a CPU with AMX than on one without; tests of a path name it
     cfg = EstimatorConfig(model="identity", backend="torch", precision="fp32")
     cfg.tracker.enabled = False
-    cfg.decode.min_score = 0.0        # the vote-only identity net scores its people under 0.5
+    cfg.decode.min_score = 0.0  # the vote-only identity net scores its people under 0.5
     cfg.views2d.input_width, cfg.views2d.input_height = 328, 184
     for k, v in kw.items():
         setattr(cfg, k, v)
@@ -76,8 +77,9 @@ def test_fuse_takes_any_subset_of_views(estimator: Estimator, scene) -> None:
 def test_fuse_rejects_views_with_different_map_sizes(estimator: Estimator, scene) -> None:
     _, maps = scene
     odd = maps["00_03"]
-    small = ViewMaps(odd.camera, odd.heatmaps[:, :20, :30].copy(), odd.pafs[:, :, :20, :30].copy(),
-                     odd.map_to_image)
+    small = ViewMaps(
+        odd.camera, odd.heatmaps[:, :20, :30].copy(), odd.pafs[:, :, :20, :30].copy(), odd.map_to_image
+    )
     with pytest.raises(EstimatorError, match="one size"):
         estimator.fuse({"00_03": small, "00_06": maps["00_06"]}, 0)
 
@@ -102,15 +104,15 @@ def test_update_camera_changes_the_result(calib, scene) -> None:
     est = Estimator(config(), {n: calib.cameras[n] for n in CAMERAS})
     before = est.fuse(maps, 0)
     cam = calib.cameras["00_03"]
-    moved = cam.with_intrinsics(cam.K * np.array([[1.3], [1.3], [1.0]]), cam.dist,
-                                cam.width, cam.height)
+    moved = cam.with_intrinsics(cam.K * np.array([[1.3], [1.3], [1.0]]), cam.dist, cam.width, cam.height)
     est.update_camera("00_03", moved)
-    assert est.cameras["00_03"] is moved   # (cached camera tensors are keyed by the values)
-    shifted = {n: (ViewMaps(moved, m.heatmaps, m.pafs, m.map_to_image) if n == "00_03" else m)
-               for n, m in maps.items()}
+    assert est.cameras["00_03"] is moved  # (cached camera tensors are keyed by the values)
+    shifted = {
+        n: (ViewMaps(moved, m.heatmaps, m.pafs, m.map_to_image) if n == "00_03" else m)
+        for n, m in maps.items()
+    }
     after = est.fuse(shifted, 0)
-    assert [s.joints.round(3).tolist() for s in after] != [s.joints.round(3).tolist()
-                                                          for s in before]
+    assert [s.joints.round(3).tolist() for s in after] != [s.joints.round(3).tolist() for s in before]
 
 
 def test_tracker_gives_ids_and_reset_restarts_them(calib, scene) -> None:
@@ -121,7 +123,7 @@ def test_tracker_gives_ids_and_reset_restarts_them(calib, scene) -> None:
     est = Estimator(cfg, {n: calib.cameras[n] for n in CAMERAS})
     first = est.fuse(maps, 0)
     second = est.fuse(maps, 200_000_000)
-    assert first == []                        # not yet confirmed (birth after 2 frames)
+    assert first == []  # not yet confirmed (birth after 2 frames)
     assert second and sorted(s.id for s in second) == list(range(len(second)))
     est.reset()
     assert est.fuse(maps, 400_000_000) == []
@@ -131,14 +133,13 @@ def test_bf16_path_agrees_with_fp32(calib, scene) -> None:
     _, maps = scene
     cams = {n: calib.cameras[n] for n in CAMERAS}
     fp32 = Estimator(config(precision="fp32"), cams)
-    bf16 = Estimator(config(precision="bf16"), cams)   # torch bf16 autocast: bf16 on any CPU
+    bf16 = Estimator(config(precision="bf16"), cams)  # torch bf16 autocast: bf16 on any CPU
     assert bf16.precision == "bf16" and "precision bf16" in bf16.describe()
     assert "precision fp32" in fp32.describe()
-    x = torch.rand(1, fp32.net_cfg.in_channels, *fp32.grid.shape,
-                   generator=torch.Generator().manual_seed(0))
+    x = torch.rand(1, fp32.net_cfg.in_channels, *fp32.grid.shape, generator=torch.Generator().manual_seed(0))
     with torch.inference_mode():
         rounding = float((fp32._run_net(x) - bf16._run_net(x)).abs().max())
-    assert 0 < rounding < 0.1                          # the bf16 path did run in bf16
+    assert 0 < rounding < 0.1  # the bf16 path did run in bf16
     a, b = fp32.fuse(maps, 0), bf16.fuse(maps, 0)
     assert len(a) == len(b)
     for sa in a:
@@ -149,8 +150,12 @@ def test_bf16_path_agrees_with_fp32(calib, scene) -> None:
 
 def test_views_of_real_images_hold_the_people(estimator: Estimator) -> None:
     names = ["00_12", "00_13"]
-    images = {n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_00004500.jpg")), (480, 270),
-                            interpolation=cv2.INTER_AREA) for n in names}
+    images = {
+        n: cv2.resize(
+            cv2.imread(str(DATA / n / f"{n}_00004500.jpg")), (480, 270), interpolation=cv2.INTER_AREA
+        )
+        for n in names
+    }
     estimator.timing.clear()
     t0 = time.perf_counter()
     views = estimator.views(images, 7)
@@ -161,14 +166,14 @@ def test_views_of_real_images_hold_the_people(estimator: Estimator) -> None:
     for vm in views.values():
         assert vm.heatmaps.shape == (14, 23, 41) and vm.stamp_ns == 7
         assert (vm.camera.width, vm.camera.height) == (480, 270)
-        assert vm.heatmaps.max() > 0.3                  # people are there
+        assert vm.heatmaps.max() > 0.3  # people are there
 
 
 def test_setup_errors_are_clear(calib) -> None:
-    if not torch.cuda.is_available():   # (with CUDA there is nothing to refuse)
+    if not torch.cuda.is_available():  # (with CUDA there is nothing to refuse)
         with pytest.raises(EstimatorError, match="CUDA is not available"):
             Estimator(config(device="cuda"), {"00_03": calib.cameras["00_03"]})
-    with pytest.raises(EstimatorError, match="estimator.device"):
+    with pytest.raises(EstimatorError, match=r"estimator\.device"):
         Estimator(config(device="not_a_device"), {"00_03": calib.cameras["00_03"]})
     cfg = config()
     cfg.grid.shape = (30, 32, 16)
@@ -184,8 +189,12 @@ def test_the_shipped_model_finds_the_three_demo_people(calib) -> None:
     cfg = EstimatorConfig()
     cfg.tracker.enabled = False
     est = Estimator(cfg, {n: calib.cameras[n] for n in CAMERAS})
-    images = {n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_00004500.jpg")), (960, 540),
-                            interpolation=cv2.INTER_AREA) for n in CAMERAS}
+    images = {
+        n: cv2.resize(
+            cv2.imread(str(DATA / n / f"{n}_00004500.jpg")), (960, 540), interpolation=cv2.INTER_AREA
+        )
+        for n in CAMERAS
+    }
     # in one call and in the node's two halves (2D views, then the 3D fusion)
     for people in (est.estimate(images, 0), est.fuse(est.views(images, 0), 0)):
         assert len(people) == 3, [(s.num_joints, round(s.score, 2)) for s in people]

@@ -1,4 +1,5 @@
 """`light3dpose eval`: fixed seeded benchmarks per number of views, tables, plot and JSON."""
+
 from __future__ import annotations
 
 import json
@@ -16,8 +17,24 @@ pytestmark = pytest.mark.slow
 
 def test_eval_prints_tables_and_writes_plot_and_json(tmp_path, capsys) -> None:
     plot, js = tmp_path / "views.png", tmp_path / "eval.json"
-    args = ["eval", "--model", "identity", "--samples", "2", "--panoptic-frames", "1",
-            "--views", "1", "3", "--plot", str(plot), "--json", str(js), "--precision", "fp32"]
+    args = [
+        "eval",
+        "--model",
+        "identity",
+        "--samples",
+        "2",
+        "--panoptic-frames",
+        "1",
+        "--views",
+        "1",
+        "3",
+        "--plot",
+        str(plot),
+        "--json",
+        str(js),
+        "--precision",
+        "fp32",
+    ]
     assert main(args) == 0
     out = capsys.readouterr().out
     assert "| views | MPJPE (cm) | PCP (%)" in out and "synthetic (2 scenes" in out
@@ -26,16 +43,16 @@ def test_eval_prints_tables_and_writes_plot_and_json(tmp_path, capsys) -> None:
     res = json.loads(js.read_text())["results"]
     syn = res["synthetic"]
     assert set(syn) == {"1", "3"}
-    assert syn["3"]["n_gt"] == 1 + 2          # scenes of 1 and 2 people
+    assert syn["3"]["n_gt"] == 1 + 2  # scenes of 1 and 2 people
     assert 0.0 <= syn["3"]["pcp"] <= 1.0
     assert syn["3"]["oracle"]["n_gt"] == 3 and "persons" not in syn["3"]["oracle"]
     assert "oracle PCP (%)" in out
     if (data_dir() / "panoptic_band_gt").is_dir():
         assert res["panoptic_band_gt"]["3"]["n_gt"] == 3
     # Same seed, same numbers.
-    assert main(args + ["--no-panoptic", "--views", "3", "--plot", ""]) == 0
+    assert main([*args, "--no-panoptic", "--views", "3", "--plot", ""]) == 0
     again = capsys.readouterr().out
-    row = [line for line in out.splitlines() if line.startswith("| 3 |")][0]
+    row = next(line for line in out.splitlines() if line.startswith("| 3 |"))
     assert row in again
 
 
@@ -47,7 +64,7 @@ def test_panoptic_gt_frames_are_real_poses_in_world_metres() -> None:
     for _, _, gt in frames:
         assert gt.shape == (3, 14, 3)
         neck_z = gt[:, 0, 2]
-        assert np.all((neck_z > 0.8) & (neck_z < 1.8))   # z up, metres (band members sit/stand)
+        assert np.all((neck_z > 0.8) & (neck_z < 1.8))  # z up, metres (band members sit/stand)
 
 
 def test_refinement_on_the_2d_heatmaps_lowers_the_shipped_models_error(tmp_path) -> None:
@@ -55,8 +72,21 @@ def test_refinement_on_the_2d_heatmaps_lowers_the_shipped_models_error(tmp_path)
     results = {}
     for flag in ([], ["--no-refine"]):
         js = tmp_path / f"eval{len(flag)}.json"
-        args = ["eval", "--samples", "3", "--views", "4", "--no-panoptic", "--plot", "",
-                "--json", str(js), "--precision", "fp32", *flag]
+        args = [
+            "eval",
+            "--samples",
+            "3",
+            "--views",
+            "4",
+            "--no-panoptic",
+            "--plot",
+            "",
+            "--json",
+            str(js),
+            "--precision",
+            "fp32",
+            *flag,
+        ]
         assert main(args) == 0
         res = json.loads(js.read_text())
         assert res["refine"] is (not flag)
@@ -73,13 +103,14 @@ def test_the_oracle_triangulates_the_renderers_keypoints() -> None:
     from light3dpose_ros.synth.render import CLEAN, NoiseConfig
     from light3dpose_ros.synth.rigs import random_rig
     from light3dpose_ros.synth.scenes import render_sample
+
     rng = np.random.default_rng(3)
     people = sample_scene(rng, 4, (0.0, 0.0), (1.8, 1.8))
     rig = random_rig(rng, 6, (0.0, 0.0))
     clean = oracle_sample(render_sample(rng, people, rig, CLEAN), range(6))
     ok = np.isfinite(clean).all(-1)
     assert ok.mean() > 0.9
-    assert np.abs(clean[ok] - people[ok]).max() < 1e-5   # 10 um: iterative undistortion + SVD
+    assert np.abs(clean[ok] - people[ok]).max() < 1e-5  # 10 um: iterative undistortion + SVD
     noisy = render_sample(rng, people, rig, NoiseConfig())
     r6 = evaluate([oracle_sample(noisy, range(6))], [people])
     r2 = evaluate([oracle_sample(noisy, range(2))], [people])

@@ -1,4 +1,5 @@
 """`light3dpose export`: both ONNX files, checked in onnxruntime against torch fp32 (no ROS)."""
+
 from __future__ import annotations
 
 import json
@@ -24,6 +25,7 @@ SMALL = """estimator:
 
 def small_config(tmp_path):
     from light3dpose_ros.config import load_config
+
     path = tmp_path / "small.yaml"
     path.write_text(SMALL)
     return path, load_config(path).estimator

@@ -6,6 +6,7 @@ and the synchronizer keeps its invariants whatever one camera sends.
 Deterministic and bounded for CI: one fixed profile (derandomize, no deadline, no example
 database), 400 examples per property; the whole module runs in well under 2 minutes.
 """
+
 from __future__ import annotations
 
 import json
@@ -29,15 +30,17 @@ from light3dpose_ros.msgs.sensor import ConvertError, camera_from_info, compress
 from light3dpose_ros.sync import ApproximateTimeSynchronizer
 from light3dpose_ros.tools.lift import LineError, parse_line
 
-settings.register_profile("light3dpose-fuzz", derandomize=True, deadline=None, database=None,
-                          print_blob=False, max_examples=400,
-                          suppress_health_check=[HealthCheck.too_slow,
-                                                 HealthCheck.filter_too_much,
-                                                 HealthCheck.data_too_large])
+settings.register_profile(
+    "light3dpose-fuzz",
+    derandomize=True,
+    deadline=None,
+    database=None,
+    print_blob=False,
+    max_examples=400,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much, HealthCheck.data_too_large],
+)
 FUZZ = settings.get_profile("light3dpose-fuzz")
 S = 1_000_000_000
-
-
 
 
 def test_every_sample_is_valid() -> None:
@@ -76,11 +79,30 @@ def _mutated_bytes(draw: Any, sample: bytes) -> bytes:
         if op == "flip":
             data[i] ^= draw(st.integers(1, 255))
         elif op == "delete":
-            del data[i:i + draw(st.integers(1, 16))]
+            del data[i : i + draw(st.integers(1, 16))]
         elif op == "insert":
-            data[i:i] = draw(st.binary(min_size=1, max_size=8)) if draw(st.booleans()) else \
-                draw(st.sampled_from([b"nan", b"1e400", b"-", b'"', b"{", b"[", b"\n  ", b"\xff",
-                                      b"0" * 400, b": ", b"c0", b"10" * 200]))
+            data[i:i] = (
+                draw(st.binary(min_size=1, max_size=8))
+                if draw(st.booleans())
+                else draw(
+                    st.sampled_from(
+                        [
+                            b"nan",
+                            b"1e400",
+                            b"-",
+                            b'"',
+                            b"{",
+                            b"[",
+                            b"\n  ",
+                            b"\xff",
+                            b"0" * 400,
+                            b": ",
+                            b"c0",
+                            b"10" * 200,
+                        ]
+                    )
+                )
+            )
         elif op == "truncate":
             del data[i:]
         else:
@@ -96,25 +118,31 @@ def test_damaged_calibration_files_raise_only_calibration_errors(data: Any, name
 
 
 JSONISH = st.recursive(
-    st.none() | st.booleans() | st.integers(-10**30, 10**30) | st.sampled_from([10**400, -1, 0])
-    | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=8),
-    lambda inner: st.lists(inner, max_size=10) | st.dictionaries(st.text(max_size=6), inner,
-                                                                 max_size=5),
-    max_leaves=25)
+    st.none()
+    | st.booleans()
+    | st.integers(-(10**30), 10**30)
+    | st.sampled_from([10**400, -1, 0])
+    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=10) | st.dictionaries(st.text(max_size=6), inner, max_size=5),
+    max_leaves=25,
+)
 
 
 @st.composite
 def _replaced_values(draw: Any, sample: Any) -> Any:
     """The sample's structure with a few values (at any depth) replaced by arbitrary ones."""
+
     def paths(node: Any, prefix: tuple) -> list[tuple]:
         out = [prefix]
         if isinstance(node, dict):
             for k, v in node.items():
-                out += paths(v, prefix + (k,))
+                out += paths(v, (*prefix, k))
         elif isinstance(node, list):
             for i, v in enumerate(node):
-                out += paths(v, prefix + (i,))
+                out += paths(v, (*prefix, i))
         return out
+
     obj = json.loads(json.dumps(sample))
     for _ in range(draw(st.integers(1, 3))):
         where = draw(st.sampled_from(paths(obj, ())))
@@ -133,15 +161,16 @@ def _replaced_values(draw: Any, sample: Any) -> Any:
 
 
 @FUZZ
-@given(data=st.data(), name=st.sampled_from(["ours.yaml", "ours.json", "panoptic.json",
-                                             "voxelpose.json", "rig_caminfo.yaml",
-                                             "caminfo.yaml"]))
-def test_calibration_with_arbitrary_values_raises_only_calibration_errors(data: Any,
-                                                                          name: str) -> None:
+@given(
+    data=st.data(),
+    name=st.sampled_from(
+        ["ours.yaml", "ours.json", "panoptic.json", "voxelpose.json", "rig_caminfo.yaml", "caminfo.yaml"]
+    ),
+)
+def test_calibration_with_arbitrary_values_raises_only_calibration_errors(data: Any, name: str) -> None:
     obj = data.draw(_replaced_values(yaml.safe_load(SAMPLES[name])))
     try:
-        text = (yaml.safe_dump(obj) if name.endswith(".yaml") else
-                json.dumps(obj, allow_nan=True)).encode()
+        text = (yaml.safe_dump(obj) if name.endswith(".yaml") else json.dumps(obj, allow_nan=True)).encode()
     except (ValueError, OverflowError, yaml.YAMLError):
         return
     _load_mutated(name, text)
@@ -166,7 +195,7 @@ def test_lift_lines_raise_only_line_errors(data: Any) -> None:
         stamp, views = parse_line(text, CAMS, 0.05)
     except LineError:
         return
-    assert isinstance(stamp, int) and 0 <= stamp < 2 ** 63
+    assert isinstance(stamp, int) and 0 <= stamp < 2**63
     for people in views.values():
         for kp in people:
             assert kp.shape == (14, 3)
@@ -174,23 +203,50 @@ def test_lift_lines_raise_only_line_errors(data: Any) -> None:
 
 # --- live message conversions -------------------------------------------------------------------
 TYPES = typestore().types
-ENCODINGS = ["bgr8", "rgb8", "mono8", "bgra8", "rgba8", "mono16", "16UC1", "32FC1", "yuv422",
-             "bayer_rggb8", "", "BGR8", "8UC3", "nonsense"]
+ENCODINGS = [
+    "bgr8",
+    "rgb8",
+    "mono8",
+    "bgra8",
+    "rgba8",
+    "mono16",
+    "16UC1",
+    "32FC1",
+    "yuv422",
+    "bayer_rggb8",
+    "",
+    "BGR8",
+    "8UC3",
+    "nonsense",
+]
 
 
 @FUZZ
-@given(encoding=st.sampled_from(ENCODINGS), width=st.integers(-2, 2 ** 32),
-       height=st.integers(-2, 2 ** 32), step=st.integers(-2, 2 ** 32),
-       data=st.binary(max_size=512), bigendian=st.integers(0, 255), small=st.booleans())
-def test_image_messages_raise_only_convert_errors(encoding: str, width: int, height: int,
-                                                  step: int, data: bytes, bigendian: int,
-                                                  small: bool) -> None:
-    if small:   # sizes that can match the data, so the decoding itself runs
+@given(
+    encoding=st.sampled_from(ENCODINGS),
+    width=st.integers(-2, 2**32),
+    height=st.integers(-2, 2**32),
+    step=st.integers(-2, 2**32),
+    data=st.binary(max_size=512),
+    bigendian=st.integers(0, 255),
+    small=st.booleans(),
+)
+def test_image_messages_raise_only_convert_errors(
+    encoding: str, width: int, height: int, step: int, data: bytes, bigendian: int, small: bool
+) -> None:
+    if small:  # sizes that can match the data, so the decoding itself runs
         width, height, step = width % 9, height % 9, step % 40
     msg = TYPES["sensor_msgs/msg/Image"](
-        header=TYPES["std_msgs/msg/Header"](stamp=TYPES["builtin_interfaces/msg/Time"](
-            sec=0, nanosec=0), frame_id=""), height=height, width=width, encoding=encoding,
-        is_bigendian=bigendian, step=step, data=np.frombuffer(data, np.uint8))
+        header=TYPES["std_msgs/msg/Header"](
+            stamp=TYPES["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id=""
+        ),
+        height=height,
+        width=width,
+        encoding=encoding,
+        is_bigendian=bigendian,
+        step=step,
+        data=np.frombuffer(data, np.uint8),
+    )
     try:
         img = image_to_bgr(msg)
     except ConvertError:
@@ -204,15 +260,23 @@ _PNG = cv2.imencode(".png", np.full((8, 8, 3), 99, np.uint8))[1].tobytes()
 
 
 @FUZZ
-@given(data=st.data(), fmt=st.sampled_from(["jpeg", "png", "jpg", "bgr8; jpeg compressed bgr8",
-                                            "rgb8; png compressed", "tiff", "", "JPEG"]))
+@given(
+    data=st.data(),
+    fmt=st.sampled_from(
+        ["jpeg", "png", "jpg", "bgr8; jpeg compressed bgr8", "rgb8; png compressed", "tiff", "", "JPEG"]
+    ),
+)
 def test_compressed_images_raise_only_convert_errors(data: Any, fmt: str) -> None:
     raw = data.draw(st.sampled_from([_JPEG, _PNG, b""]) | st.binary(max_size=256))
     if raw and data.draw(st.booleans()):
         raw = data.draw(_mutated_bytes(raw))
     msg = TYPES["sensor_msgs/msg/CompressedImage"](
-        header=TYPES["std_msgs/msg/Header"](stamp=TYPES["builtin_interfaces/msg/Time"](
-            sec=0, nanosec=0), frame_id=""), format=fmt, data=np.frombuffer(raw, np.uint8))
+        header=TYPES["std_msgs/msg/Header"](
+            stamp=TYPES["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id=""
+        ),
+        format=fmt,
+        data=np.frombuffer(raw, np.uint8),
+    )
     try:
         img = compressed_to_bgr(msg)
     except ConvertError:
@@ -224,19 +288,33 @@ FLOATS = st.floats(allow_nan=True, allow_infinity=True) | st.sampled_from([0.0, 
 
 
 @FUZZ
-@given(k=st.lists(FLOATS, max_size=12) | st.just([900.0, 0, 640, 0, 900, 360, 0, 0, 1]),
-       d=st.lists(FLOATS, max_size=9), model=st.sampled_from(
-           ["plumb_bob", "rational_polynomial", "equidistant", "none", "", "PLUMB_BOB"]),
-       width=st.integers(-1, 2 ** 32 - 1), height=st.integers(-1, 2 ** 32 - 1))
-def test_camera_info_raises_only_convert_errors(k: list, d: list, model: str, width: int,
-                                                height: int) -> None:
+@given(
+    k=st.lists(FLOATS, max_size=12) | st.just([900.0, 0, 640, 0, 900, 360, 0, 0, 1]),
+    d=st.lists(FLOATS, max_size=9),
+    model=st.sampled_from(["plumb_bob", "rational_polynomial", "equidistant", "none", "", "PLUMB_BOB"]),
+    width=st.integers(-1, 2**32 - 1),
+    height=st.integers(-1, 2**32 - 1),
+)
+def test_camera_info_raises_only_convert_errors(
+    k: list, d: list, model: str, width: int, height: int
+) -> None:
     msg = TYPES["sensor_msgs/msg/CameraInfo"](
-        header=TYPES["std_msgs/msg/Header"](stamp=TYPES["builtin_interfaces/msg/Time"](
-            sec=0, nanosec=0), frame_id=""), height=height, width=width,
-        distortion_model=model, d=np.asarray(d, np.float64), k=np.asarray(k, np.float64),
-        r=np.eye(3).ravel(), p=np.zeros(12), binning_x=0, binning_y=0,
-        roi=TYPES["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0,
-                                                      do_rectify=False))
+        header=TYPES["std_msgs/msg/Header"](
+            stamp=TYPES["builtin_interfaces/msg/Time"](sec=0, nanosec=0), frame_id=""
+        ),
+        height=height,
+        width=width,
+        distortion_model=model,
+        d=np.asarray(d, np.float64),
+        k=np.asarray(k, np.float64),
+        r=np.eye(3).ravel(),
+        p=np.zeros(12),
+        binning_x=0,
+        binning_y=0,
+        roi=TYPES["sensor_msgs/msg/RegionOfInterest"](
+            x_offset=0, y_offset=0, height=0, width=0, do_rectify=False
+        ),
+    )
     try:
         cam = camera_from_info(msg, CAMS["c0"])
     except ConvertError:
@@ -246,16 +324,16 @@ def test_camera_info_raises_only_convert_errors(k: list, d: list, model: str, wi
 
 # --- synchronizer --------------------------------------------------------------------------------
 BAD_STAMP = st.one_of(
-    st.integers(-(2 ** 63) + 1, 2 ** 63 - 1),                        # anything
-    st.integers(0, 40).map(lambda k: 1000 * S + k * S // 5),          # a healthy frame's time
-    st.integers(-50, 50).map(lambda k: 1000 * S + k * 10 ** 7),       # near the healthy ones
-    st.sampled_from([0, 2 ** 63 - 1, 200 * 365 * 86400 * S, -(2 ** 62)]))  # far past / future
+    st.integers(-(2**63) + 1, 2**63 - 1),  # anything
+    st.integers(0, 40).map(lambda k: 1000 * S + k * S // 5),  # a healthy frame's time
+    st.integers(-50, 50).map(lambda k: 1000 * S + k * 10**7),  # near the healthy ones
+    st.sampled_from([0, 2**63 - 1, 200 * 365 * 86400 * S, -(2**62)]),
+)  # far past / future
 
 
 @FUZZ
 @given(n=st.integers(2, 6), data=st.data())
-def test_a_healthy_subset_keeps_producing_sets_whatever_one_camera_sends(n: int,
-                                                                         data: Any) -> None:
+def test_a_healthy_subset_keeps_producing_sets_whatever_one_camera_sends(n: int, data: Any) -> None:
     """Cameras 0..n-2 send one stamp per frame (period 0.2 s, jitter <= 5 ms, shuffled within
     the frame); camera n-1 sends arbitrary stamps at arbitrary moments, or stops. With
     min_cameras <= n-1 every healthy frame comes out as one set holding all n-1 healthy
@@ -264,8 +342,7 @@ def test_a_healthy_subset_keeps_producing_sets_whatever_one_camera_sends(n: int,
     m = data.draw(st.integers(1, n - 1))
     slop = 0.05
     out: list = []
-    sync = ApproximateTimeSynchronizer(names, data.draw(st.integers(3, 12)), slop, m,
-                                       out.append)
+    sync = ApproximateTimeSynchronizer(names, data.draw(st.integers(3, 12)), slop, m, out.append)
     frames = 40
     bad = data.draw(st.lists(st.tuples(st.integers(0, frames - 1), BAD_STAMP), max_size=80))
     bad_at: dict[int, list[int]] = {}
@@ -274,7 +351,7 @@ def test_a_healthy_subset_keeps_producing_sets_whatever_one_camera_sends(n: int,
     for k in range(frames):
         order = data.draw(st.permutations(names[:-1]))
         for i, name in enumerate(order):
-            jitter = data.draw(st.integers(-5, 5)) * 10 ** 6
+            jitter = data.draw(st.integers(-5, 5)) * 10**6
             sync.add(name, 1000 * S + k * S // 5 + jitter, (name, k))
             if i == len(order) // 2:
                 for stamp in bad_at.get(k, []):
@@ -283,8 +360,10 @@ def test_a_healthy_subset_keeps_producing_sets_whatever_one_camera_sends(n: int,
     for s in out:
         assert s.spread_ns < slop * S
         assert len(s.items) >= m
-    healthy = [frozenset((nm, k) for nm, (_, k) in ((nm, v) for nm, v in s.items.items())
-                         if nm != names[-1]) for s in out]
+    healthy = [
+        frozenset((nm, k) for nm, (_, k) in ((nm, v) for nm, v in s.items.items()) if nm != names[-1])
+        for s in out
+    ]
     for k in range(frames):
         assert frozenset((nm, k) for nm in names[:-1]) in healthy, f"frame {k} lost"
 
@@ -300,8 +379,7 @@ def test_any_stamp_sequence_keeps_the_invariants(n: int, data: Any) -> None:
     slop = data.draw(st.sampled_from([0.001, 0.05, 1.0]))
     out: list = []
     sync = ApproximateTimeSynchronizer(names, q, slop, m, out.append)
-    msgs = data.draw(st.lists(st.tuples(st.sampled_from(names + ["zz"]), BAD_STAMP),
-                              max_size=120))
+    msgs = data.draw(st.lists(st.tuples(st.sampled_from([*names, "zz"]), BAD_STAMP), max_size=120))
     for i, (name, stamp) in enumerate(msgs):
         sync.add(name, stamp, i)
         assert sync.stats()["queued"] <= q * n
@@ -323,8 +401,13 @@ def _tree(folder: Path) -> dict[str, bytes]:
     out: dict[str, bytes] = {}
     for p in sorted(folder.rglob("*")):
         key = str(p.relative_to(folder))
-        out[key] = (b"-> " + str(os.readlink(p)).encode() if p.is_symlink()
-                    else p.read_bytes() if p.is_file() else b"<dir>")
+        out[key] = (
+            b"-> " + str(os.readlink(p)).encode()
+            if p.is_symlink()
+            else p.read_bytes()
+            if p.is_file()
+            else b"<dir>"
+        )
     return out
 
 
@@ -340,32 +423,97 @@ def _inputs(d: Path) -> dict[str, Path]:
     cv2.imwrite(str(d / "images" / "c0" / "000.png"), np.zeros((8, 8, 3), np.uint8))
     (d / "init.pt").write_bytes(b"PK\x03\x04 not a checkpoint")
     (d / "sub").mkdir()
-    return {p: d / p for p in ("rig.yaml", "cfg.yaml", "bag.mcap", "v.jsonl", "a.png", "r.json",
-                               "images", "images/c0/000.png", "init.pt")}
+    return {
+        p: d / p
+        for p in (
+            "rig.yaml",
+            "cfg.yaml",
+            "bag.mcap",
+            "v.jsonl",
+            "a.png",
+            "r.json",
+            "images",
+            "images/c0/000.png",
+            "init.pt",
+        )
+    }
 
 
 # command -> (the inputs it reads, argv builder from (inputs, output path))
 COMMANDS = {
-    "replay": (["bag.mcap", "rig.yaml", "cfg.yaml"], lambda i, o: [
-        "replay", str(i["bag.mcap"]), "-o", o, "--calibration", str(i["rig.yaml"]),
-        "--config", str(i["cfg.yaml"])]),
-    "replay --png": (["bag.mcap", "rig.yaml"], lambda i, o: [
-        "replay", str(i["bag.mcap"]), "-o", str(i["bag.mcap"].parent / "new.mcap"), "--png", o,
-        "--calibration", str(i["rig.yaml"])]),
-    "lift": (["v.jsonl", "rig.yaml", "cfg.yaml"], lambda i, o: [
-        "lift", "--cameras", str(i["rig.yaml"]), "--detections", str(i["v.jsonl"]),
-        "--output", o, "--config", str(i["cfg.yaml"])]),
+    "replay": (
+        ["bag.mcap", "rig.yaml", "cfg.yaml"],
+        lambda i, o: [
+            "replay",
+            str(i["bag.mcap"]),
+            "-o",
+            o,
+            "--calibration",
+            str(i["rig.yaml"]),
+            "--config",
+            str(i["cfg.yaml"]),
+        ],
+    ),
+    "replay --png": (
+        ["bag.mcap", "rig.yaml"],
+        lambda i, o: [
+            "replay",
+            str(i["bag.mcap"]),
+            "-o",
+            str(i["bag.mcap"].parent / "new.mcap"),
+            "--png",
+            o,
+            "--calibration",
+            str(i["rig.yaml"]),
+        ],
+    ),
+    "lift": (
+        ["v.jsonl", "rig.yaml", "cfg.yaml"],
+        lambda i, o: [
+            "lift",
+            "--cameras",
+            str(i["rig.yaml"]),
+            "--detections",
+            str(i["v.jsonl"]),
+            "--output",
+            o,
+            "--config",
+            str(i["cfg.yaml"]),
+        ],
+    ),
     "convert-calib": (["rig.yaml"], lambda i, o: ["convert-calib", str(i["rig.yaml"]), "-o", o]),
-    "make-bag": (["images", "images/c0/000.png", "rig.yaml"], lambda i, o: [
-        "make-bag", "--images", str(i["images"]), "--calibration", str(i["rig.yaml"]), "-o", o]),
-    "make-bag --calib-out": (["images", "images/c0/000.png", "rig.yaml"], lambda i, o: [
-        "make-bag", "--images", str(i["images"]), "--calibration", str(i["rig.yaml"]),
-        "-o", str(i["images"].parent / "new_bag"), "--calib-out", o]),
+    "make-bag": (
+        ["images", "images/c0/000.png", "rig.yaml"],
+        lambda i, o: ["make-bag", "--images", str(i["images"]), "--calibration", str(i["rig.yaml"]), "-o", o],
+    ),
+    "make-bag --calib-out": (
+        ["images", "images/c0/000.png", "rig.yaml"],
+        lambda i, o: [
+            "make-bag",
+            "--images",
+            str(i["images"]),
+            "--calibration",
+            str(i["rig.yaml"]),
+            "-o",
+            str(i["images"].parent / "new_bag"),
+            "--calib-out",
+            o,
+        ],
+    ),
     "detect2d": (["a.png"], lambda i, o: ["detect2d", str(i["a.png"]), "-o", o]),
     "eval --plot": (["r.json"], lambda i, o: ["eval", "--replot", str(i["r.json"]), "--plot", o]),
-    "eval --json": (["r.json"], lambda i, o: [
-        "eval", "--replot", str(i["r.json"]), "--plot", str(i["r.json"].parent / "p.png"),
-        "--json", o]),
+    "eval --json": (
+        ["r.json"],
+        lambda i, o: [
+            "eval",
+            "--replot",
+            str(i["r.json"]),
+            "--plot",
+            str(i["r.json"].parent / "p.png"),
+            "--json",
+            o,
+        ],
+    ),
 }
 ALIASES = ["same", "dotdot", "symlink", "hardlink", "dirlink", "parent", "inside"]
 
@@ -389,14 +537,12 @@ def _alias(kind: str, target: Path, d: Path) -> Path | None:
         return d / "dl" / target.relative_to(d)
     if kind == "parent":
         return target.parent
-    return target / "new.mcap" if target.is_dir() else None     # inside an input directory
+    return target / "new.mcap" if target.is_dir() else None  # inside an input directory
 
 
 @FUZZ
-@given(command=st.sampled_from(sorted(COMMANDS)), data=st.data(),
-       kind=st.sampled_from(ALIASES))
-def test_no_command_writes_an_output_that_resolves_to_an_input(command: str, data: Any,
-                                                               kind: str) -> None:
+@given(command=st.sampled_from(sorted(COMMANDS)), data=st.data(), kind=st.sampled_from(ALIASES))
+def test_no_command_writes_an_output_that_resolves_to_an_input(command: str, data: Any, kind: str) -> None:
     """Whatever way the output names an input (itself, `..`, a symlink, a hard link, a linked
     directory, the directory holding it, a file inside an input directory), the command refuses
     with rc 2 before writing and every file stays as it was."""
@@ -404,6 +550,7 @@ def test_no_command_writes_an_output_that_resolves_to_an_input(command: str, dat
     import io
 
     from light3dpose_ros.cli import main
+
     reads, argv = COMMANDS[command]
     with tempfile.TemporaryDirectory(dir=TMP) as tmp:
         d = Path(tmp)

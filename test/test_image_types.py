@@ -1,6 +1,7 @@
 """The node's image subscriptions follow the type a topic is published with (real rclpy, one
 process, a domain of this test's own): a CompressedImage publisher on a topic the node took for
 Image is found, warned about naming both types, and its images then arrive."""
+
 from __future__ import annotations
 
 import time
@@ -24,7 +25,7 @@ def test_the_compressed_suffix_picks_compressed_image() -> None:
 
 @pytest.mark.integration
 def test_a_topic_published_as_the_other_type_is_followed(ros_domain: int) -> None:
-    ctx, pub_ctx = rclpy.Context(), rclpy.Context()   # two participants, as two processes
+    ctx, pub_ctx = rclpy.Context(), rclpy.Context()  # two participants, as two processes
     rclpy.init(context=ctx, domain_id=ros_domain)
     rclpy.init(context=pub_ctx, domain_id=ros_domain)
     try:
@@ -34,8 +35,7 @@ def test_a_topic_published_as_the_other_type_is_followed(ros_domain: int) -> Non
         ex.add_node(node)
         got: list[tuple[int, int]] = []
         subs = ImageSubscriptions(node, period=0.2)
-        first = subs.add("c0", "/c0/image_raw", False,
-                         lambda decode, msg: got.append(decode(msg).shape[:2]))
+        first = subs.add("c0", "/c0/image_raw", False, lambda decode, msg: got.append(decode(msg).shape[:2]))
         assert first == "sensor_msgs/msg/Image"
         pub = pub_node.create_publisher(CompressedImage, "/c0/image_raw", 10)
         img = np.full((24, 32, 3), 120, np.uint8)
@@ -48,8 +48,9 @@ def test_a_topic_published_as_the_other_type_is_followed(ros_domain: int) -> Non
         assert ("/c0/image_raw", "sensor_msgs/msg/CompressedImage") in subs._warned
         # and back: an Image publisher alone on a topic taken for CompressedImage
         back: list[tuple[int, int]] = []
-        subs.add("c1", "/c1/image_raw/compressed", False,
-                 lambda decode, msg: back.append(decode(msg).shape[:2]))
+        subs.add(
+            "c1", "/c1/image_raw/compressed", False, lambda decode, msg: back.append(decode(msg).shape[:2])
+        )
         raw = pub_node.create_publisher(Image, "/c1/image_raw/compressed", 10)
         msg = Image(height=24, width=32, encoding="bgr8", step=96, data=img.tobytes())
         end = time.time() + 20

@@ -1,4 +1,5 @@
 """Layouts: CMU14 tables and conversions keep missing joints missing."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -31,11 +32,14 @@ def _named(layout: str, names: list[str]) -> np.ndarray:
     return np.stack([np.arange(n, dtype=float), np.zeros(n), np.ones(n)], axis=1)
 
 
-@pytest.mark.parametrize("layout, expect_src", [
-    ("coco18", [1, 0, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13]),
-    ("body25", [1, 0, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 14]),
-    ("panoptic19", [0, 1, 9, 10, 11, 3, 4, 5, 12, 13, 14, 6, 7, 8]),
-])
+@pytest.mark.parametrize(
+    "layout, expect_src",
+    [
+        ("coco18", [1, 0, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13]),
+        ("body25", [1, 0, 2, 3, 4, 5, 6, 7, 9, 10, 11, 12, 13, 14]),
+        ("panoptic19", [0, 1, 9, 10, 11, 3, 4, 5, 12, 13, 14, 6, 7, 8]),
+    ],
+)
 def test_conversion_tables(layout, expect_src):
     out = to_cmu14(_named(layout, []), layout)
     assert out[:, 0].tolist() == expect_src

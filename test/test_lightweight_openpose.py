@@ -1,4 +1,5 @@
 """Lightweight OpenPose (Osokin) architecture, its strict checkpoint loader, and the Reduction module."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -19,7 +20,7 @@ def _published_like(stages: int = 3, seed: int = 0) -> dict:
     """A checkpoint in Osokin's format with more refinement stages than inference uses."""
     torch.manual_seed(seed)
     src = LightweightOpenPose(LightweightOpenPoseConfig(num_refinement_stages=stages))
-    for m in src.modules():                      # non-trivial BN statistics
+    for m in src.modules():  # non-trivial BN statistics
         if isinstance(m, torch.nn.BatchNorm2d):
             m.running_mean.uniform_(-0.1, 0.1)
             m.running_var.uniform_(0.5, 1.5)
@@ -33,8 +34,8 @@ def test_architecture_matches_the_published_model() -> None:
     keys = model.state_dict().keys()
     assert {k.split(".")[0] for k in keys} == {"model", "cpm", "initial_stage", "refinement_stages"}
     assert max(int(k.split(".")[1]) for k in keys if k.startswith("model.")) == 11
-    assert model.model[6][0].stride == (1, 1)       # conv4_2/dw: stride removed
-    assert model.model[7][0].dilation == (2, 2)     # conv5_1: dilation 2
+    assert model.model[6][0].stride == (1, 1)  # conv4_2/dw: stride removed
+    assert model.model[7][0].dilation == (2, 2)  # conv5_1: dilation 2
     x = torch.rand(2, 3, 64, 96) * 255
     with torch.no_grad():
         out = model(x)
@@ -67,14 +68,16 @@ def test_views2d_runs_the_lightweight_backbone(tmp_path: Path) -> None:
 
     from light3dpose_ros.config import Views2DConfig
     from light3dpose_ros.views2d import Views2D
+
     path = tmp_path / "osokin.pth"
     torch.save(_published_like(stages=2), path)
-    views = Views2D(Views2DConfig(backbone="lightweight_openpose", weights=str(path),
-                                  input_width=96, input_height=64))
+    views = Views2D(
+        Views2DConfig(backbone="lightweight_openpose", weights=str(path), input_width=96, input_height=64)
+    )
     assert views.pad_value == 128.0
-    (heat, paf, a), = views([np.zeros((48, 64, 3), np.uint8)])
+    ((heat, paf, a),) = views([np.zeros((48, 64, 3), np.uint8)])
     assert heat.shape == (14, 8, 12) and paf.shape == (13, 2, 8, 12)
-    sx, sy = 64 / 85, 48 / 64          # 64x48 letterboxed into 96x64 -> 85x64
+    sx, sy = 64 / 85, 48 / 64  # 64x48 letterboxed into 96x64 -> 85x64
     np.testing.assert_allclose(a, [[8 * sx, 0, 4 * sx - 0.5], [0, 8 * sy, 4 * sy - 0.5]])
 
 
@@ -94,11 +97,14 @@ def test_loader_lists_missing_unexpected_and_misshaped_keys() -> None:
 def test_loader_needs_the_state_dict_key_and_tolerates_only_bn_counters() -> None:
     with pytest.raises(WeightsError, match="'state_dict'"):
         load_osokin_checkpoint(LightweightOpenPose(), {"model": {}})
-    state = {k: v for k, v in _published_like(stages=1)["state_dict"].items()
-             if not k.endswith("num_batches_tracked")}
-    load_osokin_checkpoint(LightweightOpenPose(), {"state_dict": state})   # old files lack them
+    state = {
+        k: v
+        for k, v in _published_like(stages=1)["state_dict"].items()
+        if not k.endswith("num_batches_tracked")
+    }
+    load_osokin_checkpoint(LightweightOpenPose(), {"state_dict": state})  # old files lack them
     state.pop("model.0.1.running_var")
-    with pytest.raises(WeightsError, match="missing: model.0.1.running_var"):
+    with pytest.raises(WeightsError, match=r"missing: model\.0\.1\.running_var"):
         load_osokin_checkpoint(LightweightOpenPose(), {"state_dict": state})
 
 

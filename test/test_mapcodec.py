@@ -1,4 +1,5 @@
 """Map codec: quantization error bounds, exact zeros, payload round trips and clear errors."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -20,8 +21,7 @@ from light3dpose_ros.types import ViewMaps
 
 def _camera() -> Camera:
     R, t = look_at([4.0, 0.0, 1.5], [0.0, 0.0, 1.0])
-    return Camera("cam0", [[300.0, 0, 164], [0, 300.0, 92], [0, 0, 1]], [0.01, 0, 0, 0, 0], R, t,
-                  328, 184)
+    return Camera("cam0", [[300.0, 0, 164], [0, 300.0, 92], [0, 0, 1]], [0.01, 0, 0, 0, 0], R, t, 328, 184)
 
 
 def _render(h: int = 23, w: int = 41, people: int = 2, seed: int = 0) -> ViewMaps:
@@ -74,8 +74,9 @@ def test_16_bit_is_much_finer_than_8_bit_and_png_is_lossless():
     for bits in (8, 16):
         payloads = {c: MapCodec.uniform(bits, c).encode(maps) for c in ("png", "raw")}
         (png, meta, _), (raw, _, _) = payloads["png"], payloads["raw"]
-        np.testing.assert_array_equal(mosaic_from_payload(png, "png", meta),
-                                      mosaic_from_payload(raw, "raw", meta))
+        np.testing.assert_array_equal(
+            mosaic_from_payload(png, "png", meta), mosaic_from_payload(raw, "raw", meta)
+        )
         assert len(png) < len(raw)  # sparse maps compress
         errors[bits] = max_abs_error(maps, decode(png, "png", meta, maps.camera))
     assert errors[16][0] < errors[8][0] / 100 and errors[16][1] < errors[8][1] / 100
@@ -84,7 +85,7 @@ def test_16_bit_is_much_finer_than_8_bit_and_png_is_lossless():
 def test_out_of_range_and_nan_values_are_clipped_and_counted():
     maps = _render()
     maps.heatmaps[0, 0, 0] = 1.5
-    maps.heatmaps[1, 0, 0] = -0.2        # inside the default range: kept
+    maps.heatmaps[1, 0, 0] = -0.2  # inside the default range: kept
     maps.heatmaps[2, 0, 0] = -0.4
     maps.pafs[0, 0, 0, 0] = np.nan
     codec = MapCodec.uniform(8)
@@ -146,7 +147,7 @@ def test_bad_payloads_are_rejected_with_the_reason():
         decode(b"\x89PNG garbage", "png", meta, maps.camera)
     png, meta8, _ = MapCodec.uniform(8).encode(maps)
     _, meta16, _ = MapCodec.uniform(16).encode(maps)
-    with pytest.raises(MapCodecError, match="expected .* uint16"):  # an 8-bit PNG, 16-bit meta
+    with pytest.raises(MapCodecError, match=r"expected .* uint16"):  # an 8-bit PNG, 16-bit meta
         decode(png, "png", meta16, maps.camera)
     other, _, _ = MapCodec.uniform(8).encode(_render(h=11, w=41))
     with pytest.raises(MapCodecError, match=r"expected \(920, 41\)"):
@@ -173,6 +174,7 @@ def test_ros_messages_round_trip(bits, compression):  # uniform depths; the defa
 
     from light3dpose_ros.msgs.maps import msgs_to_view_maps
     from light3dpose_ros.ros.mapmsg import view_maps_to_msgs
+
     maps = _render()
     codec = MapCodec.uniform(bits, compression)
     msg, info, clipped = view_maps_to_msgs(maps, codec, 1_700_000_000_123_456_789, "cam0_optical")
@@ -183,6 +185,7 @@ def test_ros_messages_round_trip(bits, compression):  # uniform depths; the defa
     np.testing.assert_allclose(np.reshape(info.k, (3, 3)), maps.camera.K)
     # Through serialization, as DDS carries them.
     from rclpy.serialization import deserialize_message, serialize_message
+
     msg = deserialize_message(serialize_message(msg), type(msg))
     info = deserialize_message(serialize_message(info), CameraInfo)
     back = msgs_to_view_maps(msg, info, maps.camera)
@@ -198,11 +201,12 @@ def test_ros_messages_padded_step_and_bad_fields_are_reported():
     from light3dpose_ros.msgs.maps import msgs_to_view_maps
     from light3dpose_ros.msgs.sensor import ConvertError
     from light3dpose_ros.ros.mapmsg import view_maps_to_msgs
+
     maps = _render()
     msg, info, _ = view_maps_to_msgs(maps, MapCodec.uniform(8, "raw"), 5, "c")
     rows = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.width)
     padded = np.zeros((msg.height, msg.width + 3), np.uint8)
-    padded[:, :msg.width] = rows
+    padded[:, : msg.width] = rows
     msg.step = msg.width + 3
     msg.data = padded.tobytes()
     back = msgs_to_view_maps(msg, info, maps.camera)
@@ -211,7 +215,7 @@ def test_ros_messages_padded_step_and_bad_fields_are_reported():
     with pytest.raises(ConvertError, match="encoding 'mono16', expected 'mono8'"):
         msgs_to_view_maps(msg, info, maps.camera)
     msg.encoding = "mono8"
-    info.r = list(info.r[:8]) + [9.0]
+    info.r = [*list(info.r[:8]), 9.0]
     with pytest.raises(ConvertError, match="maps CameraInfo: codec version"):
         msgs_to_view_maps(msg, info, maps.camera)
     png, info, _ = view_maps_to_msgs(maps, MapCodec.uniform(8), 5, "c")
@@ -233,4 +237,5 @@ def test_default_mixes_12_bit_heatmaps_with_8_bit_pafs_in_one_16_bit_mosaic():
     assert err_paf <= meta.paf.scale / 2 + 1e-7 and err_paf > 0.001
     # The 8 bit PAF channels of the 16 bit mosaic hold no value above 255.
     from light3dpose_ros.mapcodec import mosaic_from_payload as unpack
-    assert unpack(data, "png", meta)[NUM_JOINTS * 23:].max() <= 255
+
+    assert unpack(data, "png", meta)[NUM_JOINTS * 23 :].max() <= 255

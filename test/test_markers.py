@@ -1,4 +1,5 @@
 """Result messages: the same builders give rclpy and rosbags messages with identical CDR bytes."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -59,7 +60,7 @@ def test_marker_array_content() -> None:
         assert m.pose.orientation.w == 1.0 and m.lifetime.nanosec == 500_000_000
     assert set(by_ns) == {"person_3", "person_7"}
     joints, limbs = by_ns["person_7"][0], by_ns["person_7"][1]
-    assert joints.type == SPHERE_LIST and len(joints.points) == 12       # 2 missing joints
+    assert joints.type == SPHERE_LIST and len(joints.points) == 12  # 2 missing joints
     dropped = sum(1 for a, b in CMU14_LIMBS if {a, b} & {4, 10})
     assert limbs.type == LINE_LIST and len(limbs.points) == 2 * (13 - dropped)
     assert (joints.color.r, joints.color.g, joints.color.b) == pytest.approx(person_color(7))
@@ -90,7 +91,7 @@ def test_pose_array_order_and_missing() -> None:
     skip = pose_array(make, people, 7, "world")
     assert len(skip.poses) == 27 and skip.header.frame_id == "world"
     assert skip.poses[2].position.z == pytest.approx(people[0].joints[3, 2])  # joint 2 skipped
-    assert skip.poses[13].position.x == 1.0                                  # person 2 starts
+    assert skip.poses[13].position.x == 1.0  # person 2 starts
     nan = pose_array(make, people, 7, "world", missing="nan")
     assert len(nan.poses) == 28 and np.isnan(nan.poses[2].position.x)
     assert nan.poses[14 + 5].position.y == pytest.approx(people[1].joints[5, 1])
@@ -110,8 +111,9 @@ def test_rclpy_and_rosbags_messages_are_the_same_message(store) -> None:
     assert again.markers[3].points[5].z == bag.markers[3].points[5].z
     live_p = pose_array(rclpy_factory(), people, 9, "world")
     bag_p = pose_array(rosbags_factory(store), people, 9, "world")
-    assert deserialize_message(bytes(store.serialize_cdr(bag_p, "geometry_msgs/msg/PoseArray")),
-                               PoseArray) == deserialize_message(serialize_message(live_p), PoseArray)
+    assert deserialize_message(
+        bytes(store.serialize_cdr(bag_p, "geometry_msgs/msg/PoseArray")), PoseArray
+    ) == deserialize_message(serialize_message(live_p), PoseArray)
 
 
 def test_skeleton_array_round_trip(store) -> None:
@@ -144,13 +146,19 @@ def test_skeleton_array_sources_and_live_bytes_match_bags(store) -> None:
     assert src[2] == S.SOURCE_MISSING and src[5] == src[6] == S.SOURCE_VOLUME
     assert src[13] == S.SOURCE_TRACKER and src[0] == S.SOURCE_VIEWS
     assert not live.skeletons[0].coasted and live.skeletons[1].coasted
-    assert list(live.skeletons[1].joint_sources) == [S.SOURCE_TRACKER] * 4 + [
-        S.SOURCE_MISSING] + [S.SOURCE_TRACKER] * 9
+    assert (
+        list(live.skeletons[1].joint_sources)
+        == [S.SOURCE_TRACKER] * 4 + [S.SOURCE_MISSING] + [S.SOURCE_TRACKER] * 9
+    )
     # the live CDR read with the bag typestore is the bag's message (padding bytes aside)
     mtype = "light3dpose_msgs/msg/Skeleton3DArray"
     back = store.deserialize_cdr(bytes(serialize_message(live)), mtype)
-    assert (back.header.stamp.sec, back.header.stamp.nanosec, back.header.frame_id,
-            back.num_cameras) == (3, 7, "world", 4)
+    assert (back.header.stamp.sec, back.header.stamp.nanosec, back.header.frame_id, back.num_cameras) == (
+        3,
+        7,
+        "world",
+        4,
+    )
     for got, want in zip(back.skeletons, bag.skeletons, strict=True):
         assert (got.id, got.layout, got.coasted) == (want.id, want.layout, want.coasted)
         assert got.score == pytest.approx(want.score)

@@ -1,5 +1,6 @@
 """The nodes' ROS-free core: latest-only stages, stamp order, counters, throttled warnings,
 diagnostics, the tracker timeout, parameters through the config loader (no rclpy here)."""
+
 from __future__ import annotations
 
 import threading
@@ -58,12 +59,14 @@ def test_latest_worker_keeps_only_the_newest_item_and_survives_errors() -> None:
         if item == 3:
             raise RuntimeError("boom")
         seen.append(item)
-    worker = LatestWorker("t", work, lambda item, exc: errors.append((item, str(exc))),
-                          lambda: drops.append(1))
+
+    worker = LatestWorker(
+        "t", work, lambda item, exc: errors.append((item, str(exc))), lambda: drops.append(1)
+    )
     worker.start()
     worker.put(0)
     assert started.wait(10)
-    for i in (1, 2, 3):             # 0 runs; 1 and 2 are replaced while waiting, 3 stays
+    for i in (1, 2, 3):  # 0 runs; 1 and 2 are replaced while waiting, 3 stays
         worker.put(i)
     gate.set()
     end = time.monotonic() + 10
@@ -106,7 +109,9 @@ def test_two_stages_overlap_and_results_leave_in_stamp_order() -> None:
                 order.append(job.stamp_ns)
                 job.people = 2
             return job
+
         return work
+
     core = _core([Stage("views", stage("views", 0.05)), Stage("fuse", stage("fuse", 0.05))], log)
     core.start()
     try:
@@ -134,20 +139,21 @@ def test_a_busy_stage_drops_stale_sets_and_an_older_set_never_follows_a_newer() 
         gate.wait(10)
         done.append(job.stamp_ns)
         return job
+
     core = _core([Stage("only", slow)], log)
     core.start()
     try:
-        _feed(core, [100_000_000])           # runs, blocked on the gate
+        _feed(core, [100_000_000])  # runs, blocked on the gate
         time.sleep(0.05)
-        _feed(core, [200_000_000, 300_000_000, 400_000_000])   # 2 of them replaced
+        _feed(core, [200_000_000, 300_000_000, 400_000_000])  # 2 of them replaced
         gate.set()
         assert core.flush(10)
-        _feed(core, [50_000_000])            # older than what went out: dropped
+        _feed(core, [50_000_000])  # older than what went out: dropped
         assert core.flush(10)
     finally:
         core.close()
     values = core.diagnostics().values
-    assert done == [100_001_000, 400_001_000]          # a set's stamp: its newest
+    assert done == [100_001_000, 400_001_000]  # a set's stamp: its newest
     assert values["dropped_stale_sets"] == "2" and values["dropped_out_of_order_sets"] == "1"
 
 
@@ -159,6 +165,7 @@ def test_stamps_jumping_back_by_seconds_start_a_new_run() -> None:
     def only(job: Job) -> Job:
         done.append(job.stamp_ns)
         return job
+
     core = _core([Stage("only", only)], log)
     core.start()
     try:
@@ -181,6 +188,7 @@ def test_a_short_bag_looping_restarts_on_the_second_older_set() -> None:
     def only(job: Job) -> Job:
         done.append(job.stamp_ns // 1_000_000)
         return job
+
     core = _core([Stage("only", only)], log)
     core.start()
     try:
@@ -202,6 +210,7 @@ def test_rejects_errors_and_camera_updates() -> None:
         if job.stamp_ns == 200_001_000:
             raise ValueError("bad set")
         return job
+
     core = _core([Stage("only", work)], log, warn_interval=60.0, min_cameras=3)
     assert log.of("warning") == ["min_cameras 3 > 2 usable cameras: using all"]
     core.start()
@@ -215,12 +224,11 @@ def test_rejects_errors_and_camera_updates() -> None:
         assert core.flush(10)
     finally:
         core.close()
-    assert updates == [{"a": "new intrinsics"}, {}]      # delivered once, to the next set
+    assert updates == [{"a": "new intrinsics"}, {}]  # delivered once, to the next set
     values = core.diagnostics().values
     assert values["rejected_encoding"] == "2" and values["inference_errors"] == "1"
     warnings = log.of("warning")
-    assert sum("/cam/image_raw: dropped a message: unsupported encoding" in w
-               for w in warnings) == 1
+    assert sum("/cam/image_raw: dropped a message: unsupported encoding" in w for w in warnings) == 1
     assert any("processing the set at 200001000 failed: bad set" in w for w in warnings)
 
 
@@ -233,7 +241,7 @@ def test_diagnostics_name_silent_cameras_and_reset_the_period() -> None:
     d = core.diagnostics(now + 5.0)
     assert d.values["fps"] == "0.00"
     assert d.values["latency_ms_mean"] == "0.0" and d.values["images"] == "1"
-    d = core.diagnostics(now + 20.0)       # nothing from a in this period and the one before
+    d = core.diagnostics(now + 20.0)  # nothing from a in this period and the one before
     assert d.values["silent_cameras"] == "a,b"
 
 
@@ -290,11 +298,12 @@ def test_diagnostics_stay_warn_while_camera_info_is_rejected() -> None:
 
 def test_tracker_timeout_follows_the_gap_on_a_copy_of_the_config() -> None:
     from light3dpose_ros.tracker import Tracker
+
     shared = TrackerConfig()
     tracker, lines = Tracker(shared), []
     auto = TrackerTimeout(tracker, fixed=False, log=lines.append)
     for k in range(5):
-        auto.update(k * 2_000_000_000)            # a result every 2 s
+        auto.update(k * 2_000_000_000)  # a result every 2 s
     assert tracker.cfg.max_missed_seconds == pytest.approx(6.0)
     assert shared.max_missed_seconds == 1.0 and tracker.cfg is not shared
     assert lines and "tracker timeout raised" in lines[0]
@@ -308,11 +317,12 @@ def test_tracker_timeout_follows_the_gap_on_a_copy_of_the_config() -> None:
 def test_node_parameters_go_through_the_config_loader() -> None:
     """params.settings (no rclpy): types and ranges by config.from_dict, lists parsed."""
     from light3dpose_ros.ros.params import FuseSettings, InputSettings, declarations, settings
+
     base = {k: d for k, (d, _) in declarations(InputSettings).items()}
     s = settings(InputSettings, dict(base, cameras="00_03, 00_06", queue_size=3))
     assert s.cameras == ["00_03", "00_06"] and s.queue_size == 3
     assert settings(InputSettings, dict(base, cameras=[3, 6])).cameras == ["3", "6"]
-    with pytest.raises(ConfigError, match="key 'queue_size': expected int, got 2.5"):
+    with pytest.raises(ConfigError, match=r"key 'queue_size': expected int, got 2\.5"):
         settings(InputSettings, dict(base, queue_size=2.5))
     with pytest.raises(ConfigError, match="key 'queue_size': expected >= 1, got 0"):
         settings(InputSettings, dict(base, queue_size=0))
@@ -330,6 +340,7 @@ def test_each_stage_thread_keeps_its_own_torch_thread_count() -> None:
     import torch
 
     from light3dpose_ros.node_core.stages import torch_threads
+
     seen: dict[str, int] = {}
     first_set, second_set = threading.Event(), threading.Event()
 
@@ -344,6 +355,7 @@ def test_each_stage_thread_keeps_its_own_torch_thread_count() -> None:
         torch_threads(1)()
         second_set.set()
         seen["b"] = torch.get_num_threads()
+
     threads = [threading.Thread(target=f) for f in (a, b)]
     for th in threads:
         th.start()

@@ -1,5 +1,6 @@
 """`light3dpose play`: a bag into the live graph (real rclpy, separate processes, a unique
 ROS_DOMAIN_ID per test), and the node answering a played bag."""
+
 from __future__ import annotations
 
 import os
@@ -20,15 +21,21 @@ SAMPLE = REPO / "sample" / "panoptic_demo"
 
 
 def _env(domain: int) -> dict[str, str]:
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONUNBUFFERED="1")
+    env = dict(
+        os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", PYTHONUNBUFFERED="1"
+    )
     return env
 
 
 def _play(domain: int, *args: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "light3dpose_ros.cli", "play", *args],
-                            cwd=REPO, env=_env(domain), stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "light3dpose_ros.cli", "play", *args],
+        cwd=REPO,
+        env=_env(domain),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 class _Listener:
@@ -36,6 +43,7 @@ class _Listener:
 
     def __init__(self, domain: int) -> None:
         import rclpy
+
         self.rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain)
@@ -44,14 +52,19 @@ class _Listener:
 
     def listen(self, topic: str, cls: type) -> None:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
+
         self.got[topic] = []
         # reliable, deep: play and the node publish reliably, so nothing may be lost here
         self.node.create_subscription(
-            cls, topic, lambda m, t=topic: self.got[t].append((time.monotonic(), m)),
-            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+            cls,
+            topic,
+            lambda m, t=topic: self.got[t].append((time.monotonic(), m)),
+            QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
+        )
 
     def spin_until(self, done, timeout: float) -> None:
         from rclpy.executors import SingleThreadedExecutor
+
         ex = SingleThreadedExecutor(context=self.context)
         ex.add_node(self.node)
         end = time.monotonic() + timeout
@@ -72,6 +85,7 @@ def listener(monkeypatch):
     def make(domain: int) -> _Listener:
         created.append(_Listener(domain))
         return created[-1]
+
     yield make
     for item in created:
         item.close()
@@ -83,21 +97,36 @@ def _stamp(msg) -> int:
 
 def test_play_publishes_the_recorded_messages_with_their_spacing(listener, ros_domain):
     from sensor_msgs.msg import CameraInfo, CompressedImage
+
     domain = ros_domain
     lis = listener(domain)
     lis.listen("/cam_00_03/image_raw/compressed", CompressedImage)
     lis.listen("/cam_00_23/camera_info", CameraInfo)
-    proc = _play(domain, str(SAMPLE), "--rate", "2", "--wait-for-subscribers", "20", "--topics",
-                 "/cam_00_03/image_raw/compressed", "/cam_00_23/camera_info")
-    lis.spin_until(lambda: len(lis.got["/cam_00_03/image_raw/compressed"]) >= 5
-                   and len(lis.got["/cam_00_23/camera_info"]) >= 5, timeout=60)
+    proc = _play(
+        domain,
+        str(SAMPLE),
+        "--rate",
+        "2",
+        "--wait-for-subscribers",
+        "20",
+        "--topics",
+        "/cam_00_03/image_raw/compressed",
+        "/cam_00_23/camera_info",
+    )
+    lis.spin_until(
+        lambda: (
+            len(lis.got["/cam_00_03/image_raw/compressed"]) >= 5
+            and len(lis.got["/cam_00_23/camera_info"]) >= 5
+        ),
+        timeout=60,
+    )
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 0, out
     assert "published 10 messages on 2 topics" in out
     images = lis.got["/cam_00_03/image_raw/compressed"]
-    assert [_stamp(m) for _, m in images] == [1_700_000_000_000_000_000 + k * 200_000_000
-                                             for k in range(5)]
+    assert [_stamp(m) for _, m in images] == [1_700_000_000_000_000_000 + k * 200_000_000 for k in range(5)]
     import cv2
+
     first = cv2.imdecode(np.frombuffer(bytes(images[0][1].data), np.uint8), cv2.IMREAD_COLOR)
     assert first.shape == (540, 960, 3)
     info = lis.got["/cam_00_23/camera_info"][0][1]
@@ -108,12 +137,14 @@ def test_play_publishes_the_recorded_messages_with_their_spacing(listener, ros_d
 
 
 def test_play_loop_repeats_until_sigterm_and_skips_types_without_python_package(
-        tmp_path, listener, ros_domain):
+    tmp_path, listener, ros_domain
+):
     from visualization_msgs.msg import MarkerArray
 
     from light3dpose_ros.bags.outputs import ResultTopics
     from light3dpose_ros.bags.writer import BagWriter
     from light3dpose_ros.types import Skeleton3D
+
     bag = tmp_path / "results.mcap"
     results = ResultTopics()
     with BagWriter(bag) as w:
@@ -126,14 +157,22 @@ def test_play_loop_repeats_until_sigterm_and_skips_types_without_python_package(
     domain = ros_domain
     lis = listener(domain)
     lis.listen("/light3dpose/markers", MarkerArray)
-    proc = _play(domain, str(bag), "--loop", "--wait-for-subscribers", "20",
-                 "--topics", "/light3dpose/markers", "/other")
+    proc = _play(
+        domain,
+        str(bag),
+        "--loop",
+        "--wait-for-subscribers",
+        "20",
+        "--topics",
+        "/light3dpose/markers",
+        "/other",
+    )
     lis.spin_until(lambda: len(lis.got["/light3dpose/markers"]) >= 7, timeout=60)
     proc.send_signal(signal.SIGTERM)
     out, _ = proc.communicate(timeout=30)
     assert proc.returncode == 0, out
     got = lis.got["/light3dpose/markers"]
-    assert len(got) >= 7   # more than two passes of 3
+    assert len(got) >= 7  # more than two passes of 3
     stamps = [_stamp(m.markers[0]) for _, m in got]
     assert stamps[:6] == [1_000_000_000 + k * 100_000_000 for k in range(3)] * 2
     assert got[0][1].markers[0].ns == "person_0"
@@ -148,24 +187,45 @@ def test_the_node_answers_the_played_sample_bag(listener, tmp_path, ros_domain):
     checked)."""
     from geometry_msgs.msg import PoseArray
     from visualization_msgs.msg import MarkerArray
+
     domain = ros_domain
     lis = listener(domain)
     lis.listen("/light3dpose/poses", PoseArray)
     lis.listen("/light3dpose/markers", MarkerArray)
     shipped = shipped_model() is not None
-    real_rig = tmp_path / "real_rig.yaml"            # a config file given as node parameter
+    real_rig = tmp_path / "real_rig.yaml"  # a config file given as node parameter
     real_rig.write_text("estimator:\n  decode: {min_score: 0.5}\n")
     node = subprocess.Popen(
-        [sys.executable, "-m", "light3dpose_ros.cli", "node", "--calibration",
-         str(REPO / "sample" / "panoptic_demo.yaml"), "--model", "" if shipped else "identity",
-         "--ros-args", "-p", "compressed:=true", "-p", "tracking:=false",
-         "-p", f"config:={real_rig}"],
-        cwd=REPO, env=_env(domain), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        [
+            sys.executable,
+            "-m",
+            "light3dpose_ros.cli",
+            "node",
+            "--calibration",
+            str(REPO / "sample" / "panoptic_demo.yaml"),
+            "--model",
+            "" if shipped else "identity",
+            "--ros-args",
+            "-p",
+            "compressed:=true",
+            "-p",
+            "tracking:=false",
+            "-p",
+            f"config:={real_rig}",
+        ],
+        cwd=REPO,
+        env=_env(domain),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         # a quarter of the recorded speed: the CPU node (about 1 s a set) answers several sets
         play = _play(domain, str(SAMPLE), "--rate", "0.25", "--wait-for-subscribers", "180")
-        lis.spin_until(lambda: len(lis.got["/light3dpose/poses"]) >= 2
-                       and len(lis.got["/light3dpose/markers"]) >= 2, timeout=300)
+        lis.spin_until(
+            lambda: len(lis.got["/light3dpose/poses"]) >= 2 and len(lis.got["/light3dpose/markers"]) >= 2,
+            timeout=300,
+        )
         play_out, _ = play.communicate(timeout=60)
     finally:
         node.send_signal(signal.SIGTERM)
@@ -185,17 +245,21 @@ def test_the_node_answers_the_played_sample_bag(listener, tmp_path, ros_domain):
         assert all(len(p.poses) >= 3 * 8 for p in poses)
 
 
-def test_play_of_a_truncated_bag_publishes_what_is_left_and_says_where_it_stopped(tmp_path,
-                                                                                  ros_domain):
+def test_play_of_a_truncated_bag_publishes_what_is_left_and_says_where_it_stopped(tmp_path, ros_domain):
     from light3dpose_ros.bags.make_bag import BagOptions, make_bag
     from light3dpose_ros.calib.load import load_calibration
+
     data = DEMO
     if not data.is_dir():
         pytest.skip(f"real demo data not found at {data}")
     bag = tmp_path / "cut.mcap"
-    make_bag(data, bag, load_calibration(data / "camera_parameters.json"), ["00_03"],
-             BagOptions(scale=0.25, max_frames=4, compressed=False, chunk_size=1 << 18,
-                        rate=50.0))
+    make_bag(
+        data,
+        bag,
+        load_calibration(data / "camera_parameters.json"),
+        ["00_03"],
+        BagOptions(scale=0.25, max_frames=4, compressed=False, chunk_size=1 << 18, rate=50.0),
+    )
     os.truncate(bag, int(bag.stat().st_size * 0.6))
     proc = _play(ros_domain, str(bag))
     out, _ = proc.communicate(timeout=60)

@@ -1,4 +1,5 @@
 """The benchmark figures: drawn from the results they are given, written as whole PNG files."""
+
 from __future__ import annotations
 
 import json
@@ -17,10 +18,16 @@ from light3dpose_ros.eval.tracking.scenes import SPACE_HALF
 
 NAN = math.nan
 CURVES = {
-    "synthetic": {1: {"pcp": 0.25, "mpjpe": 0.20}, 3: {"pcp": 0.75, "mpjpe": 0.10},
-                  10: {"pcp": 1.0, "mpjpe": 0.03}},
-    "synthetic oracle": {1: {"pcp": 0.0, "mpjpe": NAN}, 3: {"pcp": 0.7, "mpjpe": 0.05},
-                         10: {"pcp": 1.0, "mpjpe": 0.02}},
+    "synthetic": {
+        1: {"pcp": 0.25, "mpjpe": 0.20},
+        3: {"pcp": 0.75, "mpjpe": 0.10},
+        10: {"pcp": 1.0, "mpjpe": 0.03},
+    },
+    "synthetic oracle": {
+        1: {"pcp": 0.0, "mpjpe": NAN},
+        3: {"pcp": 0.7, "mpjpe": 0.05},
+        10: {"pcp": 1.0, "mpjpe": 0.02},
+    },
 }
 
 
@@ -41,15 +48,15 @@ def test_views_plot_is_a_whole_png(tmp_path) -> None:
     path = write_views_plot(tmp_path / "sub" / "views.png", CURVES)
     img = cv2.imread(str(path))
     assert img is not None and img.shape == (380, 900, 3)
-    assert (img < 128).any()                                   # something was drawn
-    assert [p.name for p in path.parent.iterdir()] == ["views.png"]   # no temporary file left
+    assert (img < 128).any()  # something was drawn
+    assert [p.name for p in path.parent.iterdir()] == ["views.png"]  # no temporary file left
 
 
 def test_failed_write_keeps_the_old_file(tmp_path) -> None:
     path = tmp_path / "views.png"
     path.write_bytes(b"old")
     fig = Figure()
-    fig.text(0.5, 0.5, r"$\frac$")                             # mathtext that cannot render
+    fig.text(0.5, 0.5, r"$\frac$")  # mathtext that cannot render
     with pytest.raises(ValueError):
         save_png(fig, path)
     assert path.read_bytes() == b"old"
@@ -67,7 +74,7 @@ def test_tracking_figure_draws_the_benchmark_results(tmp_path) -> None:
     neck = panel.errors["neck"]
     assert neck is not None and neck.track_id in ids
     assert len(neck.raw) == len(neck.smoothed) == 60
-    assert np.nanstd(neck.smoothed) < np.nanstd(neck.raw)     # smoothing shows in the trace
+    assert np.nanstd(neck.smoothed) < np.nanstd(neck.raw)  # smoothing shows in the trace
     fig = tracking_figure([panel], SPACE_HALF)
     top = fig.axes[0]
     for p, line in enumerate(top.lines):
@@ -78,8 +85,7 @@ def test_tracking_figure_draws_the_benchmark_results(tmp_path) -> None:
 
 
 def test_eval_replot_redraws_from_saved_json(tmp_path, capsys) -> None:
-    results = {name: {str(v): dict(r, oracle=r) for v, r in c.items()}
-               for name, c in CURVES.items()}
+    results = {name: {str(v): dict(r, oracle=r) for v, r in c.items()} for name, c in CURVES.items()}
     js, png = tmp_path / "eval.json", tmp_path / "views.png"
     js.write_text(json.dumps({"model": "x", "results": results}))
     assert main(["eval", "--replot", str(js), "--plot", str(png)]) == 0

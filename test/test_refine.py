@@ -1,4 +1,5 @@
 """Joint refinement on the 2D heatmaps (decode/refine.py) with rendered maps of known people."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -28,7 +29,7 @@ def _scene(seed: int, people: int, views: int):
 
 def test_perturbed_joints_return_to_the_heatmap_peaks() -> None:
     rng, gt, heat, cams = _scene(3, 2, 4)
-    offset = rng.uniform(-0.08, 0.08, gt.shape)                        # up to 8 cm per axis
+    offset = rng.uniform(-0.08, 0.08, gt.shape)  # up to 8 cm per axis
     people = [Skeleton3D(g + o, np.full(14, 0.9), 0.8) for g, o in zip(gt, offset)]
     out = refine_joints(people, heat, MapProjector(cams), DecodeConfig())
     before = np.linalg.norm(offset, axis=-1)
@@ -37,7 +38,7 @@ def test_perturbed_joints_return_to_the_heatmap_peaks() -> None:
     assert np.median(after) < 0.01, np.round(100 * after, 1)
     assert (after < 0.03).mean() > 0.9
     assert [p.extra["refined"] for p in out] == [14, 14]
-    assert [p.score for p in out] == [0.8, 0.8]                        # scores are kept
+    assert [p.score for p in out] == [0.8, 0.8]  # scores are kept
 
 
 def test_with_the_pafs_perturbed_joints_still_return_to_the_peaks() -> None:
@@ -49,8 +50,7 @@ def test_with_the_pafs_perturbed_joints_still_return_to_the_peaks() -> None:
     heat = torch.from_numpy(sample.heatmaps[None]).float()
     paf = torch.from_numpy(sample.pafs[None]).float()
     cams = stack_cameras(sample.cameras, sample.map_to_image)
-    people = [Skeleton3D(g + rng.uniform(-0.08, 0.08, g.shape), np.full(14, 0.9), 0.8)
-              for g in gt]
+    people = [Skeleton3D(g + rng.uniform(-0.08, 0.08, g.shape), np.full(14, 0.9), 0.8) for g in gt]
     out = refine_joints(people, heat, MapProjector(cams), DecodeConfig(), paf=paf)
     after = np.linalg.norm(np.stack([p.joints for p in out]) - gt, axis=-1)
     assert np.median(after) < 0.01 and (after < 0.05).mean() > 0.95, np.round(100 * after, 1)
@@ -59,7 +59,7 @@ def test_with_the_pafs_perturbed_joints_still_return_to_the_peaks() -> None:
 def test_refinement_is_off_when_disabled_and_completion_fills_a_missing_joint() -> None:
     _, gt, heat, cams = _scene(4, 1, 3)
     joints = gt[0] + 0.05
-    joints[4] = np.nan                                                 # the right wrist
+    joints[4] = np.nan  # the right wrist
     person = Skeleton3D(joints, np.where(np.isfinite(joints[:, 0]), 0.9, 0.0), 0.7)
     off = refine_joints([person], heat, MapProjector(cams), dataclasses.replace(DecodeConfig(), refine=False))
     assert off[0] is person
@@ -101,7 +101,7 @@ def test_a_joint_that_would_move_beyond_the_radius_is_kept_or_dropped() -> None:
     tight = dataclasses.replace(DecodeConfig(), refine_radius=0.05, complete=False)
     kept = refine_joints([person], heat, MapProjector(cams), dataclasses.replace(tight, refine_drop=False))[0]
     np.testing.assert_array_equal(kept.joints, person.joints)
-    assert refine_joints([person], heat, MapProjector(cams), tight) == []            # no joint left
+    assert refine_joints([person], heat, MapProjector(cams), tight) == []  # no joint left
     loose = refine_joints([person], heat, MapProjector(cams), DecodeConfig())[0]
     assert np.median(np.linalg.norm(loose.joints - gt[0], axis=-1)) < 0.02
     assert loose.extra["refined"] == 14
@@ -113,27 +113,34 @@ def test_joints_no_view_shows_come_from_the_volume_heatmap_with_a_low_score() ->
     refine_min_heat and does not count it towards min_joints."""
     from light3dpose_ros.model.targets import make_heatmaps
     from light3dpose_ros.model.voxels import CPU_GRID
+
     _, gt, heat, cams = _scene(4, 1, 3)
-    heat[:, :, 4] = 0.0                                               # no view shows it
-    volume = 0.6 * make_heatmaps(torch.as_tensor(gt[None], dtype=torch.float32), CPU_GRID,
-                                 0.15)[0]                              # (14, X, Y, Z)
+    heat[:, :, 4] = 0.0  # no view shows it
+    volume = (
+        0.6 * make_heatmaps(torch.as_tensor(gt[None], dtype=torch.float32), CPU_GRID, 0.15)[0]
+    )  # (14, X, Y, Z)
     joints = gt[0].copy()
     joints[4] = np.nan
     person = Skeleton3D(joints, np.where(np.isfinite(joints[:, 0]), 0.9, 0.0), 0.7)
     cfg = DecodeConfig()
-    without = refine_joints([person], heat, MapProjector(cams), cfg)[0]              # no volume given
+    without = refine_joints([person], heat, MapProjector(cams), cfg)[0]  # no volume given
     assert np.isnan(without.joints[4]).all()
     out = refine_joints([person], heat, MapProjector(cams), cfg, volume, CPU_GRID)[0]
     assert out.extra["from_volume"] == 1 and out.extra["completed"] == 0
-    assert out.extra["volume_joints"] == [4]                 # Skeleton3D.msg's SOURCE_VOLUME
+    assert out.extra["volume_joints"] == [4]  # Skeleton3D.msg's SOURCE_VOLUME
     assert np.linalg.norm(out.joints[4] - gt[0, 4]) < 0.08
     assert 0.0 < out.joint_scores[4] < cfg.refine_min_heat
-    off = refine_joints([person], heat, MapProjector(cams), dataclasses.replace(cfg, complete_volume=False),
-                        volume, CPU_GRID)[0]
+    off = refine_joints(
+        [person], heat, MapProjector(cams), dataclasses.replace(cfg, complete_volume=False), volume, CPU_GRID
+    )[0]
     assert np.isnan(off.joints[4]).all()
     # Guesses do not keep a person alive: 13 supported joints < min_joints 14 -> removed.
-    assert refine_joints([person], heat, MapProjector(cams), dataclasses.replace(cfg, min_joints=14),
-                         volume, CPU_GRID) == []
+    assert (
+        refine_joints(
+            [person], heat, MapProjector(cams), dataclasses.replace(cfg, min_joints=14), volume, CPU_GRID
+        )
+        == []
+    )
 
 
 def test_the_volume_prior_adds_the_networks_heatmap_but_does_not_bias_a_sharp_vote() -> None:
@@ -144,17 +151,17 @@ def test_the_volume_prior_adds_the_networks_heatmap_but_does_not_bias_a_sharp_vo
     from light3dpose_ros.decode.search import Vote
     from light3dpose_ros.model.targets import make_heatmaps
     from light3dpose_ros.model.voxels import CPU_GRID
+
     rng, gt, heat, cams = _scene(3, 2, 8)
     off = torch.as_tensor(gt[None] + 0.1, dtype=torch.float32)
     volume = 0.6 * make_heatmaps(off, CPU_GRID, 0.15)[0]
-    people = [Skeleton3D(g + rng.uniform(-0.05, 0.05, g.shape), np.full(14, 0.9), 0.8)
-              for g in gt]
+    people = [Skeleton3D(g + rng.uniform(-0.05, 0.05, g.shape), np.full(14, 0.9), 0.8) for g in gt]
     out = refine_joints(people, heat, MapProjector(cams), DecodeConfig(), volume, CPU_GRID)
     err = np.linalg.norm(np.stack([p.joints for p in out]) - gt, axis=-1)
     assert np.median(err) < 0.015, np.round(100 * err, 1)
     vol = VolumeHeat(volume, CPU_GRID)
     views = ViewHeat(heat, MapProjector(cams))
-    pts = torch.as_tensor(gt[:, None, 0] + 0.1, dtype=torch.float32)   # (2, 1, 3) necks + 10 cm
+    pts = torch.as_tensor(gt[:, None, 0] + 0.1, dtype=torch.float32)  # (2, 1, 3) necks + 10 cm
     joint = torch.zeros(2, dtype=torch.long)
     cfg = DecodeConfig()
     plain = Vote(views, None, cfg)
@@ -162,7 +169,7 @@ def test_the_volume_prior_adds_the_networks_heatmap_but_does_not_bias_a_sharp_vo
     seen = views.per_view(joint, pts)[1].sum(0).float()
     expected = plain(joint, pts) + 0.8 / seen.clamp_min(3) * vol.at(joint, pts)
     assert torch.allclose(with_prior(joint, pts), expected)
-    assert torch.all(vol.at(joint, pts) > 0.4)         # near the volume peak (trilinear)
+    assert torch.all(vol.at(joint, pts) > 0.4)  # near the volume peak (trilinear)
 
 
 def test_the_2d_pafs_tell_which_wrist_belongs_to_the_elbow() -> None:
@@ -177,18 +184,19 @@ def test_the_2d_pafs_tell_which_wrist_belongs_to_the_elbow() -> None:
     sa = render_sample(rng, a[None], rig, CLEAN)
     sb = render_sample(rng, b[None], rig, CLEAN)
     heat = 0.85 * sa.heatmaps
-    heat[:, 4] = np.maximum(heat[:, 4], sb.heatmaps[:, 4])             # the other wrist
+    heat[:, 4] = np.maximum(heat[:, 4], sb.heatmaps[:, 4])  # the other wrist
     paf = sa.pafs.copy()
-    paf[:, 3] += sb.pafs[:, 3]                                         # the other forearm
+    paf[:, 3] += sb.pafs[:, 3]  # the other forearm
     heat_t, paf_t = torch.from_numpy(heat[None]).float(), torch.from_numpy(paf[None]).float()
     cams = stack_cameras(sa.cameras, sa.map_to_image)
     joints = a.copy()
-    joints[4] = np.nan                                                 # A's right wrist
+    joints[4] = np.nan  # A's right wrist
     person = Skeleton3D(joints, np.where(np.isfinite(joints[:, 0]), 0.9, 0.0), 0.8)
     cfg = dataclasses.replace(DecodeConfig(), complete_volume=False)
-    trapped = refine_joints([person], heat_t, MapProjector(cams), dataclasses.replace(cfg, refine_paf=0.0),
-                            paf=paf_t)[0]
-    assert np.linalg.norm(trapped.joints[4] - b[4]) < 0.05             # the trap works
+    trapped = refine_joints(
+        [person], heat_t, MapProjector(cams), dataclasses.replace(cfg, refine_paf=0.0), paf=paf_t
+    )[0]
+    assert np.linalg.norm(trapped.joints[4] - b[4]) < 0.05  # the trap works
     with_paf = refine_joints([person], heat_t, MapProjector(cams), cfg, paf=paf_t)[0]
     # A's wrist (the fine search may slide a few cm: at 25 cm the views' peaks overlap).
     assert np.linalg.norm(with_paf.joints[4] - a[4]) < 0.1, with_paf.joints[4] - a[4]
@@ -218,13 +226,12 @@ def test_distinct_maxima_equal_greedy_suppression_by_distance() -> None:
     for trial in range(20):
         score = torch.rand(5, len(cube), generator=gen)
         if trial % 3 == 0:
-            score = (score * 4).round()                                 # many ties
+            score = (score * 4).round()  # many ties
         if trial % 5 == 0:
-            score[:, 30:] = float("-inf")                               # rows run short
+            score[:, 30:] = float("-inf")  # rows run short
         points = torch.rand(5, 1, 3, generator=gen) + cube[None]
         for count in (1, 8, 60):
-            assert torch.equal(distinct_maxima(score, table, count),
-                               greedy(score, points, count, 0.06))
+            assert torch.equal(distinct_maxima(score, table, count), greedy(score, points, count, 0.06))
     offsets, size, tables = shell_tables((0.5, 1.5), 0.06, 200, 0.08)
     offsets = torch.as_tensor(offsets)
     for trial in range(10):
@@ -235,9 +242,8 @@ def test_distinct_maxima_equal_greedy_suppression_by_distance() -> None:
         if trial % 2:
             score = torch.rand(6, M, generator=gen)
         pad = torch.arange(M)[None] >= torch.as_tensor(size[limbs.numpy()])[:, None]
-        score = score.masked_fill(pad, float("-inf"))                   # shorter shells
-        assert torch.equal(distinct_maxima(score, tables, 40, limbs.numpy()),
-                           greedy(score, points, 40, 0.08))
+        score = score.masked_fill(pad, float("-inf"))  # shorter shells
+        assert torch.equal(distinct_maxima(score, tables, 40, limbs.numpy()), greedy(score, points, 40, 0.08))
 
 
 def test_the_estimator_keeps_camera_constants_per_rig() -> None:
@@ -247,6 +253,7 @@ def test_the_estimator_keeps_camera_constants_per_rig() -> None:
 
     from light3dpose_ros.config import EstimatorConfig
     from light3dpose_ros.estimator import Estimator
+
     rng = np.random.default_rng(3)
     cams = random_rig(rng, 2)
     A = np.array([[8.0, 0.0, 3.5], [0.0, 8.0, 3.5]])
@@ -254,6 +261,7 @@ def test_the_estimator_keeps_camera_constants_per_rig() -> None:
 
     def views(rig: list) -> list:
         return [SimpleNamespace(camera=c, map_to_image=A.copy()) for c in rig]
+
     first = est._camera_tensors(["a", "b"], views(cams))
     again = est._camera_tensors(["a", "b"], views([dataclasses.replace(c) for c in cams]))
     assert again[0] is first[0] and again[1] is first[1]
@@ -273,25 +281,41 @@ def test_batched_sampling_equals_map_grid_and_per_joint_sampling() -> None:
     from light3dpose_ros.decode.sampling import ViewHeat, VolumeHeat
     from light3dpose_ros.model.unproject import map_grid, pad_maps
     from light3dpose_ros.model.voxels import CPU_GRID
-    rng, gt, heat, cams = _scene(3, 2, 4)
+
+    _rng, gt, heat, cams = _scene(3, 2, 4)
     gen = torch.Generator().manual_seed(1)
-    points = torch.as_tensor(gt.reshape(-1, 1, 3), dtype=torch.float32) \
-        + 1.5 * torch.randn(28, 50, 3, generator=gen)                    # some leave the views
+    points = torch.as_tensor(gt.reshape(-1, 1, 3), dtype=torch.float32) + 1.5 * torch.randn(
+        28, 50, 3, generator=gen
+    )  # some leave the views
     joint = torch.arange(14).repeat(2)
     project = MapProjector(cams)
-    grid, seen = map_grid(points.reshape(1, 1, -1, 3), cams.K, cams.dist, cams.R,
-                          cams.t, cams.map_to_image, cams.image_size, heat.shape[-2:])
+    grid, seen = map_grid(
+        points.reshape(1, 1, -1, 3),
+        cams.K,
+        cams.dist,
+        cams.R,
+        cams.t,
+        cams.map_to_image,
+        cams.image_size,
+        heat.shape[-2:],
+    )
     _, _, mine = project(points.reshape(-1, 3))
     assert torch.equal(mine, seen[0]) and 0.2 < seen.float().mean() < 0.9
     values, vseen = ViewHeat(heat, project).per_view(joint, points)
-    padded = pad_maps(heat[0])                                           # (V, 14, h', w')
+    padded = pad_maps(heat[0])  # (V, 14, h', w')
     for k in range(0, 28, 5):
-        ref = F.grid_sample(padded[:, joint[k], None], grid[0].reshape(4, 28, 50, 2)[:, k, None],
-                            mode="bicubic", padding_mode="zeros", align_corners=False)
+        ref = F.grid_sample(
+            padded[:, joint[k], None],
+            grid[0].reshape(4, 28, 50, 2)[:, k, None],
+            mode="bicubic",
+            padding_mode="zeros",
+            align_corners=False,
+        )
         assert torch.allclose(values[:, k], ref[:, 0, 0] * vseen[:, k], atol=1e-4)  # float32 rows
     volume = torch.rand(53, *CPU_GRID.shape, generator=gen)
     got = VolumeHeat(volume, CPU_GRID).at(joint, points)
     from light3dpose_ros.decode.skeletons import sample_volume
+
     for k in range(0, 28, 5):
         ref = sample_volume(volume[joint[k], None], CPU_GRID, points[k].double().numpy())
         np.testing.assert_allclose(got[k].numpy(), ref[0], atol=1e-4)

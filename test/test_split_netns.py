@@ -6,6 +6,7 @@ UDPv4 only (FASTDDS_BUILTIN_TRANSPORTS=UDPv4), so no shared-memory shortcut can 
 the tests check that the bytes really crossed the veth links. Needs root (`ip netns add`); skips
 with the reason elsewhere.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -19,8 +20,8 @@ import sys
 import textwrap
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import pytest
@@ -32,7 +33,7 @@ pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[1]
 CALIB = DATA / "camera_parameters.json"
 FRAME = "00004500"
-SIZE = (480, 270)          # published image size (the demo is 1920x1080)
+SIZE = (480, 270)  # published image size (the demo is 1920x1080)
 _COUNTER = itertools.count()
 
 
@@ -49,8 +50,10 @@ def _netns_unavailable() -> str | None:
     if res.returncode != 0:
         return f"`ip netns add` failed (needs root / CAP_SYS_ADMIN): {res.stderr.strip()}"
     try:
-        for args in (("link", "add", "probe0", "type", "veth", "peer", "name", "probe1"),
-                     ("link", "add", "br0", "type", "bridge")):
+        for args in (
+            ("link", "add", "probe0", "type", "veth", "peer", "name", "probe1"),
+            ("link", "add", "br0", "type", "bridge"),
+        ):
             res = _ip("-n", probe, *args, check=False)
             if res.returncode != 0:
                 return f"`ip link add ... type {args[4]}` failed: {res.stderr.strip()}"
@@ -86,12 +89,23 @@ class Lan:
         _ip("-n", self.switch, "link", "set", "br0", "up")
         for i, host in enumerate(self.hosts):
             _ip("netns", "add", host)
-            _ip("link", "add", "eth0", "netns", host, "type", "veth",
-                "peer", "name", f"p{i}", "netns", self.switch)
+            _ip(
+                "link",
+                "add",
+                "eth0",
+                "netns",
+                host,
+                "type",
+                "veth",
+                "peer",
+                "name",
+                f"p{i}",
+                "netns",
+                self.switch,
+            )
             _ip("-n", self.switch, "link", "set", f"p{i}", "master", "br0", "up")
             if not self.multicast:  # a switch that drops multicast: no SPDP discovery packets
-                _ip("-n", self.switch, "link", "set", f"p{i}", "type", "bridge_slave",
-                    "mcast_flood", "off")
+                _ip("-n", self.switch, "link", "set", f"p{i}", "type", "bridge_slave", "mcast_flood", "off")
             _ip("-n", host, "link", "set", "lo", "up")
             _ip("-n", host, "addr", "add", self.address(i) + "/24", "dev", "eth0")
             _ip("-n", host, "link", "set", "eth0", "up")
@@ -105,27 +119,45 @@ class Lan:
         env = dict(os.environ)
         env.pop("ROS_STATIC_PEERS", None)
         if not self.multicast and peers and i is not None:
-            env["ROS_STATIC_PEERS"] = ";".join(self.address(j) for j in range(len(self.hosts))
-                                               if j != i)
-        env.update(ROS_DOMAIN_ID=str(self.domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
-                   FASTDDS_BUILTIN_TRANSPORTS="UDPv4", RMW_IMPLEMENTATION="rmw_fastrtps_cpp",
-                   PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO), OMP_NUM_THREADS="1")
+            env["ROS_STATIC_PEERS"] = ";".join(self.address(j) for j in range(len(self.hosts)) if j != i)
+        env.update(
+            ROS_DOMAIN_ID=str(self.domain_id),
+            ROS_AUTOMATIC_DISCOVERY_RANGE="SUBNET",
+            FASTDDS_BUILTIN_TRANSPORTS="UDPv4",
+            RMW_IMPLEMENTATION="rmw_fastrtps_cpp",
+            PYTHONUNBUFFERED="1",
+            PYTHONPATH=str(REPO),
+            OMP_NUM_THREADS="1",
+        )
         env.pop("ROS_LOCALHOST_ONLY", None)
         return env
 
-    def spawn(self, i: int, argv: list[str], log: Path, pipe: bool = False,
-              peers: bool = True) -> subprocess.Popen:
+    def spawn(
+        self, i: int, argv: list[str], log: Path, pipe: bool = False, peers: bool = True
+    ) -> subprocess.Popen:
         """Start `argv` inside host i; stdout + stderr to `log` (pipe: stdin/stdout are text
         pipes, stderr goes to `log`)."""
-        out = open(log, "w")
+        out = open(log, "w")  # noqa: SIM115 (the child holds it; closed in stop())
         env = self.env(i, peers)
         if pipe:
-            proc = subprocess.Popen(["ip", "netns", "exec", self.hosts[i], *argv],
-                                    env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                    stderr=out, cwd=REPO, text=True, bufsize=1)
+            proc = subprocess.Popen(
+                ["ip", "netns", "exec", self.hosts[i], *argv],
+                env=env,
+                stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE,
+                stderr=out,
+                cwd=REPO,
+                text=True,
+                bufsize=1,
+            )
         else:
-            proc = subprocess.Popen(["ip", "netns", "exec", self.hosts[i], *argv],
-                                    env=env, stdout=out, stderr=subprocess.STDOUT, cwd=REPO)
+            proc = subprocess.Popen(
+                ["ip", "netns", "exec", self.hosts[i], *argv],
+                env=env,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                cwd=REPO,
+            )
         out.close()
         self.procs.append(proc)
         return proc
@@ -164,8 +196,9 @@ def lan_factory() -> Iterator:
     yield make
     for lan in lans:
         lan.close()
-    left = [ns for lan in lans for ns in [*lan.hosts, lan.switch]
-            if ns in _ip("netns", "list").stdout.split()]
+    left = [
+        ns for lan in lans for ns in [*lan.hosts, lan.switch] if ns in _ip("netns", "list").stdout.split()
+    ]
     assert not left, f"network namespaces left behind: {left}"
 
 
@@ -209,10 +242,12 @@ _BIG_SUBSCRIBER = textwrap.dedent("""
 
 def _transfer(lan: Lan, tmp_path: Path, timeout: float, peers: bool = True) -> str:
     """Run the big-message publisher on host 0 and subscriber on host 1; the subscriber's log."""
-    sub = lan.spawn(1, [sys.executable, "-c", _BIG_SUBSCRIBER, str(timeout)],
-                    tmp_path / "sub.log", peers=peers)
-    pub = lan.spawn(0, [sys.executable, "-c", _BIG_PUBLISHER, str(timeout)],
-                    tmp_path / "pub.log", peers=peers)
+    sub = lan.spawn(
+        1, [sys.executable, "-c", _BIG_SUBSCRIBER, str(timeout)], tmp_path / "sub.log", peers=peers
+    )
+    pub = lan.spawn(
+        0, [sys.executable, "-c", _BIG_PUBLISHER, str(timeout)], tmp_path / "pub.log", peers=peers
+    )
     sub.wait(timeout=timeout + 30)
     pub.wait(timeout=timeout + 30)
     return (tmp_path / "sub.log").read_text() + (tmp_path / "pub.log").read_text()
@@ -245,10 +280,10 @@ def test_without_multicast_static_peers_discover(lan_factory, tmp_path):
 # Two view nodes and a fusion node on three hosts vs the single node
 # ------------------------------------------------------------------------------------------------
 SPLIT_CAMERAS = ("00_12", "00_13")
-INPUT = (328, 184)          # 2D network input (default 656x368): small, the CPU is shared
-STARTUP_TIMEOUT = 240.0     # seconds: torch import + model builds of 4 nodes on a loaded CPU
+INPUT = (328, 184)  # 2D network input (default 656x368): small, the CPU is shared
+STARTUP_TIMEOUT = 240.0  # seconds: torch import + model builds of 4 nodes on a loaded CPU
 FRAME_TIMEOUT = 120.0
-FRAMES = 4                  # the tracker reports from the 2nd frame (birth_frames 2)
+FRAMES = 4  # the tracker reports from the 2nd frame (birth_frames 2)
 TOLERANCE = 0.02  # metres: 8-bit map codec + sub-pixel refinement on it (~1 cm apart)
 
 
@@ -292,11 +327,13 @@ def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tm
     Frames go one at a time (the next after both pipelines answered), so both trackers see the
     same history; the skeletons must agree within 1 cm for every frame both answered."""
     from light3dpose_ros.estimator import IDENTITY_MODEL
+
     if not CALIB.is_file():
         pytest.skip(f"demo data not found at {DATA}")
     lan = lan_factory(3)
     params = tmp_path / "params.yaml"
-    params.write_text(textwrap.dedent(f"""\
+    params.write_text(
+        textwrap.dedent(f"""\
         /**:
           ros__parameters:
             compressed: true
@@ -304,35 +341,56 @@ def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tm
             input_height: {INPUT[1]}
             precision: fp32
             pose_array_missing: "nan"
-        """))
-    common = ["--calibration", str(CALIB), "--model", str(shipped_model() or IDENTITY_MODEL),
-              "--params-file", str(params)]
+        """)
+    )
+    common = [
+        "--calibration",
+        str(CALIB),
+        "--model",
+        str(shipped_model() or IDENTITY_MODEL),
+        "--params-file",
+        str(params),
+    ]
     cli = [sys.executable, "-m", "light3dpose_ros.cli"]
     logs = {}
 
     def node(host: int, kind: str, cameras: str, name: str) -> None:
         logs[name] = tmp_path / f"{name}.log"
-        lan.spawn(host, [*cli, kind, *common, "--cameras", cameras, "--ros-args",
-                         "-r", f"__node:={name}"], logs[name])
+        lan.spawn(
+            host,
+            [*cli, kind, *common, "--cameras", cameras, "--ros-args", "-r", f"__node:={name}"],
+            logs[name],
+        )
 
     for host, cam in enumerate(SPLIT_CAMERAS):
         node(host, "view_node", cam, f"view_{cam}")
     node(2, "fusion_node", ",".join(SPLIT_CAMERAS), "light3dpose")
     node(2, "node", ",".join(SPLIT_CAMERAS), "single")
-    cams = [Lines(lan.spawn(h, [sys.executable, __file__, "cameras",
-                                json.dumps({"host": h, "cameras": [c]})],
-                            tmp_path / f"cameras{h}.log", pipe=True))
-            for h, c in enumerate(SPLIT_CAMERAS)]
-    listener = Lines(lan.spawn(2, [sys.executable, __file__, "listener",
-                                   json.dumps({"prefixes": ["/single", "/light3dpose"]})],
-                               tmp_path / "listener.log", pipe=True))
+    cams = [
+        Lines(
+            lan.spawn(
+                h,
+                [sys.executable, __file__, "cameras", json.dumps({"host": h, "cameras": [c]})],
+                tmp_path / f"cameras{h}.log",
+                pipe=True,
+            )
+        )
+        for h, c in enumerate(SPLIT_CAMERAS)
+    ]
+    listener = Lines(
+        lan.spawn(
+            2,
+            [sys.executable, __file__, "listener", json.dumps({"prefixes": ["/single", "/light3dpose"]})],
+            tmp_path / "listener.log",
+            pipe=True,
+        )
+    )
 
     def dump() -> str:
         return "\n".join(f"--- {n}\n{p.read_text()[-3000:]}" for n, p in logs.items())
 
     ready = {f"view_{c}": "publishing maps on" for c in SPLIT_CAMERAS}
-    ready.update({"light3dpose": "publishing /light3dpose/markers",
-                  "single": "publishing /single/markers"})
+    ready.update({"light3dpose": "publishing /light3dpose/markers", "single": "publishing /single/markers"})
     end = time.monotonic() + STARTUP_TIMEOUT
     while not all(text in logs[n].read_text() for n, text in ready.items()):
         dead = [n for n, p in zip(logs, lan.procs) if p.poll() is not None]
@@ -342,8 +400,7 @@ def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tm
 
     # Discovery over the LAN: each camera seen by its view node and the single node; the maps
     # publishers of both view nodes seen from the fusion host.
-    maps_topics = [f"/cam_{c}/maps" for c in SPLIT_CAMERAS] + [f"/cam_{c}/maps_info"
-                                                               for c in SPLIT_CAMERAS]
+    maps_topics = [f"/cam_{c}/maps" for c in SPLIT_CAMERAS] + [f"/cam_{c}/maps_info" for c in SPLIT_CAMERAS]
     end = time.monotonic() + 60
     while True:
         counts = []
@@ -353,8 +410,7 @@ def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tm
             counts.append(int(c.wait(lambda l: l.startswith("SUBSCRIBERS"), 10, start).split()[1]))
         start = len(listener.lines)
         listener.send("publishers " + " ".join(maps_topics))
-        counts.append(2 * int(listener.wait(lambda l: l.startswith("PUBLISHERS"), 10,
-                                            start).split()[1]))
+        counts.append(2 * int(listener.wait(lambda l: l.startswith("PUBLISHERS"), 10, start).split()[1]))
         if min(counts) >= 2:
             break
         assert time.monotonic() < end, f"DDS discovery incomplete: {counts}\n{dump()}"
@@ -370,13 +426,20 @@ def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tm
         for c in cams:
             c.send(f"frame {stamp}")
         got: dict[str, dict] = {}
-        for topic in ("/single/poses", "/light3dpose/poses", "/single/markers",
-                      "/light3dpose/markers"):
-            line = listener.wait(lambda l, t=topic, st=stamp: l.startswith("{") and
-                                 json.loads(l)["topic"] == t and
-                                 (json.loads(l)["stamp"] in (st, None)
-                                  if t.endswith("markers") else json.loads(l)["stamp"] == st),
-                                 FRAME_TIMEOUT, start)
+        for topic in ("/single/poses", "/light3dpose/poses", "/single/markers", "/light3dpose/markers"):
+            line = listener.wait(
+                lambda l, t=topic, st=stamp: (
+                    l.startswith("{")
+                    and json.loads(l)["topic"] == t
+                    and (
+                        json.loads(l)["stamp"] in (st, None)
+                        if t.endswith("markers")
+                        else json.loads(l)["stamp"] == st
+                    )
+                ),
+                FRAME_TIMEOUT,
+                start,
+            )
             assert line is not None, f"frame {i}: no {topic} for stamp {stamp}\n{dump()}"
             got[topic] = json.loads(line)
         answered[stamp] = got
@@ -392,20 +455,21 @@ def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tm
         if not len(single):
             continue
         from scipy.optimize import linear_sum_assignment
-        cost = np.array([[np.nanmean(np.linalg.norm(a - b, axis=1)) for b in split]
-                         for a in single])
+
+        cost = np.array([[np.nanmean(np.linalg.norm(a - b, axis=1)) for b in split] for a in single])
         rows, cols = linear_sum_assignment(np.nan_to_num(cost, nan=1e3))
         for r, c in zip(rows, cols):
             a, b = single[r], split[c]
             np.testing.assert_array_equal(np.isnan(a), np.isnan(b))
             err = np.linalg.norm(a - b, axis=1)
-            assert np.nanmax(err) < TOLERANCE, \
-                f"stamp {stamp}: person {r} off by {np.nanmax(err):.4f} m"
+            assert np.nanmax(err) < TOLERANCE, f"stamp {stamp}: person {r} off by {np.nanmax(err):.4f} m"
             worst = max(worst, float(np.nanmax(err)))
         compared += 1
         people.append(len(single))
-    print(f"split vs single: {compared} frames compared, people {people}, max joint distance "
-          f"{1e3 * worst:.3f} mm; bytes sent by the view hosts {sent}")
+    print(
+        f"split vs single: {compared} frames compared, people {people}, max joint distance "
+        f"{1e3 * worst:.3f} mm; bytes sent by the view hosts {sent}"
+    )
     assert compared >= 2, f"only {compared} frames with people to compare: {answered}"
     # The view hosts sent each frame's JPEG (~25 kB) and maps over their veth links.
     assert min(sent) > FRAMES * 30_000, f"bytes sent by the view hosts: {sent}"
@@ -417,11 +481,24 @@ def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tm
 # The nodes' own checks (one host, no namespaces needed)
 # ------------------------------------------------------------------------------------------------
 def test_view_node_needs_exactly_one_camera(ros_domain):
-    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain),
-               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    res = subprocess.run([sys.executable, "-m", "light3dpose_ros.cli", "view_node",
-                          "--calibration", str(CALIB), "--cameras", "00_12,00_13"],
-                         capture_output=True, text=True, cwd=REPO, env=env, timeout=120)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "light3dpose_ros.cli",
+            "view_node",
+            "--calibration",
+            str(CALIB),
+            "--cameras",
+            "00_12,00_13",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        env=env,
+        timeout=120,
+    )
     assert res.returncode == 2, res.stdout + res.stderr
     assert "parameter 'cameras' must name exactly one camera" in res.stdout
 
@@ -431,10 +508,10 @@ def _maps_pair(camera, h: int, stamp: int):
     from light3dpose_ros.mapcodec import MapCodec
     from light3dpose_ros.ros.mapmsg import view_maps_to_msgs
     from light3dpose_ros.types import ViewMaps
+
     w = 2 * h
     A = np.array([[camera.width / w, 0, 0], [0, camera.height / h, 0]])
-    maps = ViewMaps(camera, np.zeros((14, h, w), np.float32), np.zeros((13, 2, h, w), np.float32),
-                    A)
+    maps = ViewMaps(camera, np.zeros((14, h, w), np.float32), np.zeros((13, 2, h, w), np.float32), A)
     msg, info, _ = view_maps_to_msgs(maps, MapCodec(), stamp, camera.name)
     return msg, info
 
@@ -452,15 +529,41 @@ def test_fusion_node_rejects_bad_maps_and_goes_on(tmp_path, ros_domain):
     from sensor_msgs.msg import CameraInfo, CompressedImage
 
     from light3dpose_ros.calib.load import load_calibration
+
     domain = ros_domain
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-               PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))
+    env = dict(
+        os.environ,
+        ROS_DOMAIN_ID=str(domain),
+        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+        PYTHONUNBUFFERED="1",
+        PYTHONPATH=str(REPO),
+    )
     log = tmp_path / "fusion.log"
-    proc = subprocess.Popen([sys.executable, "-m", "light3dpose_ros.cli", "fusion_node",
-                             "--calibration", str(CALIB), "--cameras", ",".join(SPLIT_CAMERAS),
-                             "--model", "identity", "--ros-args", "-p", "warn_interval:=300.0",
-                             "-p", "tracking:=false", "-p", "stats_period:=0.5"],
-                            cwd=REPO, env=env, stdout=log.open("w"), stderr=subprocess.STDOUT)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "light3dpose_ros.cli",
+            "fusion_node",
+            "--calibration",
+            str(CALIB),
+            "--cameras",
+            ",".join(SPLIT_CAMERAS),
+            "--model",
+            "identity",
+            "--ros-args",
+            "-p",
+            "warn_interval:=300.0",
+            "-p",
+            "tracking:=false",
+            "-p",
+            "stats_period:=0.5",
+        ],
+        cwd=REPO,
+        env=env,
+        stdout=log.open("w"),
+        stderr=subprocess.STDOUT,
+    )
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node("fusion_test", context=ctx)
@@ -468,10 +571,13 @@ def test_fusion_node_rejects_bad_maps_and_goes_on(tmp_path, ros_domain):
     executor.add_node(node)
     try:
         cams = load_calibration(CALIB).cameras
-        pubs = {c: (node.create_publisher(CompressedImage, f"/cam_{c}/maps",
-                                          qos_profile_sensor_data),
-                    node.create_publisher(CameraInfo, f"/cam_{c}/maps_info",
-                                          qos_profile_sensor_data)) for c in SPLIT_CAMERAS}
+        pubs = {
+            c: (
+                node.create_publisher(CompressedImage, f"/cam_{c}/maps", qos_profile_sensor_data),
+                node.create_publisher(CameraInfo, f"/cam_{c}/maps_info", qos_profile_sensor_data),
+            )
+            for c in SPLIT_CAMERAS
+        }
         poses: list = []
         diags: list = []
         reliable = QoSProfile(depth=20, reliability=ReliabilityPolicy.RELIABLE)
@@ -494,34 +600,49 @@ def test_fusion_node_rejects_bad_maps_and_goes_on(tmp_path, ros_domain):
                 pubs[c][0].publish(msg)
             time.sleep(0.05)
 
-        spin_until(lambda: all(p.get_subscription_count() >= 1 for pair in pubs.values()
-                               for p in pair), STARTUP_TIMEOUT, "the fusion node's subscriptions")
+        spin_until(
+            lambda: all(p.get_subscription_count() >= 1 for pair in pubs.values() for p in pair),
+            STARTUP_TIMEOUT,
+            "the fusion node's subscriptions",
+        )
         time.sleep(1.0)
         a, b = (cams[c] for c in SPLIT_CAMERAS)
         base = 1_700_000_000_000_000_000
         msg, info = _maps_pair(a, 12, base)
         msg.data = b"\x89PNG not really"
-        send("00_12", msg, info)                                   # undecodable PNG
+        send("00_12", msg, info)  # undecodable PNG
         msg, info = _maps_pair(a, 12, base + 1)
-        info.r = list(info.r[:8]) + [7.0]
-        send("00_12", msg, info)                                   # unknown codec version
+        info.r = [*list(info.r[:8]), 7.0]
+        send("00_12", msg, info)  # unknown codec version
         msg, info = _maps_pair(a, 12, base + 2)
-        info.r = list(info.r[:6]) + [10.0] + list(info.r[7:])
-        send("00_12", msg, info)                                   # PNG size != maps_info size
-        send("00_12", *_maps_pair(a, 12, base + 10))               # mixed map sizes in a set
+        info.r = [*list(info.r[:6]), 10.0, *list(info.r[7:])]
+        send("00_12", msg, info)  # PNG size != maps_info size
+        send("00_12", *_maps_pair(a, 12, base + 10))  # mixed map sizes in a set
         send("00_13", *_maps_pair(b, 6, base + 10))
         good = base + 20
         send("00_12", *_maps_pair(a, 12, good))
         send("00_13", *_maps_pair(b, 12, good))
-        spin_until(lambda: any(p.header.stamp.nanosec == good % 1_000_000_000 and
-                               p.header.stamp.sec == good // 1_000_000_000 for p in poses),
-                   120, "the good set's PoseArray")
+        spin_until(
+            lambda: any(
+                p.header.stamp.nanosec == good % 1_000_000_000 and p.header.stamp.sec == good // 1_000_000_000
+                for p in poses
+            ),
+            120,
+            "the good set's PoseArray",
+        )
 
         def counters() -> dict[str, str]:
             return {kv.key: kv.value for kv in diags[-1].status[0].values} if diags else {}
-        spin_until(lambda: int(counters().get("rejected_maps", 0)) >= 3 and
-                   int(counters().get("rejected_maps_set", 0)) >= 1 and
-                   int(counters().get("sets_processed", 0)) >= 1, 30, "the counters")
+
+        spin_until(
+            lambda: (
+                int(counters().get("rejected_maps", 0)) >= 3
+                and int(counters().get("rejected_maps_set", 0)) >= 1
+                and int(counters().get("sets_processed", 0)) >= 1
+            ),
+            30,
+            "the counters",
+        )
     finally:
         proc.send_signal(signal.SIGINT)
         try:
@@ -563,8 +684,9 @@ def cameras_main(options: dict) -> None:
     w, h = SIZE
     out = {}
     for name in options["cameras"]:
-        image = cv2.resize(cv2.imread(str(DATA / name / f"{name}_{FRAME}.jpg")), (w, h),
-                           interpolation=cv2.INTER_AREA)
+        image = cv2.resize(
+            cv2.imread(str(DATA / name / f"{name}_{FRAME}.jpg")), (w, h), interpolation=cv2.INTER_AREA
+        )
         cam = calib.cameras[name]
         s = w / cam.width
         K = cam.K.copy()
@@ -572,17 +694,18 @@ def cameras_main(options: dict) -> None:
         K[0, 2], K[1, 2] = (cam.K[0, 2] + 0.5) * s - 0.5, (cam.K[1, 2] + 0.5) * s - 0.5
         image_topic, info_topic = camera_topics(name, compressed=True)
         make = rclpy_factory()
-        out[name] = (bgr_to_compressed(make, image, 0, name, "jpeg", 90),
-                     camera_to_info(make, cam.with_intrinsics(K, cam.dist, w, h), 0, name),
-                     node.create_publisher(CompressedImage, image_topic, qos_profile_sensor_data),
-                     node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data))
+        out[name] = (
+            bgr_to_compressed(make, image, 0, name, "jpeg", 90),
+            camera_to_info(make, cam.with_intrinsics(K, cam.dist, w, h), 0, name),
+            node.create_publisher(CompressedImage, image_topic, qos_profile_sensor_data),
+            node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data),
+        )
     print("READY", flush=True)
     for line in sys.stdin:
         cmd = line.split()
         if cmd[:1] == ["subscribers"]:  # how many subscribe to each image topic
             rclpy.spin_once(node, timeout_sec=0.05)
-            print("SUBSCRIBERS", min(o[2].get_subscription_count() for o in out.values()),
-                  flush=True)
+            print("SUBSCRIBERS", min(o[2].get_subscription_count() for o in out.values()), flush=True)
         elif cmd[:1] == ["frame"]:
             for image, info, image_pub, info_pub in out.values():
                 image.header.stamp = info.header.stamp = ns_to_stamp(int(cmd[1]), Time)
@@ -611,20 +734,39 @@ def listener_main(options: dict) -> None:
         return h.stamp.sec * 1_000_000_000 + h.stamp.nanosec
 
     def on_poses(topic: str, msg: PoseArray) -> None:
-        print(json_.dumps({"topic": topic, "stamp": stamp(msg.header), "frame": msg.header.frame_id,
-                           "poses": [[p.position.x, p.position.y, p.position.z]
-                                     for p in msg.poses]}), flush=True)
+        print(
+            json_.dumps(
+                {
+                    "topic": topic,
+                    "stamp": stamp(msg.header),
+                    "frame": msg.header.frame_id,
+                    "poses": [[p.position.x, p.position.y, p.position.z] for p in msg.poses],
+                }
+            ),
+            flush=True,
+        )
 
     def on_markers(topic: str, msg: MarkerArray) -> None:
         spheres = [m for m in msg.markers if m.type == 7]
-        print(json_.dumps({"topic": topic, "stamp": stamp(spheres[0].header) if spheres else None,
-                           "ns": sorted(m.ns for m in spheres)}), flush=True)
+        print(
+            json_.dumps(
+                {
+                    "topic": topic,
+                    "stamp": stamp(spheres[0].header) if spheres else None,
+                    "ns": sorted(m.ns for m in spheres),
+                }
+            ),
+            flush=True,
+        )
 
     for prefix in options["prefixes"]:
-        node.create_subscription(PoseArray, f"{prefix}/poses",
-                                 lambda m, t=f"{prefix}/poses": on_poses(t, m), qos)
-        node.create_subscription(MarkerArray, f"{prefix}/markers",
-                                 lambda m, t=f"{prefix}/markers": on_markers(t, m), qos)
+        node.create_subscription(
+            PoseArray, f"{prefix}/poses", lambda m, t=f"{prefix}/poses": on_poses(t, m), qos
+        )
+        node.create_subscription(
+            MarkerArray, f"{prefix}/markers", lambda m, t=f"{prefix}/markers": on_markers(t, m), qos
+        )
+
     def commands() -> None:  # "publishers TOPIC..." -> "PUBLISHERS <fewest of them>"
         for line in sys.stdin:
             cmd = line.split()
@@ -632,6 +774,7 @@ def listener_main(options: dict) -> None:
                 print("PUBLISHERS", min(node.count_publishers(t) for t in cmd[1:]), flush=True)
 
     import threading
+
     threading.Thread(target=commands, daemon=True).start()
     print("READY", flush=True)
     try:

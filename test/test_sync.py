@@ -1,5 +1,6 @@
 """The approximate-time synchronizer: message_filters semantics, tightest sets, partial sets,
 drop counters, callback outside the lock. Pure Python, no ROS graph."""
+
 from __future__ import annotations
 
 import itertools
@@ -64,7 +65,7 @@ def test_spread_equal_to_slop_is_rejected() -> None:
     out, cb = collector()
     sync = ApproximateTimeSynchronizer(["a", "b"], 5, 0.05, 0, cb)
     sync.add("a", 0, 0)
-    sync.add("b", 50_000_000, 1)   # exactly slop: message_filters requires < slop
+    sync.add("b", 50_000_000, 1)  # exactly slop: message_filters requires < slop
     assert out == []
     sync.add("b", 49_999_999, 2)
     assert len(out) == 1 and out[0].items["b"] == 2
@@ -90,8 +91,9 @@ def test_matches_an_exhaustive_product_search() -> None:
     sync = ApproximateTimeSynchronizer(names, 4, slop / S, 0, cb)
     emitted = 0
     for frame in range(60):
-        arrivals = [(n, frame * 100_000_000 + rng.randint(-30, 30) * 1_000_000) for n in names
-                    if rng.random() < 0.85]
+        arrivals = [
+            (n, frame * 100_000_000 + rng.randint(-30, 30) * 1_000_000) for n in names if rng.random() < 0.85
+        ]
         rng.shuffle(arrivals)
         for name, stamp in arrivals:
             before = sync.pending()
@@ -114,7 +116,7 @@ def test_min_cameras_goes_on_when_one_camera_stops() -> None:
     sync = ApproximateTimeSynchronizer(names, 10, 0.05, 4, cb, dead_after=0.5)
     rng = random.Random(3)
     for frame in range(20):
-        alive = names if frame < 5 else names[:4]      # cam4 stops after frame 4
+        alive = names if frame < 5 else names[:4]  # cam4 stops after frame 4
         for name in rng.sample(alive, len(alive)):
             sync.add(name, frame * S // 5 + rng.randint(-10, 10) * 1_000_000, frame)
     frames = [set(s.items.values()) for s in out]
@@ -134,12 +136,12 @@ def test_partial_set_waits_for_a_slow_camera() -> None:
     sync = ApproximateTimeSynchronizer(["a", "b", "c"], 10, 0.05, 2, cb)
     sync.add("a", 0, "a0")
     sync.add("b", 1_000_000, "b0")
-    assert out == []                    # c may still come
+    assert out == []  # c may still come
     sync.add("c", 2_000_000, "c0")
     assert len(out) == 1 and out[0].complete
     sync.add("a", S, "a1")
     sync.add("b", S, "b1")
-    assert out[-1].complete             # c0 came just before, c is alive: wait...
+    assert out[-1].complete  # c0 came just before, c is alive: wait...
     sync.add("a", S + 60_000_000, "a2")  # ...a moved past the window, c has not
     assert len(out) == 1
     sync.add("c", S + 200_000_000, "c2")  # c moved past: the a1/b1 set can no longer complete
@@ -148,24 +150,28 @@ def test_partial_set_waits_for_a_slow_camera() -> None:
 
 def test_drop_reasons_are_counted() -> None:
     out, cb = collector()
-    sync = ApproximateTimeSynchronizer(["a", "b"], 2, 0.01, 0, cb)   # complete sets only
-    sync.add("zz", 0, None)                      # unknown camera
+    sync = ApproximateTimeSynchronizer(["a", "b"], 2, 0.01, 0, cb)  # complete sets only
+    sync.add("zz", 0, None)  # unknown camera
     sync.add("a", 0, 1)
-    sync.add("a", 0, 2)                          # duplicate stamp replaces
+    sync.add("a", 0, 2)  # duplicate stamp replaces
     sync.add("a", S, 3)
-    sync.add("a", 2 * S, 4)                      # pushes stamp 0 out of the full queue
+    sync.add("a", 2 * S, 4)  # pushes stamp 0 out of the full queue
     stats = sync.stats()
-    assert (stats["drop_unknown_camera"], stats["drop_duplicate"],
-            stats["drop_queue_overflow"], stats["drop_unmatched"]) == (1, 1, 1, 0)
+    assert (
+        stats["drop_unknown_camera"],
+        stats["drop_duplicate"],
+        stats["drop_queue_overflow"],
+        stats["drop_unmatched"],
+    ) == (1, 1, 1, 0)
     sync.add("b", S, 5)
     assert len(out) == 1 and out[0].items == {"a": 3, "b": 5}
 
     out, cb = collector()
     sync = ApproximateTimeSynchronizer(["a", "b", "c"], 5, 0.01, 2, cb)  # partial sets allowed
     sync.add("a", 0, 1)
-    sync.add("b", S, 2)                          # a's stamp 0 can no longer get a partner
+    sync.add("b", S, 2)  # a's stamp 0 can no longer get a partner
     assert sync.stats()["drop_unmatched"] == 1 and out == []
-    sync.flush()                                 # b alone is below min_cameras
+    sync.flush()  # b alone is below min_cameras
     assert sync.stats()["drop_unmatched"] == 2 and sync.stats()["queued"] == 0
 
 
@@ -174,7 +180,7 @@ def test_flush_emits_pending_partial_sets() -> None:
     sync = ApproximateTimeSynchronizer(["a", "b", "c"], 5, 0.05, 2, cb)
     sync.add("a", 0, 0)
     sync.add("b", 0, 0)
-    assert out == []                             # c is alive (counted as heard at start)
+    assert out == []  # c is alive (counted as heard at start)
     sync.flush()
     assert len(out) == 1 and out[0].missing == ("c",)
 
@@ -185,14 +191,15 @@ def test_callback_runs_outside_the_lock() -> None:
     seen_stats: list[dict] = []
 
     def callback(s: SyncSet) -> None:
-        seen_stats.append(sync.stats())          # would deadlock under a non-reentrant lock
+        seen_stats.append(sync.stats())  # would deadlock under a non-reentrant lock
         out.append(s)
         if len(out) == 1:
             sync.add("a", 5 * S, "nested")
 
     sync = ApproximateTimeSynchronizer(["a", "b"], 5, 0.05, 0, callback)
-    worker = threading.Thread(target=lambda: (sync.add("a", 0, 0), sync.add("b", 0, 0),
-                                              sync.add("b", 5 * S, 1)), daemon=True)
+    worker = threading.Thread(
+        target=lambda: (sync.add("a", 0, 0), sync.add("b", 0, 0), sync.add("b", 5 * S, 1)), daemon=True
+    )
     worker.start()
     worker.join(timeout=5)
     assert not worker.is_alive(), "synchronizer deadlocked: callback ran under its lock"

@@ -1,4 +1,5 @@
 """Synthetic data: procedural poses, rigs, the map renderer and training scenes."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -27,16 +28,16 @@ def test_poses_have_human_proportions_and_stand_on_the_floor(action: str) -> Non
         h = rng.uniform(1.5, 2.0)
         j = sample_pose(rng, action, h)
         assert j.shape == (14, 3) and np.all(np.isfinite(j))
-        assert -0.01 < j[:, 2].min() < 0.2                       # touches the floor, not below
-        assert j[1, 2] < h                                       # nose below the body height
+        assert -0.01 < j[:, 2].min() < 0.2  # touches the floor, not below
+        assert j[1, 2] < h  # nose below the body height
         thigh = np.linalg.norm(j[9] - j[8]), np.linalg.norm(j[12] - j[11])
         upper_arm = np.linalg.norm(j[3] - j[2])
         assert all(0.22 * h < t < 0.27 * h for t in thigh)
         assert 0.15 * h < upper_arm < 0.19 * h
         if action == "standing":
-            assert 0.78 * h < j[0, 2] < 0.88 * h                 # neck height
+            assert 0.78 * h < j[0, 2] < 0.88 * h  # neck height
         if action in ("sitting", "crouching"):
-            assert j[0, 2] < 0.75 * h                            # lower than when standing
+            assert j[0, 2] < 0.75 * h  # lower than when standing
 
 
 def test_scene_people_do_not_interpenetrate() -> None:
@@ -68,8 +69,7 @@ def test_rotating_rig_and_people_together_changes_no_pixel() -> None:
     piv = np.array([0.5, 0.2, 0.0])
     rotated = rotate_rig_z(rig, a, piv[:2])
     for c, r in zip(rig, rotated):
-        np.testing.assert_allclose(c.project(pose)[0], r.project((pose - piv) @ Rz.T + piv)[0],
-                                   atol=1e-6)
+        np.testing.assert_allclose(c.project(pose)[0], r.project((pose - piv) @ Rz.T + piv)[0], atol=1e-6)
 
 
 def test_panoptic_hd_rigs_are_read_from_the_shared_data() -> None:
@@ -87,8 +87,9 @@ def test_synthetic_letterbox_is_the_2d_stages_at_the_exact_scale() -> None:
     assert shape == (46, 82)
     np.testing.assert_array_equal(A, letterbox_affine((1312, 736))[1])
     np.testing.assert_array_equal(A, [[16.0, 0.0, 7.5], [0.0, 16.0, 7.5]])
-    np.testing.assert_allclose(letterbox_map_to_image(1080, 1920)[0],
-                               letterbox_affine((1080, 1920))[1], rtol=1e-12)
+    np.testing.assert_allclose(
+        letterbox_map_to_image(1080, 1920)[0], letterbox_affine((1080, 1920))[1], rtol=1e-12
+    )
     for size in ((1920, 1080), (640, 480)):
         A, _ = letterbox_map_to_image(*size)
         B = letterbox_affine(size)[1]
@@ -98,7 +99,7 @@ def test_synthetic_letterbox_is_the_2d_stages_at_the_exact_scale() -> None:
 def test_render_maps_peaks_and_paf_directions() -> None:
     uv = np.full((1, 14, 2), np.nan)
     peaks = np.zeros((1, 14))
-    uv[0, 0], uv[0, 2] = (20.3, 10.6), (30.0, 10.6)           # neck -> r_shoulder along +x
+    uv[0, 0], uv[0, 2] = (20.3, 10.6), (30.0, 10.6)  # neck -> r_shoulder along +x
     peaks[0, [0, 2]] = 0.7
     heat, paf = render_maps(uv, peaks, (46, 82))
     assert heat.shape == (14, 46, 82) and paf.shape == (13, 2, 46, 82)
@@ -106,7 +107,7 @@ def test_render_maps_peaks_and_paf_directions() -> None:
     assert 0.6 < heat[0].max() <= 0.7 and heat[1].max() == 0.0
     limb = CMU14_LIMBS.index((0, 2))
     mid = paf[limb, :, 11, 25]
-    assert mid[0] > 0.7 and abs(mid[1]) < 1e-6                 # points from neck to shoulder
+    assert mid[0] > 0.7 and abs(mid[1]) < 1e-6  # points from neck to shoulder
     assert np.abs(paf[[k for k in range(13) if k != limb]]).max() == 0.0
 
 
@@ -115,11 +116,11 @@ def test_render_view_puts_joints_where_the_camera_sees_them() -> None:
     cam = random_rig(rng, 1)[0]
     pose = sample_pose(rng, "standing")
     pose[:, :2] += -pose[[8, 11], :2].mean(0)
-    heat, paf, A = render_view(rng, cam, pose, CLEAN)
+    heat, _paf, A = render_view(rng, cam, pose, CLEAN)
     uv, front = cam.project(pose)
     m = image_to_map(uv, A)
     for j in (0, 1, 8):
-        if front[j] and cam.in_image(uv[j:j + 1])[0]:
+        if front[j] and cam.in_image(uv[j : j + 1])[0]:
             u, v = np.round(m[j]).astype(int)
             assert heat[j, v, u] > 0.5 * PEAK_MEDIAN[j]
 

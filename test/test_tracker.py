@@ -1,4 +1,5 @@
 """Tracker: stable ids, birth/death by stamps, gap filling, smoothing, determinism."""
+
 from __future__ import annotations
 
 import ast
@@ -16,14 +17,29 @@ from light3dpose_ros.types import Skeleton3D
 FPS = 10
 STEP_NS = 1_000_000_000 // FPS
 # A rough standing person (CMU14 order), feet at z=0, facing +x; the offsets are all we need.
-TEMPLATE = np.array([
-    [0, 0, 1.50], [0.05, 0, 1.65], [0, -0.18, 1.45], [0, -0.22, 1.18], [0, -0.24, 0.92],
-    [0, 0.18, 1.45], [0, 0.22, 1.18], [0, 0.24, 0.92], [0, -0.10, 0.95], [0, -0.11, 0.50],
-    [0, -0.12, 0.08], [0, 0.10, 0.95], [0, 0.11, 0.50], [0, 0.12, 0.08]])
+TEMPLATE = np.array(
+    [
+        [0, 0, 1.50],
+        [0.05, 0, 1.65],
+        [0, -0.18, 1.45],
+        [0, -0.22, 1.18],
+        [0, -0.24, 0.92],
+        [0, 0.18, 1.45],
+        [0, 0.22, 1.18],
+        [0, 0.24, 0.92],
+        [0, -0.10, 0.95],
+        [0, -0.11, 0.50],
+        [0, -0.12, 0.08],
+        [0, 0.10, 0.95],
+        [0, 0.11, 0.50],
+        [0, 0.12, 0.08],
+    ]
+)
 
 
-def person(x: float, y: float, noise: float = 0.0, rng: np.random.Generator | None = None,
-           drop: tuple[int, ...] = ()) -> Skeleton3D:
+def person(
+    x: float, y: float, noise: float = 0.0, rng: np.random.Generator | None = None, drop: tuple[int, ...] = ()
+) -> Skeleton3D:
     joints = TEMPLATE + np.array([x, y, 0.0])
     if noise:
         joints = joints + (rng or np.random.default_rng(0)).normal(0, noise, joints.shape)
@@ -64,7 +80,7 @@ def test_two_walkers_keep_their_ids_through_shuffled_order():
     sides = ids_by_side(out)
     assert len(sides["north"]) == 1 and len(sides["south"]) == 1
     assert sides["north"] != sides["south"]
-    assert all(len(frame) == 2 for frame in out[1:])      # birth after 2 frames, then always 2
+    assert all(len(frame) == 2 for frame in out[1:])  # birth after 2 frames, then always 2
     assert out[0] == []
 
 
@@ -73,7 +89,7 @@ def test_birth_needs_consecutive_frames_and_false_positive_never_gets_an_id():
     out = []
     for k in range(6):
         frame = [person(0, 0)]
-        if k % 2 == 0:      # a ghost far away, every other frame: never 3 in a row
+        if k % 2 == 0:  # a ghost far away, every other frame: never 3 in a row
             frame.append(person(3.0, 3.0))
         out.append(tracker.update(frame, k * STEP_NS))
     assert [len(f) for f in out] == [0, 0, 1, 1, 1, 1]
@@ -86,11 +102,11 @@ def test_short_occlusion_keeps_id_long_one_gives_new_id_never_reused():
     ids = []
     for k in range(30):
         t = k / FPS
-        visible = not (5 <= k < 9) and not (15 <= k < 22)   # gap of 4 frames, then of 7
+        visible = not (5 <= k < 9) and not (15 <= k < 22)  # gap of 4 frames, then of 7
         frame = [person(-1 + 0.5 * t, 0)] if visible else []
         ids.append([s.id for s in tracker.update(frame, k * STEP_NS)])
-    assert ids[4] == [0] and ids[9] == [0]           # 4 missed frames <= 5: same id
-    assert ids[22] == [] and ids[23] == [1]          # 7 missed: died, re-born with a new id
+    assert ids[4] == [0] and ids[9] == [0]  # 4 missed frames <= 5: same id
+    assert ids[22] == [] and ids[23] == [1]  # 7 missed: died, re-born with a new id
     assert all(i in (0, 1) for f in ids for i in f)
 
 
@@ -98,7 +114,7 @@ def test_death_by_stamp_time_even_with_few_frames():
     tracker = Tracker(TrackerConfig(max_missed_frames=100, max_missed_seconds=0.5))
     for k in range(3):
         tracker.update([person(0, 0)], k * STEP_NS)
-    late = 2 * STEP_NS + 600_000_000                  # 0.6 s later, one frame later
+    late = 2 * STEP_NS + 600_000_000  # 0.6 s later, one frame later
     assert tracker.update([person(0, 0)], late) == []  # the old track is dead: a new tentative one
     assert [s.id for s in tracker.update([person(0, 0)], late + STEP_NS)] == [1]
 
@@ -107,8 +123,8 @@ def test_gate_rejects_far_detections():
     tracker = Tracker(TrackerConfig(gate=0.5))
     for k in range(3):
         tracker.update([person(0, 0)], k * STEP_NS)
-    out = tracker.update([person(1.0, 0)], 3 * STEP_NS)   # 1 m jump: not the same person
-    assert [s.id for s in out] == [0] and out[0].extra["coasted"]   # track 0 only predicted
+    out = tracker.update([person(1.0, 0)], 3 * STEP_NS)  # 1 m jump: not the same person
+    assert [s.id for s in out] == [0] and out[0].extra["coasted"]  # track 0 only predicted
     assert abs(out[0].joints[0, 0]) < 0.05
     out = tracker.update([person(1.0, 0)], 4 * STEP_NS)
     assert [s.id for s in out] == [0, 1] and not out[1].extra.get("coasted")
@@ -123,7 +139,7 @@ def test_missed_detection_is_coasted_briefly_then_dropped():
     assert [len(f) for f in coast] == [1, 1, 0, 0]
     first, second = coast[0][0], coast[1][0]
     assert first.id == 0 and first.extra["coasted"]
-    assert abs(first.joints[0, 0] - (-1 + 0.72)) < 0.05       # predicted along the walk
+    assert abs(first.joints[0, 0] - (-1 + 0.72)) < 0.05  # predicted along the walk
     assert second.score < first.score and np.all(second.joint_scores < first.joint_scores)
     assert [s.id for s in tracker.update([person(-1 + 1.2, 0)], 10 * STEP_NS)] == [0]
     off = Tracker(TrackerConfig(coast_frames=0))
@@ -184,10 +200,9 @@ def test_smoothing_reduces_noise_and_does_not_lag_a_steady_walk():
         return float(np.linalg.norm(a[2:] - 2 * a[1:-1] + a[:-2], axis=-1).mean())
 
     assert acc(smooth) < 0.5 * acc(raw)
-    bias = (smooth - truth)[..., 0].mean()           # along the walking direction
-    assert abs(bias) < 0.25 * speed / FPS             # well under one frame of lag
-    assert np.linalg.norm(smooth - truth, axis=-1).mean() < np.linalg.norm(raw - truth,
-                                                                           axis=-1).mean()
+    bias = (smooth - truth)[..., 0].mean()  # along the walking direction
+    assert abs(bias) < 0.25 * speed / FPS  # well under one frame of lag
+    assert np.linalg.norm(smooth - truth, axis=-1).mean() < np.linalg.norm(raw - truth, axis=-1).mean()
     # plain One Euro (no body-velocity prediction) trails the walker by much more
     plain_t, plain = Tracker(TrackerConfig(predict=False)), []
     rng = np.random.default_rng(3)
@@ -212,8 +227,8 @@ def test_same_input_twice_gives_identical_ids_and_joints():
     seq = walk_sequence(frames=30, seed=7)
     a = run(Tracker(TrackerConfig()), seq)
     tracker = Tracker(TrackerConfig())
-    run(tracker, walk_sequence(frames=12, seed=9))      # some other run first...
-    tracker.reset()                                    # ...then a fresh run on the same object
+    run(tracker, walk_sequence(frames=12, seed=9))  # some other run first...
+    tracker.reset()  # ...then a fresh run on the same object
     for b in (run(Tracker(TrackerConfig()), seq), run(tracker, seq)):
         assert [[s.id for s in f] for f in a] == [[s.id for s in f] for f in b]
         for fa, fb in zip(a, b):
@@ -226,7 +241,7 @@ def test_stamp_going_back_resets_with_warning_and_ids_are_not_reused(caplog):
     tracker = Tracker(TrackerConfig())
     first = run(tracker, seq)
     with caplog.at_level(logging.WARNING, logger="light3dpose_ros.tracker"):
-        second = run(tracker, seq)                      # the bag loops: stamps start over
+        second = run(tracker, seq)  # the bag loops: stamps start over
     assert any("went back" in r.message for r in caplog.records)
     assert tracker.stamp_resets == 1
     old = {s.id for f in first for s in f}
@@ -262,25 +277,32 @@ def test_bad_config_is_rejected():
 def test_tracker_imports_no_ros():
     src = Path(__file__).resolve().parents[1] / "light3dpose_ros" / "tracker.py"
     tree = ast.parse(src.read_text())
-    names = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import)
-             for a in n.names}
-    names |= {n.module.split(".")[0] for n in ast.walk(tree)
-              if isinstance(n, ast.ImportFrom) and n.module}
+    names = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+    names |= {n.module.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
     assert not names & {"rclpy", "sensor_msgs", "geometry_msgs", "visualization_msgs"}
 
 
 # -- the tracking benchmark (eval/tracking/) -------------------------------------------------------
 
+
 def _seq_two_people(frames: int):
     from light3dpose_ros.eval.tracking.scenes import Sequence
-    gt = np.array([[TEMPLATE + [0.3 * k, -1.0, 0], TEMPLATE + [0.3 * k, 1.0, 0]]
-                   for k in range(frames)])
-    return Sequence("hand", np.arange(frames, dtype=np.int64) * STEP_NS, gt,
-                    np.ones((frames, 2), dtype=bool), [[] for _ in range(frames)], 2.0, "")
+
+    gt = np.array([[[*TEMPLATE, 0.3 * k, -1.0, 0], [*TEMPLATE, 0.3 * k, 1.0, 0]] for k in range(frames)])
+    return Sequence(
+        "hand",
+        np.arange(frames, dtype=np.int64) * STEP_NS,
+        gt,
+        np.ones((frames, 2), dtype=bool),
+        [[] for _ in range(frames)],
+        2.0,
+        "",
+    )
 
 
 def test_clear_mot_counts_switches_misses_false_positives_and_idf1():
     from light3dpose_ros.eval.tracking.metrics import clear_mot
+
     seq = _seq_two_people(8)
 
     def out(k: int, pid: int, p: int) -> Skeleton3D:
@@ -290,13 +312,14 @@ def test_clear_mot_counts_switches_misses_false_positives_and_idf1():
     for k in range(8):
         if k < 4:
             frame = [out(k, 0, 0), out(k, 1, 1)]
-        else:                                          # ids swapped from frame 4 on
+        else:  # ids swapped from frame 4 on
             frame = [out(k, 1, 0), out(k, 0, 1)]
         if k == 2:
-            frame = [out(k, 0, 0)]                     # person 1 missed once: FN + a fragment
+            frame = [out(k, 0, 0)]  # person 1 missed once: FN + a fragment
         if k == 6:
-            frame.append(Skeleton3D(joints=TEMPLATE + [9, 9, 0], joint_scores=np.ones(14),
-                                    score=0.3, id=7))   # a false positive far away
+            frame.append(
+                Skeleton3D(joints=[*TEMPLATE, 9, 9, 0], joint_scores=np.ones(14), score=0.3, id=7)
+            )  # a false positive far away
         outputs.append(frame)
     m = clear_mot(seq, outputs, gap_frames=5)
     assert (m.gt, m.fn, m.fp, m.idsw, m.frag) == (16, 1, 1, 2, 1)
@@ -309,15 +332,15 @@ def test_clear_mot_counts_switches_misses_false_positives_and_idf1():
 
 def test_benchmark_meets_the_goals_on_separated_walkers():
     from light3dpose_ros.eval.tracking.benchmark import evaluate
-    reports = evaluate(TrackerConfig(), fps=15, seed=0,
-                       select=lambda sc: sc.name in ("walk", "occlusion"))
+
+    reports = evaluate(TrackerConfig(), fps=15, seed=0, select=lambda sc: sc.name in ("walk", "occlusion"))
     assert [r.seq.name for r in reports] == ["walk", "occlusion"]
     for r in reports:
         assert r.seq.min_separation > 0.5
         assert r.mot.idsw == 0 and r.mot.mota > 0.9
         assert r.raw.jitter > 2 * r.smooth.jitter
         assert abs(r.smooth.lag) <= 1.0 and abs(r.raw.lag) <= 0.2
-    assert reports[1].mot.frag <= 1                     # the 4-frame occlusion keeps its id
+    assert reports[1].mot.frag <= 1  # the 4-frame occlusion keeps its id
 
 
 def test_tracking_eval_command_prints_tables_and_writes_the_plot(tmp_path, capsys):
@@ -326,11 +349,11 @@ def test_tracking_eval_command_prints_tables_and_writes_the_plot(tmp_path, capsy
     import cv2
 
     from light3dpose_ros.eval.tracking.command import add_tracking_arguments, run_tracking_eval
+
     parser = argparse.ArgumentParser()
     add_tracking_arguments(parser)
     plot = tmp_path / "track.png"
-    args = parser.parse_args(["--tracking-fps", "8", "--tracking-sweep", "",
-                              "--tracking-plot", str(plot)])
+    args = parser.parse_args(["--tracking-fps", "8", "--tracking-sweep", "", "--tracking-plot", str(plot)])
     rc = run_tracking_eval(args)
     text = capsys.readouterr().out
     for word in ("MOTA", "IDF1", "IDSW", "FRAG", "jitter raw", "lag", "leave_reenter"):

@@ -1,4 +1,5 @@
 """Training: a few CPU steps lower the loss; checkpoints carry their config and resume."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,8 +20,7 @@ def test_a_few_steps_lower_the_loss() -> None:
     torch.manual_seed(0)
     rng = np.random.default_rng(0)
     crop = GridConfig((8, 8, 8), 0.15, (0.0, 0.0, 1.2))
-    x, target, stats = make_batch(rng, SceneConfig(views=(2, 3), people=(1, 2)), crop, "paf3d",
-                                  2, 0.15, 0.15)
+    x, target, stats = make_batch(rng, SceneConfig(views=(2, 3), people=(1, 2)), crop, "paf3d", 2, 0.15, 0.15)
     assert x.shape == (2, 53, 8, 8, 8) and target.shape == (2, 53, 8, 8, 8)
     assert stats["people_in_crop"] >= 1
     net = VolumetricNet(VolumetricConfig(v2v_width=8))
@@ -42,15 +42,38 @@ def test_step_decay_follows_the_paper_ratio() -> None:
 
 def test_train_command_writes_a_resumable_checkpoint_with_its_config(tmp_path) -> None:
     out = tmp_path / "run"
-    common = ["train", "--out", str(out), "--batch-size", "1", "--crop", "8", "8", "8",
-              "--v2v-width", "4", "--views", "1", "2", "--people", "1", "2", "--workers", "0",
-              "--no-progress", "--log-every", "1", "--precision", "fp32"]
-    assert main(common + ["--steps", "2"]) == 0
-    net, cfg, extra = load_checkpoint(out / "last.pt")
+    common = [
+        "train",
+        "--out",
+        str(out),
+        "--batch-size",
+        "1",
+        "--crop",
+        "8",
+        "8",
+        "8",
+        "--v2v-width",
+        "4",
+        "--views",
+        "1",
+        "2",
+        "--people",
+        "1",
+        "2",
+        "--workers",
+        "0",
+        "--no-progress",
+        "--log-every",
+        "1",
+        "--precision",
+        "fp32",
+    ]
+    assert main([*common, "--steps", "2"]) == 0
+    _net, cfg, extra = load_checkpoint(out / "last.pt")
     assert cfg.v2v_width == 4 and tuple(cfg.grid.shape) == (32, 32, 16)
     assert extra["step"] == 2 and extra["train"]["crop"] == [8, 8, 8]
     assert len(extra["history"]) == 2
-    assert main(common + ["--steps", "3", "--resume"]) == 0
+    assert main([*common, "--steps", "3", "--resume"]) == 0
     _, _, extra = load_checkpoint(out / "last.pt")
     assert extra["step"] == 3
     assert main(["train", "--out", str(tmp_path / "none"), "--resume", "--no-progress"]) == 2
@@ -62,14 +85,44 @@ def test_sigterm_ends_a_run_with_a_checkpoint_at_the_step_reached(tmp_path) -> N
     import signal
     import subprocess
     import sys
+
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "light3dpose_ros.cli", "train", "--out", str(out),
-           "--batch-size", "1", "--crop", "8", "8", "8", "--v2v-width", "4", "--views", "1", "2",
-           "--people", "1", "2", "--workers", "0", "--no-progress", "--log-every", "1",
-           "--precision", "fp32", "--steps", "100000", "--checkpoint-minutes", "60"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "light3dpose_ros.cli",
+        "train",
+        "--out",
+        str(out),
+        "--batch-size",
+        "1",
+        "--crop",
+        "8",
+        "8",
+        "8",
+        "--v2v-width",
+        "4",
+        "--views",
+        "1",
+        "2",
+        "--people",
+        "1",
+        "2",
+        "--workers",
+        "0",
+        "--no-progress",
+        "--log-every",
+        "1",
+        "--precision",
+        "fp32",
+        "--steps",
+        "100000",
+        "--checkpoint-minutes",
+        "60",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     lines = []
-    for line in proc.stdout:                                           # wait for step 2
+    for line in proc.stdout:  # wait for step 2
         lines.append(line)
         if line.startswith('train: {"step": 2,'):
             proc.send_signal(signal.SIGTERM)

@@ -2,6 +2,7 @@
 the same frames; the TRC, C3D, JSONL, MCAP and overlay read back; `--offset` on a camera whose
 frames are delayed by 0.2 s; the writers on their own; one-line errors. The real synchronizer and
 Estimator run (CPU)."""
+
 from __future__ import annotations
 
 import json
@@ -24,7 +25,7 @@ from light3dpose_ros.standalone.outputs import OutputOptions, Outputs
 from light3dpose_ros.standalone.video import synced_sets
 from light3dpose_ros.types import Skeleton3D
 
-DELAYED = "00_12"            # this camera's video starts 0.2 s (one frame) before the others
+DELAYED = "00_12"  # this camera's video starts 0.2 s (one frame) before the others
 
 
 @pytest.fixture(scope="module")
@@ -42,8 +43,7 @@ def lossless_videos(tmp_path_factory, demo_dir) -> Path:
     """The same as `videos`, lossless (.mkv)."""
     d = tmp_path_factory.mktemp("lossless")
     for cam in DEMO_CAMERAS:
-        write_video(d / f"{cam}.mkv", demo_frames(demo_dir, cam), lead=int(cam == DELAYED),
-                    lossless=True)
+        write_video(d / f"{cam}.mkv", demo_frames(demo_dir, cam), lead=int(cam == DELAYED), lossless=True)
     return d
 
 
@@ -51,6 +51,7 @@ def _replay_people(path: Path) -> list[list[np.ndarray]]:
     """Per set of a replay MCAP: each person's (14, 3) joints."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
+
     out = []
     with path.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
@@ -64,16 +65,33 @@ def _jsonl_people(path: Path) -> list[tuple[int, dict[int, np.ndarray]]]:
     out = []
     for line in path.read_text().splitlines():
         rec = json.loads(line)
-        out.append((rec["stamp_ns"], {p["id"]: np.array([j[:3] if j else [np.nan] * 3
-                                                         for j in p["joints"]])
-                                      for p in rec["people"]}))
+        out.append(
+            (
+                rec["stamp_ns"],
+                {
+                    p["id"]: np.array([j[:3] if j else [np.nan] * 3 for j in p["joints"]])
+                    for p in rec["people"]
+                },
+            )
+        )
     return out
 
 
 def _video(demo_dir: Path, videos: Path, out: Path, *outputs: str) -> None:
-    rc = main(["video", "--calibration", str(demo_dir / "camera_parameters.json"),
-               "--videos", str(videos), "--offset", f"{DELAYED}=-0.2", "--no-track",
-               "--no-progress", *[a.replace("OUT", str(out)) for a in outputs]])
+    rc = main(
+        [
+            "video",
+            "--calibration",
+            str(demo_dir / "camera_parameters.json"),
+            "--videos",
+            str(videos),
+            "--offset",
+            f"{DELAYED}=-0.2",
+            "--no-track",
+            "--no-progress",
+            *[a.replace("OUT", str(out)) for a in outputs],
+        ]
+    )
     assert rc == 0
 
 
@@ -85,19 +103,38 @@ def runs(tmp_path_factory, demo_dir, lossless_videos):
         pytest.skip("no shipped volumetric model: nobody to compare")
     tmp = tmp_path_factory.mktemp("video_run")
     calib = load_calibration(demo_dir / "camera_parameters.json")
-    bag_calib, _ = make_bag(demo_dir, tmp / "bag", calib, list(DEMO_CAMERAS),
-                            BagOptions(scale=0.5, max_frames=FRAMES, compressed=False))
+    bag_calib, _ = make_bag(
+        demo_dir,
+        tmp / "bag",
+        calib,
+        list(DEMO_CAMERAS),
+        BagOptions(scale=0.5, max_frames=FRAMES, compressed=False),
+    )
     cfg = Config()
-    cfg.estimator.tracker.enabled = False            # the demo frames are unrelated moments
+    cfg.estimator.tracker.enabled = False  # the demo frames are unrelated moments
     replay(tmp / "bag", tmp / "replay.mcap", bag_calib, cfg, ReplayOptions(progress=False))
-    _video(demo_dir, lossless_videos, tmp / "out", "-o", "OUT/res.mcap", "--include-images",
-           "--jsonl", "OUT/res.jsonl", "--trc", "OUT/res.trc", "--c3d", "OUT/res.c3d",
-           "--overlay", "OUT/sheets.mp4")
+    _video(
+        demo_dir,
+        lossless_videos,
+        tmp / "out",
+        "-o",
+        "OUT/res.mcap",
+        "--include-images",
+        "--jsonl",
+        "OUT/res.jsonl",
+        "--trc",
+        "OUT/res.trc",
+        "--c3d",
+        "OUT/res.c3d",
+        "--overlay",
+        "OUT/sheets.mp4",
+    )
     return _replay_people(tmp / "replay.mcap"), tmp / "out"
 
 
-def _matched(video: list[tuple[int, dict[int, np.ndarray]]],
-             replayed: list[list[np.ndarray]]) -> list[np.ndarray]:
+def _matched(
+    video: list[tuple[int, dict[int, np.ndarray]]], replayed: list[list[np.ndarray]]
+) -> list[np.ndarray]:
     """Per person of the video run: its joints' distances (m) to the nearest replay person,
     over the joints both found."""
     out = []
@@ -128,7 +165,7 @@ def test_h264_video_within_2_cm_but_for_ambiguous_joints(runs, demo_dir, videos,
     replayed, _ = runs
     _video(demo_dir, videos, tmp_path, "--jsonl", "OUT/h264.jsonl", "--duration", "0.3")
     video = _jsonl_people(tmp_path / "h264.jsonl")
-    assert [s for s, _ in video] == [0, 200_000_000]          # --duration 0.3: two sets
+    assert [s for s, _ in video] == [0, 200_000_000]  # --duration 0.3: two sets
     replayed = replayed[:2]
     assert [len(p) for _, p in video] == [len(p) for p in replayed]
     d = np.concatenate(_matched(video, replayed))
@@ -153,19 +190,27 @@ def test_trc_per_person_read_back(runs):
     for pid in ids:
         first, head, names, values, times = _read_trc(out / f"res_P{pid}.trc")
         assert first == ["PathFileType", "4", "(X/Y/Z)", f"res_P{pid}.trc"]
-        assert head == {"DataRate": "5", "CameraRate": "5", "NumFrames": str(FRAMES),
-                        "NumMarkers": "14", "Units": "m", "OrigDataRate": "5",
-                        "OrigDataStartFrame": "1", "OrigNumFrames": str(FRAMES)}
+        assert head == {
+            "DataRate": "5",
+            "CameraRate": "5",
+            "NumFrames": str(FRAMES),
+            "NumMarkers": "14",
+            "Units": "m",
+            "OrigDataRate": "5",
+            "OrigDataStartFrame": "1",
+            "OrigNumFrames": str(FRAMES),
+        }
         assert names == list(CMU14_JOINTS)
         assert times == pytest.approx([k / RATE for k in range(FRAMES)])
         for row, (_, people) in zip(values, video):
-            want = people[pid][:, [1, 2, 0]].ravel()        # OpenSim: Y up
-            np.testing.assert_allclose(row, want, atol=1e-6)   # NaN where missing, both
+            want = people[pid][:, [1, 2, 0]].ravel()  # OpenSim: Y up
+            np.testing.assert_allclose(row, want, atol=1e-6)  # NaN where missing, both
 
 
 @pytest.mark.slow
 def test_c3d_read_back_with_ezc3d(runs):
     import ezc3d
+
     _, out = runs
     video = _jsonl_people(out / "res.jsonl")
     ids = sorted({pid for _, people in video for pid in people})
@@ -178,32 +223,35 @@ def test_c3d_read_back_with_ezc3d(runs):
     assert points.shape == (4, 14 * len(ids), FRAMES)
     for f, (_, people) in enumerate(video):
         for k, pid in enumerate(ids):
-            got = points[:3, 14 * k:14 * (k + 1), f].T
-            np.testing.assert_allclose(got, people[pid], atol=1e-6)   # float32 in the file
+            got = points[:3, 14 * k : 14 * (k + 1), f].T
+            np.testing.assert_allclose(got, people[pid], atol=1e-6)  # float32 in the file
 
 
 @pytest.mark.slow
 def test_mcap_and_overlay_hold_every_set(runs):
     from mcap.reader import make_reader
+
     _, out = runs
     with (out / "res.mcap").open("rb") as f:
         summary = make_reader(f).get_summary()
-    counts = {summary.channels[c].topic: n
-              for c, n in summary.statistics.channel_message_counts.items()}
+    counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
     assert counts["/light3dpose/skeletons"] == counts["/light3dpose/markers"] == FRAMES
     assert counts["/tf_static"] == 1
-    assert all(counts[f"/cam_{c}/image_raw/compressed"] == counts[f"/cam_{c}/camera_info"]
-               == FRAMES for c in DEMO_CAMERAS)
+    assert all(
+        counts[f"/cam_{c}/image_raw/compressed"] == counts[f"/cam_{c}/camera_info"] == FRAMES
+        for c in DEMO_CAMERAS
+    )
     with av.open(str(out / "sheets.mp4")) as c:
         frames = list(c.decode(c.streams.video[0]))
     assert [round(float(f.time), 3) for f in frames] == [k / RATE for k in range(FRAMES)]
     assert frames[0].width == 3 * 640 and frames[0].to_ndarray().std() > 20
-    assert not list(out.glob(".*partial"))             # no temporary left behind
+    assert not list(out.glob(".*partial"))  # no temporary left behind
 
 
 def test_offset_puts_the_delayed_camera_back_into_the_right_sets(videos):
     """DELAYED's frame k + 1 shows the moment of the others' frame k: only with its offset of
     -0.2 s do the sets hold one moment (no inference here: the sets themselves)."""
+
     def sets(offsets: dict[str, float]) -> list[dict[str, int]]:
         files = open_videos({c: videos / f"{c}.mp4" for c in DEMO_CAMERAS}, offsets)
         return [{c: f.index for c, f in s.items.items()} for s in synced_sets(files, 10, 0.05, 0)]
@@ -219,19 +267,23 @@ def test_start_duration_and_stamps_from_pts(tmp_path, demo_dir):
     """Stamps are the file's PTS (0 at its first frame) plus the offset; --start/--duration
     bound the rig time."""
     frames = demo_frames(demo_dir, "00_03", 2)
-    path = write_video(tmp_path / "a.mp4", frames * 3, rate=10)         # 6 frames, 0.1 s apart
+    path = write_video(tmp_path / "a.mp4", frames * 3, rate=10)  # 6 frames, 0.1 s apart
     files = open_videos({"a": path}, {"a": 1.0}, start_s=1.15, end_s=1.45)
-    assert [(f.index, f.stamp_ns) for f in files["a"]] == [(2, 1_200_000_000),
-                                                           (3, 1_300_000_000),
-                                                           (4, 1_400_000_000)]
+    assert [(f.index, f.stamp_ns) for f in files["a"]] == [
+        (2, 1_200_000_000),
+        (3, 1_300_000_000),
+        (4, 1_400_000_000),
+    ]
 
 
 def test_start_far_into_a_file_seeks_and_keeps_frame_numbers(tmp_path):
     """--start past 2 s seeks to a keyframe before it; frames keep their numbers in the file."""
-    frames = [np.full((108, 192, 3), 4 * k, np.uint8) for k in range(40)]   # 4 s at 10 fps
+    frames = [np.full((108, 192, 3), 4 * k, np.uint8) for k in range(40)]  # 4 s at 10 fps
     path = write_video(tmp_path / "long.mp4", frames, rate=10)
-    got = [(f.index, f.stamp_ns, int(f.image().mean() + 0.5))
-           for f in open_videos({"a": path}, start_s=2.5, end_s=2.8)["a"]]
+    got = [
+        (f.index, f.stamp_ns, int(f.image().mean() + 0.5))
+        for f in open_videos({"a": path}, start_s=2.5, end_s=2.8)["a"]
+    ]
     assert got == [(k, k * 100_000_000, 4 * k) for k in (25, 26, 27)]
 
 
@@ -245,14 +297,21 @@ def test_writers_units_axes_person_and_missing_joints(tmp_path):
     """--units mm, --trc-axes world, --person, a person absent from a set: empty TRC fields,
     NaN C3D points; never an input overwritten."""
     import ezc3d
+
     calib_file = tmp_path / "rig.yaml"
     calib_file.write_text("not read here")
-    o = OutputOptions(trc=tmp_path / "p.trc", c3d=tmp_path / "all.c3d", person=7, units="mm",
-                      trc_axes="world", jsonl=tmp_path / "r.jsonl")
+    o = OutputOptions(
+        trc=tmp_path / "p.trc",
+        c3d=tmp_path / "all.c3d",
+        person=7,
+        units="mm",
+        trc_axes="world",
+        jsonl=tmp_path / "r.jsonl",
+    )
     outputs = Outputs(o, {}, [calib_file])
     outputs.write(0, [_person(7, 0.0, missing=(3,)), _person(9, 1.0)], 2)
     outputs.write(40_000_000, [_person(9, 1.0)], 2)
-    assert not (tmp_path / "p.trc").exists()              # written when closed
+    assert not (tmp_path / "p.trc").exists()  # written when closed
     written = outputs.close()
     assert sorted(p.name for p in written) == ["all.c3d", "p.trc", "r.jsonl"]
     _, head, _, values, times = _read_trc(tmp_path / "p.trc")
@@ -260,9 +319,9 @@ def test_writers_units_axes_person_and_missing_joints(tmp_path):
     want = np.arange(42, dtype=float) * 100
     want[9:12] = np.nan
     np.testing.assert_allclose(values[0], want)
-    assert np.isnan(values[1]).all()                       # person 7 absent from set 2
+    assert np.isnan(values[1]).all()  # person 7 absent from set 2
     text = (tmp_path / "p.trc").read_text().split("\n")
-    assert text[7].split("\t")[2:] == [""] * 42            # ... as empty fields
+    assert text[7].split("\t")[2:] == [""] * 42  # ... as empty fields
     c3d = ezc3d.c3d(str(tmp_path / "all.c3d"))
     assert c3d["parameters"]["POINT"]["UNITS"]["value"] == ["mm"]
     pts = c3d["data"]["points"]
@@ -274,22 +333,34 @@ def test_writers_units_axes_person_and_missing_joints(tmp_path):
     assert calib_file.read_text() == "not read here"
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--video", "00_03=missing.mp4", "--video", "00_06=missing2.mp4", "--jsonl", "o.jsonl"],
-     "camera 00_03: missing.mp4: no such video file"),
-    (["--video", "cam9=a.mp4", "--video", "00_06=b.mp4", "--jsonl", "o.jsonl"],
-     "camera(s) ['cam9'] not in"),
-    (["--videos", "VIDEOS", "--jsonl", "VIDEOS/00_03.mp4"], "the --jsonl is the input"),
-    (["--videos", "VIDEOS"], "nothing to write"),
-    (["--videos", "VIDEOS", "--jsonl", "o.jsonl", "--include-images"],
-     "--include-images: the images go into the MCAP"),
-    (["--videos", "VIDEOS", "--jsonl", "o.jsonl", "--person", "1"], "--person 1: picks the "
-                                                                    "person of --trc"),
-    (["--videos", "VIDEOS", "--offset", "00_03=soon", "--jsonl", "o.jsonl"],
-     "--offset 00_03: expected seconds, got 'soon'"),
-])
-def test_bad_input_is_one_line_and_rc_2(tmp_path, demo_dir, videos, capsys, monkeypatch,
-                                        argv, message):
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (
+            ["--video", "00_03=missing.mp4", "--video", "00_06=missing2.mp4", "--jsonl", "o.jsonl"],
+            "camera 00_03: missing.mp4: no such video file",
+        ),
+        (
+            ["--video", "cam9=a.mp4", "--video", "00_06=b.mp4", "--jsonl", "o.jsonl"],
+            "camera(s) ['cam9'] not in",
+        ),
+        (["--videos", "VIDEOS", "--jsonl", "VIDEOS/00_03.mp4"], "the --jsonl is the input"),
+        (["--videos", "VIDEOS"], "nothing to write"),
+        (
+            ["--videos", "VIDEOS", "--jsonl", "o.jsonl", "--include-images"],
+            "--include-images: the images go into the MCAP",
+        ),
+        (
+            ["--videos", "VIDEOS", "--jsonl", "o.jsonl", "--person", "1"],
+            "--person 1: picks the person of --trc",
+        ),
+        (
+            ["--videos", "VIDEOS", "--offset", "00_03=soon", "--jsonl", "o.jsonl"],
+            "--offset 00_03: expected seconds, got 'soon'",
+        ),
+    ],
+)
+def test_bad_input_is_one_line_and_rc_2(tmp_path, demo_dir, videos, capsys, monkeypatch, argv, message):
     monkeypatch.chdir(tmp_path)
     argv = [a.replace("VIDEOS", str(videos)) for a in argv]
     rc = main(["video", "--calibration", str(demo_dir / "camera_parameters.json"), *argv])
@@ -305,11 +376,23 @@ FAST = {"estimator": {"model": "identity", "views2d": {"input_width": 328, "inpu
 
 def test_every_nth_set(tmp_path, demo_dir, videos):
     import yaml
+
     (tmp_path / "fast.yaml").write_text(yaml.safe_dump(FAST))
-    _video(demo_dir, videos, tmp_path, "--every", "2", "--config", str(tmp_path / "fast.yaml"),
-           "--jsonl", "OUT/every.jsonl", "--cameras", "00_03,00_06,00_12")
+    _video(
+        demo_dir,
+        videos,
+        tmp_path,
+        "--every",
+        "2",
+        "--config",
+        str(tmp_path / "fast.yaml"),
+        "--jsonl",
+        "OUT/every.jsonl",
+        "--cameras",
+        "00_03,00_06,00_12",
+    )
     stamps = [s for s, _ in _jsonl_people(tmp_path / "every.jsonl")]
-    assert stamps == [0, 400_000_000]                 # sets 0 and 2 of 3
+    assert stamps == [0, 400_000_000]  # sets 0 and 2 of 3
 
 
 @pytest.mark.integration
@@ -327,16 +410,36 @@ def test_sigterm_mid_run_keeps_complete_outputs_and_foxglove_shows_the_run(tmp_p
 
     from conftest import REPO
     from websockets.sync.client import connect
+
     cams = ("00_03", "00_06", "00_12")
-    for cam in cams:                                   # 12 frames: far longer than the test
+    for cam in cams:  # 12 frames: far longer than the test
         write_video(tmp_path / f"{cam}.mp4", demo_frames(demo_dir, cam, 1) * 12)
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     proc = subprocess.Popen(
-        [sys.executable, "-m", "light3dpose_ros.cli", "video", "--calibration",
-         str(demo_dir / "camera_parameters.json"), "--videos", str(tmp_path),
-         "--foxglove", "127.0.0.1:0", "--jsonl", str(tmp_path / "out.jsonl"), "--trc",
-         str(tmp_path / "out.trc"), "--person", "0", "--no-progress"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+        [
+            sys.executable,
+            "-m",
+            "light3dpose_ros.cli",
+            "video",
+            "--calibration",
+            str(demo_dir / "camera_parameters.json"),
+            "--videos",
+            str(tmp_path),
+            "--foxglove",
+            "127.0.0.1:0",
+            "--jsonl",
+            str(tmp_path / "out.jsonl"),
+            "--trc",
+            str(tmp_path / "out.trc"),
+            "--person",
+            "0",
+            "--no-progress",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     try:
         url = None
         while url is None:
@@ -348,10 +451,10 @@ def test_sigterm_mid_run_keeps_complete_outputs_and_foxglove_shows_the_run(tmp_p
             topic_id = None
             while topic_id is None:
                 msg = json.loads(ws.recv(timeout=60))
-                topic_id = next((c["id"] for c in msg.get("channels", [])
-                                 if c["topic"] == "/light3dpose/skeletons"), None)
-            ws.send(json.dumps({"op": "subscribe",
-                                "subscriptions": [{"id": 7, "channelId": topic_id}]}))
+                topic_id = next(
+                    (c["id"] for c in msg.get("channels", []) if c["topic"] == "/light3dpose/skeletons"), None
+                )
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 7, "channelId": topic_id}]}))
             seen = None
             while seen is None:
                 msg = ws.recv(timeout=120)
@@ -359,7 +462,7 @@ def test_sigterm_mid_run_keeps_complete_outputs_and_foxglove_shows_the_run(tmp_p
                     assert struct.unpack_from("<I", msg, 1)[0] == 7
                     seen = json.loads(msg[13:])["people"] or None
         proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=60)
+        _out, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -370,8 +473,8 @@ def test_sigterm_mid_run_keeps_complete_outputs_and_foxglove_shows_the_run(tmp_p
     assert 2 <= len(lines) < 12
     ids = [sorted(p["id"] for p in rec["people"]) for rec in lines]
     born = next(i for i, x in enumerate(ids) if x)
-    assert ids[:born] == [[]] * born and born >= 1            # birth_frames: reported later
-    assert all(x == ids[born] for x in ids[born:]) and 0 in ids[born]   # still scene, same ids
+    assert ids[:born] == [[]] * born and born >= 1  # birth_frames: reported later
+    assert all(x == ids[born] for x in ids[born:]) and 0 in ids[born]  # still scene, same ids
     _, head, _, values, _ = _read_trc(tmp_path / "out.trc")
     assert int(head["NumFrames"]) == len(values) == len(lines)
     assert np.isnan(values[:born]).all() and np.isfinite(values[born:]).any(axis=1).all()
@@ -382,13 +485,24 @@ def test_video_of_a_size_no_camera_has_is_one_line(tmp_path, demo_dir, capsys):
     """Frames that are no uniform rescale of the calibrated size: refused at the start, naming
     the file (not a warning per frame)."""
     import yaml
+
     (tmp_path / "fast.yaml").write_text(yaml.safe_dump(FAST))
     frames = [np.zeros((400, 400, 3), np.uint8)]
     for cam in ("00_03", "00_06"):
         write_video(tmp_path / f"{cam}.mp4", frames)
-    rc = main(["video", "--calibration", str(demo_dir / "camera_parameters.json"), "--videos",
-               str(tmp_path), "--config", str(tmp_path / "fast.yaml"), "--jsonl",
-               str(tmp_path / "o.jsonl")])
+    rc = main(
+        [
+            "video",
+            "--calibration",
+            str(demo_dir / "camera_parameters.json"),
+            "--videos",
+            str(tmp_path),
+            "--config",
+            str(tmp_path / "fast.yaml"),
+            "--jsonl",
+            str(tmp_path / "o.jsonl"),
+        ]
+    )
     err = capsys.readouterr().err
     assert rc == 2 and "00_03.mp4: 400x400 frames: camera '00_03'" in err
     assert "not a uniform rescale" in err and not (tmp_path / "o.jsonl").exists()

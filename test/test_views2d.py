@@ -1,4 +1,5 @@
 """The 2D stage: letterbox affine, CMU14 channel conversion, and the real network on demo images."""
+
 from __future__ import annotations
 
 import itertools
@@ -74,7 +75,7 @@ def test_preprocess_letterboxes_and_rejects_bad_images(views: Views2D) -> None:
         views.preprocess(np.zeros((10, 10, 3), np.int64))
     with pytest.raises(ValueError, match="multiples of 8"):
         Views2D(Views2DConfig(input_width=650))
-    with pytest.raises(ValueError, match="views2d.weights"):
+    with pytest.raises(ValueError, match=r"views2d\.weights"):
         Views2D(Views2DConfig(backbone="lightweight_openpose"))
     with pytest.raises(ValueError, match="backbone"):
         Views2D(Views2DConfig(backbone="resnet"))
@@ -86,7 +87,7 @@ def test_to_cmu14_maps_picks_the_table_channels(views: Views2D) -> None:
     assert heat.shape == (2, NUM_JOINTS, 3, 4) and paf.shape == (2, NUM_LIMBS, 2, 3, 4)
     assert heat[0, :, 0, 0].tolist() == list(HEATMAP_CHANNELS)
     assert paf[1, :, :, 2, 3].tolist() == [list(p) for p in PAF_CHANNELS]
-    assert heat[:, NECK].eq(1).all()                  # COCO-18 channel 1 is the neck
+    assert heat[:, NECK].eq(1).all()  # COCO-18 channel 1 is the neck
     assert sorted(c for p in PAF_CHANNELS for c in p) == sorted(set(c for p in PAF_CHANNELS for c in p))
     with pytest.raises(ValueError, match="57"):
         views.to_cmu14_maps(raw[:, :50])
@@ -116,13 +117,18 @@ def test_three_necks_in_views_12_and_13(demo_maps: list) -> None:
 def _matched_mean(heat: np.ndarray, paf_xy: np.ndarray, ja: int, jb: int) -> float:
     """Mean limb score of greedily matched (one-to-one) joint pairs, as a grouper would see it."""
     pa, pb = find_peaks(heat[ja]), find_peaks(heat[jb])
-    cands = sorted(((limb_score(paf_xy, pa[i, :2], pb[j, :2]), i, j)
-                    for i, j in itertools.product(range(len(pa)), range(len(pb)))), reverse=True)
+    cands = sorted(
+        (
+            (limb_score(paf_xy, pa[i, :2], pb[j, :2]), i, j)
+            for i, j in itertools.product(range(len(pa)), range(len(pb)))
+        ),
+        reverse=True,
+    )
     used_a, used_b, scores = set(), set(), []
     for s, i, j in cands:
         if s > 0.05 and i not in used_a and j not in used_b:
             used_a.add(i), used_b.add(j), scores.append(s)
-    return float(np.mean(scores)) if scores else float("nan")   # no candidate pair in this view
+    return float(np.mean(scores)) if scores else float("nan")  # no candidate pair in this view
 
 
 def test_pafs_point_from_first_to_second_joint(demo_maps: list) -> None:
@@ -155,7 +161,7 @@ def test_bf16_runs_and_stays_close(views: Views2D) -> None:
     fast = Views2D(views.cfg, precision="bf16")
     assert fast.precision == "bf16"
     x = torch.from_numpy(views.preprocess(cv2.imread(str(DEMO / "00_12" / "00_12_00004500.jpg")))[0])
-    x = torch.nn.functional.interpolate(x[None], size=(184, 328), mode="area")   # smaller: quick
+    x = torch.nn.functional.interpolate(x[None], size=(184, 328), mode="area")  # smaller: quick
     ref, out = views.forward_raw(x), fast.forward_raw(x)
     assert out.dtype == torch.float32 and out.shape == ref.shape == (1, 57, 23, 41)
     assert (out - ref).abs().max() < 0.25
@@ -164,6 +170,7 @@ def test_bf16_runs_and_stays_close(views: Views2D) -> None:
 
 def test_detect2d_writes_an_overlay(views: Views2D, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     from light3dpose_ros import cli
+
     image = DEMO / "00_13" / "00_13_00004500.jpg"
     out = tmp_path / "overlay.png"
     assert cli.main(["detect2d", str(image), "-o", str(out), "--panel-width", "480"]) == 0

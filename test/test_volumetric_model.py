@@ -1,4 +1,5 @@
 """Features, V2V, the volumetric net + checkpoint, 3D targets and losses."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -29,7 +30,7 @@ def test_view_features_paf3d_lifts_with_camera_axes() -> None:
     assert torch.equal(f[:, :, :14], heat)
     l, v = 4, 1
     expect = paf[0, v, l, 0, 1, 2] * R[0, v, 0] + paf[0, v, l, 1, 1, 2] * R[0, v, 1]
-    torch.testing.assert_close(f[0, v, 14 + 3 * l: 17 + 3 * l, 1, 2], expect)
+    torch.testing.assert_close(f[0, v, 14 + 3 * l : 17 + 3 * l, 1, 2], expect)
     assert view_features(heat, paf, R, "pafmag").shape[2] == num_features("pafmag") == 27
     assert view_features(heat, paf, None, "heat").shape[2] == 14
     with pytest.raises(ValueError, match="unknown feature mode"):
@@ -83,7 +84,7 @@ def naive_targets(joints: np.ndarray, pts: np.ndarray, sigma: float, radius: flo
     for p in range(P):
         for j in range(14):
             if np.isfinite(joints[p, j]).all():
-                g = np.exp(-((flat - joints[p, j]) ** 2).sum(1) / (2 * sigma ** 2))
+                g = np.exp(-((flat - joints[p, j]) ** 2).sum(1) / (2 * sigma**2))
                 heat[j] = np.maximum(heat[j], g)
         for l, (a, b) in enumerate(CMU14_LIMBS):
             A, Bj = joints[p, a], joints[p, b]
@@ -93,7 +94,7 @@ def naive_targets(joints: np.ndarray, pts: np.ndarray, sigma: float, radius: flo
             u = (Bj - A) / L
             for n, x in enumerate(flat):
                 s = (x - A) @ u
-                if -radius <= s <= L + radius and np.sum((x - A) ** 2) - s * s <= radius ** 2:
+                if -radius <= s <= L + radius and np.sum((x - A) ** 2) - s * s <= radius**2:
                     paf[l, :, n] += u
                     cnt[l, n] += 1
     paf /= np.maximum(cnt, 1)[:, None]
@@ -103,7 +104,7 @@ def naive_targets(joints: np.ndarray, pts: np.ndarray, sigma: float, radius: flo
 def test_targets_match_naive_construction() -> None:
     rng = np.random.default_rng(3)
     grid = VoxelGrid((10, 8, 12), 0.15, (0.0, 0.0, 1.0))
-    base = rng.uniform(-0.3, 0.3, (14, 3)) + [0, 0, 1.0]
+    base = [*rng.uniform(-0.3, 0.3, (14, 3)), 0, 0, 1.0]
     other = base[::-1] + rng.uniform(-0.05, 0.05, (14, 3))  # same place, other limb directions
     joints = np.stack([base, other, np.full((14, 3), np.nan)])  # overlapping + a padded person
     joints[1, 4] = np.nan  # a missing wrist: no Gaussian, no forearm limb
@@ -112,8 +113,7 @@ def test_targets_match_naive_construction() -> None:
     np.testing.assert_allclose(heat[0].reshape(14, -1).numpy(), ref_h, atol=1e-9)
     np.testing.assert_allclose(paf[0].reshape(39, -1).numpy(), ref_p, atol=1e-9)
     assert heat.max() > 0.5 and (paf.abs().sum(1) > 0).sum() > 10
-    overlap = (paf[0].reshape(13, 3, -1).norm(dim=1) < 0.999) & (paf[0].reshape(13, 3, -1)
-                                                                   .norm(dim=1) > 0.01)
+    overlap = (paf[0].reshape(13, 3, -1).norm(dim=1) < 0.999) & (paf[0].reshape(13, 3, -1).norm(dim=1) > 0.01)
     assert overlap.any()  # averaged, non-unit vectors where the two people's limbs overlap
 
 
@@ -138,11 +138,13 @@ def test_training_steps_reduce_loss_from_identity_start() -> None:
     """Gradients flow through the zero-initialised head: a few Adam steps lower the loss."""
     torch.manual_seed(0)
     grid = VoxelGrid((8, 8, 8), 0.3, (0.0, 0.0, 1.0))
-    joints = torch.tensor(np.random.default_rng(0).uniform(-0.8, 0.8, (1, 1, 14, 3))
-                          + np.array([0, 0, 1.0]), dtype=torch.float32)
+    joints = torch.tensor(
+        np.random.default_rng(0).uniform(-0.8, 0.8, (1, 1, 14, 3)) + np.array([0, 0, 1.0]),
+        dtype=torch.float32,
+    )
     heat, paf = make_targets(joints, grid, 0.3, 0.3)
     target = torch.cat([heat, paf], 1)
-    x = (0.5 * target + 0.1 * torch.rand_like(target))  # a blurred "vote" of the truth
+    x = 0.5 * target + 0.1 * torch.rand_like(target)  # a blurred "vote" of the truth
     net = VolumetricNet(VolumetricConfig(v2v_width=8))
     opt = torch.optim.Adam(net.parameters(), lr=2e-3)
     losses = []
@@ -158,15 +160,15 @@ def test_training_steps_reduce_loss_from_identity_start() -> None:
 
 def test_targets_per_sample_grids_equal_separate_calls() -> None:
     rng = np.random.default_rng(4)
-    joints = torch.tensor(rng.uniform(-0.5, 0.5, (2, 3, 14, 3)) + [0, 0, 1.0], dtype=torch.float32)
+    joints = torch.tensor([*rng.uniform(-0.5, 0.5, (2, 3, 14, 3)), 0, 0, 1.0], dtype=torch.float32)
     joints[1, 2] = float("nan")
     g0 = VoxelGrid((8, 8, 8), 0.15, (0.0, 0.0, 1.0))
     g1 = g0.with_center((0.1, -0.2, 1.1))
     pts = torch.stack([g0.centers(), g1.centers()])
     heat, paf = make_targets(joints, pts, 0.15, 0.15)
     for b, g in enumerate((g0, g1)):
-        h1, p1 = make_targets(joints[b:b + 1], g, 0.15, 0.15)
-        torch.testing.assert_close(heat[b:b + 1], h1)
-        torch.testing.assert_close(paf[b:b + 1], p1)
+        h1, p1 = make_targets(joints[b : b + 1], g, 0.15, 0.15)
+        torch.testing.assert_close(heat[b : b + 1], h1)
+        torch.testing.assert_close(paf[b : b + 1], p1)
     with pytest.raises(ValueError, match="points must be"):
         make_targets(joints, torch.zeros(3, 8, 8, 8, 3), 0.15, 0.15)

@@ -1,4 +1,5 @@
 """Demo frames written into real videos (PyAV, H.264), for the tests of `video` and `live`."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,12 +9,13 @@ import cv2
 import numpy as np
 
 FRAMES = 3
-RATE = 5                     # frames per second of the videos (make-bag's default rate too)
-SIZE = (960, 540)            # half the demo's 1920x1080, as the replay tests
+RATE = 5  # frames per second of the videos (make-bag's default rate too)
+SIZE = (960, 540)  # half the demo's 1920x1080, as the replay tests
 
 
-def write_video(path: Path, frames: list[np.ndarray], rate: int = RATE, lead: int = 0,
-                lossless: bool = False) -> Path:
+def write_video(
+    path: Path, frames: list[np.ndarray], rate: int = RATE, lead: int = 0, lossless: bool = False
+) -> Path:
     """A video of BGR frames at `rate`, after `lead` black frames (a camera started early: its
     frames are delayed by lead / rate seconds): H.264 yuv420p as cameras write it, or
     `lossless` (libx264rgb, qp 0: the very pixels back)."""
@@ -25,9 +27,8 @@ def write_video(path: Path, frames: list[np.ndarray], rate: int = RATE, lead: in
         for im in [np.zeros_like(frames[0])] * lead + frames:
             if lossless:
                 frame = av.VideoFrame.from_ndarray(im, format="bgr24")
-            else:   # OpenCV's BT.601 conversion: swscale's darkens the frames by 1-3 levels
-                frame = av.VideoFrame.from_ndarray(cv2.cvtColor(im, cv2.COLOR_BGR2YUV_I420),
-                                                   format="yuv420p")
+            else:  # OpenCV's BT.601 conversion: swscale's darkens the frames by 1-3 levels
+                frame = av.VideoFrame.from_ndarray(cv2.cvtColor(im, cv2.COLOR_BGR2YUV_I420), format="yuv420p")
             for packet in s.encode(frame):
                 out.mux(packet)
         for packet in s.encode():

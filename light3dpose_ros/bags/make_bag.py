@@ -8,15 +8,16 @@ optional deterministic per-camera jitter, to exercise the synchronizer). Images 
 downscaled; the intrinsics are scaled with them, and `--calib-out` writes the matching
 calibration YAML with the topics.
 """
+
 from __future__ import annotations
 
 import argparse
 import logging
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from decimal import Decimal
 from pathlib import Path
-from typing import Sequence
 
 import cv2
 import numpy as np
@@ -37,8 +38,6 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 DEFAULT_START_NS = 1_700_000_000 * 1_000_000_000
 
 
-
-
 @dataclass
 class Frames:
     """Image files per camera and frame key."""
@@ -52,12 +51,19 @@ def scan_folders(images: Path, cameras: Sequence[str] | None) -> Frames:
     """Find `<cam>/<cam>_<frame>.<ext>` files; frames = sorted keys present for every camera."""
     if not images.is_dir():
         raise SystemExit(f"make-bag: {images}: not a directory of per-camera image folders")
-    names = list(cameras) if cameras else sorted(
-        p.name for p in images.iterdir() if p.is_dir()
-        and any(f.suffix.lower() in IMAGE_SUFFIXES for f in p.iterdir()))
+    names = (
+        list(cameras)
+        if cameras
+        else sorted(
+            p.name
+            for p in images.iterdir()
+            if p.is_dir() and any(f.suffix.lower() in IMAGE_SUFFIXES for f in p.iterdir())
+        )
+    )
     if not names:
-        raise SystemExit(f"make-bag: {images}: no camera folders with images "
-                         f"({', '.join(IMAGE_SUFFIXES)}) inside")
+        raise SystemExit(
+            f"make-bag: {images}: no camera folders with images ({', '.join(IMAGE_SUFFIXES)}) inside"
+        )
     files: dict[tuple[str, str], Path] = {}
     per_cam: dict[str, set[str]] = {}
     for cam in names:
@@ -67,7 +73,7 @@ def scan_folders(images: Path, cameras: Sequence[str] | None) -> Frames:
         keys = set()
         for f in folder.iterdir():
             if f.suffix.lower() in IMAGE_SUFFIXES:
-                key = f.stem[len(cam) + 1:] if f.stem.startswith(cam + "_") else f.stem
+                key = f.stem[len(cam) + 1 :] if f.stem.startswith(cam + "_") else f.stem
                 files[(cam, key)] = f
                 keys.add(key)
         if not keys:
@@ -76,8 +82,12 @@ def scan_folders(images: Path, cameras: Sequence[str] | None) -> Frames:
     common = set.intersection(*per_cam.values())
     for cam, keys in per_cam.items():
         if keys - common:
-            LOG.warning("camera %s: %d frame(s) not seen by every camera are left out: %s",
-                        cam, len(keys - common), sorted(keys - common)[:5])
+            LOG.warning(
+                "camera %s: %d frame(s) not seen by every camera are left out: %s",
+                cam,
+                len(keys - common),
+                sorted(keys - common)[:5],
+            )
     if not common:
         raise SystemExit(f"make-bag: {images}: no frame is present for every camera {names}")
     return Frames(names, sorted(common), files)
@@ -87,38 +97,46 @@ def scan_folders(images: Path, cameras: Sequence[str] | None) -> Frames:
 class BagOptions:
     """How make-bag encodes and stamps the frames."""
 
-    compressed: bool = True          # JPEG CompressedImage; False = Image bgr8
-    scale: float = 1.0               # resize factor of the images (intrinsics follow)
-    rate: float = 5.0                # frames per second of the stamps
+    compressed: bool = True  # JPEG CompressedImage; False = Image bgr8
+    scale: float = 1.0  # resize factor of the images (intrinsics follow)
+    rate: float = 5.0  # frames per second of the stamps
     start_ns: int = DEFAULT_START_NS  # stamp of the first frame
-    jitter_ms: float = 0.0           # per-camera constant offset, uniform in +-jitter_ms
-    seed: int = 0                    # of the jitter
-    max_frames: int = 0              # 0 = every frame
-    storage: str = "mcap"            # of a bag directory: mcap or sqlite3
+    jitter_ms: float = 0.0  # per-camera constant offset, uniform in +-jitter_ms
+    seed: int = 0  # of the jitter
+    max_frames: int = 0  # 0 = every frame
+    storage: str = "mcap"  # of a bag directory: mcap or sqlite3
     jpeg_quality: int = 90
-    chunk_size: int = 1 << 20        # bytes per chunk of a single-file MCAP
+    chunk_size: int = 1 << 20  # bytes per chunk of a single-file MCAP
     overwrite: bool = False
 
 
-def make_bag(images: Path, out: Path, calibration: Calibration,
-             cameras: Sequence[str] | None = None, options: BagOptions | None = None
-             ) -> tuple[Calibration, list[int]]:
+def make_bag(
+    images: Path,
+    out: Path,
+    calibration: Calibration,
+    cameras: Sequence[str] | None = None,
+    options: BagOptions | None = None,
+) -> tuple[Calibration, list[int]]:
     """Write the bag; returns the calibration of the written images (with topics) and the
     frames' nominal stamps (ns)."""
     o = options or BagOptions()
     frames = scan_folders(images, cameras)
     missing = [c for c in frames.cameras if c not in calibration.cameras]
     if missing:
-        raise SystemExit(f"make-bag: cameras {missing} are not in the calibration "
-                         f"{calibration.source} (it has {sorted(calibration.cameras)})")
+        raise SystemExit(
+            f"make-bag: cameras {missing} are not in the calibration "
+            f"{calibration.source} (it has {sorted(calibration.cameras)})"
+        )
     for key, value in (("--rate", o.rate), ("--scale", o.scale)):
         if not 0 < value < 1e9:
             raise SystemExit(f"make-bag: {key} must be a finite number > 0, got {value}")
-    keys = frames.frames[:o.max_frames] if o.max_frames > 0 else frames.frames
+    keys = frames.frames[: o.max_frames] if o.max_frames > 0 else frames.frames
     period = int(round(1e9 / o.rate))
     rng = np.random.default_rng(o.seed)
-    offsets = {c: int(round(o * 1e6)) for c, o in
-               zip(frames.cameras, rng.uniform(-o.jitter_ms, o.jitter_ms, len(frames.cameras)))}
+    offsets = {
+        c: int(round(o * 1e6))
+        for c, o in zip(frames.cameras, rng.uniform(-o.jitter_ms, o.jitter_ms, len(frames.cameras)))
+    }
     out_cams: dict[str, Camera] = {}
     image_topics: dict[str, str] = {}
     info_topics: dict[str, str] = {}
@@ -137,48 +155,80 @@ def make_bag(images: Path, out: Path, calibration: Calibration,
                     raise SystemExit(f"make-bag: {path}: not a readable image")
                 src = calibration.cameras[cam]
                 if (bgr.shape[1], bgr.shape[0]) != (src.width, src.height):
-                    raise SystemExit(f"make-bag: {path}: image is {bgr.shape[1]}x{bgr.shape[0]} "
-                                     f"but the calibration says {src.width}x{src.height}")
+                    raise SystemExit(
+                        f"make-bag: {path}: image is {bgr.shape[1]}x{bgr.shape[0]} "
+                        f"but the calibration says {src.width}x{src.height}"
+                    )
                 if o.scale != 1.0:
-                    size = (max(1, round(src.width * o.scale)),
-                            max(1, round(src.height * o.scale)))
+                    size = (max(1, round(src.width * o.scale)), max(1, round(src.height * o.scale)))
                     bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
                 camera = src.scaled(bgr.shape[1], bgr.shape[0])
                 out_cams[cam] = camera
                 stamp = stamps[k] + offsets[cam]
                 frame_id = camera_namespace(cam)
                 bag.write_msg(info_topics[cam], stamp, camera_to_info(make, camera, stamp, frame_id))
-                bag.write_msg(image_topics[cam], stamp, bgr_to_compressed(
-                    make, bgr, stamp, frame_id, "jpeg", o.jpeg_quality) if o.compressed else
-                    bgr_to_image(make, bgr, stamp, frame_id, "bgr8"))
+                bag.write_msg(
+                    image_topics[cam],
+                    stamp,
+                    bgr_to_compressed(make, bgr, stamp, frame_id, "jpeg", o.jpeg_quality)
+                    if o.compressed
+                    else bgr_to_image(make, bgr, stamp, frame_id, "bgr8"),
+                )
     calib = Calibration(out_cams, calibration.space, image_topics, info_topics, str(out))
     return calib, stamps
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--images", required=True, type=Path,
-                        help="folder with one sub-folder of images per camera "
-                             "(<cam>/<cam>_<frame>.jpg)")
-    parser.add_argument("--cameras", default="",
-                        help="comma-separated camera names (default: every sub-folder)")
-    parser.add_argument("--calibration", type=Path, default=None,
-                        help="calibration file (default: IMAGES/camera_parameters.json)")
-    parser.add_argument("-o", "--output", required=True, type=Path,
-                        help="output bag: a directory (rosbag2) or a file ending in .mcap")
-    parser.add_argument("--storage", choices=STORAGES, default="mcap",
-                        help="storage of a bag directory (default mcap)")
-    parser.add_argument("--raw", action="store_true",
-                        help="sensor_msgs/Image bgr8 instead of JPEG CompressedImage")
+    parser.add_argument(
+        "--images",
+        required=True,
+        type=Path,
+        help="folder with one sub-folder of images per camera (<cam>/<cam>_<frame>.jpg)",
+    )
+    parser.add_argument(
+        "--cameras", default="", help="comma-separated camera names (default: every sub-folder)"
+    )
+    parser.add_argument(
+        "--calibration",
+        type=Path,
+        default=None,
+        help="calibration file (default: IMAGES/camera_parameters.json)",
+    )
+    parser.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        type=Path,
+        help="output bag: a directory (rosbag2) or a file ending in .mcap",
+    )
+    parser.add_argument(
+        "--storage", choices=STORAGES, default="mcap", help="storage of a bag directory (default mcap)"
+    )
+    parser.add_argument(
+        "--raw", action="store_true", help="sensor_msgs/Image bgr8 instead of JPEG CompressedImage"
+    )
     parser.add_argument("--scale", type=float, default=1.0, help="resize factor (e.g. 0.5)")
     parser.add_argument("--jpeg-quality", type=int, default=90)
     parser.add_argument("--rate", type=float, default=5.0, help="frames per second of the stamps")
-    parser.add_argument("--start", type=Decimal, default=Decimal(DEFAULT_START_NS) / 10**9,
-                        help="stamp of the first frame, seconds (exact to the nanosecond)")
-    parser.add_argument("--jitter-ms", type=float, default=0.0,
-                        help="per-camera constant stamp offset, uniform in +-J ms (seeded)")
+    parser.add_argument(
+        "--start",
+        type=Decimal,
+        default=Decimal(DEFAULT_START_NS) / 10**9,
+        help="stamp of the first frame, seconds (exact to the nanosecond)",
+    )
+    parser.add_argument(
+        "--jitter-ms",
+        type=float,
+        default=0.0,
+        help="per-camera constant stamp offset, uniform in +-J ms (seeded)",
+    )
     parser.add_argument("--frames", type=int, default=0, help="at most this many frames (0 = all)")
-    parser.add_argument("--calib-out", type=Path, default=None,
-                        help="write the calibration of the bag's images (our YAML, with topics)")
+    parser.add_argument(
+        "--calib-out",
+        type=Path,
+        default=None,
+        help="write the calibration of the bag's images (our YAML, with topics)",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace an existing output")
 
 
@@ -198,10 +248,23 @@ def run(args: argparse.Namespace) -> int:
         refuse_same(args.output, [args.images, calib_path], "output bag")
         if args.calib_out:
             refuse_same(args.calib_out, [args.images, calib_path], "--calib-out")
-        calib, stamps = make_bag(args.images, args.output, calibration, cameras, BagOptions(
-            compressed=not args.raw, scale=args.scale, rate=args.rate,
-            start_ns=int(args.start * 10**9), jitter_ms=args.jitter_ms, max_frames=args.frames,
-            storage=args.storage, jpeg_quality=args.jpeg_quality, overwrite=args.overwrite))
+        calib, stamps = make_bag(
+            args.images,
+            args.output,
+            calibration,
+            cameras,
+            BagOptions(
+                compressed=not args.raw,
+                scale=args.scale,
+                rate=args.rate,
+                start_ns=int(args.start * 10**9),
+                jitter_ms=args.jitter_ms,
+                max_frames=args.frames,
+                storage=args.storage,
+                jpeg_quality=args.jpeg_quality,
+                overwrite=args.overwrite,
+            ),
+        )
     except (BagWriteError, SameFileError) as exc:
         print(f"make-bag: {exc}", file=sys.stderr)
         return 2
@@ -213,8 +276,13 @@ def run(args: argparse.Namespace) -> int:
     if args.calib_out:
         args.calib_out.parent.mkdir(parents=True, exist_ok=True)
         save_calibration(calib, args.calib_out)
-    size = sum(p.stat().st_size for p in ([args.output] if args.output.is_file()
-                                           else args.output.rglob("*")) if p.is_file())
-    print(f"wrote {args.output}: {len(calib.cameras)} cameras x {len(stamps)} frames, "
-          f"{size / 1e6:.1f} MB" + (f"; calibration {args.calib_out}" if args.calib_out else ""))
+    size = sum(
+        p.stat().st_size
+        for p in ([args.output] if args.output.is_file() else args.output.rglob("*"))
+        if p.is_file()
+    )
+    print(
+        f"wrote {args.output}: {len(calib.cameras)} cameras x {len(stamps)} frames, "
+        f"{size / 1e6:.1f} MB" + (f"; calibration {args.calib_out}" if args.calib_out else "")
+    )
     return 0

@@ -1,4 +1,5 @@
 """One rosbags typestore for every bag tool: ROS 2 Jazzy types + our Skeleton3D messages."""
+
 from __future__ import annotations
 
 import functools
@@ -11,6 +12,7 @@ from rosbags.typesys.store import Typestore
 from ..config import share_file
 from ..msgs.results import MSG_PACKAGE
 from ..msgs.stamps import ns_to_stamp
+
 SKELETON = f"{MSG_PACKAGE}/msg/Skeleton3D"
 SKELETON_ARRAY = f"{MSG_PACKAGE}/msg/Skeleton3DArray"
 IMAGE = "sensor_msgs/msg/Image"

@@ -5,9 +5,10 @@ replayed bag holds exactly what the live node publishes, byte for byte, and Skel
 needs no built interface package here (its type is registered from the msg_defs/ text, the
 same definitions the light3dpose_msgs package is built from).
 """
+
 from __future__ import annotations
 
-from typing import Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 from ..geometry import Camera
 from ..msgs.factory import rosbags_factory
@@ -32,24 +33,27 @@ class ResultTopics:
         self.poses = f"{prefix}/poses"
         self.skeletons = f"{prefix}/skeletons"
         self.make = rosbags_factory(typestore())
-        self._markers = SkeletonMarkers(self.make, frame_id)   # keeps DELETEALL bookkeeping
+        self._markers = SkeletonMarkers(self.make, frame_id)  # keeps DELETEALL bookkeeping
 
     def declare(self, writer: BagWriter) -> None:
         writer.add_topic(self.markers, MARKER_ARRAY)
         writer.add_topic(self.poses, POSE_ARRAY)
         writer.add_topic(self.skeletons, SKELETON_ARRAY)
 
-    def write(self, writer: BagWriter, stamp_ns: int, skeletons: Sequence[Skeleton3D],
-              num_cameras: int = 0) -> None:
+    def write(
+        self, writer: BagWriter, stamp_ns: int, skeletons: Sequence[Skeleton3D], num_cameras: int = 0
+    ) -> None:
         writer.write_msg(self.markers, stamp_ns, self._markers.build(skeletons, stamp_ns))
-        writer.write_msg(self.poses, stamp_ns,
-                         pose_array(self.make, skeletons, stamp_ns, self.frame_id))
-        writer.write_msg(self.skeletons, stamp_ns,
-                         skeleton_array(self.make, skeletons, stamp_ns, self.frame_id,
-                                        MSG_PACKAGE, num_cameras))
+        writer.write_msg(self.poses, stamp_ns, pose_array(self.make, skeletons, stamp_ns, self.frame_id))
+        writer.write_msg(
+            self.skeletons,
+            stamp_ns,
+            skeleton_array(self.make, skeletons, stamp_ns, self.frame_id, MSG_PACKAGE, num_cameras),
+        )
 
-    def write_camera_tf(self, writer: BagWriter, cameras: Mapping[str, Camera],
-                        frame_ids: Mapping[str, str], stamp_ns: int) -> None:
+    def write_camera_tf(
+        self, writer: BagWriter, cameras: Mapping[str, Camera], frame_ids: Mapping[str, str], stamp_ns: int
+    ) -> None:
         """/tf_static: world -> each camera's optical frame (from the calibration)."""
         from scipy.spatial.transform import Rotation
 
@@ -58,12 +62,17 @@ class ResultTopics:
         for name, cam in cameras.items():
             qx, qy, qz, qw = Rotation.from_matrix(cam.R.T).as_quat()
             cx, cy, cz = cam.center
-            transforms.append(t["geometry_msgs/msg/TransformStamped"](
-                header=header(stamp_ns, self.frame_id), child_frame_id=frame_ids.get(name, name),
-                transform=t["geometry_msgs/msg/Transform"](
-                    translation=t["geometry_msgs/msg/Vector3"](x=float(cx), y=float(cy),
-                                                               z=float(cz)),
-                    rotation=t["geometry_msgs/msg/Quaternion"](x=float(qx), y=float(qy),
-                                                               z=float(qz), w=float(qw)))))
+            transforms.append(
+                t["geometry_msgs/msg/TransformStamped"](
+                    header=header(stamp_ns, self.frame_id),
+                    child_frame_id=frame_ids.get(name, name),
+                    transform=t["geometry_msgs/msg/Transform"](
+                        translation=t["geometry_msgs/msg/Vector3"](x=float(cx), y=float(cy), z=float(cz)),
+                        rotation=t["geometry_msgs/msg/Quaternion"](
+                            x=float(qx), y=float(qy), z=float(qz), w=float(qw)
+                        ),
+                    ),
+                )
+            )
         writer.add_topic("/tf_static", TF_MESSAGE)
         writer.write_msg("/tf_static", stamp_ns, t[TF_MESSAGE](transforms=transforms))

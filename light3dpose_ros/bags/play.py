@@ -6,16 +6,19 @@ through rclpy's raw publishing: no deserialization, so any type whose Python mes
 installed plays exactly as recorded. Topics whose type has no installed message package are
 skipped with a warning (they could not be subscribed to from Python either).
 """
+
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import logging
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 from .reader import BagDamage, BagError, BagReader
 
@@ -39,10 +42,8 @@ class _Stop:
         self.requested = False
         self._old = {}
         for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
+            with contextlib.suppress(ValueError):  # not the main thread: rely on the caller
                 self._old[sig] = signal.signal(sig, self._handle)
-            except ValueError:  # not the main thread: rely on the caller
-                pass
 
     def _handle(self, *_: Any) -> None:
         self.requested = True
@@ -60,10 +61,15 @@ def _sleep_until(deadline: float, stop: _Stop) -> None:
         time.sleep(min(left, 0.05))
 
 
-def play(bag: str | Path, rate: float = 1.0, loop: bool = False,
-         topics: Sequence[str] | None = None, wait_subscribers: float = 0.0,
-         start_delay: float = 0.0, node_name: str = "light3dpose_play"
-         ) -> tuple[dict[str, int], BagDamage | None]:
+def play(
+    bag: str | Path,
+    rate: float = 1.0,
+    loop: bool = False,
+    topics: Sequence[str] | None = None,
+    wait_subscribers: float = 0.0,
+    start_delay: float = 0.0,
+    node_name: str = "light3dpose_play",
+) -> tuple[dict[str, int], BagDamage | None]:
     """Publish the bag (once, or until stopped with `loop`); returns the messages sent per
     topic and, for a damaged bag, where playing stopped."""
     import rclpy
@@ -84,15 +90,19 @@ def play(bag: str | Path, rate: float = 1.0, loop: bool = False,
             chosen = list(topics) if topics else sorted(reader.topics)
             unknown = [t for t in chosen if t not in reader.topics]
             if unknown:
-                raise BagError(f"{reader.path}: topic(s) {unknown} not in the bag; it has:\n"
-                               f"{reader.describe_topics()}")
+                raise BagError(
+                    f"{reader.path}: topic(s) {unknown} not in the bag; it has:\n{reader.describe_topics()}"
+                )
             pubs = {}
             for topic in chosen:
                 try:
                     cls = message_class(reader.topics[topic])
                 except (ImportError, AttributeError, ValueError):
-                    LOG.warning("%s: type %s has no installed Python message package; not "
-                                "played", topic, reader.topics[topic])
+                    LOG.warning(
+                        "%s: type %s has no installed Python message package; not played",
+                        topic,
+                        reader.topics[topic],
+                    )
                     continue
                 qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
                 if topic in LATCHED:
@@ -105,9 +115,11 @@ def play(bag: str | Path, rate: float = 1.0, loop: bool = False,
                 raise BagError(f"{reader.path}: nothing to play (no topic with an installed type)")
             if wait_subscribers > 0:
                 deadline = time.monotonic() + wait_subscribers
-                while (not stop.requested and time.monotonic() < deadline
-                       and not all(p.get_subscription_count() for t, p in pubs.items()
-                                   if t not in LATCHED)):
+                while (
+                    not stop.requested
+                    and time.monotonic() < deadline
+                    and not all(p.get_subscription_count() for t, p in pubs.items() if t not in LATCHED)
+                ):
                     time.sleep(0.05)
                 waiting = [t for t, p in pubs.items() if not p.get_subscription_count()]
                 if waiting:
@@ -148,22 +160,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
     parser.add_argument("--loop", action="store_true", help="play again and again until stopped")
     parser.add_argument("--topics", nargs="+", default=None, help="only these topics")
-    parser.add_argument("--wait-for-subscribers", type=float, default=0.0, metavar="SEC",
-                        help="wait up to SEC seconds for a subscriber on every topic first")
+    parser.add_argument(
+        "--wait-for-subscribers",
+        type=float,
+        default=0.0,
+        metavar="SEC",
+        help="wait up to SEC seconds for a subscriber on every topic first",
+    )
     parser.add_argument("--delay", type=float, default=0.0, help="seconds to wait before playing")
 
 
 def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     try:
-        sent, damage = play(args.bag, rate=args.rate, loop=args.loop, topics=args.topics,
-                    wait_subscribers=args.wait_for_subscribers, start_delay=args.delay)
+        sent, damage = play(
+            args.bag,
+            rate=args.rate,
+            loop=args.loop,
+            topics=args.topics,
+            wait_subscribers=args.wait_for_subscribers,
+            start_delay=args.delay,
+        )
     except (BagError, ValueError) as exc:
         print(f"play: {exc}", file=sys.stderr)
         return 2
     total = sum(sent.values())
-    print(f"play: published {total} messages on {len(sent)} topics: "
-          + ", ".join(f"{t} {n}" for t, n in sorted(sent.items())))
+    print(
+        f"play: published {total} messages on {len(sent)} topics: "
+        + ", ".join(f"{t} {n}" for t, n in sorted(sent.items()))
+    )
     if damage is not None:
         print(f"play: error: {damage}", file=sys.stderr)
         return 1

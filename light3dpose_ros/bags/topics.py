@@ -1,22 +1,23 @@
 """Which bag topics carry which camera: from the calibration file, else by matching names."""
+
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 from ..calib.rig import Calibration
 from ..msgs.names import camera_namespace
-from .reader import BagError
 from .msgtypes import CAMERA_INFO, IMAGE, IMAGE_TYPES
+from .reader import BagError
 
 
 @dataclass(frozen=True)
 class CameraTopics:
     camera: str
     image: str
-    image_type: str          # sensor_msgs/msg/Image or sensor_msgs/msg/CompressedImage
-    info: str | None         # CameraInfo topic, None = intrinsics from the calibration file
+    image_type: str  # sensor_msgs/msg/Image or sensor_msgs/msg/CompressedImage
+    info: str | None  # CameraInfo topic, None = intrinsics from the calibration file
 
 
 def _listing(topics: Mapping[str, str]) -> str:
@@ -31,9 +32,12 @@ def _mentions(topic: str, name: str) -> bool:
     return False
 
 
-def find_camera_topics(bag_topics: Mapping[str, str], cameras: Sequence[str],
-                       calibration: Calibration | None = None, source: str = "bag"
-                       ) -> dict[str, CameraTopics]:
+def find_camera_topics(
+    bag_topics: Mapping[str, str],
+    cameras: Sequence[str],
+    calibration: Calibration | None = None,
+    source: str = "bag",
+) -> dict[str, CameraTopics]:
     """Image (+ CameraInfo) topic of every camera; a BagError names the bag's topics if not found.
 
     The calibration's `image_topic` may name the raw topic while the bag holds its
@@ -50,9 +54,11 @@ def find_camera_topics(bag_topics: Mapping[str, str], cameras: Sequence[str],
             wanted = calib_images[cam]
             options = [t for t in (wanted, wanted.rstrip("/") + "/compressed") if t in images]
             if not options:
-                raise BagError(f"{source}: camera {cam!r}: image topic {wanted!r}{where} is not in "
-                               f"the bag (as Image or CompressedImage); its topics are:\n"
-                               f"{_listing(bag_topics)}")
+                raise BagError(
+                    f"{source}: camera {cam!r}: image topic {wanted!r}{where} is not in "
+                    f"the bag (as Image or CompressedImage); its topics are:\n"
+                    f"{_listing(bag_topics)}"
+                )
             image = options[0]
         else:
             options = sorted(t for t in images if _mentions(t, cam))
@@ -61,16 +67,20 @@ def find_camera_topics(bag_topics: Mapping[str, str], cameras: Sequence[str],
                 options = raw if len(raw) == 1 else options
             if len(options) != 1:
                 found = "no image topic" if not options else f"several image topics {options}"
-                raise BagError(f"{source}: camera {cam!r}: {found} mentions the camera name; set "
-                               f"image_topic in the calibration file. The bag's topics are:\n"
-                               f"{_listing(bag_topics)}")
+                raise BagError(
+                    f"{source}: camera {cam!r}: {found} mentions the camera name; set "
+                    f"image_topic in the calibration file. The bag's topics are:\n"
+                    f"{_listing(bag_topics)}"
+                )
             image = options[0]
         if cam in calib_infos:
             info: str | None = calib_infos[cam]
             if info not in infos:
-                raise BagError(f"{source}: camera {cam!r}: camera_info topic {info!r}{where} is "
-                               f"not in the bag (as CameraInfo); its topics are:\n"
-                               f"{_listing(bag_topics)}")
+                raise BagError(
+                    f"{source}: camera {cam!r}: camera_info topic {info!r}{where} is "
+                    f"not in the bag (as CameraInfo); its topics are:\n"
+                    f"{_listing(bag_topics)}"
+                )
         else:
             cands = [t for t in infos if _mentions(t, cam)]
             # the CameraInfo topic sharing the longest namespace with the image topic
@@ -78,8 +88,9 @@ def find_camera_topics(bag_topics: Mapping[str, str], cameras: Sequence[str],
         out[cam] = CameraTopics(cam, image, images[image], info)
     used = [t.image for t in out.values()]
     if len(set(used)) != len(used):
-        raise BagError(f"{source}: several cameras map to the same image topic: "
-                       f"{ {c: t.image for c, t in out.items()} }")
+        raise BagError(
+            f"{source}: several cameras map to the same image topic: { {c: t.image for c, t in out.items()} }"
+        )
     return out
 
 

@@ -7,13 +7,15 @@ an existing bag is replaced only by a complete one. Used as a context manager, a
 code writing into it leaves no output (`keep_on_interrupt`: Ctrl-C keeps what was written, as
 a finalized bag).
 """
+
 from __future__ import annotations
 
 import shutil
 from pathlib import Path
 from typing import Any
 
-from rosbags.rosbag2 import StoragePlugin, Writer as Rosbag2Writer
+from rosbags.rosbag2 import StoragePlugin
+from rosbags.rosbag2 import Writer as Rosbag2Writer
 
 from ..outfiles import commit, temp_dir_beside
 from .msgtypes import msgdef, serialize, typestore
@@ -30,12 +32,19 @@ class BagWriter:
     """`add_topic` then `write` / `write_msg`; `path` ending in .mcap = one MCAP file, else a
     rosbag2 directory with `storage` ("mcap" or "sqlite3")."""
 
-    def __init__(self, path: str | Path, storage: str = "mcap", overwrite: bool = False,
-                 chunk_size: int = 1 << 20, keep_on_interrupt: bool = False) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        storage: str = "mcap",
+        overwrite: bool = False,
+        chunk_size: int = 1 << 20,
+        keep_on_interrupt: bool = False,
+    ) -> None:
         self.path = Path(path)
         if storage not in STORAGES:
-            raise BagWriteError(f"{self.path}: unknown storage {storage!r}; expected one of "
-                                f"{', '.join(STORAGES)}")
+            raise BagWriteError(
+                f"{self.path}: unknown storage {storage!r}; expected one of {', '.join(STORAGES)}"
+            )
         self.single_file = self.path.suffix == ".mcap"
         if self.path.exists() and not overwrite:
             raise BagWriteError(f"{self.path}: exists already (pass --overwrite to replace it)")
@@ -49,16 +58,16 @@ class BagWriter:
         self._closed = False
         try:
             self._open(storage, chunk_size)
-        except BaseException:          # also Ctrl-C / SIGTERM: no temporary left behind
+        except BaseException:  # also Ctrl-C / SIGTERM: no temporary left behind
             shutil.rmtree(self._tmpdir, ignore_errors=True)
             raise
 
     def _open(self, storage: str, chunk_size: int) -> None:
         if self.single_file:
             from mcap.writer import CompressionType, Writer
+
             self._stream = self._tmp.open("wb")
-            self._mcap = Writer(self._stream, chunk_size=chunk_size,
-                                compression=CompressionType.LZ4)
+            self._mcap = Writer(self._stream, chunk_size=chunk_size, compression=CompressionType.LZ4)
             self._mcap.start(profile="ros2", library=LIBRARY)
             self._schemas: dict[str, int] = {}
         else:
@@ -67,13 +76,13 @@ class BagWriter:
             self._bag.open()
 
     # --- topics ---------------------------------------------------------------------------------
-    def add_topic(self, topic: str, msgtype: str,
-                  definition: tuple[str, str] | None = None) -> None:
+    def add_topic(self, topic: str, msgtype: str, definition: tuple[str, str] | None = None) -> None:
         """Declare `topic`; `definition` = (format, text) copies a bag's own schema as it is."""
         if topic in self._topics:
             if self._types[topic] != msgtype:
-                raise BagWriteError(f"{self.path}: topic {topic!r} added as {self._types[topic]} "
-                                    f"and {msgtype}")
+                raise BagWriteError(
+                    f"{self.path}: topic {topic!r} added as {self._types[topic]} and {msgtype}"
+                )
             return
         if definition is None:
             if msgtype not in typestore().types:
@@ -83,29 +92,33 @@ class BagWriter:
         if self.single_file:
             if msgtype not in self._schemas:
                 self._schemas[msgtype] = self._mcap.register_schema(
-                    name=msgtype, encoding=fmt or "ros2msg", data=text.encode())
+                    name=msgtype, encoding=fmt or "ros2msg", data=text.encode()
+                )
             self._topics[topic] = self._mcap.register_channel(
-                topic=topic, message_encoding="cdr", schema_id=self._schemas[msgtype])
+                topic=topic, message_encoding="cdr", schema_id=self._schemas[msgtype]
+            )
         else:
             if msgtype in typestore().types:
-                self._topics[topic] = self._bag.add_connection(topic, msgtype,
-                                                               typestore=typestore())
+                self._topics[topic] = self._bag.add_connection(topic, msgtype, typestore=typestore())
             else:
                 self._topics[topic] = self._bag.add_connection(
-                    topic, msgtype, msgdef=text, rihs01="RIHS01_" + "0" * 64)
+                    topic, msgtype, msgdef=text, rihs01="RIHS01_" + "0" * 64
+                )
         self._types[topic] = msgtype
         self.counts[topic] = 0
 
     # --- messages -------------------------------------------------------------------------------
-    def write(self, topic: str, log_time_ns: int, data: bytes, publish_time_ns: int | None = None
-              ) -> None:
+    def write(self, topic: str, log_time_ns: int, data: bytes, publish_time_ns: int | None = None) -> None:
         """Write CDR bytes on a declared topic."""
         handle = self._topics[topic]
         if self.single_file:
-            self._mcap.add_message(channel_id=handle, log_time=int(log_time_ns), data=bytes(data),
-                                   publish_time=int(log_time_ns if publish_time_ns is None
-                                                    else publish_time_ns),
-                                   sequence=self.counts[topic])
+            self._mcap.add_message(
+                channel_id=handle,
+                log_time=int(log_time_ns),
+                data=bytes(data),
+                publish_time=int(log_time_ns if publish_time_ns is None else publish_time_ns),
+                sequence=self.counts[topic],
+            )
         else:
             self._bag.write(handle, int(log_time_ns), bytes(data))
         self.counts[topic] += 1
@@ -133,9 +146,10 @@ class BagWriter:
         finally:
             shutil.rmtree(self._tmpdir, ignore_errors=True)
 
-    def __enter__(self) -> "BagWriter":
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, exc_type: Any, *exc: Any) -> None:
-        self.close(keep=exc_type is None or (self.keep_on_interrupt
-                                             and issubclass(exc_type, KeyboardInterrupt)))
+        self.close(
+            keep=exc_type is None or (self.keep_on_interrupt and issubclass(exc_type, KeyboardInterrupt))
+        )

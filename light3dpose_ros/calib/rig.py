@@ -2,6 +2,7 @@
 
 The detection space rule (`check_space_center`, `check_space_size`) is the one every reader of
 a space uses: calibration files, the `--space-*` options and the voxel grid placement."""
+
 from __future__ import annotations
 
 import math
@@ -29,8 +30,7 @@ def check_space_center(center: Sequence[Any], what: str = "space center") -> Non
 def check_space_size(size: Sequence[Any], what: str = "space size") -> None:
     """ValueError unless `size` is 3 numbers in (0, MAX_SPACE_SIZE] metres."""
     if len(size) != 3 or not all(_is_number(x) and 0 < x <= MAX_SPACE_SIZE for x in size):
-        raise ValueError(f"{what}: expected 3 numbers in (0, {MAX_SPACE_SIZE:g}] metres, "
-                         f"got {list(size)}")
+        raise ValueError(f"{what}: expected 3 numbers in (0, {MAX_SPACE_SIZE:g}] metres, got {list(size)}")
 
 
 def _is_number(x: Any) -> bool:
@@ -62,14 +62,17 @@ class Calibration:
     def subset(self, names: Sequence[str]) -> Calibration:
         missing = [n for n in names if n not in self.cameras]
         if missing:
-            raise CalibrationError(f"{self.source}: cameras {missing} not in the calibration "
-                                   f"(it has {sorted(self.cameras)})")
-        return Calibration({n: self.cameras[n] for n in names}, self.space,
-                           {n: v for n, v in self.image_topics.items() if n in names},
-                           {n: v for n, v in self.camera_info_topics.items() if n in names},
-                           self.source)
+            raise CalibrationError(
+                f"{self.source}: cameras {missing} not in the calibration (it has {sorted(self.cameras)})"
+            )
+        return Calibration(
+            {n: self.cameras[n] for n in names},
+            self.space,
+            {n: v for n, v in self.image_topics.items() if n in names},
+            {n: v for n, v in self.camera_info_topics.items() if n in names},
+            self.source,
+        )
 
     def with_cameras(self, cameras: dict[str, Camera]) -> Calibration:
         """The same rig (space, topics, source) with other cameras."""
-        return Calibration(cameras, self.space, self.image_topics, self.camera_info_topics,
-                           self.source)
+        return Calibration(cameras, self.space, self.image_topics, self.camera_info_topics, self.source)

@@ -4,6 +4,7 @@
 focal length, distortion, principal point) and turns any failure into a CalibrationError that
 names the file, the camera and the key; `check_centres` adds the bound that needs the world in
 metres (a camera centre within MAX_WORLD_M of the origin), once a reader has converted units."""
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -38,6 +39,8 @@ def check_centres(calib: Calibration, path: str | Path) -> None:
     for name, cam in calib.cameras.items():
         distance = float(np.linalg.norm(cam.center))
         if not distance <= MAX_WORLD_M:
-            raise CalibrationError(f"{path}: camera {name!r}: key 't': the camera centre is "
-                                   f"{distance:.3g} m from the world origin; expected within "
-                                   f"{MAX_WORLD_M:.0f} m (translations in another unit?)")
+            raise CalibrationError(
+                f"{path}: camera {name!r}: key 't': the camera centre is "
+                f"{distance:.3g} m from the world origin; expected within "
+                f"{MAX_WORLD_M:.0f} m (translations in another unit?)"
+            )

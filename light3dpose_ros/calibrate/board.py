@@ -4,6 +4,7 @@ Board frame (OpenCV's, for both kinds): x along the first axis of the squares (`
 y along the second, z = x cross y, which points *into* the printed face. Object points are
 the inner corners, corner 0 at the origin, numbered row by row as OpenCV numbers them.
 """
+
 from __future__ import annotations
 
 import re
@@ -26,8 +27,7 @@ def parse_squares(text: str) -> tuple[int, int]:
     """'7x5' -> (7, 5) squares."""
     m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
     if not m or int(m.group(1)) < 2 or int(m.group(2)) < 2 or int(m.group(1)) * int(m.group(2)) < 6:
-        raise BoardError(f"--squares: expected COLSxROWS with at least 2x3 squares, e.g. 7x5, "
-                         f"got {text!r}")
+        raise BoardError(f"--squares: expected COLSxROWS with at least 2x3 squares, e.g. 7x5, got {text!r}")
     return int(m.group(1)), int(m.group(2))
 
 
@@ -40,7 +40,7 @@ class Board:
     square_size: float = 0.08
     marker_size: float = 0.06
     dictionary: str = "DICT_5X5_100"
-    legacy: bool = False              # ChArUco layout of OpenCV < 4.6 (even row counts differ)
+    legacy: bool = False  # ChArUco layout of OpenCV < 4.6 (even row counts differ)
 
     def __post_init__(self) -> None:
         if self.kind not in BOARD_KINDS:
@@ -49,24 +49,31 @@ class Board:
             raise BoardError(f"--square-size: expected metres > 0, got {self.square_size}")
         if self.kind == "charuco":
             if not 0 < self.marker_size < self.square_size:
-                raise BoardError(f"--marker-size: expected metres in (0, square size "
-                                 f"{self.square_size:g}), got {self.marker_size}")
+                raise BoardError(
+                    f"--marker-size: expected metres in (0, square size "
+                    f"{self.square_size:g}), got {self.marker_size}"
+                )
             names = [n for n in dir(cv2.aruco) if n.startswith("DICT_")]
             if self.dictionary not in names:
-                raise BoardError(f"--dictionary: {self.dictionary!r} is not an OpenCV "
-                                 f"predefined dictionary ({', '.join(sorted(names))})")
-            cap = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary)
-                                                    ).bytesList.shape[0]
+                raise BoardError(
+                    f"--dictionary: {self.dictionary!r} is not an OpenCV "
+                    f"predefined dictionary ({', '.join(sorted(names))})"
+                )
+            cap = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary)).bytesList.shape[0]
             need = self.squares[0] * self.squares[1] // 2
             if need > cap:
-                raise BoardError(f"--dictionary {self.dictionary} holds {cap} markers; a "
-                                 f"{self.squares[0]}x{self.squares[1]} ChArUco board needs {need}")
+                raise BoardError(
+                    f"--dictionary {self.dictionary} holds {cap} markers; a "
+                    f"{self.squares[0]}x{self.squares[1]} ChArUco board needs {need}"
+                )
 
     # --- description ----------------------------------------------------------------------
     def describe(self) -> str:
         """The settings as the command-line options that give them."""
-        sq = f"--board {self.kind} --squares {self.squares[0]}x{self.squares[1]} " \
-             f"--square-size {self.square_size:g}"
+        sq = (
+            f"--board {self.kind} --squares {self.squares[0]}x{self.squares[1]} "
+            f"--square-size {self.square_size:g}"
+        )
         if self.kind == "charuco":
             sq += f" --marker-size {self.marker_size:g} --dictionary {self.dictionary}"
             sq += " --legacy-pattern" if self.legacy else ""
@@ -90,8 +97,9 @@ class Board:
         """(N, 3) inner corners in the board frame, corner 0 at the origin."""
         nx, ny = self.inner
         j, i = np.mgrid[0:ny, 0:nx]
-        return np.stack([i.ravel() * self.square_size, j.ravel() * self.square_size,
-                         np.zeros(nx * ny)], axis=1)
+        return np.stack(
+            [i.ravel() * self.square_size, j.ravel() * self.square_size, np.zeros(nx * ny)], axis=1
+        )
 
     @property
     def corner0(self) -> np.ndarray:
@@ -105,7 +113,7 @@ class Board:
         board.setLegacyPattern(self.legacy)
         return board
 
-    def detector(self) -> "Detector":
+    def detector(self) -> Detector:
         return Detector(self)
 
     def image(self, px_per_square: int) -> np.ndarray:
@@ -146,12 +154,11 @@ class Detector:
                 return None
             # detectBoard refines the corners sub-pixel itself (a second cornerSubPix pass
             # measured twice the error on rendered views)
-            return Detection(np.asarray(ids).ravel().astype(int),
-                             np.asarray(corners, np.float64).reshape(-1, 2))
+            return Detection(
+                np.asarray(ids).ravel().astype(int), np.asarray(corners, np.float64).reshape(-1, 2)
+            )
         flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_ACCURACY
         ok, corners = cv2.findChessboardCornersSB(gray, self.board.inner, flags=flags)
         if not ok or corners is None:
             return None
-        return Detection(np.arange(self.board.num_corners),
-                         np.asarray(corners, np.float64).reshape(-1, 2))
-
+        return Detection(np.arange(self.board.num_corners), np.asarray(corners, np.float64).reshape(-1, 2))

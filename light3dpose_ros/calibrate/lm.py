@@ -8,10 +8,11 @@ however many boards or joints), the normal equations are sparse (scipy.sparse, S
 the Huber loss is applied by iteratively reweighted least squares on each observation's
 pixel error (the norm of its residual pair).
 """
+
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 from scipy.sparse import coo_matrix, csc_matrix, diags
@@ -27,14 +28,14 @@ class Pattern:
 
     rows: np.ndarray
     cols: np.ndarray
-    groups: np.ndarray          # (n,) group of every column
+    groups: np.ndarray  # (n,) group of every column
     shape: tuple[int, int]
 
 
 @dataclass
 class LMResult:
     x: np.ndarray
-    cost: float                 # Huber cost at x
+    cost: float  # Huber cost at x
     iterations: int
     converged: bool
 
@@ -44,7 +45,7 @@ def huber_weights(err: np.ndarray, delta: float) -> np.ndarray:
 
 
 def huber_cost(err: np.ndarray, delta: float) -> float:
-    return float(np.sum(np.where(err <= delta, err ** 2, 2 * delta * err - delta ** 2)))
+    return float(np.sum(np.where(err <= delta, err**2, 2 * delta * err - delta**2)))
 
 
 def jacobian(fun: Residuals, x: np.ndarray, f0: np.ndarray, p: Pattern) -> csc_matrix:
@@ -71,9 +72,10 @@ def schur_solve(A: csc_matrix, b: np.ndarray, head: int, block: int) -> np.ndarr
     tail = A[head:, head:].tocoo()
     same = tail.row // block == tail.col // block
     blocks = np.zeros((nb, block, block))
-    np.add.at(blocks, (tail.row[same] // block, tail.row[same] % block, tail.col[same] % block),
-              tail.data[same])
-    inv = np.linalg.inv(blocks)                                   # (nb, block, block)
+    np.add.at(
+        blocks, (tail.row[same] // block, tail.row[same] % block, tail.col[same] % block), tail.data[same]
+    )
+    inv = np.linalg.inv(blocks)  # (nb, block, block)
     r = np.repeat(np.arange(nb * block).reshape(nb, block), block, axis=1).ravel()
     c = np.tile(np.arange(nb * block).reshape(nb, block), (1, block)).ravel()
     Binv = coo_matrix((inv.reshape(nb, -1).ravel(), (r, c)), shape=(nb * block, nb * block)).tocsr()
@@ -84,9 +86,15 @@ def schur_solve(A: csc_matrix, b: np.ndarray, head: int, block: int) -> np.ndarr
     return np.r_[xc, xp]
 
 
-def robust_lm(fun: Residuals, x0: np.ndarray, pattern: Pattern, delta: float,
-              max_iter: int = 50, tol: float = 1e-10,
-              schur: tuple[int, int] | None = None) -> LMResult:
+def robust_lm(
+    fun: Residuals,
+    x0: np.ndarray,
+    pattern: Pattern,
+    delta: float,
+    max_iter: int = 50,
+    tol: float = 1e-10,
+    schur: tuple[int, int] | None = None,
+) -> LMResult:
     """Minimise the Huber cost of the per-observation errors |(r_2i, r_2i+1)|.
     `schur` = (head, block): solve the steps by eliminating blocks after `head` columns."""
     x = np.asarray(x0, np.float64).copy()
@@ -118,7 +126,7 @@ def robust_lm(fun: Residuals, x0: np.ndarray, pattern: Pattern, delta: float,
                 break
             lam *= 10.0
         if not improved:
-            converged = True       # no step lowers the cost: a minimum (to rounding)
+            converged = True  # no step lowers the cost: a minimum (to rounding)
             break
         rel = (cost - cost_new) / max(cost, 1e-300)
         small = np.linalg.norm(step) <= tol * (np.linalg.norm(x) + tol)

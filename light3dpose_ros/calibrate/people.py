@@ -14,6 +14,7 @@
    from the held one), or the people's median standing height (`height`).
 Rounds of 1-2 repeat with the refined rig (association thresholds ASSOC).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -54,10 +55,10 @@ class PeopleError(ValueError):
 class PeopleReport:
     name: str
     observations: int
-    rms_before: float            # px, inlier observations, input rig
+    rms_before: float  # px, inlier observations, input rig
     rms_after: float
-    rotation_deg: float          # change from the input rig
-    moved_m: float               # change of the camera centre
+    rotation_deg: float  # change from the input rig
+    moved_m: float  # change of the camera centre
     outliers: int
 
 
@@ -65,10 +66,10 @@ class PeopleReport:
 class PeopleResult:
     calibration: Calibration
     reports: list[PeopleReport]
-    people: int                  # associated person-instants
-    points: int                  # triangulated joints in the last round
-    scale: float                 # applied to the refined rig (1 = the solve's own)
-    height: float                # median standing height of the people (metres, after scale)
+    people: int  # associated person-instants
+    points: int  # triangulated joints in the last round
+    scale: float  # applied to the refined rig (1 = the solve's own)
+    height: float  # median standing height of the people (metres, after scale)
     warnings: list[str]
 
 
@@ -78,9 +79,14 @@ def _normalized(cam: Camera, uv: np.ndarray) -> np.ndarray:
     ok = np.all(np.isfinite(flat), axis=1)
     out = np.full(flat.shape, np.nan)
     if ok.any():
-        out[ok] = cv2.undistortPointsIter(flat[ok].reshape(-1, 1, 2), cam.K, cam.dist, None,
-                                          None, (3, 30, 1e-10)  # type: ignore[call-overload]
-                                          ).reshape(-1, 2)
+        out[ok] = cv2.undistortPointsIter(
+            flat[ok].reshape(-1, 1, 2),
+            cam.K,
+            cam.dist,
+            None,
+            None,
+            (3, 30, 1e-10),  # type: ignore[call-overload]
+        ).reshape(-1, 2)
     return out.reshape(uv.shape)
 
 
@@ -91,17 +97,15 @@ def _essential(a: Camera, b: Camera) -> np.ndarray:
     return tx @ R
 
 
-def _epipolar_px(E: np.ndarray, xa: np.ndarray, xb: np.ndarray, fa: float, fb: float
-                 ) -> np.ndarray:
+def _epipolar_px(E: np.ndarray, xa: np.ndarray, xb: np.ndarray, fa: float, fb: float) -> np.ndarray:
     """Symmetric epipolar distance (px) of normalized points xa (N, 2) in a, xb in b."""
     ha, hb = np.c_[xa, np.ones(len(xa))], np.c_[xb, np.ones(len(xb))]
-    la, lb = ha @ E.T, hb @ E                   # lines in b (from a) and in a (from b)
+    la, lb = ha @ E.T, hb @ E  # lines in b (from a) and in a (from b)
     num = np.abs(np.sum(hb * la, axis=1))
     return 0.5 * (fb * num / np.hypot(la[:, 0], la[:, 1]) + fa * num / np.hypot(lb[:, 0], lb[:, 1]))
 
 
-def associate(cams: list[Camera], xn: list[np.ndarray], threshold: float
-              ) -> list[dict[int, int]]:
+def associate(cams: list[Camera], xn: list[np.ndarray], threshold: float) -> list[dict[int, int]]:
     """People of one instant: {view index: detection index}, >= 2 views each.
 
     xn[v]: (P_v, 14, 2) normalized joints of view v's detections (NaN = missing)."""
@@ -130,8 +134,8 @@ def associate(cams: list[Camera], xn: list[np.ndarray], threshold: float
         """Two groups may merge: no view twice, every measured pair between them agrees."""
         if set(g) & set(h):
             return False
-        return all(costs.get(((v, d), (w, e)), 0.0) < threshold
-                   for v, d in g.items() for w, e in h.items())
+        return all(costs.get(((v, d), (w, e)), 0.0) < threshold for v, d in g.items() for w, e in h.items())
+
     for _, u, w in edges:
         gu = groups[owner[u]] if u in owner else {u[0]: u[1]}
         gw = groups[owner[w]] if w in owner else {w[0]: w[1]}
@@ -155,13 +159,14 @@ def associate(cams: list[Camera], xn: list[np.ndarray], threshold: float
 
 @dataclass
 class _Obs:
-    cam: np.ndarray       # (M,) camera index
-    point: np.ndarray     # (M,) point index
-    uv: np.ndarray        # (M, 2) pixels
+    cam: np.ndarray  # (M,) camera index
+    point: np.ndarray  # (M,) point index
+    uv: np.ndarray  # (M, 2) pixels
 
 
-def _build(cams: list[Camera], frames: list[dict[int, list[np.ndarray]]], threshold: float
-           ) -> tuple[np.ndarray, _Obs, int, list[np.ndarray]]:
+def _build(
+    cams: list[Camera], frames: list[dict[int, list[np.ndarray]]], threshold: float
+) -> tuple[np.ndarray, _Obs, int, list[np.ndarray]]:
     """Associate every instant, triangulate: points (P, 3), their observations, the number
     of people, and each person's 14 point indices (-1 = not triangulated)."""
     pts: list[np.ndarray] = []
@@ -172,13 +177,15 @@ def _build(cams: list[Camera], frames: list[dict[int, list[np.ndarray]]], thresh
     n_people = 0
     for views in frames:
         dets = [views.get(v, []) for v in range(len(cams))]
-        xn = [np.stack([_normalized(cams[v], d[:, :2]) for d in dets[v]]) if dets[v]
-              else np.zeros((0, 14, 2)) for v in range(len(cams))]
+        xn = [
+            np.stack([_normalized(cams[v], d[:, :2]) for d in dets[v]]) if dets[v] else np.zeros((0, 14, 2))
+            for v in range(len(cams))
+        ]
         for person in associate(cams, xn, threshold):
             order = sorted(person)
-            uv = np.stack([dets[v][person[v]][:, :2] for v in order])          # (V, 14, 2)
+            uv = np.stack([dets[v][person[v]][:, :2] for v in order])  # (V, 14, 2)
             valid = np.all(np.isfinite(uv), axis=-1)
-            X = triangulate([cams[v] for v in order], uv, valid)               # (14, 3)
+            X = triangulate([cams[v] for v in order], uv, valid)  # (14, 3)
             idx = np.full(14, -1)
             n_people += 1
             for j in range(14):
@@ -193,11 +200,12 @@ def _build(cams: list[Camera], frames: list[dict[int, list[np.ndarray]]], thresh
                 pts.append(X[j])
             persons.append(idx)
     if not pts:
-        raise PeopleError("no person was seen by two cameras at once with the input rig (check "
-                          "that the detections' camera names and the rig's match, and that the "
-                          "rig is roughly right)")
-    return (np.asarray(pts), _Obs(np.asarray(oc), np.asarray(op), np.asarray(ouv)), n_people,
-            persons)
+        raise PeopleError(
+            "no person was seen by two cameras at once with the input rig (check "
+            "that the detections' camera names and the rig's match, and that the "
+            "rig is roughly right)"
+        )
+    return (np.asarray(pts), _Obs(np.asarray(oc), np.asarray(op), np.asarray(ouv)), n_people, persons)
 
 
 ANCHOR_PX_PER_M = 1000.0
@@ -220,8 +228,8 @@ class _Problem:
         """Pixels minus observations; the camera poses of x are changes to the starting ones:
         x_cam = dR (R0 X + t0) + dt."""
         C = len(self.cams)
-        pose = np.insert(x[:6 * (C - 1)].reshape(C - 1, 6), self.fixed, 0.0, axis=0)
-        X = x[6 * (C - 1):].reshape(-1, 3)
+        pose = np.insert(x[: 6 * (C - 1)].reshape(C - 1, 6), self.fixed, 0.0, axis=0)
+        X = x[6 * (C - 1) :].reshape(-1, 3)
         dR = rodrigues(pose[:, :3])
         out = np.empty((len(self.obs.cam), 2))
         for i, (cam, rows) in enumerate(zip(self.cams, self._rows)):
@@ -241,8 +249,7 @@ class _Problem:
     def __post_init__(self) -> None:
         self._rows = [np.flatnonzero(self.obs.cam == i) for i in range(len(self.cams))]
         if self.anchor >= 0:
-            self._d0 = float(np.linalg.norm(self.cams[self.anchor].center
-                                            - self.cams[self.fixed].center))
+            self._d0 = float(np.linalg.norm(self.cams[self.anchor].center - self.cams[self.fixed].center))
 
     def pattern(self) -> Pattern:
         C, M = len(self.cams), len(self.obs.cam)
@@ -261,19 +268,26 @@ class _Problem:
             rows.append(np.full(6, 2 * M))
             cols.append(6 * ca + np.arange(6))
         groups = np.r_[np.tile(np.arange(6), C - 1), 6 + np.tile(np.arange(3), self.n_points)]
-        return Pattern(np.concatenate(rows), np.concatenate(cols), groups.astype(int),
-                       (2 * M + (2 if self.anchor >= 0 else 0), 6 * (C - 1) + 3 * self.n_points))
+        return Pattern(
+            np.concatenate(rows),
+            np.concatenate(cols),
+            groups.astype(int),
+            (2 * M + (2 if self.anchor >= 0 else 0), 6 * (C - 1) + 3 * self.n_points),
+        )
 
     def cameras(self, x: np.ndarray) -> list[Camera]:
         C = len(self.cams)
-        pose = np.insert(x[:6 * (C - 1)].reshape(C - 1, 6), self.fixed, 0.0, axis=0)
+        pose = np.insert(x[: 6 * (C - 1)].reshape(C - 1, 6), self.fixed, 0.0, axis=0)
         R = rodrigues(pose[:, :3])
-        return [Camera(c.name, c.K, c.dist, R[i] @ c.R, R[i] @ c.t + pose[i, 3:], c.width,
-                       c.height) for i, c in enumerate(self.cams)]
+        return [
+            Camera(c.name, c.K, c.dist, R[i] @ c.R, R[i] @ c.t + pose[i, 3:], c.width, c.height)
+            for i, c in enumerate(self.cams)
+        ]
 
 
-def _solve(cams: list[Camera], points: np.ndarray, obs: _Obs, fixed: int, max_iter: int = 30
-           ) -> tuple[list[Camera], np.ndarray, np.ndarray]:
+def _solve(
+    cams: list[Camera], points: np.ndarray, obs: _Obs, fixed: int, max_iter: int = 30
+) -> tuple[list[Camera], np.ndarray, np.ndarray]:
     """Bundle adjustment with one outlier pass: cameras, points, dropped observations."""
     dropped = np.zeros(len(obs.cam), bool)
     x = np.r_[np.zeros(6 * (len(cams) - 1)), points.ravel()]
@@ -281,10 +295,16 @@ def _solve(cams: list[Camera], points: np.ndarray, obs: _Obs, fixed: int, max_it
     anchor = int(np.argmax(far))
     for _ in range(2):
         keep = ~dropped
-        prob = _Problem(cams, _Obs(obs.cam[keep], obs.point[keep], obs.uv[keep]), fixed,
-                        len(points), anchor)
-        x = robust_lm(prob.residuals, x, prob.pattern(), HUBER_PX, max_iter=max_iter, tol=1e-9,
-                      schur=(6 * (len(cams) - 1), 3)).x
+        prob = _Problem(cams, _Obs(obs.cam[keep], obs.point[keep], obs.uv[keep]), fixed, len(points), anchor)
+        x = robust_lm(
+            prob.residuals,
+            x,
+            prob.pattern(),
+            HUBER_PX,
+            max_iter=max_iter,
+            tol=1e-9,
+            schur=(6 * (len(cams) - 1), 3),
+        ).x
         full = _Problem(cams, obs, fixed, len(points))
         err = np.linalg.norm(full.residuals(x).reshape(-1, 2), axis=1)
         spread = 1.4826 * float(np.median(err[keep]))
@@ -292,20 +312,22 @@ def _solve(cams: list[Camera], points: np.ndarray, obs: _Obs, fixed: int, max_it
         if not np.any(bad & keep):
             break
         dropped |= bad
-    return prob.cameras(x), x[6 * (len(cams) - 1):].reshape(-1, 3), dropped
+    return prob.cameras(x), x[6 * (len(cams) - 1) :].reshape(-1, 3), dropped
 
 
 def _errors(cams: list[Camera], points: np.ndarray, obs: _Obs) -> np.ndarray:
     prob = _Problem(cams, obs, 0, len(points))
-    return np.linalg.norm(prob.residuals(np.r_[np.zeros(6 * (len(cams) - 1)), points.ravel()]
-                                         ).reshape(-1, 2), axis=1)
+    return np.linalg.norm(
+        prob.residuals(np.r_[np.zeros(6 * (len(cams) - 1)), points.ravel()]).reshape(-1, 2), axis=1
+    )
 
 
 def _scaled(cams: list[Camera], fixed: int, s: float) -> list[Camera]:
     """The rig scaled by s about the held camera's centre (its pose unchanged)."""
     c0 = cams[fixed].center
-    return [Camera(c.name, c.K, c.dist, c.R, -c.R @ (c0 + s * (c.center - c0)), c.width,
-                   c.height) for c in cams]
+    return [
+        Camera(c.name, c.K, c.dist, c.R, -c.R @ (c0 + s * (c.center - c0)), c.width, c.height) for c in cams
+    ]
 
 
 def _median_height(points: np.ndarray, persons: list[np.ndarray]) -> float:
@@ -319,23 +341,31 @@ def _median_height(points: np.ndarray, persons: list[np.ndarray]) -> float:
     return float(np.median(h)) if h else math.nan
 
 
-def refine_from_people(calib: Calibration, frames: list[dict[str, list[np.ndarray]]],
-                       fix: str | None = None, height: float | None = None,
-                       progress: bool = False) -> PeopleResult:
+def refine_from_people(
+    calib: Calibration,
+    frames: list[dict[str, list[np.ndarray]]],
+    fix: str | None = None,
+    height: float | None = None,
+    progress: bool = False,
+) -> PeopleResult:
     """The rig refined from 2D people; frames: per instant, camera -> CMU14 (14, 3) x, y,
     score arrays (NaN = missing), as lift reads them."""
     from tqdm import tqdm
+
     names = list(calib.cameras)
     fix = names[0] if fix is None else fix
     if fix not in names:
         raise PeopleError(f"--fix {fix}: not a camera of the rig ({', '.join(names)})")
     fixed = names.index(fix)
     if height is not None and not 0.5 < height < 2.5:
-        raise PeopleError(f"--height: expected a standing height in metres (0.5 .. 2.5), got "
-                          f"{height}")
-    idx_frames = [{names.index(c): [d for d in dets if np.isfinite(d[:, :2]).all(1).sum()
-                                    >= MIN_COMMON_JOINTS] for c, dets in f.items()}
-                  for f in frames]
+        raise PeopleError(f"--height: expected a standing height in metres (0.5 .. 2.5), got {height}")
+    idx_frames = [
+        {
+            names.index(c): [d for d in dets if np.isfinite(d[:, :2]).all(1).sum() >= MIN_COMMON_JOINTS]
+            for c, dets in f.items()
+        }
+        for f in frames
+    ]
     idx_frames = [{v: [d[:, :2] for d in dets] for v, dets in f.items()} for f in idx_frames]
     input_cams = [calib.cameras[n] for n in names]
     cams = list(input_cams)
@@ -347,15 +377,16 @@ def refine_from_people(calib: Calibration, frames: list[dict[str, list[np.ndarra
         if first_errors is None:
             first_errors = (_errors(input_cams, points, obs), obs)
         # the early rounds only need a rig good enough for the next association
-        cams, points, dropped = _solve(cams, points, obs, fixed,
-                                       30 if k == len(ASSOC) - 1 else 8)
+        cams, points, dropped = _solve(cams, points, obs, fixed, 30 if k == len(ASSOC) - 1 else 8)
     assert first_errors is not None
     seen = np.bincount(obs.cam[~dropped], minlength=len(names))
     lonely = [names[i] for i in range(len(names)) if seen[i] == 0]
     if lonely:
-        raise PeopleError(f"camera(s) {', '.join(lonely)} saw no person that another camera "
-                          "saw at the same time: their poses cannot be refined (remove them or "
-                          "check their extrinsics)")
+        raise PeopleError(
+            f"camera(s) {', '.join(lonely)} saw no person that another camera "
+            "saw at the same time: their poses cannot be refined (remove them or "
+            "check their extrinsics)"
+        )
     # scale: the input rig's spread about the held camera, or the people's height
     h_raw = _median_height(points, persons)
     if height is not None:
@@ -363,8 +394,10 @@ def refine_from_people(calib: Calibration, frames: list[dict[str, list[np.ndarra
             raise PeopleError("--height: no person with a nose and an ankle in two views")
         s = height / h_raw
     else:
+
         def spread(cs: list[Camera]) -> float:
             return float(sum(np.linalg.norm(c.center - cs[fixed].center) for c in cs))
+
         s = spread(input_cams) / spread(cams)
     cams = _scaled(cams, fixed, s)
     points_s = cams[fixed].center + s * (points - cams[fixed].center)
@@ -374,48 +407,70 @@ def refine_from_people(calib: Calibration, frames: list[dict[str, list[np.ndarra
     for i, n in enumerate(names):
         mb = before_obs.cam == i
         eb = before_err[mb]
-        eb = eb[eb <= np.percentile(eb, 95)] if len(eb) else eb    # the same share of outliers
+        eb = eb[eb <= np.percentile(eb, 95)] if len(eb) else eb  # the same share of outliers
         ma = (obs.cam == i) & ~dropped
         c0, c1 = input_cams[i], cams[i]
         rot = math.degrees(np.linalg.norm(rotvec(c1.R @ c0.R.T)))
-        reports.append(PeopleReport(n, int(ma.sum()), _rms(eb), _rms(after[ma]), rot,
-                                    float(np.linalg.norm(c1.center - c0.center)),
-                                    int(((obs.cam == i) & dropped).sum())))
-    out = Calibration({c.name: c for c in cams}, calib.space, dict(calib.image_topics),
-                      dict(calib.camera_info_topics), "calibrate people")
+        reports.append(
+            PeopleReport(
+                n,
+                int(ma.sum()),
+                _rms(eb),
+                _rms(after[ma]),
+                rot,
+                float(np.linalg.norm(c1.center - c0.center)),
+                int(((obs.cam == i) & dropped).sum()),
+            )
+        )
+    out = Calibration(
+        {c.name: c for c in cams},
+        calib.space,
+        dict(calib.image_topics),
+        dict(calib.camera_info_topics),
+        "calibrate people",
+    )
     warnings = []
     if n_people < MIN_PEOPLE:
-        warnings.append(f"only {n_people} person-instants seen by two or more cameras: the "
-                        f"refinement rests on few joints (a few hundred instants, people "
-                        "walking all over the space, make it trustworthy)")
+        warnings.append(
+            f"only {n_people} person-instants seen by two or more cameras: the "
+            f"refinement rests on few joints (a few hundred instants, people "
+            "walking all over the space, make it trustworthy)"
+        )
     for r in reports:
         if r.observations < MIN_OBSERVATIONS:
-            warnings.append(f"camera {r.name}: only {r.observations} joint observations; its "
-                            "pose is weakly determined")
+            warnings.append(
+                f"camera {r.name}: only {r.observations} joint observations; its pose is weakly determined"
+            )
     return PeopleResult(out, reports, n_people, len(points), s, h_raw * s, warnings)
 
 
 def _rms(e: np.ndarray) -> float:
-    return math.sqrt(float(np.mean(e ** 2))) if len(e) else math.nan
+    return math.sqrt(float(np.mean(e**2))) if len(e) else math.nan
 
 
 def format_report(result: PeopleResult, fix: str) -> str:
-    lines = [f"{'camera':<14} {'obs':>6} {'RMS before':>10} {'RMS after':>9} {'rot. change':>11} "
-             f"{'moved':>8} {'outliers':>8}"]
+    lines = [
+        f"{'camera':<14} {'obs':>6} {'RMS before':>10} {'RMS after':>9} {'rot. change':>11} "
+        f"{'moved':>8} {'outliers':>8}"
+    ]
     for r in result.reports:
         held = "  (held)" if r.name == fix else ""
-        lines.append(f"{r.name:<14} {r.observations:>6} {r.rms_before:>10.2f} {r.rms_after:>9.2f} "
-                     f"{r.rotation_deg:>9.2f} d {100 * r.moved_m:>6.1f}cm {r.outliers:>8}{held}")
-    lines.append(f"{result.people} person-instants, {result.points} joints; scale x"
-                 f"{result.scale:.4f}; people's median height {result.height:.2f} m")
+        lines.append(
+            f"{r.name:<14} {r.observations:>6} {r.rms_before:>10.2f} {r.rms_after:>9.2f} "
+            f"{r.rotation_deg:>9.2f} d {100 * r.moved_m:>6.1f}cm {r.outliers:>8}{held}"
+        )
+    lines.append(
+        f"{result.people} person-instants, {result.points} joints; scale x"
+        f"{result.scale:.4f}; people's median height {result.height:.2f} m"
+    )
     return "\n".join(lines)
 
 
-def read_detections(path: Path, calib: Calibration, min_score: float
-                    ) -> list[dict[str, list[np.ndarray]]]:
+def read_detections(path: Path, calib: Calibration, min_score: float) -> list[dict[str, list[np.ndarray]]]:
     """lift's input JSONL -> per line, camera -> CMU14 keypoints; bad lines are reported
     and skipped, as lift does."""
     from ..tools.lift import LineError, parse_line
+
     if not path.is_file():
         raise PeopleError(f"{path}: detections file not found")
     frames = []
@@ -430,8 +485,7 @@ def read_detections(path: Path, calib: Calibration, min_score: float
             except (LineError, UnicodeDecodeError) as exc:
                 bad += 1
                 if bad <= 5:
-                    print(f"calibrate people: {path}:{number}: {exc}; line skipped",
-                          file=sys.stderr)
+                    print(f"calibrate people: {path}:{number}: {exc}; line skipped", file=sys.stderr)
                 continue
             frames.append(views)
     if not frames:
@@ -441,14 +495,16 @@ def read_detections(path: Path, calib: Calibration, min_score: float
     return frames
 
 
-def detections_from_bag(path: Path, calib: Calibration, progress: bool = True,
-                        device: str = "cpu") -> list[dict[str, list[np.ndarray]]]:
+def detections_from_bag(
+    path: Path, calib: Calibration, progress: bool = True, device: str = "cpu"
+) -> list[dict[str, list[np.ndarray]]]:
     """Our 2D stage (the pretrained network, OpenPose-style grouping with sub-pixel peaks) on
     every synchronized set of the bag -> per set, camera -> CMU14 (14, 3) image pixels."""
     from ..config import Views2DConfig
     from ..decode.greedy2d import group_skeletons_2d
     from ..views2d import Views2D, map_to_image_points
     from .sources import scan_bag
+
     source = scan_bag(path, calibration=calib)
     net = Views2D(Views2DConfig(), device)
     frames: dict[str, dict[str, list[np.ndarray]]] = {}
@@ -461,6 +517,7 @@ def detections_from_bag(path: Path, calib: Calibration, progress: bool = True,
             kp[:, :2] = map_to_image_points(_subpixel(heat, p[:, :2]), a)
             people.append(kp)
         frames.setdefault(frame, {})[cam] = people
+
     keys = source.read(visit, progress, grey=False)
     return [frames.get(k, {}) for k in keys]
 
@@ -488,6 +545,7 @@ def run_people(args: argparse.Namespace) -> int:
     from ..calib.load import load_calibration
     from ..calib.ours import save_calibration
     from ..outfiles import refuse_same
+
     refuse_same(args.output, [p for p in (args.cameras, args.detections, args.bag) if p], "-o")
     calib = load_calibration(args.cameras)
     if args.bag:

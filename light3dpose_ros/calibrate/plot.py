@@ -1,9 +1,10 @@
 """The rig as a PNG: a top view (x, y) and a side view (x, z) of the camera frusta with their
 names, the board poses and the world axes (matplotlib's Agg canvas, as eval/plots.py)."""
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -11,7 +12,7 @@ from matplotlib.figure import Figure
 from ..eval.plots import save_png
 from ..geometry import Camera
 
-FRUSTUM_DEPTH = 0.4          # metres drawn of each camera's view pyramid
+FRUSTUM_DEPTH = 0.4  # metres drawn of each camera's view pyramid
 CAMERA_COLOR = "tab:blue"
 BOARD_COLOR = "tab:orange"
 
@@ -23,8 +24,7 @@ def frustum(cam: Camera, depth: float = FRUSTUM_DEPTH) -> np.ndarray:
     return np.vstack([cam.center, (rays - cam.t) @ cam.R])
 
 
-def rig_figure(cameras: Sequence[Camera], boards: Sequence[np.ndarray] = (),
-               title: str = "") -> Figure:
+def rig_figure(cameras: Sequence[Camera], boards: Sequence[np.ndarray] = (), title: str = "") -> Figure:
     """boards: (4, 3) world outlines of the board poses."""
     fig = Figure(figsize=(12.0, 5.6), dpi=100)
     for k, (axes, name) in enumerate((((0, 1), "top view (x, y)"), ((0, 2), "side view (x, z)"))):
@@ -40,8 +40,13 @@ def rig_figure(cameras: Sequence[Camera], boards: Sequence[np.ndarray] = (),
             ring = f[[1, 2, 3, 4, 1]]
             ax.plot(ring[:, i], ring[:, j], color=CAMERA_COLOR, lw=0.8)
             ax.plot(*f[0, [i, j]], "o", color=CAMERA_COLOR, ms=3)
-            ax.annotate(cam.name, (float(f[0, i]), float(f[0, j])), textcoords="offset points", xytext=(4, 4),
-                        fontsize=8)
+            ax.annotate(
+                cam.name,
+                (float(f[0, i]), float(f[0, j])),
+                textcoords="offset points",
+                xytext=(4, 4),
+                fontsize=8,
+            )
         for axis, color in ((0, "red"), (1, "green"), (2, "blue")):
             end = np.zeros(3)
             end[axis] = 0.5
@@ -56,6 +61,7 @@ def rig_figure(cameras: Sequence[Camera], boards: Sequence[np.ndarray] = (),
     return fig
 
 
-def write_rig_png(path: str | Path, cameras: Sequence[Camera],
-                  boards: Sequence[np.ndarray] = (), title: str = "") -> Path:
+def write_rig_png(
+    path: str | Path, cameras: Sequence[Camera], boards: Sequence[np.ndarray] = (), title: str = ""
+) -> Path:
     return save_png(rig_figure(cameras, boards, title), path)

@@ -6,12 +6,14 @@ name from the topic, `/<cam>/image_raw` -> `<cam>`), grouped into instants by ou
 approximate-time synchronizer (partial sets kept: a board is rarely seen by every camera).
 Each image is handed to `visit(camera, frame, image)` as it is read; nothing is kept.
 """
+
 from __future__ import annotations
 
 import re
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable, Iterable, Sequence
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -20,7 +22,7 @@ if TYPE_CHECKING:
     from ..calib.rig import Calibration
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
-SYNC_SLOP_S = 0.02          # images of one instant: stamps within 20 ms
+SYNC_SLOP_S = 0.02  # images of one instant: stamps within 20 ms
 Visit = Callable[[str, str, np.ndarray], None]
 
 
@@ -33,7 +35,7 @@ class FolderImages:
     """The image files of every camera folder, by frame key."""
 
     root: Path
-    files: dict[str, dict[str, Path]] = field(default_factory=dict)   # camera -> frame -> file
+    files: dict[str, dict[str, Path]] = field(default_factory=dict)  # camera -> frame -> file
 
     @property
     def cameras(self) -> list[str]:
@@ -48,6 +50,7 @@ class FolderImages:
 
     def read(self, visit: Visit, progress: bool = True) -> None:
         from tqdm import tqdm
+
         jobs = [(c, f, p) for c, per in self.files.items() for f, p in per.items()]
         for cam, frame, path in tqdm(jobs, desc="detect", unit="img", disable=not progress):
             img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
@@ -60,14 +63,25 @@ def scan_folders(root: str | Path, cameras: Sequence[str] | None = None) -> Fold
     """The `<cam>/<cam>_<frame>.<ext>` files under `root`."""
     root = Path(root)
     if not root.is_dir():
-        raise SourceError(f"--images {root}: not a directory (expected one folder of images per "
-                          "camera: <cam>/<cam>_<frame>.png)")
-    names = list(cameras) if cameras else sorted(
-        p.name for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")
-        and any(f.suffix.lower() in IMAGE_SUFFIXES for f in p.iterdir()))
+        raise SourceError(
+            f"--images {root}: not a directory (expected one folder of images per "
+            "camera: <cam>/<cam>_<frame>.png)"
+        )
+    names = (
+        list(cameras)
+        if cameras
+        else sorted(
+            p.name
+            for p in root.iterdir()
+            if p.is_dir()
+            and not p.name.startswith(".")
+            and any(f.suffix.lower() in IMAGE_SUFFIXES for f in p.iterdir())
+        )
+    )
     if not names:
-        raise SourceError(f"--images {root}: no camera folders with images "
-                          f"({', '.join(IMAGE_SUFFIXES)}) inside")
+        raise SourceError(
+            f"--images {root}: no camera folders with images ({', '.join(IMAGE_SUFFIXES)}) inside"
+        )
     out = FolderImages(root)
     for cam in names:
         folder = root / cam
@@ -76,10 +90,9 @@ def scan_folders(root: str | Path, cameras: Sequence[str] | None = None) -> Fold
         per: dict[str, Path] = {}
         for f in sorted(folder.iterdir()):
             if f.suffix.lower() in IMAGE_SUFFIXES:
-                key = f.stem[len(cam) + 1:] if f.stem.startswith(cam + "_") else f.stem
+                key = f.stem[len(cam) + 1 :] if f.stem.startswith(cam + "_") else f.stem
                 if key in per:
-                    raise SourceError(f"camera {cam!r}: frame {key!r} twice ({per[key].name}, "
-                                      f"{f.name})")
+                    raise SourceError(f"camera {cam!r}: frame {key!r} twice ({per[key].name}, {f.name})")
                 per[key] = f
         if not per:
             raise SourceError(f"camera {cam!r}: no images in {folder}")
@@ -98,8 +111,8 @@ class BagImages:
     """The image topics of a bag, one camera each."""
 
     path: Path
-    topics: dict[str, str]            # camera -> topic
-    msgtypes: dict[str, str]          # topic -> msgtype
+    topics: dict[str, str]  # camera -> topic
+    msgtypes: dict[str, str]  # topic -> msgtype
     counts: dict[str, int]
 
     @property
@@ -114,11 +127,12 @@ class BagImages:
         with grey=False); returns the frame keys."""
         from tqdm import tqdm
 
+        from ..bags.msgtypes import deserialize
         from ..bags.reader import BagReader
         from ..bags.replay import decode_image
-        from ..bags.msgtypes import deserialize
         from ..msgs.stamps import stamp_to_ns
         from ..sync import ApproximateTimeSynchronizer, SyncSet
+
         frames: list[str] = []
 
         def on_set(s: SyncSet) -> None:
@@ -127,38 +141,52 @@ class BagImages:
             for cam, (msgtype, msg) in s.items.items():
                 bgr = decode_image(msg, msgtype)
                 visit(cam, key, cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY) if grey else bgr)
-        sync = ApproximateTimeSynchronizer(self.cameras, queue_size=30, slop=SYNC_SLOP_S,
-                                           min_cameras=1, callback=on_set)
+
+        sync = ApproximateTimeSynchronizer(
+            self.cameras, queue_size=30, slop=SYNC_SLOP_S, min_cameras=1, callback=on_set
+        )
         by_topic = {t: c for c, t in self.topics.items()}
         with BagReader(self.path) as reader:
-            bar = tqdm(reader.messages(list(by_topic)), total=self.count(), desc="detect",
-                       unit="img", disable=not progress)
+            bar = tqdm(
+                reader.messages(list(by_topic)),
+                total=self.count(),
+                desc="detect",
+                unit="img",
+                disable=not progress,
+            )
             for raw in bar:
                 try:
                     msg = deserialize(raw.data, self.msgtypes[raw.topic])
-                    sync.add(by_topic[raw.topic], stamp_to_ns(msg.header.stamp),
-                             (self.msgtypes[raw.topic], msg))
+                    sync.add(
+                        by_topic[raw.topic], stamp_to_ns(msg.header.stamp), (self.msgtypes[raw.topic], msg)
+                    )
                 except (ValueError, KeyError, AttributeError) as exc:
-                    raise SourceError(f"{self.path}: {raw.topic}: unreadable message at t = "
-                                      f"{raw.log_time_ns / 1e9:.6f} s: {exc}") from exc
+                    raise SourceError(
+                        f"{self.path}: {raw.topic}: unreadable message at t = "
+                        f"{raw.log_time_ns / 1e9:.6f} s: {exc}"
+                    ) from exc
             sync.flush()
         return frames
 
 
-def scan_bag(path: str | Path, cameras: Sequence[str] | None = None,
-             calibration: "Calibration | None" = None) -> BagImages:
+def scan_bag(
+    path: str | Path, cameras: Sequence[str] | None = None, calibration: Calibration | None = None
+) -> BagImages:
     """The bag's image topics; with a calibration, its cameras' topics (found as replay finds
     them: the file's image_topic, else a topic naming the camera)."""
+    from ..bags.msgtypes import IMAGE, IMAGE_TYPES
     from ..bags.reader import BagReader
     from ..bags.topics import find_camera_topics
-    from ..bags.msgtypes import IMAGE, IMAGE_TYPES
+
     with BagReader(path) as reader:
         if calibration is not None:
-            found = find_camera_topics(reader.topics, list(calibration.cameras), calibration,
-                                       str(path))
-            return BagImages(Path(path), {c: t.image for c, t in found.items()},
-                             {t.image: t.image_type for t in found.values()},
-                             {c: reader.counts.get(t.image, 0) for c, t in found.items()})
+            found = find_camera_topics(reader.topics, list(calibration.cameras), calibration, str(path))
+            return BagImages(
+                Path(path),
+                {c: t.image for c, t in found.items()},
+                {t.image: t.image_type for t in found.values()},
+                {c: reader.counts.get(t.image, 0) for c, t in found.items()},
+            )
         images = {t: m for t, m in reader.topics.items() if m in IMAGE_TYPES}
         topics: dict[str, str] = {}
         for topic in sorted(images, key=lambda t: (images[t] != IMAGE, t)):  # raw before compressed
@@ -166,14 +194,21 @@ def scan_bag(path: str | Path, cameras: Sequence[str] | None = None,
         if cameras:
             missing = [c for c in cameras if c not in topics]
             if missing:
-                raise SourceError(f"{path}: no image topic for camera(s) {missing}; the bag has:\n"
-                                  f"{reader.describe_topics()}")
+                raise SourceError(
+                    f"{path}: no image topic for camera(s) {missing}; the bag has:\n"
+                    f"{reader.describe_topics()}"
+                )
             topics = {c: topics[c] for c in cameras}
         if not topics:
-            raise SourceError(f"{path}: no Image or CompressedImage topic; the bag has:\n"
-                              f"{reader.describe_topics()}")
-        return BagImages(Path(path), topics, {t: images[t] for t in topics.values()},
-                         {c: reader.counts.get(t, 0) for c, t in topics.items()})
+            raise SourceError(
+                f"{path}: no Image or CompressedImage topic; the bag has:\n{reader.describe_topics()}"
+            )
+        return BagImages(
+            Path(path),
+            topics,
+            {t: images[t] for t in topics.values()},
+            {c: reader.counts.get(t, 0) for c, t in topics.items()},
+        )
 
 
 def frame_key_sort(keys: Iterable[str]) -> list[str]:

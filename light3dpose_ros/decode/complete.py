@@ -6,10 +6,11 @@ two views support; `complete_from_volume` takes the network's 3D heatmap maximum
 shells for a joint still missing (a guess, scored below `refine_min_heat`). Both fill rows in
 `_by_levels` order: outwards from the neck, then inwards (docs/refine.md).
 """
+
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import lru_cache
-from typing import Callable
 
 import numpy as np
 import torch
@@ -24,21 +25,21 @@ Row = tuple[int, int, int, int]
 
 
 @lru_cache(maxsize=64)
-def _shell_offsets(length: float, radii: tuple[float, float], step: float, directions: int
-                   ) -> np.ndarray:
+def _shell_offsets(length: float, radii: tuple[float, float], step: float, directions: int) -> np.ndarray:
     """(M, 3) offsets on spheres of radii[0]-radii[1] x length, `step` apart (Fibonacci
     directions)."""
     i = np.arange(directions) + 0.5
     z = 1 - 2 * i / directions
-    phi = np.pi * (1 + 5 ** 0.5) * i
-    d = np.stack([np.sqrt(1 - z ** 2) * np.cos(phi), np.sqrt(1 - z ** 2) * np.sin(phi), z], -1)
+    phi = np.pi * (1 + 5**0.5) * i
+    d = np.stack([np.sqrt(1 - z**2) * np.cos(phi), np.sqrt(1 - z**2) * np.sin(phi), z], -1)
     r = np.arange(radii[0] * length, radii[1] * length + 1e-9, step)
     return (r[:, None, None] * d[None]).reshape(-1, 3).astype(np.float32)
 
 
 @lru_cache(maxsize=8)
-def shell_tables(radii: tuple[float, float], step: float, directions: int, spacing: float
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def shell_tables(
+    radii: tuple[float, float], step: float, directions: int, spacing: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every limb's shell offsets (13, M, 3), padded by repeating their points, their sizes
     (13,) and their neighbour tables (13, M, Q) for `spacing`."""
     shells = [_shell_offsets(length, radii, step, directions) for length in NOMINAL_LIMB_LENGTH]
@@ -47,7 +48,7 @@ def shell_tables(radii: tuple[float, float], step: float, directions: int, spaci
     tabs = [neighbours(s, spacing, M) for s in shells]
     table = np.full((len(tabs), M, max(t.shape[1] for t in tabs)), M, dtype=np.int64)
     for k, t in enumerate(tabs):
-        table[k, :, :t.shape[1]] = t
+        table[k, :, : t.shape[1]] = t
     return np.stack([s[np.arange(M) % len(s)] for s in shells]), size, table
 
 
@@ -57,10 +58,12 @@ class _Shells:
     def __init__(self, cfg: DecodeConfig, device: torch.device) -> None:
         offsets, self.size, table = shell_tables(
             (float(cfg.complete_shell[0]), float(cfg.complete_shell[1])),
-            float(cfg.complete_shell_step), int(cfg.complete_shell_directions),
-            float(cfg.complete_candidate_spacing))
-        self.offsets = torch.as_tensor(offsets, device=device)            # (13, M, 3)
-        self.table = table                                                 # (13, M, Q) numpy
+            float(cfg.complete_shell_step),
+            int(cfg.complete_shell_directions),
+            float(cfg.complete_candidate_spacing),
+        )
+        self.offsets = torch.as_tensor(offsets, device=device)  # (13, M, 3)
+        self.table = table  # (13, M, Q) numpy
         self.device = device
 
 
@@ -68,7 +71,7 @@ def _tree_levels() -> list[list[int]]:
     """CMU14_LIMBS grouped by depth from the neck (no two limbs of a level share a joint)."""
     depth = {0: 0}
     levels: list[list[int]] = []
-    for limb, (a, b) in enumerate(CMU14_LIMBS):                       # tree order: parent first
+    for limb, (a, b) in enumerate(CMU14_LIMBS):  # tree order: parent first
         depth[b] = depth[a] + 1
         while len(levels) < depth[b]:
             levels.append([])
@@ -92,8 +95,9 @@ def _missing_rows(joints: np.ndarray, level: list[int], inwards: bool) -> list[R
     return rows
 
 
-def _by_levels(joints: np.ndarray, compute: Callable[[list[Row]], list],
-               accept: Callable[[list[Row], list], None]) -> None:
+def _by_levels(
+    joints: np.ndarray, compute: Callable[[list[Row]], list], accept: Callable[[list[Row], list], None]
+) -> None:
     """The completion order: outwards from the neck level by level, then inwards (a wrist finds
     its elbow). A row's result depends only on its anchor, which nothing later changes (rows
     only fill missing joints), so whenever a level has rows not computed yet, every row still
@@ -109,15 +113,16 @@ def _by_levels(joints: np.ndarray, compute: Callable[[list[Row]], list],
                 continue
             if any(r not in done for r in rows):
                 later = [(lv, inwards) for lv in levels[i:]] + [
-                    (lv, True) for lv in _PHASES[1][0] if phase == 0]
-                todo = [r for lv, inw in later for r in _missing_rows(joints, lv, inw)
-                        if r not in done]
+                    (lv, True) for lv in _PHASES[1][0] if phase == 0
+                ]
+                todo = [r for lv, inw in later for r in _missing_rows(joints, lv, inw) if r not in done]
                 done.update(zip(todo, compute(todo)))
             accept(rows, [done[r] for r in rows])
 
 
-def _shell_candidates(shells: _Shells, rows: list[Row], joints: np.ndarray
-                      ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+def _shell_candidates(
+    shells: _Shells, rows: list[Row], joints: np.ndarray
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Anchor points (K, 3), the shell points around them (K, M, 3) of each row's limb (shorter
     shells padded by repeating their points), the rows' limbs (K,) and the padding mask (K, M)."""
     r = np.asarray(rows)
@@ -129,8 +134,7 @@ def _shell_candidates(shells: _Shells, rows: list[Row], joints: np.ndarray
     return start, start[:, None] + shells.offsets[limbs, :M], limbs, pad
 
 
-def _ragged_vote(vote: Vote, types: torch.Tensor, points: torch.Tensor, valid: torch.Tensor
-                 ) -> torch.Tensor:
+def _ragged_vote(vote: Vote, types: torch.Tensor, points: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
     """The vote of rows (K, M, 3) at their valid points only (K, M) (shells of different
     sizes), -inf elsewhere: each valid point is scored as a row of its own."""
     rows, cols = torch.nonzero(valid, as_tuple=True)
@@ -139,8 +143,15 @@ def _ragged_vote(vote: Vote, types: torch.Tensor, points: torch.Tensor, valid: t
     return out
 
 
-def complete_from_views(vote: Vote, views: ViewHeat, joints: np.ndarray, scores: np.ndarray,
-              cfg: DecodeConfig, device: torch.device, pafs: ViewPafs | None = None) -> None:
+def complete_from_views(
+    vote: Vote,
+    views: ViewHeat,
+    joints: np.ndarray,
+    scores: np.ndarray,
+    cfg: DecodeConfig,
+    device: torch.device,
+    pafs: ViewPafs | None = None,
+) -> None:
     """Fill missing joints (in place) from found limb-tree neighbours, in `_by_levels` order.
     With `pafs`, the `complete_candidates` best shell points by vote are re-ranked by vote +
     refine_paf * the limb's 2D PAF score to the neighbour (which of two wrists belongs to this
@@ -151,14 +162,14 @@ def complete_from_views(vote: Vote, views: ViewHeat, joints: np.ndarray, scores:
         start, cand, limbs, pad = _shell_candidates(shells, rows, joints)
         targets = torch.as_tensor([r[2] for r in rows], device=device)
         idx = torch.arange(len(rows), device=device)
-        v = _ragged_vote(vote, targets, cand, ~pad)                    # padding: -inf
+        v = _ragged_vote(vote, targets, cand, ~pad)  # padding: -inf
         if pafs is not None and cfg.refine_paf > 0:
-            top = distinct_maxima(v, shells.table, int(cfg.complete_candidates),
-                                   limbs.cpu().numpy())
+            top = distinct_maxima(v, shells.table, int(cfg.complete_candidates), limbs.cpu().numpy())
             tc = cand[idx[:, None], top]
             anchor_pts = start[:, None].expand_as(tc)
-            inwards = torch.as_tensor([r[1] == CMU14_LIMBS[r[3]][1] for r in rows],
-                                      device=device)[:, None, None]   # anchor = 2nd joint
+            inwards = torch.as_tensor([r[1] == CMU14_LIMBS[r[3]][1] for r in rows], device=device)[
+                :, None, None
+            ]  # anchor = 2nd joint
             a_pts = torch.where(inwards, tc, anchor_pts)
             b_pts = torch.where(inwards, anchor_pts, tc)
             ls = pafs.limb(limbs, a_pts, b_pts, int(cfg.refine_paf_samples))
@@ -185,8 +196,9 @@ def complete_from_views(vote: Vote, views: ViewHeat, joints: np.ndarray, scores:
     _by_levels(joints, compute, accept)
 
 
-def complete_from_volume(volume: VolumeHeat, joints: np.ndarray, scores: np.ndarray,
-                          cfg: DecodeConfig, device: torch.device) -> None:
+def complete_from_volume(
+    volume: VolumeHeat, joints: np.ndarray, scores: np.ndarray, cfg: DecodeConfig, device: torch.device
+) -> None:
     """Fill joints still missing (in place) at the volume heatmap's maximum on the shell around
     a found limb-tree neighbour, in `_by_levels` order."""
     shells = _Shells(cfg, device)

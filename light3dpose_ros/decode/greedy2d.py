@@ -5,6 +5,7 @@ between two peaks and taken best first along the CMU14 tree. Used to look at the
 (`light3dpose detect2d`) and to find people in single views (`calibrate people`); the 3D
 pipeline groups people in the volume instead (decode/skeletons.py).
 """
+
 from __future__ import annotations
 
 import cv2
@@ -33,17 +34,23 @@ def limb_score(paf_xy: np.ndarray, a: np.ndarray, b: np.ndarray, samples: int = 
     return float(((paf_xy[0, v, u] * d[0] + paf_xy[1, v, u] * d[1]) / length).mean())
 
 
-def group_skeletons_2d(heat: np.ndarray, paf: np.ndarray, threshold: float = 0.3,
-                       min_paf: float = 0.2, min_joints: int = 4) -> list[np.ndarray]:
+def group_skeletons_2d(
+    heat: np.ndarray, paf: np.ndarray, threshold: float = 0.3, min_paf: float = 0.2, min_joints: int = 4
+) -> list[np.ndarray]:
     """OpenPose-style greedy grouping along the CMU14 tree; each person (14, 3) [u, v, score] in
     map pixels, NaN rows for missing joints."""
     peaks = [find_peaks(heat[j], threshold) for j in range(NUM_JOINTS)]
-    owner: list[dict[int, int]] = [dict() for _ in range(NUM_JOINTS)]   # peak index -> person
+    owner: list[dict[int, int]] = [dict() for _ in range(NUM_JOINTS)]  # peak index -> person
     people: list[np.ndarray] = []
     for k, (ja, jb) in enumerate(CMU14_LIMBS):
-        cands = sorted(((limb_score(paf[k], pa[:2], pb[:2]), i, j)
-                        for i, pa in enumerate(peaks[ja]) for j, pb in enumerate(peaks[jb])),
-                       reverse=True)
+        cands = sorted(
+            (
+                (limb_score(paf[k], pa[:2], pb[:2]), i, j)
+                for i, pa in enumerate(peaks[ja])
+                for j, pb in enumerate(peaks[jb])
+            ),
+            reverse=True,
+        )
         used_a, used_b = set(), set()
         for score, i, j in cands:
             if score < min_paf or i in used_a or j in used_b or j in owner[jb]:

@@ -8,6 +8,7 @@ shrinks symmetrically per axis (radius = min(window // 2, distance to the face))
 centred on the peak: a one-sided window would pull a joint near a face (ankles near the floor)
 inwards by about half a voxel.
 """
+
 from __future__ import annotations
 
 from functools import lru_cache
@@ -65,7 +66,7 @@ class _Grid:
         value = self.flat[flat]
         keep = np.ones(len(flat), bool)
         stride = 1
-        for n in self.shape[:0:-1]:                                      # Z, Y, X
+        for n in self.shape[:0:-1]:  # Z, Y, X
             at = (flat // stride) % n
             keep &= value >= self.flat[np.where(at > 0, flat - stride, flat)]
             keep &= value >= self.flat[np.where(at < n - 1, flat + stride, flat)]
@@ -81,14 +82,12 @@ class _Grid:
         r = window // 2
         edge = np.flatnonzero(((idx[:, 1:] < r) | (idx[:, 1:] > self.high - r)).any(1))
         if len(edge):
-            xyz = np.minimum(np.maximum(idx[None, edge, 1:] + _offsets(window)[:, None], 0),
-                             self.high)
+            xyz = np.minimum(np.maximum(idx[None, edge, 1:] + _offsets(window)[:, None], 0), self.high)
             lin[:, edge] = ((idx[edge, 0] * X + xyz[..., 0]) * Y + xyz[..., 1]) * Z + xyz[..., 2]
         return self.flat[lin]
 
 
-def peak_voxels(heat: np.ndarray, threshold: float, nms_kernel: int,
-                grid: _Grid | None = None) -> np.ndarray:
+def peak_voxels(heat: np.ndarray, threshold: float, nms_kernel: int, grid: _Grid | None = None) -> np.ndarray:
     """Local maxima of heat (J, X, Y, Z) at or above threshold -> (n, 4) [joint, ix, iy, iz],
     row-major order: voxels equal to the maximum of their nms_kernel^3 neighbourhood (-inf
     beyond the faces).
@@ -101,11 +100,11 @@ def peak_voxels(heat: np.ndarray, threshold: float, nms_kernel: int,
         raise ValueError(f"nms_kernel must be odd, got {nms_kernel}")
     g = grid if grid is not None else _Grid(heat)
     cand = np.flatnonzero(g.flat >= threshold) if threshold > -np.inf else None
-    if cand is None or len(cand) * nms_kernel ** 3 > 2 * heat.size:  # dense: filter the grid
+    if cand is None or len(cand) * nms_kernel**3 > 2 * heat.size:  # dense: filter the grid
         t = torch.from_numpy(np.ascontiguousarray(heat, dtype=np.float32))
         return torch.nonzero((t == max_filter(t, nms_kernel)) & (t >= threshold)).numpy()
     if nms_kernel > 1 and len(cand):
-        cand = g.axis_maxima(cand)                                     # cheap first cut
+        cand = g.axis_maxima(cand)  # cheap first cut
         cand = cand[g.around(g.voxels(cand), nms_kernel).max(0) == g.flat[cand]]
     return g.voxels(cand)
 
@@ -127,19 +126,18 @@ def max_filter(heat: torch.Tensor, kernel: int) -> torch.Tensor:
     return out
 
 
-def refine(heat: np.ndarray, idx: np.ndarray, window: int, grid: _Grid | None = None
-           ) -> np.ndarray:
+def refine(heat: np.ndarray, idx: np.ndarray, window: int, grid: _Grid | None = None) -> np.ndarray:
     """Heatmap-weighted mean voxel index (n, 3) float64 over the window around each peak."""
     if window % 2 != 1:
         raise ValueError(f"window must be odd, got {window}")
-    if len(idx) == 0:                      # no peak (e.g. views that see nobody)
+    if len(idx) == 0:  # no peak (e.g. views that see nobody)
         return np.zeros((0, 3))
     r = window // 2
     dims = np.array(heat.shape[1:])
-    radius = np.minimum(np.minimum(idx[:, 1:], dims - 1 - idx[:, 1:]), r)   # (n, 3)
+    radius = np.minimum(np.minimum(idx[:, 1:], dims - 1 - idx[:, 1:]), r)  # (n, 3)
     values = (grid if grid is not None else _Grid(heat)).around(idx, window)  # (W^3, n)
     w = np.maximum(values, 0).astype(np.float64)
-    edge = np.flatnonzero((radius < r).any(1))                         # windows to shrink
+    edge = np.flatnonzero((radius < r).any(1))  # windows to shrink
     if len(edge):
         ok = np.abs(np.arange(-r, r + 1))[None, None] <= radius[edge, :, None]  # (e, 3, W)
         centred = ok[:, 0, :, None, None] & ok[:, 1, None, :, None] & ok[:, 2, None, None, :]
@@ -149,19 +147,20 @@ def refine(heat: np.ndarray, idx: np.ndarray, window: int, grid: _Grid | None = 
     return np.where(total > 0, mean, idx[:, 1:].astype(np.float64))
 
 
-def find_peaks(heat: torch.Tensor, grid: VoxelGrid, cfg: DecodeConfig | None = None,
-               subvoxel: bool = True) -> Peaks:
+def find_peaks(
+    heat: torch.Tensor, grid: VoxelGrid, cfg: DecodeConfig | None = None, subvoxel: bool = True
+) -> Peaks:
     """Heatmaps (J, X, Y, Z) -> per joint (world xyz (n, 3), scores (n,)), strongest first.
     `subvoxel=False` gives plain voxel centres (the paper's ablation baseline)."""
     cfg = cfg or DecodeConfig()
-    h = heat.detach().float().cpu().numpy()                            # any strides
+    h = heat.detach().float().cpu().numpy()  # any strides
     g = _Grid(h)
     idx = peak_voxels(h, cfg.peak_threshold, cfg.nms_kernel, g)
     scores = g.flat[g.linear(idx)].astype(np.float64)
     pos = refine(h, idx, cfg.window, g) if subvoxel else idx[:, 1:].astype(np.float64)
     world = grid.index_to_world(pos)
     joint = idx[:, 0]
-    order = np.lexsort((-scores, joint))              # by joint, strongest first, ties in order
+    order = np.lexsort((-scores, joint))  # by joint, strongest first, ties in order
     j, sc = joint[order], scores[order]
     if np.any((j[1:] == j[:-1]) & (sc[1:] == sc[:-1])):  # maxima within the NMS radius are equal
         order = order[_break_plateaus(j, idx[order, 1:], cfg.nms_kernel // 2)]
@@ -184,7 +183,7 @@ def _break_plateaus(joint: np.ndarray, vox: np.ndarray, radius: int) -> np.ndarr
     for a, b in blocks:
         v, j = vox[a:b], joint[a:b]
         near = j[:, None] == j[None]
-        for axis in range(3):                                          # Chebyshev <= radius
+        for axis in range(3):  # Chebyshev <= radius
             near &= np.abs(v[:, None, axis] - v[None, :, axis]) <= radius
         keep[a:b] = ~np.triu(near, 1).any(0)
     return keep

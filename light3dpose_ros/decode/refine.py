@@ -6,9 +6,10 @@ removes joints and people without multi-view support, and fills missing joints
 (decode/complete.py). All joints of all people are searched together. The rules, their
 parameters and their measured effect: docs/refine.md.
 """
+
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -21,15 +22,21 @@ from .complete import complete_from_views, complete_from_volume
 from .sampling import MapProjector, ViewHeat, ViewPafs, VolumeHeat
 from .search import Vote, cube_neighbours, cube_offsets, distinct_maxima, search, support
 
-_PARENT_LIMB = np.full(NUM_JOINTS, -1)                     # joint -> limb to it
+_PARENT_LIMB = np.full(NUM_JOINTS, -1)  # joint -> limb to it
 for _limb, (_, _b) in enumerate(CMU14_LIMBS):
     _PARENT_LIMB[_b] = _limb
 _LIMB_FIRST = np.array([a for a, _ in CMU14_LIMBS])
 
 
-def _search_with_parent(vote: Vote, pafs: ViewPafs, types: torch.Tensor, joint: np.ndarray,
-                        start: torch.Tensor, bodies: np.ndarray, cfg: DecodeConfig
-                        ) -> torch.Tensor:
+def _search_with_parent(
+    vote: Vote,
+    pafs: ViewPafs,
+    types: torch.Tensor,
+    joint: np.ndarray,
+    start: torch.Tensor,
+    bodies: np.ndarray,
+    cfg: DecodeConfig,
+) -> torch.Tensor:
     """`search` whose coarse stage keeps `refine_candidates` distinct maxima of the vote and
     picks among them by vote + refine_paf * the 2D PAF score of the limb from the joint's
     parent (bodies (K, 14, 3): each row's decoded person); then the fine stages from there."""
@@ -47,17 +54,26 @@ def _search_with_parent(vote: Vote, pafs: ViewPafs, types: torch.Tensor, joint: 
     if has.any():
         h = torch.as_tensor(np.nonzero(has)[0], device=dev)
         a_pts = torch.as_tensor(parent[has], dtype=torch.float32, device=dev)
-        ls = pafs.limb(torch.as_tensor(limb[has], device=dev), a_pts[:, None].expand(-1, top_k.shape[1], 3),
-                       top[h], int(cfg.refine_paf_samples))
+        ls = pafs.limb(
+            torch.as_tensor(limb[has], device=dev),
+            a_pts[:, None].expand(-1, top_k.shape[1], 3),
+            top[h],
+            int(cfg.refine_paf_samples),
+        )
         score = score.index_add(0, h, cfg.refine_paf * ls)
     best = top[idx, score.argmax(1)]
     return search(vote, types, best, cfg, tuple(cfg.refine_steps[1:]))
 
 
-def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
-                  project: MapProjector, cfg: DecodeConfig,
-                  volume: torch.Tensor | None = None, grid: VoxelGrid | None = None,
-                  paf: torch.Tensor | None = None) -> list[Skeleton3D]:
+def refine_joints(
+    people: Sequence[Skeleton3D],
+    heat: torch.Tensor,
+    project: MapProjector,
+    cfg: DecodeConfig,
+    volume: torch.Tensor | None = None,
+    grid: VoxelGrid | None = None,
+    paf: torch.Tensor | None = None,
+) -> list[Skeleton3D]:
     """People with joints refined on (and completed from) the 2D heatmaps (docs/refine.md).
 
     heat (1, V, 14, h, w) the views' heatmaps; project the views' MapProjector (built once per
@@ -76,7 +92,7 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
     pafs = ViewPafs(paf, project) if paf is not None else None
     views = ViewHeat(heat, project)
     vote = Vote(views, vol, cfg)
-    joints = np.stack([p.joints for p in people])                      # (P, 14, 3)
+    joints = np.stack([p.joints for p in people])  # (P, 14, 3)
     scores = np.stack([p.joint_scores for p in people])
     P = len(people)
     pi, ji = np.nonzero(np.isfinite(joints).all(-1))
@@ -94,7 +110,7 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
         near = ((best - start).norm(dim=-1) <= cfg.refine_radius).cpu().numpy()
         accept = ok & near
         drop = (looked & ~accept) if cfg.refine_drop else np.zeros_like(accept)
-        if cfg.refine_max_unsupported < 1.0:               # most joints lack multi-view support
+        if cfg.refine_max_unsupported < 1.0:  # most joints lack multi-view support
             count = np.bincount(pi, minlength=P)
             share = np.bincount(pi, weights=looked & ~ok, minlength=P) / np.maximum(count, 1)
             keep = ~((count > 0) & (share > cfg.refine_max_unsupported))
@@ -105,7 +121,7 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
         dropped = np.bincount(pi[drop], minlength=P)
     before = np.isfinite(joints[..., 0]).sum(-1)
     supported = before
-    from_volume = np.zeros(joints.shape[:2], bool)                    # (P, 14)
+    from_volume = np.zeros(joints.shape[:2], bool)  # (P, 14)
     if cfg.complete:
         sub = np.nonzero(keep)[0]
         j_sub, s_sub = joints[sub], scores[sub]
@@ -122,10 +138,14 @@ def refine_joints(people: Sequence[Skeleton3D], heat: torch.Tensor,
     out = []
     for p, person in enumerate(people):
         if not keep[p] or supported[p] < cfg.min_joints:
-            continue         # unsupported, or too few joints left (decoder rule; guesses not counted)
-        extra = dict(person.extra, refined=int(refined[p]), completed=int(completed[p]),
-                     from_volume=int(guessed[p]), dropped=int(dropped[p]),
-                     volume_joints=[int(j) for j in np.flatnonzero(from_volume[p])])
-        out.append(Skeleton3D(joints[p], scores[p], person.score, person.id, person.layout,
-                              extra))
+            continue  # unsupported, or too few joints left (decoder rule; guesses not counted)
+        extra = dict(
+            person.extra,
+            refined=int(refined[p]),
+            completed=int(completed[p]),
+            from_volume=int(guessed[p]),
+            dropped=int(dropped[p]),
+            volume_joints=[int(j) for j in np.flatnonzero(from_volume[p])],
+        )
+        out.append(Skeleton3D(joints[p], scores[p], person.score, person.id, person.layout, extra))
     return out

@@ -6,10 +6,11 @@ maximum, coarse to fine on cubes, then a per-axis log-parabola; `distinct_maxima
 points that are no neighbours of a better one; `support`: which points enough views show
 (docs/refine.md).
 """
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from functools import lru_cache
-from typing import Sequence
 
 import numpy as np
 import torch
@@ -18,8 +19,8 @@ from scipy.spatial import cKDTree
 from ..config import DecodeConfig
 from .sampling import ViewHeat, VolumeHeat
 
-_LOG_FLOOR = 1e-6    # log-parabola: samples are clamped to this before the log
-_CURVED = -1e-9      # ... and give an offset only where the log-curvature is below this (a peak)
+_LOG_FLOOR = 1e-6  # log-parabola: samples are clamped to this before the log
+_CURVED = -1e-9  # ... and give an offset only where the log-curvature is below this (a peak)
 
 
 class Vote:
@@ -72,8 +73,9 @@ def cube_neighbours(points: int, step: float, spacing: float) -> np.ndarray:
     return neighbours(off, spacing, len(off))
 
 
-def distinct_maxima(score: torch.Tensor, table: np.ndarray, count: int,
-                     which: np.ndarray | None = None) -> torch.Tensor:
+def distinct_maxima(
+    score: torch.Tensor, table: np.ndarray, count: int, which: np.ndarray | None = None
+) -> torch.Tensor:
     """Indices (K, count) of the best points per row (K, M) that are no neighbours of a better
     pick, in order (greedy non-maximum suppression), so that one strong peak does not fill
     every slot. table (M', Q) (or (T, M', Q) with `which` (K,) picking each row's), M' >= M:
@@ -85,9 +87,9 @@ def distinct_maxima(score: torch.Tensor, table: np.ndarray, count: int,
     rows = np.arange(K)[:, None]
     out = np.empty((K, min(count, M)), dtype=np.int64)
     for i in range(out.shape[1]):
-        k = s[:, :M].argmax(1)                                         # first maximum
+        k = s[:, :M].argmax(1)  # first maximum
         out[:, i] = k
-        near = table[k] if which is None else table[which, k]          # (K, Q)
+        near = table[k] if which is None else table[which, k]  # (K, Q)
         s[rows, np.minimum(near, M)] = -np.inf
     return torch.as_tensor(out, device=score.device)
 
@@ -100,8 +102,13 @@ def _parabola(lo: torch.Tensor, mid: torch.Tensor, hi: torch.Tensor) -> torch.Te
     return off.clamp(-0.5, 0.5)
 
 
-def search(vote: Vote, types: torch.Tensor, start: torch.Tensor, cfg: DecodeConfig,
-            steps: Sequence[float] | None = None) -> torch.Tensor:
+def search(
+    vote: Vote,
+    types: torch.Tensor,
+    start: torch.Tensor,
+    cfg: DecodeConfig,
+    steps: Sequence[float] | None = None,
+) -> torch.Tensor:
     """Coarse-to-fine maximum of each row's vote from start[k] (K, 3) -> (K, 3). The
     log-parabola through the best point and its two neighbours per axis takes them from the
     last cube where the best point is inside it (only rows on its faces are sampled again)."""
@@ -110,29 +117,30 @@ def search(vote: Vote, types: torch.Tensor, start: torch.Tensor, cfg: DecodeConf
     best, score, step = start, torch.zeros(len(start), device=dev), 0.0
     P = int(cfg.refine_points)
     s = k = None
-    for step in (cfg.refine_steps if steps is None else steps):
+    for step in cfg.refine_steps if steps is None else steps:
         cand = best[:, None] + torch.as_tensor(cube_offsets(P, float(step)), device=dev)[None]
         s = vote(types, cand)
         k = s.argmax(1)
         best, score = cand[idx, k], s[idx, k]
-    if step > 0 and s is not None and k is not None:                  # log-parabola per axis
+    if step > 0 and s is not None and k is not None:  # log-parabola per axis
         stride = torch.tensor([P * P, P, 1], device=dev)
-        at = torch.stack([k // (P * P), (k // P) % P, k % P], 1)       # (K, 3) cube position
+        at = torch.stack([k // (P * P), (k // P) % P, k % P], 1)  # (K, 3) cube position
         inner = ((at > 0) & (at < P - 1)).all(1)
-        lo = s.gather(1, (k[:, None] - stride).clamp_min(0))            # (K, 3) best - step
+        lo = s.gather(1, (k[:, None] - stride).clamp_min(0))  # (K, 3) best - step
         hi = s.gather(1, (k[:, None] + stride).clamp_max(s.shape[1] - 1))  # best + step
         if not bool(inner.all()):
             out = torch.nonzero(~inner)[:, 0]
             eye = torch.eye(3, device=dev) * float(step)
             around = torch.cat([best[out, None] - eye[None], best[out, None] + eye[None]], 1)
-            sa = vote(types[out], around)                              # (K', 6)
+            sa = vote(types[out], around)  # (K', 6)
             lo[out], hi[out] = sa[:, :3], sa[:, 3:]
         best = best + _parabola(lo, score[:, None], hi) * float(step)
     return best
 
 
-def support(views: ViewHeat, types: torch.Tensor, points: torch.Tensor, cfg: DecodeConfig
-             ) -> tuple[np.ndarray, np.ndarray]:
+def support(
+    views: ViewHeat, types: torch.Tensor, points: torch.Tensor, cfg: DecodeConfig
+) -> tuple[np.ndarray, np.ndarray]:
     """Per point (K, 3), as bool arrays: supported (>= refine_min_views views show the joint)
     and looked at (>= refine_drop_views views see the point: enough views that a missing second
     one is evidence against the joint, not an occlusion)."""

@@ -13,6 +13,7 @@ joint type (the strongest) enter, which bounds the time on noisy (untrained) out
 Person score = (sum of its joint peak scores + sum of its limb scores) / (14 + 13): in [0, 1] for
 well-formed outputs and lower for incomplete people.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -32,10 +33,9 @@ def sample_volume(volume: torch.Tensor, grid: VoxelGrid, points: np.ndarray) -> 
         return np.zeros((volume.shape[0], 0))
     idx = torch.as_tensor(grid.world_to_index(points), dtype=torch.float32, device=volume.device)
     dims = torch.tensor(volume.shape[1:], dtype=torch.float32, device=volume.device)
-    norm = 2.0 * idx / (dims - 1).clamp_min(1) - 1.0                   # align_corners=True
-    g = norm.flip(-1).reshape(1, 1, 1, -1, 3)                           # grid_sample wants z, y, x
-    out = F.grid_sample(volume[None].float(), g, mode="bilinear", padding_mode="zeros",
-                        align_corners=True)
+    norm = 2.0 * idx / (dims - 1).clamp_min(1) - 1.0  # align_corners=True
+    g = norm.flip(-1).reshape(1, 1, 1, -1, 3)  # grid_sample wants z, y, x
+    out = F.grid_sample(volume[None].float(), g, mode="bilinear", padding_mode="zeros", align_corners=True)
     return out.reshape(volume.shape[0], -1).double().cpu().numpy()
 
 
@@ -43,17 +43,16 @@ _LIMB_A = np.array([a for a, _ in CMU14_LIMBS])
 _LIMB_B = np.array([b for _, b in CMU14_LIMBS])
 
 
-def trilinear(volume: np.ndarray, channel: np.ndarray, index: np.ndarray, count: int
-              ) -> np.ndarray:
+def trilinear(volume: np.ndarray, channel: np.ndarray, index: np.ndarray, count: int) -> np.ndarray:
     """Trilinear samples of channels channel[i] .. channel[i] + count - 1 of volume (C, X, Y,
     Z) at voxel indices index (n, 3) -> (n, count); 0 beyond the grid (grid_sample's zeros
     padding, align_corners=True). In numpy on the points' own channels (CPU grid_sample is not
     vectorized in 3D and samples every channel of a batch item), axis by axis on (2, n) arrays."""
-    lo = np.floor(index).astype(np.int64).T                              # (3, n)
+    lo = np.floor(index).astype(np.int64).T  # (3, n)
     frac = index.T - lo
     w, at = [], []
     for axis, size in enumerate(volume.shape[1:]):
-        pos = lo[axis] + np.array([[0], [1]])                            # (2, n) corners
+        pos = lo[axis] + np.array([[0], [1]])  # (2, n) corners
         wa = np.empty(pos.shape)
         wa[0], wa[1] = 1.0 - frac[axis], frac[axis]
         wa *= (pos >= 0) & (pos < size)
@@ -63,12 +62,11 @@ def trilinear(volume: np.ndarray, channel: np.ndarray, index: np.ndarray, count:
     weight = (w[0][:, None, None] * w[1][None, :, None] * w[2][None, None]).reshape(8, -1)
     lin = ((at[0][:, None, None] * Y + at[1][None, :, None]) * Z + at[2][None, None]).reshape(8, -1)
     ch = (channel[None] + np.arange(count)[:, None]) * (volume[0].size)  # (count, n)
-    values = volume.reshape(-1)[ch[:, None] + lin[None]]                 # (count, 8, n)
+    values = volume.reshape(-1)[ch[:, None] + lin[None]]  # (count, 8, n)
     return np.einsum("ckn,kn->nc", values, weight)
 
 
-def limb_scores(paf: torch.Tensor, grid: VoxelGrid, peaks: Peaks, cfg: DecodeConfig
-                ) -> list[np.ndarray]:
+def limb_scores(paf: torch.Tensor, grid: VoxelGrid, peaks: Peaks, cfg: DecodeConfig) -> list[np.ndarray]:
     """Per limb an (n_a, n_b) matrix of PAF line integrals (-inf where too long or degenerate).
 
     Only pairs within max_limb_length are sampled, all limbs at once (each point on its own
@@ -80,21 +78,21 @@ def limb_scores(paf: torch.Tensor, grid: VoxelGrid, peaks: Peaks, cfg: DecodeCon
     N = max(1, int(counts.max()))
     pos = np.full((NUM_JOINTS, N, 3), np.nan)
     for j, (p, _) in enumerate(peaks):
-        pos[j, :len(p)] = p
-    a, b = pos[_LIMB_A], pos[_LIMB_B]                                   # (13, N, 3)
-    d = b[:, None] - a[:, :, None]                                      # (13, N_a, N_b, 3)
+        pos[j, : len(p)] = p
+    a, b = pos[_LIMB_A], pos[_LIMB_B]  # (13, N, 3)
+    d = b[:, None] - a[:, :, None]  # (13, N_a, N_b, 3)
     length = np.sqrt(np.einsum("lijk,lijk->lij", d, d))
     with np.errstate(invalid="ignore"):
         near = (length <= cfg.max_limb_length) & (length > 1e-9)
-    li, ia, ib = np.nonzero(near)                                       # sorted by limb
-    dk = d[li, ia, ib]                                                  # (k, 3) candidates
+    li, ia, ib = np.nonzero(near)  # sorted by limb
+    dk = d[li, ia, ib]  # (k, 3) candidates
     unit = dk / length[li, ia, ib, None]
     seg = (a[li, ia][:, None] + t[None, :, None] * dk[:, None]).reshape(-1, 3)  # (k S, 3)
     vol = paf.detach().float().cpu().numpy()
     v = trilinear(vol, np.repeat(3 * li, S), grid.world_to_index(seg), 3).reshape(-1, S, 3)
     score = np.full((NUM_LIMBS, N, N), -np.inf)
     score[li, ia, ib] = np.einsum("ksc,kc->k", v, unit) / S
-    return [score[l, :counts[ja], :counts[jb]] for l, (ja, jb) in enumerate(CMU14_LIMBS)]
+    return [score[l, : counts[ja], : counts[jb]] for l, (ja, jb) in enumerate(CMU14_LIMBS)]
 
 
 def greedy_pairs(score: np.ndarray, threshold: float) -> list[tuple[int, int, float]]:
@@ -113,7 +111,7 @@ def greedy_pairs(score: np.ndarray, threshold: float) -> list[tuple[int, int, fl
 
 def assemble(peaks: Peaks, scores: list[np.ndarray], cfg: DecodeConfig) -> list[Skeleton3D]:
     """Grow people along the limb tree; keep those with >= cfg.min_joints joints."""
-    people: list[np.ndarray] = []          # per person (14,) peak index, -1 = none
+    people: list[np.ndarray] = []  # per person (14,) peak index, -1 = none
     limb_sum: list[float] = []
     owner: list[dict[int, int]] = [dict() for _ in range(NUM_JOINTS)]  # peak -> person
     for l, (ja, jb) in enumerate(CMU14_LIMBS):
@@ -132,9 +130,9 @@ def assemble(peaks: Peaks, scores: list[np.ndarray], cfg: DecodeConfig) -> list[
             limb_sum[p] += s
     if not people:
         return []
-    sel = np.stack(people)                                              # (P, 14)
+    sel = np.stack(people)  # (P, 14)
     found = sel >= 0
-    start = np.cumsum([0] + [len(pk[1]) for pk in peaks[:-1]])          # each joint's first peak
+    start = np.cumsum([0] + [len(pk[1]) for pk in peaks[:-1]])  # each joint's first peak
     at = np.where(found, start + sel, 0)
     pos = np.concatenate([pk[0].reshape(-1, 3) for pk in peaks] + [np.zeros((1, 3))])
     val = np.concatenate([pk[1] for pk in peaks] + [np.zeros(1)])
@@ -150,15 +148,19 @@ def assemble(peaks: Peaks, scores: list[np.ndarray], cfg: DecodeConfig) -> list[
     return out
 
 
-def decode(volume_out: torch.Tensor, grid: VoxelGrid, cfg: DecodeConfig | None = None,
-           subvoxel: bool = True) -> list[Skeleton3D]:
+def decode(
+    volume_out: torch.Tensor, grid: VoxelGrid, cfg: DecodeConfig | None = None, subvoxel: bool = True
+) -> list[Skeleton3D]:
     """Network output (14 + 39, X, Y, Z) -> people (missing joints NaN), best score first."""
     cfg = cfg or DecodeConfig()
     if volume_out.ndim != 4 or volume_out.shape[0] != NUM_JOINTS + 3 * NUM_LIMBS:
-        raise ValueError(f"decode: expected ({NUM_JOINTS + 3 * NUM_LIMBS}, X, Y, Z), got "
-                         f"{tuple(volume_out.shape)}")
+        raise ValueError(
+            f"decode: expected ({NUM_JOINTS + 3 * NUM_LIMBS}, X, Y, Z), got {tuple(volume_out.shape)}"
+        )
     volume_out = volume_out.detach().float()
-    peaks = [(p[:cfg.max_peaks], s[:cfg.max_peaks])
-             for p, s in find_peaks(volume_out[:NUM_JOINTS], grid, cfg, subvoxel)]
+    peaks = [
+        (p[: cfg.max_peaks], s[: cfg.max_peaks])
+        for p, s in find_peaks(volume_out[:NUM_JOINTS], grid, cfg, subvoxel)
+    ]
     scores = limb_scores(volume_out[NUM_JOINTS:], grid, peaks, cfg)
     return assemble(peaks, scores, cfg)

@@ -8,16 +8,19 @@ with before buying cameras. Files of one run share a time origin, so their k-th 
 grabbed together, like a synchronized rig. A device or stream that fails or stops is reopened
 after `retry_s` seconds (backing off to 4x while it fails); a file that ends (without `loop`) ends its camera.
 """
+
 from __future__ import annotations
 
+import contextlib
 import logging
 import re
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from fractions import Fraction
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -31,12 +34,11 @@ OnFrame = Callable[[str, int, np.ndarray], None]
 @dataclass(frozen=True)
 class SourceSpec:
     camera: str
-    kind: str          # "device", "url" or "file"
+    kind: str  # "device", "url" or "file"
     target: str | int  # device path or index, URL, file path
 
     def describe(self) -> str:
-        return {"device": "V4L2 device", "url": "stream", "file": "video file"}[self.kind] + \
-            f" {self.target}"
+        return {"device": "V4L2 device", "url": "stream", "file": "video file"}[self.kind] + f" {self.target}"
 
 
 def parse_source(camera: str, spec: str) -> SourceSpec:
@@ -48,32 +50,39 @@ def parse_source(camera: str, spec: str) -> SourceSpec:
     if scheme in URL_SCHEMES:
         return SourceSpec(camera, "url", spec)
     if scheme:
-        raise MediaError(f"--source {camera}={spec}: unknown scheme {scheme}:// (expected "
-                         f"{', '.join(URL_SCHEMES)})")
+        raise MediaError(
+            f"--source {camera}={spec}: unknown scheme {scheme}:// (expected {', '.join(URL_SCHEMES)})"
+        )
     if spec.startswith("/dev/"):
         return SourceSpec(camera, "device", spec)
     if Path(spec).is_file():
         return SourceSpec(camera, "file", spec)
-    raise MediaError(f"--source {camera}={spec}: not a device (/dev/videoN or N), a stream URL "
-                     "or an existing video file")
+    raise MediaError(
+        f"--source {camera}={spec}: not a device (/dev/videoN or N), a stream URL or an existing video file"
+    )
 
 
 class Grabber:
     """The grabbing thread of one source: `on_frame(camera, stamp_ns, bgr)` for every frame."""
 
-    def __init__(self, spec: SourceSpec, on_frame: OnFrame, loop: bool = False,
-                 retry_s: float = 2.0, origin: float | None = None,
-                 size: tuple[int, int] | None = None) -> None:
+    def __init__(
+        self,
+        spec: SourceSpec,
+        on_frame: OnFrame,
+        loop: bool = False,
+        retry_s: float = 2.0,
+        origin: float | None = None,
+        size: tuple[int, int] | None = None,
+    ) -> None:
         self.spec, self.on_frame, self.loop, self.retry_s = spec, on_frame, loop, retry_s
-        self.size = size                  # (width, height) asked of a device: the calibrated one
-        self.origin = origin              # monotonic time of a file's first frame
+        self.size = size  # (width, height) asked of a device: the calibrated one
+        self.origin = origin  # monotonic time of a file's first frame
         self.frames = 0
-        self.last_frame: float | None = None   # monotonic time of the last frame
-        self.error: str | None = None     # why the source is not delivering (last failure)
-        self.ended = False                # a file at its end (no loop): nothing more to come
+        self.last_frame: float | None = None  # monotonic time of the last frame
+        self.error: str | None = None  # why the source is not delivering (last failure)
+        self.ended = False  # a file at its end (no loop): nothing more to come
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name=f"grab-{spec.camera}",
-                                        daemon=True)
+        self._thread = threading.Thread(target=self._run, name=f"grab-{spec.camera}", daemon=True)
 
     def start(self) -> None:
         self._thread.start()
@@ -107,10 +116,9 @@ class Grabber:
         # camera's state is reported by the silent-camera warning instead
         os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
         import cv2
-        try:
+
+        with contextlib.suppress(AttributeError):  # an OpenCV build without the logging module
             cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
-        except AttributeError:  # an OpenCV build without the logging module
-            pass
         target = self.spec.target
         api = cv2.CAP_V4L2 if self.spec.kind == "device" else cv2.CAP_FFMPEG
         cap = cv2.VideoCapture(target, api)
@@ -130,7 +138,7 @@ class Grabber:
             if cap is None:
                 self.error = f"cannot open {self.spec.describe()}"
                 self._stop.wait(wait)
-                wait = min(4 * self.retry_s, wait * 1.5)    # back off to 4x retry_s
+                wait = min(4 * self.retry_s, wait * 1.5)  # back off to 4x retry_s
                 continue
             wait = self.retry_s
             try:
@@ -147,25 +155,24 @@ class Grabber:
     # --- files (PyAV, paced) ------------------------------------------------------------------
     def _play_file(self) -> None:
         import av
+
         origin = self.origin if self.origin is not None else time.monotonic()
-        played = 0.0        # seconds of video before this pass (loops)
+        played = 0.0  # seconds of video before this pass (loops)
         while not self._stop.is_set():
             last = 0.0
             try:
                 container = av.open(str(self.spec.target))
             except (av.error.FFmpegError, OSError) as exc:
-                raise MediaError(f"camera {self.spec.camera}: {self.spec.target}: cannot open "
-                                 f"as a video ({exc})") from exc
+                raise MediaError(
+                    f"camera {self.spec.camera}: {self.spec.target}: cannot open as a video ({exc})"
+                ) from exc
             with container:
                 stream = container.streams.video[0]
                 t0 = stream.start_time or 0
                 base = stream.time_base or Fraction(1, 90000)
                 step = 1.0 / float(stream.average_rate or 30)
-                n = 0
-                for frame in container.decode(stream):
-                    t = float((frame.pts - t0) * base) if frame.pts is not None \
-                        else n * step
-                    n += 1
+                for n, frame in enumerate(container.decode(stream)):
+                    t = float((frame.pts - t0) * base) if frame.pts is not None else n * step
                     due = origin + played + t
                     if self._stop.wait(max(0.0, due - time.monotonic())):
                         return

@@ -5,20 +5,34 @@ A frame's stamp is its PTS relative to the stream's start (the first frame of a 
 aligned; `--offset CAM=SECONDS` moves one camera onto the others' clock. Frames with a negative
 rig time (before the rig's zero) are left out, as are those outside [start, end).
 """
+
 from __future__ import annotations
 
 import heapq
 import logging
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from fractions import Fraction
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
 LOG = logging.getLogger(__name__)
-VIDEO_SUFFIXES = (".mp4", ".mkv", ".avi", ".mov", ".webm", ".m4v", ".mpg", ".mpeg", ".ts",
-                  ".mts", ".wmv", ".flv")
+VIDEO_SUFFIXES = (
+    ".mp4",
+    ".mkv",
+    ".avi",
+    ".mov",
+    ".webm",
+    ".m4v",
+    ".mpg",
+    ".mpeg",
+    ".ts",
+    ".mts",
+    ".wmv",
+    ".flv",
+)
 
 
 class MediaError(ValueError):
@@ -31,8 +45,8 @@ class Frame:
     skipped are never converted)."""
 
     camera: str
-    index: int                      # frame number in the file, from 0
-    stamp_ns: int                   # rig time (PTS + offset), nanoseconds
+    index: int  # frame number in the file, from 0
+    stamp_ns: int  # rig time (PTS + offset), nanoseconds
     source: Any = field(repr=False)  # av.VideoFrame or a BGR ndarray
     _bgr: np.ndarray | None = field(default=None, repr=False)
 
@@ -44,7 +58,7 @@ class Frame:
         return self._bgr
 
 
-BT709, FULL_RANGE = 1, 2    # AVColorSpace / AVColorRange values (libavutil/pixfmt.h)
+BT709, FULL_RANGE = 1, 2  # AVColorSpace / AVColorRange values (libavutil/pixfmt.h)
 
 
 def to_bgr(frame: Any) -> np.ndarray:
@@ -53,9 +67,14 @@ def to_bgr(frame: Any) -> np.ndarray:
     default one (PyAV's and cv2.VideoCapture's) darkens by 1-3 grey levels; anything else
     through swscale, with the frame's own colour space."""
     import cv2
-    if (frame.format.name == "yuv420p" and frame.width % 2 == 0 and frame.height % 2 == 0
-            and getattr(frame, "color_range", 0) != FULL_RANGE
-            and getattr(frame, "colorspace", 0) != BT709):
+
+    if (
+        frame.format.name == "yuv420p"
+        and frame.width % 2 == 0
+        and frame.height % 2 == 0
+        and getattr(frame, "color_range", 0) != FULL_RANGE
+        and getattr(frame, "colorspace", 0) != BT709
+    ):
         return cv2.cvtColor(frame.to_ndarray(), cv2.COLOR_YUV2BGR_I420)
     return frame.to_ndarray(format="bgr24")
 
@@ -86,15 +105,19 @@ def videos_in(directory: Path, cameras: Iterable[str]) -> dict[str, Path]:
     for cam in cameras:
         files = found.get(cam, [])
         if len(files) > 1:
-            raise MediaError(f"--videos {directory}: camera {cam!r} has several files "
-                             f"({', '.join(f.name for f in files)}); keep one or use --video")
+            raise MediaError(
+                f"--videos {directory}: camera {cam!r} has several files "
+                f"({', '.join(f.name for f in files)}); keep one or use --video"
+            )
         if files:
             out[cam] = files[0]
     if not out:
         names = sorted(found) or ["none"]
-        raise MediaError(f"--videos {directory}: no video named after a calibration camera "
-                         f"(<camera>{{{','.join(VIDEO_SUFFIXES)}}}); calibration cameras: "
-                         f"{sorted(cameras)}; video files: {names[:20]}")
+        raise MediaError(
+            f"--videos {directory}: no video named after a calibration camera "
+            f"(<camera>{{{','.join(VIDEO_SUFFIXES)}}}); calibration cameras: "
+            f"{sorted(cameras)}; video files: {names[:20]}"
+        )
     return out
 
 
@@ -107,9 +130,16 @@ class VideoFile:
     bound the rig time. Iterate it once; a file damaged part-way ends at the damage with one
     warning (the other cameras go on)."""
 
-    def __init__(self, camera: str, path: str | Path, offset_s: float = 0.0,
-                 start_s: float = 0.0, end_s: float | None = None) -> None:
+    def __init__(
+        self,
+        camera: str,
+        path: str | Path,
+        offset_s: float = 0.0,
+        start_s: float = 0.0,
+        end_s: float | None = None,
+    ) -> None:
         import av
+
         self.camera, self.path = camera, Path(path)
         self.offset_ns, self.start_ns = _ns(offset_s), _ns(start_s)
         self.end_ns = None if end_s is None else _ns(end_s)
@@ -118,8 +148,7 @@ class VideoFile:
         try:
             self._container = av.open(str(self.path))
         except (av.error.FFmpegError, OSError, ValueError) as exc:
-            raise MediaError(f"camera {camera}: {self.path}: cannot open as a video "
-                             f"({exc})") from exc
+            raise MediaError(f"camera {camera}: {self.path}: cannot open as a video ({exc})") from exc
         if not self._container.streams.video:
             self._container.close()
             raise MediaError(f"camera {camera}: {self.path}: no video stream in the file")
@@ -142,8 +171,11 @@ class VideoFile:
         if not self.fps or not total:
             return int(total or 0)
         first = max(0.0, (self.start_ns - self.offset_ns) / 1e9)
-        last = total / self.fps if self.end_ns is None else \
-            min(total / self.fps, (self.end_ns - self.offset_ns) / 1e9)
+        last = (
+            total / self.fps
+            if self.end_ns is None
+            else min(total / self.fps, (self.end_ns - self.offset_ns) / 1e9)
+        )
         return max(0, int(round((last - first) * self.fps)))
 
     def _seek(self) -> bool:
@@ -156,31 +188,36 @@ class VideoFile:
         try:
             self._container.seek(target, stream=self._stream, backward=True, any_frame=False)
         except Exception as exc:  # an unseekable file: decode from the start instead
-            LOG.info("camera %s: %s: cannot seek (%s); decoding from the start", self.camera,
-                     self.path, exc)
+            LOG.info("camera %s: %s: cannot seek (%s); decoding from the start", self.camera, self.path, exc)
             return False
         return True
 
     def __iter__(self) -> Iterator[Frame]:
         import av
-        seeked = self._seek()      # frame numbers then come from the timestamps
-        step = Fraction(1) / Fraction(self.fps).limit_denominator(100000) if self.fps else \
-            Fraction(1, 30)
+
+        seeked = self._seek()  # frame numbers then come from the timestamps
+        step = Fraction(1) / Fraction(self.fps).limit_denominator(100000) if self.fps else Fraction(1, 30)
         last_t: Fraction | None = None
         index = -1
         try:
             for frame in self._container.decode(self._stream):
                 index += 1
-                if frame.pts is None:   # no timestamp: one frame period after the last
+                if frame.pts is None:  # no timestamp: one frame period after the last
                     t = Fraction(0) if last_t is None else last_t + step
                 else:
                     if self._t0 is None:
                         self._t0 = frame.pts
                     t = (frame.pts - self._t0) * self.time_base
                 if last_t is not None and t <= last_t:
-                    LOG.warning("camera %s: %s: frame %d's timestamp %.6f s is not after the "
-                                "last one (%.6f s); frame left out", self.camera, self.path,
-                                index, float(t), float(last_t))
+                    LOG.warning(
+                        "camera %s: %s: frame %d's timestamp %.6f s is not after the "
+                        "last one (%.6f s); frame left out",
+                        self.camera,
+                        self.path,
+                        index,
+                        float(t),
+                        float(last_t),
+                    )
                     continue
                 last_t = t
                 if seeked and self.fps:
@@ -193,8 +230,13 @@ class VideoFile:
                 self.decoded += 1
                 yield Frame(self.camera, index, stamp, frame)
         except av.error.FFmpegError as exc:
-            LOG.warning("camera %s: %s: damaged after frame %d (%s); this camera ends there",
-                        self.camera, self.path, index, exc)
+            LOG.warning(
+                "camera %s: %s: damaged after frame %d (%s); this camera ends there",
+                self.camera,
+                self.path,
+                index,
+                exc,
+            )
         finally:
             self._container.close()
 
@@ -202,8 +244,12 @@ class VideoFile:
         self._container.close()
 
 
-def open_videos(videos: Mapping[str, str | Path], offsets: Mapping[str, float] | None = None,
-                start_s: float = 0.0, end_s: float | None = None) -> dict[str, VideoFile]:
+def open_videos(
+    videos: Mapping[str, str | Path],
+    offsets: Mapping[str, float] | None = None,
+    start_s: float = 0.0,
+    end_s: float | None = None,
+) -> dict[str, VideoFile]:
     """One VideoFile per camera (all closed again if one cannot be opened)."""
     offsets = offsets or {}
     out: dict[str, VideoFile] = {}

@@ -1,8 +1,9 @@
 """The people of a run as time series: one row per synchronized set, one track per person id."""
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 

@@ -6,10 +6,11 @@ OrigNumFrames), the marker names (each over its X/Y/Z columns), the `X1 Y1 Z1 ..
 line, then `Frame#  Time  x y z ...` rows, tab-separated. A missing joint (or a person absent
 from a set) is three empty fields, which OpenSim reads as NaN.
 """
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 
@@ -18,9 +19,15 @@ from ..outfiles import atomic_output
 from .series import convert
 
 
-def trc_text(name: str, times_s: Sequence[float], joints: np.ndarray, rate: float,
-             units: str = "m", axes: str = "opensim",
-             markers: Sequence[str] = CMU14_JOINTS) -> str:
+def trc_text(
+    name: str,
+    times_s: Sequence[float],
+    joints: np.ndarray,
+    rate: float,
+    units: str = "m",
+    axes: str = "opensim",
+    markers: Sequence[str] = CMU14_JOINTS,
+) -> str:
     """The TRC file of one person: `joints` (frames, markers, 3) world metres, NaN = missing."""
     xyz = convert(joints, units, axes)
     n, m = len(times_s), len(markers)
@@ -29,8 +36,7 @@ def trc_text(name: str, times_s: Sequence[float], joints: np.ndarray, rate: floa
     digits = 6 if units == "m" else 3
     lines = [
         f"PathFileType\t4\t(X/Y/Z)\t{name}",
-        "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\t"
-        "OrigDataStartFrame\tOrigNumFrames",
+        "DataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\tOrigDataRate\tOrigDataStartFrame\tOrigNumFrames",
         f"{rate:.6g}\t{rate:.6g}\t{n}\t{m}\t{units}\t{rate:.6g}\t1\t{n}",
         "Frame#\tTime\t" + "\t".join(f"{k}\t\t" for k in markers).rstrip("\t"),
         "\t\t" + "\t".join(f"X{i}\tY{i}\tZ{i}" for i in range(1, m + 1)),
@@ -42,8 +48,14 @@ def trc_text(name: str, times_s: Sequence[float], joints: np.ndarray, rate: floa
     return "\n".join(lines) + "\n"
 
 
-def write_trc(path: str | Path, times_s: Sequence[float], joints: np.ndarray, rate: float,
-              units: str = "m", axes: str = "opensim") -> Path:
+def write_trc(
+    path: str | Path,
+    times_s: Sequence[float],
+    joints: np.ndarray,
+    rate: float,
+    units: str = "m",
+    axes: str = "opensim",
+) -> Path:
     """Write one person's TRC atomically (see `trc_text`)."""
     path = Path(path)
     text = trc_text(path.name, times_s, joints, rate, units, axes)

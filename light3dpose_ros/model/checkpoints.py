@@ -4,6 +4,7 @@
 torch then explains itself in several lines and advises `weights_only=False`, the unsafe way.
 Here a refusal is one line saying what the file is not, naming it.
 """
+
 from __future__ import annotations
 
 import pickle
@@ -30,9 +31,8 @@ def load_weights_only(path: str | Path) -> Any:
         if "weights only" in str(exc).lower() or "weights_only" in str(exc):
             raise UnreadableCheckpoint(
                 f"{path}: not a plain weights file (it holds Python objects, which loading "
-                "would run); refused for safety") from exc
-        raise UnreadableCheckpoint(f"{path}: not a readable torch checkpoint "
-                                   f"({_first_line(exc)})") from exc
+                "would run); refused for safety"
+            ) from exc
+        raise UnreadableCheckpoint(f"{path}: not a readable torch checkpoint ({_first_line(exc)})") from exc
     except Exception as exc:  # truncated, not a zip, a directory: many types
-        raise UnreadableCheckpoint(f"{path}: not a readable torch checkpoint "
-                                   f"({_first_line(exc)})") from exc
+        raise UnreadableCheckpoint(f"{path}: not a readable torch checkpoint ({_first_line(exc)})") from exc

@@ -11,6 +11,7 @@ convolutions have no bias and no ReLU after them, as in the graph. Padding is Te
 Input: BGR, 0-255, (N, 3, H, W) with H, W multiples of 8 (the graph normalises itself).
 Output: (N, 57, H/8, W/8) = [19 heatmaps (COCO-18 + background), 38 PAF channels].
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -26,13 +27,13 @@ class MobileNetThinConfig:
 
     trunk: tuple[int, ...] = (24, 48, 96, 96, 192, 192, 384, 384, 384, 384, 384, 384)  # Conv2d_0..11
     trunk_strides: tuple[int, ...] = (2, 1, 2, 1, 2, 1, 1, 1, 1, 1, 1, 1)
-    concat_from: tuple[int, ...] = (3, 7, 11)     # trunk layers in feat_concat (the first pooled)
+    concat_from: tuple[int, ...] = (3, 7, 11)  # trunk layers in feat_concat (the first pooled)
     num_stages: int = 6
-    stage1_hidden: tuple[int, ...] = (64, 64, 64, 256)   # pointwise widths before the output
-    stage_hidden: tuple[int, ...] = (64, 64, 64, 64)     # the same for stages 2..6
-    stage_kernels: tuple[int, ...] = (3, 3, 3, 1, 1)      # depthwise kernel per layer
-    num_heatmaps: int = 19          # COCO-18 + background (branch L2)
-    num_pafs: int = 38              # 19 limbs x (x, y) (branch L1)
+    stage1_hidden: tuple[int, ...] = (64, 64, 64, 256)  # pointwise widths before the output
+    stage_hidden: tuple[int, ...] = (64, 64, 64, 64)  # the same for stages 2..6
+    stage_kernels: tuple[int, ...] = (3, 3, 3, 1, 1)  # depthwise kernel per layer
+    num_heatmaps: int = 19  # COCO-18 + background (branch L2)
+    num_pafs: int = 38  # 19 limbs x (x, y) (branch L1)
 
     @property
     def feat_channels(self) -> int:
@@ -54,10 +55,11 @@ class SeparableConv(nn.Module):
     def __init__(self, cin: int, cout: int, kernel: int = 3, stride: int = 1, relu: bool = True):
         super().__init__()
         self.kernel, self.stride, self.relu = kernel, stride, relu
-        symmetric = stride == 1 and kernel % 2 == 1   # SAME == symmetric: let conv pad itself
+        symmetric = stride == 1 and kernel % 2 == 1  # SAME == symmetric: let conv pad itself
         self.pre_pad = not symmetric
-        self.dw = nn.Conv2d(cin, cin, kernel, stride, padding=0 if self.pre_pad else kernel // 2,
-                            groups=cin, bias=False)
+        self.dw = nn.Conv2d(
+            cin, cin, kernel, stride, padding=0 if self.pre_pad else kernel // 2, groups=cin, bias=False
+        )
         self.pw = nn.Conv2d(cin, cout, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -84,7 +86,8 @@ class Trunk(nn.Module):
         self.conv0 = nn.Conv2d(3, cfg.trunk[0], 3, cfg.trunk_strides[0])
         self.layers = nn.ModuleList(
             SeparableConv(cfg.trunk[i - 1], cfg.trunk[i], 3, cfg.trunk_strides[i])
-            for i in range(1, len(cfg.trunk)))
+            for i in range(1, len(cfg.trunk))
+        )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = F.relu(self.conv0(same_pad(x, 3, self.cfg.trunk_strides[0])))
@@ -103,9 +106,12 @@ class Branch(nn.Module):
     def __init__(self, cin: int, hidden: tuple[int, ...], cout: int, kernels: tuple[int, ...]):
         super().__init__()
         widths = (cin, *hidden, cout)
-        self.layers = nn.Sequential(*(
-            SeparableConv(widths[i], widths[i + 1], kernels[i], relu=i < len(hidden))
-            for i in range(len(kernels))))
+        self.layers = nn.Sequential(
+            *(
+                SeparableConv(widths[i], widths[i + 1], kernels[i], relu=i < len(hidden))
+                for i in range(len(kernels))
+            )
+        )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.layers(x)
@@ -116,7 +122,7 @@ class Stage(nn.Module):
 
     def __init__(self, cin: int, hidden: tuple[int, ...], cfg: MobileNetThinConfig):
         super().__init__()
-        self.paf = Branch(cin, hidden, cfg.num_pafs, cfg.stage_kernels)    # L1
+        self.paf = Branch(cin, hidden, cfg.num_pafs, cfg.stage_kernels)  # L1
         self.heat = Branch(cin, hidden, cfg.num_heatmaps, cfg.stage_kernels)  # L2
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -133,7 +139,8 @@ class MobileNetThin(nn.Module):
         later_in = cfg.num_pafs + cfg.num_heatmaps + cfg.feat_channels
         self.stages = nn.ModuleList(
             [Stage(cfg.feat_channels, cfg.stage1_hidden, cfg)]
-            + [Stage(later_in, cfg.stage_hidden, cfg) for _ in range(cfg.num_stages - 1)])
+            + [Stage(later_in, cfg.stage_hidden, cfg) for _ in range(cfg.num_stages - 1)]
+        )
 
     def fold_scales(self) -> MobileNetThin:
         """Fold every 1x1 depthwise layer into its pointwise conv (for inference; after this the
@@ -148,11 +155,11 @@ class MobileNetThin(nn.Module):
         return self.trunk(x)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        feat = self.trunk(x)                            # (N, 864, h, w)
+        feat = self.trunk(x)  # (N, 864, h, w)
         paf, heat = self.stages[0](feat)
         for stage in self.stages[1:]:
             paf, heat = stage(torch.cat([paf, heat, feat], dim=1))  # (N, 921, h, w)
-        return torch.cat([heat, paf], dim=1)             # (N, 57, h, w)
+        return torch.cat([heat, paf], dim=1)  # (N, 57, h, w)
 
 
 def tf_layer_names(cfg: MobileNetThinConfig) -> dict[str, str]:

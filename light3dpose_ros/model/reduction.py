@@ -5,6 +5,7 @@ Osokin's CPM: a 1x1 alignment to N_feats, a residual branch of three depthwise-s
 (depthwise 3x3 + ReLU, pointwise 1x1 + ReLU), then a 3x3 convolution + ReLU. It is the only
 trainable part before unprojection, so it is small (~40 k parameters for 864 -> 32).
 """
+
 from __future__ import annotations
 
 import torch
@@ -13,8 +14,12 @@ from torch import nn
 
 
 def _separable(c: int) -> nn.Sequential:
-    return nn.Sequential(nn.Conv2d(c, c, 3, padding=1, groups=c, bias=False), nn.ReLU(inplace=True),
-                         nn.Conv2d(c, c, 1, bias=False), nn.ReLU(inplace=True))
+    return nn.Sequential(
+        nn.Conv2d(c, c, 3, padding=1, groups=c, bias=False),
+        nn.ReLU(inplace=True),
+        nn.Conv2d(c, c, 1, bias=False),
+        nn.ReLU(inplace=True),
+    )
 
 
 class Reduction(nn.Module):

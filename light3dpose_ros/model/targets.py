@@ -12,6 +12,7 @@ the paper's ablation. The probe in docs/notes found SmoothL1 with a small beta c
 0.5 x MSE near the data) and a foreground weight: each voxel's error counts 1 + fg_weight x
 (target heatmap value) for heatmaps and 1 + fg_weight x (limb covered) for PAFs.
 """
+
 from __future__ import annotations
 
 import torch
@@ -21,11 +22,10 @@ from ..layout import CMU14_LIMBS
 from .voxels import VoxelGrid
 
 LIMB_INDEX = torch.tensor(CMU14_LIMBS, dtype=torch.long)  # (13, 2)
-MAX_CHUNK = 2 ** 24  # elements of one (B, people, J or L, N) tensor; people chunked above it
+MAX_CHUNK = 2**24  # elements of one (B, people, J or L, N) tensor; people chunked above it
 
 
-def _points(points: torch.Tensor | VoxelGrid, joints: torch.Tensor
-            ) -> tuple[tuple[int, ...], torch.Tensor]:
+def _points(points: torch.Tensor | VoxelGrid, joints: torch.Tensor) -> tuple[tuple[int, ...], torch.Tensor]:
     """Grid shape and voxel centres as (B, N, 3): one grid for all samples ((Qx, Qy, Qz, 3) or a
     VoxelGrid) or one per sample ((B, Qx, Qy, Qz, 3), e.g. randomly placed cubes)."""
     if isinstance(points, VoxelGrid):
@@ -34,8 +34,10 @@ def _points(points: torch.Tensor | VoxelGrid, joints: torch.Tensor
     if pts.ndim == 4:
         pts = pts[None]
     if pts.ndim != 5 or pts.shape[-1] != 3 or pts.shape[0] not in (1, joints.shape[0]):
-        raise ValueError(f"targets: points must be (Qx, Qy, Qz, 3) or (B, Qx, Qy, Qz, 3) with "
-                         f"B = {joints.shape[0]}, got {tuple(points.shape)}")
+        raise ValueError(
+            f"targets: points must be (Qx, Qy, Qz, 3) or (B, Qx, Qy, Qz, 3) with "
+            f"B = {joints.shape[0]}, got {tuple(points.shape)}"
+        )
     return tuple(pts.shape[1:-1]), pts.reshape(pts.shape[0], -1, 3).expand(joints.shape[0], -1, 3)
 
 
@@ -47,55 +49,55 @@ def _chunks(P: int, per_person: int) -> list[slice]:
 def _sq_dist(flat: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
     """|flat_n - q|^2 as (B, p, J, N) for points flat (B, N, 3), q (B, p, J, 3), by a matmul."""
     cross = torch.einsum("bnk,bpjk->bpjn", flat, q)
-    sq = (flat * flat).sum(-1)[:, None, None]                           # (B, 1, 1, N)
+    sq = (flat * flat).sum(-1)[:, None, None]  # (B, 1, 1, N)
     return (sq - 2.0 * cross + (q * q).sum(-1, keepdim=True)).clamp_min(0.0)
 
 
-def make_heatmaps(joints: torch.Tensor, points: torch.Tensor | VoxelGrid,
-                  sigma: float) -> torch.Tensor:
+def make_heatmaps(joints: torch.Tensor, points: torch.Tensor | VoxelGrid, sigma: float) -> torch.Tensor:
     """joints (B, P, J, 3) world (NaN = missing) -> (B, J, *grid) Gaussians, max over people."""
     B, P, J, _ = joints.shape
-    grid_shape, flat = _points(points, joints)                           # (B, N, 3)
+    grid_shape, flat = _points(points, joints)  # (B, N, 3)
     N = flat.shape[1]
     heat = torch.zeros(B, J, N, dtype=joints.dtype, device=joints.device)
     for sl in _chunks(P, B * J * N):
-        jt = joints[:, sl]                                               # (B, p, J, 3)
-        ok = torch.isfinite(jt).all(-1, keepdim=True)                    # (B, p, J, 1)
-        g = torch.exp(-_sq_dist(flat, torch.nan_to_num(jt)) / (2.0 * sigma ** 2))
-        heat = torch.maximum(heat, (g * ok).amax(1))                     # (B, J, N)
+        jt = joints[:, sl]  # (B, p, J, 3)
+        ok = torch.isfinite(jt).all(-1, keepdim=True)  # (B, p, J, 1)
+        g = torch.exp(-_sq_dist(flat, torch.nan_to_num(jt)) / (2.0 * sigma**2))
+        heat = torch.maximum(heat, (g * ok).amax(1))  # (B, J, N)
     return heat.reshape(B, J, *grid_shape)
 
 
-def make_pafs(joints: torch.Tensor, points: torch.Tensor | VoxelGrid, radius: float,
-              limbs: torch.Tensor = LIMB_INDEX) -> torch.Tensor:
+def make_pafs(
+    joints: torch.Tensor, points: torch.Tensor | VoxelGrid, radius: float, limbs: torch.Tensor = LIMB_INDEX
+) -> torch.Tensor:
     """joints (B, P, J, 3) -> (B, 3 L, *grid): unit limb vectors near each limb, mean over people."""
     B, P, _, _ = joints.shape
     L = limbs.shape[0]
-    grid_shape, flat = _points(points, joints)                           # (B, N, 3)
+    grid_shape, flat = _points(points, joints)  # (B, N, 3)
     N = flat.shape[1]
     total = torch.zeros(B, L, 3, N, dtype=joints.dtype, device=joints.device)
     count = torch.zeros(B, L, 1, N, dtype=joints.dtype, device=joints.device)
     for sl in _chunks(P, B * L * N):
         jt = joints[:, sl]
-        a, b = jt[:, :, limbs[:, 0]], jt[:, :, limbs[:, 1]]             # (B, p, L, 3)
+        a, b = jt[:, :, limbs[:, 0]], jt[:, :, limbs[:, 1]]  # (B, p, L, 3)
         seg = b - a
-        length = seg.norm(dim=-1, keepdim=True)                          # (B, p, L, 1)
+        length = seg.norm(dim=-1, keepdim=True)  # (B, p, L, 1)
         valid = torch.isfinite(length) & (length > 1e-6)
         unit = torch.where(valid, seg / length.clamp_min(1e-6), torch.zeros_like(seg))
         a0 = torch.where(valid, a, torch.zeros_like(a))
         along = torch.einsum("bnk,bplk->bpln", flat, unit) - (a0 * unit).sum(-1, keepdim=True)
-        perp2 = _sq_dist(flat, a0) - along ** 2                         # (B, p, L, N)
+        perp2 = _sq_dist(flat, a0) - along**2  # (B, p, L, N)
         length = torch.where(valid, length, torch.zeros_like(length))
-        w = ((along >= -radius) & (along <= length + radius) & (perp2 <= radius ** 2)
-             & valid).to(joints.dtype)
+        w = ((along >= -radius) & (along <= length + radius) & (perp2 <= radius**2) & valid).to(joints.dtype)
         total += torch.einsum("bpln,bplk->blkn", w, unit)
         count += w.sum(1).unsqueeze(2)
     paf = total / count.clamp_min(1.0)
     return paf.reshape(B, 3 * L, *grid_shape)
 
 
-def make_targets(joints: torch.Tensor, points: torch.Tensor | VoxelGrid, sigma: float,
-                 paf_radius: float) -> tuple[torch.Tensor, torch.Tensor]:
+def make_targets(
+    joints: torch.Tensor, points: torch.Tensor | VoxelGrid, sigma: float, paf_radius: float
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Ground truth for a batch: (heat (B, 14, *grid), paf (B, 39, *grid)), limb-major PAFs.
     points: (Qx, Qy, Qz, 3), a VoxelGrid, or (B, Qx, Qy, Qz, 3) per-sample voxel centres."""
     if joints.ndim != 4 or joints.shape[-1] != 3:
@@ -113,15 +115,19 @@ def _elementwise(pred: torch.Tensor, target: torch.Tensor, kind: str, beta: floa
     raise ValueError(f"unknown loss kind {kind!r}; expected 'smoothl1', 'l1' or 'l2'")
 
 
-def volumetric_loss_terms(pred: torch.Tensor, target: torch.Tensor | tuple[torch.Tensor, ...],
-                          kind: str = "smoothl1", beta: float = 1.0, fg_weight: float = 10.0,
-                          n_joints: int = 14) -> dict[str, torch.Tensor]:
+def volumetric_loss_terms(
+    pred: torch.Tensor,
+    target: torch.Tensor | tuple[torch.Tensor, ...],
+    kind: str = "smoothl1",
+    beta: float = 1.0,
+    fg_weight: float = 10.0,
+    n_joints: int = 14,
+) -> dict[str, torch.Tensor]:
     """Heatmap and vectormap losses (weighted means over voxels and channels) as a dict."""
     if isinstance(target, (tuple, list)):
         target = torch.cat(list(target), dim=1)
     if pred.shape != target.shape:
-        raise ValueError(f"volumetric_loss: pred {tuple(pred.shape)} != target "
-                         f"{tuple(target.shape)}")
+        raise ValueError(f"volumetric_loss: pred {tuple(pred.shape)} != target {tuple(target.shape)}")
     pred = pred.float()
     ph, pp = pred[:, :n_joints], pred[:, n_joints:]
     th, tp = target[:, :n_joints].float(), target[:, n_joints:].float()
@@ -135,9 +141,15 @@ def volumetric_loss_terms(pred: torch.Tensor, target: torch.Tensor | tuple[torch
     return {"heat": heat, "paf": paf}
 
 
-def volumetric_loss(pred: torch.Tensor, target: torch.Tensor | tuple[torch.Tensor, ...],
-                    kind: str = "smoothl1", heat_weight_ratio: float = 1.0, beta: float = 1.0,
-                    fg_weight: float = 10.0, n_joints: int = 14) -> torch.Tensor:
+def volumetric_loss(
+    pred: torch.Tensor,
+    target: torch.Tensor | tuple[torch.Tensor, ...],
+    kind: str = "smoothl1",
+    heat_weight_ratio: float = 1.0,
+    beta: float = 1.0,
+    fg_weight: float = 10.0,
+    n_joints: int = 14,
+) -> torch.Tensor:
     """heat_weight_ratio * L_heat + L_paf. target: (B, 14 + 39, ...) or (heat, paf) from
     make_targets. fg_weight = 0 gives plain unweighted means."""
     terms = volumetric_loss_terms(pred, target, kind, beta, fg_weight, n_joints)

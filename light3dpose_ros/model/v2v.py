@@ -8,7 +8,10 @@ variant), so the output has the input's spatial size. The encoder pools `depth` 
 named grids, 32x32x16 and 64x64x32, qualify). Cost note: at full resolution the front 7^3 conv
 is about half of V2V32's FLOPs on 53 input channels; `front_kernel=3` is the cheap variant.
 """
+
 from __future__ import annotations
+
+import itertools
 
 import torch
 from torch import nn
@@ -20,8 +23,7 @@ class Basic3D(nn.Sequential):
     """Conv3d + BatchNorm + ReLU, 'same' padding."""
 
     def __init__(self, cin: int, cout: int, k: int) -> None:
-        super().__init__(nn.Conv3d(cin, cout, k, padding=k // 2), nn.BatchNorm3d(cout),
-                         nn.ReLU(inplace=True))
+        super().__init__(nn.Conv3d(cin, cout, k, padding=k // 2), nn.BatchNorm3d(cout), nn.ReLU(inplace=True))
 
 
 class Res3D(nn.Module):
@@ -30,10 +32,15 @@ class Res3D(nn.Module):
     def __init__(self, cin: int, cout: int) -> None:
         super().__init__()
         self.body = nn.Sequential(
-            nn.Conv3d(cin, cout, 3, padding=1), nn.BatchNorm3d(cout), nn.ReLU(inplace=True),
-            nn.Conv3d(cout, cout, 3, padding=1), nn.BatchNorm3d(cout))
-        self.skip = (nn.Identity() if cin == cout else
-                     nn.Sequential(nn.Conv3d(cin, cout, 1), nn.BatchNorm3d(cout)))
+            nn.Conv3d(cin, cout, 3, padding=1),
+            nn.BatchNorm3d(cout),
+            nn.ReLU(inplace=True),
+            nn.Conv3d(cout, cout, 3, padding=1),
+            nn.BatchNorm3d(cout),
+        )
+        self.skip = (
+            nn.Identity() if cin == cout else nn.Sequential(nn.Conv3d(cin, cout, 1), nn.BatchNorm3d(cout))
+        )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return torch.relu(self.body(x) + self.skip(x))
@@ -43,8 +50,9 @@ class Up3D(nn.Sequential):
     """2x transposed-conv upsampling + BN + ReLU."""
 
     def __init__(self, cin: int, cout: int) -> None:
-        super().__init__(nn.ConvTranspose3d(cin, cout, 2, stride=2), nn.BatchNorm3d(cout),
-                         nn.ReLU(inplace=True))
+        super().__init__(
+            nn.ConvTranspose3d(cin, cout, 2, stride=2), nn.BatchNorm3d(cout), nn.ReLU(inplace=True)
+        )
 
 
 class EncoderDecoder(nn.Module):
@@ -52,7 +60,7 @@ class EncoderDecoder(nn.Module):
 
     def __init__(self, channels: list[int]) -> None:
         super().__init__()
-        pairs = list(zip(channels[:-1], channels[1:]))
+        pairs = list(itertools.pairwise(channels))
         self.down = nn.ModuleList(Res3D(a, b) for a, b in pairs)
         self.skips = nn.ModuleList(Res3D(a, a) for a, _ in pairs)
         self.mid = Res3D(channels[-1], channels[-1])
@@ -75,25 +83,30 @@ class V2V(nn.Module):
     """(B, in_channels, X, Y, Z) -> (B, out_channels, X, Y, Z); X, Y, Z divisible by
     `total_pooling` = 2 ** depth."""
 
-    def __init__(self, in_channels: int, out_channels: int, width: int = 32,
-                 depth: int = 2, front_kernel: int = 7) -> None:
+    def __init__(
+        self, in_channels: int, out_channels: int, width: int = 32, depth: int = 2, front_kernel: int = 7
+    ) -> None:
         super().__init__()
         if width < 2 or depth < 1:
             raise ValueError(f"V2V: width must be >= 2 and depth >= 1, got {width}, {depth}")
         half, wide = max(1, width // 2), max(64, width)
         enc = [width, wide] + [max(128, wide)] * (depth - 1)
-        self.total_pooling = 2 ** depth
-        self.front = nn.Sequential(Basic3D(in_channels, half, front_kernel), Res3D(half, width),
-                                   Res3D(width, width), Res3D(width, width))
+        self.total_pooling = 2**depth
+        self.front = nn.Sequential(
+            Basic3D(in_channels, half, front_kernel),
+            Res3D(half, width),
+            Res3D(width, width),
+            Res3D(width, width),
+        )
         self.encdec = EncoderDecoder(enc)
-        self.back = nn.Sequential(Res3D(width, width), Basic3D(width, width, 1),
-                                  Basic3D(width, width, 1))
+        self.back = nn.Sequential(Res3D(width, width), Basic3D(width, width, 1), Basic3D(width, width, 1))
         self.head = nn.Conv3d(width, out_channels, 1)
 
     def check_shape(self, shape: tuple[int, ...]) -> None:
         if any(int(s) % self.total_pooling for s in shape):
-            raise ValueError(f"V2V: grid dims {tuple(shape)} must be divisible by "
-                             f"{self.total_pooling} (2 ** depth)")
+            raise ValueError(
+                f"V2V: grid dims {tuple(shape)} must be divisible by {self.total_pooling} (2 ** depth)"
+            )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         self.check_shape(x.shape[2:])

@@ -9,6 +9,7 @@ is out = skip(x) + v2v(x) with skip a 1x1x1 conv initialised to the identity and
 zero-initialised: the untrained model returns its input, the mean-over-views "vote" of the 2D
 maps, and training only refines it.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -34,14 +35,14 @@ class CheckpointError(ValueError):
 class VolumetricConfig:
     """Everything that fixes the volumetric model's shape."""
 
-    feature_mode: str = "paf3d"     # "paf3d" | "pafmag" | "heat" | "raw2d" | "learned"
-    in_channels: int = 0            # 0 = num_features(feature_mode); required for "learned"
-    v2v_width: int = 32             # 32 (V2V32), 64 (the paper's V2V64), 96
-    v2v_depth: int = 2              # encoder poolings: grid dims divisible by 2 ** depth
-    v2v_front_kernel: int = 7       # Moon's 7^3 front conv; 3 is ~13x cheaper there
+    feature_mode: str = "paf3d"  # "paf3d" | "pafmag" | "heat" | "raw2d" | "learned"
+    in_channels: int = 0  # 0 = num_features(feature_mode); required for "learned"
+    v2v_width: int = 32  # 32 (V2V32), 64 (the paper's V2V64), 96
+    v2v_depth: int = 2  # encoder poolings: grid dims divisible by 2 ** depth
+    v2v_front_kernel: int = 7  # Moon's 7^3 front conv; 3 is ~13x cheaper there
     n_joints: int = NUM_JOINTS
     n_limbs: int = NUM_LIMBS
-    residual: bool = True           # identity skip when in == out channels (see module doc)
+    residual: bool = True  # identity skip when in == out channels (see module doc)
     grid: GridConfig = field(default_factory=GridConfig)
 
     @property
@@ -70,8 +71,7 @@ class VolumetricNet(nn.Module):
     def __init__(self, cfg: VolumetricConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        self.v2v = V2V(cfg.in_channels, cfg.out_channels, cfg.v2v_width, cfg.v2v_depth,
-                       cfg.v2v_front_kernel)
+        self.v2v = V2V(cfg.in_channels, cfg.out_channels, cfg.v2v_width, cfg.v2v_depth, cfg.v2v_front_kernel)
         self.skip: nn.Conv3d | None = None
         if cfg.has_skip:
             self.skip = skip = nn.Conv3d(cfg.in_channels, cfg.out_channels, 1)
@@ -94,24 +94,38 @@ class VolumetricNet(nn.Module):
         return out[:, :J], out[:, J:].reshape(out.shape[0], L, 3, *out.shape[2:])
 
 
-def save_checkpoint(path: str | Path, net: VolumetricNet, cfg: VolumetricConfig | None = None,
-                    extra: dict[str, Any] | None = None) -> None:
+def save_checkpoint(
+    path: str | Path,
+    net: VolumetricNet,
+    cfg: VolumetricConfig | None = None,
+    extra: dict[str, Any] | None = None,
+) -> None:
     """Write weights + config (+ plain-data `extra`: step, metrics, ...) to one file."""
     cfg = cfg or net.cfg
     state = {k: v.detach().cpu() for k, v in net.state_dict().items()}
     from ..outfiles import atomic_output
-    with atomic_output(path) as tmp:     # an existing checkpoint is replaced only by a whole one
-        torch.save({"format": CHECKPOINT_FORMAT, "config": to_dict(cfg), "state_dict": state,
-                    "extra": dict(extra or {})}, str(tmp))
+
+    with atomic_output(path) as tmp:  # an existing checkpoint is replaced only by a whole one
+        torch.save(
+            {
+                "format": CHECKPOINT_FORMAT,
+                "config": to_dict(cfg),
+                "state_dict": state,
+                "extra": dict(extra or {}),
+            },
+            str(tmp),
+        )
 
 
-def load_checkpoint(path: str | Path, device: Any = "cpu"
-                    ) -> tuple[VolumetricNet, VolumetricConfig, dict[str, Any]]:
+def load_checkpoint(
+    path: str | Path, device: Any = "cpu"
+) -> tuple[VolumetricNet, VolumetricConfig, dict[str, Any]]:
     """Rebuild the model from a file written by `save_checkpoint`; strict, with a clear error."""
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint file not found")
     from .checkpoints import UnreadableCheckpoint, load_weights_only
+
     try:
         blob = load_weights_only(path)
     except UnreadableCheckpoint as exc:
@@ -133,6 +147,7 @@ def load_checkpoint(path: str | Path, device: Any = "cpu"
         raise CheckpointError(
             f"{path}: weights do not match the config's model: {len(missing)} missing "
             f"{missing[:5]}, {len(unexpected)} unexpected {unexpected[:5]}, {len(wrong)} of "
-            f"wrong shape {[(k, tuple(state[k].shape), tuple(own[k].shape)) for k in wrong[:5]]}")
+            f"wrong shape {[(k, tuple(state[k].shape), tuple(own[k].shape)) for k in wrong[:5]]}"
+        )
     net.load_state_dict(state, strict=True)
     return net.to(device), cfg, dict(blob.get("extra", {}))

@@ -4,12 +4,13 @@ Voxel (ix, iy, iz) has its centre at `origin + (ix, iy, iz) * voxel_size`; `orig
 of voxel (0, 0, 0) and `center` the centre of the whole cube. Axis order is (x, y, z) everywhere:
 volumes are (..., Qx, Qy, Qz).
 """
+
 from __future__ import annotations
 
 import math
-
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 import torch
@@ -40,13 +41,13 @@ class VoxelGrid:
         object.__setattr__(self, "center", center)
 
     @classmethod
-    def from_config(cls, cfg: GridConfig) -> "VoxelGrid":
+    def from_config(cls, cfg: GridConfig) -> VoxelGrid:
         return cls(tuple(cfg.shape), cfg.voxel_size, tuple(cfg.center))  # type: ignore[arg-type]
 
     def to_config(self) -> GridConfig:
         return GridConfig(self.shape, self.voxel_size, self.center)
 
-    def with_center(self, center: tuple[float, float, float]) -> "VoxelGrid":
+    def with_center(self, center: tuple[float, float, float]) -> VoxelGrid:
         return VoxelGrid(self.shape, self.voxel_size, center)
 
     @property
@@ -97,8 +98,13 @@ MAX_VOXELS = 1 << 26
 """Voxels of one grid (67 M, some GB of features): beyond that no machine runs the network."""
 
 
-def grid_for_space(grid: GridConfig, space: Any = None, center: Sequence[float] | None = None,
-                   size: Sequence[float] | None = None, step: int = 4) -> GridConfig:
+def grid_for_space(
+    grid: GridConfig,
+    space: Any = None,
+    center: Sequence[float] | None = None,
+    size: Sequence[float] | None = None,
+    step: int = 4,
+) -> GridConfig:
     """`grid` placed on a detection space (a calibration's `Space` or None): centred on `center`,
     else the space's centre, else its own; where a size is known (`size`, else the space's) its
     shape becomes the voxels of `grid.voxel_size` covering it, rounded up to a multiple of `step`
@@ -115,7 +121,9 @@ def grid_for_space(grid: GridConfig, space: Any = None, center: Sequence[float] 
         nx, ny, nz = (int(step * np.ceil(x / grid.voxel_size / step)) for x in size)
         shape = (nx, ny, nz)
     if math.prod(shape) > MAX_VOXELS:
-        raise ValueError(f"space size {list(size or [])} m at {grid.voxel_size} m voxels needs "
-                         f"a grid of {shape} = {math.prod(shape):,} voxels, more than "
-                         f"{MAX_VOXELS:,}: a smaller space or larger voxels")
+        raise ValueError(
+            f"space size {list(size or [])} m at {grid.voxel_size} m voxels needs "
+            f"a grid of {shape} = {math.prod(shape):,} voxels, more than "
+            f"{MAX_VOXELS:,}: a smaller space or larger voxels"
+        )
     return replace(grid, shape=shape, center=tuple(center))

@@ -12,6 +12,7 @@ like a camera's image + camera_info pair:
 Only pip-wheel message types are used: custom .msg types cannot be generated at runtime. The
 reader takes any object with the messages' fields (rclpy or rosbags).
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -32,22 +33,28 @@ def _raw_payload(msg: Any, meta: MapMeta) -> np.ndarray:
     """An Image's mosaic bytes without row padding, checked against the metadata."""
     want = RAW_ENCODINGS[meta.storage_bits]
     if str(msg.encoding) != want:
-        raise ConvertError("encoding", f"maps Image encoding {msg.encoding!r}, expected {want!r} "
-                           f"(the maps_info quantization needs {meta.storage_bits} bit)")
+        raise ConvertError(
+            "encoding",
+            f"maps Image encoding {msg.encoding!r}, expected {want!r} "
+            f"(the maps_info quantization needs {meta.storage_bits} bit)",
+        )
     rows, row = NUM_CHANNELS * meta.height, meta.width * meta.storage_bits // 8
     if (int(msg.height), int(msg.width)) != (rows, meta.width):
-        raise ConvertError("size", f"maps Image {msg.width}x{msg.height}, expected "
-                           f"{meta.width}x{rows} ({NUM_CHANNELS} channels of "
-                           f"{meta.width}x{meta.height})")
+        raise ConvertError(
+            "size",
+            f"maps Image {msg.width}x{msg.height}, expected "
+            f"{meta.width}x{rows} ({NUM_CHANNELS} channels of "
+            f"{meta.width}x{meta.height})",
+        )
     step = int(msg.step)
     data = np.frombuffer(memoryview(msg.data).cast("B"), dtype=np.uint8)
     if step < row or data.size < step * (rows - 1) + row:
-        raise ConvertError("step", f"maps Image: step {step} and {data.size} bytes do not hold "
-                           f"{rows} rows of {row} bytes")
+        raise ConvertError(
+            "step", f"maps Image: step {step} and {data.size} bytes do not hold {rows} rows of {row} bytes"
+        )
     if step == row:
-        return data[:rows * row]
-    return np.ascontiguousarray(
-        np.lib.stride_tricks.as_strided(data, shape=(rows, row), strides=(step, 1)))
+        return data[: rows * row]
+    return np.ascontiguousarray(np.lib.stride_tricks.as_strided(data, shape=(rows, row), strides=(step, 1)))
 
 
 def msgs_to_view_maps(maps_msg: Any, info_msg: Any, extrinsic: Camera) -> ViewMaps:
@@ -63,10 +70,13 @@ def msgs_to_view_maps(maps_msg: Any, info_msg: Any, extrinsic: Camera) -> ViewMa
         if hasattr(maps_msg, "format"):
             fmt = str(maps_msg.format)
             if "png" not in fmt.lower():
-                raise ConvertError("compressed", f"maps CompressedImage format {fmt!r}, expected "
-                                   f"{PNG_FORMATS[meta.storage_bits]!r}")
+                raise ConvertError(
+                    "compressed",
+                    f"maps CompressedImage format {fmt!r}, expected {PNG_FORMATS[meta.storage_bits]!r}",
+                )
             return decode(memoryview(maps_msg.data).cast("B"), "png", meta, camera, stamp)
-        return decode(_raw_payload(maps_msg, meta), "raw", meta, camera, stamp,
-                      big_endian=bool(maps_msg.is_bigendian))
+        return decode(
+            _raw_payload(maps_msg, meta), "raw", meta, camera, stamp, big_endian=bool(maps_msg.is_bigendian)
+        )
     except MapCodecError as exc:
         raise ConvertError("maps", str(exc)) from exc

@@ -1,9 +1,10 @@
 """The names of the graph: node, world frame and a camera's default topics, one rule each for
 the nodes, the fake cameras, `make-bag`, `replay`, `video` and `live`."""
+
 from __future__ import annotations
 
-NODE_NAME = "light3dpose"   # the single and the fusion node's name: results on /light3dpose/...
-WORLD_FRAME = "world"       # the frame of every result (nodes, replay)
+NODE_NAME = "light3dpose"  # the single and the fusion node's name: results on /light3dpose/...
+WORLD_FRAME = "world"  # the frame of every result (nodes, replay)
 
 
 def camera_namespace(camera: str) -> str:

@@ -6,6 +6,7 @@ messages) and the builders a message factory (`ros.messages.rclpy_factory()` liv
 Every rejection is a `ConvertError` whose message is the reason (encoding, size, step, truncated
 data, bad K ...), for the caller's throttled warning that names the topic.
 """
+
 from __future__ import annotations
 
 import array
@@ -20,10 +21,13 @@ from .stamps import header
 
 # encoding -> (channels, the cv2 conversion to BGR or None); 8 bits per channel
 ENCODINGS: dict[str, tuple[int, int | None]] = {
-    "bgr8": (3, None), "8UC3": (3, None),
+    "bgr8": (3, None),
+    "8UC3": (3, None),
     "rgb8": (3, cv2.COLOR_RGB2BGR),
-    "mono8": (1, cv2.COLOR_GRAY2BGR), "8UC1": (1, cv2.COLOR_GRAY2BGR),
-    "bgra8": (4, cv2.COLOR_BGRA2BGR), "8UC4": (4, cv2.COLOR_BGRA2BGR),
+    "mono8": (1, cv2.COLOR_GRAY2BGR),
+    "8UC1": (1, cv2.COLOR_GRAY2BGR),
+    "bgra8": (4, cv2.COLOR_BGRA2BGR),
+    "8UC4": (4, cv2.COLOR_BGRA2BGR),
     "rgba8": (4, cv2.COLOR_RGBA2BGR),
 }
 # What camera drivers publish besides (read only): usb_cam's and UVC drivers' YUV 4:2:2
@@ -31,18 +35,26 @@ ENCODINGS: dict[str, tuple[int, int | None]] = {
 # raw Bayer mosaics (OpenCV names a pattern by its second row: the codes cv_bridge uses) and 16-bit
 # images (scaled to 8 bits as cv_bridge does, 255 / 65535; `is_bigendian` honoured).
 READ_ENCODINGS: dict[str, tuple[int, int | None]] = {
-    "yuv422": (2, cv2.COLOR_YUV2BGR_UYVY), "uyvy": (2, cv2.COLOR_YUV2BGR_UYVY),
-    "yuv422_yuy2": (2, cv2.COLOR_YUV2BGR_YUY2), "yuyv": (2, cv2.COLOR_YUV2BGR_YUY2),
-    "bayer_rggb8": (1, cv2.COLOR_BayerBG2BGR), "bayer_bggr8": (1, cv2.COLOR_BayerRG2BGR),
-    "bayer_gbrg8": (1, cv2.COLOR_BayerGR2BGR), "bayer_grbg8": (1, cv2.COLOR_BayerGB2BGR),
+    "yuv422": (2, cv2.COLOR_YUV2BGR_UYVY),
+    "uyvy": (2, cv2.COLOR_YUV2BGR_UYVY),
+    "yuv422_yuy2": (2, cv2.COLOR_YUV2BGR_YUY2),
+    "yuyv": (2, cv2.COLOR_YUV2BGR_YUY2),
+    "bayer_rggb8": (1, cv2.COLOR_BayerBG2BGR),
+    "bayer_bggr8": (1, cv2.COLOR_BayerRG2BGR),
+    "bayer_gbrg8": (1, cv2.COLOR_BayerGR2BGR),
+    "bayer_grbg8": (1, cv2.COLOR_BayerGB2BGR),
 }
 SIXTEEN_BIT: dict[str, tuple[int, int | None]] = {
-    "mono16": (1, cv2.COLOR_GRAY2BGR), "16UC1": (1, cv2.COLOR_GRAY2BGR),
-    "bgr16": (3, None), "16UC3": (3, None), "rgb16": (3, cv2.COLOR_RGB2BGR),
-    "bgra16": (4, cv2.COLOR_BGRA2BGR), "rgba16": (4, cv2.COLOR_RGBA2BGR),
+    "mono16": (1, cv2.COLOR_GRAY2BGR),
+    "16UC1": (1, cv2.COLOR_GRAY2BGR),
+    "bgr16": (3, None),
+    "16UC3": (3, None),
+    "rgb16": (3, cv2.COLOR_RGB2BGR),
+    "bgra16": (4, cv2.COLOR_BGRA2BGR),
+    "rgba16": (4, cv2.COLOR_RGBA2BGR),
 }
 SUPPORTED = sorted({**ENCODINGS, **READ_ENCODINGS, **SIXTEEN_BIT})
-EVEN_WIDTH = ("yuv422", "uyvy", "yuv422_yuy2", "yuyv")   # two pixels share their chroma
+EVEN_WIDTH = ("yuv422", "uyvy", "yuv422_yuy2", "yuyv")  # two pixels share their chroma
 COMPRESSED_FORMATS = ("jpeg", "jpg", "png")
 MAX_SIDE = 16384  # pixels: larger claims are treated as corrupt headers
 
@@ -69,27 +81,34 @@ def image_to_bgr(msg: Any) -> np.ndarray:
     encoding = str(msg.encoding)
     table = {**ENCODINGS, **READ_ENCODINGS, **SIXTEEN_BIT}
     if encoding not in table:
-        raise ConvertError("encoding", f"unsupported encoding {encoding!r} (supported: "
-                           f"{', '.join(SUPPORTED)})")
+        raise ConvertError(
+            "encoding", f"unsupported encoding {encoding!r} (supported: {', '.join(SUPPORTED)})"
+        )
     channels, code = table[encoding]
     depth = 2 if encoding in SIXTEEN_BIT else 1
     height, width, step = int(msg.height), int(msg.width), int(msg.step)
     if not (0 < height <= MAX_SIDE and 0 < width <= MAX_SIDE):
         raise ConvertError("size", f"bad image size {width}x{height}")
     if encoding in EVEN_WIDTH and width % 2:
-        raise ConvertError("size", f"bad image size {width}x{height}: {encoding} needs an even "
-                           "width (two pixels share their chroma)")
+        raise ConvertError(
+            "size",
+            f"bad image size {width}x{height}: {encoding} needs an even "
+            "width (two pixels share their chroma)",
+        )
     if encoding.startswith("bayer_") and (width < 2 or height < 2):
-        raise ConvertError("size", f"bad image size {width}x{height}: a Bayer mosaic needs at "
-                           "least 2x2 pixels")
+        raise ConvertError(
+            "size", f"bad image size {width}x{height}: a Bayer mosaic needs at least 2x2 pixels"
+        )
     row = width * channels * depth
     if step < row:
         raise ConvertError("step", f"step {step} too small for {width} px of {encoding} ({row} bytes)")
     data = _buffer(msg.data)
     needed = step * (height - 1) + row
     if data.size < needed:
-        raise ConvertError("truncated", f"truncated data: {data.size} bytes, {width}x{height} {encoding} "
-                           f"with step {step} needs {needed}")
+        raise ConvertError(
+            "truncated",
+            f"truncated data: {data.size} bytes, {width}x{height} {encoding} with step {step} needs {needed}",
+        )
     rows = np.lib.stride_tricks.as_strided(data, shape=(height, row), strides=(step, 1))
     if depth == 2:
         order = ">" if int(getattr(msg, "is_bigendian", 0)) else "<"
@@ -107,7 +126,9 @@ def compressed_to_bgr(msg: Any) -> np.ndarray:
     """sensor_msgs/CompressedImage (JPEG or PNG) -> BGR uint8 (H, W, 3)."""
     fmt = str(msg.format).lower()
     if not any(f in fmt for f in COMPRESSED_FORMATS):
-        raise ConvertError("compressed", f"unsupported compressed format {msg.format!r} (supported: jpeg, png)")
+        raise ConvertError(
+            "compressed", f"unsupported compressed format {msg.format!r} (supported: jpeg, png)"
+        )
     data = _buffer(msg.data)
     if data.size == 0:
         raise ConvertError("compressed", "empty compressed image")
@@ -138,8 +159,9 @@ def camera_from_info(msg: Any, extrinsic: Camera) -> Camera:
         raise ConvertError("camera_info", f"CameraInfo: {exc}") from exc
 
 
-def intrinsics_disagreement(file_cam: Camera, info_cam: Camera, rel_tol: float = 0.02,
-                            px_tol: float = 2.0) -> str | None:
+def intrinsics_disagreement(
+    file_cam: Camera, info_cam: Camera, rel_tol: float = 0.02, px_tol: float = 2.0
+) -> str | None:
     """Why CameraInfo's intrinsics differ from the calibration file's, or None if they agree.
 
     fx, fy must agree within `rel_tol`, cx, cy within `px_tol` pixels and the distortion within
@@ -151,8 +173,10 @@ def intrinsics_disagreement(file_cam: Camera, info_cam: Camera, rel_tol: float =
     if (file_cam.width, file_cam.height) != (info_cam.width, info_cam.height):
         sx, sy = info_cam.width / file_cam.width, info_cam.height / file_cam.height
         if abs(sx / sy - 1) > 0.01:
-            reasons.append(f"image size {info_cam.width}x{info_cam.height} is not a uniform "
-                           f"rescale of the file's {file_cam.width}x{file_cam.height}")
+            reasons.append(
+                f"image size {info_cam.width}x{info_cam.height} is not a uniform "
+                f"rescale of the file's {file_cam.width}x{file_cam.height}"
+            )
         Kf = file_cam.scaled(info_cam.width, info_cam.height).K
     Ki = info_cam.K
     for label, i, j in (("fx", 0, 0), ("fy", 1, 1)):
@@ -162,50 +186,75 @@ def intrinsics_disagreement(file_cam: Camera, info_cam: Camera, rel_tol: float =
         if abs(Ki[i, 2] - Kf[i, 2]) > px_tol:
             reasons.append(f"{label} {Ki[i, 2]:.1f} vs file {Kf[i, 2]:.1f}")
     if np.abs(info_cam.dist - file_cam.dist).max() > 0.05:
-        reasons.append(f"distortion {np.round(info_cam.dist, 3).tolist()} vs file "
-                       f"{np.round(file_cam.dist, 3).tolist()}")
+        reasons.append(
+            f"distortion {np.round(info_cam.dist, 3).tolist()} vs file {np.round(file_cam.dist, 3).tolist()}"
+        )
     return "; ".join(reasons) or None
 
 
 # --- builders: numpy images and cameras -> messages of a factory (rclpy live, rosbags in bags) ---
-def bgr_to_image(make: Make, img: np.ndarray, stamp_ns: int, frame_id: str,
-                 encoding: str = "bgr8") -> Any:
+def bgr_to_image(make: Make, img: np.ndarray, stamp_ns: int, frame_id: str, encoding: str = "bgr8") -> Any:
     """BGR uint8 (H, W, 3) -> sensor_msgs/Image of `encoding` (bgr8, rgb8, mono8, ...)."""
     if encoding not in ENCODINGS:
-        raise ConvertError("encoding", f"unsupported encoding {encoding!r} for a message we "
-                           f"publish (supported: {', '.join(sorted(ENCODINGS))})")
+        raise ConvertError(
+            "encoding",
+            f"unsupported encoding {encoding!r} for a message we "
+            f"publish (supported: {', '.join(sorted(ENCODINGS))})",
+        )
     channels, code = ENCODINGS[encoding]
-    inverse = {None: None, cv2.COLOR_RGB2BGR: cv2.COLOR_BGR2RGB,
-               cv2.COLOR_GRAY2BGR: cv2.COLOR_BGR2GRAY, cv2.COLOR_BGRA2BGR: cv2.COLOR_BGR2BGRA,
-               cv2.COLOR_RGBA2BGR: cv2.COLOR_BGR2RGBA}[code]
+    inverse = {
+        None: None,
+        cv2.COLOR_RGB2BGR: cv2.COLOR_BGR2RGB,
+        cv2.COLOR_GRAY2BGR: cv2.COLOR_BGR2GRAY,
+        cv2.COLOR_BGRA2BGR: cv2.COLOR_BGR2BGRA,
+        cv2.COLOR_RGBA2BGR: cv2.COLOR_BGR2RGBA,
+    }[code]
     out = np.ascontiguousarray(img if inverse is None else cv2.cvtColor(img, inverse))
-    return make("sensor_msgs/msg/Image", header=header(make, stamp_ns, frame_id),
-                height=int(out.shape[0]), width=int(out.shape[1]), encoding=encoding,
-                is_bigendian=0, step=int(out.shape[1] * channels), data=_bytes(out.tobytes()))
+    return make(
+        "sensor_msgs/msg/Image",
+        header=header(make, stamp_ns, frame_id),
+        height=int(out.shape[0]),
+        width=int(out.shape[1]),
+        encoding=encoding,
+        is_bigendian=0,
+        step=int(out.shape[1] * channels),
+        data=_bytes(out.tobytes()),
+    )
 
 
-def bgr_to_compressed(make: Make, img: np.ndarray, stamp_ns: int, frame_id: str,
-                      fmt: str = "jpeg", quality: int = 90) -> Any:
+def bgr_to_compressed(
+    make: Make, img: np.ndarray, stamp_ns: int, frame_id: str, fmt: str = "jpeg", quality: int = 90
+) -> Any:
     """BGR uint8 -> sensor_msgs/CompressedImage (jpeg or png)."""
     ext = {"jpeg": ".jpg", "jpg": ".jpg", "png": ".png"}.get(fmt)
     if ext is None:
-        raise ConvertError("compressed", f"unsupported compressed format {fmt!r} (supported: "
-                           "jpeg, png)")
+        raise ConvertError("compressed", f"unsupported compressed format {fmt!r} (supported: jpeg, png)")
     params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)] if ext == ".jpg" else []
     ok, buf = cv2.imencode(ext, img, params)
     if not ok:
         raise ConvertError("compressed", f"OpenCV could not encode a {img.shape} image as {fmt}")
-    return make("sensor_msgs/msg/CompressedImage", header=header(make, stamp_ns, frame_id),
-                format="jpeg" if ext == ".jpg" else "png", data=_bytes(buf.tobytes()))
+    return make(
+        "sensor_msgs/msg/CompressedImage",
+        header=header(make, stamp_ns, frame_id),
+        format="jpeg" if ext == ".jpg" else "png",
+        data=_bytes(buf.tobytes()),
+    )
 
 
 def camera_to_info(make: Make, camera: Camera, stamp_ns: int, frame_id: str) -> Any:
     """A Camera's intrinsics as sensor_msgs/CameraInfo (plumb_bob, R = I, P = K [I | 0])."""
     P = np.hstack([camera.K, np.zeros((3, 1))])
-    return make("sensor_msgs/msg/CameraInfo", header=header(make, stamp_ns, frame_id),
-                height=camera.height, width=camera.width, distortion_model="plumb_bob",
-                d=np.asarray(camera.dist, dtype=np.float64), k=camera.K.ravel(),
-                r=np.eye(3).ravel(), p=P.ravel())
+    return make(
+        "sensor_msgs/msg/CameraInfo",
+        header=header(make, stamp_ns, frame_id),
+        height=camera.height,
+        width=camera.width,
+        distortion_model="plumb_bob",
+        d=np.asarray(camera.dist, dtype=np.float64),
+        k=camera.K.ravel(),
+        r=np.eye(3).ravel(),
+        p=P.ravel(),
+    )
 
 
 def _bytes(data: bytes) -> array.array:

@@ -1,5 +1,6 @@
 """builtin_interfaces Time / Duration <-> integer nanoseconds: the one rule for every message;
 the std_msgs Header carrying a stamp."""
+
 from __future__ import annotations
 
 from typing import Any

@@ -25,12 +25,14 @@ from its last stage's `work`, which runs in that stage's thread); a new warning 
 /diagnostics) or `core.reject(topic, kind, reason)` for a dropped input message; a new
 diagnostics value goes into `NodeCore.extra_values` (a callable returning a dict).
 """
+
 from __future__ import annotations
 
 import threading
 import time
 import traceback
-from typing import Any, Callable, Protocol, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
 
 from ..config import SyncConfig
 from ..sync import ApproximateTimeSynchronizer, ClockWatch, SyncSet, usable_min_cameras
@@ -45,7 +47,7 @@ processed, not dropped. A single set a little older (a partial set that expired 
 full one) is dropped, so results leave in stamp order. The tracker drops its tracks on such a
 jump by its own rule."""
 
-SILENT_S = 3.0              # a camera with no image for this long (and two periods) is silent
+SILENT_S = 3.0  # a camera with no image for this long (and two periods) is silent
 
 
 def _duration(seconds: float) -> str:
@@ -61,8 +63,6 @@ class Logger(Protocol):
     def error(self, message: str) -> Any: ...
 
 
-
-
 class NodeCore:
     """Synchronizer + latest-only stages + counters + throttled warnings (module docstring).
 
@@ -73,11 +73,19 @@ class NodeCore:
     shutting down (an error then is not reported).
     """
 
-    def __init__(self, cameras: Sequence[str], stages: Sequence[Stage], log: Logger, *,
-                 queue_size: int = SyncConfig.queue_size, slop: float = SyncConfig.slop,
-                 min_cameras: int = SyncConfig.min_cameras,
-                 warn_interval: float = WARN_INTERVAL, max_rate: float = 0.0,
-                 stopping: Callable[[], bool] = lambda: False) -> None:
+    def __init__(
+        self,
+        cameras: Sequence[str],
+        stages: Sequence[Stage],
+        log: Logger,
+        *,
+        queue_size: int = SyncConfig.queue_size,
+        slop: float = SyncConfig.slop,
+        min_cameras: int = SyncConfig.min_cameras,
+        warn_interval: float = WARN_INTERVAL,
+        max_rate: float = 0.0,
+        stopping: Callable[[], bool] = lambda: False,
+    ) -> None:
         if not stages:
             raise ValueError("NodeCore: at least one stage")
         self.cameras = list(cameras)
@@ -85,32 +93,39 @@ class NodeCore:
         self.warn = Warnings(log.warning, warn_interval)
         self.stopping = stopping
         self.extra_values: Callable[[], dict[str, Any]] | None = None
-        self._lock = threading.Lock()                      # counters and the period stats
+        self._lock = threading.Lock()  # counters and the period stats
         self.counters: dict[str, int] = {}
         self._period = Period()
         self._people_last = 0
         self._last_input: dict[str, float] = {}
-        self._rejects: dict[tuple[str, str], str] = {}     # (topic, kind) -> last reason
-        self._prev_elapsed = 0.0                           # length of the previous period
+        self._rejects: dict[tuple[str, str], str] = {}  # (topic, kind) -> last reason
+        self._prev_elapsed = 0.0  # length of the previous period
         self._said_once: set[tuple[str, str]] = set()
         self._camera_updates: dict[str, Any] = {}
-        self._last_out: int | None = None                  # stamp of the newest result
-        self._behind = 0                                   # sets in a row older than it
+        self._last_out: int | None = None  # stamp of the newest result
+        self._behind = 0  # sets in a row older than it
         min_cameras = usable_min_cameras(min_cameras, len(self.cameras), log.warning)
         self.min_cameras = min_cameras or len(self.cameras)
-        self.sync = ApproximateTimeSynchronizer(self.cameras, queue_size, slop, min_cameras,
-                                                self._set_callback)
-        self.clocks = ClockWatch()                         # names a camera whose clock is off
-        self._streams_before = self.sync.stream_stats()    # per-stream counts at the last report
+        self.sync = ApproximateTimeSynchronizer(
+            self.cameras, queue_size, slop, min_cameras, self._set_callback
+        )
+        self.clocks = ClockWatch()  # names a camera whose clock is off
+        self._streams_before = self.sync.stream_stats()  # per-stream counts at the last report
         self._drops_before = 0
         self._sets_before = 0
         self.stages = list(stages)
         min_dt = 1.0 / max_rate if max_rate > 0 else 0.0
         self.workers = [
-            LatestWorker(f"light3dpose-{s.name}", self._runner(i), self._on_error,
-                         lambda: self.count("dropped_stale_sets"),
-                         min_interval=min_dt if i == 0 else 0.0, setup=s.setup)
-            for i, s in enumerate(self.stages)]
+            LatestWorker(
+                f"light3dpose-{s.name}",
+                self._runner(i),
+                self._on_error,
+                lambda: self.count("dropped_stale_sets"),
+                min_interval=min_dt if i == 0 else 0.0,
+                setup=s.setup,
+            )
+            for i, s in enumerate(self.stages)
+        ]
 
     def start(self) -> None:
         for w in self.workers:
@@ -122,8 +137,9 @@ class NodeCore:
             w.stop()
 
     # --- inputs (any thread) ------------------------------------------------------------------
-    def add(self, name: str, stamp_ns: int, item: Any, received: float | None = None,
-            counter: str = "images") -> None:
+    def add(
+        self, name: str, stamp_ns: int, item: Any, received: float | None = None, counter: str = "images"
+    ) -> None:
         """One converted input of camera `name` at `stamp_ns` (counted under `counter`)."""
         received = time.monotonic() if received is None else received
         self.count(counter)
@@ -143,8 +159,10 @@ class NodeCore:
                     return
                 self._said_once.add((topic, reason))
         if kind == "encoding":
-            self.log.warning(f"{topic}: dropped a message: {reason} (said once per topic and "
-                             "encoding; all are counted in rejected_encoding)")
+            self.log.warning(
+                f"{topic}: dropped a message: {reason} (said once per topic and "
+                "encoding; all are counted in rejected_encoding)"
+            )
             return
         self.warn((topic, kind), f"{topic}: dropped a message: {reason}")
 
@@ -182,12 +200,15 @@ class NodeCore:
                 back = (self._last_out - job.stamp_ns) * 1e-9
                 self._behind += 1
                 if back <= RESTART_JUMP_S and self._behind < 2:
-                    self.count("dropped_out_of_order_sets")   # results leave in stamp order
+                    self.count("dropped_out_of_order_sets")  # results leave in stamp order
                     return
                 self._behind = 0
                 self.count("stamp_restarts")
-                self.warn(("stamps", "restart"), f"stamps jumped back by {_duration(back)} (a "
-                          "bag looping or restarted?): a new run starts at this set")
+                self.warn(
+                    ("stamps", "restart"),
+                    f"stamps jumped back by {_duration(back)} (a "
+                    "bag looping or restarted?): a new run starts at this set",
+                )
             elif last:
                 self._behind = 0
             out = stage.work(job)
@@ -198,14 +219,17 @@ class NodeCore:
                 self._record(out)
             else:
                 self.workers[i + 1].put(out)
+
         return run
 
     def _on_error(self, job: Job, exc: BaseException) -> None:
         if self.stopping() or any(w.stopped for w in self.workers):
             return
         self.count("inference_errors")
-        self.warn(("worker", type(exc).__name__),
-                  f"processing the set at {job.stamp_ns} failed: {exc}\n{traceback.format_exc()}")
+        self.warn(
+            ("worker", type(exc).__name__),
+            f"processing the set at {job.stamp_ns} failed: {exc}\n{traceback.format_exc()}",
+        )
 
     def _record(self, job: Job) -> None:
         """Account one finished set (latency from its newest input's arrival)."""
@@ -221,8 +245,7 @@ class NodeCore:
             self._people_last = job.people
             self.counters["sets_processed"] = self.counters.get("sets_processed", 0) + 1
             if job.sync_set.missing:
-                self.counters["partial_sets_processed"] = \
-                    self.counters.get("partial_sets_processed", 0) + 1
+                self.counters["partial_sets_processed"] = self.counters.get("partial_sets_processed", 0) + 1
 
     # --- diagnostics --------------------------------------------------------------------------
     def diagnostics(self, now: float | None = None) -> Diagnostics:
@@ -241,24 +264,29 @@ class NodeCore:
         quiet = max(elapsed + self._prev_elapsed, SILENT_S)
         self._prev_elapsed = elapsed
         silent = sorted(c for c in self.cameras if now - self._last_input.get(c, -1e9) > quiet)
-        values.update({
-            "fps": f"{fps:.2f}", "latency_ms_mean": f"{latency:.1f}",
-            "latency_ms_max": f"{1e3 * period.latency_max:.1f}",
-            "inference_ms_mean": f"{1e3 * period.infer_sum / n:.1f}" if n else "0.0"})
+        values.update(
+            {
+                "fps": f"{fps:.2f}",
+                "latency_ms_mean": f"{latency:.1f}",
+                "latency_ms_max": f"{1e3 * period.latency_max:.1f}",
+                "inference_ms_mean": f"{1e3 * period.infer_sum / n:.1f}" if n else "0.0",
+            }
+        )
         values.update({f"{k}_ms_mean": f"{1e3 * v / n:.1f}" for k, v in period.stage_sum.items()})
         values.update({"people": self._people_last, "silent_cameras": ",".join(silent)})
         values.update({f"sync_{k}": v for k, v in self.sync.stats().items()})
         if self.extra_values is not None:
             values.update(self.extra_values())
         message = f"{fps:.1f} fps, {latency:.0f} ms latency" + (
-            f"; no images from {', '.join(silent)}" if silent else "")
+            f"; no images from {', '.join(silent)}" if silent else ""
+        )
         problems = self._sync_problems() + [
             f"{topic}: rejecting {kind.replace('_', ' ')} messages ({reason})"[:300]
-            for (topic, kind), reason in sorted(rejects.items())]
+            for (topic, kind), reason in sorted(rejects.items())
+        ]
         if problems:
             message += "; " + "; ".join(problems)
-        return Diagnostics({k: str(v) for k, v in values.items()}, bool(silent or problems),
-                           message)
+        return Diagnostics({k: str(v) for k, v in values.items()}, bool(silent or problems), message)
 
     def _sync_problems(self) -> list[str]:
         """Since the last report: cameras whose images all were dropped by the synchronizer
@@ -270,15 +298,17 @@ class NodeCore:
             before = self._streams_before.get(cam, {"received": 0, "used": 0})
             received = now["received"] - before["received"]
             if received >= 3 and now["used"] == before["used"]:
-                text = (f"none of {received} images of camera {cam} joined a set (its stamps "
-                        f"are {offsets.get(cam, 0) / 1e9:+.3f} s off the rig's)")
+                text = (
+                    f"none of {received} images of camera {cam} joined a set (its stamps "
+                    f"are {offsets.get(cam, 0) / 1e9:+.3f} s off the rig's)"
+                )
                 problems.append(text)
                 self.warn(("never_in_set", cam), text)
         drops = sum(v for k, v in stats.items() if k.startswith("drop_"))
-        if drops > self._drops_before and stats["sets"] + stats["partial_sets"] == \
-                self._sets_before:
-            problems.append(f"no set while {drops - self._drops_before} messages were dropped "
-                            "by the synchronizer")
+        if drops > self._drops_before and stats["sets"] + stats["partial_sets"] == self._sets_before:
+            problems.append(
+                f"no set while {drops - self._drops_before} messages were dropped by the synchronizer"
+            )
         self._streams_before, self._drops_before = streams, drops
         self._sets_before = stats["sets"] + stats["partial_sets"]
         return problems

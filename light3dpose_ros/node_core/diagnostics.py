@@ -1,4 +1,5 @@
 """The values of the nodes' /diagnostics message: what one period accumulates and what it gives."""
+
 from __future__ import annotations
 
 import time

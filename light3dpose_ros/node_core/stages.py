@@ -4,12 +4,14 @@ A stage is `Stage(name, work, setup)`; `NodeCore` runs each in its own `LatestWo
 that keeps only the newest job waiting (older ones are dropped), so memory stays bounded and
 the output never lags.
 """
+
 from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Generic, TypeVar
+from typing import Any, Generic, TypeVar
 
 from ..sync import SyncSet
 
@@ -21,10 +23,10 @@ class Job:
     """One synchronized set on its way through the stages."""
 
     sync_set: SyncSet
-    last_in: float                          # monotonic time the set's newest input arrived
+    last_in: float  # monotonic time the set's newest input arrived
     camera_updates: dict[str, Any] = field(default_factory=dict)  # name -> Camera, first stage
-    data: Any = None                        # what the previous stage produced
-    people: int = 0                         # results in the set (for /diagnostics)
+    data: Any = None  # what the previous stage produced
+    people: int = 0  # results in the set (for /diagnostics)
     times: dict[str, float] = field(default_factory=dict)  # seconds per stage (/diagnostics)
 
     @property
@@ -51,9 +53,15 @@ class LatestWorker(Generic[T]):
     and the thread goes on. No lock is held while `work` runs.
     """
 
-    def __init__(self, name: str, work: Callable[[T], None],
-                 on_error: Callable[[T, BaseException], None], on_drop: Callable[[], None],
-                 min_interval: float = 0.0, setup: Callable[[], None] | None = None) -> None:
+    def __init__(
+        self,
+        name: str,
+        work: Callable[[T], None],
+        on_error: Callable[[T, BaseException], None],
+        on_drop: Callable[[], None],
+        min_interval: float = 0.0,
+        setup: Callable[[], None] | None = None,
+    ) -> None:
         self.work, self.on_error, self.on_drop, self.setup = work, on_error, on_drop, setup
         self.min_interval = min_interval
         self._cond = threading.Condition()
@@ -121,6 +129,7 @@ class LatestWorker(Generic[T]):
 def stage_threads(pipelined: bool, cores: int | None = None) -> tuple[int, int]:
     """(2D stage, volumetric half) torch threads; serial: both run on all cores."""
     import os
+
     cores = cores or len(os.sched_getaffinity(0))
     if not pipelined:
         return cores, cores
@@ -130,27 +139,33 @@ def stage_threads(pipelined: bool, cores: int | None = None) -> tuple[int, int]:
 def torch_threads(n: int) -> Callable[[], None]:
     """A Stage.setup giving the stage's thread `n` torch intra-op threads (and so `n` threads to
     the backends, which follow torch's count in the calling thread)."""
+
     def setup() -> None:
         import torch
+
         # torch sets a thread's OpenMP count lazily, from the process-wide value last set, at its
         # first parallel call: make that happen now, or the other stage's setting wins later
         torch.get_num_threads()
         torch.set_num_threads(n)
+
     return setup
 
 
-def estimate_stages(pipelined: bool, views: Callable[[Job], Job | None],
-                    fuse: Callable[[Job], Job | None]) -> tuple[list[Stage], tuple[int, int]]:
+def estimate_stages(
+    pipelined: bool, views: Callable[[Job], Job | None], fuse: Callable[[Job], Job | None]
+) -> tuple[list[Stage], tuple[int, int]]:
     """The stages of images -> people and their torch threads (stage_threads): pipelined,
     `views` (the 2D stage) and `fuse` (the volumetric half) in two threads; else one stage
     `estimate` running both."""
     views_threads, fuse_threads = stage_threads(pipelined)
     if pipelined:
-        return [Stage("views", views, torch_threads(views_threads)),
-                Stage("fuse", fuse, torch_threads(fuse_threads))], (views_threads, fuse_threads)
+        return [
+            Stage("views", views, torch_threads(views_threads)),
+            Stage("fuse", fuse, torch_threads(fuse_threads)),
+        ], (views_threads, fuse_threads)
 
     def estimate(job: Job) -> Job | None:
         out = views(job)
         return None if out is None else fuse(out)
-    return [Stage("estimate", estimate, torch_threads(views_threads))], (views_threads,
-                                                                          fuse_threads)
+
+    return [Stage("estimate", estimate, torch_threads(views_threads))], (views_threads, fuse_threads)

@@ -1,12 +1,14 @@
 """Throttled warnings: a kind of warning at most once per interval per key, with a count of
 what was held back (the nodes, `bags/replay.py`, `standalone/video.py`)."""
+
 from __future__ import annotations
 
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
-WARN_INTERVAL = 5.0         # seconds between two warnings of one kind (nodes' default, replay)
+WARN_INTERVAL = 5.0  # seconds between two warnings of one kind (nodes' default, replay)
 
 
 class Throttle:
@@ -33,8 +35,9 @@ class Throttle:
 class Warnings:
     """`warn(key, message)`: the message through `log`, throttled per key (see Throttle)."""
 
-    def __init__(self, log: Callable[[str], Any], interval: float,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self, log: Callable[[str], Any], interval: float, clock: Callable[[], float] = time.monotonic
+    ) -> None:
         self.log, self.throttle = log, Throttle(interval, clock)
 
     def __call__(self, key: Any, message: str) -> bool:

@@ -3,32 +3,39 @@ the Estimator, CameraInfo checks, result publishers, /diagnostics, the command l
 
 Each node composes these with a `node_core.NodeCore`; none of them subclasses another node.
 """
+
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseArray
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.exceptions import InvalidTopicNameException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rcl_interfaces.msg import ParameterDescriptor
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from visualization_msgs.msg import MarkerArray
 
-from ..config import ConfigError
 from ..calib.load import load_calibration
 from ..calib.rig import CalibrationError
+from ..config import ConfigError
 from ..geometry import Camera
 from ..msgs.names import NODE_NAME, camera_topics
 from ..msgs.results import MarkerStyle, SkeletonMarkers, pose_array
-from ..msgs.sensor import (ConvertError, camera_from_info, compressed_to_bgr, image_to_bgr,
-                           intrinsics_disagreement)
+from ..msgs.sensor import (
+    ConvertError,
+    camera_from_info,
+    compressed_to_bgr,
+    image_to_bgr,
+    intrinsics_disagreement,
+)
 from ..node_core.core import NodeCore
 from ..node_core.stages import Job
 from .messages import rclpy_factory
@@ -47,8 +54,9 @@ def read_parameters(node: Node, table: Table, cls: type[T]) -> T:
     """Declare the parameters of `table` on `node` (dynamic typing: `slop:=1` works) and read
     them once into `cls` (params.settings: the one config loader checks them)."""
     for name, (default, description) in table.items():
-        node.declare_parameter(name, default, ParameterDescriptor(
-            description=description, dynamic_typing=True))
+        node.declare_parameter(
+            name, default, ParameterDescriptor(description=description, dynamic_typing=True)
+        )
     try:
         return settings(cls, {name: node.get_parameter(name).value for name in table})
     except ConfigError as exc:
@@ -63,7 +71,7 @@ class Rig:
     cameras: dict[str, Camera]
     topics: dict[str, tuple[str, str]]
     wanted: list[str]
-    missing: list[str] = field(default_factory=list)   # asked for, not in the calibration
+    missing: list[str] = field(default_factory=list)  # asked for, not in the calibration
 
 
 def load_rig(s: InputSettings, log: Any) -> Rig:
@@ -80,21 +88,24 @@ def load_rig(s: InputSettings, log: Any) -> Rig:
     for key in ("image_topics", "camera_info_topics"):
         given = getattr(s, key)
         if given and len(given) != len(wanted):
-            raise NodeSetupError(f"parameter {key!r}: {len(given)} topics for {len(wanted)} "
-                                 f"cameras {wanted}")
+            raise NodeSetupError(f"parameter {key!r}: {len(given)} topics for {len(wanted)} cameras {wanted}")
     rig = Rig(calib, {}, {}, wanted)
     for i, name in enumerate(wanted):
         if name not in calib.cameras:
             rig.missing.append(name)
-            log.error(f"camera {name!r} is not in the calibration {s.calibration} (it has "
-                      f"{sorted(calib.cameras)}): running without it")
+            log.error(
+                f"camera {name!r} is not in the calibration {s.calibration} (it has "
+                f"{sorted(calib.cameras)}): running without it"
+            )
             continue
         rig.cameras[name] = calib.cameras[name]
         default_image, default_info = camera_topics(name, s.compressed)
         rig.topics[name] = (
             s.image_topics[i] if s.image_topics else calib.image_topics.get(name, default_image),
-            s.camera_info_topics[i] if s.camera_info_topics else
-            calib.camera_info_topics.get(name, default_info))
+            s.camera_info_topics[i]
+            if s.camera_info_topics
+            else calib.camera_info_topics.get(name, default_info),
+        )
     if not rig.cameras:
         raise NodeSetupError(f"none of the cameras {wanted} is in {s.calibration}")
     return rig
@@ -104,9 +115,17 @@ def make_core(node: Node, rig: Rig, s: InputSettings, stages: list) -> NodeCore:
     """The node's NodeCore on the rig's cameras, logging through the node's logger; counts the
     cameras missing from the calibration; /diagnostics every `stats_period`."""
     try:
-        core = NodeCore(list(rig.cameras), stages, node.get_logger(), queue_size=s.queue_size,
-                        slop=s.slop, min_cameras=s.min_cameras, warn_interval=s.warn_interval,
-                        max_rate=s.max_rate, stopping=lambda: not node.context.ok())
+        core = NodeCore(
+            list(rig.cameras),
+            stages,
+            node.get_logger(),
+            queue_size=s.queue_size,
+            slop=s.slop,
+            min_cameras=s.min_cameras,
+            warn_interval=s.warn_interval,
+            max_rate=s.max_rate,
+            stopping=lambda: not node.context.ok(),
+        )
     except ValueError as exc:
         raise NodeSetupError(str(exc)) from exc
     if rig.missing:
@@ -115,16 +134,21 @@ def make_core(node: Node, rig: Rig, s: InputSettings, stages: list) -> NodeCore:
     return core
 
 
-def build_estimator(cfg: Any, cameras: dict, volumetric: bool = True, views2d: bool = True,
-                    **space: Any) -> Any:
+def build_estimator(
+    cfg: Any, cameras: dict, volumetric: bool = True, views2d: bool = True, **space: Any
+) -> Any:
     """The node's Estimator (only its volumetric half without `views2d`: `Estimator.for_maps`;
     only its 2D half without `volumetric`), its 2D stage loaded now (missing weights are a
     setup error, not a failure on the first frame); every failure is a NodeSetupError."""
     from ..estimator import Estimator, EstimatorError
     from ..model.volumetric import CheckpointError
+
     try:
-        estimator = (Estimator(cfg, cameras, volumetric=volumetric, **space) if views2d else
-                     Estimator.for_maps(cfg, cameras, **space))
+        estimator = (
+            Estimator(cfg, cameras, volumetric=volumetric, **space)
+            if views2d
+            else Estimator.for_maps(cfg, cameras, **space)
+        )
     except (EstimatorError, CheckpointError, ValueError) as exc:
         raise NodeSetupError(f"cannot build the estimator: {exc}") from exc
     if views2d:
@@ -139,6 +163,7 @@ def usable_images(core: Any, estimator: Any, job: Job) -> dict[str, Any]:
     """Apply the job's CameraInfo updates; the set's images whose size fits their camera (the
     others are counted, throttled rejects)."""
     from ..estimator import EstimatorError
+
     for name, cam in job.camera_updates.items():
         estimator.update_camera(name, cam)
     usable = {}
@@ -152,8 +177,7 @@ def usable_images(core: Any, estimator: Any, job: Job) -> dict[str, Any]:
     return usable
 
 
-def subscribe(node: Node, topic: str, msg_type: Any, callback: Callable[[Any], None],
-              camera: str) -> Any:
+def subscribe(node: Node, topic: str, msg_type: Any, callback: Callable[[Any], None], camera: str) -> Any:
     """A sensor-data subscription; a bad topic name is a setup error naming the camera."""
     try:
         return node.create_subscription(msg_type, topic, callback, qos_profile_sensor_data)
@@ -163,14 +187,18 @@ def subscribe(node: Node, topic: str, msg_type: Any, callback: Callable[[Any], N
 
 IMAGE_TYPES: dict[str, tuple[Any, Callable[[Any], np.ndarray]]] = {
     "sensor_msgs/msg/Image": (Image, image_to_bgr),
-    "sensor_msgs/msg/CompressedImage": (CompressedImage, compressed_to_bgr)}
+    "sensor_msgs/msg/CompressedImage": (CompressedImage, compressed_to_bgr),
+}
 
 
 def image_type_name(topic: str, compressed: bool) -> str:
     """The image type to subscribe `topic` with before anyone publishes it: CompressedImage
     when `compressed` or the name ends in /compressed (image_transport's name), else Image."""
-    return ("sensor_msgs/msg/CompressedImage"
-            if compressed or topic.rstrip("/").endswith("/compressed") else "sensor_msgs/msg/Image")
+    return (
+        "sensor_msgs/msg/CompressedImage"
+        if compressed or topic.rstrip("/").endswith("/compressed")
+        else "sensor_msgs/msg/Image"
+    )
 
 
 class ImageSubscriptions:
@@ -188,15 +216,25 @@ class ImageSubscriptions:
         self._warned: set[tuple[str, str]] = set()
         node.create_timer(period, self.check)
 
-    def add(self, camera: str, topic: str, compressed: bool,
-            callback: Callable[[Callable[[Any], np.ndarray], Any], None]) -> str:
+    def add(
+        self,
+        camera: str,
+        topic: str,
+        compressed: bool,
+        callback: Callable[[Callable[[Any], np.ndarray], Any], None],
+    ) -> str:
         """Subscribe `topic` (see image_type_name); returns the type name used."""
         name = image_type_name(topic, compressed)
         self._subscribe(camera, topic, name, callback)
         return name
 
-    def _subscribe(self, camera: str, topic: str, type_name: str,
-                   callback: Callable[[Callable[[Any], np.ndarray], Any], None]) -> None:
+    def _subscribe(
+        self,
+        camera: str,
+        topic: str,
+        type_name: str,
+        callback: Callable[[Callable[[Any], np.ndarray], Any], None],
+    ) -> None:
         msg_type, decode = IMAGE_TYPES[type_name]
         sub = subscribe(self.node, topic, msg_type, lambda msg: callback(decode, msg), camera)
         self._subs[topic] = (camera, type_name, callback, sub)
@@ -204,8 +242,7 @@ class ImageSubscriptions:
     def check(self) -> None:
         """Compare each topic's published types with the subscribed one (timer)."""
         for topic, (camera, ours, callback, sub) in list(self._subs.items()):
-            published = sorted({i.topic_type for i in
-                                self.node.get_publishers_info_by_topic(topic)})
+            published = sorted({i.topic_type for i in self.node.get_publishers_info_by_topic(topic)})
             types = [t for t in published if t != ours]
             if not types or ours in published:
                 continue
@@ -216,28 +253,31 @@ class ImageSubscriptions:
             if not usable:
                 self.node.get_logger().warning(
                     f"camera {camera}: {topic} is published as {', '.join(types)}, not as "
-                    f"{ours}: no image of it can arrive")
+                    f"{ours}: no image of it can arrive"
+                )
                 continue
             self.node.get_logger().warning(
                 f"camera {camera}: {topic} is published as {usable[0]} but was subscribed as "
-                f"{ours}; subscribing as {usable[0]}")
+                f"{ours}; subscribing as {usable[0]}"
+            )
             self.node.destroy_subscription(sub)
             self._subscribe(camera, topic, usable[0], callback)
 
 
 def _same_intrinsics(a: Camera, b: Camera) -> bool:
-    return ((a.width, a.height) == (b.width, b.height) and np.array_equal(a.K, b.K)
-            and np.array_equal(a.dist, b.dist))
+    return (
+        (a.width, a.height) == (b.width, b.height)
+        and np.array_equal(a.K, b.K)
+        and np.array_equal(a.dist, b.dist)
+    )
 
 
 class CameraInfoWatch:
     """CameraInfo -> the camera's intrinsics for the core (`NodeCore.camera_update`) when they
     change; a disagreement with the calibration file is counted and warned about (throttled)."""
 
-    def __init__(self, core: NodeCore, file_cameras: dict[str, Camera], calibration: str,
-                 log: Any) -> None:
-        self.core, self.file_cameras, self.calibration, self.log = (core, file_cameras,
-                                                                    calibration, log)
+    def __init__(self, core: NodeCore, file_cameras: dict[str, Camera], calibration: str, log: Any) -> None:
+        self.core, self.file_cameras, self.calibration, self.log = (core, file_cameras, calibration, log)
         self.current: dict[str, Camera] = {}
 
     def __call__(self, name: str, topic: str, msg: CameraInfo) -> None:
@@ -254,15 +294,24 @@ class CameraInfoWatch:
         why = intrinsics_disagreement(file_cam, cam)
         if why:
             self.core.count("camera_info_disagreements")
-            self.core.warn((topic, "disagree"), f"{topic}: CameraInfo intrinsics disagree with "
-                                                f"{self.calibration}: {why}; using CameraInfo's")
+            self.core.warn(
+                (topic, "disagree"),
+                f"{topic}: CameraInfo intrinsics disagree with {self.calibration}: {why}; using CameraInfo's",
+            )
         elif current is None:
             self.log.info(f"{topic}: CameraInfo agrees with the calibration file")
         self.core.camera_update(name, cam)
 
 
-def convert_input(core: NodeCore, name: str, topic: str, stamp_ns: int, received: float,
-                  convert: Callable[[], Any], counter: str) -> None:
+def convert_input(
+    core: NodeCore,
+    name: str,
+    topic: str,
+    stamp_ns: int,
+    received: float,
+    convert: Callable[[], Any],
+    counter: str,
+) -> None:
     """Convert one input message and hand it to the core at its stamp; a failed conversion is
     a counted, throttled reject (`rejected_<kind>`)."""
     try:
@@ -283,21 +332,21 @@ class ResultPublisher:
     def __init__(self, node: Node, s: FuseSettings) -> None:
         self.frame_id, self.missing = s.frame_id, s.pose_array_missing
         self.make = rclpy_factory()
-        self.markers = SkeletonMarkers(self.make, s.frame_id,
-                                       MarkerStyle(lifetime=s.marker_lifetime))
+        self.markers = SkeletonMarkers(self.make, s.frame_id, MarkerStyle(lifetime=s.marker_lifetime))
         self.markers_pub = node.create_publisher(MarkerArray, "~/markers", RESULT_QOS)
         self.poses_pub = node.create_publisher(PoseArray, "~/poses", RESULT_QOS)
         self.skeletons = SkeletonTopic(node, RESULT_QOS, self.make, s.frame_id)
 
     def __call__(self, people: list, stamp_ns: int, num_cameras: int = 0) -> None:
         self.markers_pub.publish(self.markers.build(people, stamp_ns))
-        self.poses_pub.publish(pose_array(self.make, people, stamp_ns, self.frame_id,
-                                          self.missing))
+        self.poses_pub.publish(pose_array(self.make, people, stamp_ns, self.frame_id, self.missing))
         self.skeletons.publish(people, stamp_ns, num_cameras)
 
     def describe(self) -> str:
-        return (f"publishing {self.markers_pub.topic_name}, {self.poses_pub.topic_name} and "
-                f"{self.skeletons.topic_name} in frame {self.frame_id!r}")
+        return (
+            f"publishing {self.markers_pub.topic_name}, {self.poses_pub.topic_name} and "
+            f"{self.skeletons.topic_name} in frame {self.frame_id!r}"
+        )
 
 
 class DiagnosticsPublisher:
@@ -313,8 +362,10 @@ class DiagnosticsPublisher:
         status = DiagnosticStatus(
             level=DiagnosticStatus.WARN if d.warn else DiagnosticStatus.OK,
             name=f"{self.node.get_name()}: pipeline",
-            hardware_id=self.node.get_fully_qualified_name(), message=d.message,
-            values=[KeyValue(key=k, value=v) for k, v in d.values.items()])
+            hardware_id=self.node.get_fully_qualified_name(),
+            message=d.message,
+            values=[KeyValue(key=k, value=v) for k, v in d.values.items()],
+        )
         out = DiagnosticArray(status=[status])
         out.header.stamp = self.node.get_clock().now().to_msg()
         self.pub.publish(out)
@@ -326,22 +377,27 @@ def add_arguments(parser: argparse.ArgumentParser, parameters: Table) -> None:
     parser.add_argument("--cameras", help="comma-separated camera names (the 'cameras' parameter)")
     parser.add_argument("--model", help="volumetric checkpoint, or 'identity'")
     parser.add_argument("--device", help="cpu, cuda, ...")
-    parser.add_argument("--params-file", help="a ROS 2 parameters YAML such as config/node.yaml "
-                        "(node name light3dpose)")
-    parser.epilog = ("Every node parameter can also be set with --ros-args -p NAME:=VALUE; "
-                     "parameters: " + ", ".join(parameters))
+    parser.add_argument(
+        "--params-file", help="a ROS 2 parameters YAML such as config/node.yaml (node name light3dpose)"
+    )
+    parser.epilog = (
+        "Every node parameter can also be set with --ros-args -p NAME:=VALUE; "
+        "parameters: " + ", ".join(parameters)
+    )
 
 
-def node_command(factory: Callable[[], Any], parameters: Table, label: str
-                 ) -> tuple[Callable[[argparse.ArgumentParser], None],
-                            Callable[[argparse.Namespace], int]]:
+def node_command(
+    factory: Callable[[], Any], parameters: Table, label: str
+) -> tuple[Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]:
     """A node module's `add_arguments(parser)` and `run(args)` for cli.py: the common options
     (the node's parameters listed in the help) and `spin` of `factory` until shutdown."""
+
     def add_node_arguments(parser: argparse.ArgumentParser) -> None:
         add_arguments(parser, parameters)
 
     def run(args: argparse.Namespace) -> int:
         return spin(factory, args, label)
+
     return add_node_arguments, run
 
 

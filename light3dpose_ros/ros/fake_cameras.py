@@ -13,6 +13,7 @@ on its topics: wrong encoding, step too small, width 0, truncated data, NaN in C
 `clock CAMERA SECONDS` (that camera's stamps shifted by SECONDS from now on; 0 = back).
 For trying the node without cameras, its tests and bench/bench_node.py.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,12 +45,18 @@ def bad_messages(image: np.ndarray, info: CameraInfo, stamp: int) -> tuple[list[
     CameraInfo with NaN in K."""
     small, make = image[:48, :64], rclpy_factory()
     wrong, step, zero, cut = (bgr_to_image(make, small, stamp, "bad") for _ in range(4))
-    wrong.encoding = "32FC1"      # depth: no meaning for us (refused)
+    wrong.encoding = "32FC1"  # depth: no meaning for us (refused)
     step.step = 10
     zero.width = 0
     cut.data = cut.data[:-100]
-    nan = CameraInfo(header=info.header, width=info.width, height=info.height,
-                     distortion_model="plumb_bob", d=list(info.d), k=list(info.k))
+    nan = CameraInfo(
+        header=info.header,
+        width=info.width,
+        height=info.height,
+        distortion_model="plumb_bob",
+        d=list(info.d),
+        k=list(info.k),
+    )
     nan.k[4] = float("nan")
     return [wrong, step, zero, cut], nan
 
@@ -85,18 +92,21 @@ def run(args: argparse.Namespace) -> int:
         cam = calib.cameras[name].scaled(img.shape[1], img.shape[0])
         infos[name] = camera_to_info(make, cam, 0, name)
         image_topic, info_topic = camera_topics(name, compressed=False)
-        pubs[name] = (node.create_publisher(Image, image_topic, qos_profile_sensor_data),
-                      node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data))
+        pubs[name] = (
+            node.create_publisher(Image, image_topic, qos_profile_sensor_data),
+            node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data),
+        )
     commands: queue.Queue[list[str]] = queue.Queue()
 
     def read_commands() -> None:
         for line in sys.stdin:
             commands.put(line.split())
+
     threading.Thread(target=read_commands, daemon=True).start()
     rng = random.Random(args.seed)
     jitter = int(args.jitter * 1e9)
     stopped: set[str] = set()
-    clock: dict[str, int] = {}          # camera -> stamp offset (ns)
+    clock: dict[str, int] = {}  # camera -> stamp offset (ns)
     frame = 0
     try:
         next_t = time.monotonic()
@@ -126,8 +136,7 @@ def run(args: argparse.Namespace) -> int:
                         pubs[name][0].publish(msg)
                     pubs[name][1].publish(nan)
                     time.sleep(0.01)
-            print(json.dumps({"frame": frame, "stamps": stamps, "sent_ns": time.time_ns()}),
-                  flush=True)
+            print(json.dumps({"frame": frame, "stamps": stamps, "sent_ns": time.time_ns()}), flush=True)
             frame += 1
             next_t += 1.0 / args.rate
             rclpy.spin_once(node, timeout_sec=max(0.0, next_t - time.monotonic()))
@@ -140,8 +149,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(prog="python -m light3dpose_ros.ros.fake_cameras",
-                                     description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m light3dpose_ros.ros.fake_cameras", description=__doc__.splitlines()[0]
+    )
     add_arguments(parser)
     args, ros_args = parser.parse_known_args()
     args.ros_args = ros_args

@@ -15,6 +15,7 @@ Like the single node it is a thin shell over `node_core.core.NodeCore`, with the
 groups for the volumetric half (thresholds, the detection space -> grid rule, tracker, result
 topics) and the same input, synchronizer, throttled rejects and counters (`ros/common.py`).
 """
+
 from __future__ import annotations
 
 import time
@@ -31,15 +32,24 @@ from ..msgs.names import NODE_NAME, maps_topics
 from ..msgs.stamps import stamp_to_ns
 from ..node_core.stages import Job, Stage
 from ..node_core.tracker_timeout import TrackerTimeout
-from .common import (CameraInfoWatch, NodeSetupError, ResultPublisher, build_estimator,
-                     convert_input, load_rig, make_core, node_command, read_parameters,
-                     subscribe)
+from .common import (
+    CameraInfoWatch,
+    NodeSetupError,
+    ResultPublisher,
+    build_estimator,
+    convert_input,
+    load_rig,
+    make_core,
+    node_command,
+    read_parameters,
+    subscribe,
+)
 from .mapmsg import maps_message_type
 from .params import FusionSettings, Table, declarations, estimator_config, placement
 
 ACCEPTS_ROS_ARGS = True
 PARAMETERS: Table = declarations(FusionSettings)
-INFO_RING = 16   # maps_info messages kept per camera, to pair each maps message by its stamp
+INFO_RING = 16  # maps_info messages kept per camera, to pair each maps message by its stamp
 
 
 class FusionNode(Node):
@@ -50,43 +60,41 @@ class FusionNode(Node):
         self.settings = s = read_parameters(self, PARAMETERS, FusionSettings)
         log = self.get_logger()
         rig = load_rig(s, log)
-        for key, given in (("maps_topics", s.maps_topics),
-                           ("maps_info_topics", s.maps_info_topics)):
+        for key, given in (("maps_topics", s.maps_topics), ("maps_info_topics", s.maps_info_topics)):
             if given and len(given) != len(rig.wanted):
-                raise NodeSetupError(f"parameter {key!r}: {len(given)} topics for "
-                                     f"{len(rig.wanted)} cameras {rig.wanted}")
+                raise NodeSetupError(
+                    f"parameter {key!r}: {len(given)} topics for {len(rig.wanted)} cameras {rig.wanted}"
+                )
         topics: dict[str, tuple[str, str]] = {}
         for i, name in enumerate(rig.wanted):
             if name in rig.cameras:
                 maps_topic, info_topic = maps_topics(name)
-                topics[name] = (s.maps_topics[i] if s.maps_topics else maps_topic,
-                                s.maps_info_topics[i] if s.maps_info_topics else info_topic)
+                topics[name] = (
+                    s.maps_topics[i] if s.maps_topics else maps_topic,
+                    s.maps_info_topics[i] if s.maps_info_topics else info_topic,
+                )
         try:
             cfg = estimator_config(s, None, s)
         except ConfigError as exc:
             raise NodeSetupError(str(exc)) from exc
-        self.estimator = build_estimator(cfg, rig.cameras, views2d=False,
-                                         **placement(s, rig.calibration.space))
+        self.estimator = build_estimator(
+            cfg, rig.cameras, views2d=False, **placement(s, rig.calibration.space)
+        )
         log.info(self.estimator.describe())
-        self.tracker_timeout = TrackerTimeout(self.estimator.tracker, s.track_timeout > 0,
-                                              log.info)
+        self.tracker_timeout = TrackerTimeout(self.estimator.tracker, s.track_timeout > 0, log.info)
         self.file_cameras = rig.cameras
         self.publish = ResultPublisher(self, s)
         self.core = make_core(self, rig, s, [Stage("fuse", self._fuse)])
         self._watch = CameraInfoWatch(self.core, rig.cameras, s.calibration, log)
         self._infos: dict[str, OrderedDict[int, CameraInfo]] = {n: OrderedDict() for n in topics}
-        self._waiting: dict[str, tuple[int, str, Any, float]] = {}   # maps before their info
+        self._waiting: dict[str, tuple[int, str, Any, float]] = {}  # maps before their info
         maps_type = maps_message_type(s.maps_compression)
         for name, (maps_topic, info_topic) in topics.items():
-            subscribe(self, maps_topic, maps_type, partial(self._maps_callback, name, maps_topic),
-                      name)
-            subscribe(self, info_topic, CameraInfo, partial(self._info_callback, name, info_topic),
-                      name)
-            log.info(f"camera {name}: {maps_type.__name__} on {maps_topic}, CameraInfo on "
-                     f"{info_topic}")
+            subscribe(self, maps_topic, maps_type, partial(self._maps_callback, name, maps_topic), name)
+            subscribe(self, info_topic, CameraInfo, partial(self._info_callback, name, info_topic), name)
+            log.info(f"camera {name}: {maps_type.__name__} on {maps_topic}, CameraInfo on {info_topic}")
         self.core.start()
-        log.info(f"{self.publish.describe()}; min cameras {self.core.min_cameras} of "
-                 f"{len(rig.cameras)}")
+        log.info(f"{self.publish.describe()}; min cameras {self.core.min_cameras} of {len(rig.cameras)}")
 
     # --- callbacks (executor thread) ----------------------------------------------------------
     # A maps message and its maps_info travel on two topics, so either may come first. Each maps
@@ -121,29 +129,31 @@ class FusionNode(Node):
         if older is not None:
             self._accept(name, *older, info=None)
 
-    def _accept(self, name: str, stamp: int, topic: str, msg: Any, received: float,
-                info: CameraInfo | None) -> None:
+    def _accept(
+        self, name: str, stamp: int, topic: str, msg: Any, received: float, info: CameraInfo | None
+    ) -> None:
         """Decode a maps message (info None: the camera's newest) into the core."""
         ring = self._infos[name]
         if info is None:
             if not ring:
-                self.core.reject(topic, "maps_info", f"no maps_info received for camera "
-                                                     f"{name!r}")
+                self.core.reject(topic, "maps_info", f"no maps_info received for camera {name!r}")
                 return
             info = ring[next(reversed(ring))]
         camera = self.file_cameras[name]
-        convert_input(self.core, name, topic, stamp, received,
-                      lambda: msgs_to_view_maps(msg, info, camera), "maps")
+        convert_input(
+            self.core, name, topic, stamp, received, lambda: msgs_to_view_maps(msg, info, camera), "maps"
+        )
 
     # --- the stage (its own thread) -----------------------------------------------------------
     def _fuse(self, job: Job) -> Job | None:
         from ..estimator import EstimatorError
+
         view_maps = {name: maps for name, (maps, _) in job.sync_set.items.items()}
         self.tracker_timeout.update(job.stamp_ns)
         t0 = time.perf_counter()
         try:
             people = self.estimator.fuse(view_maps, job.stamp_ns)
-        except EstimatorError as exc:   # e.g. view nodes with different map sizes
+        except EstimatorError as exc:  # e.g. view nodes with different map sizes
             self.core.reject("fusion", "maps_set", str(exc))
             return None
         job.times["fuse"] = time.perf_counter() - t0

@@ -1,5 +1,6 @@
 """`ViewMaps` -> rclpy messages: the view node's output (the message pair and its fields are
 described in msgs/maps.py, which reads them back)."""
+
 from __future__ import annotations
 
 from typing import Any
@@ -7,10 +8,10 @@ from typing import Any
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import CompressedImage, Image
 
+from ..mapcodec import NUM_CHANNELS, MapCodec
 from ..msgs.maps import PNG_FORMATS, RAW_ENCODINGS
 from ..msgs.sensor import camera_to_info
 from ..msgs.stamps import ns_to_stamp
-from ..mapcodec import NUM_CHANNELS, MapCodec
 from ..types import ViewMaps
 from .messages import rclpy_factory, set_bytes
 
@@ -22,8 +23,7 @@ def maps_message_type(compression: str) -> type:
     return CompressedImage if compression == "png" else Image
 
 
-def view_maps_to_msgs(maps: ViewMaps, codec: MapCodec, stamp_ns: int,
-                      frame_id: str) -> tuple[Any, Any, int]:
+def view_maps_to_msgs(maps: ViewMaps, codec: MapCodec, stamp_ns: int, frame_id: str) -> tuple[Any, Any, int]:
     """ViewMaps -> (maps message, CameraInfo, number of clipped values)."""
     data, meta, clipped = codec.encode(maps)
     info = camera_to_info(_MAKE, maps.camera, stamp_ns, frame_id)

@@ -1,4 +1,5 @@
 """rclpy messages: the factory that the msgs/ builders take for live messages."""
+
 from __future__ import annotations
 
 import array
@@ -19,8 +20,8 @@ def rclpy_factory() -> Make:
         if cls is None:
             pkg, _, name = msgtype.split("/")
             cls = cache[msgtype] = getattr(importlib.import_module(f"{pkg}.msg"), name)
-        return cls(**{k: v.tolist() if isinstance(v, np.ndarray) else v
-                      for k, v in fields.items()})
+        return cls(**{k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in fields.items()})
+
     return make
 
 

@@ -26,6 +26,7 @@ it) are declared up front and read once; list-valued ones accept a YAML list or 
 comma-separated string. The node is a thin shell over `node_core.core.NodeCore` (see there how
 to add a publisher or a warning).
 """
+
 from __future__ import annotations
 
 import time
@@ -40,14 +41,32 @@ from ..msgs.names import NODE_NAME
 from ..msgs.stamps import stamp_to_ns
 from ..node_core.stages import Job, estimate_stages
 from ..node_core.tracker_timeout import TrackerTimeout
-from .common import (CameraInfoWatch, ImageSubscriptions, NodeSetupError, ResultPublisher,
-                     build_estimator, convert_input, load_rig, make_core, node_command,
-                     read_parameters, ros_arguments, subscribe, usable_images)
+from .common import (
+    CameraInfoWatch,
+    ImageSubscriptions,
+    NodeSetupError,
+    ResultPublisher,
+    build_estimator,
+    convert_input,
+    load_rig,
+    make_core,
+    node_command,
+    read_parameters,
+    ros_arguments,
+    subscribe,
+    usable_images,
+)
 from .params import NodeSettings, Table, declarations, estimator_config, placement
 
 ACCEPTS_ROS_ARGS = True
-__all__ = ["Light3DPoseNode", "NodeSetupError", "PARAMETERS", "add_arguments",
-           "ros_arguments", "run"]
+__all__ = [
+    "PARAMETERS",
+    "Light3DPoseNode",
+    "NodeSetupError",
+    "add_arguments",
+    "ros_arguments",
+    "run",
+]
 
 PARAMETERS: Table = declarations(NodeSettings)
 
@@ -64,34 +83,37 @@ class Light3DPoseNode(Node):
             cfg = estimator_config(s, s, s)
         except ConfigError as exc:
             raise NodeSetupError(str(exc)) from exc
-        self.estimator = build_estimator(cfg, rig.cameras,
-                                         **placement(s, rig.calibration.space))
+        self.estimator = build_estimator(cfg, rig.cameras, **placement(s, rig.calibration.space))
         log.info(self.estimator.describe())
-        self.tracker_timeout = TrackerTimeout(self.estimator.tracker, s.track_timeout > 0,
-                                              log.info)
+        self.tracker_timeout = TrackerTimeout(self.estimator.tracker, s.track_timeout > 0, log.info)
         self.publish = ResultPublisher(self, s)
-        stages, (views_threads, fuse_threads) = estimate_stages(s.pipelined, self._views,
-                                                                self._fuse)
+        stages, (views_threads, fuse_threads) = estimate_stages(s.pipelined, self._views, self._fuse)
         self.core = make_core(self, rig, s, stages)
         watch = CameraInfoWatch(self.core, rig.cameras, s.calibration, log)
-        images = ImageSubscriptions(self)      # follows the type each topic is published with
+        images = ImageSubscriptions(self)  # follows the type each topic is published with
         for name, (image_topic, info_topic) in rig.topics.items():
-            image_type = images.add(name, image_topic, s.compressed, partial(
-                self._image_callback, name, image_topic))
+            image_type = images.add(
+                name, image_topic, s.compressed, partial(self._image_callback, name, image_topic)
+            )
             if s.use_camera_info:
                 subscribe(self, info_topic, CameraInfo, partial(watch, name, info_topic), name)
-            log.info(f"camera {name}: {image_type} on {image_topic}, CameraInfo on "
-                     f"{info_topic}")
+            log.info(f"camera {name}: {image_type} on {image_topic}, CameraInfo on {info_topic}")
         self.core.start()
-        log.info(f"{self.publish.describe()}; min cameras {self.core.min_cameras} of "
-                 f"{len(rig.cameras)}; " + (
-                     f"pipelined: 2D stage ({views_threads} threads) beside the volumetric "
-                     f"half ({fuse_threads})" if s.pipelined else "not pipelined"))
+        log.info(
+            f"{self.publish.describe()}; min cameras {self.core.min_cameras} of "
+            f"{len(rig.cameras)}; "
+            + (
+                f"pipelined: 2D stage ({views_threads} threads) beside the volumetric half ({fuse_threads})"
+                if s.pipelined
+                else "not pipelined"
+            )
+        )
 
     def _image_callback(self, name: str, topic: str, decode: Any, msg: Any) -> None:
         received = time.monotonic()
-        convert_input(self.core, name, topic, stamp_to_ns(msg.header.stamp), received,
-                      lambda: decode(msg), "images")
+        convert_input(
+            self.core, name, topic, stamp_to_ns(msg.header.stamp), received, lambda: decode(msg), "images"
+        )
 
     # --- the stages (their own threads) -------------------------------------------------------
     def _views(self, job: Job) -> Job | None:

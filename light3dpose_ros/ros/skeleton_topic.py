@@ -4,6 +4,7 @@ Published where the light3dpose_msgs interface package (msg_defs/) is importable
 topic is off and the node says so once, with the reason and the fix, and publishes everything
 else as usual. The message comes from `msgs.results.skeleton_array`, the builder the bag tools use.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -36,7 +37,8 @@ class SkeletonTopic:
         if self.publisher is None:
             node.get_logger().warning(
                 f"{TOPIC} ({MSGTYPE}) is off: {why}; build msg_defs/ with `make msgs` (venv) or "
-                "colcon (workspace, see the README). Markers and poses are published as usual.")
+                "colcon (workspace, see the README). Markers and poses are published as usual."
+            )
 
     @property
     def topic_name(self) -> str:
@@ -44,5 +46,6 @@ class SkeletonTopic:
 
     def publish(self, people: Sequence[Skeleton3D], stamp_ns: int, num_cameras: int) -> None:
         if self.publisher is not None:
-            self.publisher.publish(skeleton_array(self.make, people, stamp_ns, self.frame_id,
-                                                  num_cameras=num_cameras))
+            self.publisher.publish(
+                skeleton_array(self.make, people, stamp_ns, self.frame_id, num_cameras=num_cameras)
+            )

@@ -18,14 +18,17 @@ private temporary cache instead (`fallback_dir`, one warning). Each runner holds
 reused for every call (inputs are passed without a copy); the 2D net's batch is dynamic (any
 number of views; OpenVINO runs it view by view, `OpenVINORunner.per_item`).
 """
+
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib
 import logging
 import threading
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -37,8 +40,8 @@ from . import onnx_io
 LOG = logging.getLogger(__name__)
 
 PACKAGES = {"openvino": "openvino", "onnxruntime": "onnxruntime"}
-_KEY_VERSION = "light3dpose-onnx-1"   # bump when the export changes
-CACHE_KEEP = 24                       # newest ONNX files (and OpenVINO blobs) kept
+_KEY_VERSION = "light3dpose-onnx-1"  # bump when the export changes
+CACHE_KEEP = 24  # newest ONNX files (and OpenVINO blobs) kept
 
 
 class BackendError(ValueError):
@@ -50,9 +53,11 @@ def import_runtime(backend: str) -> Any:
     try:
         return importlib.import_module(PACKAGES[backend])
     except ImportError as exc:
-        raise BackendError(f"estimator.backend {backend!r}: the {PACKAGES[backend]} package is "
-                           f"not installed ({exc}); install it with: pip install "
-                           f"{PACKAGES[backend]}") from exc
+        raise BackendError(
+            f"estimator.backend {backend!r}: the {PACKAGES[backend]} package is "
+            f"not installed ({exc}); install it with: pip install "
+            f"{PACKAGES[backend]}"
+        ) from exc
 
 
 def available(backend: str) -> bool:
@@ -74,8 +79,10 @@ def resolve_backend(backend: str, device: torch.device) -> tuple[str, str]:
             return "openvino", "auto: OpenVINO is the fastest measured path on CPUs"
         return "torch", "auto: openvino is not installed (pip install openvino), torch"
     if backend == "openvino" and device.type != "cpu":
-        raise BackendError(f"estimator.backend 'openvino' runs on the CPU here, not on "
-                           f"{device}; use backend torch or onnxruntime with device {device}")
+        raise BackendError(
+            f"estimator.backend 'openvino' runs on the CPU here, not on "
+            f"{device}; use backend torch or onnxruntime with device {device}"
+        )
     if backend != "torch":
         import_runtime(backend)
     return backend, "as configured"
@@ -88,6 +95,7 @@ def resolve_threads(threads: int) -> int:
 
 def compiled_dir() -> Path:
     from ..model.tfpose_weights import cache_dir
+
     return cache_dir() / "compiled"
 
 
@@ -125,7 +133,7 @@ def _damage(path: Path) -> str | None:
         if len(record) != 2:
             return f"its record {_record_path(path).name} is unreadable"
         size, digest = _fingerprint(path).split()
-    except FileNotFoundError:                  # no record: an entry from before records
+    except FileNotFoundError:  # no record: an entry from before records
         return None
     except (OSError, UnicodeDecodeError) as exc:
         return f"unreadable ({exc})"
@@ -160,12 +168,16 @@ def fallback_dir() -> Path:
     import os
     import stat
     import tempfile
+
     root = Path(tempfile.gettempdir()) / f"light3dpose-{os.getuid()}"
     try:
         root.mkdir(mode=0o700, exist_ok=True)
         st = root.lstat()
-        if (stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid()
-                and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH)):
+        if (
+            stat.S_ISDIR(st.st_mode)
+            and st.st_uid == os.getuid()
+            and not st.st_mode & (stat.S_IWGRP | stat.S_IWOTH)
+        ):
             return root / "compiled"
     except OSError:
         pass
@@ -176,6 +188,7 @@ def cache_writable(folder: Path) -> bool:
     """Whether files can be created in `folder` (created if need be): a real try, since a
     read-only mount passes os.access for root."""
     import tempfile
+
     try:
         folder.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile(dir=folder, prefix=".probe-"):
@@ -193,18 +206,18 @@ def cached_onnx(name: str, key: str, build: Callable[[], bytes], rebuild: bool =
     path = compiled_dir() / f"{name}-{key}.onnx"
     damage = "the runtime could not load it" if rebuild else _damage(path)
     if damage is None:
-        try:
-            path.touch()                       # newest use first: prune() drops the unused
-        except OSError:                        # a read-only cache: LRU order is best effort
-            pass
+        with contextlib.suppress(OSError):  # a read-only cache: LRU order is best effort
+            path.touch()  # newest use first: prune() drops the unused
         return path
-    if damage != "missing" and not rebuild:      # (load_cached warned about its rebuild)
+    if damage != "missing" and not rebuild:  # (load_cached warned about its rebuild)
         LOG.warning("compiled-model cache entry %s is damaged: %s; rebuilding it", path, damage)
     folder = path.parent
     if not cache_writable(folder):
         fallback = fallback_dir()
-        _warn_once(f"the compiled-model cache {folder} cannot be written; using {fallback} for "
-                   "this run (set LIGHT3DPOSE_CACHE to a writable folder to keep the models)")
+        _warn_once(
+            f"the compiled-model cache {folder} cannot be written; using {fallback} for "
+            "this run (set LIGHT3DPOSE_CACHE to a writable folder to keep the models)"
+        )
         path = fallback / path.name
         if not rebuild and _damage(path) is None:
             return path
@@ -213,8 +226,10 @@ def cached_onnx(name: str, key: str, build: Callable[[], bytes], rebuild: bool =
     try:
         _write_entry(path, build())
     except OSError as exc:
-        raise BackendError(f"cannot write the compiled-model cache {path}: {exc}; set "
-                           "LIGHT3DPOSE_CACHE to a writable folder (or use backend torch)") from exc
+        raise BackendError(
+            f"cannot write the compiled-model cache {path}: {exc}; set "
+            "LIGHT3DPOSE_CACHE to a writable folder (or use backend torch)"
+        ) from exc
     prune(folder)
     return path
 
@@ -223,18 +238,22 @@ def prune(folder: Path, keep: int = CACHE_KEEP) -> None:
     """Keep the `keep` newest ONNX files of `folder` (and their records), int8 IR files and
     OpenVINO blobs of folder/openvino (every new checkpoint or untrained network adds files;
     nothing else bounds them)."""
-    for sub, pattern in ((folder, "*.onnx"), (folder, "*-int8.xml"), (folder, "*-int8.bin"),
-                         (folder / "openvino", "*.blob")):
+    for sub, pattern in (
+        (folder, "*.onnx"),
+        (folder, "*-int8.xml"),
+        (folder, "*-int8.bin"),
+        (folder / "openvino", "*.blob"),
+    ):
         try:
             files = sorted(sub.glob(pattern), key=lambda p: p.stat().st_mtime, reverse=True)
             for old in files[keep:]:
                 old.unlink(missing_ok=True)
                 _record_path(old).unlink(missing_ok=True)
-        except OSError:                        # another process pruned it first: fine
+        except OSError:  # another process pruned it first: fine
             pass
-    try:                                       # records whose entry another version pruned
+    try:  # records whose entry another version pruned
         for record in folder.glob("*.onnx.sha256"):
-            if not record.with_name(record.name[:-len(".sha256")]).exists():
+            if not record.with_name(record.name[: -len(".sha256")]).exists():
                 record.unlink(missing_ok=True)
     except OSError:
         pass
@@ -250,8 +269,7 @@ def openvino_cache(onnx_path: Path) -> Path:
     return fallback_dir() / "openvino"
 
 
-def load_cached(name: str, key: str, build: Callable[[], bytes],
-                make: Callable[[Path], Any]) -> Any:
+def load_cached(name: str, key: str, build: Callable[[], bytes], make: Callable[[Path], Any]) -> Any:
     """`make(path)` of the cached ONNX; when the runtime cannot read an entry that was there
     already (one from before records, damaged in a way they miss), it is rebuilt once."""
     path = compiled_dir() / f"{name}-{key}.onnx"
@@ -265,8 +283,7 @@ def load_cached(name: str, key: str, build: Callable[[], bytes],
         if not existed:
             raise
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        LOG.warning("compiled-model cache entry %s cannot be loaded (%s); rebuilding it",
-                    path, first[:200])
+        LOG.warning("compiled-model cache entry %s cannot be loaded (%s); rebuilding it", path, first[:200])
         return make(cached_onnx(name, key, build, rebuild=True))
 
 
@@ -279,7 +296,7 @@ class _PerThreadCount:
         self.fixed = int(threads)
         self._built: dict[int, Any] = {}
         self._lock = threading.Lock()
-        self._get(self.threads())            # compile now: errors at start, not at 1st call
+        self._get(self.threads())  # compile now: errors at start, not at 1st call
 
     def threads(self) -> int:
         return resolve_threads(self.fixed)
@@ -328,13 +345,13 @@ class OpenVINORunner(_PerThreadCount):
     view, 100-130 ms more for 4-5), which a camera that drops out of the set and comes back
     would pay each time."""
 
-    def __init__(self, onnx_path: Path, precision: str, threads: int,
-                 per_item: bool = False) -> None:
+    def __init__(self, onnx_path: Path, precision: str, threads: int, per_item: bool = False) -> None:
         ov = import_runtime("openvino")
         self.core = openvino_core()
         self.path = str(onnx_path)
         self.hint = "bf16" if precision == "bf16" else "f32"
         from .cpu import has_bf16
+
         if self.hint == "bf16" and not has_bf16():
             # CPUs without native bf16 (AVX2; an ONEDNN_MAX_CPU_ISA cap below it) have no bf16
             # kernels: OpenVINO either runs f32 silently or, capped, fails to build its nodes
@@ -345,10 +362,14 @@ class OpenVINORunner(_PerThreadCount):
         super().__init__(threads)
 
     def _build(self, threads: int) -> Any:
-        config = {"PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": 1,
-                  "INFERENCE_NUM_THREADS": threads, "ENABLE_CPU_PINNING": False,
-                  "INFERENCE_PRECISION_HINT": self.hint,
-                  "CACHE_DIR": str(openvino_cache(Path(self.path)))}
+        config = {
+            "PERFORMANCE_HINT": "LATENCY",
+            "NUM_STREAMS": 1,
+            "INFERENCE_NUM_THREADS": threads,
+            "ENABLE_CPU_PINNING": False,
+            "INFERENCE_PRECISION_HINT": self.hint,
+            "CACHE_DIR": str(openvino_cache(Path(self.path))),
+        }
         compiled = self.core.compile_model(self.path, "CPU", config)
         return compiled, compiled.create_infer_request()
 
@@ -364,7 +385,7 @@ class OpenVINORunner(_PerThreadCount):
             return request.get_output_tensor(0).data.copy()
         out: np.ndarray | None = None
         for i in range(len(x)):
-            request.infer({0: x[i:i + 1]}, share_inputs=True)
+            request.infer({0: x[i : i + 1]}, share_inputs=True)
             item = request.get_output_tensor(0).data
             if out is None:
                 out = np.empty((len(x), *item.shape[1:]), item.dtype)
@@ -381,8 +402,10 @@ class OnnxRuntimeRunner(_PerThreadCount):
         self.providers: list[Any] = ["CPUExecutionProvider"]
         if device.type == "cuda":
             if "CUDAExecutionProvider" not in ort.get_available_providers():
-                raise BackendError("estimator.backend 'onnxruntime' on CUDA needs "
-                                   "onnxruntime-gpu: pip install onnxruntime-gpu")
+                raise BackendError(
+                    "estimator.backend 'onnxruntime' on CUDA needs "
+                    "onnxruntime-gpu: pip install onnxruntime-gpu"
+                )
             self.providers = [("CUDAExecutionProvider", {"device_id": device.index or 0})]
         self.path = str(onnx_path)
         self.name = f"onnxruntime {ort.__version__} fp32"
@@ -401,8 +424,9 @@ class OnnxRuntimeRunner(_PerThreadCount):
         return session.run(None, {name: x})[0]
 
 
-def _runner(backend: str, path: Path, precision: str, threads: int, device: torch.device,
-            per_item: bool = False) -> Any:
+def _runner(
+    backend: str, path: Path, precision: str, threads: int, device: torch.device, per_item: bool = False
+) -> Any:
     if backend == "openvino":
         return OpenVINORunner(path, precision, threads, per_item)
     if backend == "onnxruntime":
@@ -410,24 +434,36 @@ def _runner(backend: str, path: Path, precision: str, threads: int, device: torc
     raise BackendError(f"no runner for backend {backend!r}")
 
 
-def views2d_runner(backend: str, model: torch.nn.Module, cfg: Any, precision: str,
-                   threads: int, device: torch.device) -> Any:
+def views2d_runner(
+    backend: str, model: torch.nn.Module, cfg: Any, precision: str, threads: int, device: torch.device
+) -> Any:
     """Runner for the 2D network: (N, 3, H, W) BGR 0-255 -> (N, 57, H/8, W/8)."""
     from ..config import to_dict
     from .fast2d import for_runtime
+
     size = (cfg.input_width, cfg.input_height)
     graph = for_runtime(model)
     key = weights_key(graph, cfg.backbone, size)
-    return load_cached(f"views2d_{cfg.backbone}_{size[0]}x{size[1]}", key,
-                       lambda: onnx_io.views2d_onnx(graph, size, to_dict(cfg)),
-                       lambda path: _runner(backend, path, precision, threads, device,
-                                            per_item=True))
+    return load_cached(
+        f"views2d_{cfg.backbone}_{size[0]}x{size[1]}",
+        key,
+        lambda: onnx_io.views2d_onnx(graph, size, to_dict(cfg)),
+        lambda path: _runner(backend, path, precision, threads, device, per_item=True),
+    )
 
 
-def volumetric_runner(backend: str, net: torch.nn.Module, net_cfg: Any, grid: Any,
-                      precision: str, threads: int, device: torch.device) -> Any:
+def volumetric_runner(
+    backend: str,
+    net: torch.nn.Module,
+    net_cfg: Any,
+    grid: Any,
+    precision: str,
+    threads: int,
+    device: torch.device,
+) -> Any:
     """Runner for the volumetric network on the grid's shape: (B, C, X, Y, Z) -> (B, 53, ...)."""
     from ..config import to_dict
+
     x, y, z = (int(s) for s in grid.shape)
     shape = (x, y, z)
     key = weights_key(net, to_dict(net_cfg), shape)
@@ -435,20 +471,19 @@ def volumetric_runner(backend: str, net: torch.nn.Module, net_cfg: Any, grid: An
 
     def build() -> bytes:
         return onnx_io.volumetric_onnx(net, net_cfg, shape, to_dict(grid))
+
     if precision == "int8":
         if backend != "openvino":
             raise BackendError(f"an int8 V2V runs on backend openvino only, not {backend!r}")
-        return load_cached(name, key, build,
-                           lambda path: _int8_runner(path, net_cfg, grid, threads, device))
-    return load_cached(name, key, build,
-                       lambda path: _runner(backend, path, precision, threads, device))
+        return load_cached(name, key, build, lambda path: _int8_runner(path, net_cfg, grid, threads, device))
+    return load_cached(name, key, build, lambda path: _runner(backend, path, precision, threads, device))
 
 
-def _int8_runner(path: Path, net_cfg: Any, grid: Any, threads: int, device: torch.device
-                 ) -> Any:
+def _int8_runner(path: Path, net_cfg: Any, grid: Any, threads: int, device: torch.device) -> Any:
     """The OpenVINO runner of the int8 IR quantized from the f32 ONNX at `path` (once, cached
     beside it: runtime/int8.py); the f32 network with a warning where that cannot be had."""
     from .int8 import Int8Error, quantized_ir
+
     try:
         xml = quantized_ir(path, net_cfg, grid)
     except (Int8Error, OSError) as exc:

@@ -9,6 +9,7 @@ OpenVINO's CPU plugin (both honour it: measured, OpenVINO's convolutions then ru
 `brgconv_avx2` kernels), so `ONEDNN_MAX_CPU_ISA=AVX2` on an AMX machine runs, and reports, the
 AVX2 path. Emulated: real AVX2 hardware stays the reference for speed.
 """
+
 from __future__ import annotations
 
 import os
@@ -16,26 +17,38 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-ISA_TIERS = ("other", "avx2", "avx512", "amx")     # worst to best
+ISA_TIERS = ("other", "avx2", "avx512", "amx")  # worst to best
 # ONEDNN_MAX_CPU_ISA values (oneDNN's names, lower case) -> our tier
-_ONEDNN_CAPS = {"sse41": "other", "avx": "other", "avx2": "avx2", "avx2_vnni": "avx2",
-                "avx2_vnni_2": "avx2", "avx512_core": "avx512", "avx512_core_vnni": "avx512",
-                "avx512_core_bf16": "avx512", "avx10_1_512": "avx512",
-                "avx512_core_fp16": "avx512", "avx512_core_amx": "amx",
-                "avx10_1_512_amx": "amx", "avx512_core_amx_fp16": "amx",
-                "avx10_1_512_amx_fp16": "amx", "default": "amx", "all": "amx"}
+_ONEDNN_CAPS = {
+    "sse41": "other",
+    "avx": "other",
+    "avx2": "avx2",
+    "avx2_vnni": "avx2",
+    "avx2_vnni_2": "avx2",
+    "avx512_core": "avx512",
+    "avx512_core_vnni": "avx512",
+    "avx512_core_bf16": "avx512",
+    "avx10_1_512": "avx512",
+    "avx512_core_fp16": "avx512",
+    "avx512_core_amx": "amx",
+    "avx10_1_512_amx": "amx",
+    "avx512_core_amx_fp16": "amx",
+    "avx10_1_512_amx_fp16": "amx",
+    "default": "amx",
+    "all": "amx",
+}
 
 
 @dataclass(frozen=True)
 class CpuInfo:
     """The CPU as the speed choices see it."""
 
-    model: str              # /proc/cpuinfo "model name"
-    cores: int              # CPUs this process may run on
-    hardware_isa: str       # the best tier the CPU has
-    isa: str                # the tier used: hardware_isa capped by ONEDNN_MAX_CPU_ISA
-    cap: str                # ONEDNN_MAX_CPU_ISA as set ("" = none)
-    bf16: bool = False      # native bf16 (AMX or AVX-512 BF16), not capped away
+    model: str  # /proc/cpuinfo "model name"
+    cores: int  # CPUs this process may run on
+    hardware_isa: str  # the best tier the CPU has
+    isa: str  # the tier used: hardware_isa capped by ONEDNN_MAX_CPU_ISA
+    cap: str  # ONEDNN_MAX_CPU_ISA as set ("" = none)
+    bf16: bool = False  # native bf16 (AMX or AVX-512 BF16), not capped away
 
     @property
     def emulated(self) -> bool:
@@ -43,8 +56,7 @@ class CpuInfo:
         return self.isa != self.hardware_isa
 
     def describe(self) -> str:
-        cap = (f", capped to {self.isa} by ONEDNN_MAX_CPU_ISA={self.cap} (emulated)"
-               if self.emulated else "")
+        cap = f", capped to {self.isa} by ONEDNN_MAX_CPU_ISA={self.cap} (emulated)" if self.emulated else ""
         bf16 = " + bf16" if self.bf16 else ""
         return f"{self.model}, {self.cores} cores, {self.hardware_isa}{bf16}{cap}"
 

@@ -9,6 +9,7 @@ reference concat in bf16) and its depthwise kernels run on aligned channel count
 The result equals the original network's up to float summation order (about 3e-6 in fp32).
 Used for the backends' ONNX; `light3dpose export` writes the network as it is.
 """
+
 from __future__ import annotations
 
 import copy
@@ -34,6 +35,7 @@ class SplitSeparable(nn.Module):
 
         def depthwise(n: int) -> nn.Conv2d:
             return nn.Conv2d(n, n, kernel, 1, pad, groups=n, bias=False)
+
         self.dw_small, self.dw_feat = depthwise(n_small), depthwise(n_feat)
         self.pw_small = nn.Conv2d(n_small, pw.out_channels, 1)
         self.pw_feat = nn.Conv2d(n_feat, pw.out_channels, 1, bias=False)
@@ -75,12 +77,12 @@ class SplitMobileNetThin(nn.Module):
         self.heats = nn.ModuleList(SplitBranch(s.heat.layers, n_small) for s in later)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        feat = self.trunk(x)                                   # (N, 864, h, w)
-        paf, heat = self.stage1(feat)                          # (N, 38, h, w), (N, 19, h, w)
+        feat = self.trunk(x)  # (N, 864, h, w)
+        paf, heat = self.stage1(feat)  # (N, 38, h, w), (N, 19, h, w)
         for paf_branch, heat_branch in zip(self.pafs, self.heats):
-            small = torch.cat([paf, heat], dim=1)              # (N, 57, h, w)
+            small = torch.cat([paf, heat], dim=1)  # (N, 57, h, w)
             paf, heat = paf_branch(small, feat), heat_branch(small, feat)
-        return torch.cat([heat, paf], dim=1)                   # (N, 57, h, w)
+        return torch.cat([heat, paf], dim=1)  # (N, 57, h, w)
 
 
 def for_runtime(model: nn.Module) -> nn.Module:

@@ -11,6 +11,7 @@ Measured in docs/performance.md ("Speed profiles"): 1.9x faster than f32 on 1 AV
 about 1 PCP point of `light3dpose eval` lost at 4 views, hence opt-in.
 Quantizing takes about 20 s on 2 cores, once per model and grid: later starts read the IR.
 """
+
 from __future__ import annotations
 
 import logging
@@ -25,7 +26,7 @@ import torch
 
 LOG = logging.getLogger(__name__)
 
-INT8_VERSION = "light3dpose-int8-2"      # bump when the calibration or the recipe changes
+INT8_VERSION = "light3dpose-int8-2"  # bump when the calibration or the recipe changes
 CALIB_SCENES = 12
 CALIB_VIEWS = (1, 3, 5)
 CALIB_SEED = 7919
@@ -45,6 +46,7 @@ def calibration_volumes(net_cfg: Any, grid_cfg: Any) -> list[np.ndarray]:
     from ..synth.render import NoiseConfig
     from ..synth.rigs import random_rig
     from ..synth.scenes import render_sample
+
     grid = VoxelGrid.from_config(grid_cfg)
     points = grid.centers("cpu")[None]
     cx, cy = float(grid.center[0]), float(grid.center[1])
@@ -59,8 +61,7 @@ def calibration_volumes(net_cfg: Any, grid_cfg: Any) -> list[np.ndarray]:
             idx = list(range(v))
             heat = torch.from_numpy(np.stack([sample.heatmaps[j] for j in idx])[None]).float()
             paf = torch.from_numpy(np.stack([sample.pafs[j] for j in idx])[None]).float()
-            cams = stack_cameras([sample.cameras[j] for j in idx],
-                                 [sample.map_to_image[j] for j in idx])
+            cams = stack_cameras([sample.cameras[j] for j in idx], [sample.map_to_image[j] for j in idx])
             with torch.inference_mode():
                 feats = view_features(heat, paf, cams.R, net_cfg.feature_mode)
                 volumes.append(unproject_views(feats, cams, points).contiguous().numpy())
@@ -77,25 +78,25 @@ def quantized_ir(onnx_path: Path, net_cfg: Any, grid_cfg: Any) -> Path:
         import nncf
         import openvino as ov
     except ImportError as exc:
-        raise Int8Error(f"the int8 V2V (estimator.speed fast) needs nncf: pip install nncf "
-                        f"({exc})") from exc
-    LOG.info("quantizing the V2V to int8 for %s (once, about 20 s; later starts reuse it)",
-             xml.name)
+        raise Int8Error(f"the int8 V2V (estimator.speed fast) needs nncf: pip install nncf ({exc})") from exc
+    LOG.info("quantizing the V2V to int8 for %s (once, about 20 s; later starts reuse it)", xml.name)
     volumes = calibration_volumes(net_cfg, grid_cfg)
     core = ov.Core()
     model = core.read_model(str(onnx_path))
     try:
         quantized = nncf.quantize(
-            model, nncf.Dataset(volumes), subset_size=len(volumes),
-            advanced_parameters=nncf.AdvancedQuantizationParameters(
-                overflow_fix=nncf.OverflowFix.ENABLE))
-    except Exception as exc:   # nncf raises many kinds; the run goes on in f32 (caller)
+            model,
+            nncf.Dataset(volumes),
+            subset_size=len(volumes),
+            advanced_parameters=nncf.AdvancedQuantizationParameters(overflow_fix=nncf.OverflowFix.ENABLE),
+        )
+    except Exception as exc:  # nncf raises many kinds; the run goes on in f32 (caller)
         raise Int8Error(f"NNCF could not quantize {onnx_path.name}: {exc}") from exc
     tmp = Path(tempfile.mkdtemp(prefix=".int8-", dir=xml.parent))
     try:
         ov.save_model(quantized, str(tmp / xml.name), compress_to_fp16=False)
         os.replace(tmp / xml.with_suffix(".bin").name, xml.with_suffix(".bin"))
-        os.replace(tmp / xml.name, xml)            # the .xml last: it marks a complete entry
+        os.replace(tmp / xml.name, xml)  # the .xml last: it marks a complete entry
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return xml

@@ -10,6 +10,7 @@ Exported with torch's TorchScript-based exporter (opset 17, `dynamo=False`): it 
 networks as they are. The callers write the files through `outfiles.write_bytes_atomic`, so a
 reader never sees half a file.
 """
+
 from __future__ import annotations
 
 import io
@@ -22,8 +23,8 @@ import numpy as np
 import torch
 
 OPSET = 17
-PARITY_TOLERANCE = 1e-4          # max abs difference onnxruntime vs torch fp32
-META_KIND = "light3dpose.kind"   # "views2d" | "volumetric"
+PARITY_TOLERANCE = 1e-4  # max abs difference onnxruntime vs torch fp32
+META_KIND = "light3dpose.kind"  # "views2d" | "volumetric"
 META_VIEWS2D = "light3dpose.views2d_config"
 META_VOLUMETRIC = "light3dpose.volumetric_config"
 META_GRID = "light3dpose.grid"
@@ -33,20 +34,27 @@ class ExportError(RuntimeError):
     """An export that failed or does not match torch; the message names the file."""
 
 
-def _to_onnx_bytes(model: torch.nn.Module, example: torch.Tensor, input_name: str,
-                   output_name: str) -> bytes:
+def _to_onnx_bytes(model: torch.nn.Module, example: torch.Tensor, input_name: str, output_name: str) -> bytes:
     buf = io.BytesIO()
     with warnings.catch_warnings(), torch.no_grad():
-        warnings.simplefilter("ignore")          # tracer warnings on shape arithmetic
+        warnings.simplefilter("ignore")  # tracer warnings on shape arithmetic
         # (torch's stubs name paths only; the TorchScript exporter writes to file objects too)
-        torch.onnx.export(model, (example,), buf, input_names=[input_name],  # type: ignore[arg-type]
-                          output_names=[output_name], opset_version=OPSET, dynamo=False,
-                          dynamic_axes={input_name: {0: "batch"}, output_name: {0: "batch"}})
+        torch.onnx.export(
+            model,
+            (example,),
+            buf,  # type: ignore[arg-type]
+            input_names=[input_name],
+            output_names=[output_name],
+            opset_version=OPSET,
+            dynamo=False,
+            dynamic_axes={input_name: {0: "batch"}, output_name: {0: "batch"}},
+        )
     return buf.getvalue()
 
 
 def _with_metadata(data: bytes, meta: dict[str, str]) -> bytes:
     import onnx
+
     proto = onnx.load_from_string(data)
     for key, value in meta.items():
         entry = proto.metadata_props.add()
@@ -59,13 +67,13 @@ def _with_metadata(data: bytes, meta: dict[str, str]) -> bytes:
 def _fp32_copy(model: torch.nn.Module) -> torch.nn.Module:
     """The model in eval mode with contiguous fp32 weights (a copy: the caller's is untouched)."""
     import copy
+
     # (torch's stubs for Module.to lack its documented memory_format keyword)
     fp32 = copy.deepcopy(model).float()
     return fp32.to(memory_format=torch.contiguous_format).eval().cpu()  # type: ignore[call-overload]
 
 
-def views2d_onnx(model: torch.nn.Module, input_size: tuple[int, int], meta: dict[str, Any]
-                 ) -> bytes:
+def views2d_onnx(model: torch.nn.Module, input_size: tuple[int, int], meta: dict[str, Any]) -> bytes:
     """ONNX bytes of the 2D network for (w, h) inputs; `meta` (plain data) goes to metadata."""
     w, h = input_size
     example = torch.zeros(1, 3, h, w)
@@ -73,20 +81,28 @@ def views2d_onnx(model: torch.nn.Module, input_size: tuple[int, int], meta: dict
     return _with_metadata(data, {META_KIND: "views2d", META_VIEWS2D: json.dumps(meta)})
 
 
-def volumetric_onnx(net: torch.nn.Module, net_cfg: Any, grid_shape: tuple[int, int, int],
-                    grid_meta: dict[str, Any]) -> bytes:
+def volumetric_onnx(
+    net: torch.nn.Module, net_cfg: Any, grid_shape: tuple[int, int, int], grid_meta: dict[str, Any]
+) -> bytes:
     """ONNX bytes of the volumetric network on a grid of `grid_shape` voxels."""
     from ..config import to_dict
+
     example = torch.zeros(1, net_cfg.in_channels, *grid_shape)
     data = _to_onnx_bytes(_fp32_copy(net), example, "volume", "out")
-    return _with_metadata(data, {META_KIND: "volumetric",
-                                 META_VOLUMETRIC: json.dumps(to_dict(net_cfg)),
-                                 META_GRID: json.dumps(grid_meta)})
+    return _with_metadata(
+        data,
+        {
+            META_KIND: "volumetric",
+            META_VOLUMETRIC: json.dumps(to_dict(net_cfg)),
+            META_GRID: json.dumps(grid_meta),
+        },
+    )
 
 
 def parity(data: bytes, model: torch.nn.Module, example: np.ndarray) -> float:
     """Max abs difference between onnxruntime (CPU, fp32) and torch fp32 on `example`."""
     import onnxruntime as ort
+
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = max(1, torch.get_num_threads())
     session = ort.InferenceSession(data, opts, providers=["CPUExecutionProvider"])
@@ -102,5 +118,6 @@ def parity(data: bytes, model: torch.nn.Module, example: np.ndarray) -> float:
 def metadata(path: str | Path) -> dict[str, str]:
     """The metadata_props of an ONNX file (e.g. json.loads(m[META_VOLUMETRIC]))."""
     import onnx
+
     proto = onnx.load(str(path), load_external_data=False)
     return {p.key: p.value for p in proto.metadata_props}

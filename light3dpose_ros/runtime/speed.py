@@ -16,18 +16,19 @@ CPU can do (runtime/cpu.py) unless the config names one. docs/performance.md has
 Settings in the config always win: an input size (`views2d.input_width/input_height` not 0),
 `views2d.stages` not 0, an explicit `precision`.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Any, Iterable, Sequence
+from typing import Any
 
 from ..config import SPEEDS
 from ..letterbox import FULL_INPUT, STRIDE
 
 # 2D inputs tried by `input_for_rig`, smallest first (multiples of 8, about 16:9 like cameras)
-INPUT_LADDER: tuple[tuple[int, int], ...] = ((368, 208), (432, 240), (496, 280), (576, 320),
-                                             FULL_INPUT)
+INPUT_LADDER: tuple[tuple[int, int], ...] = ((368, 208), (432, 240), (496, 280), (576, 320), FULL_INPUT)
 # a map cell's footprint at the grid centre / the voxel size, at most, per profile. Set on the
 # Panoptic demo rig (docs/performance.md): 368x208 (8.7 cm cells) put joints 3.0 cm (median)
 # from the 656x368 path's, 432x240 (7.5 cm) 2.1 cm; balanced takes the second, fast the first.
@@ -42,17 +43,18 @@ class SpeedError(ValueError):
 class SpeedPlan:
     """What a speed profile resolved to."""
 
-    name: str                        # full | balanced | fast
-    why: str                         # "auto: ..." or "as configured"
-    input_size: tuple[int, int]      # 2D network input (w, h)
-    input_why: str                   # "as configured", "full profile", "from the rig: ..."
-    stages: int                      # 2D network stages run (0 = all)
-    v2v_precision: str               # "" = the estimator's precision; "int8"
+    name: str  # full | balanced | fast
+    why: str  # "auto: ..." or "as configured"
+    input_size: tuple[int, int]  # 2D network input (w, h)
+    input_why: str  # "as configured", "full profile", "from the rig: ..."
+    stages: int  # 2D network stages run (0 = all)
+    v2v_precision: str  # "" = the estimator's precision; "int8"
 
 
 def resolve_speed_name(speed: str, device_type: str) -> tuple[str, str]:
     """(profile, why) for estimator.speed; `auto` = full on CUDA and AMX CPUs, else balanced."""
     from .cpu import cpu_info
+
     if speed not in SPEEDS:
         raise SpeedError(f"estimator.speed: expected one of {list(SPEEDS)}, got {speed!r}")
     if speed != "auto":
@@ -69,17 +71,21 @@ def cell_footprint(camera: Any, input_size: tuple[int, int], point: Sequence[flo
     """Metres that one map cell of `camera`'s image, letterboxed into `input_size`, spans at
     `point` (world): STRIDE input pixels -> image pixels -> metres at the point's depth."""
     import numpy as np
+
     scale = min(input_size[0] / camera.width, input_size[1] / camera.height)
     depth = float((camera.R @ np.asarray(point, float) + camera.t)[2])
     focal = float(math.sqrt(camera.K[0, 0] * camera.K[1, 1]))
     if depth <= 0 or focal <= 0:
-        return 0.0                      # the point is behind this camera: it sets no bound
+        return 0.0  # the point is behind this camera: it sets no bound
     return STRIDE / scale * depth / focal
 
 
-def input_for_rig(cameras: Iterable[Any], center: Sequence[float], voxel_size: float,
-                  cell_per_voxel: float = CELL_PER_VOXEL["balanced"]
-                  ) -> tuple[tuple[int, int], str]:
+def input_for_rig(
+    cameras: Iterable[Any],
+    center: Sequence[float],
+    voxel_size: float,
+    cell_per_voxel: float = CELL_PER_VOXEL["balanced"],
+) -> tuple[tuple[int, int], str]:
     """The smallest INPUT_LADDER size whose map cells span at most `cell_per_voxel` voxels at
     the grid centre in every camera (the farthest camera decides); FULL_INPUT without cameras."""
     cams = list(cameras)
@@ -89,23 +95,34 @@ def input_for_rig(cameras: Iterable[Any], center: Sequence[float], voxel_size: f
     for size in INPUT_LADDER:
         worst = max(cell_footprint(c, size, center) for c in cams)
         if worst <= limit:
-            return size, (f"from the rig: map cells <= {worst * 100:.1f} cm at the grid centre "
-                          f"(limit {cell_per_voxel:g} x {voxel_size * 100:.0f} cm voxels)")
+            return size, (
+                f"from the rig: map cells <= {worst * 100:.1f} cm at the grid centre "
+                f"(limit {cell_per_voxel:g} x {voxel_size * 100:.0f} cm voxels)"
+            )
     return FULL_INPUT, "from the rig: far cameras need the full input"
 
 
 PROFILE_STAGES = {"full": 0, "balanced": 3, "fast": 2}
 
 
-def plan(speed: str, device_type: str, configured_input: tuple[int, int], cameras: Iterable[Any],
-         center: Sequence[float], voxel_size: float, configured_stages: int = 0) -> SpeedPlan:
+def plan(
+    speed: str,
+    device_type: str,
+    configured_input: tuple[int, int],
+    cameras: Iterable[Any],
+    center: Sequence[float],
+    voxel_size: float,
+    configured_stages: int = 0,
+) -> SpeedPlan:
     """The SpeedPlan of estimator.speed for this device and rig (see the module docstring)."""
     name, why = resolve_speed_name(speed, device_type)
     if all(configured_input):
         size, input_why = configured_input, "as configured"
     elif any(configured_input):
-        raise SpeedError(f"views2d.input_width/input_height: set both or neither (0 = from the "
-                         f"speed profile), got {configured_input[0]}x{configured_input[1]}")
+        raise SpeedError(
+            f"views2d.input_width/input_height: set both or neither (0 = from the "
+            f"speed profile), got {configured_input[0]}x{configured_input[1]}"
+        )
     elif name == "full":
         size, input_why = FULL_INPUT, "full profile"
     else:

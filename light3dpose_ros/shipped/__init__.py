@@ -4,6 +4,7 @@
 15 cm), trained on synthetic scenes by the command in docs/training.md. The file carries its
 config (model.volumetric.save_checkpoint), so loading needs nothing else.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -16,7 +17,8 @@ def shipped_model_path() -> Path:
     """Path of the shipped checkpoint; FileNotFoundError naming the folder when it is absent."""
     path = SHIPPED_DIR / SHIPPED_MODEL
     if not path.is_file():
-        raise FileNotFoundError(f"no shipped volumetric model: {path} is missing (train one with "
-                                "`light3dpose train`, see docs/training.md)")
+        raise FileNotFoundError(
+            f"no shipped volumetric model: {path} is missing (train one with "
+            "`light3dpose train`, see docs/training.md)"
+        )
     return path
-

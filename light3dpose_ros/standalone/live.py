@@ -14,6 +14,7 @@ came back and stopped again); the others go on in sets of at least `--min-camera
 here, the fewest 3D needs). Ctrl-C, SIGTERM or `--duration` end the run; every output is
 closed complete (rc 0).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,31 +32,54 @@ from ..media.video import MediaError, VideoFile, parse_assignments
 from ..node_core.core import NodeCore
 from ..node_core.stages import Job, estimate_stages
 from ..node_core.tracker_timeout import TrackerTimeout
-from .common import (add_estimator_arguments, add_output_arguments, build_estimator,
-                     load_config_with_overrides, output_options, sigterm_as_interrupt)
+from .common import (
+    add_estimator_arguments,
+    add_output_arguments,
+    build_estimator,
+    load_config_with_overrides,
+    output_options,
+    sigterm_as_interrupt,
+)
 from .foxglove_view import FoxgloveError
 from .outputs import OutputError, Outputs
 
 LOG = logging.getLogger(__name__)
-STARTUP_GRACE_S = 5.0     # a camera's first frame may take this long (devices, RTSP) unwarned
+STARTUP_GRACE_S = 5.0  # a camera's first frame may take this long (devices, RTSP) unwarned
 
 
 class LivePipeline:
     """Grabbers -> NodeCore (synchronizer + stages) -> Estimator -> Outputs."""
 
-    def __init__(self, specs: list[SourceSpec], estimator: Any, cfg: Any, outputs: Outputs,
-                 pipelined: bool = True, loop: bool = False, max_rate: float = 0.0) -> None:
+    def __init__(
+        self,
+        specs: list[SourceSpec],
+        estimator: Any,
+        cfg: Any,
+        outputs: Outputs,
+        pipelined: bool = True,
+        loop: bool = False,
+        max_rate: float = 0.0,
+    ) -> None:
         self.est, self.outputs = estimator, outputs
         self.tracker_timeout = TrackerTimeout(estimator.tracker, False, LOG.info)
         stages, _ = estimate_stages(pipelined, self._views, self._fuse)
-        self.core = NodeCore([s.camera for s in specs], stages, LOG,
-                             queue_size=cfg.sync.queue_size, slop=cfg.sync.slop,
-                             min_cameras=cfg.sync.min_cameras, max_rate=max_rate)
-        origin = time.monotonic() + 0.5           # files of the run start together
+        self.core = NodeCore(
+            [s.camera for s in specs],
+            stages,
+            LOG,
+            queue_size=cfg.sync.queue_size,
+            slop=cfg.sync.slop,
+            min_cameras=cfg.sync.min_cameras,
+            max_rate=max_rate,
+        )
+        origin = time.monotonic() + 0.5  # files of the run start together
         cams = estimator.cameras
-        self.grabbers = [Grabber(s, self._frame, loop=loop, origin=origin,
-                                 size=(cams[s.camera].width, cams[s.camera].height))
-                         for s in specs]
+        self.grabbers = [
+            Grabber(
+                s, self._frame, loop=loop, origin=origin, size=(cams[s.camera].width, cams[s.camera].height)
+            )
+            for s in specs
+        ]
         self.people = 0
 
     def _frame(self, camera: str, stamp_ns: int, bgr: Any) -> None:
@@ -63,6 +87,7 @@ class LivePipeline:
 
     def _views(self, job: Job) -> Job | None:
         from ..estimator import EstimatorError
+
         images = {}
         for name, (bgr, _) in job.sync_set.items.items():
             try:
@@ -86,9 +111,14 @@ class LivePipeline:
         job.times["fuse"] = time.perf_counter() - t0
         show = self.outputs.needs_images
         views = {n: m.camera for n, m in maps.items()}
-        self.outputs.write(job.stamp_ns, people, len(maps), images if show else None, views,
-                           caption=f"{time.strftime('%H:%M:%S', time.localtime(job.stamp_ns / 1e9))}"
-                           f"  {len(people)} people")
+        self.outputs.write(
+            job.stamp_ns,
+            people,
+            len(maps),
+            images if show else None,
+            views,
+            caption=f"{time.strftime('%H:%M:%S', time.localtime(job.stamp_ns / 1e9))}  {len(people)} people",
+        )
         job.people = self.people = len(people)
         return job
 
@@ -100,7 +130,7 @@ class LivePipeline:
     def stop(self) -> None:
         for g in self.grabbers:
             g.stop()
-        self.core.close()          # a set in flight finishes its stage
+        self.core.close()  # a set in flight finishes its stage
 
     @property
     def sets(self) -> int:
@@ -123,27 +153,40 @@ class SilentWatch:
             if now - last > self.after_s and cam not in self.silent:
                 self.silent.add(cam)
                 why = f" ({g.error})" if g.error else ""
-                LOG.warning("camera %s: no frame for %.1f s%s; going on with the other "
-                            "cameras", cam, now - last, why)
+                LOG.warning(
+                    "camera %s: no frame for %.1f s%s; going on with the other cameras", cam, now - last, why
+                )
             elif cam in self.silent and now - last <= self.after_s:
                 self.silent.discard(cam)
                 LOG.info("camera %s: frames again", cam)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--calibration", type=Path, required=True,
-                   help="calibration file (any format we import)")
-    p.add_argument("--source", action="append", default=[], metavar="CAM=SPEC",
-                   help="a camera: /dev/videoN or N (V4L2), rtsp:// or http(s):// URL, or a "
-                        "video file played at its own rate (repeat)")
+    p.add_argument("--calibration", type=Path, required=True, help="calibration file (any format we import)")
+    p.add_argument(
+        "--source",
+        action="append",
+        default=[],
+        metavar="CAM=SPEC",
+        help="a camera: /dev/videoN or N (V4L2), rtsp:// or http(s):// URL, or a "
+        "video file played at its own rate (repeat)",
+    )
     p.add_argument("--loop", action="store_true", help="play video files again at their end")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
-    p.add_argument("--silent-after", type=float, default=2.0,
-                   help="seconds without a frame before a camera is warned about (default 2)")
-    p.add_argument("--no-pipeline", action="store_true",
-                   help="run the 2D stage and the volumetric half one after the other")
-    p.add_argument("--max-rate", type=float, default=0.0,
-                   help="sets per second at most (0 = as fast as they come)")
+    p.add_argument(
+        "--silent-after",
+        type=float,
+        default=2.0,
+        help="seconds without a frame before a camera is warned about (default 2)",
+    )
+    p.add_argument(
+        "--no-pipeline",
+        action="store_true",
+        help="run the 2D stage and the volumetric half one after the other",
+    )
+    p.add_argument(
+        "--max-rate", type=float, default=0.0, help="sets per second at most (0 = as fast as they come)"
+    )
     add_output_arguments(p)
     add_estimator_arguments(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -155,10 +198,9 @@ def _specs(args: argparse.Namespace, cameras: Any) -> list[SourceSpec]:
         raise MediaError("give at least 2 cameras: --source CAM=SPEC (repeat)")
     unknown = sorted(set(sources) - set(cameras))
     if unknown:
-        raise MediaError(f"--source: camera(s) {unknown} not in the calibration (it has "
-                         f"{sorted(cameras)})")
+        raise MediaError(f"--source: camera(s) {unknown} not in the calibration (it has {sorted(cameras)})")
     specs = [parse_source(cam, spec) for cam, spec in sources.items()]
-    for s in specs:                  # a file that is no video: one line now, not a dead camera
+    for s in specs:  # a file that is no video: one line now, not a dead camera
         if s.kind == "file":
             VideoFile(s.camera, str(s.target)).close()
     return specs
@@ -170,11 +212,15 @@ def run(args: argparse.Namespace) -> int:
     from ..config import ConfigError
     from ..estimator import EstimatorError
     from ..model.volumetric import CheckpointError
+
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     options = output_options(args)
     if options.nothing():
-        print("live: nothing to show or write: give --foxglove [HOST:]PORT, -o OUT.mcap, "
-              "--jsonl, --trc, --c3d or --overlay", file=sys.stderr)
+        print(
+            "live: nothing to show or write: give --foxglove [HOST:]PORT, -o OUT.mcap, "
+            "--jsonl, --trc, --c3d or --overlay",
+            file=sys.stderr,
+        )
         return 2
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         print(f"live: --duration {args.duration}: expected seconds > 0", file=sys.stderr)
@@ -184,22 +230,30 @@ def run(args: argparse.Namespace) -> int:
         cfg = load_config_with_overrides(args)
         specs = _specs(args, calib.cameras)
         if args.min_cameras is None and cfg.sync.min_cameras == 0:
-            cfg.sync.min_cameras = min(2, len(specs))      # a dead camera stops nothing
+            cfg.sync.min_cameras = min(2, len(specs))  # a dead camera stops nothing
         inputs = [args.calibration, *[s.target for s in specs if s.kind == "file"]]
         cams = calib.subset([s.camera for s in specs]).cameras
         options.check(inputs)
         est = build_estimator(cfg, calib, cams)
         outputs = Outputs(options, cams, inputs)
-    except (CalibrationError, ConfigError, MediaError, OutputError, FoxgloveError,
-            EstimatorError, CheckpointError) as exc:
+    except (
+        CalibrationError,
+        ConfigError,
+        MediaError,
+        OutputError,
+        FoxgloveError,
+        EstimatorError,
+        CheckpointError,
+    ) as exc:
         print(f"live: {exc}", file=sys.stderr)
         return 2
     if outputs.view is not None:
         print(f"live: Foxglove live view on {outputs.view.url}", file=sys.stderr, flush=True)
     for s in specs:
         LOG.info("camera %s: %s", s.camera, s.describe())
-    pipe = LivePipeline(specs, est, cfg, outputs, pipelined=not args.no_pipeline,
-                        loop=args.loop, max_rate=args.max_rate)
+    pipe = LivePipeline(
+        specs, est, cfg, outputs, pipelined=not args.no_pipeline, loop=args.loop, max_rate=args.max_rate
+    )
     watch = SilentWatch(pipe.grabbers, args.silent_after)
     bar = tqdm(unit="set", desc="live", disable=args.no_progress, file=sys.stderr)
     end = None if args.duration is None else time.monotonic() + args.duration
@@ -229,19 +283,21 @@ def run(args: argparse.Namespace) -> int:
     except BaseException:
         bar.close()
         pipe.stop()
-        outputs.close(keep=False)          # an unexpected failure: no half outputs
+        outputs.close(keep=False)  # an unexpected failure: no half outputs
         raise
     bar.close()
     try:
-        with sigterm_as_interrupt(ignore=True):      # a second SIGTERM may not cut it short
+        with sigterm_as_interrupt(ignore=True):  # a second SIGTERM may not cut it short
             pipe.stop()
             written = outputs.close(keep=True)
     except OutputError as exc:
         print(f"live: {exc}", file=sys.stderr)
         return 1
     frames = {g.spec.camera: g.frames for g in pipe.grabbers}
-    print(f"live: {reason}: {pipe.sets} sets; frames {frames}; dropped stale sets "
-          f"{pipe.core.counters.get('dropped_stale_sets', 0)}")
+    print(
+        f"live: {reason}: {pipe.sets} sets; frames {frames}; dropped stale sets "
+        f"{pipe.core.counters.get('dropped_stale_sets', 0)}"
+    )
     for path in written:
         print(f"wrote {path.resolve()}")
     return 0

@@ -6,17 +6,26 @@ action (standing, walking, reaching, sitting, crouching, bending, plus a wide "f
 anatomical limits, and the body is put on the floor (z = 0) at a random place and heading.
 World frame: metres, z up. Everything is numpy and seeded by the caller's `numpy.random.Generator`.
 """
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Final, Sequence
+from typing import Final
 
 import numpy as np
 
 from ..layout import CMU14_LIMBS, NUM_JOINTS
 
 ACTIONS: Final[tuple[str, ...]] = (
-    "standing", "walking", "reaching", "sitting", "crouching", "bending", "free")
+    "standing",
+    "walking",
+    "reaching",
+    "sitting",
+    "crouching",
+    "bending",
+    "free",
+)
 ACTION_WEIGHTS: Final[tuple[float, ...]] = (0.18, 0.2, 0.17, 0.12, 0.1, 0.1, 0.13)
 
 # Segment lengths as fractions of body height.
@@ -26,7 +35,6 @@ _HEAD_UP, _HEAD_FWD = 0.095, 0.05
 
 # (joint, lowest height above the floor in metres) used to put a body on the floor.
 _FLOOR_CLEARANCE: Final[dict[int, float]] = {10: 0.07, 13: 0.07, 9: 0.06, 12: 0.06, 4: 0.04, 7: 0.04}
-
 
 
 def _rx(a: float) -> np.ndarray:
@@ -48,19 +56,19 @@ def _rz(a: float) -> np.ndarray:
 class _Angles:
     """Joint angles in degrees; per side arrays are (right, left)."""
 
-    bend: float = 0.0        # torso forward pitch
-    lean: float = 0.0        # torso sideways roll
-    twist: float = 0.0       # upper body yaw relative to the pelvis
+    bend: float = 0.0  # torso forward pitch
+    lean: float = 0.0  # torso sideways roll
+    twist: float = 0.0  # upper body yaw relative to the pelvis
     head_pitch: float = 0.0
     head_yaw: float = 0.0
-    sh_flex: tuple[float, float] = (0.0, 0.0)     # arm raised forward (-40 .. 180)
-    sh_abd: tuple[float, float] = (5.0, 5.0)      # arm raised sideways (0 .. 160)
-    sh_rot: tuple[float, float] = (0.0, 0.0)      # humeral rotation (-70 .. 70)
-    elbow: tuple[float, float] = (10.0, 10.0)     # elbow flexion (0 .. 150)
-    hip_flex: tuple[float, float] = (0.0, 0.0)    # thigh forward (-30 .. 130)
-    hip_abd: tuple[float, float] = (3.0, 3.0)     # thigh sideways (-10 .. 45)
-    hip_rot: tuple[float, float] = (0.0, 0.0)     # (-25 .. 25)
-    knee: tuple[float, float] = (3.0, 3.0)        # knee flexion (0 .. 150)
+    sh_flex: tuple[float, float] = (0.0, 0.0)  # arm raised forward (-40 .. 180)
+    sh_abd: tuple[float, float] = (5.0, 5.0)  # arm raised sideways (0 .. 160)
+    sh_rot: tuple[float, float] = (0.0, 0.0)  # humeral rotation (-70 .. 70)
+    elbow: tuple[float, float] = (10.0, 10.0)  # elbow flexion (0 .. 150)
+    hip_flex: tuple[float, float] = (0.0, 0.0)  # thigh forward (-30 .. 130)
+    hip_abd: tuple[float, float] = (3.0, 3.0)  # thigh sideways (-10 .. 45)
+    hip_rot: tuple[float, float] = (0.0, 0.0)  # (-25 .. 25)
+    knee: tuple[float, float] = (3.0, 3.0)  # knee flexion (0 .. 150)
 
 
 def _pair(rng: np.random.Generator, lo: float, hi: float) -> tuple[float, float]:
@@ -69,11 +77,21 @@ def _pair(rng: np.random.Generator, lo: float, hi: float) -> tuple[float, float]
 
 def _sample_angles(rng: np.random.Generator, action: str) -> _Angles:
     u = rng.uniform
-    a = _Angles(bend=u(-5, 10), lean=u(-5, 5), twist=u(-15, 15), head_pitch=u(-20, 25),
-                head_yaw=u(-40, 40), sh_flex=_pair(rng, -20, 30), sh_abd=_pair(rng, 0, 25),
-                sh_rot=_pair(rng, -40, 40), elbow=_pair(rng, 0, 50),
-                hip_flex=_pair(rng, -5, 12), hip_abd=_pair(rng, -3, 12),
-                hip_rot=_pair(rng, -15, 15), knee=_pair(rng, 0, 15))
+    a = _Angles(
+        bend=u(-5, 10),
+        lean=u(-5, 5),
+        twist=u(-15, 15),
+        head_pitch=u(-20, 25),
+        head_yaw=u(-40, 40),
+        sh_flex=_pair(rng, -20, 30),
+        sh_abd=_pair(rng, 0, 25),
+        sh_rot=_pair(rng, -40, 40),
+        elbow=_pair(rng, 0, 50),
+        hip_flex=_pair(rng, -5, 12),
+        hip_abd=_pair(rng, -3, 12),
+        hip_rot=_pair(rng, -15, 15),
+        knee=_pair(rng, 0, 15),
+    )
     if action == "walking":
         swing = u(10, 35)
         side = 1.0 if rng.random() < 0.5 else -1.0
@@ -127,8 +145,17 @@ def _sample_angles(rng: np.random.Generator, action: str) -> _Angles:
     return a
 
 
-def _limb_chain(frame: np.ndarray, side: float, flex: float, abd: float, rot: float,
-                bend: float, l1: float, l2: float, backwards: bool) -> tuple[np.ndarray, np.ndarray]:
+def _limb_chain(
+    frame: np.ndarray,
+    side: float,
+    flex: float,
+    abd: float,
+    rot: float,
+    bend: float,
+    l1: float,
+    l2: float,
+    backwards: bool,
+) -> tuple[np.ndarray, np.ndarray]:
     """Two-segment limb from its root: (root->middle, root->end) offsets in world axes."""
     m = frame @ _rx(side * np.radians(abd)) @ _ry(-np.radians(flex)) @ _rz(side * np.radians(rot))
     b = np.radians(bend)
@@ -137,8 +164,9 @@ def _limb_chain(frame: np.ndarray, side: float, flex: float, abd: float, rot: fl
     return mid, mid + m @ (lower * l2)
 
 
-def sample_pose(rng: np.random.Generator, action: str | None = None,
-                height: float | None = None) -> np.ndarray:
+def sample_pose(
+    rng: np.random.Generator, action: str | None = None, height: float | None = None
+) -> np.ndarray:
     """One person's CMU14 joints (14, 3) standing on z = 0 at the origin, facing +x."""
     if action is None:
         action = ACTIONS[int(rng.choice(len(ACTIONS), p=ACTION_WEIGHTS))]
@@ -155,11 +183,29 @@ def sample_pose(rng: np.random.Generator, action: str | None = None,
     sh_half, hip_half = _SHOULDER_HALF * var(), _HIP_HALF * var()
     for i, side in ((0, -1.0), (1, 1.0)):  # 0 right (-y), 1 left (+y)
         shoulder = neck + torso @ np.array([0.0, side * sh_half, -0.02 * h])
-        elbow, wrist = _limb_chain(torso, side, a.sh_flex[i], a.sh_abd[i], a.sh_rot[i],
-                                   a.elbow[i], _UPPER_ARM * var(), _FOREARM * var(), False)
+        elbow, wrist = _limb_chain(
+            torso,
+            side,
+            a.sh_flex[i],
+            a.sh_abd[i],
+            a.sh_rot[i],
+            a.elbow[i],
+            _UPPER_ARM * var(),
+            _FOREARM * var(),
+            False,
+        )
         hip = pelvis + np.array([0.0, side * hip_half, 0.0])
-        knee, ankle = _limb_chain(np.eye(3), side, a.hip_flex[i], a.hip_abd[i], a.hip_rot[i],
-                                  a.knee[i], _THIGH * var(), _SHANK * var(), True)
+        knee, ankle = _limb_chain(
+            np.eye(3),
+            side,
+            a.hip_flex[i],
+            a.hip_abd[i],
+            a.hip_rot[i],
+            a.knee[i],
+            _THIGH * var(),
+            _SHANK * var(),
+            True,
+        )
         base = 2 if i == 0 else 5
         j[base], j[base + 1], j[base + 2] = shoulder, shoulder + elbow, shoulder + wrist
         base = 8 if i == 0 else 11
@@ -192,9 +238,14 @@ def min_body_distance(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(((pa[:, None] - pb[None]) ** 2).sum(-1)).min())
 
 
-def sample_scene(rng: np.random.Generator, num_people: int, center: Sequence[float],
-                 half_extent: Sequence[float], min_gap: float = 0.18,
-                 max_tries: int = 60) -> np.ndarray:
+def sample_scene(
+    rng: np.random.Generator,
+    num_people: int,
+    center: Sequence[float],
+    half_extent: Sequence[float],
+    min_gap: float = 0.18,
+    max_tries: int = 60,
+) -> np.ndarray:
     """Up to `num_people` poses (P, 14, 3) placed uniformly in the rectangle around `center`.
 
     A new person is rejected while any of its body points comes closer than `min_gap` to
@@ -203,8 +254,10 @@ def sample_scene(rng: np.random.Generator, num_people: int, center: Sequence[flo
     people: list[np.ndarray] = []
     for _ in range(num_people):
         for _ in range(max_tries):
-            xy = (center[0] + rng.uniform(-half_extent[0], half_extent[0]),
-                  center[1] + rng.uniform(-half_extent[1], half_extent[1]))
+            xy = (
+                center[0] + rng.uniform(-half_extent[0], half_extent[0]),
+                center[1] + rng.uniform(-half_extent[1], half_extent[1]),
+            )
             pose = place(sample_pose(rng), xy, float(rng.uniform(0, 2 * np.pi)))
             if all(min_body_distance(pose, other) >= min_gap for other in people):
                 people.append(pose)

@@ -10,6 +10,7 @@ projected 3D poses into what a 2D detector would report for one view (jitter, at
 missing joints, more for wrists and ankles, missing people, occlusion by nearer people,
 truncation at the borders, false positives).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -18,21 +19,23 @@ from typing import Final
 import numpy as np
 
 from ..geometry import Camera
-from ..letterbox import FULL_INPUT, STRIDE, letterbox_affine
 from ..layout import CMU14_LIMBS, NUM_JOINTS, NUM_LIMBS
+from ..letterbox import FULL_INPUT, STRIDE, letterbox_affine
 
-HEAT_SIGMA: Final[float] = 1.18                   # map pixels (measured)
-PAF_WIDTH: Final[float] = 1.0                     # map pixels: Gaussian profile across the limb
-PEAK_MEDIAN: Final[np.ndarray] = np.array(       # measured median peak height per CMU14 joint
-    [0.72, 0.79, 0.68, 0.69, 0.68, 0.68, 0.69, 0.68, 0.56, 0.61, 0.6, 0.56, 0.61, 0.6])
-PAF_MAGNITUDE: Final[float] = 0.85                # typical on-axis PAF magnitude (measured)
+HEAT_SIGMA: Final[float] = 1.18  # map pixels (measured)
+PAF_WIDTH: Final[float] = 1.0  # map pixels: Gaussian profile across the limb
+PEAK_MEDIAN: Final[np.ndarray] = np.array(  # measured median peak height per CMU14 joint
+    [0.72, 0.79, 0.68, 0.69, 0.68, 0.68, 0.69, 0.68, 0.56, 0.61, 0.6, 0.56, 0.61, 0.6]
+)
+PAF_MAGNITUDE: Final[float] = 0.85  # typical on-axis PAF magnitude (measured)
 _A_IDX = np.array([a for a, _ in CMU14_LIMBS])
 _B_IDX = np.array([b for _, b in CMU14_LIMBS])
-HARD_JOINTS: Final[tuple[int, ...]] = (4, 7, 10, 13)   # wrists, ankles
+HARD_JOINTS: Final[tuple[int, ...]] = (4, 7, 10, 13)  # wrists, ankles
 
 
-def letterbox_map_to_image(width: int, height: int, input_size: tuple[int, int] = FULL_INPUT,
-                           stride: int = STRIDE) -> tuple[np.ndarray, tuple[int, int]]:
+def letterbox_map_to_image(
+    width: int, height: int, input_size: tuple[int, int] = FULL_INPUT, stride: int = STRIDE
+) -> tuple[np.ndarray, tuple[int, int]]:
     """Map->image affine (2, 3) of the 2D stage (`letterbox.letterbox_affine` at the exact
     scale) and the map shape (h, w) for a width x height image in the network input."""
     iw, ih = input_size
@@ -47,10 +50,15 @@ def image_to_map(points: np.ndarray, map_to_image: np.ndarray) -> np.ndarray:
     return (np.asarray(points, dtype=np.float64) - A[:, 2]) @ inv.T
 
 
-def render_maps(uv: np.ndarray, peaks: np.ndarray, map_shape: tuple[int, int],
-                sigma: float | np.ndarray = HEAT_SIGMA, paf_magnitude: np.ndarray | float = PAF_MAGNITUDE,
-                paf_width: float = PAF_WIDTH, paf_overlap: str = "count"
-                ) -> tuple[np.ndarray, np.ndarray]:
+def render_maps(
+    uv: np.ndarray,
+    peaks: np.ndarray,
+    map_shape: tuple[int, int],
+    sigma: float | np.ndarray = HEAT_SIGMA,
+    paf_magnitude: np.ndarray | float = PAF_MAGNITUDE,
+    paf_width: float = PAF_WIDTH,
+    paf_overlap: str = "count",
+) -> tuple[np.ndarray, np.ndarray]:
     """Heatmaps (14, h, w) and PAFs (13, 2, h, w) from keypoints in map pixels.
 
     uv (P, 14, 2) map pixels; peaks (P, 14) peak height (0 = joint missing); sigma scalar or
@@ -110,15 +118,14 @@ def render_maps(uv: np.ndarray, peaks: np.ndarray, map_shape: tuple[int, int],
             along = px * e[0] + py * e[1]
             across = px * e[1] - py * e[0]
             beyond = np.maximum(-along, 0.0) + np.maximum(along - length, 0.0)
-            wgt = np.exp(-(across ** 2 + beyond ** 2) / (2 * paf_width ** 2))
+            wgt = np.exp(-(across**2 + beyond**2) / (2 * paf_width**2))
             paf[k, 0, y0:y1, x0:x1] += (wgt * mag[p, k] * e[0]).astype(np.float32)
             paf[k, 1, y0:y1, x0:x1] += (wgt * mag[p, k] * e[1]).astype(np.float32)
             if wmax is None:
                 count[k, y0:y1, x0:x1] += wgt > 0.1
             else:
                 count[k, y0:y1, x0:x1] += wgt.astype(np.float32)
-                np.maximum(wmax[k, y0:y1, x0:x1], wgt.astype(np.float32),
-                           out=wmax[k, y0:y1, x0:x1])
+                np.maximum(wmax[k, y0:y1, x0:x1], wgt.astype(np.float32), out=wmax[k, y0:y1, x0:x1])
     if wmax is None:
         paf /= np.maximum(count, 1.0)[:, None]
     else:
@@ -130,37 +137,50 @@ def render_maps(uv: np.ndarray, peaks: np.ndarray, map_shape: tuple[int, int],
 class NoiseConfig:
     """Detector-like noise of the synthetic 2D maps (probabilities per view unless noted)."""
 
-    jitter: float = 0.012            # joint jitter sd as a fraction of the person's image height
-    jitter_hard: float = 0.025       # ... for wrists and ankles
-    drop_joint: float = 0.04         # a joint is missing
-    drop_hard: float = 0.12          # a wrist or ankle is missing
-    drop_person: float = 0.05        # a person is not detected at all in a view
-    occlusion_radius: float = 0.11   # metres: body half-thickness of a nearer person
-    occluded_keep: float = 0.25      # an occluded joint survives (weakly) with this probability
-    false_joints: float = 0.6        # mean number of spurious joint peaks per view (Poisson)
-    ghost_person: float = 0.08       # a spurious whole person (from another place) in a view
-    peak_spread: float = 0.25        # peak heights scale uniformly in [1 - s, 1 + s/2] (x median)
-    small_person_px: float = 10.0    # people shorter than this (map px) get weaker peaks
+    jitter: float = 0.012  # joint jitter sd as a fraction of the person's image height
+    jitter_hard: float = 0.025  # ... for wrists and ankles
+    drop_joint: float = 0.04  # a joint is missing
+    drop_hard: float = 0.12  # a wrist or ankle is missing
+    drop_person: float = 0.05  # a person is not detected at all in a view
+    occlusion_radius: float = 0.11  # metres: body half-thickness of a nearer person
+    occluded_keep: float = 0.25  # an occluded joint survives (weakly) with this probability
+    false_joints: float = 0.6  # mean number of spurious joint peaks per view (Poisson)
+    ghost_person: float = 0.08  # a spurious whole person (from another place) in a view
+    peak_spread: float = 0.25  # peak heights scale uniformly in [1 - s, 1 + s/2] (x median)
+    small_person_px: float = 10.0  # people shorter than this (map px) get weaker peaks
     enabled: bool = True
 
 
-CLEAN = NoiseConfig(jitter=0, jitter_hard=0, drop_joint=0, drop_hard=0, drop_person=0,
-                    occluded_keep=1.0, false_joints=0, ghost_person=0, peak_spread=0,
-                    enabled=False)
+CLEAN = NoiseConfig(
+    jitter=0,
+    jitter_hard=0,
+    drop_joint=0,
+    drop_hard=0,
+    drop_person=0,
+    occluded_keep=1.0,
+    false_joints=0,
+    ghost_person=0,
+    peak_spread=0,
+    enabled=False,
+)
 
 
 def _seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance from points p (N, 2) to segments a, b (M, 2) -> (N, M)."""
     d = b - a
-    dd = np.maximum((d ** 2).sum(-1), 1e-12)
+    dd = np.maximum((d**2).sum(-1), 1e-12)
     t = np.clip(((p[:, None] - a[None]) * d[None]).sum(-1) / dd[None], 0.0, 1.0)
     q = a[None] + t[..., None] * d[None]
     return np.linalg.norm(p[:, None] - q, axis=-1)
 
 
-def noisy_view_keypoints(rng: np.random.Generator, camera: Camera, joints: np.ndarray,
-                         noise: NoiseConfig, ghosts: np.ndarray | None = None
-                         ) -> tuple[np.ndarray, np.ndarray]:
+def noisy_view_keypoints(
+    rng: np.random.Generator,
+    camera: Camera,
+    joints: np.ndarray,
+    noise: NoiseConfig,
+    ghosts: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """What a 2D detector reports in one view: pixels (P', 14, 2) and peak heights (P', 14).
 
     joints (P, 14, 3) world. Joints behind the camera or outside the image are missing; with
@@ -193,7 +213,7 @@ def noisy_view_keypoints(rng: np.random.Generator, camera: Camera, joints: np.nd
         # Occlusion: a joint hidden behind a nearer person's limb (thickness in pixels).
         if P > 1:
             occluded = np.zeros((P, NUM_JOINTS), bool)
-            thick = noise.occlusion_radius * f / np.maximum(depth, 0.3)          # (P, 14)
+            thick = noise.occlusion_radius * f / np.maximum(depth, 0.3)  # (P, 14)
             for i in range(P):
                 segs_a = uv[:, _A_IDX].reshape(-1, 2)
                 segs_b = uv[:, _B_IDX].reshape(-1, 2)
@@ -204,18 +224,22 @@ def noisy_view_keypoints(rng: np.random.Generator, camera: Camera, joints: np.nd
                 if not good.any():
                     continue
                 p = np.nan_to_num(uv[i], nan=-1e9)
-                dist = _seg_dist(p, segs_a[good], segs_b[good])                # (14, M)
+                dist = _seg_dist(p, segs_a[good], segs_b[good])  # (14, M)
                 nearer = seg_depth[good][None] < depth[i][:, None] - 0.1
                 occluded[i] = np.any((dist < seg_thick[good][None]) & nearer, axis=1)
             keep = rng.random((P, NUM_JOINTS)) < noise.occluded_keep
             vis &= ~occluded | keep
             peaks = np.where(occluded, peaks * 0.5, peaks)
-        small = np.clip(person_h / STRIDE / noise.small_person_px, 0.35, 1.0)   # map px / threshold
+        small = np.clip(person_h / STRIDE / noise.small_person_px, 0.35, 1.0)  # map px / threshold
         peaks = peaks * small[:, None]
     peaks = np.where(vis, np.clip(peaks, 0.05, 1.0), 0.0)
     if noise.enabled and ghosts is not None and len(ghosts) and rng.random() < noise.ghost_person:
-        g_uv, g_pk = noisy_view_keypoints(rng, camera, ghosts[:1], NoiseConfig(
-            false_joints=0, ghost_person=0, drop_joint=0.2, drop_hard=0.4))
+        g_uv, g_pk = noisy_view_keypoints(
+            rng,
+            camera,
+            ghosts[:1],
+            NoiseConfig(false_joints=0, ghost_person=0, drop_joint=0.2, drop_hard=0.4),
+        )
         uv, peaks = np.concatenate([uv, g_uv]), np.concatenate([peaks, 0.7 * g_pk])
     if noise.enabled and noise.false_joints > 0:
         n = int(rng.poisson(noise.false_joints))
@@ -233,16 +257,21 @@ def noisy_view_keypoints(rng: np.random.Generator, camera: Camera, joints: np.nd
 class ViewRender:
     """One camera's synthetic 2D-stage output and the keypoints it was drawn from."""
 
-    heatmaps: np.ndarray      # (14, h, w)
-    pafs: np.ndarray          # (13, 2, h, w)
+    heatmaps: np.ndarray  # (14, h, w)
+    pafs: np.ndarray  # (13, 2, h, w)
     map_to_image: np.ndarray  # (2, 3)
-    keypoints: np.ndarray     # (P, 14, 2) image pixels of the real people (noisy; NaN = none)
-    peaks: np.ndarray         # (P, 14) their peak heights (0 = not reported by the detector)
+    keypoints: np.ndarray  # (P, 14, 2) image pixels of the real people (noisy; NaN = none)
+    peaks: np.ndarray  # (P, 14) their peak heights (0 = not reported by the detector)
 
 
-def render_view_full(rng: np.random.Generator, camera: Camera, joints: np.ndarray,
-                     noise: NoiseConfig | None = None, ghosts: np.ndarray | None = None,
-                     input_size: tuple[int, int] = FULL_INPUT) -> ViewRender:
+def render_view_full(
+    rng: np.random.Generator,
+    camera: Camera,
+    joints: np.ndarray,
+    noise: NoiseConfig | None = None,
+    ghosts: np.ndarray | None = None,
+    input_size: tuple[int, int] = FULL_INPUT,
+) -> ViewRender:
     """Synthetic 2D-stage output of one camera for 3D poses (P, 14, 3), with the noisy keypoints
     of the real people (false joints and ghosts are drawn in the maps only); noise None: the
     default NoiseConfig."""
@@ -251,7 +280,7 @@ def render_view_full(rng: np.random.Generator, camera: Camera, joints: np.ndarra
     A, shape = letterbox_map_to_image(camera.width, camera.height, input_size)
     uv, peaks = noisy_view_keypoints(rng, camera, joints, noise, ghosts)
     muv = image_to_map(uv, A)
-    sigma: float | np.ndarray   # per joint and person when noisy, else one value
+    sigma: float | np.ndarray  # per joint and person when noisy, else one value
     mag: float | np.ndarray
     if noise.enabled:
         sigma = HEAT_SIGMA * rng.uniform(0.85, 1.2, peaks.shape)
@@ -264,10 +293,14 @@ def render_view_full(rng: np.random.Generator, camera: Camera, joints: np.ndarra
     return ViewRender(heat, paf, A, uv[:P].copy(), peaks[:P].copy())
 
 
-def render_view(rng: np.random.Generator, camera: Camera, joints: np.ndarray,
-                noise: NoiseConfig | None = None, ghosts: np.ndarray | None = None,
-                input_size: tuple[int, int] = FULL_INPUT
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def render_view(
+    rng: np.random.Generator,
+    camera: Camera,
+    joints: np.ndarray,
+    noise: NoiseConfig | None = None,
+    ghosts: np.ndarray | None = None,
+    input_size: tuple[int, int] = FULL_INPUT,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Synthetic 2D-stage output of one camera for 3D poses (P, 14, 3): heatmaps (14, h, w),
     pafs (13, 2, h, w), map_to_image (2, 3)."""
     r = render_view_full(rng, camera, joints, noise, ghosts, input_size)

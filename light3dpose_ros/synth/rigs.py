@@ -5,11 +5,13 @@ pitches, focal lengths and image sizes, each looking at a random point of the sp
 model trained over them works on any calibrated rig. The Panoptic HD rigs (31 cameras of the
 Panoptic dome, read from ../shared/data) are the real rigs mixed into training and used by eval.
 """
+
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Final, Sequence
+from typing import Final
 
 import numpy as np
 
@@ -17,20 +19,30 @@ from ..calib.load import load_calibration
 from ..geometry import Camera, look_at
 
 IMAGE_SIZES: Final[tuple[tuple[int, int], ...]] = (
-    (1920, 1080), (1280, 720), (640, 480), (1280, 1024), (1024, 768), (640, 360), (1080, 1920))
+    (1920, 1080),
+    (1280, 720),
+    (640, 480),
+    (1280, 1024),
+    (1024, 768),
+    (640, 360),
+    (1080, 1920),
+)
 IMAGE_SIZE_WEIGHTS: Final[tuple[float, ...]] = (0.3, 0.25, 0.15, 0.08, 0.1, 0.07, 0.05)
 
 
-def random_camera(rng: np.random.Generator, name: str, azimuth: float,
-                  center: Sequence[float], radius: tuple[float, float] = (3.0, 8.0),
-                  height: tuple[float, float] = (0.6, 4.5)) -> Camera:
+def random_camera(
+    rng: np.random.Generator,
+    name: str,
+    azimuth: float,
+    center: Sequence[float],
+    radius: tuple[float, float] = (3.0, 8.0),
+    height: tuple[float, float] = (0.6, 4.5),
+) -> Camera:
     """One camera at `azimuth` (radians) around `center`, looking at a random point near it."""
     c = np.asarray(center, dtype=np.float64)
     dist = rng.uniform(*radius)
-    eye = np.array([c[0] + dist * np.cos(azimuth), c[1] + dist * np.sin(azimuth),
-                    rng.uniform(*height)])
-    target = np.array([c[0] + rng.uniform(-1.0, 1.0), c[1] + rng.uniform(-1.0, 1.0),
-                       rng.uniform(0.4, 1.4)])
+    eye = np.array([c[0] + dist * np.cos(azimuth), c[1] + dist * np.sin(azimuth), rng.uniform(*height)])
+    target = np.array([c[0] + rng.uniform(-1.0, 1.0), c[1] + rng.uniform(-1.0, 1.0), rng.uniform(0.4, 1.4)])
     R, _ = look_at(eye, target)
     roll = np.radians(rng.normal(0.0, 3.0))
     cr, sr = np.cos(roll), np.sin(roll)
@@ -40,16 +52,25 @@ def random_camera(rng: np.random.Generator, name: str, azimuth: float,
     fov = np.radians(rng.uniform(45.0, 100.0))
     f = 0.5 * max(w, h) / np.tan(0.5 * fov) if w >= h else 0.5 * h / np.tan(0.5 * fov)
     fx = f * rng.uniform(0.99, 1.01)
-    K = np.array([[fx, 0.0, w / 2 + rng.normal(0, 0.01 * w)],
-                  [0.0, f, h / 2 + rng.normal(0, 0.01 * h)], [0.0, 0.0, 1.0]])
+    K = np.array(
+        [
+            [fx, 0.0, w / 2 + rng.normal(0, 0.01 * w)],
+            [0.0, f, h / 2 + rng.normal(0, 0.01 * h)],
+            [0.0, 0.0, 1.0],
+        ]
+    )
     dist_coef = np.zeros(5)
     if rng.random() < 0.3:
         dist_coef[:2] = rng.normal(0.0, [0.05, 0.02])
     return Camera(name, K, dist_coef, R, -R @ eye, w, h)
 
 
-def random_rig(rng: np.random.Generator, num_views: int, center: Sequence[float] = (0.0, 0.0),
-               one_sided_prob: float = 0.25) -> list[Camera]:
+def random_rig(
+    rng: np.random.Generator,
+    num_views: int,
+    center: Sequence[float] = (0.0, 0.0),
+    one_sided_prob: float = 0.25,
+) -> list[Camera]:
     """`num_views` random cameras around `center` (x, y); some rigs cover one side only."""
     if rng.random() < one_sided_prob:
         span = rng.uniform(np.radians(60), np.radians(180))
@@ -69,7 +90,7 @@ def data_dir() -> Path:
     return Path(__file__).resolve().parents[3] / "shared" / "data"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def panoptic_hd_rigs(root: str | None = None) -> tuple[tuple[Camera, ...], ...]:
     """The real Panoptic HD rigs found under `root` (default ../shared/data): 31 cameras each.
 
@@ -81,8 +102,11 @@ def panoptic_hd_rigs(root: str | None = None) -> tuple[tuple[Camera, ...], ...]:
     rigs = []
     for f in files:
         calib = load_calibration(f)
-        cams = tuple(c for n, c in sorted(calib.cameras.items())
-                     if n.startswith("00_") and (c.width, c.height) == (1920, 1080))
+        cams = tuple(
+            c
+            for n, c in sorted(calib.cameras.items())
+            if n.startswith("00_") and (c.width, c.height) == (1920, 1080)
+        )
         if cams:
             rigs.append(cams)
     return tuple(rigs)

@@ -6,10 +6,11 @@ a fresh placement for every sample). The scene is then moved so that C is the mo
 grid, and rotated by 0/90/180/270 degrees about the vertical axis through the cube's centre (the
 paper's rotation augmentation). Maps are rendered on the fly: no dataset files.
 """
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 import torch
@@ -27,14 +28,14 @@ from .rigs import panoptic_rig, random_rig, rotate_rig_z
 class SceneConfig:
     """How training/eval scenes are drawn."""
 
-    views: tuple[int, int] = (1, 10)          # number of cameras per sample (inclusive)
-    people: tuple[int, int] = (1, 10)         # number of people per sample (inclusive)
-    panoptic_prob: float = 0.25               # use a real Panoptic HD rig (when the data is there)
-    space_half: tuple[float, float] = (1.5, 3.2)   # half-size of S in x and y (uniform range, m)
-    cube_offset: float = 1.2                  # max |offset| of the cube centre from S's (m, x/y)
-    cube_on_person: float = 0.85              # probability to centre the cube near a person
-    rotate: bool = True                       # random 90-degree rotations about z
-    ghost_prob: float = 1.0                   # draw a ghost person for false positives
+    views: tuple[int, int] = (1, 10)  # number of cameras per sample (inclusive)
+    people: tuple[int, int] = (1, 10)  # number of people per sample (inclusive)
+    panoptic_prob: float = 0.25  # use a real Panoptic HD rig (when the data is there)
+    space_half: tuple[float, float] = (1.5, 3.2)  # half-size of S in x and y (uniform range, m)
+    cube_offset: float = 1.2  # max |offset| of the cube centre from S's (m, x/y)
+    cube_on_person: float = 0.85  # probability to centre the cube near a person
+    rotate: bool = True  # random 90-degree rotations about z
+    ghost_prob: float = 1.0  # draw a ghost person for false positives
     noise: NoiseConfig = field(default_factory=NoiseConfig)
     input_size: tuple[int, int] = FULL_INPUT
 
@@ -45,11 +46,11 @@ class Sample:
 
     joints: np.ndarray
     cameras: list[Camera]
-    heatmaps: np.ndarray     # (V, 14, h, w)
-    pafs: np.ndarray         # (V, 13, 2, h, w)
+    heatmaps: np.ndarray  # (V, 14, h, w)
+    pafs: np.ndarray  # (V, 13, 2, h, w)
     map_to_image: np.ndarray  # (V, 2, 3)
-    keypoints: np.ndarray | None = None   # (V, P, 14, 2) the detector's noisy pixels per person
-    peaks: np.ndarray | None = None       # (V, P, 14) their peak heights (0 = not reported)
+    keypoints: np.ndarray | None = None  # (V, P, 14, 2) the detector's noisy pixels per person
+    peaks: np.ndarray | None = None  # (V, P, 14) their peak heights (0 = not reported)
 
 
 def _shift_rig(cameras: Sequence[Camera], d: np.ndarray) -> list[Camera]:
@@ -63,16 +64,21 @@ def _rot_z(k: int) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def draw_scene(rng: np.random.Generator, cfg: SceneConfig, grid: GridConfig,
-               num_views: int | None = None, num_people: int | None = None,
-               rig: Sequence[Camera] | None = None) -> tuple[np.ndarray, list[Camera]]:
+def draw_scene(
+    rng: np.random.Generator,
+    cfg: SceneConfig,
+    grid: GridConfig,
+    num_views: int | None = None,
+    num_people: int | None = None,
+    rig: Sequence[Camera] | None = None,
+) -> tuple[np.ndarray, list[Camera]]:
     """People (P, 14, 3) and cameras, moved so that the cube is `grid` (and maybe rotated)."""
     V = int(rng.integers(cfg.views[0], cfg.views[1] + 1)) if num_views is None else num_views
     P = int(rng.integers(cfg.people[0], cfg.people[1] + 1)) if num_people is None else num_people
     cams = list(rig) if rig is not None else None
     space_c = np.zeros(2)
     if cams is None and rng.random() < cfg.panoptic_prob:
-        cams = panoptic_rig(rng, V)          # the Panoptic dome is centred near the origin
+        cams = panoptic_rig(rng, V)  # the Panoptic dome is centred near the origin
     if cams is None:
         space_c = rng.uniform(-3.0, 3.0, 2)
         cams = random_rig(rng, V, tuple(space_c))
@@ -95,17 +101,33 @@ def draw_scene(rng: np.random.Generator, cfg: SceneConfig, grid: GridConfig,
     return people, cams
 
 
-def render_sample(rng: np.random.Generator, people: np.ndarray, cameras: Sequence[Camera],
-                  noise: NoiseConfig, ghosts: np.ndarray | None = None,
-                  input_size: tuple[int, int] = FULL_INPUT) -> Sample:
+def render_sample(
+    rng: np.random.Generator,
+    people: np.ndarray,
+    cameras: Sequence[Camera],
+    noise: NoiseConfig,
+    ghosts: np.ndarray | None = None,
+    input_size: tuple[int, int] = FULL_INPUT,
+) -> Sample:
     """Render every camera's maps of the people (with `noise`)."""
     views = [render_view_full(rng, cam, people, noise, ghosts, input_size) for cam in cameras]
-    return Sample(people, list(cameras), *(np.stack([getattr(r, k) for r in views]) for k in (
-        "heatmaps", "pafs", "map_to_image", "keypoints", "peaks")))
+    return Sample(
+        people,
+        list(cameras),
+        *(
+            np.stack([getattr(r, k) for r in views])
+            for k in ("heatmaps", "pafs", "map_to_image", "keypoints", "peaks")
+        ),
+    )
 
 
-def draw_sample(rng: np.random.Generator, cfg: SceneConfig, grid: GridConfig,
-                num_views: int | None = None, num_people: int | None = None) -> Sample:
+def draw_sample(
+    rng: np.random.Generator,
+    cfg: SceneConfig,
+    grid: GridConfig,
+    num_views: int | None = None,
+    num_people: int | None = None,
+) -> Sample:
     """A fresh random training sample."""
     people, cams = draw_scene(rng, cfg, grid, num_views, num_people)
     ghosts = None
@@ -139,8 +161,17 @@ def collate(samples: Sequence[Sample], device: torch.device | str = "cpu") -> di
             K[b, v], dist[b, v], R[b, v], t[b, v] = c.K, c.dist, c.R, c.t
             size[b, v] = (c.width, c.height)
         mask[b, :n] = True
-        joints[b, :len(s.joints)] = s.joints
+        joints[b, : len(s.joints)] = s.joints
     f32 = lambda x: torch.as_tensor(x, dtype=torch.float32, device=device)  # noqa: E731
-    return {"heatmaps": f32(heat), "pafs": f32(paf), "K": f32(K), "dist": f32(dist), "R": f32(R),
-            "t": f32(t), "map_to_image": f32(A), "image_size": f32(size),
-            "view_mask": torch.as_tensor(mask, device=device), "joints": f32(joints)}
+    return {
+        "heatmaps": f32(heat),
+        "pafs": f32(paf),
+        "K": f32(K),
+        "dist": f32(dist),
+        "R": f32(R),
+        "t": f32(t),
+        "map_to_image": f32(A),
+        "image_size": f32(size),
+        "view_mask": torch.as_tensor(mask, device=device),
+        "joints": f32(joints),
+    }

@@ -4,6 +4,7 @@ Each `bench/bench_<name>.py` is a module that prints its numbers (`python -m ben
 from the repository root); this command runs them one after another (all of them by default)
 from a source checkout.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -15,20 +16,22 @@ BENCH_DIR = Path(__file__).resolve().parents[2] / "bench"
 
 
 def available() -> list[str]:
-    return sorted(p.stem[len("bench_"):] for p in BENCH_DIR.glob("bench_*.py"))
+    return sorted(p.stem[len("bench_") :] for p in BENCH_DIR.glob("bench_*.py"))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("names", nargs="*", help=f"benchmarks to run (default: all of "
-                        f"{', '.join(available()) or 'none found'})")
+    parser.add_argument(
+        "names",
+        nargs="*",
+        help=f"benchmarks to run (default: all of {', '.join(available()) or 'none found'})",
+    )
     parser.add_argument("--device", default="cpu", help="passed to each benchmark")
 
 
 def run(args: argparse.Namespace) -> int:
     names = args.names or available()
     if not BENCH_DIR.is_dir():
-        print(f"bench/ not found at {BENCH_DIR}: benchmarks run from a source checkout",
-              file=sys.stderr)
+        print(f"bench/ not found at {BENCH_DIR}: benchmarks run from a source checkout", file=sys.stderr)
         return 2
     unknown = [n for n in names if n not in available()]
     if unknown:
@@ -37,8 +40,9 @@ def run(args: argparse.Namespace) -> int:
     status = 0
     for name in names:
         print(f"=== bench/{'bench_' + name}.py ===", flush=True)
-        proc = subprocess.run([sys.executable, "-m", f"bench.bench_{name}",
-                               "--device", args.device], cwd=BENCH_DIR.parent)
+        proc = subprocess.run(
+            [sys.executable, "-m", f"bench.bench_{name}", "--device", args.device], cwd=BENCH_DIR.parent
+        )
         status = status or proc.returncode
     return status
 

@@ -28,6 +28,7 @@ score below --min-score). When every line is malformed the command fails (rc 2, 
 process downstream reads skeletons while the detector still runs. Ctrl-C and SIGTERM keep every
 finished line and print the summary (rc 130 / 143).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -58,49 +59,89 @@ class LineError(ValueError):
 
 
 MAX_STAMP_NS = (1 << 63) - 1
-DEFAULT_MAX_PEOPLE = 50     # per view and line: 75,000 people in one line took 173 s
-MAX_PIXELS = 1e7            # |x| or |y| beyond this is no pixel of any camera
+DEFAULT_MAX_PEOPLE = 50  # per view and line: 75,000 people in one line took 173 s
+MAX_PIXELS = 1e7  # |x| or |y| beyond this is no pixel of any camera
 # kinds of ignored joints, in the order the summary names them
 JOINT_KINDS = ("non-finite", f"beyond {MAX_PIXELS:.0e} px", "score below --min-score")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--cameras", required=True, help="calibration (our YAML, Panoptic or "
-                   "VoxelPose JSON)")
-    p.add_argument("--detections", required=True, help="input JSONL ('-' = stdin; a FIFO "
-                   "or /dev/stdin is read as it is written)")
-    p.add_argument("--output", required=True, help="output JSONL ('-' = stdout; to stdout or "
-                   "a FIFO each line is flushed as it is done, a file is renamed into place "
-                   "when complete)")
-    p.add_argument("--space-center", type=float, nargs=3, metavar=("X", "Y", "Z"), default=None,
-                   help="centre of the voxel grid (default: the calibration's space, else the "
-                   "model's grid centre)")
-    p.add_argument("--space-size", type=float, nargs=3, metavar=("SX", "SY", "SZ"), default=None,
-                   help="size of the space in metres (default: the model's grid); the grid is "
-                   "enlarged to cover it at the model's voxel size")
-    p.add_argument("--config", default=None, help="config YAML (the same as replay's: "
-                   "estimator decode / grid / tracker)")
-    p.add_argument("--no-track", action="store_true",
-                   help="no tracking: every line on its own, id = index in the line")
-    p.add_argument("--model", default=None, help="volumetric checkpoint (default: the "
-                   "config's, else the shipped one)")
+    p.add_argument("--cameras", required=True, help="calibration (our YAML, Panoptic or VoxelPose JSON)")
+    p.add_argument(
+        "--detections",
+        required=True,
+        help="input JSONL ('-' = stdin; a FIFO or /dev/stdin is read as it is written)",
+    )
+    p.add_argument(
+        "--output",
+        required=True,
+        help="output JSONL ('-' = stdout; to stdout or "
+        "a FIFO each line is flushed as it is done, a file is renamed into place "
+        "when complete)",
+    )
+    p.add_argument(
+        "--space-center",
+        type=float,
+        nargs=3,
+        metavar=("X", "Y", "Z"),
+        default=None,
+        help="centre of the voxel grid (default: the calibration's space, else the model's grid centre)",
+    )
+    p.add_argument(
+        "--space-size",
+        type=float,
+        nargs=3,
+        metavar=("SX", "SY", "SZ"),
+        default=None,
+        help="size of the space in metres (default: the model's grid); the grid is "
+        "enlarged to cover it at the model's voxel size",
+    )
+    p.add_argument(
+        "--config", default=None, help="config YAML (the same as replay's: estimator decode / grid / tracker)"
+    )
+    p.add_argument(
+        "--no-track", action="store_true", help="no tracking: every line on its own, id = index in the line"
+    )
+    p.add_argument(
+        "--model", default=None, help="volumetric checkpoint (default: the config's, else the shipped one)"
+    )
     p.add_argument("--device", default=None, help="cpu, cuda (default: the config's)")
     p.add_argument("--precision", default=None, choices=PRECISIONS)
-    p.add_argument("--backend", default=None, choices=BACKENDS,
-                   help="runs the V2V (default: the config's, auto = OpenVINO on CPUs)")
-    p.add_argument("--speed", default=None, choices=SPEEDS,
-                   help="estimator.speed (default: the config's): fast = the V2V in int8 "
-                   "(OpenVINO), about 2x faster, opt-in (docs/performance.md)")
-    p.add_argument("--min-score", type=float, default=0.05,
-                   help="keypoints with a lower score are missing (default 0.05)")
-    p.add_argument("--max-people", type=int, default=DEFAULT_MAX_PEOPLE,
-                   help="a line with more people in one view is skipped as malformed "
-                   f"(default {DEFAULT_MAX_PEOPLE}; the cost grows with the people)")
+    p.add_argument(
+        "--backend",
+        default=None,
+        choices=BACKENDS,
+        help="runs the V2V (default: the config's, auto = OpenVINO on CPUs)",
+    )
+    p.add_argument(
+        "--speed",
+        default=None,
+        choices=SPEEDS,
+        help="estimator.speed (default: the config's): fast = the V2V in int8 "
+        "(OpenVINO), about 2x faster, opt-in (docs/performance.md)",
+    )
+    p.add_argument(
+        "--min-score",
+        type=float,
+        default=0.05,
+        help="keypoints with a lower score are missing (default 0.05)",
+    )
+    p.add_argument(
+        "--max-people",
+        type=int,
+        default=DEFAULT_MAX_PEOPLE,
+        help="a line with more people in one view is skipped as malformed "
+        f"(default {DEFAULT_MAX_PEOPLE}; the cost grows with the people)",
+    )
 
 
-def parse_line(text: str, cameras: dict[str, Any], min_score: float,
-               max_people: int = DEFAULT_MAX_PEOPLE, ignored: dict[str, int] | None = None
-               ) -> tuple[int, dict[str, list[np.ndarray]]]:
+def parse_line(
+    text: str,
+    cameras: dict[str, Any],
+    min_score: float,
+    max_people: int = DEFAULT_MAX_PEOPLE,
+    ignored: dict[str, int] | None = None,
+) -> tuple[int, dict[str, list[np.ndarray]]]:
     """One input line -> (stamp_ns, {camera: [CMU14 (14, 3) x, y, score; NaN = missing]}).
     Joints that are non-finite, absurdly far or below `min_score` count as missing; `ignored`
     (if given) adds up how many of each kind (JOINT_KINDS, and "people with no joint")."""
@@ -108,59 +149,76 @@ def parse_line(text: str, cameras: dict[str, Any], min_score: float,
         obj = load_json_unique(text)
     except json.JSONDecodeError as exc:
         if exc.pos >= len(text.rstrip()):
-            raise LineError(f"not valid JSON: the line ends early (cut short?) at column "
-                            f"{exc.colno}", "json") from exc
+            raise LineError(
+                f"not valid JSON: the line ends early (cut short?) at column {exc.colno}", "json"
+            ) from exc
         raise LineError(f"not valid JSON ({exc.msg} at column {exc.colno})", "json") from exc
-    except (RecursionError, ValueError) as exc:   # nesting too deep; an int of > 4300 digits
-        raise LineError(f"not valid JSON ({type(exc).__name__}: {str(exc)[:80]})",
-                        "json") from exc
+    except (RecursionError, ValueError) as exc:  # nesting too deep; an int of > 4300 digits
+        raise LineError(f"not valid JSON ({type(exc).__name__}: {str(exc)[:80]})", "json") from exc
     if not isinstance(obj, dict):
         raise LineError(f"expected a JSON object, got {type(obj).__name__}", "json")
     stamp = obj.get("stamp_ns")
     if isinstance(stamp, bool) or not isinstance(stamp, int) or not 0 <= stamp <= MAX_STAMP_NS:
-        raise LineError(f"key 'stamp_ns': expected an integer in 0..2^63-1 (nanoseconds), got "
-                        f"{stamp!r}"[:200], "stamp")
+        raise LineError(
+            f"key 'stamp_ns': expected an integer in 0..2^63-1 (nanoseconds), got {stamp!r}"[:200], "stamp"
+        )
     views = obj.get("views")
     if not isinstance(views, dict):
-        raise LineError(f"key 'views': expected an object camera -> list of people, got "
-                        f"{type(views).__name__}", "views")
+        raise LineError(
+            f"key 'views': expected an object camera -> list of people, got {type(views).__name__}", "views"
+        )
     out: dict[str, list[np.ndarray]] = {}
     for name, people in views.items():
         if name not in cameras:
-            raise LineError(f"views: camera {name!r} is not in the calibration (it has "
-                            f"{sorted(cameras)})", "unknown camera", str(name)[:40])
+            raise LineError(
+                f"views: camera {name!r} is not in the calibration (it has {sorted(cameras)})",
+                "unknown camera",
+                str(name)[:40],
+            )
         if not isinstance(people, list):
-            raise LineError(f"views.{name}: expected a list of people, got "
-                            f"{type(people).__name__}", "views", name)
+            raise LineError(
+                f"views.{name}: expected a list of people, got {type(people).__name__}", "views", name
+            )
         if len(people) > max_people:
-            raise LineError(f"views.{name}: {len(people)} people, more than --max-people "
-                            f"{max_people}", "too many people", name)
+            raise LineError(
+                f"views.{name}: {len(people)} people, more than --max-people {max_people}",
+                "too many people",
+                name,
+            )
         out[name] = []
         for i, person in enumerate(people):
             where = f"views.{name}[{i}]"
             if not isinstance(person, dict):
-                raise LineError(f"{where}: expected an object with 'layout' and 'keypoints'",
-                                "person", name)
+                raise LineError(f"{where}: expected an object with 'layout' and 'keypoints'", "person", name)
             layout = person.get("layout")
             if layout not in LIFT_LAYOUTS:
-                raise LineError(f"{where}.layout: expected one of {list(LIFT_LAYOUTS)}, got "
-                                f"{layout!r}"[:200], "layout", name)
+                raise LineError(
+                    f"{where}.layout: expected one of {list(LIFT_LAYOUTS)}, got {layout!r}"[:200],
+                    "layout",
+                    name,
+                )
             kp = person.get("keypoints")
             n = LAYOUT_SIZES[layout]
-            if (not isinstance(kp, list) or len(kp) != n
-                    or not all(isinstance(k, list) and len(k) == 3 for k in kp)
-                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                               for k in kp for v in k)):
-                raise LineError(f"{where}.keypoints: expected {n} [x, y, score] number "
-                                f"triples for layout {layout!r}", "keypoints", name)
+            if (
+                not isinstance(kp, list)
+                or len(kp) != n
+                or not all(isinstance(k, list) and len(k) == 3 for k in kp)
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for k in kp for v in k)
+            ):
+                raise LineError(
+                    f"{where}.keypoints: expected {n} [x, y, score] number triples for layout {layout!r}",
+                    "keypoints",
+                    name,
+                )
             try:
                 arr = np.asarray(kp, dtype=np.float64)
             except OverflowError as exc:
-                raise LineError(f"{where}.keypoints: a number too large for a float64",
-                                "keypoints", name) from exc
+                raise LineError(
+                    f"{where}.keypoints: a number too large for a float64", "keypoints", name
+                ) from exc
             nonfinite = ~np.all(np.isfinite(arr), axis=1)
             far = ~nonfinite & (np.abs(arr[:, :2]) > MAX_PIXELS).any(axis=1)
-            arr[nonfinite | far] = [0.0, 0.0, 0.0]     # non-finite or absurd: a missing joint
+            arr[nonfinite | far] = [0.0, 0.0, 0.0]  # non-finite or absurd: a missing joint
             low = ~(nonfinite | far) & ~(arr[:, 2] >= min_score) & (arr[:, 2] != 0)
             arr[~(arr[:, 2] >= min_score), 2] = 0.0
             if ignored is not None:
@@ -175,23 +233,21 @@ def parse_line(text: str, cameras: dict[str, Any], min_score: float,
     return int(stamp), out
 
 
-def render_detections(camera: Any, people: list[np.ndarray]
-                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def render_detections(camera: Any, people: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """CMU14 keypoints (x, y, score) of one view -> heatmaps, PAFs, map_to_image (the map
     contract), drawn with the real 2D network's typical peak heights and widths."""
-    from ..synth.render import (PAF_MAGNITUDE, PEAK_MEDIAN, image_to_map, letterbox_map_to_image,
-                               render_maps)
+    from ..synth.render import PAF_MAGNITUDE, PEAK_MEDIAN, image_to_map, letterbox_map_to_image, render_maps
+
     A, shape = letterbox_map_to_image(camera.width, camera.height)
     if people:
-        kp = np.stack(people)                                     # (P, 14, 3)
+        kp = np.stack(people)  # (P, 14, 3)
     else:
         kp = np.full((0, 14, 3), np.nan)
     present = np.all(np.isfinite(kp), axis=-1) & (np.nan_to_num(kp[..., 2]) > 0)
     uv = image_to_map(kp[..., :2], A)
     peaks = np.where(present, PEAK_MEDIAN[None, :], 0.0)
     # "weighted": copies of one person (a detector repeating itself) render as one person
-    heat, paf = render_maps(uv, peaks, shape, paf_magnitude=PAF_MAGNITUDE,
-                            paf_overlap="weighted")
+    heat, paf = render_maps(uv, peaks, shape, paf_magnitude=PAF_MAGNITUDE, paf_overlap="weighted")
     return heat, paf, A
 
 
@@ -208,6 +264,7 @@ def build_estimator(args: argparse.Namespace, calib: Any) -> Any:
     cfg.speed = args.speed or cfg.speed
     cfg.tracker.enabled = cfg.tracker.enabled and not args.no_track
     from ..calib.rig import check_space_center, check_space_size
+
     if args.space_center is not None:
         check_space_center(args.space_center, "--space-center")
     if args.space_size is not None:
@@ -215,8 +272,9 @@ def build_estimator(args: argparse.Namespace, calib: Any) -> Any:
     if not 0 <= args.min_score < math.inf:
         raise ValueError(f"--min-score: expected a finite number >= 0, got {args.min_score}")
     try:
-        return Estimator.for_maps(cfg, space=calib.space, space_center=args.space_center,
-                                  space_size=args.space_size)
+        return Estimator.for_maps(
+            cfg, space=calib.space, space_center=args.space_center, space_size=args.space_size
+        )
     except ValueError as exc:
         if args.space_size is None and calib.space is not None:  # the file's space
             raise ValueError(f"{calib.source}: key 'space': {exc}") from exc
@@ -229,8 +287,10 @@ def _summary(rejected: dict[tuple[str, str | None], list[int]]) -> str:
     if not lines:
         return "0 malformed line(s) skipped"
     shown = ", ".join(map(str, lines[:20])) + (" ..." if len(lines) > 20 else "")
-    kinds = ", ".join(f"{len(v)} {kind}" + (f" on camera {camera}" if camera else "")
-                      for (kind, camera), v in sorted(rejected.items(), key=lambda kv: kv[1][0]))
+    kinds = ", ".join(
+        f"{len(v)} {kind}" + (f" on camera {camera}" if camera else "")
+        for (kind, camera), v in sorted(rejected.items(), key=lambda kv: kv[1][0])
+    )
     return f"{len(lines)} malformed line(s) skipped: {shown} ({kinds})"
 
 
@@ -240,7 +300,8 @@ def _ignored_summary(ignored: dict[str, int]) -> str:
     joints = ", ".join(f"{ignored[k]} {k}" for k in JOINT_KINDS if ignored.get(k))
     people = ignored.get("people with no joint", 0)
     return (f"; joints ignored: {joints}" if joints else "") + (
-        f"; {people} people with no usable joint" if people else "")
+        f"; {people} people with no usable joint" if people else ""
+    )
 
 
 def _is_stream(path: str) -> bool:
@@ -258,6 +319,7 @@ def _is_stream(path: str) -> bool:
 def _open_output(path: str) -> Iterator[TextIO]:
     """The output as text: stdout / a FIFO as is; a file through outfiles.atomic_output."""
     from ..outfiles import atomic_output
+
     if path == "-":
         yield sys.stdout
         sys.stdout.flush()
@@ -265,7 +327,7 @@ def _open_output(path: str) -> Iterator[TextIO]:
         with open(path, "w") as f:
             try:
                 yield f
-            except BrokenPipeError:      # closed by its reader: closing would raise again
+            except BrokenPipeError:  # closed by its reader: closing would raise again
                 _silence(f)
                 raise
     else:
@@ -277,6 +339,7 @@ def _silence(stream: TextIO) -> None:
     """Point a stream whose reader went away at /dev/null, so that closing it (and, for
     stdout, the interpreter's exit) does not fail on the lost pipe."""
     import os
+
     devnull = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(devnull, stream.fileno())
@@ -293,10 +356,12 @@ def _open_input(path: str) -> Iterator[BinaryIO]:
             yield f
 
 
-def _lift(est: Any, cams: dict[str, Any], views: dict[str, list[np.ndarray]], stamp: int
-          ) -> list[dict[str, Any]]:
+def _lift(
+    est: Any, cams: dict[str, Any], views: dict[str, list[np.ndarray]], stamp: int
+) -> list[dict[str, Any]]:
     """One line's people: the detections rendered into maps, fused, as output records."""
     from ..types import ViewMaps
+
     maps = {}
     for cam, people in views.items():
         heat, paf, A = render_detections(cams[cam], people)
@@ -314,28 +379,25 @@ class AllMalformed(ValueError):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..config import ConfigError
     from ..calib.load import load_calibration
     from ..calib.rig import CalibrationError
+    from ..config import ConfigError
     from ..interrupts import stop_rc, stop_words
     from ..model.volumetric import CheckpointError
     from ..outfiles import SameFileError, refuse_same
 
     try:
-        refuse_same(args.output, [args.detections, args.cameras, args.config, args.model],
-                    "--output")
+        refuse_same(args.output, [args.detections, args.cameras, args.config, args.model], "--output")
         calib = load_calibration(args.cameras)
     except (CalibrationError, SameFileError) as exc:
         print(f"lift: {exc}", file=sys.stderr)
         return 2
     name = "stdin" if args.detections == "-" else args.detections
-    if args.detections != "-" and (not Path(args.detections).exists()
-                                   or Path(args.detections).is_dir()):
+    if args.detections != "-" and (not Path(args.detections).exists() or Path(args.detections).is_dir()):
         print(f"lift: {name}: detections file not found", file=sys.stderr)
         return 2
     if args.max_people < 1:
-        print(f"lift: --max-people: expected an integer >= 1, got {args.max_people}",
-              file=sys.stderr)
+        print(f"lift: --max-people: expected an integer >= 1, got {args.max_people}", file=sys.stderr)
         return 2
     try:
         est = build_estimator(args, calib)
@@ -356,29 +418,34 @@ def run(args: argparse.Namespace) -> int:
                         if not line.strip():
                             continue
                         total += 1
-                        stamp, views = parse_line(line, cams, args.min_score, args.max_people,
-                                                  ignored)
+                        stamp, views = parse_line(line, cams, args.min_score, args.max_people, ignored)
                     except (LineError, UnicodeDecodeError) as exc:
                         if isinstance(exc, UnicodeDecodeError):
-                            exc = LineError(f"not UTF-8 text (byte {exc.start}: "
-                                            f"{exc.object[exc.start:exc.start + 1]!r})",
-                                            "encoding")
+                            exc = LineError(
+                                f"not UTF-8 text (byte {exc.start}: "
+                                f"{exc.object[exc.start : exc.start + 1]!r})",
+                                "encoding",
+                            )
                         print(f"lift: {name}:{number}: {exc}; line skipped", file=sys.stderr)
                         rejected.setdefault((exc.kind, exc.camera), []).append(number)
                         continue
-                    fout.write(json.dumps({"stamp_ns": stamp, "people": _lift(
-                        est, cams, views, stamp)}) + "\n")
-                    fout.flush()       # a reader downstream gets each line as it is done
+                    fout.write(
+                        json.dumps({"stamp_ns": stamp, "people": _lift(est, cams, views, stamp)}) + "\n"
+                    )
+                    fout.flush()  # a reader downstream gets each line as it is done
                     written += 1
                 if total and not written:
                     raise AllMalformed(f"{name}: all {total} line(s) malformed; nothing written")
             except KeyboardInterrupt as exc:  # Ctrl-C, SIGTERM: keep every finished line
                 stopped = exc
-    except BrokenPipeError:                   # the reader (`| head`) has what it wanted
+    except BrokenPipeError:  # the reader (`| head`) has what it wanted
         if args.output == "-":
             _silence(sys.stdout)
-        print(f"lift: the reader of {'stdout' if args.output == '-' else args.output} closed "
-              f"it after {written} line(s); stopped", file=sys.stderr)
+        print(
+            f"lift: the reader of {'stdout' if args.output == '-' else args.output} closed "
+            f"it after {written} line(s); stopped",
+            file=sys.stderr,
+        )
         return 0
     except AllMalformed as exc:
         print(f"lift: {_summary(rejected)}{_ignored_summary(ignored)}", file=sys.stderr)
@@ -388,9 +455,15 @@ def run(args: argparse.Namespace) -> int:
         stopped = exc
     where = "stdout" if args.output == "-" else args.output
     kept = args.output == "-" or Path(args.output).exists()
-    print(f"lift: wrote {written} line(s) to {where}; {_summary(rejected)}"
-          f"{_ignored_summary(ignored)}"
-          + (f"; {stop_words(stopped)}: " + ("the output holds every line before it" if kept
-                                             else "no output written")
-             if stopped is not None else ""), file=sys.stderr)
+    print(
+        f"lift: wrote {written} line(s) to {where}; {_summary(rejected)}"
+        f"{_ignored_summary(ignored)}"
+        + (
+            f"; {stop_words(stopped)}: "
+            + ("the output holds every line before it" if kept else "no output written")
+            if stopped is not None
+            else ""
+        ),
+        file=sys.stderr,
+    )
     return 0 if stopped is None else stop_rc(stopped)

@@ -4,12 +4,14 @@ The same detections go through the tracker twice, smoothing off ("raw") and on (
 the association is identical and only the filter differs. Goals (docs/tracking.md): 0 id switches
 where people stay > 0.5 m apart, jitter at least halved, <= 1 frame of lag.
 """
+
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -38,34 +40,42 @@ class SequenceReport:
     raw_outputs: list[list[Skeleton3D]]
 
 
-def evaluate(cfg: TrackerConfig, fps: float = 15.0, seed: int = 0,
-             noise: NoiseModel | None = None,
-             select: Callable[[Scenario], bool] | None = None) -> list[SequenceReport]:
+def evaluate(
+    cfg: TrackerConfig,
+    fps: float = 15.0,
+    seed: int = 0,
+    noise: NoiseModel | None = None,
+    select: Callable[[Scenario], bool] | None = None,
+) -> list[SequenceReport]:
     """Run every scenario (seeded) through the tracker with smoothing off and on."""
     noise = noise or NoiseModel()
     rng = np.random.default_rng(seed)
     gap = max(cfg.max_missed_frames, int(math.ceil(cfg.max_missed_seconds * fps)))
     reports = []
     for sc in scenarios():
-        seq = make_sequence(sc, fps, noise, rng)     # drawn even when not selected: stable seeds
+        seq = make_sequence(sc, fps, noise, rng)  # drawn even when not selected: stable seeds
         if select is not None and not select(sc):
             continue
         raw_cfg = TrackerConfig(**{**cfg.__dict__, "smoothing": False})
         raw_out, out = track(seq, raw_cfg), track(seq, cfg)
         mot = clear_mot(seq, out, gap)
         raw_mot = clear_mot(seq, raw_out, gap)
-        reports.append(SequenceReport(seq, mot, smooth_stats(seq, raw_out, raw_mot),
-                                      smooth_stats(seq, out, mot), out, raw_out))
+        reports.append(
+            SequenceReport(
+                seq, mot, smooth_stats(seq, raw_out, raw_mot), smooth_stats(seq, out, mot), out, raw_out
+            )
+        )
     return reports
 
 
-PLOT_JOINTS = ((0, "neck"), (10, "r_ankle"))   # the best-smoothed joint and the worst (a foot)
+PLOT_JOINTS = ((0, "neck"), (10, "r_ankle"))  # the best-smoothed joint and the worst (a foot)
 
 
 def write_plot(reports: list[SequenceReport], path: Path) -> Path:
     """PNG per sequence: top view coloured by track id (GT paths grey), then the error of the
     neck and of the right ankle over time (plots.tracking_figure)."""
     from ..plots import write_tracking_plot
+
     return write_tracking_plot(path, tracking_panels(reports), SPACE_HALF)
 
 
@@ -73,6 +83,7 @@ def tracking_panels(reports: list[SequenceReport], frames_shown: int = 60) -> li
     """What the tracking figure draws, per sequence: GT neck paths, output necks by track id,
     and the error traces of PLOT_JOINTS."""
     from ..plots import TrackingPanel
+
     panels = []
     for rep in reports:
         necks: dict[int, list[np.ndarray]] = {}
@@ -80,11 +91,14 @@ def tracking_panels(reports: list[SequenceReport], frames_shown: int = 60) -> li
             for h in hyps:
                 if np.all(np.isfinite(h.joints[0])):
                     necks.setdefault(h.id, []).append(h.joints[0, :2])
-        panels.append(TrackingPanel(
-            f"{rep.seq.name}: IDSW {rep.mot.idsw}",
-            rep.seq.gt[:, :, 0, :2].transpose(1, 0, 2),
-            {i: np.array(xy) for i, xy in necks.items()},
-            {label: error_trace(rep, joint, frames_shown) for joint, label in PLOT_JOINTS}))
+        panels.append(
+            TrackingPanel(
+                f"{rep.seq.name}: IDSW {rep.mot.idsw}",
+                rep.seq.gt[:, :, 0, :2].transpose(1, 0, 2),
+                {i: np.array(xy) for i, xy in necks.items()},
+                {label: error_trace(rep, joint, frames_shown) for joint, label in PLOT_JOINTS},
+            )
+        )
     return panels
 
 
@@ -93,6 +107,7 @@ def error_trace(rep: SequenceReport, joint: int, frames_shown: int = 60) -> Erro
     over `frames_shown` frames from its first match, for the track matched first (frames where
     another track holds the person are NaN); None when it is matched in fewer than 3 frames."""
     from ..plots import ErrorTrace
+
     matched = [k for k in range(rep.seq.gt.shape[0]) if 0 in rep.mot.matches[k]]
     if len(matched) < 3:
         return None
@@ -106,8 +121,7 @@ def error_trace(rep: SequenceReport, joint: int, frames_shown: int = 60) -> Erro
         for k in frames:
             got = [s for s in outs[k] if s.id == first_id and rep.mot.matches[k].get(0) == s.id]
             err = got[0].joints[joint, :2] - rep.seq.gt[k, 0, joint, :2] if got else None
-            vals.append(float(err @ heading) if err is not None and np.all(np.isfinite(err))
-                        else math.nan)
+            vals.append(float(err @ heading) if err is not None and np.all(np.isfinite(err)) else math.nan)
         return np.array(vals)
 
     return ErrorTrace(first_id, series(rep.raw_outputs), series(rep.outputs))

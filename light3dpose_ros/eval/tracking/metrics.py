@@ -1,4 +1,5 @@
 """Tracking metrics: CLEAR-MOT (MOTA, MOTP, id switches, fragmentations), IDF1, jitter and lag."""
+
 from __future__ import annotations
 
 import math
@@ -10,8 +11,8 @@ from scipy.optimize import linear_sum_assignment
 from ...types import Skeleton3D
 from .scenes import Sequence
 
-MATCH_THRESHOLD = 0.5      # metres: a hypothesis farther than this from a GT person is not it
-LAG_RANGE = np.arange(-2.0, 3.0001, 0.05)   # frames searched for the lag
+MATCH_THRESHOLD = 0.5  # metres: a hypothesis farther than this from a GT person is not it
+LAG_RANGE = np.arange(-2.0, 3.0001, 0.05)  # frames searched for the lag
 
 
 def _dist(hyp: np.ndarray, gt: np.ndarray) -> float:
@@ -28,11 +29,11 @@ class MotResult:
     fn: int = 0
     fp: int = 0
     idsw: int = 0
-    idsw_after_gap: int = 0          # switches after the GT person was unmatched > gap frames
+    idsw_after_gap: int = 0  # switches after the GT person was unmatched > gap frames
     frag: int = 0
     idf1: float = 0.0
     motp: float = 0.0
-    matches: list[dict[int, int]] = field(default_factory=list)   # per frame: gt -> hyp id
+    matches: list[dict[int, int]] = field(default_factory=list)  # per frame: gt -> hyp id
 
     @property
     def mota(self) -> float:
@@ -55,15 +56,16 @@ def clear_mot(seq: Sequence, outputs: list[list[Skeleton3D]], gap_frames: int) -
         by_id = {h.id: h for h in hyps}
         d = {(p, h.id): _dist(h.joints, seq.gt[k, p]) for p in gts for h in hyps}
         match: dict[int, int] = {}
-        for p in gts:                       # keep last frame's correspondence when still valid
+        for p in gts:  # keep last frame's correspondence when still valid
             h = res.matches[-1].get(p) if res.matches else None
             if h is not None and h in by_id and d[(p, h)] < MATCH_THRESHOLD:
                 match[p] = h
         rest_g = [p for p in gts if p not in match]
         rest_h = [h.id for h in hyps if h.id not in match.values()]
         if rest_g and rest_h:
-            cost = np.array([[d[(p, h)] if d[(p, h)] < MATCH_THRESHOLD else 1e6 for h in rest_h]
-                             for p in rest_g])
+            cost = np.array(
+                [[d[(p, h)] if d[(p, h)] < MATCH_THRESHOLD else 1e6 for h in rest_h] for p in rest_g]
+            )
             for r, c in zip(*linear_sum_assignment(cost)):
                 if cost[r, c] < 1e6:
                     match[rest_g[r]] = rest_h[c]
@@ -109,10 +111,10 @@ def _idf1(pair_counts: dict[tuple[int, int], int], gt_total: int, hyp_total: int
 
 @dataclass
 class SmoothStats:
-    jitter: float          # mean |x[t+1] - 2 x[t] + x[t-1]| of the output (metres / frame^2)
-    jitter_err: float      # the same of (output - GT): the noise part of the jitter
-    mpjpe: float           # mean joint error vs GT (metres)
-    lag: float             # frames: shift of GT that best explains the output
+    jitter: float  # mean |x[t+1] - 2 x[t] + x[t-1]| of the output (metres / frame^2)
+    jitter_err: float  # the same of (output - GT): the noise part of the jitter
+    mpjpe: float  # mean joint error vs GT (metres)
+    lag: float  # frames: shift of GT that best explains the output
 
 
 def smooth_stats(seq: Sequence, outputs: list[list[Skeleton3D]], mot: MotResult) -> SmoothStats:
@@ -150,7 +152,7 @@ def _lag(seq: Sequence, pairs: list[tuple[int, int, np.ndarray]]) -> float:
     frames = seq.gt.shape[0]
     person = np.array([p for p, _, _ in pairs])
     k = np.array([k for _, k, _ in pairs], dtype=np.float64)
-    x = np.stack([x for _, _, x in pairs])                      # (N, 14, 3)
+    x = np.stack([x for _, _, x in pairs])  # (N, 14, 3)
     best, best_err = math.nan, math.inf
     for lag in LAG_RANGE:
         t = k - lag
@@ -160,7 +162,7 @@ def _lag(seq: Sequence, pairs: list[tuple[int, int, np.ndarray]]) -> float:
         i = np.minimum(t[ok].astype(np.int64), frames - 2)
         f = (t[ok] - i)[:, None, None]
         g = (1 - f) * seq.gt[i, person[ok]] + f * seq.gt[i + 1, person[ok]]
-        e = np.linalg.norm(x[ok] - g, axis=-1)                   # (n, 14), NaN = missing
+        e = np.linalg.norm(x[ok] - g, axis=-1)  # (n, 14), NaN = missing
         err = float(np.nanmean(e)) if np.isfinite(e).any() else math.inf
         if err < best_err:
             best, best_err = float(lag), err

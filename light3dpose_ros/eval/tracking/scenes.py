@@ -8,6 +8,7 @@ Scenarios: `walk` (3 people, always > 0.5 m apart), `cross` (paths crossing, peo
 apart), `pass_close` (two people passing 0.3 m apart), `leave_reenter` (one person walks out of
 the space and comes back: a new id is expected), `occlusion` (one person undetected for 4 frames).
 """
+
 from __future__ import annotations
 
 import math
@@ -19,19 +20,20 @@ from ...layout import NUM_JOINTS
 from ...synth.walkers import Walker
 from ...types import Skeleton3D
 
-SPACE_HALF = 3.0           # metres: people with |x| or |y| beyond this are outside the space
-EXTREMITIES = (4, 7, 10, 13)   # wrists and ankles: noisier and missed more often
+SPACE_HALF = 3.0  # metres: people with |x| or |y| beyond this are outside the space
+EXTREMITIES = (4, 7, 10, 13)  # wrists and ankles: noisier and missed more often
+
 
 # Detector-like noise (metres, probabilities per joint / per person-frame / per frame).
 @dataclass
 class NoiseModel:
-    sigma: float = 0.02              # per-axis joint noise
-    sigma_extremity: float = 0.03    # wrists and ankles
+    sigma: float = 0.02  # per-axis joint noise
+    sigma_extremity: float = 0.03  # wrists and ankles
     drop_joint: float = 0.02
     drop_extremity: float = 0.08
-    gross_error: float = 0.01        # a joint displaced by 0.15-0.3 m
+    gross_error: float = 0.01  # a joint displaced by 0.15-0.3 m
     miss_person: float = 0.03
-    false_positives: float = 0.05    # expected ghosts per frame
+    false_positives: float = 0.05  # expected ghosts per frame
 
 
 @dataclass
@@ -46,24 +48,54 @@ class Scenario:
 def scenarios() -> list[Scenario]:
     """The fixed benchmark sequences (positions in metres, space |x|, |y| <= 3 m)."""
     return [
-        Scenario("walk", [Walker([(-2.5, -1.5), (2.5, -1.5)], 1.3, 1.80),
-                          Walker([(2.5, 0.2), (-2.5, 0.2)], 1.1, 1.65, phase0=1.0),
-                          Walker([(-2, 1.8), (0, 2.4), (2, 1.8), (0, 1.2), (-2, 1.8)], 1.0, 1.70,
-                                 phase0=2.0)], 9.0, note="3 people, > 0.5 m apart"),
-        Scenario("cross", [Walker([(-2.5, 0.0), (2.5, 0.0)], 1.3, 1.75),
-                           Walker([(0.0, -2.5), (0.0, 2.5)], 1.2, 1.60, start=1.2, phase0=0.5),
-                           Walker([(2.0, 2.0), (-2.0, -2.0)], 1.0, 1.85, start=3.0, phase0=2.5)],
-                 9.0, note="paths cross, people > 0.5 m apart"),
-        Scenario("pass_close", [Walker([(-2.5, 0.15), (2.5, 0.15)], 1.3, 1.75),
-                                Walker([(2.5, -0.15), (-2.5, -0.15)], 1.3, 1.70, phase0=1.5)],
-                 5.0, note="two people pass 0.3 m apart"),
-        Scenario("leave_reenter", [Walker([(0.0, -1.0), (4.2, -1.0), (4.2, 1.0), (0.0, 1.0)],
-                                          1.3, 1.75),
-                                   Walker([(-2.0, -2.0), (-2.0, 2.0)], 0.8, 1.65, phase0=1.0)],
-                 9.0, note="one leaves the space for ~2.5 s (new id expected)"),
-        Scenario("occlusion", [Walker([(-2.5, -0.8), (2.5, -0.8)], 1.2, 1.75),
-                               Walker([(2.5, 0.8), (-2.5, 0.8)], 1.0, 1.65, phase0=1.0)],
-                 6.0, hidden={0: (30, 34)}, note="one undetected for 4 frames"),
+        Scenario(
+            "walk",
+            [
+                Walker([(-2.5, -1.5), (2.5, -1.5)], 1.3, 1.80),
+                Walker([(2.5, 0.2), (-2.5, 0.2)], 1.1, 1.65, phase0=1.0),
+                Walker([(-2, 1.8), (0, 2.4), (2, 1.8), (0, 1.2), (-2, 1.8)], 1.0, 1.70, phase0=2.0),
+            ],
+            9.0,
+            note="3 people, > 0.5 m apart",
+        ),
+        Scenario(
+            "cross",
+            [
+                Walker([(-2.5, 0.0), (2.5, 0.0)], 1.3, 1.75),
+                Walker([(0.0, -2.5), (0.0, 2.5)], 1.2, 1.60, start=1.2, phase0=0.5),
+                Walker([(2.0, 2.0), (-2.0, -2.0)], 1.0, 1.85, start=3.0, phase0=2.5),
+            ],
+            9.0,
+            note="paths cross, people > 0.5 m apart",
+        ),
+        Scenario(
+            "pass_close",
+            [
+                Walker([(-2.5, 0.15), (2.5, 0.15)], 1.3, 1.75),
+                Walker([(2.5, -0.15), (-2.5, -0.15)], 1.3, 1.70, phase0=1.5),
+            ],
+            5.0,
+            note="two people pass 0.3 m apart",
+        ),
+        Scenario(
+            "leave_reenter",
+            [
+                Walker([(0.0, -1.0), (4.2, -1.0), (4.2, 1.0), (0.0, 1.0)], 1.3, 1.75),
+                Walker([(-2.0, -2.0), (-2.0, 2.0)], 0.8, 1.65, phase0=1.0),
+            ],
+            9.0,
+            note="one leaves the space for ~2.5 s (new id expected)",
+        ),
+        Scenario(
+            "occlusion",
+            [
+                Walker([(-2.5, -0.8), (2.5, -0.8)], 1.2, 1.75),
+                Walker([(2.5, 0.8), (-2.5, 0.8)], 1.0, 1.65, phase0=1.0),
+            ],
+            6.0,
+            hidden={0: (30, 34)},
+            note="one undetected for 4 frames",
+        ),
     ]
 
 
@@ -84,8 +116,7 @@ def _inside(joints: np.ndarray) -> bool:
     return bool(np.all(np.abs(joints[0, :2]) <= SPACE_HALF))
 
 
-def make_sequence(sc: Scenario, fps: float, noise: NoiseModel,
-                  rng: np.random.Generator) -> Sequence:
+def make_sequence(sc: Scenario, fps: float, noise: NoiseModel, rng: np.random.Generator) -> Sequence:
     """Ground truth and decoder-like detections of one scenario at `fps`."""
     frames = int(round(sc.seconds * fps))
     stamps = (1_000_000_000 + np.arange(frames) * (1e9 / fps)).astype(np.int64)
@@ -108,18 +139,20 @@ def make_sequence(sc: Scenario, fps: float, noise: NoiseModel,
             scores = rng.uniform(0.4, 0.95, NUM_JOINTS)
             drop = rng.random(NUM_JOINTS) < p_drop
             joints[drop], scores[drop] = np.nan, 0.0
-            frame.append(Skeleton3D(joints=joints, joint_scores=scores,
-                                    score=float(rng.uniform(0.5, 1))))
+            frame.append(Skeleton3D(joints=joints, joint_scores=scores, score=float(rng.uniform(0.5, 1))))
         for _ in range(rng.poisson(noise.false_positives)):
             frame.append(_ghost(rng, gt[k, rng.integers(len(sc.walkers))]))
-        order = rng.permutation(len(frame))           # the decoder's order means nothing
+        order = rng.permutation(len(frame))  # the decoder's order means nothing
         dets.append([frame[i] for i in order])
     necks = gt[:, :, 0, :2]
-    seps = [np.linalg.norm(necks[k, i] - necks[k, j]) for k in range(frames)
-            for i in range(len(sc.walkers)) for j in range(i + 1, len(sc.walkers))
-            if present[k, i] and present[k, j]]
-    return Sequence(sc.name, stamps, gt, present, dets, float(min(seps)) if seps else math.inf,
-                    sc.note)
+    seps = [
+        np.linalg.norm(necks[k, i] - necks[k, j])
+        for k in range(frames)
+        for i in range(len(sc.walkers))
+        for j in range(i + 1, len(sc.walkers))
+        if present[k, i] and present[k, j]
+    ]
+    return Sequence(sc.name, stamps, gt, present, dets, float(min(seps)) if seps else math.inf, sc.note)
 
 
 def _random_offsets(rng: np.random.Generator, n: int, lo: float, hi: float) -> np.ndarray:
@@ -136,5 +169,6 @@ def _ghost(rng: np.random.Generator, near: np.ndarray) -> Skeleton3D:
     mask = np.zeros(NUM_JOINTS, dtype=bool)
     mask[keep] = True
     joints[~mask] = np.nan
-    return Skeleton3D(joints=joints, joint_scores=np.where(mask, 0.35, 0.0),
-                      score=float(rng.uniform(0.2, 0.5)))
+    return Skeleton3D(
+        joints=joints, joint_scores=np.where(mask, 0.35, 0.0), score=float(rng.uniform(0.2, 0.5))
+    )
