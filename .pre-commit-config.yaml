@@ -21,6 +21,12 @@ repos:
         language: system
         types: [python]
         pass_filenames: false
+      - id: mypy-tests
+        name: mypy over the tests and benchmarks (as make lint)
+        entry: .venv/bin/python -m mypy --allow-untyped-defs --allow-incomplete-defs test bench
+        language: system
+        types: [python]
+        pass_filenames: false
       - id: commit-subject
         name: commit subject under 72 characters
         entry: .venv/bin/python .ci/check_commit_msg.py

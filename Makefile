@@ -8,6 +8,9 @@ MSGS   := $(VENV)/.msgs-built
 # torch>=2.3 (CUDA builds included); an importable torch is kept as it is.
 TORCH_SPEC ?= torch==2.13.0
 PIP_QUIET  := -q --disable-pip-version-check
+# Tests and benchmarks: every body is type-checked (pyproject's check_untyped_defs), but pytest's
+# fixtures and parametrized arguments need no annotations.
+MYPY_TESTS := --allow-untyped-defs --allow-incomplete-defs
 
 .PHONY: setup msgs weights lint test demo bench clean
 setup: $(STAMP) $(MSGS)
@@ -38,6 +41,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check
 	$(VENV)/bin/ruff format --check
 	$(PY) -m mypy
+	$(PY) -m mypy $(MYPY_TESTS) test bench
 
 test: weights
 	$(PY) -m pytest -q test
