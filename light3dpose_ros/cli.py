@@ -114,9 +114,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _main(argv: list[str]) -> int:
-    # torch's OpenMP threads spin-wait by default; beside ROS executor threads and other
-    # processes that loses badly (measured: 2-thread 2D stage 3.8x slower than cv2.dnn on a busy
-    # 2-core CPU, 0.6x with PASSIVE). Set before torch is imported; the user's value wins.
+    # torch's OpenMP threads spin-wait by default, which loses badly beside ROS executor threads
+    # and other busy processes (docs/performance.md, "Timing on a loaded CPU"). Set before torch
+    # is imported; the user's value wins.
     os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     if not argv or argv[0] not in COMMANDS:
         parser = build_parser()

@@ -121,9 +121,9 @@ class LatestWorker(Generic[T]):
 
 
 # Thread budget of the pipelined node's two stages (bench/bench_pipeline.py, bench/bench_node.py
-# --pipelined on,off; docs/architecture.md). The 2D stage is ~3/4 of the CPU time of a set (4
-# views: ~290 of ~380 CPU ms), so it may use every core, filling what the volumetric half leaves;
-# the volumetric half gets a quarter of them (1 of 2), so the two never ask for much more than
+# --pipelined on,off; docs/architecture.md, docs/performance.md). The 2D stage is about 3/4 of a
+# set's CPU time, so it may use every core, filling what the volumetric half leaves; the
+# volumetric half gets a quarter of them (at least 1), so the two never ask for much more than
 # the machine has. torch's intra-op count is per calling thread (OpenMP) and the backends follow
 # it, so each stage sets its own in its thread (`torch_threads`).
 def stage_threads(pipelined: bool, cores: int | None = None) -> tuple[int, int]:

@@ -1,10 +1,9 @@
 """Inference backends for the two networks: torch (in views2d.py / estimator.py), OpenVINO and
 ONNX Runtime (here). Unprojection, decoding and refinement always stay in torch.
 
-`resolve_backend("auto", device)` picks the path measured fastest on the machine kind
-(docs/performance.md): torch on CUDA; OpenVINO on a CPU (bf16 where the CPU has AMX: 2D net
-about 1.8-2x, V2V about 1.6x torch bf16; f32 elsewhere: 2D 79 vs 172 ms per view for torch
-fp32); torch when openvino is not installed.
+`resolve_backend("auto", device)` picks the fastest path for the machine kind (the figures:
+docs/performance.md, "Backends"): torch on CUDA; OpenVINO on a CPU (bf16 where the CPU has
+native bf16, else f32; faster than torch in both); torch when openvino is not installed.
 
 A runner is built from the torch module: its ONNX export is cached on disk next to the 2D
 weights (`<cache>/compiled/`, keyed by a hash of the weights, the input shape and the export
@@ -133,7 +132,7 @@ def _damage(path: Path) -> str | None:
         if len(record) != 2:
             return f"its record {_record_path(path).name} is unreadable"
         size, digest = _fingerprint(path).split()
-    except FileNotFoundError:  # no record: an entry from before records
+    except FileNotFoundError:  # no record beside the entry: nothing to check it against
         return None
     except (OSError, UnicodeDecodeError) as exc:
         return f"unreadable ({exc})"
@@ -271,7 +270,7 @@ def openvino_cache(onnx_path: Path) -> Path:
 
 def load_cached(name: str, key: str, build: Callable[[], bytes], make: Callable[[Path], Any]) -> Any:
     """`make(path)` of the cached ONNX; when the runtime cannot read an entry that was there
-    already (one from before records, damaged in a way they miss), it is rebuilt once."""
+    already (one without a record, or damaged in a way the record misses), it is rebuilt once."""
     path = compiled_dir() / f"{name}-{key}.onnx"
     existed = path.is_file()
     path = cached_onnx(name, key, build)
@@ -326,9 +325,8 @@ _OV_CORE_LOCK = threading.Lock()
 
 def openvino_core() -> Any:
     """The process's one ov.Core. Runners on separate Cores that infer at the same time (the
-    pipelined node's 2D and 3D stages) fight over their thread pools: measured here 851 ms
-    for a 2D and a V2V loop side by side on two Cores, against 499 ms on one (654 one after
-    the other)."""
+    pipelined node's 2D and 3D stages) fight over their thread pools; on one Core they share
+    them (docs/performance.md, "One OpenVINO Core per process")."""
     with _OV_CORE_LOCK:
         if not _OV_CORE:
             _OV_CORE.append(import_runtime("openvino").Core())
@@ -339,11 +337,9 @@ class OpenVINORunner(_PerThreadCount):
     """OpenVINO on the CPU: LATENCY hint, one stream, no core pinning (the CPU is shared with
     torch and ROS threads), one reused infer request per compiled model, inputs not copied.
 
-    `per_item`: a batch runs as one inference per item. For the 2D net that is both faster
-    (4 views of 656x368, 2 threads: 90 ms as 4 calls of one view, 107 ms as one call of 4) and
-    steady: every new batch size costs OpenVINO a new plan at its first call (40 ms for 1
-    view, 100-130 ms more for 4-5), which a camera that drops out of the set and comes back
-    would pay each time."""
+    `per_item`: a batch runs as one inference per item. For the 2D net that is both faster and
+    steady: every new batch size costs OpenVINO a new plan at its first call, which a camera
+    that drops out of the set and comes back would pay each time (docs/performance.md)."""
 
     def __init__(self, onnx_path: Path, precision: str, threads: int, per_item: bool = False) -> None:
         ov = import_runtime("openvino")

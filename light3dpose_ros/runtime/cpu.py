@@ -3,11 +3,11 @@ that depends on it (`precision: auto`, `speed: auto`) and for what the benchmark
 
 The ISA tiers, best first: `amx` (AMX bf16 tiles), `avx512`, `avx2` (with FMA), `other`; and
 `bf16`: native bf16 dot products (AMX, or AVX-512 BF16 as on AMD Zen 4 and Intel Cooper Lake),
-where bf16 inference pays off (measured on a Zen 4 without AMX, OpenVINO, 1 thread: the V2V 101
-vs 184 ms in f32, the 2D network at 432x240 29 vs 60 ms, with the AMX path's bf16 rounding). `ONEDNN_MAX_CPU_ISA` caps the tier as it caps oneDNN's kernels in torch and in
-OpenVINO's CPU plugin (both honour it: measured, OpenVINO's convolutions then run its
-`brgconv_avx2` kernels), so `ONEDNN_MAX_CPU_ISA=AVX2` on an AMX machine runs, and reports, the
-AVX2 path. Emulated: real AVX2 hardware stays the reference for speed.
+where bf16 inference pays off (docs/performance.md, "bf16 without AMX"). `ONEDNN_MAX_CPU_ISA`
+caps the tier as it caps oneDNN's kernels in torch and in OpenVINO's CPU plugin (both honour
+it: docs/performance.md, "Measuring the AVX2 path"), so `ONEDNN_MAX_CPU_ISA=AVX2` on an AMX
+machine runs, and reports, the AVX2 path. Emulated: real AVX2 hardware stays the reference for
+speed.
 """
 
 from __future__ import annotations

@@ -3,9 +3,9 @@
 Stages 2-6 of the network start with a depthwise + pointwise pair on
 concat[PAFs (38), heatmaps (19), features (864)]. Both convolutions are linear, so the pair on
 the concat equals the sum of the pair on the 57 small channels and the pair on the 864 feature
-channels. Written that way (here), the runtime never copies the 921-channel concat (OpenVINO's
+channels. Written that way, the runtime never copies the 921-channel concat (OpenVINO's
 reference concat in bf16) and its depthwise kernels run on aligned channel counts (864 = 27 x
-32): measured 15% less CPU time for the 2D network in OpenVINO bf16 (docs/performance.md).
+32), which saves CPU time in OpenVINO bf16 (docs/performance.md, "Backends").
 The result equals the original network's up to float summation order (about 3e-6 in fp32).
 Used for the backends' ONNX; `light3dpose export` writes the network as it is.
 """

@@ -7,9 +7,9 @@ views, the volumes the network sees at run time. The seeds are not the eval's (i
 unseen). NNCF's default preset (per-channel int8 weights, asymmetric u8 activations, bias
 correction) with its overflow fix on every layer: weights in 7 bits, so that AVX2 CPUs without
 VNNI (whose u8 x s8 pair sums saturate at 16 bits) compute what AVX-512 VNNI and AMX CPUs do.
-Measured in docs/performance.md ("Speed profiles"): 1.9x faster than f32 on 1 AVX2 thread,
-about 1 PCP point of `light3dpose eval` lost at 4 views, hence opt-in.
-Quantizing takes about 20 s on 2 cores, once per model and grid: later starts read the IR.
+Faster than f32 but less accurate than the bands of `light3dpose eval` allow, hence opt-in
+(docs/performance.md, "Speed profiles"). Quantizing runs once per model and grid: later starts
+read the IR.
 """
 
 from __future__ import annotations

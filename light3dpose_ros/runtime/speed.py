@@ -8,10 +8,10 @@ CPU can do (runtime/cpu.py) unless the config names one. docs/performance.md has
   cells stay well finer than a voxel at the grid centre) and the maps of the 2D network's 3rd
   stage (OpenPose trains every stage to output the maps; stages 4-6 refine them), V2V as in
   `full`. Within the accuracy bands of `full` (eval unchanged: it runs the volumetric half;
-  demo joints within 3 cm median, same people); what `auto` picks on CPUs without AMX.
+  the demo finds the same people); what `auto` picks on CPUs without AMX.
 - `fast`: a smaller 2D input from the rig (cells up to 0.75 voxel), the 2D network's 2nd stage
-  and the V2V in int8 (OpenVINO, runtime/int8.py). Costs about 1 PCP point at 4 views in
-  `light3dpose eval` and puts demo joints about 3 cm (median) from `full`'s: opt-in only.
+  and the V2V in int8 (OpenVINO, runtime/int8.py). It loses more accuracy in `light3dpose eval`
+  than the bands allow: opt-in only.
 
 Settings in the config always win: an input size (`views2d.input_width/input_height` not 0),
 `views2d.stages` not 0, an explicit `precision`.

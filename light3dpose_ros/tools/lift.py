@@ -59,7 +59,7 @@ class LineError(ValueError):
 
 
 MAX_STAMP_NS = (1 << 63) - 1
-DEFAULT_MAX_PEOPLE = 50  # per view and line: 75,000 people in one line took 173 s
+DEFAULT_MAX_PEOPLE = 50  # per view and line: a line of many thousands of people would take minutes
 MAX_PIXELS = 1e7  # |x| or |y| beyond this is no pixel of any camera
 # kinds of ignored joints, in the order the summary names them
 JOINT_KINDS = ("non-finite", f"beyond {MAX_PIXELS:.0e} px", "score below --min-score")
