@@ -77,7 +77,7 @@ def load_model(spec: str, device: Any) -> tuple[torch.nn.Module, Any, str]:
 
 
 def resolve_precision(precision: str, device: str | torch.device) -> str:
-    """'fp32' or 'bf16' ('auto': bf16 on CUDA with bf16 support or on a CPU with AMX)."""
+    """'fp32' or 'bf16' ('auto': bf16 on CUDA with bf16 support or on a CPU with native bf16)."""
     from .views2d import resolve_precision as resolve
 
     return resolve(precision, device)

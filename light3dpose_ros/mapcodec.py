@@ -39,7 +39,7 @@ BITS = tuple(range(8, 17))  # quantization levels 2**bits; stored in 8 bit (bits
 # 0.0059 (heat) and 0.0098 (PAF).
 DEFAULT_HEAT_RANGE = (-0.25, 1.25)
 DEFAULT_PAF_RANGE = (-1.25, 1.25)
-PNG_LEVEL = 1  # zlib level: 1 is ~3x faster than the default 3 for a few % more bytes here
+PNG_LEVEL = 1  # zlib level: the fastest; higher levels save few bytes for much more time (docs/split.md)
 
 
 def storage_dtype(*bits: int) -> type:

@@ -24,7 +24,7 @@ What differs, on purpose:
   2038) cannot expire everyone else's messages on arrival; one far behind only sees its own
   messages expire. A stream whose stamp jumps back by more than `max_jump`, to the other
   streams' time, drops its own queued later messages (they could never match again). For healthy streams
-  (all within slop + wait of each other) the reference is the plain newest stamp, as before.
+  (all within slop + wait of each other) the reference is the plain newest stamp.
 - Every dropped message is counted by reason (`stats()`), and per stream (`stream_stats()`);
   `clock_offsets()` gives each stream's latest stamp minus the rig's (the lower median).
 """

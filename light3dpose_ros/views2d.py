@@ -114,8 +114,8 @@ class Views2D:
         self.device = torch.device(device)
         self.precision = resolve_precision(precision, self.device)
         self.model, self.pad_value = self._build(cfg)
-        # channels_last: oneDNN's depthwise/pointwise kernels are faster in NHWC on CPU (fp32
-        # too: about 0.6-0.8x the NCHW time here), and bf16 autocast needs it for its full gain.
+        # channels_last: oneDNN's depthwise/pointwise kernels are faster in NHWC on CPU (in fp32
+        # too), and bf16 autocast needs it for its full gain.
         # (torch's stubs for Module.to lack its documented memory_format keyword)
         self.model = self.model.to(memory_format=torch.channels_last)  # type: ignore[call-overload]
         self._heat_idx = torch.tensor(HEATMAP_CHANNELS, device=self.device)

@@ -153,7 +153,7 @@ class Detector:
             if ids is None or len(ids) < MIN_CORNERS:
                 return None
             # detectBoard refines the corners sub-pixel itself (a second cornerSubPix pass
-            # measured twice the error on rendered views)
+            # doubles the error on rendered views)
             return Detection(
                 np.asarray(ids).ravel().astype(int), np.asarray(corners, np.float64).reshape(-1, 2)
             )

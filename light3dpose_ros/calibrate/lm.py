@@ -1,6 +1,6 @@
 """A sparse robust Levenberg-Marquardt for the bundle adjustments of calibrate.
 
-Why not scipy's least_squares: its sparse path (trf + lsmr) stalled on our board problems
+Why not scipy's least_squares: its sparse path (trf + lsmr) stalls on our board problems
 (first-order optimality 1e3 after 200 evaluations: camera poses and intrinsics are strongly
 correlated), and its exact path wants a dense Jacobian. Here the Jacobian is the finite
 difference over column groups that share no residual (one function evaluation per group: ~20

@@ -1,4 +1,4 @@
-"""View-invariant input features from CMU14 2D maps (issue 4, point 3; see docs/features.md).
+"""View-invariant input features from CMU14 2D maps (docs/features.md).
 
 Raw 2D PAF vectors from differently oriented cameras cannot be averaged. Modes:
 - "paf3d" (default, 14 + 39 = 53 channels): the 14 heatmaps, and each 2D PAF (px, py) lifted to
