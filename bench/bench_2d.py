@@ -26,6 +26,7 @@ import cv2
 import numpy as np
 import torch
 
+from bench.images import read_image
 from light3dpose_ros.config import Views2DConfig
 from light3dpose_ros.decode.greedy2d import find_peaks, limb_score
 from light3dpose_ros.layout import CMU14_JOINTS, CMU14_LIMBS
@@ -54,7 +55,7 @@ def timed(
 
 def demo_images(frame: str = "00004500", limit: int = 5) -> tuple[list[str], list[np.ndarray]]:
     names = sorted(p.name for p in DEMO.iterdir() if p.is_dir())[:limit]
-    return names, [cv2.imread(str(DEMO / n / f"{n}_{frame}.jpg")) for n in names]
+    return names, [read_image(DEMO / n / f"{n}_{frame}.jpg") for n in names]
 
 
 def subpixel(h: np.ndarray, u: int, v: int) -> np.ndarray:

@@ -41,8 +41,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import cv2
-
+from bench.images import read_image
 from bench.machine import estimator_info, machine_info, machine_line
 from bench.rosgraph import stop_graph
 
@@ -110,12 +109,7 @@ def in_process(args: argparse.Namespace, views: int, backend: str) -> dict[str, 
     cfg.views2d.input_width, cfg.views2d.input_height = args.input
     cfg.tracker.enabled = False
     est = Estimator(cfg, {n: calib.cameras[n] for n in names})
-    images = {
-        n: cv2.resize(
-            cv2.imread(str(args.images / n / f"{n}_{FRAME}.jpg")), args.size, interpolation=cv2.INTER_AREA
-        )
-        for n in names
-    }
+    images = {n: read_image(args.images / n / f"{n}_{FRAME}.jpg", args.size) for n in names}
     out: dict[str, Any] = {}
 
     def measure() -> None:  # in a worker thread, as the node runs it (see the module doc)
@@ -226,6 +220,7 @@ def through_ros(
     sent: dict[int, int] = {}  # any stamp of a frame -> when its last image went out
 
     def read() -> None:
+        assert cams.stdout is not None  # stdout=PIPE
         for line in cams.stdout:
             if line.startswith("{"):
                 frame = json.loads(line)
@@ -237,12 +232,11 @@ def through_ros(
     rclpy.init(context=ctx, domain_id=domain)
     listener = rclpy.create_node("bench_listener", context=ctx)
     results: list[tuple[int, int]] = []  # (arrival ns, set stamp)
-    listener.create_subscription(
-        PoseArray,
-        "/light3dpose/poses",
-        lambda m: results.append((time.time_ns(), stamp_to_ns(m.header.stamp))),
-        10,
-    )
+
+    def poses(msg: PoseArray) -> None:
+        results.append((time.time_ns(), stamp_to_ns(msg.header.stamp)))
+
+    listener.create_subscription(PoseArray, "/light3dpose/poses", poses, 10)
     stage_ms: dict[str, list[float]] = {"views": [], "fuse": []}  # the node's own, per period
 
     def diagnostics(msg: DiagnosticArray) -> None:

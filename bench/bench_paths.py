@@ -25,9 +25,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
+from bench.images import read_image
 from bench.machine import estimator_info, machine_info, machine_line
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -125,13 +125,7 @@ def main() -> int:
 
     calib = load_calibration(DATA / "camera_parameters.json")
     w, h = map(int, args.size.split("x"))
-    frames = [
-        {
-            c: cv2.resize(cv2.imread(str(DATA / c / f"{c}_{f}.jpg")), (w, h), interpolation=cv2.INTER_AREA)
-            for c in CAMERAS
-        }
-        for f in FRAMES
-    ]
+    frames = [{c: read_image(DATA / c / f"{c}_{f}.jpg", (w, h)) for c in CAMERAS} for f in FRAMES]
     print(machine_line())
     rows = []
     ref_out: dict[str, Any] | None = None

@@ -22,12 +22,18 @@ import threading
 import time
 from pathlib import Path
 
-import cv2
+from bench.images import read_image
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
 CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]
 FRAME = "00004500"
+
+
+def int_pair(text: str, sep: str) -> tuple[int, int]:
+    """'960x540' -> (960, 540), '2:1' -> (2, 1)."""
+    a, b = text.split(sep)
+    return int(a), int(b)
 
 
 class _Log:
@@ -124,11 +130,8 @@ def main() -> int:
 
     calib = load_calibration(DATA / "camera_parameters.json")
     names = CAMERAS[: args.views]
-    size = tuple(int(x) for x in args.size.split("x"))
-    images = {
-        n: cv2.resize(cv2.imread(str(DATA / n / f"{n}_{FRAME}.jpg")), size, interpolation=cv2.INTER_AREA)
-        for n in names
-    }
+    size = int_pair(args.size, "x")
+    images = {n: read_image(DATA / n / f"{n}_{FRAME}.jpg", size) for n in names}
 
     def estimator(threads: int) -> Estimator:
         """estimator.threads = the backend's threads per network (0: torch's count)."""
@@ -140,9 +143,8 @@ def main() -> int:
         est.estimate(images, 0)  # compile / load caches before timing
         return est
 
-    rows = [("serial", None)] + [
-        (b, tuple(int(x) for x in b.split(":"))) for b in args.budgets.split(",") if b
-    ]
+    rows: list[tuple[str, tuple[int, int] | None]] = [("serial", None)]
+    rows += [(b, int_pair(b, ":")) for b in args.budgets.split(",") if b]
     print(
         f"{args.views} views {args.size}, {len(os.sched_getaffinity(0))} cores, "
         f"OMP_WAIT_POLICY={os.environ.get('OMP_WAIT_POLICY', '(unset)')}; "

@@ -24,6 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from bench.images import read_image
 from light3dpose_ros.calib.load import load_calibration
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.mapcodec import MapCodec, decode, max_abs_error
@@ -48,7 +49,7 @@ ACCURACY_CODECS = ((8, 8), (10, 10), (8, 12), (12, 8), (12, 12), (16, 16))
 
 
 def demo_images() -> dict[str, np.ndarray]:
-    return {c: cv2.imread(str(DEMO / c / f"{c}_{FRAME}.jpg")) for c in CAMERAS}
+    return {c: read_image(DEMO / c / f"{c}_{FRAME}.jpg") for c in CAMERAS}
 
 
 def default_model() -> str:
@@ -88,13 +89,13 @@ def bytes_per_frame(device: str, model: str) -> None:
 
     print("\n## bytes per view per frame (mean over the 5 demo views, 1920x1080)")
     print(f"{'what':38s} {'payload B':>10s} {'messages B':>11s} {'vs raw':>7s}  encode ms  decode ms")
-    raw = np.mean([im.nbytes for im in images.values()])
+    raw = float(np.mean([im.nbytes for im in images.values()]))
     rows: list[tuple[str, float, float, float, float]] = []
     rows.append(
         (
             "raw image bgr8",
             raw,
-            np.mean([msg_bytes(bgr_to_image(make, im, 1, "c")) for im in images.values()]),
+            float(np.mean([msg_bytes(bgr_to_image(make, im, 1, "c")) for im in images.values()])),
             0.0,
             0.0,
         )
@@ -110,8 +111,8 @@ def bytes_per_frame(device: str, model: str) -> None:
         rows.append(
             (
                 f"JPEG q{q} image",
-                np.mean([len(m.data) for m in jpgs]),
-                np.mean([msg_bytes(m) for m in jpgs]),
+                float(np.mean([len(m.data) for m in jpgs])),
+                float(np.mean([msg_bytes(m) for m in jpgs])),
                 enc,
                 dec,
             )
@@ -119,7 +120,7 @@ def bytes_per_frame(device: str, model: str) -> None:
     rows.append(
         (
             "maps float32 (40 x h x w)",
-            np.mean([m.heatmaps.nbytes + m.pafs.nbytes for m in maps.values()]),
+            float(np.mean([m.heatmaps.nbytes + m.pafs.nbytes for m in maps.values()])),
             float("nan"),
             0,
             0,
@@ -129,32 +130,34 @@ def bytes_per_frame(device: str, model: str) -> None:
     for hb, pb, comp in SETTINGS:
         codec = MapCodec(heat_bits=hb, paf_bits=pb, compression=comp)
         t0 = time.perf_counter()
-        enc = [codec.encode(m) for m in maps.values()]
-        t_enc = 1e3 * (time.perf_counter() - t0) / len(enc)
+        encoded = [codec.encode(m) for m in maps.values()]
+        t_enc = 1e3 * (time.perf_counter() - t0) / len(encoded)
         t0 = time.perf_counter()
-        dec = {n: decode(d, comp, meta, maps[n].camera, 1) for n, (d, meta, _) in zip(maps, enc)}
-        t_dec = 1e3 * (time.perf_counter() - t0) / len(enc)
-        wire = np.mean(
-            [sum(msg_bytes(x) for x in view_maps_to_msgs(m, codec, 1, "c")[:2]) for m in maps.values()]
+        decoded = {n: decode(d, comp, meta, maps[n].camera, 1) for n, (d, meta, _) in zip(maps, encoded)}
+        t_dec = 1e3 * (time.perf_counter() - t0) / len(encoded)
+        wire = float(
+            np.mean(
+                [sum(msg_bytes(x) for x in view_maps_to_msgs(m, codec, 1, "c")[:2]) for m in maps.values()]
+            )
         )
         rows.append(
             (
                 f"maps heat {hb} PAF {pb} bit {comp} (+ info)",
-                np.mean([len(d) for d, _, _ in enc]),
+                float(np.mean([len(d) for d, _, _ in encoded])),
                 wire,
                 t_enc,
                 t_dec,
             )
         )
-        errors[(hb, pb, comp)] = (dec, sum(c for _, _, c in enc))
+        errors[(hb, pb, comp)] = (decoded, sum(c for _, _, c in encoded))
     for name, payload, wire, t_enc, t_dec in rows:
         print(f"{name:38s} {payload:10.0f} {wire:11.0f} {raw / payload:6.0f}x  {t_enc:9.2f}  {t_dec:9.2f}")
 
     print("\n## map error vs the float maps (5 views, frame 00004500)")
     print(f"{'heat/PAF bits':18s} {'clipped':>8s} {'heat max err':>13s} {'paf max err':>12s}")
-    for (hb, pb, comp), (dec, clipped) in errors.items():
-        e_heat = max(max_abs_error(maps[n], dec[n])[0] for n in maps)
-        e_paf = max(max_abs_error(maps[n], dec[n])[1] for n in maps)
+    for (hb, pb, comp), (decoded, clipped) in errors.items():
+        e_heat = max(max_abs_error(maps[n], decoded[n])[0] for n in maps)
+        e_paf = max(max_abs_error(maps[n], decoded[n])[1] for n in maps)
         print(f"{hb:2d}/{pb:2d} bit {comp:9s} {clipped:8d} {e_heat:13.5f} {e_paf:12.5f}")
 
 
@@ -197,12 +200,7 @@ def joint_accuracy(device: str, model: str) -> None:
             cfg.decode.peak_threshold, cfg.decode.min_joints = 0.2, 6
         est = Estimator(cfg, calib.subset(order[:views]).cameras)
         for frame in FRAMES[:nframes]:
-            images = {
-                c: cv2.resize(
-                    cv2.imread(str(DEMO / c / f"{c}_{frame}.jpg")), size, interpolation=cv2.INTER_AREA
-                )
-                for c in order[:views]
-            }
+            images = {c: read_image(DEMO / c / f"{c}_{frame}.jpg", size) for c in order[:views]}
             maps = est.views(images, 1)
             ref = est.fuse(maps, 1)
             cells = []
@@ -289,11 +287,15 @@ class Rig:
                     self.node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data),
                 )
             )
-        self.received: dict[int, float] = {}
+        self.received: dict[int, float] = {}  # set stamp -> when its first result arrived
+
+        def poses(msg: PoseArray) -> None:
+            self.received.setdefault(stamp_to_ns(msg.header.stamp), time.monotonic())
+
         self.node.create_subscription(
             PoseArray,
             "/light3dpose/poses",
-            lambda m: self.received.setdefault(stamp_to_ns(m.header.stamp), time.monotonic()),
+            poses,
             QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE),
         )
         self.executor = SingleThreadedExecutor(context=self.ctx)
