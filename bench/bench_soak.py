@@ -102,6 +102,14 @@ def soak(args: argparse.Namespace) -> dict:
         stderr=subprocess.DEVNULL,
         text=True,
     )
+    control = cams.stdin
+    assert control is not None  # stdin=PIPE
+
+    def tell(command: str) -> None:
+        """One line to the fake cameras' control input."""
+        control.write(command + "\n")
+        control.flush()
+
     ctx = rclpy.Context()
     rclpy.init(context=ctx, domain_id=args.domain)
     listener = rclpy.create_node("soak_listener", context=ctx)
@@ -144,19 +152,15 @@ def soak(args: argparse.Namespace) -> dict:
         while time.time() < t0 + 60 * args.minutes and node.poll() is None:
             ex.spin_once(timeout_sec=0.1)
             if bad_at is not None and time.time() >= bad_at:
-                cams.stdin.write(f"clock {names[-1]} {10 * 365 * 86400}\n")
-                cams.stdin.flush()
+                tell(f"clock {names[-1]} {10 * 365 * 86400}")
                 t_clock = time.time() + 10.0
                 while time.time() < t_clock:
                     ex.spin_once(timeout_sec=0.1)
-                cams.stdin.write(f"clock {names[-1]} 0\n")
-                cams.stdin.flush()
+                tell(f"clock {names[-1]} 0")
                 time.sleep(3.0)
-                cams.stdin.write(f"bad {names[-1]} 5\n")
-                cams.stdin.flush()
+                tell(f"bad {names[-1]} 5")
                 time.sleep(2.0)
-                cams.stdin.write(f"stop {names[-1]}\n")
-                cams.stdin.flush()
+                tell(f"stop {names[-1]}")
                 bad_at = None
     finally:
         stop.set()

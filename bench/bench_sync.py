@@ -18,6 +18,7 @@ import random
 import statistics
 import sys
 import time
+from typing import TypedDict
 
 from light3dpose_ros.sync import ApproximateTimeSynchronizer
 
@@ -85,7 +86,17 @@ def run(sync_add, messages: list[tuple[str, int]]) -> list[float]:
     return times
 
 
-SCENARIOS = {
+class Scenario(TypedDict):
+    """The streams of one scenario: bench()'s arguments after the rig's."""
+
+    rate: float  # Hz
+    jitter: float  # s, uniform +-
+    loss: float  # fraction of messages dropped
+    skew: float  # s, the last camera's clock offset
+    messages: int  # in all cameras together
+
+
+SCENARIOS: dict[str, Scenario] = {
     # a healthy rig: 30 Hz, 12 ms jitter, 10% loss
     "healthy": dict(rate=30.0, jitter=0.012, loss=0.1, skew=0.0, messages=3000),
     # many stamps within slop (100 Hz) and one camera's clock 45 ms off: few valid sets, and a

@@ -35,7 +35,7 @@ W, H = FULL_INPUT
 
 
 def scene_people(n: int, rng: np.random.Generator) -> np.ndarray:
-    out = []
+    out: list[np.ndarray] = []
     while len(out) < n:
         c = rng.uniform(-1.6, 1.6, 2)
         if any(np.linalg.norm(c - p[0, :2]) < 1.0 for p in out):
