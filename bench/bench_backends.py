@@ -16,6 +16,7 @@ Runs in a worker thread, as the node's inference does (see bench_node.py).
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import resource
 import statistics
@@ -44,15 +45,16 @@ VARIANTS = (
 def count_macs(model: nn.Module, x: torch.Tensor) -> int:
     """Multiply-accumulates of every Conv / ConvTranspose in one forward pass on `x`."""
     total = [0]
+    kinds = (nn.Conv2d, nn.Conv3d, nn.ConvTranspose2d, nn.ConvTranspose3d)
 
     def hook(m: nn.Module, inputs: tuple[torch.Tensor, ...], out: torch.Tensor) -> None:
-        w = m.weight  # type: ignore[union-attr]
+        assert isinstance(m, kinds)  # registered on these only
+        w = m.weight
         if isinstance(m, (nn.ConvTranspose2d, nn.ConvTranspose3d)):
             total[0] += inputs[0].numel() * w.shape[1] * w[0, 0].numel()  # per input element
         else:
             total[0] += out.numel() * w[0].numel()  # per output: cin/groups * k
 
-    kinds = (nn.Conv2d, nn.Conv3d, nn.ConvTranspose2d, nn.ConvTranspose3d)
     handles = [m.register_forward_hook(hook) for m in model.modules() if isinstance(m, kinds)]
     with torch.inference_mode():
         model(x)
@@ -76,8 +78,8 @@ def build(args: argparse.Namespace) -> dict[str, tuple[Callable[[], Any], Callab
         views = est.views2d
         volume = torch.rand(1, est.net_cfg.in_channels, *est.grid.shape)
         out[f"{backend} {precision}"] = (
-            lambda v=views: v.forward_raw(batch),
-            lambda e=est, x=volume: e._run_net(x),
+            functools.partial(views.forward_raw, batch),
+            functools.partial(est._run_net, volume),
         )
         args.models = (views.model, est.net, batch, volume)
     return out

@@ -15,13 +15,16 @@ steadier number).
 from __future__ import annotations
 
 import argparse
+import functools
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from pathlib import Path
+from typing import TypeVar
 
 import numpy as np
 import torch
+from numpy.typing import ArrayLike
 
 from light3dpose_ros.config import DecodeConfig
 from light3dpose_ros.decode.peaks import find_peaks
@@ -33,12 +36,14 @@ from light3dpose_ros.model.unproject import unproject
 from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet
 from light3dpose_ros.model.voxels import CPU_GRID, PAPER_GRID
 
+Key = TypeVar("Key", bound=Hashable)
+
 
 def timed(
-    fns: dict[str, Callable[[], object]], reps: int, sync: Callable[[], None]
-) -> dict[str, tuple[float, float]]:
+    fns: dict[Key, Callable[[], object]], reps: int, sync: Callable[[], None]
+) -> dict[Key, tuple[float, float]]:
     """(best, median) ms per fn over reps after one warm-up; fns take turns in every rep."""
-    times: dict[str, list[float]] = {k: [] for k in fns}
+    times: dict[Key, list[float]] = {k: [] for k in fns}
     for rep in range(reps + 1):
         for k, fn in fns.items():
             sync()
@@ -72,7 +77,7 @@ def cameras(n: int, device: torch.device, h: int = 46, w: int = 82) -> dict[str,
     )
     K = np.array([[450.0, 0, 328], [0, 450.0, 184], [0, 0, 1]])
 
-    def t(x: np.ndarray) -> torch.Tensor:
+    def t(x: ArrayLike) -> torch.Tensor:
         return torch.tensor(np.asarray(x), dtype=torch.float32, device=device)[None]
 
     return {
@@ -129,13 +134,14 @@ def main() -> None:
     cam4 = cameras(4, dev)
     for name, grid in (("CPU grid", CPU_GRID), ("paper grid", PAPER_GRID)):
         pts = grid.centers(device=dev)[None]
-        ms = timed({"x": lambda p=pts: run_unproject(cam4, p)}, args.reps, sync)["x"]
+        ms = timed({"x": functools.partial(run_unproject, cam4, pts)}, args.reps, sync)["x"]
         rows.append(("unproject 4 views x 53 ch", name, ms))
 
     for width in (32, 64):
         net = VolumetricNet(VolumetricConfig(v2v_width=width)).to(dev).eval()
         net_cl = VolumetricNet(VolumetricConfig(v2v_width=width)).to(dev).eval()
-        net_cl = net_cl.to(memory_format=torch.channels_last_3d)
+        # (torch's stubs for Module.to lack its documented memory_format keyword)
+        net_cl = net_cl.to(memory_format=torch.channels_last_3d)  # type: ignore[call-overload]
         for gname, grid in (("CPU grid", CPU_GRID), ("paper grid", PAPER_GRID)):
             x = torch.rand(1, 53, *grid.shape, device=dev)
             x_cl = x.contiguous(memory_format=torch.channels_last_3d)
@@ -165,9 +171,9 @@ def main() -> None:
         heat, paf = make_targets(torch.tensor(gt[None], dtype=torch.float32), CPU_GRID, 0.15, 0.15)
         vols[n] = torch.cat([heat, paf], 1)[0].to(dev)
     peak = timed(
-        {n: (lambda v=v: find_peaks(v[:14], CPU_GRID, cfg)) for n, v in vols.items()}, args.reps, sync
+        {n: functools.partial(find_peaks, v[:14], CPU_GRID, cfg) for n, v in vols.items()}, args.reps, sync
     )
-    dec = timed({n: (lambda v=v: decode(v, CPU_GRID, cfg)) for n, v in vols.items()}, args.reps, sync)
+    dec = timed({n: functools.partial(decode, v, CPU_GRID, cfg) for n, v in vols.items()}, args.reps, sync)
     found = {n: len(decode(v, CPU_GRID, cfg)) for n, v in vols.items()}
     for n in vols:
         rows.append((f"peaks, {n} people", "CPU grid", peak[n]))
@@ -176,7 +182,7 @@ def main() -> None:
 
     pts = CPU_GRID.centers(device=dev)[None]
     cams = {v: cameras(v, dev) for v in range(1, 11)}
-    uv = timed({v: (lambda c=c: run_unproject(c, pts)) for v, c in cams.items()}, args.reps, sync)
+    uv = timed({v: functools.partial(run_unproject, c, pts) for v, c in cams.items()}, args.reps, sync)
     for v in cams:
         rows.append((f"unproject {v} views x 53 ch", "CPU grid", uv[v]))
 
