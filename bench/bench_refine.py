@@ -18,6 +18,7 @@ ms of each, the ratio of the medians and the largest joint difference between th
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import importlib.util
 import statistics
@@ -25,9 +26,9 @@ import subprocess
 import sys
 import time
 import types
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, ParamSpec, TypeVar
 
 import numpy as np
 import torch
@@ -41,6 +42,8 @@ from light3dpose_ros.synth.rigs import random_rig
 from light3dpose_ros.synth.scenes import render_sample
 
 ROOT = Path(__file__).resolve().parents[1]
+P = ParamSpec("P")
+R = TypeVar("R")
 
 
 _MOVED = {"skeleton": "types"}
@@ -105,57 +108,69 @@ def for_any_revision(args: tuple) -> tuple:
     return (*args[:2], cams, *args[3:])
 
 
+def spy(fn: Callable[P, R], keep: Callable[[tuple[Any, ...]], None]) -> Callable[P, R]:
+    """fn, handing its positional arguments to keep first. The estimator calls the decoder and
+    the refinement with positional arguments only; a keyword would be lost, so it fails."""
+
+    def call(*a: P.args, **kw: P.kwargs) -> R:
+        assert not kw, f"{fn.__name__} called with keywords {sorted(kw)}: recorded are positionals"
+        keep(a)
+        return fn(*a, **kw)
+
+    return call
+
+
+@contextlib.contextmanager
+def recording(
+    on_decode: Callable[[tuple[Any, ...]], None], on_refine: Callable[[tuple[Any, ...]], None]
+) -> Iterator[None]:
+    """While inside, skeletons.decode and refine.refine_joints hand their arguments to
+    on_decode and on_refine before they run."""
+    real_decode, real_refine = skeletons_mod.decode, refine_mod.refine_joints
+    skeletons_mod.decode, refine_mod.refine_joints = spy(real_decode, on_decode), spy(real_refine, on_refine)
+    try:
+        yield
+    finally:
+        skeletons_mod.decode, refine_mod.refine_joints = real_decode, real_refine
+
+
 def record(est: Any, sample: Any, views: int) -> tuple[tuple, tuple]:
     """The (args of decode, args of refine_joints) of one fuse of `sample`."""
     seen: dict[str, tuple] = {}
-    real_decode, real_refine = skeletons_mod.decode, refine_mod.refine_joints
 
-    def decode(*a: Any) -> Any:
+    def on_decode(a: tuple[Any, ...]) -> None:
         seen["decode"] = a
-        return real_decode(*a)
 
-    def refine(*a: Any) -> Any:
+    def on_refine(a: tuple[Any, ...]) -> None:
         seen["refine"] = a
-        return real_refine(*a)
 
-    skeletons_mod.decode, refine_mod.refine_joints = decode, refine
-    try:
+    with recording(on_decode, on_refine):
         fuse_sample(est, sample, range(views))
-    finally:
-        skeletons_mod.decode, refine_mod.refine_joints = real_decode, real_refine
     return seen["decode"], seen["refine"]
 
 
 def record_bag(bag: str, sets: int) -> list[tuple[str, tuple, tuple]]:
     """(label, args of decode, args of refine_joints) of the first `sets` sets of a recorded
     bag, through `light3dpose replay` (the real 2D network on its images)."""
-    import contextlib
     import io
     import tempfile
 
     from light3dpose_ros.bags import replay
 
     seen: list[dict[str, tuple]] = []
-    real_decode, real_refine = skeletons_mod.decode, refine_mod.refine_joints
 
-    def decode(*a: Any) -> Any:
+    def on_decode(a: tuple[Any, ...]) -> None:
         seen.append({"decode": a})
-        return real_decode(*a)
 
-    def refine(*a: Any) -> Any:
+    def on_refine(a: tuple[Any, ...]) -> None:
         seen[-1]["refine"] = a
-        return real_refine(*a)
 
     parser = argparse.ArgumentParser()
     replay.add_arguments(parser)
     with tempfile.TemporaryDirectory() as tmp:
         args = parser.parse_args([bag, "-o", f"{tmp}/out.mcap", "--no-track", "--no-progress"])
-        skeletons_mod.decode, refine_mod.refine_joints = decode, refine
-        try:
-            with contextlib.redirect_stdout(io.StringIO()):
-                replay.run(args)
-        finally:
-            skeletons_mod.decode, refine_mod.refine_joints = real_decode, real_refine
+        with recording(on_decode, on_refine), contextlib.redirect_stdout(io.StringIO()):
+            replay.run(args)
     return [
         (f"{Path(bag).name} set {i}", d["decode"], d["refine"])
         for i, d in enumerate(seen[:sets])
