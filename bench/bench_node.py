@@ -43,7 +43,7 @@ from typing import Any
 
 from bench.images import read_image
 from bench.machine import estimator_info, machine_info, machine_line
-from bench.rosgraph import stop_graph
+from bench.rosgraph import cameras_command, node_command, ros_env, stop_graph
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
@@ -53,7 +53,6 @@ CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]  # 1 view = 00_12 (sees 
 # images of 5 cameras only): the work per set is that of 10 views, the people found are not.
 EXTRA_CAMERAS = ["00_01", "00_09", "00_16", "00_20", "00_27"]
 FRAME = "00004500"
-PROFILE = ROOT / "config" / "fastdds_large_images.xml"
 NO_ROS = {
     "fps": float("nan"),
     "lat_ms": float("nan"),
@@ -150,66 +149,29 @@ def through_ros(
     from light3dpose_ros.msgs.stamps import stamp_to_ns
 
     names = camera_names(views)
-    env = dict(
-        os.environ,
-        ROS_DOMAIN_ID=str(domain),
-        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-        FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE),
-        PYTHONUNBUFFERED="1",
-    )
+    env = dict(os.environ, **ros_env(domain))
     node = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "light3dpose_ros.cli",
-            "node",
-            "--calibration",
-            str(CALIB),
-            "--cameras",
-            ",".join(names),
-            "--model",
-            args.model,
-            "--device",
-            args.device,
-            "--ros-args",
-            "-p",
-            f"precision:={args.precision}",
-            "-p",
-            f"backend:={backend}",
-            "-p",
-            "tracking:=false",
-            "-p",
-            f"input_width:={args.input[0]}",
-            "-p",
-            f"input_height:={args.input[1]}",
-            "-p",
-            f"speed:={args.speed}",
-            "-p",
-            f"pipelined:={str(pipelined).lower()}",
-        ],
+        node_command(
+            CALIB,
+            names,
+            ["--model", args.model, "--device", args.device],
+            {
+                "precision": args.precision,
+                "backend": backend,
+                "tracking": "false",
+                "input_width": str(args.input[0]),
+                "input_height": str(args.input[1]),
+                "speed": args.speed,
+                "pipelined": str(pipelined).lower(),
+            },
+        ),
         cwd=ROOT,
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=open(args.node_log, "a") if args.node_log else subprocess.DEVNULL,  # noqa: SIM115
     )
     cams = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "light3dpose_ros.ros.fake_cameras",
-            "--calibration",
-            str(CALIB),
-            "--images",
-            str(args.images),
-            "--cameras",
-            ",".join(names),
-            "--frame",
-            FRAME,
-            "--size",
-            f"{args.size[0]}x{args.size[1]}",
-            "--rate",
-            str(args.rate),
-        ],
+        cameras_command(CALIB, args.images, names, FRAME, f"{args.size[0]}x{args.size[1]}", args.rate),
         cwd=ROOT,
         env=env,
         stdin=subprocess.PIPE,

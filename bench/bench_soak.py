@@ -26,14 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.rosgraph import stop_graph
+from bench.rosgraph import cameras_command, node_command, ros_env, stop_graph
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
 CALIB = DATA / "camera_parameters.json"
 CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]
 FRAME = "00004500"
-PROFILE = ROOT / "config" / "fastdds_large_images.xml"
 
 
 def rss_mb(pid: int) -> float:
@@ -51,50 +50,16 @@ def soak(args: argparse.Namespace) -> dict:
     from rclpy.executors import SingleThreadedExecutor
 
     names = CAMERAS[: args.cameras]
-    env = dict(
-        os.environ,
-        ROS_DOMAIN_ID=str(args.domain),
-        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-        FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE),
-        PYTHONUNBUFFERED="1",
-    )
+    env = dict(os.environ, **ros_env(args.domain))
     node = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "light3dpose_ros.cli",
-            "node",
-            "--calibration",
-            str(CALIB),
-            "--cameras",
-            ",".join(names),
-            "--ros-args",
-            "-p",
-            f"min_cameras:={len(names) - 1}",
-        ],
+        node_command(CALIB, names, [], {"min_cameras": str(len(names) - 1)}),
         cwd=ROOT,
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
     cams = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "light3dpose_ros.ros.fake_cameras",
-            "--calibration",
-            str(CALIB),
-            "--images",
-            str(DATA),
-            "--cameras",
-            ",".join(names),
-            "--frame",
-            FRAME,
-            "--size",
-            args.size,
-            "--rate",
-            str(args.rate),
-        ],
+        cameras_command(CALIB, DATA, names, FRAME, args.size, args.rate),
         cwd=ROOT,
         env=env,
         stdin=subprocess.PIPE,

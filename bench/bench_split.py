@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from bench.images import read_image
+from bench.rosgraph import ros_env
 from light3dpose_ros.calib.load import load_calibration
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.mapcodec import MapCodec, decode, max_abs_error
@@ -382,13 +383,7 @@ def latency(
 ) -> None:
     import tempfile
 
-    os.environ.update(
-        ROS_DOMAIN_ID=str(150 + os.getpid() % 50),
-        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-        PYTHONUNBUFFERED="1",
-        PYTHONPATH=str(REPO),
-        FASTRTPS_DEFAULT_PROFILES_FILE=str(REPO / "config" / "fastdds_large_images.xml"),
-    )
+    os.environ.update(ros_env(150 + os.getpid() % 50), PYTHONPATH=str(REPO))
     logdir = Path(tempfile.mkdtemp(prefix="bench_split_"))
     params = logdir / "params.yaml"
     params.write_text(
