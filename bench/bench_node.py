@@ -41,10 +41,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-import cv2
-
+from bench.images import read_image
 from bench.machine import estimator_info, machine_info, machine_line
-from bench.rosgraph import stop_graph
+from bench.rosgraph import cameras_command, node_command, ros_env, stop_graph
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT.parent / "shared" / "data" / "panoptic_demo"
@@ -54,7 +53,6 @@ CAMERAS = ["00_12", "00_13", "00_03", "00_06", "00_23"]  # 1 view = 00_12 (sees 
 # images of 5 cameras only): the work per set is that of 10 views, the people found are not.
 EXTRA_CAMERAS = ["00_01", "00_09", "00_16", "00_20", "00_27"]
 FRAME = "00004500"
-PROFILE = ROOT / "config" / "fastdds_large_images.xml"
 NO_ROS = {
     "fps": float("nan"),
     "lat_ms": float("nan"),
@@ -110,12 +108,7 @@ def in_process(args: argparse.Namespace, views: int, backend: str) -> dict[str, 
     cfg.views2d.input_width, cfg.views2d.input_height = args.input
     cfg.tracker.enabled = False
     est = Estimator(cfg, {n: calib.cameras[n] for n in names})
-    images = {
-        n: cv2.resize(
-            cv2.imread(str(args.images / n / f"{n}_{FRAME}.jpg")), args.size, interpolation=cv2.INTER_AREA
-        )
-        for n in names
-    }
+    images = {n: read_image(args.images / n / f"{n}_{FRAME}.jpg", args.size) for n in names}
     out: dict[str, Any] = {}
 
     def measure() -> None:  # in a worker thread, as the node runs it (see the module doc)
@@ -156,66 +149,29 @@ def through_ros(
     from light3dpose_ros.msgs.stamps import stamp_to_ns
 
     names = camera_names(views)
-    env = dict(
-        os.environ,
-        ROS_DOMAIN_ID=str(domain),
-        ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-        FASTRTPS_DEFAULT_PROFILES_FILE=str(PROFILE),
-        PYTHONUNBUFFERED="1",
-    )
+    env = dict(os.environ, **ros_env(domain))
     node = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "light3dpose_ros.cli",
-            "node",
-            "--calibration",
-            str(CALIB),
-            "--cameras",
-            ",".join(names),
-            "--model",
-            args.model,
-            "--device",
-            args.device,
-            "--ros-args",
-            "-p",
-            f"precision:={args.precision}",
-            "-p",
-            f"backend:={backend}",
-            "-p",
-            "tracking:=false",
-            "-p",
-            f"input_width:={args.input[0]}",
-            "-p",
-            f"input_height:={args.input[1]}",
-            "-p",
-            f"speed:={args.speed}",
-            "-p",
-            f"pipelined:={str(pipelined).lower()}",
-        ],
+        node_command(
+            CALIB,
+            names,
+            ["--model", args.model, "--device", args.device],
+            {
+                "precision": args.precision,
+                "backend": backend,
+                "tracking": "false",
+                "input_width": str(args.input[0]),
+                "input_height": str(args.input[1]),
+                "speed": args.speed,
+                "pipelined": str(pipelined).lower(),
+            },
+        ),
         cwd=ROOT,
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=open(args.node_log, "a") if args.node_log else subprocess.DEVNULL,  # noqa: SIM115
     )
     cams = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "light3dpose_ros.ros.fake_cameras",
-            "--calibration",
-            str(CALIB),
-            "--images",
-            str(args.images),
-            "--cameras",
-            ",".join(names),
-            "--frame",
-            FRAME,
-            "--size",
-            f"{args.size[0]}x{args.size[1]}",
-            "--rate",
-            str(args.rate),
-        ],
+        cameras_command(CALIB, args.images, names, FRAME, f"{args.size[0]}x{args.size[1]}", args.rate),
         cwd=ROOT,
         env=env,
         stdin=subprocess.PIPE,
@@ -226,6 +182,7 @@ def through_ros(
     sent: dict[int, int] = {}  # any stamp of a frame -> when its last image went out
 
     def read() -> None:
+        assert cams.stdout is not None  # stdout=PIPE
         for line in cams.stdout:
             if line.startswith("{"):
                 frame = json.loads(line)
@@ -237,12 +194,11 @@ def through_ros(
     rclpy.init(context=ctx, domain_id=domain)
     listener = rclpy.create_node("bench_listener", context=ctx)
     results: list[tuple[int, int]] = []  # (arrival ns, set stamp)
-    listener.create_subscription(
-        PoseArray,
-        "/light3dpose/poses",
-        lambda m: results.append((time.time_ns(), stamp_to_ns(m.header.stamp))),
-        10,
-    )
+
+    def poses(msg: PoseArray) -> None:
+        results.append((time.time_ns(), stamp_to_ns(msg.header.stamp)))
+
+    listener.create_subscription(PoseArray, "/light3dpose/poses", poses, 10)
     stage_ms: dict[str, list[float]] = {"views": [], "fuse": []}  # the node's own, per period
 
     def diagnostics(msg: DiagnosticArray) -> None:
