@@ -23,7 +23,7 @@ def gait_pose(height: float, phase: float, speed: float) -> np.ndarray:
     neck = np.array([0.02 * amp, 0.0, 0.82 * height + bob])
     j = np.zeros((NUM_JOINTS, 3))
     j[0] = neck
-    j[1] = [*neck, 0.05 * height, 0.0, 0.095 * height]
+    j[1] = neck + [0.05 * height, 0.0, 0.095 * height]
     thigh, shank = 0.245 * height, 0.245 * height
     upper, fore = 0.172 * height, 0.150 * height
     sides = ((-1.0, (2, 3, 4, 8, 9, 10)), (1.0, (5, 6, 7, 11, 12, 13)))  # right, left
@@ -35,7 +35,7 @@ def gait_pose(height: float, phase: float, speed: float) -> np.ndarray:
         j[an] = j[kn] + shank * np.array([math.sin(leg - knee), 0.0, -math.cos(leg - knee)])
         arm = -0.7 * leg
         elbow = math.radians(15 + 15 * amp)
-        j[sh] = [*neck, 0.0, side * 0.115 * height, -0.02 * height]
+        j[sh] = neck + [0.0, side * 0.115 * height, -0.02 * height]
         j[el] = j[sh] + upper * np.array([math.sin(arm), 0.0, -math.cos(arm)])
         j[wr] = j[el] + fore * np.array([math.sin(arm + elbow), 0.0, -math.cos(arm + elbow)])
     return j
