@@ -7,6 +7,7 @@ Each node composes these with a `node_core.NodeCore`; none of them subclasses an
 from __future__ import annotations
 
 import argparse
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
@@ -36,10 +37,19 @@ from ..msgs.sensor import (
     image_to_bgr,
     intrinsics_disagreement,
 )
+from ..msgs.stamps import stamp_to_ns
 from ..node_core.core import NodeCore
-from ..node_core.stages import Job
 from .messages import rclpy_factory
-from .params import FuseSettings, InputSettings, Table, settings
+from .params import (
+    FuseSettings,
+    InputSettings,
+    ModelSettings,
+    Table,
+    Views2DSettings,
+    estimator_config,
+    placement,
+    settings,
+)
 from .skeleton_topic import SkeletonTopic
 
 T = TypeVar("T")
@@ -134,47 +144,45 @@ def make_core(node: Node, rig: Rig, s: InputSettings, stages: list) -> NodeCore:
     return core
 
 
-def build_estimator(
-    cfg: Any, cameras: dict, volumetric: bool = True, views2d: bool = True, **space: Any
-) -> Any:
-    """The node's Estimator (only its volumetric half without `views2d`: `Estimator.for_maps`;
-    only its 2D half without `volumetric`), its 2D stage loaded now (missing weights are a
-    setup error, not a failure on the first frame); every failure is a NodeSetupError."""
+def node_estimator(s: ModelSettings, rig: Rig, log: Any) -> Any:
+    """The node's Estimator from its parameters (`params.estimator_config`): both halves for
+    NodeSettings, only the 2D half for a node without FuseSettings, only the volumetric half
+    (`Estimator.for_maps`) for one without Views2DSettings; the grid placed on the detection
+    space (`params.placement`) and `describe()` logged where it has the volumetric half. The
+    2D stage is loaded now (missing weights are a setup error, not a failure on the first
+    frame); every failure is a NodeSetupError."""
     from ..estimator import Estimator, EstimatorError
     from ..model.volumetric import CheckpointError
 
+    views = s if isinstance(s, Views2DSettings) else None
+    fuse = s if isinstance(s, FuseSettings) else None
+    try:
+        cfg = estimator_config(s, views, fuse)
+    except ConfigError as exc:
+        raise NodeSetupError(str(exc)) from exc
+    space = placement(fuse, rig.calibration.space) if fuse is not None else {}
     try:
         estimator = (
-            Estimator(cfg, cameras, volumetric=volumetric, **space)
-            if views2d
-            else Estimator.for_maps(cfg, cameras, **space)
+            Estimator(cfg, rig.cameras, volumetric=fuse is not None, **space)
+            if views is not None
+            else Estimator.for_maps(cfg, rig.cameras, **space)
         )
     except (EstimatorError, CheckpointError, ValueError) as exc:
         raise NodeSetupError(f"cannot build the estimator: {exc}") from exc
-    if views2d:
+    if views is not None:
         try:
             _ = estimator.views2d  # builds the 2D stage
         except Exception as exc:  # the weights loader has its own error types
             raise NodeSetupError(f"cannot build the 2D stage: {exc}") from exc
+    if fuse is not None:
+        log.info(estimator.describe())
     return estimator
 
 
-def usable_images(core: Any, estimator: Any, job: Job) -> dict[str, Any]:
-    """Apply the job's CameraInfo updates; the set's images whose size fits their camera (the
-    others are counted, throttled rejects)."""
-    from ..estimator import EstimatorError
-
-    for name, cam in job.camera_updates.items():
-        estimator.update_camera(name, cam)
-    usable = {}
-    for name, (bgr, _) in job.sync_set.items.items():
-        try:
-            estimator.camera_for_image(name, bgr.shape[1], bgr.shape[0])
-        except EstimatorError as exc:
-            core.reject(f"camera {name}", "image_size", str(exc))
-            continue
-        usable[name] = bgr
-    return usable
+def image_input(core: NodeCore, name: str, topic: str, decode: Callable[[Any], Any], msg: Any) -> None:
+    """An image message of camera `name` into the core (`convert_input`, counter "images")."""
+    received = time.monotonic()
+    convert_input(core, name, topic, stamp_to_ns(msg.header.stamp), received, lambda: decode(msg), "images")
 
 
 def subscribe(node: Node, topic: str, msg_type: Any, callback: Callable[[Any], None], camera: str) -> Any:

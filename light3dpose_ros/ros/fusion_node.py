@@ -26,26 +26,25 @@ from typing import Any
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
-from ..config import ConfigError
 from ..msgs.maps import msgs_to_view_maps
 from ..msgs.names import NODE_NAME, maps_topics
 from ..msgs.stamps import stamp_to_ns
+from ..node_core.halves import FuseHalf
 from ..node_core.stages import Job, Stage
-from ..node_core.tracker_timeout import TrackerTimeout
 from .common import (
     CameraInfoWatch,
     NodeSetupError,
     ResultPublisher,
-    build_estimator,
     convert_input,
     load_rig,
     make_core,
     node_command,
+    node_estimator,
     read_parameters,
     subscribe,
 )
 from .mapmsg import maps_message_type
-from .params import FusionSettings, Table, declarations, estimator_config, placement
+from .params import FusionSettings, Table, declarations
 
 ACCEPTS_ROS_ARGS = True
 PARAMETERS: Table = declarations(FusionSettings)
@@ -73,15 +72,8 @@ class FusionNode(Node):
                     s.maps_topics[i] if s.maps_topics else maps_topic,
                     s.maps_info_topics[i] if s.maps_info_topics else info_topic,
                 )
-        try:
-            cfg = estimator_config(s, None, s)
-        except ConfigError as exc:
-            raise NodeSetupError(str(exc)) from exc
-        self.estimator = build_estimator(
-            cfg, rig.cameras, views2d=False, **placement(s, rig.calibration.space)
-        )
-        log.info(self.estimator.describe())
-        self.tracker_timeout = TrackerTimeout(self.estimator.tracker, s.track_timeout > 0, log.info)
+        self.estimator = node_estimator(s, rig, log)
+        self.fuse_half = FuseHalf(self.estimator, s.track_timeout > 0, log.info)
         self.file_cameras = rig.cameras
         self.publish = ResultPublisher(self, s)
         self.core = make_core(self, rig, s, [Stage("fuse", self._fuse)])
@@ -149,14 +141,11 @@ class FusionNode(Node):
         from ..estimator import EstimatorError
 
         view_maps = {name: maps for name, (maps, _) in job.sync_set.items.items()}
-        self.tracker_timeout.update(job.stamp_ns)
-        t0 = time.perf_counter()
         try:
-            people = self.estimator.fuse(view_maps, job.stamp_ns)
+            people = self.fuse_half(job, view_maps)
         except EstimatorError as exc:  # e.g. view nodes with different map sizes
             self.core.reject("fusion", "maps_set", str(exc))
             return None
-        job.times["fuse"] = time.perf_counter() - t0
         self.publish(people, job.stamp_ns, len(view_maps))
         job.people = len(people)
         return job

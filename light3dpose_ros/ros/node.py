@@ -29,34 +29,29 @@ to add a publisher or a warning).
 
 from __future__ import annotations
 
-import time
 from functools import partial
-from typing import Any
 
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo
 
-from ..config import ConfigError
 from ..msgs.names import NODE_NAME
-from ..msgs.stamps import stamp_to_ns
+from ..node_core.halves import FuseHalf, views_half
 from ..node_core.stages import Job, estimate_stages
-from ..node_core.tracker_timeout import TrackerTimeout
 from .common import (
     CameraInfoWatch,
     ImageSubscriptions,
     NodeSetupError,
     ResultPublisher,
-    build_estimator,
-    convert_input,
+    image_input,
     load_rig,
     make_core,
     node_command,
+    node_estimator,
     read_parameters,
     ros_arguments,
     subscribe,
-    usable_images,
 )
-from .params import NodeSettings, Table, declarations, estimator_config, placement
+from .params import NodeSettings, Table, declarations
 
 ACCEPTS_ROS_ARGS = True
 __all__ = [
@@ -79,13 +74,8 @@ class Light3DPoseNode(Node):
         self.settings = s = read_parameters(self, PARAMETERS, NodeSettings)
         log = self.get_logger()
         rig = load_rig(s, log)
-        try:
-            cfg = estimator_config(s, s, s)
-        except ConfigError as exc:
-            raise NodeSetupError(str(exc)) from exc
-        self.estimator = build_estimator(cfg, rig.cameras, **placement(s, rig.calibration.space))
-        log.info(self.estimator.describe())
-        self.tracker_timeout = TrackerTimeout(self.estimator.tracker, s.track_timeout > 0, log.info)
+        self.estimator = node_estimator(s, rig, log)
+        self.fuse_half = FuseHalf(self.estimator, s.track_timeout > 0, log.info)
         self.publish = ResultPublisher(self, s)
         stages, (views_threads, fuse_threads) = estimate_stages(s.pipelined, self._views, self._fuse)
         self.core = make_core(self, rig, s, stages)
@@ -93,7 +83,7 @@ class Light3DPoseNode(Node):
         images = ImageSubscriptions(self)  # follows the type each topic is published with
         for name, (image_topic, info_topic) in rig.topics.items():
             image_type = images.add(
-                name, image_topic, s.compressed, partial(self._image_callback, name, image_topic)
+                name, image_topic, s.compressed, partial(image_input, self.core, name, image_topic)
             )
             if s.use_camera_info:
                 subscribe(self, info_topic, CameraInfo, partial(watch, name, info_topic), name)
@@ -109,27 +99,13 @@ class Light3DPoseNode(Node):
             )
         )
 
-    def _image_callback(self, name: str, topic: str, decode: Any, msg: Any) -> None:
-        received = time.monotonic()
-        convert_input(
-            self.core, name, topic, stamp_to_ns(msg.header.stamp), received, lambda: decode(msg), "images"
-        )
-
     # --- the stages (their own threads) -------------------------------------------------------
     def _views(self, job: Job) -> Job | None:
-        images = usable_images(self.core, self.estimator, job)
-        if not images:
-            return None
-        t0 = time.perf_counter()
-        job.data = self.estimator.views(images, job.stamp_ns)
-        job.times["views"] = time.perf_counter() - t0
-        return job
+        images, job.data = views_half(self.core, self.estimator, job)
+        return job if images else None
 
     def _fuse(self, job: Job) -> Job:
-        self.tracker_timeout.update(job.stamp_ns)
-        t0 = time.perf_counter()
-        people = self.estimator.fuse(job.data, job.stamp_ns)
-        job.times["fuse"] = time.perf_counter() - t0
+        people = self.fuse_half(job, job.data)
         self.publish(people, job.stamp_ns, len(job.data))
         job.people = len(people)
         return job

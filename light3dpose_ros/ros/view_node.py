@@ -26,26 +26,24 @@ from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
-from ..config import ConfigError
 from ..mapcodec import MapCodec, MapCodecError
 from ..msgs.names import maps_topics
-from ..msgs.stamps import stamp_to_ns
+from ..node_core.halves import usable_images
 from ..node_core.stages import Job, Stage
 from .common import (
     CameraInfoWatch,
     ImageSubscriptions,
     NodeSetupError,
-    build_estimator,
-    convert_input,
+    image_input,
     load_rig,
     make_core,
     node_command,
+    node_estimator,
     read_parameters,
     subscribe,
-    usable_images,
 )
 from .mapmsg import maps_message_type, view_maps_to_msgs
-from .params import Table, ViewSettings, declarations, estimator_config
+from .params import Table, ViewSettings, declarations
 
 ACCEPTS_ROS_ARGS = True
 NODE_NAME = "light3dpose_view"
@@ -72,11 +70,7 @@ class ViewNode(Node):
             )
         except (MapCodecError, TypeError, ValueError) as exc:
             raise NodeSetupError(f"view_node: parameters maps_*: {exc}") from exc
-        try:
-            cfg = estimator_config(s, s)
-        except ConfigError as exc:
-            raise NodeSetupError(str(exc)) from exc
-        self.estimator = est = build_estimator(cfg, rig.cameras, volumetric=False)
+        self.estimator = est = node_estimator(s, rig, log)
         maps_topic, info_topic = maps_topics(self.camera)
         self.maps_pub = self.create_publisher(
             maps_message_type(self.codec.compression), s.maps_topic or maps_topic, qos_profile_sensor_data
@@ -91,15 +85,7 @@ class ViewNode(Node):
 
         def image_callback(decode: Any, msg: Image | CompressedImage) -> None:
             self._frame_id = str(msg.header.frame_id) or self.camera
-            convert_input(
-                self.core,
-                self.camera,
-                image_topic,
-                stamp_to_ns(msg.header.stamp),
-                time.monotonic(),
-                lambda: decode(msg),
-                "images",
-            )
+            image_input(self.core, self.camera, image_topic, decode, msg)
 
         image_type = ImageSubscriptions(self).add(self.camera, image_topic, s.compressed, image_callback)
         if s.use_camera_info:

@@ -30,8 +30,8 @@ from ..calib.rig import CalibrationError
 from ..media.grab import Grabber, SourceSpec, parse_source
 from ..media.video import MediaError, VideoFile, parse_assignments
 from ..node_core.core import NodeCore
+from ..node_core.halves import FuseHalf, views_half
 from ..node_core.stages import Job, estimate_stages
-from ..node_core.tracker_timeout import TrackerTimeout
 from .common import (
     add_estimator_arguments,
     add_output_arguments,
@@ -61,7 +61,7 @@ class LivePipeline:
         max_rate: float = 0.0,
     ) -> None:
         self.est, self.outputs = estimator, outputs
-        self.tracker_timeout = TrackerTimeout(estimator.tracker, False, LOG.info)
+        self.fuse_half = FuseHalf(estimator, False, LOG.info)
         stages, _ = estimate_stages(pipelined, self._views, self._fuse)
         self.core = NodeCore(
             [s.camera for s in specs],
@@ -86,29 +86,13 @@ class LivePipeline:
         self.core.add(camera, stamp_ns, bgr)
 
     def _views(self, job: Job) -> Job | None:
-        from ..estimator import EstimatorError
-
-        images = {}
-        for name, (bgr, _) in job.sync_set.items.items():
-            try:
-                self.est.camera_for_image(name, bgr.shape[1], bgr.shape[0])
-            except EstimatorError as exc:
-                self.core.reject(f"camera {name}", "image_size", str(exc))
-                continue
-            images[name] = bgr
-        if not images:
-            return None
-        t0 = time.perf_counter()
-        job.data = (self.est.views(images, job.stamp_ns), images)
-        job.times["views"] = time.perf_counter() - t0
-        return job
+        images, maps = views_half(self.core, self.est, job)
+        job.data = (maps, images)
+        return job if images else None
 
     def _fuse(self, job: Job) -> Job:
         maps, images = job.data
-        self.tracker_timeout.update(job.stamp_ns)
-        t0 = time.perf_counter()
-        people = self.est.fuse(maps, job.stamp_ns)
-        job.times["fuse"] = time.perf_counter() - t0
+        people = self.fuse_half(job, maps)
         show = self.outputs.needs_images
         views = {n: m.camera for n, m in maps.items()}
         self.outputs.write(
