@@ -370,6 +370,31 @@ def load_config(path: str | Path | None = None, cls: type[Any] = Config) -> Any:
     return from_dict(cls, load_yaml(path), str(path))
 
 
+def command_line_overrides(
+    cfg: Config,
+    device: str | None = None,
+    model: str | None = None,
+    backend: str | None = None,
+    precision: str | None = None,
+    track: bool = True,
+    min_cameras: int | None = None,
+) -> Config:
+    """`cfg` with a command's options on top: None or empty keeps the config's value, except
+    `model`, where "" is a value (the shipped model); `min_cameras` is checked (ConfigError
+    naming --min-cameras)."""
+    est = cfg.estimator
+    est.device = device or est.device
+    est.model = est.model if model is None else model
+    est.backend = backend or est.backend
+    est.precision = precision or est.precision
+    if not track:
+        est.tracker.enabled = False
+    if min_cameras is not None:
+        check(SyncConfig, "min_cameras", min_cameras, "command line", "--min-cameras")
+        cfg.sync.min_cameras = min_cameras
+    return cfg
+
+
 PACKAGE_DIR = Path(__file__).resolve().parent
 
 

@@ -102,3 +102,14 @@ def test_bad_config_names_file_key_and_type(tmp_path, text, message):
     with pytest.raises(ConfigError, match=message) as info:
         load_config(p)
     assert str(p) in str(info.value)
+
+
+def test_command_line_overrides_keep_what_is_not_given_and_check_min_cameras() -> None:
+    cfg = config.command_line_overrides(config.Config(), device="", model=None, backend="torch")
+    assert (cfg.estimator.device, cfg.estimator.model, cfg.estimator.backend) == ("cpu", "", "torch")
+    cfg.estimator.model = "m.pt"
+    assert config.command_line_overrides(cfg, model="").estimator.model == ""  # "" is a value
+    assert not config.command_line_overrides(config.Config(), track=False).estimator.tracker.enabled
+    assert config.command_line_overrides(config.Config(), min_cameras=3).sync.min_cameras == 3
+    with pytest.raises(config.ConfigError, match="--min-cameras"):
+        config.command_line_overrides(config.Config(), min_cameras=-1)

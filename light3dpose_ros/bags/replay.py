@@ -26,7 +26,7 @@ import numpy as np
 
 from ..calib.load import load_calibration
 from ..calib.rig import Calibration, CalibrationError
-from ..config import BACKENDS, PRECISIONS, Config, ConfigError, SyncConfig, check, load_config
+from ..config import BACKENDS, PRECISIONS, Config, ConfigError, command_line_overrides, load_config
 from ..geometry import Camera
 from ..msgs.names import NODE_NAME, WORLD_FRAME
 from ..msgs.sensor import camera_from_info, compressed_to_bgr, image_to_bgr, intrinsics_disagreement
@@ -457,26 +457,18 @@ def run(args: argparse.Namespace) -> int:
     try:
         cfg = load_config(args.config)
         calib = load_calibration(args.calibration or find_calibration(args.bag))
+        command_line_overrides(
+            cfg,
+            args.device,
+            args.model or None,  # an empty --model keeps the config's
+            args.backend,
+            args.precision,
+            not args.no_track,
+            args.min_cameras,
+        )
     except (ConfigError, CalibrationError) as exc:
         print(f"replay: {exc}", file=sys.stderr)
         return 2
-    if args.device:
-        cfg.estimator.device = args.device
-    if args.model:
-        cfg.estimator.model = args.model
-    if args.backend:
-        cfg.estimator.backend = args.backend
-    if args.precision:
-        cfg.estimator.precision = args.precision
-    if args.no_track:
-        cfg.estimator.tracker.enabled = False
-    if args.min_cameras is not None:
-        try:
-            check(SyncConfig, "min_cameras", args.min_cameras, "command line", "--min-cameras")
-        except ConfigError as exc:
-            print(f"replay: {exc}", file=sys.stderr)
-            return 2
-        cfg.sync.min_cameras = args.min_cameras
     cameras = [c.strip() for c in args.cameras.split(",") if c.strip()] or None
     from ..estimator import EstimatorError
     from ..model.volumetric import CheckpointError

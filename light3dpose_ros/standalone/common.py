@@ -5,17 +5,18 @@ from __future__ import annotations
 
 import argparse
 import signal
-from collections.abc import Iterator, Mapping
+import sys
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from ..calib.rig import Calibration, CalibrationError
-from ..config import BACKENDS, PRECISIONS, Config, SyncConfig, check, load_config
+from ..config import BACKENDS, PRECISIONS, Config, command_line_overrides, load_config
 from ..geometry import Camera
 from ..mocap.series import AXES, UNITS
 from ..msgs.names import WORLD_FRAME
-from .outputs import OutputOptions
+from .outputs import OutputError, OutputOptions, Outputs
 
 
 def add_output_arguments(p: argparse.ArgumentParser) -> None:
@@ -97,18 +98,15 @@ def add_estimator_arguments(p: argparse.ArgumentParser) -> None:
 
 def load_config_with_overrides(args: argparse.Namespace) -> Config:
     """The config file (or the defaults) with the command line's overrides."""
-    cfg = load_config(args.config)
-    est = cfg.estimator
-    est.device = args.device or est.device
-    est.model = est.model if args.model is None else args.model
-    est.backend = args.backend or est.backend
-    est.precision = args.precision or est.precision
-    if args.no_track:
-        est.tracker.enabled = False
-    if args.min_cameras is not None:
-        check(SyncConfig, "min_cameras", args.min_cameras, "command line", "--min-cameras")
-        cfg.sync.min_cameras = args.min_cameras
-    return cfg
+    return command_line_overrides(
+        load_config(args.config),
+        args.device,
+        args.model,
+        args.backend,
+        args.precision,
+        not args.no_track,
+        args.min_cameras,
+    )
 
 
 def build_estimator(cfg: Config, calibration: Calibration, cameras: Mapping[str, Camera]) -> Any:
@@ -121,6 +119,40 @@ def build_estimator(cfg: Config, calibration: Calibration, cameras: Mapping[str,
         raise CalibrationError(f"{calibration.source}: key 'space': {exc}") from exc
     _ = est.views2d  # missing 2D weights: an error now, not at the first set
     return est
+
+
+def setup_errors() -> tuple[type[Exception], ...]:
+    """The errors a command's setup reports in one line (rc 2): calibration, config, inputs,
+    outputs, the Foxglove view, the Estimator and its checkpoint."""
+    from ..config import ConfigError
+    from ..estimator import EstimatorError
+    from ..media.video import MediaError
+    from ..model.volumetric import CheckpointError
+    from .foxglove_view import FoxgloveError
+    from .outputs import OutputError
+
+    return (
+        CalibrationError,
+        ConfigError,
+        MediaError,
+        OutputError,
+        FoxgloveError,
+        EstimatorError,
+        CheckpointError,
+    )
+
+
+def close_outputs(outputs: Outputs, label: str, stop: Callable[[], None] | None = None) -> list[Path] | None:
+    """`stop()` (if given), then the outputs closed complete, a second SIGTERM ignored meanwhile;
+    the files written, or None after an OutputError (printed as `label: error`)."""
+    try:
+        with sigterm_as_interrupt(ignore=True):  # a second SIGTERM may not cut it short
+            if stop is not None:
+                stop()
+            return outputs.close(keep=True)
+    except OutputError as exc:
+        print(f"{label}: {exc}", file=sys.stderr)
+        return None
 
 
 class Terminated(KeyboardInterrupt):

@@ -26,7 +26,6 @@ from pathlib import Path
 from typing import Any
 
 from ..calib.load import load_calibration
-from ..calib.rig import CalibrationError
 from ..media.grab import Grabber, SourceSpec, parse_source
 from ..media.video import MediaError, VideoFile, parse_assignments
 from ..node_core.core import NodeCore
@@ -36,12 +35,13 @@ from .common import (
     add_estimator_arguments,
     add_output_arguments,
     build_estimator,
+    close_outputs,
     load_config_with_overrides,
     output_options,
+    setup_errors,
     sigterm_as_interrupt,
 )
-from .foxglove_view import FoxgloveError
-from .outputs import OutputError, Outputs
+from .outputs import Outputs
 
 LOG = logging.getLogger(__name__)
 STARTUP_GRACE_S = 5.0  # a camera's first frame may take this long (devices, RTSP) unwarned
@@ -193,10 +193,6 @@ def _specs(args: argparse.Namespace, cameras: Any) -> list[SourceSpec]:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from ..config import ConfigError
-    from ..estimator import EstimatorError
-    from ..model.volumetric import CheckpointError
-
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     options = output_options(args)
     if options.nothing():
@@ -220,15 +216,7 @@ def run(args: argparse.Namespace) -> int:
         options.check(inputs)
         est = build_estimator(cfg, calib, cams)
         outputs = Outputs(options, cams, inputs)
-    except (
-        CalibrationError,
-        ConfigError,
-        MediaError,
-        OutputError,
-        FoxgloveError,
-        EstimatorError,
-        CheckpointError,
-    ) as exc:
+    except setup_errors() as exc:
         print(f"live: {exc}", file=sys.stderr)
         return 2
     if outputs.view is not None:
@@ -270,12 +258,8 @@ def run(args: argparse.Namespace) -> int:
         outputs.close(keep=False)  # an unexpected failure: no half outputs
         raise
     bar.close()
-    try:
-        with sigterm_as_interrupt(ignore=True):  # a second SIGTERM may not cut it short
-            pipe.stop()
-            written = outputs.close(keep=True)
-    except OutputError as exc:
-        print(f"live: {exc}", file=sys.stderr)
+    written = close_outputs(outputs, "live", pipe.stop)
+    if written is None:
         return 1
     frames = {g.spec.camera: g.frames for g in pipe.grabbers}
     print(

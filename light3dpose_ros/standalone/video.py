@@ -25,19 +25,20 @@ from pathlib import Path
 from typing import Any
 
 from ..calib.load import load_calibration
-from ..calib.rig import Calibration, CalibrationError
+from ..calib.rig import Calibration
 from ..media.video import MediaError, VideoFile, merged, open_videos, parse_assignments, videos_in
 from ..sync import ApproximateTimeSynchronizer, SyncSet, usable_min_cameras
 from .common import (
     add_estimator_arguments,
     add_output_arguments,
     build_estimator,
+    close_outputs,
     load_config_with_overrides,
     output_options,
+    setup_errors,
     sigterm_as_interrupt,
 )
-from .foxglove_view import FoxgloveError
-from .outputs import OutputError, Outputs
+from .outputs import Outputs
 
 LOG = logging.getLogger(__name__)
 
@@ -248,9 +249,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..config import ConfigError
     from ..estimator import EstimatorError
-    from ..model.volumetric import CheckpointError
 
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     options = output_options(args)
@@ -278,15 +277,7 @@ def run(args: argparse.Namespace) -> int:
             except EstimatorError as exc:
                 raise MediaError(f"{v.path}: {v.width}x{v.height} frames: {exc}") from exc
         outputs = Outputs(options, calib.subset(list(videos)).cameras, inputs)
-    except (
-        CalibrationError,
-        ConfigError,
-        MediaError,
-        OutputError,
-        FoxgloveError,
-        EstimatorError,
-        CheckpointError,
-    ) as exc:
+    except setup_errors() as exc:
         for v in videos.values():
             v.close()
         print(f"video: {exc}", file=sys.stderr)
@@ -309,11 +300,8 @@ def run(args: argparse.Namespace) -> int:
     except BaseException:
         outputs.close(keep=False)  # an unexpected failure: no half outputs
         raise
-    try:
-        with sigterm_as_interrupt(ignore=True):  # a second SIGTERM may not cut it short
-            written = outputs.close(keep=True)
-    except OutputError as exc:
-        print(f"video: {exc}", file=sys.stderr)
+    written = close_outputs(outputs, "video")
+    if written is None:
         return 1
     people = ", ".join(str(p) for p in res.people[:20]) + (" ..." if len(res.people) > 20 else "")
     print(
