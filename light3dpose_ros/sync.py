@@ -181,6 +181,16 @@ class ApproximateTimeSynchronizer:
         with self._lock:
             return {n: dict(v) for n, v in self._per_stream.items()}
 
+    def never_used(self) -> dict[str, tuple[int, float]]:
+        """Streams received from but never in an emitted set: name -> (messages received, its
+        clock offset in seconds, `clock_offsets`): a camera whose clock is off the rig's."""
+        offsets = self.clock_offsets()
+        return {
+            name: (st["received"], offsets.get(name, 0) / 1e9)
+            for name, st in self.stream_stats().items()
+            if st["received"] and not st["used"]
+        }
+
     def latest_stamps(self) -> dict[str, int]:
         """Per stream heard from: its latest stamp (ns); {} before every stream was heard."""
         with self._lock:

@@ -214,3 +214,16 @@ def test_bad_arguments_are_rejected() -> None:
         ApproximateTimeSynchronizer(["a", "a"], 5, 0.05, 0, print)
     with pytest.raises(ValueError, match="slop"):
         ApproximateTimeSynchronizer(["a"], 5, 0.0, 0, print)
+
+
+def test_never_used_names_a_stream_off_the_rigs_clock_with_its_offset() -> None:
+    sets: list[SyncSet] = []
+    sync = ApproximateTimeSynchronizer(["a", "b", "c"], 5, 0.01, 2, sets.append)
+    for i in range(10):
+        t = i * 100_000_000
+        sync.add("a", t, i)
+        sync.add("b", t, i)
+        sync.add("c", t + 5_000_000_000, i)  # 5 s off
+    sync.flush()
+    assert sets and all("c" not in s.items for s in sets)
+    assert sync.never_used() == {"c": (10, pytest.approx(5.0))}

@@ -335,16 +335,15 @@ def replay(
                     view.close()
                 out.damage = reader.damage
                 out.sync_stats = sync.stats()
-                for cam, st in sync.stream_stats().items():
-                    if st["received"] and not st["used"]:
-                        LOG.warning(
-                            "camera %s: none of its %d images made it into a set (its "
-                            "clock is %.3f s off the rig's at the end)",
-                            cam,
-                            st["received"],
-                            sync.clock_offsets().get(cam, 0) / 1e9,
-                        )
-                        out.rejected[("never in a set", cam)] = st["received"]
+                for cam, (received, offset) in sync.never_used().items():
+                    LOG.warning(
+                        "camera %s: none of its %d images made it into a set (its "
+                        "clock is %.3f s off the rig's at the end)",
+                        cam,
+                        received,
+                        offset,
+                    )
+                    out.rejected[("never in a set", cam)] = received
         if png is not None and sheets:
             from .contact_sheet import contact_sheet, save_contact_sheet
 

@@ -84,16 +84,15 @@ def synced_sets(
     finally:
         if stats is not None:
             stats.update(sync.stats())
-        for cam, st in sync.stream_stats().items():
-            if st["received"] and not st["used"]:
-                LOG.warning(
-                    "camera %s: none of its %d frames made it into a set (its clock is "
-                    "%.3f s off the rig's: --offset %s=SECONDS?)",
-                    cam,
-                    st["received"],
-                    sync.clock_offsets().get(cam, 0) / 1e9,
-                    cam,
-                )
+        for cam, (received, offset) in sync.never_used().items():
+            LOG.warning(
+                "camera %s: none of its %d frames made it into a set (its clock is "
+                "%.3f s off the rig's: --offset %s=SECONDS?)",
+                cam,
+                received,
+                offset,
+                cam,
+            )
 
 
 def run_videos(
