@@ -288,7 +288,7 @@ def test_tracker_imports_no_ros():
 def _seq_two_people(frames: int):
     from light3dpose_ros.eval.tracking.scenes import Sequence
 
-    gt = np.array([[[*TEMPLATE, 0.3 * k, -1.0, 0], [*TEMPLATE, 0.3 * k, 1.0, 0]] for k in range(frames)])
+    gt = np.array([[TEMPLATE + np.array([0.3 * k, y, 0]) for y in (-1.0, 1.0)] for k in range(frames)])
     return Sequence(
         "hand",
         np.arange(frames, dtype=np.int64) * STEP_NS,
@@ -318,7 +318,7 @@ def test_clear_mot_counts_switches_misses_false_positives_and_idf1():
             frame = [out(k, 0, 0)]  # person 1 missed once: FN + a fragment
         if k == 6:
             frame.append(
-                Skeleton3D(joints=[*TEMPLATE, 9, 9, 0], joint_scores=np.ones(14), score=0.3, id=7)
+                Skeleton3D(joints=TEMPLATE + np.array([9, 9, 0]), joint_scores=np.ones(14), score=0.3, id=7)
             )  # a false positive far away
         outputs.append(frame)
     m = clear_mot(seq, outputs, gap_frames=5)

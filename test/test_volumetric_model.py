@@ -104,7 +104,7 @@ def naive_targets(joints: np.ndarray, pts: np.ndarray, sigma: float, radius: flo
 def test_targets_match_naive_construction() -> None:
     rng = np.random.default_rng(3)
     grid = VoxelGrid((10, 8, 12), 0.15, (0.0, 0.0, 1.0))
-    base = [*rng.uniform(-0.3, 0.3, (14, 3)), 0, 0, 1.0]
+    base = rng.uniform(-0.3, 0.3, (14, 3)) + np.array([0, 0, 1.0])
     other = base[::-1] + rng.uniform(-0.05, 0.05, (14, 3))  # same place, other limb directions
     joints = np.stack([base, other, np.full((14, 3), np.nan)])  # overlapping + a padded person
     joints[1, 4] = np.nan  # a missing wrist: no Gaussian, no forearm limb
@@ -160,7 +160,7 @@ def test_training_steps_reduce_loss_from_identity_start() -> None:
 
 def test_targets_per_sample_grids_equal_separate_calls() -> None:
     rng = np.random.default_rng(4)
-    joints = torch.tensor([*rng.uniform(-0.5, 0.5, (2, 3, 14, 3)), 0, 0, 1.0], dtype=torch.float32)
+    joints = torch.tensor(rng.uniform(-0.5, 0.5, (2, 3, 14, 3)) + np.array([0, 0, 1.0]), dtype=torch.float32)
     joints[1, 2] = float("nan")
     g0 = VoxelGrid((8, 8, 8), 0.15, (0.0, 0.0, 1.0))
     g1 = g0.with_center((0.1, -0.2, 1.1))
