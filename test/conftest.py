@@ -12,9 +12,14 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pytest
+
+if TYPE_CHECKING:
+    import torch
+
+    from light3dpose_ros.model.volumetric import VolumetricNet
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
@@ -42,6 +47,28 @@ def torch_threads() -> Iterator[None]:
     yield
     if torch.get_num_threads() != _TORCH_THREADS:
         torch.set_num_threads(_TORCH_THREADS)
+
+
+def fit_volumetric_net(
+    x: torch.Tensor, target: torch.Tensor, steps: int
+) -> tuple[VolumetricNet, list[float]]:
+    """A fresh VolumetricNet (V2V width 8) after `steps` Adam steps (lr 2e-3) from `x` towards
+    `target` under the volumetric loss, and the loss before each step (seed torch first)."""
+    import torch
+
+    from light3dpose_ros.model.targets import volumetric_loss
+    from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet
+
+    net = VolumetricNet(VolumetricConfig(v2v_width=8))
+    opt = torch.optim.Adam(net.parameters(), lr=2e-3)
+    losses = []
+    for _ in range(steps):
+        loss = volumetric_loss(net(x), target)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    return net, losses
 
 
 def shipped_model() -> Path | None:

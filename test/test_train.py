@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from conftest import fit_volumetric_net
 
 from light3dpose_ros.cli import main
 from light3dpose_ros.config import GridConfig
-from light3dpose_ros.model.targets import volumetric_loss
-from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet, load_checkpoint
+from light3dpose_ros.model.volumetric import load_checkpoint
 from light3dpose_ros.synth.scenes import SceneConfig
 from light3dpose_ros.train import learning_rate, make_batch
 
@@ -23,15 +23,7 @@ def test_a_few_steps_lower_the_loss() -> None:
     x, target, stats = make_batch(rng, SceneConfig(views=(2, 3), people=(1, 2)), crop, "paf3d", 2, 0.15, 0.15)
     assert x.shape == (2, 53, 8, 8, 8) and target.shape == (2, 53, 8, 8, 8)
     assert stats["people_in_crop"] >= 1
-    net = VolumetricNet(VolumetricConfig(v2v_width=8))
-    opt = torch.optim.Adam(net.parameters(), lr=2e-3)
-    losses = []
-    for _ in range(8):
-        loss = volumetric_loss(net(x), target)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(loss.item())
+    _, losses = fit_volumetric_net(x, target, 8)
     assert losses[-1] < 0.8 * losses[0], losses
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from conftest import fit_volumetric_net
 
 from light3dpose_ros.layout import CMU14_LIMBS
 from light3dpose_ros.model.features import num_features, view_features
@@ -145,15 +146,7 @@ def test_training_steps_reduce_loss_from_identity_start() -> None:
     heat, paf = make_targets(joints, grid, 0.3, 0.3)
     target = torch.cat([heat, paf], 1)
     x = 0.5 * target + 0.1 * torch.rand_like(target)  # a blurred "vote" of the truth
-    net = VolumetricNet(VolumetricConfig(v2v_width=8))
-    opt = torch.optim.Adam(net.parameters(), lr=2e-3)
-    losses = []
-    for _ in range(6):
-        loss = volumetric_loss(net(x), target)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(float(loss.detach()))
+    net, losses = fit_volumetric_net(x, target, 6)
     assert net.v2v.head.weight.abs().sum() > 0
     assert losses[-1] < 0.9 * losses[0], losses
 
