@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 import pytest
 
 if TYPE_CHECKING:
+    import numpy as np
     import torch
 
     from light3dpose_ros.model.volumetric import VolumetricNet
@@ -47,6 +48,26 @@ def torch_threads() -> Iterator[None]:
     yield
     if torch.get_num_threads() != _TORCH_THREADS:
         torch.set_num_threads(_TORCH_THREADS)
+
+
+def read_image(path: Path, flags: int | None = None) -> np.ndarray:
+    """The pixels of an image file (OpenCV's colour BGR unless `flags` says otherwise); fails
+    naming the file where OpenCV cannot read it (`cv2.imread` answers None then)."""
+    import cv2
+
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR if flags is None else flags)
+    assert image is not None, f"cannot read the image {path}"
+    return image
+
+
+def mcap_topic_counts(path: Path) -> dict[str, int]:
+    """{topic: messages} from an MCAP file's summary statistics (the file must be finalized)."""
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None, f"{path} has no summary"
+    return {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
 
 
 def fit_volumetric_net(

@@ -87,6 +87,8 @@ class Rig:
             stderr=self.pub_log.open("w"),
             text=True,
         )
+        assert self.publisher.stdin is not None and self.publisher.stdout is not None  # pipes
+        self._commands, self._frame_lines = self.publisher.stdin, self.publisher.stdout
         self.frames: list[dict] = []
         threading.Thread(target=self._read_frames, daemon=True).start()
         self.ctx = rclpy.Context()
@@ -108,13 +110,13 @@ class Rig:
         )
 
     def _read_frames(self) -> None:
-        for line in self.publisher.stdout:
+        for line in self._frame_lines:
             if line.startswith("{"):
                 self.frames.append(json.loads(line))
 
     def command(self, text: str) -> None:
-        self.publisher.stdin.write(text + "\n")
-        self.publisher.stdin.flush()
+        self._commands.write(text + "\n")
+        self._commands.flush()
 
     def spin_until(self, cond, timeout: float, what: str) -> None:
         end = time.time() + timeout

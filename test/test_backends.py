@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 from conftest import DEMO as DATA
-from conftest import clean_scene
+from conftest import clean_scene, read_image
 
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.estimator import Estimator, EstimatorError
@@ -33,7 +33,7 @@ def config(**kw) -> EstimatorConfig:
 @pytest.fixture(scope="module")
 def images() -> list[np.ndarray]:
     return [
-        cv2.resize(cv2.imread(str(DATA / n / f"{n}_00004500.jpg")), (480, 270), interpolation=cv2.INTER_AREA)
+        cv2.resize(read_image(DATA / n / f"{n}_00004500.jpg"), (480, 270), interpolation=cv2.INTER_AREA)
         for n in ("00_12", "00_13", "00_03")
     ]
 
@@ -54,7 +54,7 @@ def test_openvino_and_onnxruntime_fp32_maps_match_torch(images) -> None:
 def test_the_openvino_2d_runner_infers_view_by_view_with_the_batched_result(images) -> None:
     views = Views2D(config().views2d, "cpu", "bf16", "openvino")
     runner = views.runner
-    assert runner.per_item  # one plan for any number of views
+    assert runner is not None and runner.per_item  # one plan for any number of views
     x = np.stack([views.preprocess(im)[0] for im in images])
     shapes: list[tuple] = []
     request = runner._get(runner.threads())[1]
@@ -245,6 +245,7 @@ def test_a_truncated_cache_entry_is_rebuilt_once_with_a_warning(
         if network == "views2d":
             cfg = config().views2d
             views = Views2D(cfg, "cpu", "fp32", backend="openvino")
+            assert views.runner is not None
             return views.runner(rng.uniform(0, 255, (1, 3, 184, 328)).astype(np.float32))
         est = Estimator(config(model=str(ckpt), backend="openvino"), {})
         x = torch.rand(

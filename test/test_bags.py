@@ -105,7 +105,7 @@ def test_make_bag_reads_back_with_stamps_frames_and_scaled_intrinsics(tmp_path, 
         else:
             assert m.msgtype == COMPRESSED_IMAGE and msg.format == "jpeg"
             img = cv2.imdecode(np.asarray(msg.data), cv2.IMREAD_COLOR)
-            assert img.shape == (216, 384, 3)
+            assert img is not None and img.shape == (216, 384, 3)
     # one constant jitter per camera (within +-8 ms), not the same for all cameras
     assert all(len(v) == 1 for v in offsets.values())
     jitters = [next(iter(v)) for v in offsets.values()]
@@ -216,7 +216,8 @@ def test_truncated_mcap_gives_every_message_before_the_damage(tmp_path, demo_dir
         (m.topic, m.log_time_ns, m.data) for m in full[: len(got)]
     ]
     assert damage.messages_read == len(got) and damage.last_log_time_ns == got[-1].log_time_ns
-    assert 0 < damage.good_bytes < int(size * 0.6) and damage.size == int(size * 0.6)
+    assert damage.good_bytes is not None and 0 < damage.good_bytes < int(size * 0.6)
+    assert damage.size == int(size * 0.6)
     text = str(damage)
     assert str(file) in text and f"intact up to byte {damage.good_bytes}" in text
     assert f"{len(got)} messages read" in text and "cut short" in text
@@ -240,6 +241,7 @@ def test_mcap_writer_output_decodes_with_the_mcap_library(tmp_path):
     with path.open("rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
         assert summary.statistics.message_count == 3 * 3
         schemas = {s.name: s for s in summary.schemas.values()}
         assert set(schemas) == {

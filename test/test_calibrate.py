@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import pytest
 import yaml
+from conftest import read_image
 
 from light3dpose_ros.calib.load import load_calibration
 from light3dpose_ros.calib.ours import save_calibration
@@ -209,7 +210,7 @@ def test_errors_name_the_cause(
 def test_print_board_is_detectable_and_true_to_size(tmp_path: Path) -> None:
     png, pdf = tmp_path / "board.png", tmp_path / "board.pdf"
     assert main(["calibrate", "print-board", "-o", str(png), "--dpi", "100", *BOARD_ARGS]) == 0
-    img = cv2.imread(str(png), cv2.IMREAD_GRAYSCALE)
+    img = read_image(png, cv2.IMREAD_GRAYSCALE)
     pps = round(0.1 / 0.0254 * 100)  # pixels a square at about 100 dpi
     assert img.shape == (7 * pps, 9 * pps)  # squares plus one square of margin each side
     from PIL import Image
@@ -241,7 +242,7 @@ def test_print_board_is_detectable_and_true_to_size(tmp_path: Path) -> None:
         )
         == 0
     )
-    det = Board("chessboard", (9, 6), 0.04).detector()(cv2.imread(str(chess)))
+    det = Board("chessboard", (9, 6), 0.04).detector()(read_image(chess))
     assert det is not None and len(det.ids) == 8 * 5
 
 

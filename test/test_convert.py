@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import cv2
 import numpy as np
 import pytest
@@ -130,17 +132,16 @@ def test_camera_info_disagreement_is_described(calib) -> None:
     info = camera_to_info(MAKE, cam, 0, "00_03")
     info.k = [cam.K[0, 0] * 1.1, 0, cam.K[0, 2] + 10, 0, cam.K[1, 1], cam.K[1, 2], 0, 0, 1]
     why = intrinsics_disagreement(cam, camera_from_info(info, cam))
-    assert "fx" in why and "cx" in why and "fy" not in why
+    assert why is not None and "fx" in why and "cx" in why and "fy" not in why
     # Half resolution with K scaled to match agrees; a squashed image or an unscaled K does not.
-    K_half = cam.K.copy()
-    K_half[:2] *= 0.5
-    K_half[0, 2], K_half[1, 2] = (cam.K[0, 2] + 0.5) * 0.5 - 0.5, (cam.K[1, 2] + 0.5) * 0.5 - 0.5
-    half = cam.with_intrinsics(K_half, cam.dist, cam.width // 2, cam.height // 2)
+    half = cam.scaled(cam.width // 2, cam.height // 2)
     assert intrinsics_disagreement(cam, half) is None
-    squashed = cam.with_intrinsics(K_half, cam.dist, cam.width // 2, cam.height)
-    assert "not a uniform rescale" in intrinsics_disagreement(cam, squashed)
+    squashed = cam.with_intrinsics(half.K, cam.dist, cam.width // 2, cam.height)
+    why = intrinsics_disagreement(cam, squashed)
+    assert why is not None and "not a uniform rescale" in why
     unscaled = cam.with_intrinsics(cam.K, cam.dist, cam.width // 2, cam.height // 2)
-    assert "fx" in intrinsics_disagreement(cam, unscaled)
+    why = intrinsics_disagreement(cam, unscaled)
+    assert why is not None and "fx" in why
 
 
 @pytest.mark.parametrize(
@@ -171,7 +172,8 @@ def test_readers_take_rosbags_messages(frame: np.ndarray) -> None:
     Header = store.types["std_msgs/msg/Header"]
     Time = store.types["builtin_interfaces/msg/Time"]
     live = bgr_to_image(MAKE, frame, 0, "cam", "rgb8")
-    msg = Img(
+    # rosbags builds its message classes at run time: the checker knows none of their fields
+    msg: Any = Img(
         header=Header(stamp=Time(sec=1, nanosec=2), frame_id="cam"),
         height=54,
         width=96,
@@ -181,7 +183,7 @@ def test_readers_take_rosbags_messages(frame: np.ndarray) -> None:
         data=np.frombuffer(bytes(live.data), np.uint8),
     )
     raw = store.serialize_cdr(msg, Img.__msgtype__)
-    decoded = store.deserialize_cdr(raw, Img.__msgtype__)
+    decoded: Any = store.deserialize_cdr(raw, Img.__msgtype__)
     assert np.array_equal(image_to_bgr(decoded), frame)
     assert stamp_to_ns(decoded.header.stamp) == 1_000_000_002
     assert ns_to_stamp(1_000_000_002, Time) == Time(sec=1, nanosec=2)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 from conftest import DEMO as DATA
-from conftest import clean_scene
+from conftest import clean_scene, read_image
 
 from light3dpose_ros.config import EstimatorConfig
 from light3dpose_ros.estimator import Estimator, EstimatorError, shipped_model_path
@@ -151,9 +151,7 @@ def test_bf16_path_agrees_with_fp32(calib, scene) -> None:
 def test_views_of_real_images_hold_the_people(estimator: Estimator) -> None:
     names = ["00_12", "00_13"]
     images = {
-        n: cv2.resize(
-            cv2.imread(str(DATA / n / f"{n}_00004500.jpg")), (480, 270), interpolation=cv2.INTER_AREA
-        )
+        n: cv2.resize(read_image(DATA / n / f"{n}_00004500.jpg"), (480, 270), interpolation=cv2.INTER_AREA)
         for n in names
     }
     estimator.timing.clear()
@@ -190,9 +188,7 @@ def test_the_shipped_model_finds_the_three_demo_people(calib) -> None:
     cfg.tracker.enabled = False
     est = Estimator(cfg, {n: calib.cameras[n] for n in CAMERAS})
     images = {
-        n: cv2.resize(
-            cv2.imread(str(DATA / n / f"{n}_00004500.jpg")), (960, 540), interpolation=cv2.INTER_AREA
-        )
+        n: cv2.resize(read_image(DATA / n / f"{n}_00004500.jpg"), (960, 540), interpolation=cv2.INTER_AREA)
         for n in CAMERAS
     }
     # in one call and in the node's two halves (2D views, then the 3D fusion)

@@ -139,7 +139,7 @@ def test_scaled_camera_projects_like_the_resized_image():
     )
     small = cam.scaled(320, 180)
     assert (small.width, small.height) == (320, 180)
-    np.testing.assert_allclose(small.K, [[200, 0.5, 159.5], [0, 202.5, 89.5], [0, 0, 1]])
+    np.testing.assert_allclose(small.K, [[200, 0.5, 159.5], [0, 202.5, 89.5], [0, 0, 1.0]])
     pts = np.array([[0.0, 0.0, 1.0], [0.5, -0.8, 1.6], [-1.0, 0.7, 0.2]])
     uv, ok = cam.project(pts)
     uv_small, _ = small.project(pts)

@@ -22,9 +22,18 @@ def _published_like(stages: int = 3, seed: int = 0) -> dict:
     src = LightweightOpenPose(LightweightOpenPoseConfig(num_refinement_stages=stages))
     for m in src.modules():  # non-trivial BN statistics
         if isinstance(m, torch.nn.BatchNorm2d):
+            assert m.running_mean is not None and m.running_var is not None  # tracked by default
             m.running_mean.uniform_(-0.1, 0.1)
             m.running_var.uniform_(0.5, 1.5)
     return {"state_dict": src.state_dict(), "optimizer": {}, "iter": 370000}
+
+
+def _first_conv(block: torch.nn.Module) -> torch.nn.Conv2d:
+    """The convolution a trunk block (a Sequential of conv, BN, ReLU...) opens with."""
+    assert isinstance(block, torch.nn.Sequential)
+    conv = block[0]
+    assert isinstance(conv, torch.nn.Conv2d)
+    return conv
 
 
 def test_architecture_matches_the_published_model() -> None:
@@ -34,8 +43,8 @@ def test_architecture_matches_the_published_model() -> None:
     keys = model.state_dict().keys()
     assert {k.split(".")[0] for k in keys} == {"model", "cpm", "initial_stage", "refinement_stages"}
     assert max(int(k.split(".")[1]) for k in keys if k.startswith("model.")) == 11
-    assert model.model[6][0].stride == (1, 1)  # conv4_2/dw: stride removed
-    assert model.model[7][0].dilation == (2, 2)  # conv5_1: dilation 2
+    assert _first_conv(model.model[6]).stride == (1, 1)  # conv4_2/dw: stride removed
+    assert _first_conv(model.model[7]).dilation == (2, 2)  # conv5_1: dilation 2
     x = torch.rand(2, 3, 64, 96) * 255
     with torch.no_grad():
         out = model(x)

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO, shipped_model
+from conftest import REPO, mcap_topic_counts, shipped_model
 from video_files import demo_frames, write_video
 
 CAMS = ("00_03", "00_06", "00_12")
@@ -30,7 +30,8 @@ TIMEOUT = 120.0
 
 def _decoder(channel: dict):
     """A protobuf class for an advertised channel (schema: a base64 FileDescriptorSet)."""
-    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+    # protobuf has no inline types (its stubs are the separate types-protobuf package)
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory  # type: ignore[import-untyped]
 
     fds = descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(channel["schema"]))
     pool = descriptor_pool.DescriptorPool()
@@ -49,6 +50,7 @@ def _lines(stream, out: queue.Queue) -> None:
 @pytest.mark.skipif(not shipped_model(), reason="no shipped volumetric model: nobody to see")
 def test_live_files_to_foxglove_websocket(tmp_path, demo_dir):
     from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
 
     for cam in CAMS:
         write_video(tmp_path / f"{cam}.mp4", demo_frames(demo_dir, cam))
@@ -88,7 +90,10 @@ def test_live_files_to_foxglove_websocket(tmp_path, demo_dir):
             m = re.search(r"Foxglove live view on (ws://127\.0\.0\.1:\d+)", line)
             url = m.group(1) if m else None
         with connect(
-            url, subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"], max_size=None, open_timeout=20
+            url,
+            subprotocols=[Subprotocol("foxglove.sdk.v1"), Subprotocol("foxglove.websocket.v1")],
+            max_size=None,
+            open_timeout=20,
         ) as ws:
             assert ws.subprotocol == "foxglove.sdk.v1"
             channels: dict[str, dict] = {}
@@ -148,12 +153,7 @@ def test_live_files_to_foxglove_websocket(tmp_path, demo_dir):
     records = [json.loads(line) for line in (tmp_path / "live.jsonl").read_text().splitlines()]
     assert records and any(r["people"] for r in records)
     assert [r["stamp_ns"] for r in records] == sorted(r["stamp_ns"] for r in records)
-    from mcap.reader import make_reader
-
-    with (tmp_path / "live.mcap").open("rb") as f:
-        summary = make_reader(f).get_summary()
-    counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
-    assert counts["/light3dpose/skeletons"] == len(records)
+    assert mcap_topic_counts(tmp_path / "live.mcap")["/light3dpose/skeletons"] == len(records)
     assert not list(Path(tmp_path).glob(".*partial"))
 
 

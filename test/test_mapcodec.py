@@ -21,7 +21,8 @@ from light3dpose_ros.types import ViewMaps
 
 def _camera() -> Camera:
     R, t = look_at([4.0, 0.0, 1.5], [0.0, 0.0, 1.0])
-    return Camera("cam0", [[300.0, 0, 164], [0, 300.0, 92], [0, 0, 1]], [0.01, 0, 0, 0, 0], R, t, 328, 184)
+    K = np.array([[300.0, 0, 164], [0, 300.0, 92], [0, 0, 1]])
+    return Camera("cam0", K, np.array([0.01, 0, 0, 0, 0]), R, t, 328, 184)
 
 
 def _render(h: int = 23, w: int = 41, people: int = 2, seed: int = 0) -> ViewMaps:

@@ -9,7 +9,7 @@ import pytest
 from geometry_msgs.msg import PoseArray
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-from visualization_msgs.msg import MarkerArray
+from visualization_msgs.msg import Marker, MarkerArray
 
 from light3dpose_ros.layout import CMU14_LIMBS, person_color
 from light3dpose_ros.msgs.factory import rosbags_factory
@@ -52,7 +52,7 @@ def test_marker_array_content() -> None:
     people = [person(0.0, 3), person(1.0, 7, missing=(4, 10))]
     arr = SkeletonMarkers(rclpy_factory(), "world").build(people, 1_500_000_123)
     assert isinstance(arr, MarkerArray)
-    by_ns = {}
+    by_ns: dict[str, dict[int, Marker]] = {}
     for m in arr.markers:
         by_ns.setdefault(m.ns, {})[m.id] = m
         assert m.header.frame_id == "world"
@@ -164,5 +164,5 @@ def test_skeleton_array_sources_and_live_bytes_match_bags(store) -> None:
         assert got.score == pytest.approx(want.score)
         assert np.array_equal(got.joint_sources, want.joint_sources)
         assert np.array_equal(got.joint_scores, want.joint_scores)
-        xyz = [np.array([[p.x, p.y, p.z] for p in m.joints]) for m in (got, want)]
-        assert np.array_equal(*xyz, equal_nan=True)
+        got_xyz, want_xyz = (np.array([[p.x, p.y, p.z] for p in m.joints]) for m in (got, want))
+        assert np.array_equal(got_xyz, want_xyz, equal_nan=True)

@@ -300,7 +300,8 @@ def test_tracker_timeout_follows_the_gap_on_a_copy_of_the_config() -> None:
     from light3dpose_ros.tracker import Tracker
 
     shared = TrackerConfig()
-    tracker, lines = Tracker(shared), []
+    tracker = Tracker(shared)
+    lines: list[str] = []
     auto = TrackerTimeout(tracker, fixed=False, log=lines.append)
     for k in range(5):
         auto.update(k * 2_000_000_000)  # a result every 2 s

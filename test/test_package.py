@@ -131,7 +131,7 @@ def test_package_xml_declares_ament_python_and_depends():
 
     root = ET.parse(REPO / "package.xml").getroot()
     assert root.get("format") == "3" and root.findtext("name") == "light3dpose"
-    assert root.find("export/build_type").text == "ament_python"
+    assert root.findtext("export/build_type") == "ament_python"
     deps = {e.text for e in root.findall("exec_depend")}
     assert {"rclpy", "sensor_msgs", "geometry_msgs", "visualization_msgs", "std_msgs"} <= deps
     assert (REPO / "resource" / "light3dpose").is_file()

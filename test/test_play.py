@@ -53,12 +53,12 @@ class _Listener:
     def listen(self, topic: str, cls: type) -> None:
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
-        self.got[topic] = []
+        got = self.got[topic] = []
         # reliable, deep: play and the node publish reliably, so nothing may be lost here
         self.node.create_subscription(
             cls,
             topic,
-            lambda m, t=topic: self.got[t].append((time.monotonic(), m)),
+            lambda m: got.append((time.monotonic(), m)),
             QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE),
         )
 
@@ -128,7 +128,7 @@ def test_play_publishes_the_recorded_messages_with_their_spacing(listener, ros_d
     import cv2
 
     first = cv2.imdecode(np.frombuffer(bytes(images[0][1].data), np.uint8), cv2.IMREAD_COLOR)
-    assert first.shape == (540, 960, 3)
+    assert first is not None and first.shape == (540, 960, 3)
     info = lis.got["/cam_00_23/camera_info"][0][1]
     assert (info.width, info.height, info.distortion_model) == (960, 540, "plumb_bob")
     # recorded spacing 0.8 s for 5 frames, at rate 2 = 0.4 s: never faster than that

@@ -35,11 +35,11 @@ def test_views_figure_plots_the_given_numbers() -> None:
     fig = views_figure(CURVES)
     pcp, mpjpe = fig.axes[:2]
     assert [line.get_label() for line in pcp.lines] == list(CURVES)
-    np.testing.assert_allclose(pcp.lines[0].get_ydata(), [25, 75, 100])
-    np.testing.assert_allclose(mpjpe.lines[0].get_ydata(), [20, 10, 3])
+    np.testing.assert_allclose(np.asarray(pcp.lines[0].get_ydata(), float), [25, 75, 100])
+    np.testing.assert_allclose(np.asarray(mpjpe.lines[0].get_ydata(), float), [20, 10, 3])
     # NaN (nobody matched at 1 view) is left out: the oracle's MPJPE starts at 3 views
-    np.testing.assert_allclose(mpjpe.lines[1].get_xdata(), [1, 2])
-    np.testing.assert_allclose(mpjpe.lines[1].get_ydata(), [5, 2])
+    np.testing.assert_allclose(np.asarray(mpjpe.lines[1].get_xdata(), float), [1, 2])
+    np.testing.assert_allclose(np.asarray(mpjpe.lines[1].get_ydata(), float), [5, 2])
     assert [t.get_text() for t in pcp.get_xticklabels()] == ["1", "3", "10"]
     assert pcp.lines[1].get_linestyle() == "--" and pcp.lines[0].get_linestyle() == "-"
 
@@ -78,8 +78,8 @@ def test_tracking_figure_draws_the_benchmark_results(tmp_path) -> None:
     fig = tracking_figure([panel], SPACE_HALF)
     top = fig.axes[0]
     for p, line in enumerate(top.lines):
-        np.testing.assert_allclose(line.get_xydata(), rep.seq.gt[:, p, 0, :2])
-    np.testing.assert_allclose(fig.axes[1].lines[-1].get_ydata(), 100 * neck.smoothed)
+        np.testing.assert_allclose(np.asarray(line.get_xydata(), float), rep.seq.gt[:, p, 0, :2])
+    np.testing.assert_allclose(np.asarray(fig.axes[1].lines[-1].get_ydata(), float), 100 * neck.smoothed)
     img = cv2.imread(str(write_plot(reports, tmp_path / "tracking.png")))
     assert img is not None and img.shape == (1000, 310, 3)
 

@@ -232,8 +232,8 @@ def test_distinct_maxima_equal_greedy_suppression_by_distance() -> None:
         points = torch.rand(5, 1, 3, generator=gen) + cube[None]
         for count in (1, 8, 60):
             assert torch.equal(distinct_maxima(score, table, count), greedy(score, points, count, 0.06))
-    offsets, size, tables = shell_tables((0.5, 1.5), 0.06, 200, 0.08)
-    offsets = torch.as_tensor(offsets)
+    shell, size, tables = shell_tables((0.5, 1.5), 0.06, 200, 0.08)
+    offsets = torch.as_tensor(shell)
     for trial in range(10):
         limbs = torch.randint(0, 13, (6,), generator=gen)
         M = int(size[limbs.numpy()].max())
@@ -317,5 +317,5 @@ def test_batched_sampling_equals_map_grid_and_per_joint_sampling() -> None:
     from light3dpose_ros.decode.skeletons import sample_volume
 
     for k in range(0, 28, 5):
-        ref = sample_volume(volume[joint[k], None], CPU_GRID, points[k].double().numpy())
-        np.testing.assert_allclose(got[k].numpy(), ref[0], atol=1e-4)
+        want = sample_volume(volume[joint[k], None], CPU_GRID, points[k].double().numpy())
+        np.testing.assert_allclose(got[k].numpy(), want[0], atol=1e-4)

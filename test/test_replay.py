@@ -6,11 +6,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 import yaml
-from conftest import DEMO_CALIB, shipped_model
+from conftest import DEMO_CALIB, read_image, shipped_model
 
 from light3dpose_ros.bags.make_bag import BagOptions, make_bag
 from light3dpose_ros.bags.msgtypes import IMAGE_TYPES, deserialize
@@ -121,7 +120,7 @@ def test_inputs_are_copied_and_the_rig_is_in_tf_static(round_trip):
 def test_contact_sheet_has_every_view(round_trip):
     result, _, _, tmp = round_trip
     assert result.png == tmp / "sheet.png"
-    sheet = cv2.imread(str(result.png))
+    sheet = read_image(result.png)
     assert sheet.shape == (2 * 360 + 32, 3 * 640, 3)  # 5 views of 960x540 in a 3 x 2 grid
     assert sheet[:360, :640].std() > 20  # a real image, not a blank tile
 

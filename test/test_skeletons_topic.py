@@ -60,11 +60,11 @@ def static_bag(dst: Path, sets: int = 5) -> Path:
     """The sample's first set recorded `sets` times, 200 ms apart: the same 3 people standing
     still (the sample's own sets are unrelated frames, replayed with --no-track)."""
     from light3dpose_ros.bags.msgtypes import deserialize, serialize, time_msg
-    from light3dpose_ros.bags.reader import BagReader
+    from light3dpose_ros.bags.reader import BagReader, RawMessage
     from light3dpose_ros.bags.writer import BagWriter
 
     with BagReader(SAMPLE) as reader:
-        first = {}
+        first: dict[str, RawMessage] = {}
         for raw in reader.messages(list(reader.topics)):
             first.setdefault(raw.topic, raw)
         with BagWriter(dst) as writer:

@@ -113,16 +113,17 @@ def test_estimator_runs_and_describes_the_profile(calib) -> None:
 
 
 def test_fewer_stages_give_the_same_map_contract(calib) -> None:
-    import cv2
-    from conftest import DEMO
+    from conftest import DEMO, read_image
 
     from light3dpose_ros.config import Views2DConfig
+    from light3dpose_ros.model.mobilenet_thin import MobileNetThin
     from light3dpose_ros.views2d import Views2D
 
-    image = cv2.imread(str(DEMO / "00_12" / "00_12_00004500.jpg"))
+    image = read_image(DEMO / "00_12" / "00_12_00004500.jpg")
     out = {}
     for stages in (0, 3):
         views = Views2D(Views2DConfig(input_width=328, input_height=184, stages=stages))
+        assert isinstance(views.model, MobileNetThin)
         assert len(views.model.stages) == (6 if stages == 0 else 3)
         out[stages] = views([image])[0]
     (h6, p6, a6), (h3, p3, a3) = out[0], out[3]

@@ -9,6 +9,7 @@ with the reason elsewhere.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import json
 import os
@@ -26,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import DEMO as DATA
-from conftest import DomainLease, shipped_model
+from conftest import DomainLease, read_image, shipped_model
 
 pytestmark = pytest.mark.integration
 
@@ -139,6 +140,7 @@ class Lan:
         pipes, stderr goes to `log`)."""
         out = open(log, "w")  # noqa: SIM115 (the child holds it; closed in stop())
         env = self.env(i, peers)
+        proc: subprocess.Popen  # text pipes or none
         if pipe:
             proc = subprocess.Popen(
                 ["ip", "netns", "exec", self.hosts[i], *argv],
@@ -290,19 +292,30 @@ TOLERANCE = 0.02  # metres: 8-bit map codec + sub-pixel refinement on it (~1 cm 
 class Lines:
     """A process's stdout lines, read by a thread; `wait(pred)` returns the first match."""
 
-    def __init__(self, proc: subprocess.Popen) -> None:
-        self.proc, self.lines, self.cond = proc, [], threading.Condition()
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        assert proc.stdin is not None and proc.stdout is not None, "Lines needs a process with pipes"
+        self.proc, self.stdin, self.stdout = proc, proc.stdin, proc.stdout
+        self.lines: list[str] = []
+        self.cond = threading.Condition()
         threading.Thread(target=self._read, daemon=True).start()
 
     def _read(self) -> None:
-        for line in self.proc.stdout:
+        for line in self.stdout:
             with self.cond:
                 self.lines.append(line.rstrip("\n"))
                 self.cond.notify_all()
 
     def send(self, text: str) -> None:
-        self.proc.stdin.write(text + "\n")
-        self.proc.stdin.flush()
+        self.stdin.write(text + "\n")
+        self.stdin.flush()
+
+    def ask(self, command: str, reply: str, timeout: float) -> str:
+        """Send `command`; the first line after it that starts with `reply`."""
+        start = len(self.lines)
+        self.send(command)
+        line = self.wait(lambda l: l.startswith(reply), timeout, start)
+        assert line is not None, f"no {reply} answer to {command!r} within {timeout} s"
+        return line
 
     def wait(self, pred, timeout: float, start: int = 0) -> str | None:
         end = time.monotonic() + timeout
@@ -403,14 +416,9 @@ def test_split_over_three_hosts_gives_the_single_nodes_skeletons(lan_factory, tm
     maps_topics = [f"/cam_{c}/maps" for c in SPLIT_CAMERAS] + [f"/cam_{c}/maps_info" for c in SPLIT_CAMERAS]
     end = time.monotonic() + 60
     while True:
-        counts = []
-        for c in cams:
-            start = len(c.lines)
-            c.send("subscribers")
-            counts.append(int(c.wait(lambda l: l.startswith("SUBSCRIBERS"), 10, start).split()[1]))
-        start = len(listener.lines)
-        listener.send("publishers " + " ".join(maps_topics))
-        counts.append(2 * int(listener.wait(lambda l: l.startswith("PUBLISHERS"), 10, start).split()[1]))
+        counts = [int(c.ask("subscribers", "SUBSCRIBERS", 10).split()[1]) for c in cams]
+        publishers = listener.ask("publishers " + " ".join(maps_topics), "PUBLISHERS", 10)
+        counts.append(2 * int(publishers.split()[1]))
         if min(counts) >= 2:
             break
         assert time.monotonic() < end, f"DDS discovery incomplete: {counts}\n{dump()}"
@@ -685,18 +693,13 @@ def cameras_main(options: dict) -> None:
     out = {}
     for name in options["cameras"]:
         image = cv2.resize(
-            cv2.imread(str(DATA / name / f"{name}_{FRAME}.jpg")), (w, h), interpolation=cv2.INTER_AREA
+            read_image(DATA / name / f"{name}_{FRAME}.jpg"), (w, h), interpolation=cv2.INTER_AREA
         )
-        cam = calib.cameras[name]
-        s = w / cam.width
-        K = cam.K.copy()
-        K[:2] *= s
-        K[0, 2], K[1, 2] = (cam.K[0, 2] + 0.5) * s - 0.5, (cam.K[1, 2] + 0.5) * s - 0.5
         image_topic, info_topic = camera_topics(name, compressed=True)
         make = rclpy_factory()
         out[name] = (
             bgr_to_compressed(make, image, 0, name, "jpeg", 90),
-            camera_to_info(make, cam.with_intrinsics(K, cam.dist, w, h), 0, name),
+            camera_to_info(make, calib.cameras[name].scaled(w, h), 0, name),
             node.create_publisher(CompressedImage, image_topic, qos_profile_sensor_data),
             node.create_publisher(CameraInfo, info_topic, qos_profile_sensor_data),
         )
@@ -761,10 +764,10 @@ def listener_main(options: dict) -> None:
 
     for prefix in options["prefixes"]:
         node.create_subscription(
-            PoseArray, f"{prefix}/poses", lambda m, t=f"{prefix}/poses": on_poses(t, m), qos
+            PoseArray, f"{prefix}/poses", functools.partial(on_poses, f"{prefix}/poses"), qos
         )
         node.create_subscription(
-            MarkerArray, f"{prefix}/markers", lambda m, t=f"{prefix}/markers": on_markers(t, m), qos
+            MarkerArray, f"{prefix}/markers", functools.partial(on_markers, f"{prefix}/markers"), qos
         )
 
     def commands() -> None:  # "publishers TOPIC..." -> "PUBLISHERS <fewest of them>"

@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 import random
 import threading
+from collections.abc import Callable
 
 import pytest
 
@@ -14,7 +15,7 @@ from light3dpose_ros.sync import ApproximateTimeSynchronizer, SyncSet
 S = 1_000_000_000  # ns per second
 
 
-def collector() -> tuple[list[SyncSet], callable]:
+def collector() -> tuple[list[SyncSet], Callable[[SyncSet], None]]:
     out: list[SyncSet] = []
     return out, out.append
 
@@ -197,9 +198,13 @@ def test_callback_runs_outside_the_lock() -> None:
             sync.add("a", 5 * S, "nested")
 
     sync = ApproximateTimeSynchronizer(["a", "b"], 5, 0.05, 0, callback)
-    worker = threading.Thread(
-        target=lambda: (sync.add("a", 0, 0), sync.add("b", 0, 0), sync.add("b", 5 * S, 1)), daemon=True
-    )
+
+    def feed() -> None:
+        sync.add("a", 0, 0)
+        sync.add("b", 0, 0)
+        sync.add("b", 5 * S, 1)
+
+    worker = threading.Thread(target=feed, daemon=True)
     worker.start()
     worker.join(timeout=5)
     assert not worker.is_alive(), "synchronizer deadlocked: callback ran under its lock"

@@ -66,8 +66,9 @@ def test_rotating_rig_and_people_together_changes_no_pixel() -> None:
     pose = sample_pose(rng)
     a = np.pi / 2
     Rz = np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1.0]])
-    piv = np.array([0.5, 0.2, 0.0])
-    rotated = rotate_rig_z(rig, a, piv[:2])
+    pivot = (0.5, 0.2)
+    piv = np.array([*pivot, 0.0])
+    rotated = rotate_rig_z(rig, a, pivot)
     for c, r in zip(rig, rotated):
         np.testing.assert_allclose(c.project(pose)[0], r.project((pose - piv) @ Rz.T + piv)[0], atol=1e-6)
 

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from conftest import DEMO
+from conftest import DEMO, read_image
 
 from light3dpose_ros import cli
 from light3dpose_ros.config import Views2DConfig
@@ -36,8 +36,7 @@ def test_torch_matches_cv2_dnn_on_demo_images(weights: Path) -> None:
 
     torch.set_num_threads(1)
     views = Views2D(Views2DConfig(input_width=656, input_height=368))
-    images = [cv2.imread(str(DEMO / cam / f"{cam}_{frame}.jpg")) for cam, frame in FRAMES]
-    assert all(im is not None for im in images), f"missing demo images under {DEMO}"
+    images = [read_image(DEMO / cam / f"{cam}_{frame}.jpg") for cam, frame in FRAMES]
     batch = np.stack([views.preprocess(im)[0] for im in images])  # (2, 3, 368, 656)
     net = cv2.dnn.readNetFromTensorflow(str(weights.parent / tw.PB_NAME))
     net.setInput(batch)

@@ -152,7 +152,8 @@ def test_crossing_with_constant_velocity_keeps_ids():
     """Two people pass 0.1 m apart at 1.5 m/s each: only the prediction tells them apart."""
     tracker = Tracker(TrackerConfig(gate=0.5))
     rng = np.random.default_rng(1)
-    east, west = set(), set()
+    east: set[int] = set()
+    west: set[int] = set()
     for k in range(40):
         t = k / FPS
         a = person(-2.925 + 1.5 * t, 0.05, 0.005, rng)
@@ -185,16 +186,18 @@ def test_smoothing_reduces_noise_and_does_not_lag_a_steady_walk():
     rng = np.random.default_rng(3)
     speed, frames = 1.2, 60
     raw_t, smooth_t = Tracker(TrackerConfig(smoothing=False)), Tracker(TrackerConfig())
-    raw, smooth, truth = [], [], []
+    raw_rows: list[np.ndarray] = []
+    smooth_rows: list[np.ndarray] = []
+    truth_rows: list[np.ndarray] = []
     for k in range(frames):
         x = -3 + speed * k / FPS
         det = person(x, 0, 0.02, rng)
         r, s = raw_t.update([det], k * STEP_NS), smooth_t.update([det], k * STEP_NS)
         if k >= 10:
-            raw.append(r[0].joints)
-            smooth.append(s[0].joints)
-            truth.append(TEMPLATE + np.array([x, 0, 0]))
-    raw, smooth, truth = map(np.array, (raw, smooth, truth))
+            raw_rows.append(r[0].joints)
+            smooth_rows.append(s[0].joints)
+            truth_rows.append(TEMPLATE + np.array([x, 0, 0]))
+    raw, smooth, truth = np.array(raw_rows), np.array(smooth_rows), np.array(truth_rows)
 
     def acc(a: np.ndarray) -> float:
         return float(np.linalg.norm(a[2:] - 2 * a[1:-1] + a[:-2], axis=-1).mean())

@@ -113,7 +113,8 @@ def test_sigterm_ends_a_run_with_a_checkpoint_at_the_step_reached(tmp_path) -> N
         "60",
     ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines = []
+    assert proc.stdout is not None  # a pipe
+    lines: list[str] = []
     for line in proc.stdout:  # wait for step 2
         lines.append(line)
         if line.startswith('train: {"step": 2,'):

@@ -114,9 +114,15 @@ def test_unproject_batch_mask_float32_and_grad() -> None:
     )
     for b in range(2):
         keep = mask[b]
+        sub = {k: v[b : b + 1, keep] for k, v in cam.items()}
         one = unproject(
             maps[b : b + 1, keep],
-            *(cam[k][b : b + 1, keep] for k in ("K", "dist", "R", "t", "map_to_image", "image_size")),
+            sub["K"],
+            sub["dist"],
+            sub["R"],
+            sub["t"],
+            sub["map_to_image"],
+            sub["image_size"],
             None,
             pts,
         )

@@ -11,7 +11,7 @@ from pathlib import Path
 import av
 import numpy as np
 import pytest
-from conftest import DEMO_CAMERAS, shipped_model
+from conftest import DEMO_CAMERAS, mcap_topic_counts, shipped_model
 from video_files import FRAMES, RATE, demo_frames, write_video
 
 from light3dpose_ros.bags.make_bag import BagOptions, make_bag
@@ -229,12 +229,8 @@ def test_c3d_read_back_with_ezc3d(runs):
 
 @pytest.mark.slow
 def test_mcap_and_overlay_hold_every_set(runs):
-    from mcap.reader import make_reader
-
     _, out = runs
-    with (out / "res.mcap").open("rb") as f:
-        summary = make_reader(f).get_summary()
-    counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+    counts = mcap_topic_counts(out / "res.mcap")
     assert counts["/light3dpose/skeletons"] == counts["/light3dpose/markers"] == FRAMES
     assert counts["/tf_static"] == 1
     assert all(
@@ -410,6 +406,7 @@ def test_sigterm_mid_run_keeps_complete_outputs_and_foxglove_shows_the_run(tmp_p
 
     from conftest import REPO
     from websockets.sync.client import connect
+    from websockets.typing import Subprotocol
 
     cams = ("00_03", "00_06", "00_12")
     for cam in cams:  # 12 frames: far longer than the test
@@ -440,6 +437,7 @@ def test_sigterm_mid_run_keeps_complete_outputs_and_foxglove_shows_the_run(tmp_p
         text=True,
         env=env,
     )
+    assert proc.stderr is not None  # a pipe
     try:
         url = None
         while url is None:
@@ -447,7 +445,7 @@ def test_sigterm_mid_run_keeps_complete_outputs_and_foxglove_shows_the_run(tmp_p
             assert line, "video ended early"
             m = re.search(r"Foxglove live view on (ws://127\.0\.0\.1:\d+)", line)
             url = m.group(1) if m else None
-        with connect(url, subprotocols=["foxglove.sdk.v1"], max_size=None) as ws:
+        with connect(url, subprotocols=[Subprotocol("foxglove.sdk.v1")], max_size=None) as ws:
             topic_id = None
             while topic_id is None:
                 msg = json.loads(ws.recv(timeout=60))

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from conftest import DEMO
+from conftest import DEMO, read_image
 
 from light3dpose_ros.config import Views2DConfig
 from light3dpose_ros.decode.greedy2d import find_peaks, group_skeletons_2d, limb_score
@@ -32,9 +32,7 @@ def views() -> Views2D:
 @pytest.fixture(scope="module")
 def demo_maps(views: Views2D) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Frame 00004500, views 00_12 and 00_13 (all 3 people visible), one batched call."""
-    images = [cv2.imread(str(DEMO / cam / f"{cam}_00004500.jpg")) for cam in ("00_12", "00_13")]
-    assert all(im is not None for im in images), f"demo images missing under {DEMO}"
-    return views(images)
+    return views([read_image(DEMO / cam / f"{cam}_00004500.jpg") for cam in ("00_12", "00_13")])
 
 
 @pytest.mark.parametrize("size", [(1920, 1080), (640, 480), (300, 500), (100, 40)])
@@ -124,10 +122,14 @@ def _matched_mean(heat: np.ndarray, paf_xy: np.ndarray, ja: int, jb: int) -> flo
         ),
         reverse=True,
     )
-    used_a, used_b, scores = set(), set(), []
+    used_a: set[int] = set()
+    used_b: set[int] = set()
+    scores: list[float] = []
     for s, i, j in cands:
         if s > 0.05 and i not in used_a and j not in used_b:
-            used_a.add(i), used_b.add(j), scores.append(s)
+            used_a.add(i)
+            used_b.add(j)
+            scores.append(s)
     return float(np.mean(scores)) if scores else float("nan")  # no candidate pair in this view
 
 
@@ -135,7 +137,7 @@ def test_pafs_point_from_first_to_second_joint(demo_maps: list) -> None:
     """Every CMU14 limb's PAF, read as (x, y) with its sign, scores true limbs far better than the
     same channels negated; over all limbs, far better than with x and y swapped (one diagonal
     limb alone cannot tell a swap)."""
-    scores = {"as_is": [], "negated": [], "swapped": []}
+    scores: dict[str, list[float]] = {"as_is": [], "negated": [], "swapped": []}
     for k, (ja, jb) in enumerate(CMU14_LIMBS):
         for name, f in (("as_is", lambda p: p), ("negated", lambda p: -p), ("swapped", lambda p: p[::-1])):
             per_view = [_matched_mean(h, f(p[k]), ja, jb) for h, p, _ in demo_maps]
@@ -160,7 +162,7 @@ def test_grouping_finds_three_people_mapped_into_the_image(demo_maps: list) -> N
 def test_bf16_runs_and_stays_close(views: Views2D) -> None:
     fast = Views2D(views.cfg, precision="bf16")
     assert fast.precision == "bf16"
-    x = torch.from_numpy(views.preprocess(cv2.imread(str(DEMO / "00_12" / "00_12_00004500.jpg")))[0])
+    x = torch.from_numpy(views.preprocess(read_image(DEMO / "00_12" / "00_12_00004500.jpg"))[0])
     x = torch.nn.functional.interpolate(x[None], size=(184, 328), mode="area")  # smaller: quick
     ref, out = views.forward_raw(x), fast.forward_raw(x)
     assert out.dtype == torch.float32 and out.shape == ref.shape == (1, 57, 23, 41)

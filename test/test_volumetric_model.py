@@ -46,7 +46,8 @@ def test_v2v_shapes_and_divisibility(width: int) -> None:
     with pytest.raises(ValueError, match="divisible by 4"):
         net(torch.rand(1, 5, 8, 6, 8))
     small = V2V(5, 7, width=width, depth=3, front_kernel=3).eval()
-    assert small.front[0][0].kernel_size == (3, 3, 3) and small.total_pooling == 8
+    first_conv = next(m for m in small.front.modules() if isinstance(m, torch.nn.Conv3d))
+    assert first_conv.kernel_size == (3, 3, 3) and small.total_pooling == 8
     with torch.no_grad():
         assert small(torch.rand(1, 5, 8, 8, 16)).shape == (1, 7, 8, 8, 16)
 

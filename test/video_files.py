@@ -7,6 +7,7 @@ from pathlib import Path
 import av
 import cv2
 import numpy as np
+from conftest import read_image
 
 FRAMES = 3
 RATE = 5  # frames per second of the videos (make-bag's default rate too)
@@ -28,7 +29,9 @@ def write_video(
             if lossless:
                 frame = av.VideoFrame.from_ndarray(im, format="bgr24")
             else:  # OpenCV's BT.601 conversion: swscale's darkens the frames by 1-3 levels
-                frame = av.VideoFrame.from_ndarray(cv2.cvtColor(im, cv2.COLOR_BGR2YUV_I420), format="yuv420p")
+                yuv = cv2.cvtColor(im, cv2.COLOR_BGR2YUV_I420)
+                # cv2's stubs give every image a union of dtypes; I420 of BGR bytes is bytes
+                frame = av.VideoFrame.from_ndarray(yuv, format="yuv420p")  # type: ignore[arg-type]
             for packet in s.encode(frame):
                 out.mux(packet)
         for packet in s.encode():
@@ -38,4 +41,4 @@ def write_video(
 
 def demo_frames(demo_dir: Path, cam: str, n: int = FRAMES) -> list[np.ndarray]:
     files = sorted((demo_dir / cam).glob("*.jpg"))[:n]
-    return [cv2.resize(cv2.imread(str(f)), SIZE, interpolation=cv2.INTER_AREA) for f in files]
+    return [cv2.resize(read_image(f), SIZE, interpolation=cv2.INTER_AREA) for f in files]
