@@ -12,9 +12,15 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pytest
+
+if TYPE_CHECKING:
+    import numpy as np
+    import torch
+
+    from light3dpose_ros.model.volumetric import VolumetricNet
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = REPO.parent / "shared" / "data"
@@ -42,6 +48,48 @@ def torch_threads() -> Iterator[None]:
     yield
     if torch.get_num_threads() != _TORCH_THREADS:
         torch.set_num_threads(_TORCH_THREADS)
+
+
+def read_image(path: Path, flags: int | None = None) -> np.ndarray:
+    """The pixels of an image file (OpenCV's colour BGR unless `flags` says otherwise); fails
+    naming the file where OpenCV cannot read it (`cv2.imread` answers None then)."""
+    import cv2
+
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR if flags is None else flags)
+    assert image is not None, f"cannot read the image {path}"
+    return image
+
+
+def mcap_topic_counts(path: Path) -> dict[str, int]:
+    """{topic: messages} from an MCAP file's summary statistics (the file must be finalized)."""
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None, f"{path} has no summary"
+    return {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+
+
+def fit_volumetric_net(
+    x: torch.Tensor, target: torch.Tensor, steps: int
+) -> tuple[VolumetricNet, list[float]]:
+    """A fresh VolumetricNet (V2V width 8) after `steps` Adam steps (lr 2e-3) from `x` towards
+    `target` under the volumetric loss, and the loss before each step (seed torch first)."""
+    import torch
+
+    from light3dpose_ros.model.targets import volumetric_loss
+    from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet
+
+    net = VolumetricNet(VolumetricConfig(v2v_width=8))
+    opt = torch.optim.Adam(net.parameters(), lr=2e-3)
+    losses = []
+    for _ in range(steps):
+        loss = volumetric_loss(net(x), target)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    return net, losses
 
 
 def shipped_model() -> Path | None:

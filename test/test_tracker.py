@@ -152,7 +152,8 @@ def test_crossing_with_constant_velocity_keeps_ids():
     """Two people pass 0.1 m apart at 1.5 m/s each: only the prediction tells them apart."""
     tracker = Tracker(TrackerConfig(gate=0.5))
     rng = np.random.default_rng(1)
-    east, west = set(), set()
+    east: set[int] = set()
+    west: set[int] = set()
     for k in range(40):
         t = k / FPS
         a = person(-2.925 + 1.5 * t, 0.05, 0.005, rng)
@@ -185,16 +186,18 @@ def test_smoothing_reduces_noise_and_does_not_lag_a_steady_walk():
     rng = np.random.default_rng(3)
     speed, frames = 1.2, 60
     raw_t, smooth_t = Tracker(TrackerConfig(smoothing=False)), Tracker(TrackerConfig())
-    raw, smooth, truth = [], [], []
+    raw_rows: list[np.ndarray] = []
+    smooth_rows: list[np.ndarray] = []
+    truth_rows: list[np.ndarray] = []
     for k in range(frames):
         x = -3 + speed * k / FPS
         det = person(x, 0, 0.02, rng)
         r, s = raw_t.update([det], k * STEP_NS), smooth_t.update([det], k * STEP_NS)
         if k >= 10:
-            raw.append(r[0].joints)
-            smooth.append(s[0].joints)
-            truth.append(TEMPLATE + np.array([x, 0, 0]))
-    raw, smooth, truth = map(np.array, (raw, smooth, truth))
+            raw_rows.append(r[0].joints)
+            smooth_rows.append(s[0].joints)
+            truth_rows.append(TEMPLATE + np.array([x, 0, 0]))
+    raw, smooth, truth = np.array(raw_rows), np.array(smooth_rows), np.array(truth_rows)
 
     def acc(a: np.ndarray) -> float:
         return float(np.linalg.norm(a[2:] - 2 * a[1:-1] + a[:-2], axis=-1).mean())
@@ -288,7 +291,7 @@ def test_tracker_imports_no_ros():
 def _seq_two_people(frames: int):
     from light3dpose_ros.eval.tracking.scenes import Sequence
 
-    gt = np.array([[TEMPLATE + [0.3 * k, -1.0, 0], TEMPLATE + [0.3 * k, 1.0, 0]] for k in range(frames)])
+    gt = np.array([[TEMPLATE + np.array([0.3 * k, y, 0]) for y in (-1.0, 1.0)] for k in range(frames)])
     return Sequence(
         "hand",
         np.arange(frames, dtype=np.int64) * STEP_NS,
@@ -318,7 +321,7 @@ def test_clear_mot_counts_switches_misses_false_positives_and_idf1():
             frame = [out(k, 0, 0)]  # person 1 missed once: FN + a fragment
         if k == 6:
             frame.append(
-                Skeleton3D(joints=TEMPLATE + [9, 9, 0], joint_scores=np.ones(14), score=0.3, id=7)
+                Skeleton3D(joints=TEMPLATE + np.array([9, 9, 0]), joint_scores=np.ones(14), score=0.3, id=7)
             )  # a false positive far away
         outputs.append(frame)
     m = clear_mot(seq, outputs, gap_frames=5)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from conftest import fit_volumetric_net
 
 from light3dpose_ros.layout import CMU14_LIMBS
 from light3dpose_ros.model.features import num_features, view_features
@@ -45,7 +46,8 @@ def test_v2v_shapes_and_divisibility(width: int) -> None:
     with pytest.raises(ValueError, match="divisible by 4"):
         net(torch.rand(1, 5, 8, 6, 8))
     small = V2V(5, 7, width=width, depth=3, front_kernel=3).eval()
-    assert small.front[0][0].kernel_size == (3, 3, 3) and small.total_pooling == 8
+    first_conv = next(m for m in small.front.modules() if isinstance(m, torch.nn.Conv3d))
+    assert first_conv.kernel_size == (3, 3, 3) and small.total_pooling == 8
     with torch.no_grad():
         assert small(torch.rand(1, 5, 8, 8, 16)).shape == (1, 7, 8, 8, 16)
 
@@ -104,7 +106,7 @@ def naive_targets(joints: np.ndarray, pts: np.ndarray, sigma: float, radius: flo
 def test_targets_match_naive_construction() -> None:
     rng = np.random.default_rng(3)
     grid = VoxelGrid((10, 8, 12), 0.15, (0.0, 0.0, 1.0))
-    base = rng.uniform(-0.3, 0.3, (14, 3)) + [0, 0, 1.0]
+    base = rng.uniform(-0.3, 0.3, (14, 3)) + np.array([0, 0, 1.0])
     other = base[::-1] + rng.uniform(-0.05, 0.05, (14, 3))  # same place, other limb directions
     joints = np.stack([base, other, np.full((14, 3), np.nan)])  # overlapping + a padded person
     joints[1, 4] = np.nan  # a missing wrist: no Gaussian, no forearm limb
@@ -145,22 +147,14 @@ def test_training_steps_reduce_loss_from_identity_start() -> None:
     heat, paf = make_targets(joints, grid, 0.3, 0.3)
     target = torch.cat([heat, paf], 1)
     x = 0.5 * target + 0.1 * torch.rand_like(target)  # a blurred "vote" of the truth
-    net = VolumetricNet(VolumetricConfig(v2v_width=8))
-    opt = torch.optim.Adam(net.parameters(), lr=2e-3)
-    losses = []
-    for _ in range(6):
-        loss = volumetric_loss(net(x), target)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        losses.append(float(loss.detach()))
+    net, losses = fit_volumetric_net(x, target, 6)
     assert net.v2v.head.weight.abs().sum() > 0
     assert losses[-1] < 0.9 * losses[0], losses
 
 
 def test_targets_per_sample_grids_equal_separate_calls() -> None:
     rng = np.random.default_rng(4)
-    joints = torch.tensor(rng.uniform(-0.5, 0.5, (2, 3, 14, 3)) + [0, 0, 1.0], dtype=torch.float32)
+    joints = torch.tensor(rng.uniform(-0.5, 0.5, (2, 3, 14, 3)) + np.array([0, 0, 1.0]), dtype=torch.float32)
     joints[1, 2] = float("nan")
     g0 = VoxelGrid((8, 8, 8), 0.15, (0.0, 0.0, 1.0))
     g1 = g0.with_center((0.1, -0.2, 1.1))
