@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,6 +32,14 @@ def setup(tmp_path_factory):
     save_checkpoint(tmp / "identity.pt", VolumetricNet(VolumetricConfig()))
     pose = place(sample_pose(np.random.default_rng(7), "standing", 1.75), (0.3, -0.2), 0.4)
     return tmp, cams, pose
+
+
+FAST = ("--precision", "fp32", "--no-track")
+
+
+def _files(tmp_path: Path) -> tuple[str, str]:
+    """(detections, output) in tmp_path."""
+    return str(tmp_path / "in.jsonl"), str(tmp_path / "out.jsonl")
 
 
 def _views(cams, pose, layout):
@@ -249,26 +258,19 @@ def test_lift_counts_one_person_however_often_a_view_repeats_it(setup, capsys) -
     assert max(scores) - min(scores) < 1e-3
 
 
-def _lift_cmd(tmp, detections: str, output: str) -> list[str]:
+def lift_args(tmp: Path, detections: str, output: str, *extra: str) -> list[str]:
+    """`lift` arguments on the fixture's rig and identity model."""
+    return [
+        "lift",
+        *("--cameras", str(tmp / "cams.yaml"), "--model", str(tmp / "identity.pt")),
+        *("--detections", detections, "--output", output, *extra),
+    ]
+
+
+def _lift_cmd(tmp: Path, detections: str, output: str) -> list[str]:
     import sys
 
-    return [
-        sys.executable,
-        "-m",
-        "light3dpose_ros.cli",
-        "lift",
-        "--cameras",
-        str(tmp / "cams.yaml"),
-        "--detections",
-        detections,
-        "--output",
-        output,
-        "--model",
-        str(tmp / "identity.pt"),
-        "--precision",
-        "fp32",
-        "--no-track",
-    ]
+    return [sys.executable, "-m", "light3dpose_ros.cli", *lift_args(tmp, detections, output, *FAST)]
 
 
 def _env() -> dict[str, str]:
@@ -319,22 +321,7 @@ def test_lift_reads_a_fifo(setup, tmp_path, capsys) -> None:
     line = json.dumps({"stamp_ns": 5, "views": _views(cams, pose, "cmu14")}) + "\n"
     writer = threading.Thread(target=lambda: fifo.write_text(line * 2))
     writer.start()
-    rc = main(
-        [
-            "lift",
-            "--cameras",
-            str(tmp / "cams.yaml"),
-            "--detections",
-            str(fifo),
-            "--output",
-            str(tmp_path / "out.jsonl"),
-            "--model",
-            str(tmp / "identity.pt"),
-            "--precision",
-            "fp32",
-            "--no-track",
-        ]
-    )
+    rc = main(lift_args(tmp, str(fifo), str(tmp_path / "out.jsonl"), *FAST))
     writer.join(timeout=30)
     assert rc == 0, capsys.readouterr().err
     assert len((tmp_path / "out.jsonl").read_text().splitlines()) == 2
@@ -352,22 +339,7 @@ def test_lift_counts_ignored_joints_by_kind(setup, tmp_path, capsys) -> None:
         )
         + "\n"
     )
-    rc = main(
-        [
-            "lift",
-            "--cameras",
-            str(tmp / "cams.yaml"),
-            "--detections",
-            str(tmp_path / "in.jsonl"),
-            "--output",
-            str(tmp_path / "out.jsonl"),
-            "--model",
-            str(tmp / "identity.pt"),
-            "--precision",
-            "fp32",
-            "--no-track",
-        ]
-    )
+    rc = main(lift_args(tmp, *_files(tmp_path), *FAST))
     err = capsys.readouterr().err
     assert rc == 0
     assert (
@@ -380,26 +352,14 @@ def test_lift_counts_ignored_joints_by_kind(setup, tmp_path, capsys) -> None:
 def test_lift_fails_when_every_line_is_malformed(setup, tmp_path, capsys) -> None:
     tmp, _, _ = setup
     (tmp_path / "in.jsonl").write_text("{not json\n[]\n")
-    rc = main(
-        [
-            "lift",
-            "--cameras",
-            str(tmp / "cams.yaml"),
-            "--detections",
-            str(tmp_path / "in.jsonl"),
-            "--output",
-            str(tmp_path / "out.jsonl"),
-            "--model",
-            str(tmp / "identity.pt"),
-        ]
-    )
+    rc = main(lift_args(tmp, *_files(tmp_path)))
     err = capsys.readouterr().err
     assert rc == 2 and "all 2 line(s) malformed" in err and "Traceback" not in err
     assert not (tmp_path / "out.jsonl").exists() and not list(tmp_path.glob(".*partial"))
 
 
 def test_lift_caps_people_per_view(setup, tmp_path, capsys) -> None:
-    """A line of 75,000 people (once 173 s) is skipped at once, naming --max-people; the
+    """A line of 75,000 people is skipped at once, naming --max-people; the
     lines around it are lifted."""
     import time
 
@@ -410,22 +370,7 @@ def test_lift_caps_people_per_view(setup, tmp_path, capsys) -> None:
         "\n".join([good, json.dumps({"stamp_ns": 2, "views": {"c0": [crowd] * 75_000}}), good]) + "\n"
     )
     t0 = time.monotonic()
-    rc = main(
-        [
-            "lift",
-            "--cameras",
-            str(tmp / "cams.yaml"),
-            "--detections",
-            str(tmp_path / "in.jsonl"),
-            "--output",
-            str(tmp_path / "out.jsonl"),
-            "--model",
-            str(tmp / "identity.pt"),
-            "--precision",
-            "fp32",
-            "--no-track",
-        ]
-    )
+    rc = main(lift_args(tmp, *_files(tmp_path), *FAST))
     err = capsys.readouterr().err
     assert rc == 0 and time.monotonic() - t0 < 30
     assert "75000 people, more than --max-people 50" in err

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -27,6 +29,12 @@ def test_a_few_steps_lower_the_loss() -> None:
     assert losses[-1] < 0.8 * losses[0], losses
 
 
+def tiny_run(out: Path) -> list[str]:
+    """`train` options of a run that takes seconds: a 4-wide V2V on 8^3 crops, one sample a step."""
+    small = "--batch-size 1 --crop 8 8 8 --v2v-width 4 --views 1 2 --people 1 2 --workers 0"
+    return ["--out", str(out), *small.split(), "--no-progress", "--log-every", "1", "--precision", "fp32"]
+
+
 def test_step_decay_follows_the_paper_ratio() -> None:
     assert learning_rate(0, 2e-3, 0.3, 100) == 2e-3
     assert abs(learning_rate(250, 2e-3, 0.3, 100) - 2e-3 * 0.09) < 1e-12
@@ -34,32 +42,7 @@ def test_step_decay_follows_the_paper_ratio() -> None:
 
 def test_train_command_writes_a_resumable_checkpoint_with_its_config(tmp_path) -> None:
     out = tmp_path / "run"
-    common = [
-        "train",
-        "--out",
-        str(out),
-        "--batch-size",
-        "1",
-        "--crop",
-        "8",
-        "8",
-        "8",
-        "--v2v-width",
-        "4",
-        "--views",
-        "1",
-        "2",
-        "--people",
-        "1",
-        "2",
-        "--workers",
-        "0",
-        "--no-progress",
-        "--log-every",
-        "1",
-        "--precision",
-        "fp32",
-    ]
+    common = ["train", *tiny_run(out)]
     assert main([*common, "--steps", "2"]) == 0
     _net, cfg, extra = load_checkpoint(out / "last.pt")
     assert cfg.v2v_width == 4 and tuple(cfg.grid.shape) == (32, 32, 16)
@@ -79,39 +62,8 @@ def test_sigterm_ends_a_run_with_a_checkpoint_at_the_step_reached(tmp_path) -> N
     import sys
 
     out = tmp_path / "run"
-    cmd = [
-        sys.executable,
-        "-m",
-        "light3dpose_ros.cli",
-        "train",
-        "--out",
-        str(out),
-        "--batch-size",
-        "1",
-        "--crop",
-        "8",
-        "8",
-        "8",
-        "--v2v-width",
-        "4",
-        "--views",
-        "1",
-        "2",
-        "--people",
-        "1",
-        "2",
-        "--workers",
-        "0",
-        "--no-progress",
-        "--log-every",
-        "1",
-        "--precision",
-        "fp32",
-        "--steps",
-        "100000",
-        "--checkpoint-minutes",
-        "60",
-    ]
+    cmd = [sys.executable, "-m", "light3dpose_ros.cli", "train", *tiny_run(out)]
+    cmd += ["--steps", "100000", "--checkpoint-minutes", "60"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     assert proc.stdout is not None  # a pipe
     lines: list[str] = []
