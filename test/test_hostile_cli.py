@@ -331,6 +331,9 @@ def test_a_signal_in_lift_keeps_every_finished_line_and_prints_the_summary(
         stderr=subprocess.PIPE,
         text=True,
         env=_env(),
+        # a test run started in the background inherits SIGINT ignored (POSIX shells do that
+        # for `&`); lift must meet Ctrl-C as in a terminal
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     assert proc.stdin is not None
     for k in range(3):  # the input stays open: lift waits for more when the signal comes
