@@ -64,6 +64,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="training crop (random cube embedding), voxels",
     )
     p.add_argument("--v2v-width", type=int, default=32)
+    p.add_argument(
+        "--v2v-front-kernel",
+        type=int,
+        default=0,
+        choices=(0, 3, 5, 7),
+        help="the V2V's front convolution (0 = 7, or --init's); with --init a new size starts "
+        "from its weights, the front cropped or padded (model.volumetric.with_front_kernel)",
+    )
     p.add_argument("--feature-mode", default="paf3d")
     p.add_argument("--sigma", type=float, default=0.15, help="3D Gaussian sd of targets (m)")
     p.add_argument("--paf-radius", type=float, default=0.15, help="3D PAF target radius (m)")
@@ -180,7 +188,13 @@ def learning_rate(step: int, base: float, decay: float, every: int) -> float:
 
 def run(args: argparse.Namespace) -> int:
     from .model.targets import volumetric_loss_terms
-    from .model.volumetric import VolumetricConfig, VolumetricNet, load_checkpoint, save_checkpoint
+    from .model.volumetric import (
+        VolumetricConfig,
+        VolumetricNet,
+        load_checkpoint,
+        save_checkpoint,
+        with_front_kernel,
+    )
     from .synth.scenes import SceneConfig
 
     if args.threads:
@@ -200,7 +214,12 @@ def run(args: argparse.Namespace) -> int:
     bf16 = resolve_precision(args.precision, args.device) == "bf16"  # the one rule
     grid_cfg = GridConfig(tuple(args.grid), args.voxel_size, (0.0, 0.0, 1.2))
     crop_cfg = GridConfig(tuple(args.crop), args.voxel_size, (0.0, 0.0, 1.2))
-    net_cfg = VolumetricConfig(feature_mode=args.feature_mode, v2v_width=args.v2v_width, grid=grid_cfg)
+    net_cfg = VolumetricConfig(
+        feature_mode=args.feature_mode,
+        v2v_width=args.v2v_width,
+        v2v_front_kernel=args.v2v_front_kernel or 7,
+        grid=grid_cfg,
+    )
     scene_cfg = SceneConfig(views=tuple(args.views), people=tuple(args.people))
     start, history = 0, []
     last, state_path = out / "last.pt", out / "state.pt"
@@ -215,6 +234,9 @@ def run(args: argparse.Namespace) -> int:
         start, history = int(state["step"]), list(state.get("history", []))
     elif args.init:
         net, net_cfg, _ = load_checkpoint(args.init, device)
+        if args.v2v_front_kernel and args.v2v_front_kernel != net_cfg.v2v_front_kernel:
+            net = with_front_kernel(net, args.v2v_front_kernel)
+            net_cfg = net.cfg
     else:
         net = VolumetricNet(net_cfg).to(device)
     if bf16:  # (torch's stubs for Module.to lack its documented memory_format keyword)
@@ -231,7 +253,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"train: {args.steps} steps, batch {args.batch_size}, lr {args.lr} x{args.decay} every "
         f"{every} steps, crop {args.crop} of grid {args.grid} at {args.voxel_size} m, "
-        f"V2V{args.v2v_width}, features {net_cfg.feature_mode}, "
+        f"V2V{net_cfg.v2v_width} ({net_cfg.v2v_front_kernel}^3 front), features {net_cfg.feature_mode}, "
         f"{'bf16 autocast + channels_last_3d' if bf16 else 'fp32'} on {device}, "
         f"torch threads {torch.get_num_threads()}, start step {start}",
         flush=True,

@@ -77,3 +77,21 @@ def test_sigterm_ends_a_run_with_a_checkpoint_at_the_step_reached(tmp_path) -> N
     assert "SIGTERM at step" in rest
     _, _, extra = load_checkpoint(out / "last.pt")
     assert 2 <= extra["step"] < 100000
+
+
+def test_train_starts_a_3_front_from_a_7_front_checkpoint(tmp_path) -> None:
+    """--init with --v2v-front-kernel 3: the run's checkpoint has the 3^3 front, and every
+    weight but the front's starts from --init's."""
+    from light3dpose_ros.model.volumetric import VolumetricConfig, VolumetricNet, save_checkpoint
+
+    init = VolumetricNet(VolumetricConfig(v2v_width=4))
+    save_checkpoint(tmp_path / "init.pt", init)
+    out = tmp_path / "run"
+    args = ["train", *tiny_run(out), "--init", str(tmp_path / "init.pt"), "--v2v-front-kernel", "3"]
+    assert main([*args, "--steps", "1", "--lr", "0"]) == 0
+    net, cfg, _ = load_checkpoint(out / "last.pt")
+    assert cfg.v2v_front_kernel == 3 and net.v2v.front_conv.weight.shape[-1] == 3
+    start = dict(init.named_parameters())
+    for name, value in net.named_parameters():  # lr 0: still the weights it started from
+        if name != "v2v.front.0.0.weight":
+            torch.testing.assert_close(value, start[name], msg=name)

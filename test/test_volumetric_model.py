@@ -166,3 +166,38 @@ def test_targets_per_sample_grids_equal_separate_calls() -> None:
         torch.testing.assert_close(paf[b : b + 1], p1)
     with pytest.raises(ValueError, match="points must be"):
         make_targets(joints, torch.zeros(3, 8, 8, 8, 3), 0.15, 0.15)
+
+
+def test_a_front_padded_to_7_computes_the_same_and_crops_back_exactly() -> None:
+    """with_front_kernel: a 3^3 front zero-padded to 7^3 gives the same output everywhere
+    (borders included); cropping it back to 3^3 returns the original weights."""
+    from light3dpose_ros.model.volumetric import with_front_kernel
+
+    torch.manual_seed(0)
+    net3 = VolumetricNet(VolumetricConfig(v2v_width=8, v2v_front_kernel=3)).eval()
+    net7 = with_front_kernel(net3, 7).eval()
+    assert net7.cfg.v2v_front_kernel == 7 and net7.v2v.front_conv.weight.shape[-1] == 7
+    x = torch.randn(1, net3.cfg.in_channels, 8, 8, 8)
+    with torch.inference_mode():
+        torch.testing.assert_close(net7(x), net3(x), atol=1e-5, rtol=1e-5)
+    back = with_front_kernel(net7, 3).state_dict()
+    for key, value in net3.state_dict().items():
+        assert torch.equal(back[key], value), key
+
+
+def test_a_cropped_front_keeps_its_response_to_a_constant_input() -> None:
+    from light3dpose_ros.model.volumetric import with_front_kernel
+
+    torch.manual_seed(1)
+    net7 = VolumetricNet(VolumetricConfig(v2v_width=8)).eval()
+    with torch.no_grad():  # filters whose centre carries much of their sum
+        w = net7.v2v.front_conv.weight
+        w.abs_()
+        w *= 0.1
+        w[..., 2:5, 2:5, 2:5] *= 10.0
+    net3 = with_front_kernel(net7, 3).eval()
+    assert net3.v2v.front_conv.weight.shape[-1] == 3
+    x = torch.full((1, net7.cfg.in_channels, 8, 8, 8), 0.5)
+    with torch.inference_mode():
+        a, b = net7.v2v.front_conv(x), net3.v2v.front_conv(x)
+    torch.testing.assert_close(b[..., 3:5, 3:5, 3:5], a[..., 3:5, 3:5, 3:5], atol=1e-4, rtol=1e-4)

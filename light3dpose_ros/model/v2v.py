@@ -102,6 +102,15 @@ class V2V(nn.Module):
         self.back = nn.Sequential(Res3D(width, width), Basic3D(width, width, 1), Basic3D(width, width, 1))
         self.head = nn.Conv3d(width, out_channels, 1)
 
+    @property
+    def front_conv(self) -> nn.Conv3d:
+        """The first convolution (front_kernel^3)."""
+        basic = self.front[0]
+        assert isinstance(basic, Basic3D)
+        conv = basic[0]
+        assert isinstance(conv, nn.Conv3d)
+        return conv
+
     def check_shape(self, shape: tuple[int, ...]) -> None:
         if any(int(s) % self.total_pooling for s in shape):
             raise ValueError(

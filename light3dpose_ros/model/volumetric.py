@@ -94,6 +94,38 @@ class VolumetricNet(nn.Module):
         return out[:, :J], out[:, J:].reshape(out.shape[0], L, 3, *out.shape[2:])
 
 
+def with_front_kernel(net: VolumetricNet, kernel: int) -> VolumetricNet:
+    """The same model with a front convolution of `kernel`^3: a warm start for training a
+    cheaper (or wider) front from trained weights. Every other weight is copied. Each front
+    filter is cropped (or zero-padded) around its centre and scaled (at most 4x either way) so
+    that its response to a constant input stays the same."""
+    from dataclasses import replace
+
+    cfg = replace(net.cfg, v2v_front_kernel=int(kernel))
+    out = VolumetricNet(cfg).to(next(net.parameters()).device)
+    state = {k: v.detach().clone() for k, v in net.state_dict().items()}
+    key = "v2v.front.0.0.weight"  # Basic3D's Conv3d, the first layer of the V2V
+    old, size = state[key], out.state_dict()[key].shape[-1]
+    have = old.shape[-1]
+    if size <= have:
+        a = (have - size) // 2
+        new = old[..., a : a + size, a : a + size, a : a + size].clone()
+        total = old.sum(dim=(1, 2, 3, 4), keepdim=True)
+        kept = new.sum(dim=(1, 2, 3, 4), keepdim=True)
+        ring = old.clone()
+        ring[..., a : a + size, a : a + size, a : a + size] = 0
+        outside = ring.abs().amax(dim=(1, 2, 3, 4), keepdim=True) > 0  # else nothing is cut
+        usable = outside & (kept.abs() > 1e-3 * total.abs().clamp_min(1e-12))
+        new *= torch.where(usable, total / kept, torch.ones_like(kept)).clamp(0.25, 4.0)
+    else:
+        a = (size - have) // 2
+        new = torch.zeros(out.state_dict()[key].shape, dtype=old.dtype, device=old.device)
+        new[..., a : a + have, a : a + have, a : a + have] = old
+    state[key] = new
+    out.load_state_dict(state, strict=True)
+    return out
+
+
 def save_checkpoint(
     path: str | Path,
     net: VolumetricNet,
