@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -281,13 +282,9 @@ def _env() -> dict[str, str]:
     return dict(os.environ, PYTHONPATH=root + os.pathsep + os.environ.get("PYTHONPATH", ""))
 
 
-def test_lift_streams_stdin_to_stdout_line_by_line(setup) -> None:
-    """`--detections - --output -`: each result line comes out while the input is still open
-    (a detector upstream keeps running), and the closing summary goes to stderr."""
-    import subprocess
-
-    tmp, cams, pose = setup
-    proc = subprocess.Popen(
+def _lift_stream(tmp: Path) -> subprocess.Popen[str]:
+    """lift in a child process, stdin -> stdout, every pipe open as text."""
+    return subprocess.Popen(
         _lift_cmd(tmp, "-", "-"),
         stdin=subprocess.PIPE,
         stdout=subprocess.PIPE,
@@ -295,6 +292,14 @@ def test_lift_streams_stdin_to_stdout_line_by_line(setup) -> None:
         text=True,
         env=_env(),
     )
+
+
+def test_lift_streams_stdin_to_stdout_line_by_line(setup) -> None:
+    """`--detections - --output -`: each result line comes out while the input is still open
+    (a detector upstream keeps running), and the closing summary goes to stderr."""
+
+    tmp, cams, pose = setup
+    proc = _lift_stream(tmp)
     try:
         assert proc.stdin is not None and proc.stdout is not None
         for k in range(2):
@@ -381,17 +386,9 @@ def test_lift_caps_people_per_view(setup, tmp_path, capsys) -> None:
 def test_lift_stops_quietly_when_its_reader_goes_away(setup) -> None:
     """`lift --output - | head -n 1`: once the reader has closed the pipe lift stops with
     rc 0 and one line, no BrokenPipeError text."""
-    import subprocess
 
     tmp, cams, pose = setup
-    proc = subprocess.Popen(
-        _lift_cmd(tmp, "-", "-"),
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=_env(),
-    )
+    proc = _lift_stream(tmp)
     try:
         assert proc.stdin is not None and proc.stdout is not None
         line = json.dumps({"stamp_ns": 1, "views": _views(cams, pose, "cmu14")}) + "\n"
